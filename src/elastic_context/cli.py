@@ -1,0 +1,94 @@
+"""The `elastic-context` command line: one entry point, one subcommand per user task.
+
+Errors a user can fix (bad file, bad value) end with one line on stderr and exit code 2;
+nothing is printed on stdout then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from elastic_context import ec
+
+EXIT_USAGE = 2
+
+
+class UserError(Exception):
+    """An input problem the user can fix; reported as one line, exit code 2."""
+
+
+def read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a recording with header `extension_m,force_n`; returns (extension [m], force [N])."""
+    if not path.is_file():
+        raise UserError(f"{path}: no such file")
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            reader = csv.DictReader(handle)
+            header = [name.strip() for name in (reader.fieldnames or [])]
+            missing = {"extension_m", "force_n"} - set(header)
+            if missing:
+                raise UserError(f"{path}: header must contain extension_m,force_n; missing {', '.join(sorted(missing))}")
+            reader.fieldnames = header
+            extension, force = [], []
+            for line_number, row in enumerate(reader, start=2):
+                try:
+                    extension.append(float(row["extension_m"]))
+                    force.append(float(row["force_n"]))
+                except (TypeError, ValueError):
+                    raise UserError(f"{path}:{line_number}: not a number in extension_m/force_n: {row}") from None
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not a text CSV file") from None
+    return np.asarray(extension), np.asarray(force)
+
+
+def _cmd_ec(args: argparse.Namespace) -> int:
+    extension, force = read_force_csv(Path(args.file))
+    try:
+        if args.smooth_window > 0:
+            force = ec.smooth(force, window=args.smooth_window, polyorder=3)
+        strain, stress = ec.stress_strain(force, extension, l0=args.l0, area=args.area)
+        vector = ec.elastic_context(strain, stress, n_ec=args.n_ec, sigma_max=args.sigma_max)
+    except ValueError as error:
+        raise UserError(f"{args.file}: {error}") from None
+    print(json.dumps({"n_ec": args.n_ec, "sigma_max": args.sigma_max, "ec": vector.tolist(), "units": "Pa"}))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="elastic-context", description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    ec_parser = commands.add_parser(
+        "ec", help="Elastic Context of a force recording (CSV with header extension_m,force_n)"
+    )
+    ec_parser.add_argument("file", help="CSV file with columns extension_m (m) and force_n (N)")
+    ec_parser.add_argument("--n-ec", type=int, default=5, help="EC dimension (default 5)")
+    ec_parser.add_argument("--sigma-max", type=float, default=3e4, help="maximum stress σ_max [Pa] (default 3e4, paper)")
+    ec_parser.add_argument("--l0", type=float, default=0.18, help="initial sample length [m] (default 0.18)")
+    ec_parser.add_argument("--area", type=float, default=0.18e-3, help="cross-section A0 [m²] (default 0.18e-3)")
+    ec_parser.add_argument(
+        "--smooth-window", type=int, default=21,
+        help="Savitzky–Golay window applied to the force before the EC (cubic; 0 disables; default 21 as in the paper)",
+    )
+    ec_parser.set_defaults(handler=_cmd_ec)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except UserError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""The one reader of params.yaml: parsed into typed, validated dataclasses, passed down.
+
+Validation happens before any work starts; a bad value gives one line naming the key, the value
+and what is allowed (`ConfigError`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from elastic_context.errors import ConfigError
+
+DEFAULT_PARAMS = Path("params.yaml")
+
+
+@dataclass(frozen=True)
+class RealConfig:
+    """`real:` — loading the knitted-textile recordings (stage load_real)."""
+
+    source_dir: str = "../shared/data/stitch-by-stitch"
+    sigma_max: float = 180.0  # N/m (line stress: thickness is unknown)
+    n_ec_max: int = 5  # EC vectors for every n in 1..n_ec_max are stored
+    n_steps: int = 33  # forecasting displacement steps from 0 to a trial's end
+    clamp_mm: float = 35.5  # physical clamp size that sets the camera scale
+    outlier_window: int = 15  # frames in the rolling median of the force
+    outlier_threshold_n: float = 1.0  # |F − rolling median| above this is a gauge misread
+    preload_threshold_n: float = 0.1  # a trial whose first frames exceed this started pre-loaded
+    exclude_conditioning: bool = True  # drop video1, the systematically stiffer first stretch
+    exclude_preloaded: bool = True  # drop trials whose first frames are missing
+    min_frames: int = 50
+
+    def validate(self) -> None:
+        _positive("real.sigma_max", self.sigma_max)
+        _at_least("real.n_ec_max", self.n_ec_max, 1)
+        _at_least("real.n_steps", self.n_steps, 3)
+        _positive("real.clamp_mm", self.clamp_mm)
+        _at_least("real.outlier_window", self.outlier_window, 3)
+        _positive("real.outlier_threshold_n", self.outlier_threshold_n)
+        _positive("real.preload_threshold_n", self.preload_threshold_n)
+        _at_least("real.min_frames", self.min_frames, 3)
+        if not self.source_dir:
+            raise ConfigError("real.source_dir: empty; allowed: a directory of *.h5 recordings")
+
+
+@dataclass(frozen=True)
+class TrainRealConfig:
+    """`train_real:` — the real-world MLP over n_ec × seed (stage train_real)."""
+
+    n_ec: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
+    hidden: tuple[int, ...] = (8, 8)  # paper: two hidden layers of 8 units
+    epochs: int = 1000  # paper
+    lr: float = 1e-2
+    batch_size: int = 256
+    test_per_stitch: int = 1  # unseen textiles per stitch pattern and split
+
+    def validate(self, n_ec_max: int) -> None:
+        _non_empty("train_real.n_ec", self.n_ec)
+        for n in self.n_ec:
+            if not isinstance(n, int) or not 0 <= n <= n_ec_max:
+                raise ConfigError(f"train_real.n_ec: {n!r} is not allowed; allowed: integers 0..{n_ec_max} (real.n_ec_max)")
+        _non_empty("train_real.seeds", self.seeds)
+        for seed in self.seeds:
+            _at_least("train_real.seeds", seed, 0)
+        _non_empty("train_real.hidden", self.hidden)
+        for width in self.hidden:
+            _at_least("train_real.hidden", width, 1)
+        _at_least("train_real.epochs", self.epochs, 1)
+        _positive("train_real.lr", self.lr)
+        _at_least("train_real.batch_size", self.batch_size, 1)
+        _at_least("train_real.test_per_stitch", self.test_per_stitch, 1)
+
+
+@dataclass(frozen=True)
+class Params:
+    real: RealConfig = field(default_factory=RealConfig)
+    train_real: TrainRealConfig = field(default_factory=TrainRealConfig)
+
+    def validate(self) -> "Params":
+        self.real.validate()
+        self.train_real.validate(self.real.n_ec_max)
+        return self
+
+
+def _positive(key: str, value: float) -> None:
+    if not value > 0:
+        raise ConfigError(f"{key}: {value!r} is not allowed; allowed: a number > 0")
+
+
+def _at_least(key: str, value: int, low: int) -> None:
+    if value < low:
+        raise ConfigError(f"{key}: {value!r} is not allowed; allowed: an integer >= {low}")
+
+
+def _non_empty(key: str, values) -> None:
+    if len(values) == 0:
+        raise ConfigError(f"{key}: empty list; allowed: at least one value")
+
+
+def _coerce(key: str, value, annotation):
+    """Check `value` against a dataclass field annotation; convert lists to tuples, ints to floats."""
+    origin = typing.get_origin(annotation)
+    if origin is tuple:
+        (item_type, _ellipsis) = typing.get_args(annotation)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: {value!r} is not allowed; allowed: a list of {item_type.__name__}")
+        return tuple(_coerce(f"{key}[{i}]", item, item_type) for i, item in enumerate(value))
+    if origin in (typing.Union, types.UnionType):
+        raise TypeError(f"unsupported annotation for {key}")
+    if annotation is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: {value!r} is not allowed; allowed: true or false")
+        return value
+    if annotation is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: {value!r} is not allowed; allowed: an integer")
+        return value
+    if annotation is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: {value!r} is not allowed; allowed: a number")
+        return float(value)
+    if annotation is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: {value!r} is not allowed; allowed: a string")
+        return value
+    raise TypeError(f"unsupported annotation {annotation!r} for {key}")
+
+
+def _build(cls, mapping, prefix: str):
+    if mapping is None:
+        mapping = {}
+    if not isinstance(mapping, dict):
+        raise ConfigError(f"{prefix}: {mapping!r} is not allowed; allowed: a mapping of settings")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(mapping) - names)
+    if unknown:
+        raise ConfigError(f"{prefix}.{unknown[0]}: unknown key; allowed: {', '.join(sorted(names))}")
+    values = {}
+    for name in names & set(mapping):
+        hint = hints[name]
+        key = f"{prefix}.{name}"
+        if dataclasses.is_dataclass(hint):
+            values[name] = _build(hint, mapping[name], key)
+        else:
+            values[name] = _coerce(key, mapping[name], hint)
+    return cls(**values)
+
+
+def parse_params(raw: dict) -> Params:
+    """Params from an already-parsed mapping (used by tests and by load_params)."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"params: {type(raw).__name__} is not allowed; allowed: a mapping of sections")
+    hints = typing.get_type_hints(Params)
+    unknown = sorted(set(raw) - set(hints))
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown section; allowed: {', '.join(sorted(hints))}")
+    sections = {name: _build(hints[name], raw.get(name), name) for name in hints}
+    return Params(**sections).validate()
+
+
+def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such params file")
+    try:
+        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+    return parse_params(raw or {})

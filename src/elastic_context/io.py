@@ -1,0 +1,48 @@
+"""Atomic file output: a reader (or a rerun) never sees a half-written file.
+
+Every writer goes to a temporary file in the destination's directory, flushes it to disk, then
+renames it over the destination (rename is atomic on POSIX within a filesystem). On any error
+the temporary file is removed and the destination is left as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Iterator
+
+
+@contextlib.contextmanager
+def atomic_path(destination: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path next to `destination`; rename it there when the block succeeds.
+
+    The temporary name keeps the destination's suffix (or `suffix`), so libraries that pick a
+    format from the extension (matplotlib, h5py) behave as for the real file.
+    """
+    destination = Path(destination)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{destination.name}.", suffix=(suffix if suffix is not None else destination.suffix) + ".tmp",
+        dir=destination.parent,
+    )
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as handle:
+            os.fsync(handle.fileno())
+        os.replace(tmp, destination)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(destination: str | os.PathLike, text: str) -> None:
+    with atomic_path(destination) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_json_atomic(destination: str | os.PathLike, payload: Any) -> None:
+    write_text_atomic(destination, json.dumps(payload, indent=2, sort_keys=False, allow_nan=False) + "\n")
