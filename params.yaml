@@ -20,5 +20,5 @@ train_real:
   hidden: [8, 8]
   epochs: 1000
   lr: 0.01
-  batch_size: 256
+  batch_size: 1024
   test_per_stitch: 1

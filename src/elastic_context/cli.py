@@ -60,6 +60,60 @@ def _cmd_ec(args: argparse.Namespace) -> int:
     return 0
 
 
+def _real_config(args: argparse.Namespace):
+    from elastic_context.config import RealConfig
+
+    return RealConfig(source_dir=str(args.dir), sigma_max=args.sigma_max,
+                      exclude_conditioning=not args.keep_conditioning)
+
+
+def _load_real(directory: Path, cfg):
+    from elastic_context.data import real
+    from elastic_context.errors import DataError
+
+    try:
+        return real.load_directory(directory, cfg)
+    except DataError as error:
+        raise UserError(str(error)) from None
+
+
+def _cmd_real_inspect(args: argparse.Namespace) -> int:
+    from elastic_context.data import real
+
+    result = _load_real(Path(args.dir), _real_config(args))
+    print(json.dumps(real.json_ready(real.summarize(result)), indent=2))
+    return 0
+
+
+def _cmd_real_evaluate(args: argparse.Namespace) -> int:
+    from elastic_context.data import real_samples as rs
+    from elastic_context.training.real import load_model, predict_force
+
+    args.dir = args.data_dir
+    result = _load_real(Path(args.data_dir), _real_config(args))
+    models = sorted(Path(args.models).glob("*/*.pt"))
+    if not models:
+        raise UserError(f"{args.models}: no trained models (*/<seed>.pt); run `dvc repro train_real` first")
+    scores: dict[int, list[dict[str, float]]] = {}
+    for path in models:
+        module, meta = load_model(path)
+        n_ec = int(meta["n_ec"])
+        scores.setdefault(n_ec, []).append(rs.per_textile_mse(
+            result.textiles, lambda x, c, t: predict_force(module, x, c, t.step_strain, n_ec)))
+    same_trial = [t.sample_id for t in result.textiles if rs.test_pairs(t)[2]]
+    output = {}
+    for n_ec, per_seed in sorted(scores.items()):
+        means = np.array([np.mean(list(s.values())) for s in per_seed])
+        output[str(n_ec)] = {
+            "mse_mean": float(means.mean()), "mse_std": float(means.std(ddof=1)) if means.size > 1 else 0.0,
+            "seeds": len(per_seed),
+            "per_textile": {tid: float(np.mean([s[tid] for s in per_seed])) for tid in per_seed[0]},
+            "same_trial_context": same_trial,
+        }
+    print(json.dumps(output, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elastic-context", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -77,6 +131,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="Savitzky–Golay window applied to the force before the EC (cubic; 0 disables; default 21 as in the paper)",
     )
     ec_parser.set_defaults(handler=_cmd_ec)
+
+    real_parser = commands.add_parser("real", help="real textile recordings (stitch-by-stitch HDF5 format)")
+    real_commands = real_parser.add_subparsers(dest="real_command", required=True)
+    inspect = real_commands.add_parser("inspect", help="JSON summary of every recording in DIR")
+    inspect.add_argument("dir", help="directory of *.h5 recordings")
+    evaluate = real_commands.add_parser("evaluate", help="evaluate the trained MLPs (every n_ec, all seeds) on DIR")
+    evaluate.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
+    evaluate.add_argument("--models", default="data/models/real", help="trained models, <n_ec>/<seed>.pt")
+    for sub in (inspect, evaluate):
+        sub.add_argument("--sigma-max", type=float, default=180.0, help="σ_max [N/m] (default 180)")
+        sub.add_argument("--keep-conditioning", action="store_true",
+                         help="keep video1 (by default excluded as the conditioning stretch)")
+    inspect.set_defaults(handler=_cmd_real_inspect)
+    evaluate.set_defaults(handler=_cmd_real_evaluate)
     return parser
 
 

@@ -1,14 +1,29 @@
-"""Where MLflow runs go: `MLFLOW_TRACKING_URI` if set, else a SQLite store at the repository root.
+"""MLflow tracking: where runs go, and how a rerun is kept apart from the run it replaces.
 
-Never the `./mlruns` file store (recent MLflow refuses it) and never a relative path: DVC runs
-queued experiments in temporary copies of the repository, and their runs must still land in the
-one store the user browses with `make ui`.
+Where: `MLFLOW_TRACKING_URI` if set, else a SQLite store at the repository root. Never the
+`./mlruns` file store (recent MLflow refuses it) and never a relative path: DVC runs queued
+experiments in temporary copies of the repository, and their runs must still land in the one
+store the user browses with `make ui`.
+
+Reruns: a new run with the same name marks the older ones `superseded=true` (nothing is deleted,
+and the UI filter `tags.superseded != 'true'` shows only the current runs).
+
+Unreachable store: the stage fails *before* training with one line (`TrackingError`), so no
+compute is spent on results that could not be recorded; DVC metrics are only written by a run
+that was also tracked.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
+
+from elastic_context.errors import ElasticContextError
+
+
+class TrackingError(ElasticContextError):
+    """The MLflow tracking store cannot be reached or written."""
 
 
 def repo_root(start: Path | None = None) -> Path:
@@ -26,3 +41,52 @@ def default_tracking_uri(root: Path | None = None) -> str:
 
 def tracking_uri() -> str:
     return os.environ.get("MLFLOW_TRACKING_URI") or default_tracking_uri()
+
+
+def git_commit(root: Path | None = None) -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=root or repo_root(), capture_output=True,
+                              text=True, check=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def provenance_tags() -> dict[str, str]:
+    """Tags that trace a run to its code and DVC experiment."""
+    tags = {"git_commit": git_commit()}
+    for variable, tag in (("DVC_EXP_NAME", "dvc_exp_name"), ("DVC_EXP_BASELINE_REV", "dvc_exp_baseline_rev")):
+        if os.environ.get(variable):
+            tags[tag] = os.environ[variable]
+    return tags
+
+
+def open_experiment(name: str, uri: str | None = None):
+    """(MlflowClient, experiment id), or TrackingError naming the URI when the store is unusable."""
+    from mlflow.tracking import MlflowClient
+
+    uri = uri or tracking_uri()
+    store_dir = repo_root()
+    if uri.startswith("sqlite:///"):
+        store_dir = Path(uri.removeprefix("sqlite:///")).parent
+        store_dir.mkdir(parents=True, exist_ok=True)
+    # An absolute artifact root beside the store: MLflow's default (./mlruns) is relative to the cwd.
+    artifacts = (store_dir / "mlartifacts" / name).resolve().as_uri()
+    try:
+        client = MlflowClient(tracking_uri=uri)
+        experiment = client.get_experiment_by_name(name)
+        experiment_id = (experiment.experiment_id if experiment
+                         else client.create_experiment(name, artifact_location=artifacts))
+    except Exception as error:  # MLflow raises many types (REST, SQLAlchemy, OSError)
+        raise TrackingError(f"MLflow tracking store {uri} is unreachable: {str(error).splitlines()[0][:200]}") from None
+    return client, experiment_id
+
+
+def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str]):
+    """A new run; older FINISHED/FAILED runs with the same name get `superseded=true`."""
+    previous = client.search_runs(
+        [experiment_id], filter_string=f"tags.`mlflow.runName` = '{run_name}'", max_results=1000)
+    run = client.create_run(experiment_id, run_name=run_name, tags={**tags, "superseded": "false"})
+    for old in previous:
+        client.set_tag(old.info.run_id, "superseded", "true")
+        client.set_tag(old.info.run_id, "superseded_by", run.info.run_id)
+    return run

@@ -1,0 +1,77 @@
+# raw recordings → load_real → train_real (n_ec × seed) → report
+# Every stage lists the modules it imports, the params keys it reads and its data.
+stages:
+  load_real:
+    cmd: python -m elastic_context.stages.load_real
+    deps:
+      - ${real.source_dir}
+      - src/elastic_context/stages/load_real.py
+      - src/elastic_context/data/real.py
+      - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/plots/real.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/config.py
+      - src/elastic_context/io.py
+    params:
+      - real
+    outs:
+      - data/real/dataset.h5
+      - data/real/curves.png
+    metrics:
+      - data/real/summary.json:
+          cache: false
+
+  train_real:
+    matrix:
+      n_ec: ${train_real.n_ec}
+      seed: ${train_real.seeds}
+    cmd: python -m elastic_context.stages.train_real --n-ec ${item.n_ec} --seed ${item.seed}
+    deps:
+      - data/real/dataset.h5
+      - src/elastic_context/stages/train_real.py
+      - src/elastic_context/training/real.py
+      - src/elastic_context/data/real_samples.py
+      - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/data/real.py
+      - src/elastic_context/models/mlp.py
+      - src/elastic_context/models/real_module.py
+      - src/elastic_context/plots/forecast.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/config.py
+      - src/elastic_context/io.py
+    params:
+      - real.n_ec_max
+      - train_real.hidden
+      - train_real.epochs
+      - train_real.lr
+      - train_real.batch_size
+      - train_real.test_per_stitch
+    outs:
+      - data/models/real/${item.n_ec}/${item.seed}.pt
+      - data/models/real/${item.n_ec}/${item.seed}_forecast.png
+    metrics:
+      - metrics/train_real/${item.n_ec}/${item.seed}.json:
+          cache: false
+
+  report:
+    cmd: python -m elastic_context.stages.report
+    deps:
+      - metrics/train_real
+      - src/elastic_context/stages/report.py
+      - src/elastic_context/reports/real.py
+      - src/elastic_context/io.py
+    outs:
+      - reports/real_nec.md:
+          cache: false
+      - reports/figures/real_mse_vs_nec.png:
+          cache: false
+    metrics:
+      - reports/real_nec.json:
+          cache: false
+    plots:
+      - reports/real_nec_plot.csv:
+          cache: false
+          x: n_ec
+          y: mlp_mse_mean
+          title: Force MSE [N²] vs n_EC on unseen real textiles

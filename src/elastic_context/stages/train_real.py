@@ -1,0 +1,110 @@
+"""Stage train_real (DVC matrix n_ec × seed): train the real-world MLP, track it, write metrics.
+
+Writes metrics/train_real/<n_ec>/<seed>.json and data/models/real/<n_ec>/<seed>.pt, and one
+MLflow run `nec<n>-seed<s>` in experiment `real-force-forecasting`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+import tempfile
+from pathlib import Path
+
+import torch
+from mlflow.entities import Metric, Param
+
+from elastic_context import tracking
+from elastic_context.config import load_params
+from elastic_context.data.real_dataset import read_dataset
+from elastic_context.errors import ElasticContextError
+from elastic_context.io import write_json_atomic
+from elastic_context.plots.forecast import plot_real_forecasts
+from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
+
+EXPERIMENT = "real-force-forecasting"
+
+
+def metrics_payload(result: RealRunResult) -> dict:
+    return {
+        "n_ec": result.n_ec, "seed": result.seed, "units": "N^2",
+        "force_mse": result.force_mse, "reference_mse": result.reference_mse, "floor_mse": result.floor_mse,
+        "per_textile": result.per_textile, "reference_per_textile": result.reference_per_textile,
+        "floor_per_textile": result.floor_per_textile, "test_textiles": result.test_textiles,
+        "same_trial_context": result.same_trial_context, "final_train_loss": result.train_loss[-1],
+    }
+
+
+def log_run(client, experiment_id: str, result: RealRunResult, params: dict, figure: Path) -> str:
+    run = tracking.start_run(client, experiment_id, f"nec{result.n_ec}-seed{result.seed}",
+                             {**tracking.provenance_tags(), "n_ec": str(result.n_ec), "seed": str(result.seed)})
+    run_id = run.info.run_id
+    client.log_batch(run_id, params=[Param(k, str(v)) for k, v in params.items()])
+    history = [Metric("train/loss", loss, 0, epoch) for epoch, loss in enumerate(result.train_loss)]
+    finals = {"test/force_mse": result.force_mse, "test/floor_mse": result.floor_mse}
+    if result.reference_mse is not None:
+        finals["test/reference_mse"] = result.reference_mse
+    history += [Metric(k, v, 0, 0) for k, v in finals.items()]
+    for start in range(0, len(history), 1000):
+        client.log_batch(run_id, metrics=history[start:start + 1000])
+    table = io.StringIO()
+    writer = csv.writer(table)
+    writer.writerow(["textile", "force_mse_n2", "reference_mse_n2", "floor_mse_n2"])
+    for textile, value in result.per_textile.items():
+        reference = result.reference_per_textile[textile] if result.reference_per_textile else ""
+        writer.writerow([textile, value, reference, result.floor_per_textile[textile]])
+    with tempfile.TemporaryDirectory() as scratch:
+        csv_path = Path(scratch) / "per_textile.csv"
+        csv_path.write_text(table.getvalue())
+        client.log_artifact(run_id, str(csv_path))
+        client.log_artifact(run_id, str(figure))
+    client.set_terminated(run_id, "FINISHED")
+    return run_id
+
+
+def run(params_path: Path, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path) -> dict:
+    params = load_params(params_path)
+    cfg = params.train_real
+    if not 0 <= n_ec <= params.real.n_ec_max:
+        raise ElasticContextError(f"--n-ec {n_ec}: allowed 0..{params.real.n_ec_max} (real.n_ec_max)")
+    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    textiles, meta = read_dataset(dataset)
+    torch.set_num_threads(1)  # an 8-unit MLP: thread start-up costs more than it saves
+    result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, n_ec, seed)
+
+    figure = model_dir / str(n_ec) / f"{seed}_forecast.png"
+    plot_real_forecasts(figure, result)
+    run_params = {"n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
+                  "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch,
+                  "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
+    run_id = log_run(client, experiment_id, result, run_params, figure)
+    payload = {**metrics_payload(result), "mlflow_run_id": run_id}
+    save_model(model_dir / str(n_ec) / f"{seed}.pt", result, cfg)
+    write_json_atomic(metrics_dir / str(n_ec) / f"{seed}.json", payload)
+    return payload
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n-ec", type=int, required=True)
+    parser.add_argument("--seed", type=int, required=True)
+    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
+    parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
+    parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
+    parser.add_argument("--model-dir", type=Path, default=Path("data/models/real"))
+    args = parser.parse_args(argv)
+    try:
+        payload = run(args.params, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir)
+    except ElasticContextError as error:
+        print(f"train_real: error: {error}", file=sys.stderr)
+        return 1
+    reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
+    print(f"train_real n_ec={args.n_ec} seed={args.seed}: force MSE {payload['force_mse']:.2f} N² "
+          f"(EC reference {reference}, floor {payload['floor_mse']:.2f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
