@@ -29,8 +29,9 @@ install: $(STAMP)
 
 install-test: $(TEST_STAMP)
 
+# DVC runs stage commands through the shell: the venv's python must come first on PATH.
 repro: $(STAMP)
-	$(BIN)/dvc repro
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
 	@echo
 	@echo "Results: data/ (datasets), metrics/ (per-run JSON), reports/ (tables and figures)."
 	@echo "MLflow runs: $(MLFLOW_TRACKING_URI)  (browse them with: make ui)"
@@ -39,6 +40,7 @@ test: $(TEST_STAMP)
 	$(BIN)/python -m pytest
 
 ui: $(STAMP)
+	@echo "MLflow UI on http://127.0.0.1:5000 (store: $(MLFLOW_TRACKING_URI))"
 	$(BIN)/mlflow ui --backend-store-uri "$(MLFLOW_TRACKING_URI)" --host 127.0.0.1 --port 5000
 
 clean-venv:

@@ -20,5 +20,5 @@ train_real:
   hidden: [8, 8]
   epochs: 1000
   lr: 0.01
-  batch_size: 1024
+  batch_size: 8192            # >= the ~5.9k training samples: one full batch per epoch (converges like 1024, 3× faster)
   test_per_stitch: 1

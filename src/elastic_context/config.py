@@ -57,7 +57,7 @@ class TrainRealConfig:
     hidden: tuple[int, ...] = (8, 8)  # paper: two hidden layers of 8 units
     epochs: int = 1000  # paper
     lr: float = 1e-2
-    batch_size: int = 1024
+    batch_size: int = 8192  # full batch: the training set has ~5.9k samples
     test_per_stitch: int = 1  # unseen textiles per stitch pattern and split
 
     def validate(self, n_ec_max: int) -> None:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytorch_lightning as pl
 import torch
-from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
@@ -31,11 +31,25 @@ class ResidentBatches(Dataset):
         return tuple(t[index] for t in self.tensors)
 
 
+class ShuffledIndexBatches(Sampler):
+    """Index tensors of a seeded permutation, `batch_size` at a time: one tensor index per batch
+    instead of a Python list of ints (which costs milliseconds per batch at these sizes)."""
+
+    def __init__(self, size: int, batch_size: int, seed: int):
+        self.size, self.batch_size = size, batch_size
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __len__(self) -> int:
+        return -(-self.size // self.batch_size)
+
+    def __iter__(self):
+        order = torch.randperm(self.size, generator=self.generator)
+        yield from torch.split(order, self.batch_size)
+
+
 def batch_loader(tensors: tuple[torch.Tensor, ...], batch_size: int, seed: int) -> DataLoader:
     dataset = ResidentBatches(*tensors)
-    generator = torch.Generator().manual_seed(seed)
-    sampler = BatchSampler(RandomSampler(dataset, generator=generator), batch_size=batch_size, drop_last=False)
-    return DataLoader(dataset, sampler=sampler, batch_size=None)
+    return DataLoader(dataset, sampler=ShuffledIndexBatches(len(dataset), batch_size, seed), batch_size=None)
 
 
 class EpochHistory(pl.Callback):

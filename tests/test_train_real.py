@@ -1,0 +1,141 @@
+"""Real-world MLP: model behaviour, and a fast end-to-end stage run into a real SQLite MLflow store."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from mlflow.tracking import MlflowClient
+
+from elastic_context.cli import main as cli_main
+from elastic_context.config import RealConfig, TrainRealConfig
+from elastic_context.data import real
+from elastic_context.data.real_dataset import write_dataset
+from elastic_context.models.mlp import Standardizer, mlp
+from elastic_context.models.real_module import RealForceModule
+from elastic_context.reports.real import write_report
+from elastic_context.stages import train_real as stage
+from elastic_context.tracking import TrackingError
+from synthetic import write_textile
+
+STITCHES = ("Garter", "Rib", "Seed", "Stockinette")
+
+
+def test_standardizer_is_invertible():
+    values = torch.tensor([[1.0, 10.0], [3.0, 10.0], [5.0, 10.0]])
+    norm = Standardizer(2).fit(values)
+    np.testing.assert_allclose(norm(values)[:, 0].numpy(), [-1.2247449, 0.0, 1.2247449], rtol=1e-6)
+    assert torch.all(norm(values)[:, 1] == 0)  # a constant column passes through, no division by zero
+    torch.testing.assert_close(norm.inverse(norm(values)), values)
+
+
+def test_force_is_width_times_predicted_stress_and_one_step_lowers_the_loss():
+    torch.manual_seed(0)
+    module = RealForceModule(mlp(2, (8, 8), 1), n_features=2, lr=1e-2)
+    features = torch.rand(64, 2)
+    width = torch.full((64,), 0.1)
+    force = 50.0 * features[:, 0] * (1 + features[:, 1]) * width
+    module.fit_normalisers(features, force, width)
+    torch.testing.assert_close(module(features, 2 * width), 2 * module(features, width))
+    optimiser = module.configure_optimizers()
+    before, _ = module.model_step((features, force, width))
+    before.backward()
+    assert all(torch.isfinite(p.grad).all() for p in module.parameters())
+    optimiser.step()
+    after, _ = module.model_step((features, force, width))
+    assert after < before
+
+
+@pytest.fixture()
+def tiny_project(tmp_path, monkeypatch):
+    source = tmp_path / "recordings"
+    source.mkdir()
+    rng = np.random.default_rng(0)
+    for stitch in STITCHES:
+        for direction in ("X", "Y"):
+            write_textile(source, f"Yarn {stitch} {direction}", modulus=float(rng.uniform(250, 600)),
+                          n_trials=3, curvature=float(rng.uniform(0, 2)))
+    params = {"real": {"source_dir": str(source)},
+              "train_real": {"n_ec": [0, 1], "seeds": [0, 1], "epochs": 3, "batch_size": 64}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    cfg = RealConfig(source_dir=str(source))
+    result = real.load_directory(source, cfg)
+    write_dataset(tmp_path / "dataset.h5", result.textiles, cfg.sigma_max, cfg.n_ec_max, cfg.n_steps)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path, uri
+
+
+def run_stage(root, n_ec, seed):
+    return stage.run(root / "params.yaml", n_ec, seed, root / "dataset.h5", root / "metrics", root / "models")
+
+
+def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsys):
+    root, uri = tiny_project
+    for n_ec in (0, 1):
+        for seed in (0, 1):
+            payload = run_stage(root, n_ec, seed)
+            assert np.isfinite(payload["force_mse"]) and payload["force_mse"] > 0
+            assert len(payload["test_textiles"]) == 4
+    saved = json.loads((root / "metrics" / "1" / "0.json").read_text())
+    assert {"force_mse", "reference_mse", "floor_mse", "per_textile"} <= set(saved)
+    assert saved["reference_mse"] is not None and json.loads((root / "metrics/0/0.json").read_text())["reference_mse"] is None
+
+    client = MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name(stage.EXPERIMENT)
+    runs = client.search_runs([experiment.experiment_id])
+    assert sorted(r.info.run_name for r in runs) == ["nec0-seed0", "nec0-seed1", "nec1-seed0", "nec1-seed1"]
+    run = next(r for r in runs if r.info.run_name == "nec1-seed0")
+    assert {"test/force_mse", "test/floor_mse", "test/reference_mse", "train/loss"} <= set(run.data.metrics)
+    assert len(client.get_metric_history(run.info.run_id, "train/loss")) == 3
+    assert run.data.params["n_ec"] == "1" and run.data.tags["seed"] == "0" and "git_commit" in run.data.tags
+    artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"per_textile.csv", "0_forecast.png"} <= artifacts
+
+    run_stage(root, 1, 0)  # a rerun: the older run is tagged, not duplicated silently
+    again = client.search_runs([experiment.experiment_id], filter_string="tags.`mlflow.runName` = 'nec1-seed0'")
+    assert sorted(r.data.tags["superseded"] for r in again) == ["false", "true"]
+
+    summary = write_report(root / "metrics", root / "reports")
+    assert [row["n_ec"] for row in summary["rows"]] == [0, 1]
+    assert (root / "reports" / "real_nec.md").read_text().startswith("# Real textiles")
+    assert (root / "reports" / "figures" / "real_mse_vs_nec.png").stat().st_size > 1000
+
+    code = cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models")])
+    output = json.loads(capsys.readouterr().out)
+    assert code == 0 and set(output) == {"0", "1"} and output["1"]["seeds"] == 2
+    assert len(output["1"]["per_textile"]) == 8
+
+
+def test_same_params_twice_give_identical_metrics(tiny_project):
+    root, _ = tiny_project
+    first = run_stage(root, 1, 1)
+    second = run_stage(root, 1, 1)
+    assert first["force_mse"] == second["force_mse"] and first["per_textile"] == second["per_textile"]
+
+
+def test_unreachable_tracking_store_fails_before_training(tiny_project, monkeypatch):
+    root, _ = tiny_project
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://127.0.0.1:9")  # discard port: nothing listens
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "2")
+    with pytest.raises(TrackingError, match="unreachable"):
+        run_stage(root, 0, 0)
+    assert not (root / "metrics").exists() and not (root / "models").exists()
+
+
+def test_train_config_rejects_bad_values():
+    from elastic_context.config import parse_params
+    from elastic_context.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="train_real.n_ec: -1 is not allowed"):
+        parse_params({"train_real": {"n_ec": [-1]}})
+    with pytest.raises(ConfigError, match="train_real.seeds: empty list"):
+        parse_params({"train_real": {"seeds": []}})
+    with pytest.raises(ConfigError, match="train_real.epochs: 'many' is not allowed; allowed: an integer"):
+        parse_params({"train_real": {"epochs": "many"}})
+    with pytest.raises(ConfigError, match="real.sigma_maxx: unknown key"):
+        parse_params({"real": {"sigma_maxx": 1.0}})
+    assert parse_params({}).train_real == TrainRealConfig()
