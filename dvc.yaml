@@ -1,6 +1,30 @@
-# raw recordings → load_real → train_real (n_ec × seed) → report
+# simulate (PyBullet textiles); raw recordings → load_real → train_real (n_ec × seed) → report
 # Every stage lists the modules it imports, the params keys it reads and its data.
 stages:
+  simulate:
+    cmd: python -m elastic_context.stages.simulate
+    deps:
+      - src/elastic_context/stages/simulate.py
+      - src/elastic_context/sim/dataset.py
+      - src/elastic_context/sim/episode.py
+      - src/elastic_context/sim/scene.py
+      - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/storage.py
+      - src/elastic_context/plots/sim.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/config.py
+      - src/elastic_context/io.py
+    params:
+      - simulate
+    outs:
+      # persist: finished textiles whose config hash matches are reused after an interruption
+      - data/sim/episodes:
+          persist: true
+      - data/sim/stress_strain.png
+    metrics:
+      - data/sim/summary.json:
+          cache: false
+
   load_real:
     cmd: python -m elastic_context.stages.load_real
     deps:

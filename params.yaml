@@ -22,3 +22,22 @@ train_real:
   lr: 0.01
   batch_size: 8192            # >= the ~5.9k training samples: one full batch per epoch (converges like 1024, 3× faster)
   test_per_stitch: 1
+
+simulate:
+  # Default profile: 8 textiles k = 20, 34, ..., 118. Paper profile (100 textiles):
+  #   dvc exp run -S simulate.k_step=1
+  k_start: 20
+  k_stop: 119
+  k_step: 14
+  workers: 0                  # 0: one process per CPU core (PyBullet is single-threaded)
+  sigma_max_pa: 6000.0        # the paper's 3e4 Pa (5.4 N) is beyond a stable stretch for k = 20
+  n_ec: [1, 2, 5]
+  cloth_mass_kg: 0.1
+  bending: 0.1                # paper
+  damping: 1.5                # paper
+  stretch_dt: 0.004166666666666667   # 1/240 s: no contact in the stretch
+  task_dt: 0.0010416666666666667     # 1/960 s: cloth–sphere contact under tension, k up to 119
+  stretch_speed: 0.1          # m/s per gripper
+  task_speed: 0.1             # m/s
+  a_max_m: 0.12               # paper
+  n_actions: 33               # paper

@@ -78,13 +78,54 @@ class TrainRealConfig:
 
 
 @dataclass(frozen=True)
+class SimulateConfig:
+    """`simulate:` — the PyBullet textiles (stage simulate); k runs over k_start..k_stop by k_step."""
+
+    k_start: int = 20
+    k_stop: int = 119  # inclusive
+    k_step: int = 14
+    workers: int = 0  # 0: one per CPU core
+    sigma_max_pa: float = 6000.0
+    n_ec: tuple[int, ...] = (1, 2, 5)
+    cloth_mass_kg: float = 0.1
+    bending: float = 0.1
+    damping: float = 1.5
+    stretch_dt: float = 1.0 / 240.0
+    task_dt: float = 1.0 / 960.0
+    stretch_speed: float = 0.1
+    task_speed: float = 0.1
+    a_max_m: float = 0.12
+    n_actions: int = 33
+
+    def k_values(self) -> list[int]:
+        return list(range(self.k_start, self.k_stop + 1, self.k_step))
+
+    def validate(self) -> None:
+        _positive("simulate.k_start", self.k_start)
+        _at_least("simulate.k_step", self.k_step, 1)
+        if self.k_stop < self.k_start:
+            raise ConfigError(f"simulate.k_stop: {self.k_stop!r} is not allowed; allowed: >= simulate.k_start ({self.k_start}), "
+                              "so that the list of elasticities is not empty")
+        _at_least("simulate.workers", self.workers, 0)
+        _positive("simulate.sigma_max_pa", self.sigma_max_pa)
+        _non_empty("simulate.n_ec", self.n_ec)
+        for n in self.n_ec:
+            _at_least("simulate.n_ec", n, 1)
+        for key in ("cloth_mass_kg", "damping", "stretch_dt", "task_dt", "stretch_speed", "task_speed", "a_max_m"):
+            _positive(f"simulate.{key}", getattr(self, key))
+        _at_least("simulate.n_actions", self.n_actions, 1)
+
+
+@dataclass(frozen=True)
 class Params:
     real: RealConfig = field(default_factory=RealConfig)
     train_real: TrainRealConfig = field(default_factory=TrainRealConfig)
+    simulate: SimulateConfig = field(default_factory=SimulateConfig)
 
     def validate(self) -> "Params":
         self.real.validate()
         self.train_real.validate(self.real.n_ec_max)
+        self.simulate.validate()
         return self
 
 

@@ -1,0 +1,1 @@
+"""PyBullet-simulated textiles: the D_SIM data of paper §IV-A."""

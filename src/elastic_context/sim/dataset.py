@@ -1,0 +1,99 @@
+"""Simulate many textiles in a process pool, reusing finished episodes whose config matches."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import spearmanr
+from tqdm import tqdm
+
+from elastic_context.config import SimulateConfig
+from elastic_context.sim import storage
+from elastic_context.sim.episode import Episode, EpisodeConfig, simulate_textile
+from elastic_context.sim.scene import SceneConfig, SimulationError
+
+
+def episode_config(cfg: SimulateConfig) -> EpisodeConfig:
+    scene = SceneConfig(cloth_mass_kg=cfg.cloth_mass_kg, bending=cfg.bending, damping=cfg.damping)
+    return EpisodeConfig(scene=scene, sigma_max_pa=cfg.sigma_max_pa, n_ec=tuple(cfg.n_ec),
+                         stretch_dt=cfg.stretch_dt, task_dt=cfg.task_dt, stretch_speed=cfg.stretch_speed,
+                         task_speed=cfg.task_speed, a_max_m=cfg.a_max_m, n_actions=cfg.n_actions)
+
+
+def config_hash(cfg: EpisodeConfig) -> str:
+    """A stable digest of everything that shapes an episode except k."""
+    text = json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _simulate_and_write(k: float, cfg: EpisodeConfig, path: str, digest: str) -> tuple[float, str | None]:
+    try:
+        episode = simulate_textile(k, cfg)
+    except SimulationError as error:
+        return k, str(error)
+    storage.write_episode(Path(path), episode, cfg, digest)
+    return k, None
+
+
+@dataclass
+class SimulationRun:
+    episodes: dict[float, Episode] = field(default_factory=dict)
+    failures: dict[float, str] = field(default_factory=dict)
+    reused: list[float] = field(default_factory=list)
+
+
+def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, workers: int) -> SimulationRun:
+    """Every k not already on disk with the same config hash is simulated; failures are collected
+    (their k and reason), the others are kept. Files for k outside `k_values` are removed."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    digest = config_hash(cfg)
+    wanted = {storage.episode_path(out_dir, k).name for k in k_values}
+    for stale in out_dir.glob("*.h5"):
+        if stale.name not in wanted:
+            stale.unlink()
+    run = SimulationRun()
+    todo = []
+    for k in k_values:
+        path = storage.episode_path(out_dir, k)
+        if storage.stored_hash(path) == digest:
+            run.reused.append(k)
+        else:
+            todo.append(k)
+    workers = workers or os.cpu_count() or 1
+    if todo:
+        context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no shared PyBullet state
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context) as pool:
+            futures = [pool.submit(_simulate_and_write, k, cfg, str(storage.episode_path(out_dir, k)), digest)
+                       for k in todo]
+            for future in tqdm(as_completed(futures), total=len(futures), desc="simulate textiles", unit="textile"):
+                k, failure = future.result()
+                if failure:
+                    run.failures[k] = failure
+                    tqdm.write(f"simulate: FAILED {failure}")
+    for k in k_values:
+        if k not in run.failures:
+            run.episodes[k] = storage.read_episode(storage.episode_path(out_dir, k))
+    return run
+
+
+def summarize(run: SimulationRun) -> dict:
+    textiles = [{"k": k, "force_at_amax_n": float(e.force[-1]), "ec1_pa": float(e.ec[1][0]) if 1 in e.ec else None,
+                 "steps": e.steps, "wall_s": e.wall_s} for k, e in sorted(run.episodes.items())]
+    ks = np.array([t["k"] for t in textiles], dtype=float)
+    summary = {"textiles": textiles, "n_textiles": len(textiles),
+               "failures": [{"k": k, "reason": why} for k, why in sorted(run.failures.items())],
+               "reused": sorted(run.reused)}
+    if len(textiles) >= 3:
+        summary["spearman_k_force_at_amax"] = float(spearmanr(ks, [t["force_at_amax_n"] for t in textiles]).statistic)
+        if all(t["ec1_pa"] is not None for t in textiles):
+            summary["spearman_k_ec1"] = float(spearmanr(ks, [t["ec1_pa"] for t in textiles]).statistic)
+    summary["wall_s_total"] = float(sum(t["wall_s"] for t in textiles))
+    return summary

@@ -1,0 +1,51 @@
+"""Stage simulate: PyBullet textiles → data/sim/{episodes/k<k>.h5, summary.json, stress_strain.png}.
+
+Exits non-zero (after keeping every good episode) when any textile failed the stability check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from elastic_context.config import load_params
+from elastic_context.errors import ElasticContextError
+from elastic_context.io import write_json_atomic
+from elastic_context.plots.sim import plot_stress_strain
+from elastic_context.sim.dataset import episode_config, simulate_all, summarize
+
+
+def run(params_path: Path, out_dir: Path) -> dict:
+    cfg = load_params(params_path).simulate
+    episode_cfg = episode_config(cfg)
+    result = simulate_all([float(k) for k in cfg.k_values()], episode_cfg, out_dir / "episodes", cfg.workers)
+    summary = summarize(result)
+    write_json_atomic(out_dir / "summary.json", summary)
+    if result.episodes:
+        plot_stress_strain(out_dir / "stress_strain.png", result.episodes, cfg.sigma_max_pa, cfg.a_max_m)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
+    parser.add_argument("--out", type=Path, default=Path("data/sim"))
+    args = parser.parse_args(argv)
+    try:
+        summary = run(args.params, args.out)
+    except ElasticContextError as error:
+        print(f"simulate: error: {error}", file=sys.stderr)
+        return 1
+    print(f"simulate: {summary['n_textiles']} textiles ({len(summary['reused'])} reused), "
+          f"Spearman ρ(k, F(a_max)) = {summary.get('spearman_k_force_at_amax', float('nan')):.3f}, "
+          f"ρ(k, EC_1) = {summary.get('spearman_k_ec1', float('nan')):.3f}")
+    if summary["failures"]:
+        for failure in summary["failures"]:
+            print(f"simulate: error: {failure['reason']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""Simulated textiles: mesh bookkeeping exactly, physics on a tiny scene, storage round trip."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from elastic_context.sim import mesh, storage
+from elastic_context.sim.dataset import config_hash, simulate_all, summarize
+from elastic_context.sim.episode import EpisodeConfig, context_stretch, simulate_textile
+from elastic_context.sim.scene import ClothScene, SceneConfig, SimulationError
+
+
+def test_downsampling_weights_are_a_partition_of_unity_and_keep_corners():
+    weights = mesh.downsample_weights(25, 12)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0)
+    fine = mesh.grid_vertices(25, 0.18)
+    coarse = weights @ fine
+    np.testing.assert_allclose(coarse, mesh.grid_vertices(12, 0.18), atol=1e-12)  # bilinear is exact on a plane
+    assert np.flatnonzero(weights[0]).tolist() == [0] and np.flatnonzero(weights[-1]).tolist() == [624]
+
+
+def test_grid_edges_and_grasped_nodes():
+    edges = mesh.grid_edges(3)
+    assert edges.shape == (2, 24)  # 12 undirected edges of a 3×3 grid, both directions
+    pairs = set(map(tuple, edges.T))
+    assert (0, 1) in pairs and (1, 0) in pairs and (0, 3) in pairs and (0, 4) not in pairs
+    low, high = mesh.grasped_nodes(25, 5)
+    assert low.tolist() == [10, 11, 12, 13, 14] and high.tolist() == [610, 611, 612, 613, 614]
+    graph_low, graph_high = mesh.coarse_grasped_nodes(25, 12, 5)
+    assert graph_low.tolist() == [5, 6] and graph_high.tolist() == [137, 138]
+
+
+TINY = EpisodeConfig(
+    scene=SceneConfig(n_vertices=9, grasp_count=3), n_coarse=4, n_actions=6, task_settle_s=0.1, smooth_window=11,
+    task_dt=1 / 480, sigma_max_pa=3000.0,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_episodes():
+    return {k: simulate_textile(k, TINY) for k in (20.0, 60.0, 119.0)}
+
+
+def test_tiny_scene_physics(tiny_episodes):
+    soft, medium, stiff = (tiny_episodes[k] for k in (20.0, 60.0, 119.0))
+    for episode in (soft, medium, stiff):
+        stress = episode.stretch_stress
+        # force grows with stretch: the second half of the stretch carries more stress than the first
+        assert stress[-len(stress) // 4:].mean() > stress[: len(stress) // 4].mean()
+        assert episode.positions.shape == (7, 16, 3) and episode.actions.shape == (6, 3)
+        assert np.all(episode.actions[:, 2] < 0)  # the grippers pull down
+        assert episode.force[-1] > episode.force[0]  # the cloth tightens over the sphere
+        radius = SceneConfig().sphere_radius_m
+        # graph nodes stay outside the sphere (up to the documented penetration tolerance)
+        assert np.linalg.norm(episode.positions, axis=-1).min() > radius - SceneConfig().max_penetration_m
+    assert soft.ec[1][0] < medium.ec[1][0] < stiff.ec[1][0]
+    assert soft.force[-1] < stiff.force[-1]
+
+
+def test_stiffer_textile_pulls_harder_at_the_same_stretch(tiny_episodes):
+    soft, stiff = tiny_episodes[20.0], tiny_episodes[119.0]
+    strain = min(soft.stretch_strain[-1], stiff.stretch_strain[-1]) * 0.8
+    assert np.interp(strain, stiff.stretch_strain, stiff.stretch_stress) > np.interp(strain, soft.stretch_strain, soft.stretch_stress)
+
+
+def test_episode_file_round_trip(tmp_path, tiny_episodes):
+    episode = tiny_episodes[60.0]
+    path = storage.episode_path(tmp_path, 60.0)
+    storage.write_episode(path, episode, TINY, "abc")
+    back = storage.read_episode(path)
+    for field in ("positions", "actions", "force_vectors", "force", "stretch_strain", "stretch_stress"):
+        np.testing.assert_array_equal(getattr(back, field), getattr(episode, field))
+    assert back.ec.keys() == episode.ec.keys() and storage.stored_hash(path) == "abc"
+
+
+def test_unstable_setting_raises_with_k():
+    # An explicit damping far above what this step size can integrate: the cloth blows up.
+    unstable = dataclasses.replace(TINY, scene=dataclasses.replace(TINY.scene, cloth_mass_kg=1e-4), stretch_dt=1 / 60)
+    with pytest.raises(SimulationError, match="k=50"):
+        context_stretch(50.0, unstable)
+
+
+def test_simulate_all_reuses_matching_episodes_and_reports_failures(tmp_path, tiny_episodes):
+    storage.write_episode(storage.episode_path(tmp_path, 20.0), tiny_episodes[20.0], TINY, config_hash(TINY))
+    storage.episode_path(tmp_path, 999.0).write_bytes(b"stale")
+    impossible = dataclasses.replace(TINY, sigma_max_pa=1e9)  # can never be reached: every new k fails
+    run = simulate_all([20.0], TINY, tmp_path, workers=1)
+    assert run.reused == [20.0] and not run.failures and not storage.episode_path(tmp_path, 999.0).exists()
+    run = simulate_all([20.0], impossible, tmp_path, workers=1)
+    assert list(run.failures) == [20.0] and "k=20" in run.failures[20.0]
+    summary = summarize(run)
+    assert summary["failures"][0]["k"] == 20.0
