@@ -24,24 +24,36 @@ from elastic_context.sim.scene import ClothScene
 
 
 def step_costs(steps: int) -> dict:
-    """Seconds per step: bare stepSimulation vs ClothScene.step (PD control + force sensing + checks)."""
+    """Per step on one trajectory: time inside bare `stepSimulation` vs the whole ClothScene step
+    (PD control, force sensing, mesh read-back, stability checks). The same steps are timed both
+    ways by wrapping pybullet.stepSimulation, so the scene is exactly the same."""
     cfg = episode_config(SimulateConfig())
+    bare_step = pb.stepSimulation
+    inside = [0.0]
+
+    def timed_step(*args, **kwargs):
+        started = time.perf_counter()
+        result = bare_step(*args, **kwargs)
+        inside[0] += time.perf_counter() - started
+        return result
+
     with ClothScene(60.0, cfg.scene, cfg.task_dt, with_sphere=True, cloth_height=cfg.scene.cloth_height_m) as scene:
         for _ in range(100):  # drape onto the sphere first: the contact solve is the expensive part
             scene.step()
-        started = time.perf_counter()
-        for _ in range(steps):
-            pb.stepSimulation(physicsClientId=scene.client)
-        bare = (time.perf_counter() - started) / steps
         previous = scene.positions()
-        started = time.perf_counter()
-        for _ in range(steps):
-            forces = scene.step()
-            positions = scene.positions()
-            scene.check(positions, previous, forces)
-            previous = positions
-        ours = (time.perf_counter() - started) / steps
-    return {"bare_step_ms": bare * 1e3, "scene_step_ms": ours * 1e3, "overhead_ratio": ours / bare}
+        pb.stepSimulation = timed_step
+        try:
+            started = time.perf_counter()
+            for _ in range(steps):
+                forces = scene.step()
+                positions = scene.positions()
+                scene.check(positions, previous, forces)
+                previous = positions
+            total = time.perf_counter() - started
+        finally:
+            pb.stepSimulation = bare_step
+    return {"bare_step_ms": inside[0] / steps * 1e3, "scene_step_ms": total / steps * 1e3,
+            "overhead_ratio": total / inside[0]}
 
 
 def textiles_per_minute(textiles: int, workers: int) -> float:
