@@ -78,20 +78,64 @@ stages:
       - metrics/train_real/${item.n_ec}/${item.seed}.json:
           cache: false
 
+  train_sim:
+    matrix:
+      variant: ${train_sim.variants}
+      seed: ${train_sim.seeds}
+    cmd: python -m elastic_context.stages.train_sim --variant ${item.variant} --seed ${item.seed}
+    deps:
+      - data/sim/episodes
+      - src/elastic_context/stages/train_sim.py
+      - src/elastic_context/training/sim.py
+      - src/elastic_context/training/real.py
+      - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/sim/storage.py
+      - src/elastic_context/sim/episode.py
+      - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/sim_module.py
+      - src/elastic_context/models/mlp.py
+      - src/elastic_context/plots/forecast.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/config.py
+      - src/elastic_context/io.py
+    params:
+      - simulate.a_max_m
+      - train_sim.epochs
+      - train_sim.lr
+      - train_sim.batch_size
+      - train_sim.hidden
+      - train_sim.message_steps
+      - train_sim.test_fraction
+      - train_sim.val_fraction
+      - train_sim.position_weight
+      - train_sim.force_weight
+    outs:
+      - data/models/sim/${item.variant}/${item.seed}.pt
+      - data/models/sim/${item.variant}/${item.seed}_forecast.png
+    metrics:
+      - metrics/train_sim/${item.variant}/${item.seed}.json:
+          cache: false
+
   report:
     cmd: python -m elastic_context.stages.report
     deps:
       - metrics/train_real
+      - metrics/train_sim
       - src/elastic_context/stages/report.py
       - src/elastic_context/reports/real.py
+      - src/elastic_context/reports/sim.py
       - src/elastic_context/io.py
     outs:
+      - reports/table1.md:
+          cache: false
       - reports/real_nec.md:
           cache: false
       - reports/figures/real_mse_vs_nec.png:
           cache: false
     metrics:
       - reports/real_nec.json:
+          cache: false
+      - reports/table1.json:
           cache: false
     plots:
       - reports/real_nec_plot.csv:

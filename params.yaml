@@ -41,3 +41,16 @@ simulate:
   task_speed: 0.1             # m/s
   a_max_m: 0.12               # paper
   n_actions: 33               # paper
+
+train_sim:
+  variants: [baseline, oracle, ec1, ec2, ec5]
+  seeds: [0, 1]               # paper profile: 3 seeds
+  epochs: 100                 # paper: 2000; the default profile trains far shorter (see README)
+  lr: 0.0003                  # paper
+  batch_size: 32              # paper
+  hidden: 16                  # paper
+  message_steps: 8            # paper
+  test_fraction: 0.2          # paper
+  val_fraction: 0.1
+  position_weight: 1.0
+  force_weight: 1.0

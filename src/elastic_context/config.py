@@ -117,15 +117,54 @@ class SimulateConfig:
 
 
 @dataclass(frozen=True)
+class TrainSimConfig:
+    """`train_sim:` — EC-GNN variants × seeds on the simulated textiles (stage train_sim)."""
+
+    variants: tuple[str, ...] = ("baseline", "oracle", "ec1", "ec2", "ec5")
+    seeds: tuple[int, ...] = (0, 1)
+    epochs: int = 200
+    lr: float = 3e-4  # paper
+    batch_size: int = 32  # paper
+    hidden: int = 16  # paper
+    message_steps: int = 8  # paper: T = 8
+    test_fraction: float = 0.2  # paper: 20 of 100 textiles
+    val_fraction: float = 0.1
+    position_weight: float = 1.0
+    force_weight: float = 1.0
+
+    def validate(self, simulated_n_ec: tuple[int, ...]) -> None:
+        _non_empty("train_sim.variants", self.variants)
+        for variant in self.variants:
+            if variant in ("baseline", "oracle"):
+                continue
+            digits = variant[2:] if variant.startswith("ec") else ""
+            if not digits.isdigit() or int(digits) not in simulated_n_ec:
+                raise ConfigError(f"train_sim.variants: {variant!r} is not allowed; allowed: baseline, oracle, "
+                                  f"ec<n> for n in simulate.n_ec {list(simulated_n_ec)}")
+        _non_empty("train_sim.seeds", self.seeds)
+        for seed in self.seeds:
+            _at_least("train_sim.seeds", seed, 0)
+        for key in ("epochs", "batch_size", "hidden", "message_steps"):
+            _at_least(f"train_sim.{key}", getattr(self, key), 1)
+        for key in ("lr", "test_fraction", "val_fraction"):
+            _positive(f"train_sim.{key}", getattr(self, key))
+        if self.test_fraction + self.val_fraction >= 1:
+            raise ConfigError(f"train_sim.test_fraction + val_fraction = {self.test_fraction + self.val_fraction:g}; "
+                              "allowed: < 1 (training textiles must remain)")
+
+
+@dataclass(frozen=True)
 class Params:
     real: RealConfig = field(default_factory=RealConfig)
     train_real: TrainRealConfig = field(default_factory=TrainRealConfig)
     simulate: SimulateConfig = field(default_factory=SimulateConfig)
+    train_sim: TrainSimConfig = field(default_factory=TrainSimConfig)
 
     def validate(self) -> "Params":
         self.real.validate()
         self.train_real.validate(self.real.n_ec_max)
         self.simulate.validate()
+        self.train_sim.validate(self.simulate.n_ec)
         return self
 
 

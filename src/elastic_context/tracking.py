@@ -90,3 +90,19 @@ def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str]):
         client.set_tag(old.info.run_id, "superseded", "true")
         client.set_tag(old.info.run_id, "superseded_by", run.info.run_id)
     return run
+
+
+def dvc_out_hash(path: str, lock_file: Path | None = None) -> str:
+    """The md5 that dvc.lock records for output `path` (the dataset version), or 'unknown'."""
+    import yaml
+
+    lock_file = lock_file or repo_root() / "dvc.lock"
+    try:
+        stages = yaml.safe_load(lock_file.read_text()).get("stages", {})
+    except (OSError, AttributeError, yaml.YAMLError):
+        return "unknown"
+    for stage in stages.values():
+        for out in stage.get("outs", []):
+            if out.get("path") == path:
+                return str(out.get("md5", "unknown"))
+    return "unknown"

@@ -29,3 +29,23 @@ def plot_real_forecasts(path: str | Path, result) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
+
+
+def plot_sim_forecasts(path: str | Path, result, a_max_m: float) -> None:
+    """Predicted (lines) vs simulated (dots) force over the gripper displacement, every test textile
+    in one panel (paper Fig. 5 style)."""
+    import numpy as np
+
+    fig, axis = plt.subplots(figsize=(6, 4))
+    colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(result.forecasts), 1)))
+    for (k, (true, predicted)), color in zip(sorted(result.forecasts.items()), colors):
+        displacement = np.linspace(a_max_m / true.size, a_max_m, true.size) * 100
+        axis.plot(displacement, true, "o", ms=2.5, color=color)
+        axis.plot(displacement, predicted, "-", color=color, label=f"k = {k:g}")
+    axis.set(xlabel="gripper displacement since contact [cm]", ylabel="force [N]",
+             title=f"{result.variant}, seed {result.seed}: rollout (lines) vs simulation (dots)")
+    axis.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)

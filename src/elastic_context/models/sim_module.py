@@ -1,0 +1,65 @@
+"""LightningModule for the simulated textiles: one-step graph dynamics and force, physical units out.
+
+The network (an ECGraphNet) is passed in. Inputs, contexts and both targets are standardised
+with stored training-split statistics (`Standardizer` buffers, saved with the model), so
+`predict` takes and returns physical units (m, N). Batches are resident tensors of graphs that
+share one topology: (inputs (B, V, 7), context (B, C), displacement (B, V, 3), force (B,)).
+"""
+
+from __future__ import annotations
+
+import pytorch_lightning as pl
+import torch
+
+from elastic_context.models.gnn import ECGraphNet
+from elastic_context.models.mlp import Standardizer
+
+
+class SimForceModule(pl.LightningModule):
+    def __init__(self, network: ECGraphNet, edge_index: torch.Tensor, context_dim: int, lr: float,
+                 position_weight: float = 1.0, force_weight: float = 1.0):
+        super().__init__()
+        self.network = network
+        self.lr, self.position_weight, self.force_weight = lr, position_weight, force_weight
+        self.register_buffer("edge_index", edge_index.long())
+        self.input_norm = Standardizer(7)
+        self.context_norm = Standardizer(context_dim)
+        self.displacement_norm = Standardizer(3)
+        self.force_norm = Standardizer(1)
+
+    @torch.no_grad()
+    def fit_normalisers(self, inputs, context, displacement, force) -> None:
+        self.input_norm.fit(inputs)
+        self.context_norm.fit(context)
+        self.displacement_norm.fit(displacement)
+        self.force_norm.fit(force.unsqueeze(-1))
+
+    def normalised_outputs(self, inputs, context):
+        return self.network.forward_shared(self.input_norm(inputs), self.edge_index, self.context_norm(context))
+
+    def predict(self, inputs: torch.Tensor, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Physical units: inputs (B, V, 7) [m], context (B, C) → displacement (B, V, 3) [m], force (B,) [N]."""
+        displacement, force = self.normalised_outputs(inputs, context)
+        return self.displacement_norm.inverse(displacement), self.force_norm.inverse(force.unsqueeze(-1)).squeeze(-1)
+
+    def model_step(self, batch):
+        inputs, context, displacement, force = batch
+        predicted_displacement, predicted_force = self.normalised_outputs(inputs, context)
+        position_loss = torch.mean((predicted_displacement - self.displacement_norm(displacement)) ** 2)
+        force_loss = torch.mean((predicted_force - self.force_norm(force.unsqueeze(-1)).squeeze(-1)) ** 2)
+        loss = self.position_weight * position_loss + self.force_weight * force_loss
+        force_mse = torch.mean((self.force_norm.inverse(predicted_force.unsqueeze(-1)).squeeze(-1) - force) ** 2)
+        return loss, force_mse
+
+    def training_step(self, batch, batch_idx):
+        loss, _ = self.model_step(batch)
+        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch[0].shape[0])
+        return loss
+
+    def validation_step(self, batch, batch_idx):
+        loss, force_mse = self.model_step(batch)
+        self.log("val/loss", loss, on_epoch=True, batch_size=batch[0].shape[0])
+        self.log("val/force_mse", force_mse, on_epoch=True, batch_size=batch[0].shape[0])
+
+    def configure_optimizers(self):
+        return torch.optim.Adam(self.parameters(), lr=self.lr)

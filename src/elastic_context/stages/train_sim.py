@@ -1,0 +1,107 @@
+"""Stage train_sim (DVC matrix variant × seed): train the EC-GNN, roll it out, track it, write metrics.
+
+Writes metrics/train_sim/<variant>/<seed>.json, data/models/sim/<variant>/<seed>.pt (weights of the
+best validation epoch, normalisers included) and one MLflow run `<variant>-seed<s>` in experiment
+`sim-force-forecasting`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import tempfile
+from pathlib import Path
+
+import torch
+from mlflow.entities import Metric, Param
+
+from elastic_context import tracking
+from elastic_context.config import load_params
+from elastic_context.data.sim_graphs import load_textiles, variant_n_ec
+from elastic_context.errors import ElasticContextError
+from elastic_context.io import atomic_path, write_json_atomic
+from elastic_context.plots.forecast import plot_sim_forecasts
+from elastic_context.training.sim import SimRunResult, train_and_evaluate
+
+EXPERIMENT = "sim-force-forecasting"
+EPISODES = "data/sim/episodes"
+
+
+def log_run(client, experiment_id: str, result: SimRunResult, params: dict, artifacts: list[Path]) -> str:
+    run = tracking.start_run(client, experiment_id, f"{result.variant}-seed{result.seed}",
+                             {**tracking.provenance_tags(), "variant": result.variant, "seed": str(result.seed)})
+    run_id = run.info.run_id
+    client.log_batch(run_id, params=[Param(k, str(v)) for k, v in params.items()])
+    metrics = [Metric(name, value, 0, epoch) for epoch, row in enumerate(result.history) for name, value in row.items()]
+    metrics += [Metric(f"test/{name}", value, 0, 0) for name, value in result.aggregate().items()]
+    metrics.append(Metric("test/one_step_force_mse", result.one_step_force_mse, 0, 0))
+    for start in range(0, len(metrics), 1000):
+        client.log_batch(run_id, metrics=metrics[start:start + 1000])
+    for artifact in artifacts:
+        client.log_artifact(run_id, str(artifact))
+    client.set_terminated(run_id, "FINISHED")
+    return run_id
+
+
+def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir: Path, model_dir: Path) -> dict:
+    params = load_params(params_path)
+    cfg = params.train_sim
+    try:
+        n_ec = variant_n_ec(variant)
+    except ValueError as error:
+        raise ElasticContextError(f"--variant: {error}") from None
+    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    textiles = load_textiles(episodes)
+    torch.set_num_threads(1)
+    result = train_and_evaluate(textiles, cfg, variant, seed)
+
+    out = model_dir / variant
+    checkpoint, figure = out / f"{seed}.pt", out / f"{seed}_forecast.png"
+    plot_sim_forecasts(figure, result, params.simulate.a_max_m)
+    with atomic_path(checkpoint) as tmp:
+        torch.save({"variant": variant, "seed": seed, "n_ec": n_ec, "hidden": cfg.hidden,
+                    "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()}, tmp)
+    run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
+                                                  "test_fraction", "val_fraction", "position_weight", "force_weight")},
+                  "variant": variant, "n_ec": n_ec if n_ec is not None else 0, "seed": seed,
+                  "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
+                  "best_epoch": result.best_epoch}
+    with tempfile.TemporaryDirectory() as scratch:
+        table = Path(scratch) / "per_textile.csv"
+        with open(table, "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["k", "force_mse_n2", "graph_mse_m2"])
+            for k in result.test_ks:
+                writer.writerow([k, result.force_mse[k], result.graph_mse[k]])
+        run_id = log_run(client, experiment_id, result, run_params, [table, figure, checkpoint])
+    payload = {"variant": variant, "seed": seed, "units": {"force_mse": "N^2", "graph_mse": "m^2"},
+               **result.aggregate(), "one_step_force_mse": result.one_step_force_mse,
+               "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
+                               for k in result.test_ks},
+               "test_ks": result.test_ks, "best_epoch": result.best_epoch, "mlflow_run_id": run_id}
+    write_json_atomic(metrics_dir / variant / f"{seed}.json", payload)
+    return payload
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variant", required=True)
+    parser.add_argument("--seed", type=int, required=True)
+    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
+    parser.add_argument("--episodes", type=Path, default=Path(EPISODES))
+    parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_sim"))
+    parser.add_argument("--model-dir", type=Path, default=Path("data/models/sim"))
+    args = parser.parse_args(argv)
+    try:
+        payload = run(args.params, args.variant, args.seed, args.episodes, args.metrics_dir, args.model_dir)
+    except ElasticContextError as error:
+        print(f"train_sim: error: {error}", file=sys.stderr)
+        return 1
+    print(f"train_sim {args.variant} seed={args.seed}: rollout force MSE {payload['force_mse_mean']:.3f} ± "
+          f"{payload['force_mse_std']:.3f} N², graph MSE {payload['graph_mse_mean']:.2e} m²")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

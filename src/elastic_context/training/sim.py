@@ -1,0 +1,116 @@
+"""Train one (variant, seed) EC-GNN on the simulated textiles and evaluate the force-forecasting
+rollout on unseen textiles: pure library, no tracking here.
+
+Rollout (paper Table I): from the first graph of a test textile, the model is applied to its own
+predicted positions for every action; per textile, force MSE [N²] over the steps and graph MSE
+[m²] (mean squared node-position error over nodes, coordinates and steps).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytorch_lightning as pl
+import torch
+
+from elastic_context.config import TrainSimConfig
+from elastic_context.data import sim_graphs as sg
+from elastic_context.models.gnn import ECGraphNet
+from elastic_context.models.sim_module import SimForceModule
+from elastic_context.training.real import batch_loader, quiet_lightning
+
+
+class BestValidation(pl.Callback):
+    """Keeps the weights of the best validation epoch (in memory) and the per-epoch history."""
+
+    def __init__(self):
+        self.best_loss, self.best_state, self.best_epoch = float("inf"), None, -1
+        self.history: list[dict[str, float]] = []
+
+    def on_train_epoch_end(self, trainer, pl_module):  # runs after the epoch's validation
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+        self.history.append(metrics)
+        if metrics["val/loss"] < self.best_loss:
+            self.best_loss, self.best_epoch = metrics["val/loss"], trainer.current_epoch
+            self.best_state = copy.deepcopy(pl_module.state_dict())
+
+
+@dataclass
+class SimRunResult:
+    variant: str
+    seed: int
+    train_ks: list[float]
+    val_ks: list[float]
+    test_ks: list[float]
+    force_mse: dict[float, float]  # rollout, per test textile [N²]
+    graph_mse: dict[float, float]  # rollout, per test textile [m²]
+    one_step_force_mse: float
+    best_epoch: int
+    history: list[dict[str, float]] = field(default_factory=list)
+    forecasts: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # k → (true, predicted)
+    module: SimForceModule | None = None
+
+    def aggregate(self) -> dict[str, float]:
+        force, graph = np.array(list(self.force_mse.values())), np.array(list(self.graph_mse.values()))
+        return {"force_mse_mean": float(force.mean()), "force_mse_std": float(force.std()),
+                "graph_mse_mean": float(graph.mean()), "graph_mse_std": float(graph.std())}
+
+
+def _tensors(*arrays) -> tuple[torch.Tensor, ...]:
+    return tuple(torch.as_tensor(np.asarray(a, dtype=np.float32)) for a in arrays)
+
+
+@torch.no_grad()
+def rollout(module: SimForceModule, textile: sg.SimTextile, variant: str) -> tuple[np.ndarray, np.ndarray]:
+    """(predicted positions (T + 1, V, 3), predicted force (T,)) fed back on their own predictions."""
+    c = torch.as_tensor(sg.context(textile, variant), dtype=torch.float32).unsqueeze(0)
+    positions = [textile.positions[0]]
+    forces = []
+    for t in range(textile.actions.shape[0]):
+        inputs = torch.as_tensor(sg.node_inputs(positions[-1], textile.actions[t], textile.grasped),
+                                 dtype=torch.float32).unsqueeze(0)
+        displacement, force = module.predict(inputs, c)
+        positions.append(positions[-1] + displacement[0].numpy().astype(float))
+        forces.append(float(force[0]))
+    return np.asarray(positions), np.asarray(forces)
+
+
+def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int) -> SimRunResult:
+    quiet_lightning()
+    pl.seed_everything(seed, workers=True, verbose=False)
+    by_k = {t.k: t for t in textiles}
+    train_ks, val_ks, test_ks = sg.split_textiles(sorted(by_k), seed, cfg.test_fraction, cfg.val_fraction)
+    train = _tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
+    val = _tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
+
+    n_ec = sg.variant_n_ec(variant) or 0
+    network = ECGraphNet(n_ec=n_ec, hidden=cfg.hidden, steps=cfg.message_steps)
+    edge_index = torch.as_tensor(textiles[0].edges)
+    module = SimForceModule(network, edge_index, context_dim=train[1].shape[1], lr=cfg.lr,
+                            position_weight=cfg.position_weight, force_weight=cfg.force_weight)
+    module.fit_normalisers(*train)
+    best = BestValidation()
+    trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False,
+                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+                         deterministic=True, callbacks=[best], num_sanity_val_steps=0)
+    trainer.fit(module, train_dataloaders=batch_loader(train, cfg.batch_size, seed),
+                val_dataloaders=batch_loader(val, max(len(val[0]), 1), seed))
+    module.load_state_dict(best.best_state)
+    module.eval()
+
+    force_mse, graph_mse, forecasts = {}, {}, {}
+    for k in test_ks:
+        textile = by_k[k]
+        positions, forces = rollout(module, textile, variant)
+        force_mse[k] = float(np.mean((forces - textile.force[1:]) ** 2))
+        graph_mse[k] = float(np.mean((positions[1:] - textile.positions[1:]) ** 2))
+        forecasts[k] = (textile.force[1:], forces)
+    test = _tensors(*sg.one_step_arrays([by_k[k] for k in test_ks], variant))
+    with torch.no_grad():
+        _, one_step_force = module.predict(test[0], test[1])
+    return SimRunResult(
+        variant=variant, seed=seed, train_ks=train_ks, val_ks=val_ks, test_ks=test_ks, force_mse=force_mse,
+        graph_mse=graph_mse, one_step_force_mse=float(torch.mean((one_step_force - test[3]) ** 2)),
+        best_epoch=best.best_epoch, history=best.history, forecasts=forecasts, module=module)

@@ -1,0 +1,91 @@
+"""EC-GNN training on simulated textiles: splits, rollout feedback, a fast stage run into SQLite MLflow."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from mlflow.tracking import MlflowClient
+
+from elastic_context.data import sim_graphs as sg
+from elastic_context.sim import mesh, storage
+from elastic_context.sim.episode import Episode, EpisodeConfig
+from elastic_context.stages import train_sim as stage
+from elastic_context.training.sim import rollout
+
+GRID = 12
+
+
+def fake_episode(k: float, steps: int = 33) -> Episode:
+    """A cloth whose grasped edges move down and whose force grows ∝ k (no simulator needed)."""
+    rest = mesh.grid_vertices(GRID, 0.18)
+    drop = np.linspace(0, 0.12, steps + 1)
+    positions = np.stack([rest - np.array([0, 0, d]) * (np.abs(rest[:, 1:2]) / 0.09) for d in drop])
+    force = 0.01 * k * drop / 0.12 + 0.1
+    strain = np.linspace(0, 1, 50)
+    stress = 300 * k * strain
+    return Episode(k=k, stretch_strain=strain, stretch_stress=stress, stretch_force_raw=stress * 0.18e-3,
+                   ec={1: np.array([300 * k]), 2: np.array([300 * k] * 2), 5: np.array([300 * k] * 5)},
+                   positions=positions, actions=np.diff(positions[:, mesh.coarse_grasped_nodes(25, GRID)[0]].mean(1), axis=0),
+                   force_vectors=np.zeros((steps + 1, 2, 3)), force=force, steps=100, wall_s=1.0)
+
+
+@pytest.fixture()
+def episodes(tmp_path):
+    directory = tmp_path / "episodes"
+    for k in (20.0, 40.0, 60.0, 80.0, 100.0, 119.0):
+        storage.write_episode(storage.episode_path(directory, k), fake_episode(k), EpisodeConfig(), "test")
+    return directory
+
+
+def test_split_never_puts_a_test_textile_in_training():
+    train, val, test = sg.split_textiles([float(k) for k in range(20, 120)], seed=0, test_fraction=0.2, val_fraction=0.1)
+    assert len(test) == 20 and len(val) == 10 and len(train) == 70
+    assert not (set(train) & set(test)) and not (set(val) & set(test)) and not (set(train) & set(val))
+
+
+def test_variant_contexts(episodes):
+    textile = sg.load_textiles(episodes)[0]
+    assert sg.context(textile, "baseline").tolist() == [1.0]
+    assert sg.context(textile, "oracle").tolist() == [20.0]
+    np.testing.assert_allclose(sg.context(textile, "ec2"), np.log([6000.0, 6000.0]))
+    with pytest.raises(ValueError, match="unknown variant"):
+        sg.variant_n_ec("ec0")
+
+
+def test_rollout_feeds_back_its_own_predictions(episodes):
+    textile = sg.load_textiles(episodes)[0]
+
+    class StandStill:
+        def predict(self, inputs, context):
+            return torch.zeros(1, inputs.shape[1], 3), torch.zeros(1)
+
+    positions, forces = rollout(StandStill(), textile, "ec1")
+    # zero predicted displacement keeps the rollout at G^0, whatever the ground truth does
+    np.testing.assert_array_equal(positions[-1], textile.positions[0])
+    assert not np.allclose(positions[-1], textile.positions[-1])
+
+
+def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
+    params = {"train_sim": {"epochs": 2, "batch_size": 16, "test_fraction": 0.34, "val_fraction": 0.17}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.chdir(tmp_path)
+    payloads = {v: stage.run(tmp_path / "params.yaml", v, 0, episodes, tmp_path / "metrics", tmp_path / "models")
+                for v in ("baseline", "ec1")}
+    for payload in payloads.values():
+        assert {"force_mse_mean", "force_mse_std", "graph_mse_mean", "graph_mse_std"} <= set(payload)
+        assert np.isfinite(payload["force_mse_mean"]) and len(payload["test_ks"]) == 2
+    assert json.loads((tmp_path / "metrics" / "ec1" / "0.json").read_text())["variant"] == "ec1"
+    client = MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name(stage.EXPERIMENT)
+    runs = {r.info.run_name: r for r in client.search_runs([experiment.experiment_id])}
+    assert set(runs) == {"baseline-seed0", "ec1-seed0"}
+    metrics = set(runs["ec1-seed0"].data.metrics)
+    assert {"train/loss", "val/loss", "val/force_mse", "test/force_mse_mean", "test/force_mse_std",
+            "test/graph_mse_mean", "test/graph_mse_std"} <= metrics
+    assert len(client.get_metric_history(runs["ec1-seed0"].info.run_id, "val/loss")) == 2
+    assert {"per_textile.csv", "0_forecast.png", "0.pt"} <= {a.path for a in client.list_artifacts(runs["ec1-seed0"].info.run_id)}
+    assert runs["ec1-seed0"].data.params["variant"] == "ec1" and "dataset_dvc_md5" in runs["ec1-seed0"].data.params
