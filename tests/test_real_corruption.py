@@ -17,7 +17,7 @@ def valid_trials():
     return {"video2": trial_arrays(300.0, 0.1), "video3": trial_arrays(300.0, 0.1)}
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(offset=st.floats(0.0, 1.0), length=st.integers(1, 4096), byte=st.integers(0, 255),
        truncate=st.booleans())
 def test_byte_level_corruption_gives_valid_data_or_data_error(tmp_path_factory, offset, length, byte, truncate):
@@ -39,7 +39,7 @@ def test_byte_level_corruption_gives_valid_data_or_data_error(tmp_path_factory, 
         np.testing.assert_allclose(trial.ec[1], 300.0, rtol=0.05)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(scale=st.sampled_from([np.nan, np.inf, -1.0, 0.0, 1e12]), where=st.sampled_from(["forces", "traj", "clamp", "fabric"]),
        fraction=st.floats(0.0, 1.0))
 def test_value_corruption_gives_valid_data_or_data_error(tmp_path_factory, scale, where, fraction):
@@ -65,3 +65,18 @@ def test_value_corruption_gives_valid_data_or_data_error(tmp_path_factory, scale
     for trial in textile.trials:
         assert np.all(np.isfinite(trial.step_force)) and np.all(np.isfinite(trial.ec[5]))
         assert np.all(trial.ec[5] > 0)
+
+
+def test_the_case_hypothesis_found_zeroed_bytes_inside_a_trial(tmp_path):
+    """57 zero bytes at 10.5 % of the file once bent EC_1 by 9 % without an error (a tracking glitch)."""
+    path = write_recording(tmp_path / "outputData_A B Rib X.h5", valid_trials())
+    data = bytearray(path.read_bytes())
+    start = int(0.10546875 * (len(data) - 1))
+    data[start:start + 57] = bytes(57)
+    path.write_bytes(bytes(data))
+    try:
+        textile = real.build_textile(real.read_recording(path), CFG)
+    except DataError:
+        return
+    for trial in textile.trials:
+        np.testing.assert_allclose(trial.ec[1], 300.0, rtol=0.05)

@@ -7,7 +7,15 @@ File format (one HDF5 file per sample; the file name, less `outputData_` and `.h
 
 Per trial (documented choices):
 - Outliers: a force frame is a gauge misread when it differs from the rolling median of
-  `outlier_window` frames by more than `outlier_threshold_n`; such frames are dropped.
+  `outlier_window` frames by more than `outlier_threshold_n`, or from the rolling median of
+  4·`outlier_window` + 1 frames by more than 3·`outlier_threshold_n` (runs of misreads); such
+  frames are dropped.
+- Single ramp: a trial whose force falls before its peak by more than max(8 N, half of what it
+  already reached), or whose peak comes before its last quarter of frames, is rejected (in the
+  public files relaxation drops at most 5.8 N and the peak lies in the last 8.4 % of frames).
+- Tracking glitches: a frame whose clamp-to-clamp length differs from the rolling median of
+  `outlier_window` frames by more than TRACKING_GLITCH_MM is dropped (none in the 16 public
+  files; it guards against corrupted or mistracked positions silently bending the curve).
 - Length L = clamp-to-clamp distance (Euclidean, mm/px scaled); l0 = L at the first frame;
   strain = (L − l0)/l0; line stress = F / width [N/m].
 - Loading curve: the monotone envelope of ec.loading_envelope (isotonic regression up to the peak).
@@ -35,6 +43,7 @@ from elastic_context.config import RealConfig
 from elastic_context.errors import DataError
 
 FILE_PREFIX = "outputData_"
+TRACKING_GLITCH_MM = 2.0
 _VIDEO = re.compile(r"^video(\d+)$")
 
 
@@ -163,9 +172,34 @@ def read_recording(path: str | Path) -> Recording:
 
 
 def clean_outliers(forces: np.ndarray, window: int, threshold: float) -> np.ndarray:
-    """Boolean mask of frames to keep: |F − rolling median| <= threshold."""
-    median = median_filter(forces, size=window, mode="nearest")
-    return np.abs(forces - median) <= threshold
+    """Boolean mask of frames to keep: |F − rolling median(window)| <= threshold and
+    |F − rolling median(4·window + 1)| <= 3·threshold. The wide median catches runs of misreads
+    longer than half the short window, which a single median filter takes for the signal."""
+    short = median_filter(forces, size=window, mode="nearest")
+    wide = median_filter(forces, size=4 * window + 1, mode="nearest")
+    return (np.abs(forces - short) <= threshold) & (np.abs(forces - wide) <= 3 * threshold)
+
+
+COLLAPSE_FRACTION = 0.5
+COLLAPSE_MIN_DROP_N = 8.0  # relaxation in the holds of the 16 public files drops at most 5.8 N (21 %)
+MAX_AFTER_PEAK_FRACTION = 0.25  # the public files peak in their last 8.4 % of frames at most
+
+
+def _check_single_ramp(forces: np.ndarray) -> None:
+    """Each trial is one loading ramp. Reject a trial whose force falls, before its peak, by more than
+    max(8 N, half of what it already reached), or whose peak lies before the last quarter of its
+    frames: runs of misreads or missing frames that no filter can repair."""
+    peak = int(np.argmax(forces))
+    if forces.size - 1 - peak > MAX_AFTER_PEAK_FRACTION * forces.size:
+        raise DataError(f"the force peaks at frame {peak} of {forces.size}, long before the end: "
+                        "not a single loading ramp (misread plateau or unloading)")
+    branch = forces[: peak + 1]
+    reached = np.maximum.accumulate(branch)
+    collapsed = reached - branch > np.maximum(COLLAPSE_MIN_DROP_N, COLLAPSE_FRACTION * reached)
+    if np.any(collapsed):
+        frame = int(np.argmax(collapsed))
+        raise DataError(f"force collapses from {reached[frame]:.2f} N to {branch[frame]:.2f} N before the peak "
+                        f"(frame {frame}): misread or missing frames")
 
 
 def process_trial(raw: RawTrial, mm_per_px: float, width_m: float, cfg: RealConfig) -> Trial:
@@ -179,10 +213,22 @@ def process_trial(raw: RawTrial, mm_per_px: float, width_m: float, cfg: RealConf
     forces, clamps = forces[keep], clamps[:, :, keep]
     if forces.size < cfg.min_frames:
         raise DataError(f"only {forces.size} frames left after outlier removal (need {cfg.min_frames})")
-    length_m = np.linalg.norm(clamps[1] - clamps[0], axis=0) * mm_per_px / 1000.0
+    _check_single_ramp(forces)
+    with np.errstate(over="ignore", invalid="ignore"):
+        length_mm = np.linalg.norm(clamps[1] - clamps[0], axis=0) * mm_per_px
+    if not np.all(np.isfinite(length_mm)):
+        raise DataError("clamp positions overflow to a non-finite length")
+    steady = np.abs(length_mm - median_filter(length_mm, size=cfg.outlier_window, mode="nearest")) <= TRACKING_GLITCH_MM
+    forces, length_mm = forces[steady], length_mm[steady]
+    if forces.size < cfg.min_frames:
+        raise DataError(f"only {forces.size} frames left after removing tracking glitches (need {cfg.min_frames})")
+    length_m = length_mm / 1000.0
     l0 = float(length_m[0])
     if l0 <= 0:
         raise DataError("clamps coincide at the first frame (l0 = 0)")
+    if float(length_m.min()) < 0.9 * l0:  # a stretch never brings the clamps 10 % closer than at rest
+        raise DataError(f"clamp distance falls to {length_m.min() * 1000:.1f} mm, below 90 % of l0 = {l0 * 1000:.1f} mm "
+                        "(mistracked or corrupted positions)")
     try:
         strain, stress = ec.stress_strain(forces, length_m - l0, l0, width_m)
         knot_strain, knot_stress = ec.loading_envelope(strain, stress)
