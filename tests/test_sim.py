@@ -91,3 +91,11 @@ def test_simulate_all_reuses_matching_episodes_and_reports_failures(tmp_path, ti
     assert list(run.failures) == [20.0] and "k=20" in run.failures[20.0]
     summary = summarize(run)
     assert summary["failures"][0]["k"] == 20.0
+
+
+def test_same_params_give_identical_episodes(tiny_episodes):
+    again = simulate_textile(60.0, TINY)
+    first = tiny_episodes[60.0]
+    np.testing.assert_array_equal(again.positions, first.positions)
+    np.testing.assert_array_equal(again.force, first.force)
+    np.testing.assert_array_equal(again.ec[5], first.ec[5])
