@@ -92,6 +92,12 @@ def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str]):
     return run
 
 
+def log_metrics(client, run_id: str, metrics: list) -> None:
+    """Log MLflow Metric entities in batches (MLflow caps one log_batch at 1000 metrics)."""
+    for start in range(0, len(metrics), 1000):
+        client.log_batch(run_id, metrics=metrics[start:start + 1000])
+
+
 def dvc_out_hash(path: str, lock_file: Path | None = None) -> str:
     """The md5 that dvc.lock records for output `path` (the dataset version), or 'unknown'."""
     import yaml

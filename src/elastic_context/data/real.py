@@ -29,7 +29,6 @@ Per trial (documented choices):
 
 from __future__ import annotations
 
-import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -335,20 +334,12 @@ def summarize(result: LoadResult) -> dict:
     }
 
 
-def _finite_or_none(payload):
+def json_ready(payload):
     """JSON has no NaN: replace non-finite floats by None, recursively."""
     if isinstance(payload, float):
         return payload if np.isfinite(payload) else None
     if isinstance(payload, dict):
-        return {k: _finite_or_none(v) for k, v in payload.items()}
+        return {k: json_ready(v) for k, v in payload.items()}
     if isinstance(payload, list):
-        return [_finite_or_none(v) for v in payload]
+        return [json_ready(v) for v in payload]
     return payload
-
-
-def json_ready(payload):
-    return _finite_or_none(payload)
-
-
-def replace_trials(textile: Textile, trials) -> Textile:
-    return dataclasses.replace(textile, trials=tuple(trials))

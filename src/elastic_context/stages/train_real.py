@@ -47,8 +47,7 @@ def log_run(client, experiment_id: str, result: RealRunResult, params: dict, fig
     if result.reference_mse is not None:
         finals["test/reference_mse"] = result.reference_mse
     history += [Metric(k, v, 0, 0) for k, v in finals.items()]
-    for start in range(0, len(history), 1000):
-        client.log_batch(run_id, metrics=history[start:start + 1000])
+    tracking.log_metrics(client, run_id, history)
     table = io.StringIO()
     writer = csv.writer(table)
     writer.writerow(["textile", "force_mse_n2", "reference_mse_n2", "floor_mse_n2"])

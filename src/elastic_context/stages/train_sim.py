@@ -36,8 +36,7 @@ def log_run(client, experiment_id: str, result: SimRunResult, params: dict, arti
     metrics = [Metric(name, value, 0, epoch) for epoch, row in enumerate(result.history) for name, value in row.items()]
     metrics += [Metric(f"test/{name}", value, 0, 0) for name, value in result.aggregate().items()]
     metrics.append(Metric("test/one_step_force_mse", result.one_step_force_mse, 0, 0))
-    for start in range(0, len(metrics), 1000):
-        client.log_batch(run_id, metrics=metrics[start:start + 1000])
+    tracking.log_metrics(client, run_id, metrics)
     for artifact in artifacts:
         client.log_artifact(run_id, str(artifact))
     client.set_terminated(run_id, "FINISHED")
