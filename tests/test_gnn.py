@@ -1,5 +1,6 @@
 """The EC graph network: shapes, fast path == reference, permutation equivariance, EC reaches output."""
 
+import pytest
 import torch
 from torch_geometric.data import Batch, Data
 
@@ -25,21 +26,33 @@ def test_output_shapes():
     assert displacement.shape == (48, 3) and force.shape == (3,)
 
 
-def test_shared_topology_path_equals_reference_outputs_and_gradients():
-    torch.manual_seed(0)
-    model = ECGraphNet(n_ec=5)
-    x, context, batch = make_batch(4, 5)
-    ref_disp, ref_force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
-    (ref_disp.square().sum() + ref_force.square().sum()).backward()
-    ref_grads = [p.grad.clone() for p in model.parameters()]
+def outputs_and_gradients(model, x, context, batch, shared: bool):
     model.zero_grad()
-    fast_disp, fast_force = model.forward_shared(x, EDGES, context)
-    (fast_disp.square().sum() + fast_force.square().sum()).backward()
-    torch.testing.assert_close(fast_disp.reshape(-1, 3), ref_disp, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(fast_force, ref_force, atol=1e-5, rtol=1e-5)
-    for fast, ref in zip((p.grad for p in model.parameters()), ref_grads):
+    if shared:
+        displacement, force = model.forward_shared(x, EDGES, context)
+        displacement = displacement.reshape(-1, 3)
+    else:
+        displacement, force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
+    (displacement.square().mean() + force.square().mean()).backward()
+    return displacement.detach(), force.detach(), [p.grad.clone() for p in model.parameters()]
+
+
+@pytest.mark.parametrize("dtype, tolerance", [(torch.float32, 1e-5), (torch.float64, 1e-12)])
+def test_shared_topology_path_equals_reference_outputs_and_gradients(dtype, tolerance):
+    """Same weights, same numbers. In float32 the sums run in another order, so gradients are
+    compared relative to each tensor's largest entry; float64 shows the algebra is exact."""
+    torch.manual_seed(0)
+    model = ECGraphNet(n_ec=5).to(dtype)
+    x, context, batch = make_batch(4, 5)
+    x, context = x.to(dtype), context.to(dtype)
+    batch.x, batch.edge_attr = batch.x.to(dtype), batch.edge_attr.to(dtype)
+    ref_disp, ref_force, ref_grads = outputs_and_gradients(model, x, context, batch, shared=False)
+    fast_disp, fast_force, fast_grads = outputs_and_gradients(model, x, context, batch, shared=True)
+    torch.testing.assert_close(fast_disp, ref_disp, atol=tolerance, rtol=tolerance)
+    torch.testing.assert_close(fast_force, ref_force, atol=tolerance, rtol=tolerance)
+    for fast, ref in zip(fast_grads, ref_grads):
         assert torch.isfinite(fast).all()
-        torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-5)
+        assert float((fast - ref).abs().max()) <= tolerance * max(float(ref.abs().max()), 1.0)
 
 
 def test_relabelling_nodes_permutes_the_outputs():

@@ -11,8 +11,11 @@ Two interchangeable implementations with the same parameters:
 - `forward` on a PyG batch (`x` (N, F), `edge_index` (2, E), `edge_attr` (E, C), `batch` (N,)),
   built from `MessagePassing` layers — the reference;
 - `forward_shared` for B graphs that share one topology, with per-graph context: node tensors are
-  (B, V, F), the first linear layer of Ψ is split as W_i·h_i + W_s·h_s + W_c·c and W_c·c is
-  computed once per graph instead of once per edge.
+  (B, V, F). Every linear part of Ψ moves from edges to nodes: its first layer is split as
+  W_i·h_i + W_s·h_s + W_c·c, with W_i·h_i + W_c·c computed per node (c is per graph) and
+  gathered to the edges; its last layer is linear, so it is applied after the sum over
+  neighbours (Σ_s (W z_is + b) = W Σ_s z_is + deg_i·b). Only ReLU and LayerNorm stay per edge.
+  Benchmark: benchmarks/gnn_throughput.py.
 """
 
 from __future__ import annotations
@@ -51,11 +54,15 @@ class ProcessorBlock(MessagePassing):
         return self.message_rest(self.first_i(h_i) + self.first_s(h_j) + self.first_c(c))
 
     def forward_shared(self, h: torch.Tensor, source: torch.Tensor, target: torch.Tensor,
-                       c_projected: torch.Tensor) -> torch.Tensor:
-        # h: (B, V, H); source, target: (E,); c_projected: (B, 1, H) = W_c·c per graph
-        pre = self.first_i(h)[:, target] + self.first_s(h)[:, source] + c_projected  # (B, E, H)
-        messages = self.message_rest(pre)  # (B, E, H)
-        aggregated = torch.zeros_like(h).index_add_(1, target, messages)  # (B, V, H)
+                       c_projected: torch.Tensor, degree: torch.Tensor) -> torch.Tensor:
+        # Node-major: h (V, B, H), so a gather or scatter moves whole (B, H) rows at once.
+        # source, target: (E,); c_projected: (1, B, H) = W_c·c per graph; degree: (V, 1, 1)
+        _, norm, last = self.message_rest
+        receiver = self.first_i(h) + c_projected  # (V, B, H)
+        pre = receiver.index_select(0, target) + self.first_s(h).index_select(0, source)  # (E, B, H)
+        z = norm(torch.relu_(pre))  # (E, B, H); pre is a temporary, so ReLU may overwrite it
+        summed = torch.zeros_like(h).index_add_(0, target, z)  # (V, B, H)
+        aggregated = nn.functional.linear(summed, last.weight) + degree * last.bias  # (V, B, H)
         return h + self.update_mlp(aggregated)
 
 
@@ -83,9 +90,10 @@ class ECGraphNet(nn.Module):
     def forward_shared(self, x, edge_index, context) -> tuple[torch.Tensor, torch.Tensor]:
         """x (B, V, 7), edge_index (2, E) shared by all graphs, context (B, C) → (B, V, 3), (B,)."""
         source, target = edge_index
-        h = self.node_encoder(x)  # (B, V, H)
-        c = self.edge_encoder(context).unsqueeze(1)  # (B, 1, H): one context per graph
+        degree = torch.bincount(target, minlength=x.shape[1]).to(x.dtype).view(-1, 1, 1)  # (V, 1, 1)
+        h = self.node_encoder(x.transpose(0, 1).contiguous())  # (V, B, H)
+        c = self.edge_encoder(context).unsqueeze(0)  # (1, B, H): one context per graph
         for block in self.blocks:
-            h = block.forward_shared(h, source, target, block.first_c(c))
-        force = self.force_head(h).mean(dim=1).squeeze(-1)  # (B,)
-        return self.displacement_head(h), force
+            h = block.forward_shared(h, source, target, block.first_c(c), degree)
+        force = self.force_head(h).mean(dim=0).squeeze(-1)  # (B,)
+        return self.displacement_head(h).transpose(0, 1), force  # (B, V, 3), (B,)

@@ -62,4 +62,4 @@ class SimForceModule(pl.LightningModule):
         self.log("val/force_mse", force_mse, on_epoch=True, batch_size=batch[0].shape[0])
 
     def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.lr)
+        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)  # one kernel per step, not per tensor
