@@ -1,19 +1,20 @@
-# simulate (PyBullet textiles); raw recordings → load_real → train_real (n_ec × seed) → report
+# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (n_ec × seed); both → report
 # Every stage lists the modules it imports, the params keys it reads and its data.
 stages:
   simulate:
     cmd: python -m elastic_context.stages.simulate
     deps:
       - src/elastic_context/stages/simulate.py
+      - src/elastic_context/config.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/errors.py
+      - src/elastic_context/io.py
+      - src/elastic_context/plots/sim.py
       - src/elastic_context/sim/dataset.py
       - src/elastic_context/sim/episode.py
-      - src/elastic_context/sim/scene.py
       - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/scene.py
       - src/elastic_context/sim/storage.py
-      - src/elastic_context/plots/sim.py
-      - src/elastic_context/ec.py
-      - src/elastic_context/config.py
-      - src/elastic_context/io.py
     params:
       - simulate
     outs:
@@ -30,12 +31,13 @@ stages:
     deps:
       - ${real.source_dir}
       - src/elastic_context/stages/load_real.py
+      - src/elastic_context/config.py
       - src/elastic_context/data/real.py
       - src/elastic_context/data/real_dataset.py
-      - src/elastic_context/plots/real.py
       - src/elastic_context/ec.py
-      - src/elastic_context/config.py
+      - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/plots/real.py
     params:
       - real
     outs:
@@ -53,17 +55,19 @@ stages:
     deps:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
-      - src/elastic_context/training/real.py
-      - src/elastic_context/data/real_samples.py
-      - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/config.py
       - src/elastic_context/data/real.py
+      - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/data/real_samples.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/errors.py
+      - src/elastic_context/io.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/real_module.py
       - src/elastic_context/plots/forecast.py
       - src/elastic_context/tracking.py
-      - src/elastic_context/ec.py
-      - src/elastic_context/config.py
-      - src/elastic_context/io.py
+      - src/elastic_context/training/batches.py
+      - src/elastic_context/training/real.py
     params:
       - real.n_ec_max
       - train_real.hidden
@@ -86,18 +90,22 @@ stages:
     deps:
       - data/sim/episodes
       - src/elastic_context/stages/train_sim.py
-      - src/elastic_context/training/sim.py
-      - src/elastic_context/training/real.py
-      - src/elastic_context/data/sim_graphs.py
-      - src/elastic_context/sim/storage.py
-      - src/elastic_context/sim/episode.py
-      - src/elastic_context/models/gnn.py
-      - src/elastic_context/models/sim_module.py
-      - src/elastic_context/models/mlp.py
-      - src/elastic_context/plots/forecast.py
-      - src/elastic_context/tracking.py
       - src/elastic_context/config.py
+      - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/mlp.py
+      - src/elastic_context/models/sim_module.py
+      - src/elastic_context/plots/forecast.py
+      - src/elastic_context/sim/episode.py
+      - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/scene.py
+      - src/elastic_context/sim/storage.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/training/batches.py
+      - src/elastic_context/training/sim.py
     params:
       - simulate.a_max_m
       - train_sim.epochs
@@ -109,24 +117,52 @@ stages:
       - train_sim.val_fraction
       - train_sim.position_weight
       - train_sim.force_weight
+      - train_sim.threads
     outs:
       - data/models/sim/${item.variant}/${item.seed}.pt
       - data/models/sim/${item.variant}/${item.seed}_forecast.png
     metrics:
       - metrics/train_sim/${item.variant}/${item.seed}.json:
           cache: false
+    plots:
+      - metrics/train_sim/${item.variant}/${item.seed}_forecast.csv:
+          cache: false
+          x: displacement_m
+          y: [true_force_n, predicted_force_n]
+          title: Rollout force [N] vs gripper displacement [m], test textiles one after another
 
   report:
     cmd: python -m elastic_context.stages.report
     deps:
       - metrics/train_real
       - metrics/train_sim
+      - data/sim/stress_strain.png
+      - data/real/curves.png
       - src/elastic_context/stages/report.py
-      - src/elastic_context/reports/real.py
-      - src/elastic_context/reports/sim.py
+      - src/elastic_context/config.py
+      - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/reports/html.py
+      - src/elastic_context/reports/real.py
+      - src/elastic_context/reports/runs.py
+      - src/elastic_context/reports/sim.py
+      - src/elastic_context/reports/stats.py
+    params:
+      # which runs make up the tables (a metrics file of an earlier params set is not read)
+      - train_real.n_ec
+      - train_real.seeds
+      - train_sim.variants
+      - train_sim.seeds
     outs:
+      - reports/index.html:
+          cache: false
       - reports/table1.md:
+          cache: false
+      - reports/figures/sim_forecasts.png:
+          cache: false
+      - reports/figures/fig3_sim_stress_strain.png:
+          cache: false
+      - reports/figures/fig6a_real_force_profiles.png:
           cache: false
       - reports/real_nec.md:
           cache: false

@@ -29,7 +29,7 @@ simulate:
   k_start: 20
   k_stop: 119
   k_step: 14
-  workers: 0                  # 0: one process per CPU core (PyBullet is single-threaded)
+  workers: 2                  # processes; PyBullet is single-threaded, so at most one per core
   sigma_max_pa: 6000.0        # the paper's 3e4 Pa (5.4 N) is beyond a stable stretch for k = 20
   n_ec: [1, 2, 5]
   cloth_mass_kg: 0.1
@@ -54,3 +54,4 @@ train_sim:
   val_fraction: 0.1
   position_weight: 1.0
   force_weight: 1.0
+  threads: 2                  # fixed (not all cores): the numbers depend on the thread count

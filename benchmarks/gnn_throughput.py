@@ -32,7 +32,7 @@ from torch_geometric.loader import DataLoader
 
 from elastic_context.models.gnn import NODE_INPUT, ECGraphNet
 from elastic_context.sim.mesh import grid_edges
-from elastic_context.training.real import batch_loader
+from elastic_context.training.batches import batch_loader
 
 GRID = 12
 BATCH = 32

@@ -98,8 +98,9 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     again = client.search_runs([experiment.experiment_id], filter_string="tags.`mlflow.runName` = 'nec1-seed0'")
     assert sorted(r.data.tags["superseded"] for r in again) == ["false", "true"]
 
-    summary = write_report(root / "metrics", root / "reports")
+    summary = write_report(root / "metrics", root / "reports", n_ecs=(0, 1), seeds=(0, 1))
     assert [row["n_ec"] for row in summary["rows"]] == [0, 1]
+    assert summary["comparisons"]["nec0_vs_nec1"]["pairs"] == 2
     assert (root / "reports" / "real_nec.md").read_text().startswith("# Real textiles")
     assert (root / "reports" / "figures" / "real_mse_vs_nec.png").stat().st_size > 1000
 
@@ -124,18 +125,3 @@ def test_unreachable_tracking_store_fails_before_training(tiny_project, monkeypa
     with pytest.raises(TrackingError, match="unreachable"):
         run_stage(root, 0, 0)
     assert not (root / "metrics").exists() and not (root / "models").exists()
-
-
-def test_train_config_rejects_bad_values():
-    from elastic_context.config import parse_params
-    from elastic_context.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="train_real.n_ec: -1 is not allowed"):
-        parse_params({"train_real": {"n_ec": [-1]}})
-    with pytest.raises(ConfigError, match="train_real.seeds: empty list"):
-        parse_params({"train_real": {"seeds": []}})
-    with pytest.raises(ConfigError, match="train_real.epochs: 'many' is not allowed; allowed: an integer"):
-        parse_params({"train_real": {"epochs": "many"}})
-    with pytest.raises(ConfigError, match="real.sigma_maxx: unknown key"):
-        parse_params({"real": {"sigma_maxx": 1.0}})
-    assert parse_params({}).train_real == TrainRealConfig()

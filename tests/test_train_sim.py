@@ -89,3 +89,14 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
     assert len(client.get_metric_history(runs["ec1-seed0"].info.run_id, "val/loss")) == 2
     assert {"per_textile.csv", "0_forecast.png", "0.pt"} <= {a.path for a in client.list_artifacts(runs["ec1-seed0"].info.run_id)}
     assert runs["ec1-seed0"].data.params["variant"] == "ec1" and "dataset_dvc_md5" in runs["ec1-seed0"].data.params
+
+
+def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatch):
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(
+        {"train_sim": {"epochs": 2, "batch_size": 16, "test_fraction": 0.34, "val_fraction": 0.17}}))
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    monkeypatch.chdir(tmp_path)
+    first, second = (stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / f"metrics{i}", tmp_path / "models")
+                     for i in (1, 2))
+    assert first["per_textile"] == second["per_textile"] and first["force_mse_mean"] == second["force_mse_mean"]
+    assert (tmp_path / "metrics1/ec1/0_forecast.csv").read_text() == (tmp_path / "metrics2/ec1/0_forecast.csv").read_text()

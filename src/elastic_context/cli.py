@@ -114,6 +114,36 @@ def _cmd_real_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _override_argument(dotted: str, value) -> str:
+    """One `dvc exp run -S` value in Hydra's override syntax, without spaces (safe to word-split)."""
+    if isinstance(value, list):
+        return f"{dotted}=[{','.join(str(v) for v in value)}]"
+    if isinstance(value, bool):
+        return f"{dotted}={str(value).lower()}"
+    return f"{dotted}={value}"
+
+
+def _cmd_profile(args: argparse.Namespace) -> int:
+    import yaml
+
+    from elastic_context.config import profile_overrides, profile_params
+    from elastic_context.errors import ConfigError
+    from elastic_context.io import write_text_atomic
+
+    try:
+        merged, _validated = profile_params(args.name, args.params, args.profiles_dir)
+        overrides = profile_overrides(args.name, args.profiles_dir)
+    except ConfigError as error:
+        raise UserError(str(error)) from None
+    if args.write:
+        header = f"# params.yaml with profile {args.name!r} applied (elastic-context profile {args.name} --write)\n"
+        write_text_atomic(Path(args.write), header + yaml.safe_dump(merged, sort_keys=False))
+    else:
+        for dotted, value in overrides.items():
+            print(f"-S {_override_argument(dotted, value)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elastic-context", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -145,6 +175,14 @@ def build_parser() -> argparse.ArgumentParser:
                          help="keep video1 (by default excluded as the conditioning stretch)")
     inspect.set_defaults(handler=_cmd_real_inspect)
     evaluate.set_defaults(handler=_cmd_real_evaluate)
+
+    profile = commands.add_parser(
+        "profile", help="a params profile (default, paper, tiny, ...): print its `dvc exp run -S` arguments")
+    profile.add_argument("name", help="profile name: default (params.yaml itself) or profiles/<name>.yaml")
+    profile.add_argument("--params", default="params.yaml", help="the base params file (default params.yaml)")
+    profile.add_argument("--profiles-dir", default="profiles", help="directory of profile overlays")
+    profile.add_argument("--write", metavar="FILE", help="write the whole params file with the profile applied")
+    profile.set_defaults(handler=_cmd_profile)
     return parser
 
 

@@ -2,6 +2,11 @@
 
 Validation happens before any work starts; a bad value gives one line naming the key, the value
 and what is allowed (`ConfigError`).
+
+Profiles: params.yaml is the `default` profile. Every other profile is an overlay in
+profiles/<name>.yaml (section → key → value) that replaces some of params.yaml's values; it is
+applied by `dvc exp run -S key=value ...` (`elastic-context profile NAME` prints those arguments)
+or written out as a whole params file (`elastic-context profile NAME --write FILE`).
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ import yaml
 from elastic_context.errors import ConfigError
 
 DEFAULT_PARAMS = Path("params.yaml")
+PROFILES_DIR = Path("profiles")
+DEFAULT_PROFILE = "default"
 
 
 @dataclass(frozen=True)
@@ -84,7 +91,7 @@ class SimulateConfig:
     k_start: int = 20
     k_stop: int = 119  # inclusive
     k_step: int = 14
-    workers: int = 0  # 0: one per CPU core
+    workers: int = 2  # processes; PyBullet is single-threaded, so at most one per core
     sigma_max_pa: float = 6000.0
     n_ec: tuple[int, ...] = (1, 2, 5)
     cloth_mass_kg: float = 0.1
@@ -106,7 +113,7 @@ class SimulateConfig:
         if self.k_stop < self.k_start:
             raise ConfigError(f"simulate.k_stop: {self.k_stop!r} is not allowed; allowed: >= simulate.k_start ({self.k_start}), "
                               "so that the list of elasticities is not empty")
-        _at_least("simulate.workers", self.workers, 0)
+        _at_least("simulate.workers", self.workers, 1)
         _positive("simulate.sigma_max_pa", self.sigma_max_pa)
         _non_empty("simulate.n_ec", self.n_ec)
         for n in self.n_ec:
@@ -131,6 +138,7 @@ class TrainSimConfig:
     val_fraction: float = 0.1
     position_weight: float = 1.0
     force_weight: float = 1.0
+    threads: int = 2  # fixed, not "all cores": float sums, hence the numbers, depend on the thread count
 
     def validate(self, simulated_n_ec: tuple[int, ...]) -> None:
         _non_empty("train_sim.variants", self.variants)
@@ -144,7 +152,7 @@ class TrainSimConfig:
         _non_empty("train_sim.seeds", self.seeds)
         for seed in self.seeds:
             _at_least("train_sim.seeds", seed, 0)
-        for key in ("epochs", "batch_size", "hidden", "message_steps"):
+        for key in ("epochs", "batch_size", "hidden", "message_steps", "threads"):
             _at_least(f"train_sim.{key}", getattr(self, key), 1)
         for key in ("lr", "test_fraction", "val_fraction"):
             _positive(f"train_sim.{key}", getattr(self, key))
@@ -246,11 +254,51 @@ def parse_params(raw: dict) -> Params:
 
 
 def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
-    path = Path(path)
+    return parse_params(_read_yaml(Path(path)) or {})
+
+
+def _read_yaml(path: Path):
     if not path.is_file():
         raise ConfigError(f"{path}: no such params file")
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as error:
         raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
-    return parse_params(raw or {})
+
+
+def profile_names(profiles_dir: str | Path = PROFILES_DIR) -> list[str]:
+    return [DEFAULT_PROFILE] + sorted(p.stem for p in Path(profiles_dir).glob("*.yaml"))
+
+
+def profile_overrides(name: str, profiles_dir: str | Path = PROFILES_DIR) -> dict[str, object]:
+    """{"section.key": value} of a profile's overlay; {} for the default profile."""
+    if name == DEFAULT_PROFILE:
+        return {}
+    path = Path(profiles_dir) / f"{name}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"profile: {name!r} does not exist; allowed: {', '.join(profile_names(profiles_dir))}")
+    overlay = _read_yaml(path) or {}
+    if not isinstance(overlay, dict):
+        raise ConfigError(f"{path}: not allowed; allowed: a mapping of sections")
+    overrides = {}
+    for section, values in overlay.items():
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: {section}: {values!r} is not allowed; allowed: a mapping of settings")
+        overrides.update({f"{section}.{key}": value for key, value in values.items()})
+    return overrides
+
+
+def apply_overrides(raw: dict, overrides: dict[str, object]) -> dict:
+    """A copy of a parsed params mapping with "section.key" values replaced."""
+    merged = {section: dict(values or {}) for section, values in (raw or {}).items()}
+    for dotted, value in overrides.items():
+        section, key = dotted.split(".", 1)
+        merged.setdefault(section, {})[key] = value
+    return merged
+
+
+def profile_params(name: str, params_path: str | Path = DEFAULT_PARAMS,
+                   profiles_dir: str | Path = PROFILES_DIR) -> tuple[dict, Params]:
+    """(merged raw mapping, validated Params) of params.yaml with a profile applied."""
+    merged = apply_overrides(_read_yaml(Path(params_path)) or {}, profile_overrides(name, profiles_dir))
+    return merged, parse_params(merged)

@@ -43,9 +43,8 @@ class RealForceModule(pl.LightningModule):
         return loss, torch.mean((predicted - force) ** 2)
 
     def training_step(self, batch, batch_idx):
-        loss, mse = self.model_step(batch)
+        loss, _ = self.model_step(batch)  # one log call per step: Lightning's logging costs ~1 ms per call
         self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch[0].shape[0])
-        self.log("train/force_mse", mse, on_step=False, on_epoch=True, batch_size=batch[0].shape[0])
         return loss
 
     def test_step(self, batch, batch_idx):
@@ -54,4 +53,4 @@ class RealForceModule(pl.LightningModule):
         self.log("test/force_mse", mse, batch_size=batch[0].shape[0])
 
     def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.lr)
+        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)  # one kernel per step, not per tensor

@@ -10,31 +10,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from scipy import stats  # noqa: E402
 
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
+from elastic_context.reports.runs import read_run_metrics  # noqa: E402
+from elastic_context.reports.stats import paired  # noqa: E402
 
 
-def collect(metrics_dir: str | Path) -> dict[int, dict[int, dict]]:
-    """{n_ec: {seed: metrics}} from metrics/train_real/<n_ec>/<seed>.json."""
-    runs: dict[int, dict[int, dict]] = {}
-    for path in sorted(Path(metrics_dir).glob("*/*.json")):
-        payload = json.loads(path.read_text())
-        runs.setdefault(int(payload["n_ec"]), {})[int(payload["seed"])] = payload
-    return runs
+def collect(metrics_dir: str | Path, n_ecs, seeds) -> dict[int, dict[int, dict]]:
+    """{n_ec: {seed: metrics}} from metrics/train_real/<n_ec>/<seed>.json for exactly the runs of the
+    params (a file left from an earlier params set is not read)."""
+    return {n_ec: {seed: read_run_metrics(Path(metrics_dir) / str(n_ec) / f"{seed}.json") for seed in seeds}
+            for n_ec in n_ecs}
 
 
 def _mean_std(values) -> tuple[float, float]:
     values = np.asarray(values, dtype=float)
     return float(values.mean()), float(values.std(ddof=1)) if values.size > 1 else 0.0
-
-
-def paired(a: np.ndarray, b: np.ndarray) -> dict:
-    """Paired comparison of per-seed MSEs a vs b (same splits): wins of a, mean ratio, t-test p."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    p = float(stats.ttest_rel(np.log(a), np.log(b)).pvalue) if a.size > 1 else float("nan")
-    return {"wins": int(np.sum(a < b)), "seeds": int(a.size), "geo_mean_ratio": float(np.exp(np.mean(np.log(a / b)))),
-            "p_value_log_paired_t": p}
 
 
 def summarize(runs: dict[int, dict[int, dict]]) -> dict:
@@ -91,7 +82,7 @@ def markdown(summary: dict) -> str:
               "| comparison | wins / seeds | geometric-mean MSE ratio | paired t-test on log MSE, p |", "|---|---:|---:|---:|"]
     for key, value in comparisons.items():
         if key.endswith("_vs_nec1") and value:
-            lines.append(f"| n_EC = {key[3:key.index('_')]} vs n_EC = 1 | {value['wins']} / {value['seeds']} | "
+            lines.append(f"| n_EC = {key[3:key.index('_')]} vs n_EC = 1 | {value['wins']} / {value['pairs']} | "
                          f"{value['geo_mean_ratio']:.3f} | {value['p_value_log_paired_t']:.3g} |")
     if comparisons.get("nec0_over_nec1_min_ratio") is not None:
         per_seed = ", ".join(f"seed {s}: {r:.1f}×" for s, r in comparisons["nec0_over_nec1_ratio_per_seed"].items())
@@ -131,9 +122,9 @@ def plot_csv(summary: dict) -> str:
     return "\n".join([header, *lines]) + "\n"
 
 
-def write_report(metrics_dir: str | Path, out_dir: str | Path) -> dict:
+def write_report(metrics_dir: str | Path, out_dir: str | Path, n_ecs, seeds) -> dict:
     out_dir = Path(out_dir)
-    summary = summarize(collect(metrics_dir))
+    summary = summarize(collect(metrics_dir, n_ecs, seeds))
     plot(out_dir / "figures" / "real_mse_vs_nec.png", summary)
     write_text_atomic(out_dir / "real_nec.md", markdown(summary))
     write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(summary))

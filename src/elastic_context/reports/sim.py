@@ -1,13 +1,22 @@
-"""Table I: rollout force and graph errors of the simulated-textile GNNs beside the paper's numbers."""
+"""Table I: rollout force and graph errors of the simulated-textile GNNs beside the paper's numbers,
+paired comparisons across seeds, and the forecasts of baseline vs ec1 (paper Fig. 5)."""
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
-import numpy as np
+import matplotlib
 
-from elastic_context.io import write_text_atomic
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from elastic_context.errors import DataError  # noqa: E402
+from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
+from elastic_context.reports.runs import read_run_metrics  # noqa: E402
+from elastic_context.reports.stats import paired  # noqa: E402
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
     "oracle": ((0.207, 0.239), (0.885, 0.301)),
@@ -19,12 +28,23 @@ PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test 
 ORDER = ["oracle", "baseline", "ec1", "ec2", "ec5"]
 
 
-def collect(metrics_dir: str | Path) -> dict[str, dict[int, dict]]:
-    runs: dict[str, dict[int, dict]] = {}
-    for path in sorted(Path(metrics_dir).glob("*/*.json")):
-        payload = json.loads(path.read_text())
-        runs.setdefault(payload["variant"], {})[int(payload["seed"])] = payload
-    return runs
+COMPARISONS = (("ec1", "baseline"), ("ec1", "oracle"), ("ec2", "ec1"), ("ec5", "ec1"))
+
+
+def collect(metrics_dir: str | Path, variants, seeds) -> dict[str, dict[int, dict]]:
+    """{variant: {seed: metrics}} for exactly the runs of the params."""
+    return {variant: {seed: read_run_metrics(Path(metrics_dir) / variant / f"{seed}.json") for seed in seeds}
+            for variant in variants}
+
+
+def compare(runs: dict[str, dict[int, dict]], a: str, b: str) -> dict:
+    """a vs b on the same splits: per seed (mean over its test textiles) and per (seed, test textile)."""
+    seeds = sorted(set(runs[a]) & set(runs[b]))
+    per_seed = paired([runs[a][s]["force_mse_mean"] for s in seeds], [runs[b][s]["force_mse_mean"] for s in seeds])
+    pairs = [(runs[a][s]["per_textile"][k]["force_mse"], runs[b][s]["per_textile"][k]["force_mse"])
+             for s in seeds for k in runs[a][s]["per_textile"]]
+    per_textile = paired([x for x, _ in pairs], [y for _, y in pairs])
+    return {"per_seed": per_seed, "per_textile": per_textile}
 
 
 def summarize(runs: dict[str, dict[int, dict]]) -> dict:
@@ -40,7 +60,8 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
         ratios["baseline_over_ec1"] = rows["baseline"]["force_mse_mean"] / rows["ec1"]["force_mse_mean"]
     if "ec1" in rows and "oracle" in rows:
         ratios["ec1_over_oracle"] = rows["ec1"]["force_mse_mean"] / rows["oracle"]["force_mse_mean"]
-    return {"rows": rows, "ratios": ratios,
+    comparisons = {f"{a}_vs_{b}": compare(runs, a, b) for a, b in COMPARISONS if a in runs and b in runs}
+    return {"rows": rows, "ratios": ratios, "comparisons": comparisons,
             "paper_ratios": {"baseline_over_ec1": 3.169 / 0.269, "ec1_over_oracle": 0.269 / 0.207}}
 
 
@@ -63,13 +84,63 @@ def markdown(summary: dict) -> str:
     for key, label in (("baseline_over_ec1", "baseline / ec1"), ("ec1_over_oracle", "ec1 / oracle")):
         if key in summary["ratios"]:
             lines.append(f"- force error {label}: {summary['ratios'][key]:.2f}× (paper {summary['paper_ratios'][key]:.2f}×)")
+    if summary["comparisons"]:
+        lines += ["", "## Paired comparisons (same test textiles per seed)", "",
+                  "Force MSE of the first model over the second. Per seed: the mean over that seed's test textiles;",
+                  "per textile: every (seed, test textile) pair. p: paired t-test on log MSE.", "",
+                  "| comparison | wins / seeds | ratio per seed (geo. mean) | p | wins / textiles | "
+                  "ratio per textile (geo. mean) | p |", "|---|---:|---:|---:|---:|---:|---:|"]
+        for key, value in summary["comparisons"].items():
+            seed, textile = value["per_seed"], value["per_textile"]
+            lines.append(f"| {key.replace('_vs_', ' vs ')} | {seed['wins']} / {seed['pairs']} | "
+                         f"{seed['geo_mean_ratio']:.3f} | {seed['p_value_log_paired_t']:.3g} | "
+                         f"{textile['wins']} / {textile['pairs']} | {textile['geo_mean_ratio']:.3f} | "
+                         f"{textile['p_value_log_paired_t']:.3g} |")
     seeds = sorted({s for row in rows.values() for s in row["seeds"]})
     lines += ["", f"Seeds: {seeds}; test textiles per run: see metrics/train_sim/<variant>/<seed>.json.", ""]
+    if summary.get("forecast_figure"):
+        lines += [f"![Force forecasts (paper Fig. 5)]({summary['forecast_figure']})", ""]
     return "\n".join(lines)
 
 
-def write_report(metrics_dir: str | Path, out_dir: str | Path) -> dict:
-    summary = summarize(collect(metrics_dir))
+def read_forecast(path: Path) -> dict[float, np.ndarray]:
+    """{k: (steps, 3) array of displacement [m], true force [N], predicted force [N]}."""
+    if not path.is_file():
+        raise DataError(f"{path}: missing (run the train_sim stage: dvc repro)")
+    rows: dict[float, list] = {}
+    with open(path, newline="", encoding="utf-8") as handle:
+        for row in csv.DictReader(handle):
+            rows.setdefault(float(row["k"]), []).append(
+                [float(row["displacement_m"]), float(row["true_force_n"]), float(row["predicted_force_n"])])
+    return {k: np.asarray(values) for k, values in rows.items()}
+
+
+def plot_forecasts(path: str | Path, metrics_dir: str | Path, variants, seed: int) -> None:
+    """Paper Fig. 5: per variant, the rollout (lines) vs the simulation (dots) on the test textiles."""
+    fig, axes = plt.subplots(1, len(variants), figsize=(5 * len(variants), 3.8), squeeze=False, sharey=True)
+    for axis, variant in zip(axes[0], variants):
+        forecasts = read_forecast(Path(metrics_dir) / variant / f"{seed}_forecast.csv")
+        colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(forecasts), 1)))
+        for (k, values), color in zip(sorted(forecasts.items()), colors):
+            axis.plot(values[:, 0] * 100, values[:, 1], "o", ms=2.5, color=color)
+            axis.plot(values[:, 0] * 100, values[:, 2], "-", color=color, label=f"k = {k:g}")
+        axis.set(title=f"{variant} (seed {seed})", xlabel="gripper displacement since contact [cm]")
+        axis.legend(fontsize=8)
+    axes[0][0].set_ylabel("force [N]")
+    fig.suptitle("Unseen simulated textiles: rollout (lines) vs simulation (dots)", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def write_report(metrics_dir: str | Path, out_dir: str | Path, variants, seeds) -> dict:
+    runs = collect(metrics_dir, variants, seeds)
+    summary = summarize(runs)
+    shown = [v for v in ("baseline", "ec1") if v in runs] or list(variants)[:2]
+    figure = Path(out_dir) / "figures" / "sim_forecasts.png"
+    plot_forecasts(figure, metrics_dir, shown, min(seeds))
+    summary["forecast_figure"] = str(figure.relative_to(out_dir))
     write_text_atomic(Path(out_dir) / "table1.md", markdown(summary))
     write_text_atomic(Path(out_dir) / "table1.json", json.dumps(summary, indent=2) + "\n")
     return summary

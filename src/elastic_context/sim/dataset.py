@@ -6,7 +6,6 @@ import dataclasses
 import hashlib
 import json
 import multiprocessing
-import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,7 +66,6 @@ def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, worke
             run.reused.append(k)
         else:
             todo.append(k)
-    workers = workers or os.cpu_count() or 1
     if todo:
         context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no shared PyBullet state
         with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context) as pool:

@@ -1,27 +1,61 @@
-"""Stage report: metrics of every run → reports/ (tables, figures)."""
+"""Stage report: the runs of the params → reports/ (Table I, real n_EC table, figures, index.html).
+
+Reads exactly the runs that params.yaml lists (train_real.n_ec × seeds, train_sim.variants ×
+seeds): a metrics file left over from an earlier params set is not mixed in, and a missing one
+is an error naming it.
+"""
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from pathlib import Path
 
-from elastic_context.reports import real, sim
+from elastic_context.config import load_params
+from elastic_context.errors import ElasticContextError
+from elastic_context.io import atomic_path
+from elastic_context.reports import html, real, sim
+
+COPIED_FIGURES = (  # (source written by a data stage, name under reports/figures, caption)
+    ("data/sim/stress_strain.png", "fig3_sim_stress_strain.png",
+     "Paper Fig. 3: simulated context stretch (stress–strain with the EC points) and the dressing-task force."),
+    ("data/real/curves.png", "fig6a_real_force_profiles.png",
+     "Paper Fig. 6a: real loading curves of a near-linear (blue) and a non-linear (red) textile, with their EC points."),
+)
+
+
+def run(params_path: Path, real_metrics: Path, sim_metrics: Path, out: Path) -> tuple[dict, dict]:
+    params = load_params(params_path)
+    summary = real.write_report(real_metrics, out, params.train_real.n_ec, params.train_real.seeds)
+    table = sim.write_report(sim_metrics, out, params.train_sim.variants, params.train_sim.seeds)
+    figures = []
+    for source, name, caption in COPIED_FIGURES:
+        if not Path(source).is_file():
+            raise ElasticContextError(f"{source}: missing (run its stage: dvc repro)")
+        with atomic_path(out / "figures" / name) as tmp:
+            shutil.copyfile(source, tmp)
+        figures.append((caption, out / "figures" / name))
+    html.write_index(out / "index.html", "Elastic Context: results",
+                     "Every table and figure of this pipeline run, produced by `dvc repro` (see README.md).",
+                     [out / "table1.md", out / "real_nec.md"], figures)
+    return summary, table
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
     parser.add_argument("--sim-metrics-dir", type=Path, default=Path("metrics/train_sim"))
     parser.add_argument("--out", type=Path, default=Path("reports"))
     args = parser.parse_args(argv)
-    summary = real.write_report(args.metrics_dir, args.out)
-    table = sim.write_report(args.sim_metrics_dir, args.out)
-    if not summary["rows"] or not table["rows"]:
-        print(f"report: error: no run metrics under {args.metrics_dir} or {args.sim_metrics_dir}", file=sys.stderr)
+    try:
+        summary, table = run(args.params, args.metrics_dir, args.sim_metrics_dir, args.out)
+    except ElasticContextError as error:
+        print(f"report: error: {error}", file=sys.stderr)
         return 1
     print(f"report: {len(summary['rows'])} n_EC values → {args.out}/real_nec.md; "
-          f"{len(table['rows'])} GNN variants → {args.out}/table1.md")
+          f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")
     return 0
 
 

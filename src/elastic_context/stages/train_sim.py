@@ -1,6 +1,7 @@
 """Stage train_sim (DVC matrix variant × seed): train the EC-GNN, roll it out, track it, write metrics.
 
-Writes metrics/train_sim/<variant>/<seed>.json, data/models/sim/<variant>/<seed>.pt (weights of the
+Writes metrics/train_sim/<variant>/<seed>.json and <seed>_forecast.csv (the rollouts),
+data/models/sim/<variant>/<seed>.pt (weights of the
 best validation epoch, normalisers included) and one MLflow run `<variant>-seed<s>` in experiment
 `sim-force-forecasting`.
 """
@@ -20,7 +21,7 @@ from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.sim_graphs import load_textiles, variant_n_ec
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import atomic_path, write_json_atomic
+from elastic_context.io import atomic_path, write_json_atomic, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.training.sim import SimRunResult, train_and_evaluate
 
@@ -43,6 +44,15 @@ def log_run(client, experiment_id: str, result: SimRunResult, params: dict, arti
     return run_id
 
 
+def forecast_csv(result: SimRunResult, a_max_m: float) -> str:
+    """The rollout of every test textile: true and predicted force per action (paper Fig. 5 data)."""
+    lines = ["k,step,displacement_m,true_force_n,predicted_force_n"]
+    for k, (true, predicted) in sorted(result.forecasts.items()):
+        for step, (f_true, f_predicted) in enumerate(zip(true, predicted), start=1):
+            lines.append(f"{k:g},{step},{a_max_m * step / true.size:.6g},{f_true:.6g},{f_predicted:.6g}")
+    return "\n".join(lines) + "\n"
+
+
 def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir: Path, model_dir: Path) -> dict:
     params = load_params(params_path)
     cfg = params.train_sim
@@ -52,7 +62,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
         raise ElasticContextError(f"--variant: {error}") from None
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
     textiles = load_textiles(episodes)
-    torch.set_num_threads(1)
+    torch.set_num_threads(cfg.threads)
     result = train_and_evaluate(textiles, cfg, variant, seed)
 
     out = model_dir / variant
@@ -62,7 +72,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
         torch.save({"variant": variant, "seed": seed, "n_ec": n_ec, "hidden": cfg.hidden,
                     "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()}, tmp)
     run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
-                                                  "test_fraction", "val_fraction", "position_weight", "force_weight")},
+                                                  "test_fraction", "val_fraction", "position_weight", "force_weight", "threads")},
                   "variant": variant, "n_ec": n_ec if n_ec is not None else 0, "seed": seed,
                   "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
                   "best_epoch": result.best_epoch}
@@ -79,6 +89,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
                                for k in result.test_ks},
                "test_ks": result.test_ks, "best_epoch": result.best_epoch, "mlflow_run_id": run_id}
+    write_text_atomic(metrics_dir / variant / f"{seed}_forecast.csv", forecast_csv(result, params.simulate.a_max_m))
     write_json_atomic(metrics_dir / variant / f"{seed}.json", payload)
     return payload
 

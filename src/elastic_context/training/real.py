@@ -2,54 +2,18 @@
 
 from __future__ import annotations
 
-import logging
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 import pytorch_lightning as pl
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
 
 from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
 from elastic_context.data.real import Textile
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
-
-
-class ResidentBatches(Dataset):
-    """Tensors kept in memory; indexed by a whole batch of indices at once (no per-sample collate)."""
-
-    def __init__(self, *tensors: torch.Tensor):
-        self.tensors = tensors
-
-    def __len__(self) -> int:
-        return self.tensors[0].shape[0]
-
-    def __getitem__(self, index):
-        return tuple(t[index] for t in self.tensors)
-
-
-class ShuffledIndexBatches(Sampler):
-    """Index tensors of a seeded permutation, `batch_size` at a time: one tensor index per batch
-    instead of a Python list of ints (which costs milliseconds per batch at these sizes)."""
-
-    def __init__(self, size: int, batch_size: int, seed: int):
-        self.size, self.batch_size = size, batch_size
-        self.generator = torch.Generator().manual_seed(seed)
-
-    def __len__(self) -> int:
-        return -(-self.size // self.batch_size)
-
-    def __iter__(self):
-        order = torch.randperm(self.size, generator=self.generator)
-        yield from torch.split(order, self.batch_size)
-
-
-def batch_loader(tensors: tuple[torch.Tensor, ...], batch_size: int, seed: int) -> DataLoader:
-    dataset = ResidentBatches(*tensors)
-    return DataLoader(dataset, sampler=ShuffledIndexBatches(len(dataset), batch_size, seed), batch_size=None)
+from elastic_context.training.batches import batch_loader, quiet_lightning
 
 
 class EpochHistory(pl.Callback):
@@ -93,13 +57,6 @@ def predict_force(module: RealForceModule, textile: Textile, context, strain: np
         force = module(torch.as_tensor(features, dtype=torch.float32),
                        torch.full((strain.size,), textile.width_m, dtype=torch.float32))
     return force.numpy().astype(float)
-
-
-def quiet_lightning() -> None:
-    for name in ("pytorch_lightning", "lightning.pytorch", "lightning_fabric"):
-        logging.getLogger(name).setLevel(logging.ERROR)
-    warnings.filterwarnings("ignore", ".*does not have many workers.*")
-    warnings.filterwarnings("ignore", ".*LeafSpec.*")
 
 
 def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainRealConfig, n_ec: int, seed: int) -> RealRunResult:

@@ -19,15 +19,20 @@ from elastic_context.config import TrainSimConfig
 from elastic_context.data import sim_graphs as sg
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
-from elastic_context.training.real import batch_loader, quiet_lightning
+from elastic_context.training.batches import batch_loader, quiet_lightning
 
 
 class BestValidation(pl.Callback):
-    """Keeps the weights of the best validation epoch (in memory) and the per-epoch history."""
+    """Keeps the weights of the best validation epoch (in memory) and the per-epoch history.
 
-    def __init__(self):
+    `milestones`: epoch counts at which to keep a copy of the best-so-far weights as well, i.e.
+    what a run with `max_epochs = milestone` would have kept (used to measure the schedule)."""
+
+    def __init__(self, milestones: tuple[int, ...] = ()):
         self.best_loss, self.best_state, self.best_epoch = float("inf"), None, -1
         self.history: list[dict[str, float]] = []
+        self.milestones = set(milestones)
+        self.at_milestone: dict[int, tuple[int, dict]] = {}  # epochs → (best epoch, weights)
 
     def on_train_epoch_end(self, trainer, pl_module):  # runs after the epoch's validation
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
@@ -35,6 +40,8 @@ class BestValidation(pl.Callback):
         if metrics["val/loss"] < self.best_loss:
             self.best_loss, self.best_epoch = metrics["val/loss"], trainer.current_epoch
             self.best_state = copy.deepcopy(pl_module.state_dict())
+        if trainer.current_epoch + 1 in self.milestones:
+            self.at_milestone[trainer.current_epoch + 1] = (self.best_epoch, self.best_state)
 
 
 @dataclass
@@ -77,7 +84,19 @@ def rollout(module: SimForceModule, textile: sg.SimTextile, variant: str) -> tup
     return np.asarray(positions), np.asarray(forces)
 
 
-def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int) -> SimRunResult:
+@dataclass
+class FittedModel:
+    module: SimForceModule
+    by_k: dict[float, sg.SimTextile]
+    train_ks: list[float]
+    val_ks: list[float]
+    test_ks: list[float]
+    best: BestValidation
+
+
+def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int,
+        milestones: tuple[int, ...] = ()) -> FittedModel:
+    """Train on the seed's training textiles; the module ends with the best validation weights."""
     quiet_lightning()
     pl.seed_everything(seed, workers=True, verbose=False)
     by_k = {t.k: t for t in textiles}
@@ -91,7 +110,7 @@ def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, varia
     module = SimForceModule(network, edge_index, context_dim=train[1].shape[1], lr=cfg.lr,
                             position_weight=cfg.position_weight, force_weight=cfg.force_weight)
     module.fit_normalisers(*train)
-    best = BestValidation()
+    best = BestValidation(milestones)
     trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False,
                          enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
                          deterministic=True, callbacks=[best], num_sanity_val_steps=0)
@@ -99,7 +118,12 @@ def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, varia
                 val_dataloaders=batch_loader(val, max(len(val[0]), 1), seed))
     module.load_state_dict(best.best_state)
     module.eval()
+    return FittedModel(module, by_k, train_ks, val_ks, test_ks, best)
 
+
+def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
+    """The force-forecasting rollout and one-step errors on the test textiles, in physical units."""
+    module, by_k, test_ks = fitted.module, fitted.by_k, fitted.test_ks
     force_mse, graph_mse, forecasts = {}, {}, {}
     for k in test_ks:
         textile = by_k[k]
@@ -111,6 +135,11 @@ def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, varia
     with torch.no_grad():
         _, one_step_force = module.predict(test[0], test[1])
     return SimRunResult(
-        variant=variant, seed=seed, train_ks=train_ks, val_ks=val_ks, test_ks=test_ks, force_mse=force_mse,
-        graph_mse=graph_mse, one_step_force_mse=float(torch.mean((one_step_force - test[3]) ** 2)),
-        best_epoch=best.best_epoch, history=best.history, forecasts=forecasts, module=module)
+        variant=variant, seed=seed, train_ks=fitted.train_ks, val_ks=fitted.val_ks, test_ks=test_ks,
+        force_mse=force_mse, graph_mse=graph_mse,
+        one_step_force_mse=float(torch.mean((one_step_force - test[3]) ** 2)),
+        best_epoch=fitted.best.best_epoch, history=fitted.best.history, forecasts=forecasts, module=module)
+
+
+def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int) -> SimRunResult:
+    return evaluate(fit(textiles, cfg, variant, seed), variant, seed)

@@ -1,0 +1,18 @@
+# A smoke-scale profile for the whole-pipeline integration test (tests/test_pipeline.py): 3 simulated
+# textiles with a shorter dressing task, 2 GNN variants and 2 real n_EC values × 2 seeds, few epochs.
+# Numbers from it only show that every stage runs; they mean nothing about the paper's claims.
+simulate:
+  k_start: 20
+  k_stop: 118
+  k_step: 49
+  n_ec: [1]
+  a_max_m: 0.04
+  n_actions: 11
+train_sim:
+  variants: [baseline, ec1]
+  seeds: [0, 1]
+  epochs: 3
+train_real:
+  n_ec: [0, 1]
+  seeds: [0, 1]
+  epochs: 100

@@ -1,0 +1,82 @@
+"""params.yaml faults: one line naming the key, the value and what is allowed, before any work."""
+
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from elastic_context.cli import main as cli_main
+from elastic_context.config import TrainRealConfig, load_params, parse_params, profile_overrides, profile_params
+from elastic_context.errors import ConfigError
+
+BAD_PARAMS = [
+    ({"train_real": {"n_ec": [-1]}}, "train_real.n_ec: -1 is not allowed; allowed: integers 0..5"),
+    ({"train_real": {"epochs": "many"}}, "train_real.epochs: 'many' is not allowed; allowed: an integer"),
+    ({"train_real": {"seeds": []}}, "train_real.seeds: empty list"),
+    ({"simulate": {"workers": 0}}, "simulate.workers: 0 is not allowed; allowed: an integer >= 1"),
+    ({"simulate": {"k_start": 50, "k_stop": 20}}, "simulate.k_stop: 20 is not allowed"),
+    ({"simulate": {"n_ec": []}}, "simulate.n_ec: empty list"),
+    ({"train_sim": {"variants": ["ec3"]}}, "train_sim.variants: 'ec3' is not allowed; allowed: baseline, oracle"),
+    ({"train_sim": {"variants": ["teacher"]}}, "train_sim.variants: 'teacher' is not allowed"),
+    ({"train_sim": {"seeds": []}}, "train_sim.seeds: empty list"),
+    ({"train_sim": {"lr": -1}}, "train_sim.lr: -1.0 is not allowed; allowed: a number > 0"),
+    ({"train_sim": {"threads": 0}}, "train_sim.threads: 0 is not allowed"),
+    ({"real": {"sigma_maxx": 1.0}}, "real.sigma_maxx: unknown key"),
+    ({"realdata": {}}, "realdata: unknown section"),
+]
+
+
+@pytest.mark.parametrize("raw, message", BAD_PARAMS)
+def test_bad_values_name_the_key_value_and_what_is_allowed(raw, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(".", r"\.")) as error:
+        parse_params(raw)
+    assert "\n" not in str(error.value)
+
+
+def test_empty_params_give_the_documented_defaults():
+    assert parse_params({}).train_real == TrainRealConfig()
+
+
+def test_not_yaml_and_missing_files(tmp_path):
+    (tmp_path / "params.yaml").write_text("train_real: [unclosed\n")
+    with pytest.raises(ConfigError, match="params.yaml: not valid YAML"):
+        load_params(tmp_path / "params.yaml")
+    with pytest.raises(ConfigError, match="nope.yaml: no such params file"):
+        load_params(tmp_path / "nope.yaml")
+
+
+@pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "report"])
+def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stage):
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
+    extra = {"train_real": ["--n-ec", "1", "--seed", "0"], "train_sim": ["--variant", "ec1", "--seed", "0"]}
+    completed = subprocess.run([sys.executable, "-m", f"elastic_context.stages.{stage}", "--params", "params.yaml",
+                                *extra.get(stage, [])], cwd=tmp_path, capture_output=True, text=True,
+                               env={"MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}", "PATH": ""})
+    assert completed.returncode == 1
+    errors = [line for line in completed.stderr.splitlines() if "error" in line]
+    assert errors == [f"{stage}: error: train_sim.seeds: empty list; allowed: at least one value"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml"]  # nothing written, no store created
+
+
+def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):
+    assert profile_overrides("default") == {}
+    assert profile_overrides("paper") == {"simulate.k_step": 1, "train_sim.epochs": 2000, "train_sim.seeds": [0, 1, 2]}
+    merged, params = profile_params("paper")
+    assert len(params.simulate.k_values()) == 100 and params.train_sim.epochs == 2000
+    assert merged["train_real"]["seeds"] == [0, 1, 2, 3, 4, 5]  # untouched keys keep params.yaml's values
+    with pytest.raises(ConfigError, match="profile: 'papr' does not exist; allowed: default, paper, tiny"):
+        profile_overrides("papr")
+    (tmp_path / "broken.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
+    with pytest.raises(ConfigError, match="train_sim.seeds: empty list"):
+        profile_params("broken", profiles_dir=tmp_path)
+
+
+def test_profile_cli_prints_dvc_set_arguments_and_writes_params(tmp_path, capsys):
+    assert cli_main(["profile", "paper"]) == 0
+    assert capsys.readouterr().out.split("\n")[:3] == [
+        "-S simulate.k_step=1", "-S train_sim.epochs=2000", "-S train_sim.seeds=[0,1,2]"]
+    assert cli_main(["profile", "tiny", "--write", str(tmp_path / "params.yaml")]) == 0
+    assert load_params(tmp_path / "params.yaml") == profile_params("tiny")[1]
+    assert cli_main(["profile", "nope"]) == 2
+    assert "profile: 'nope' does not exist" in capsys.readouterr().err

@@ -1,0 +1,52 @@
+"""dvc.yaml declares exactly what each stage reads: every project module it imports, every params key."""
+
+import ast
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "src"
+
+
+def module_path(name: str) -> Path | None:
+    base = PACKAGE / Path(*name.split("."))
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def project_imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("elastic_context"):
+            names.add(node.module)
+            names.update(f"{node.module}.{alias.name}" for alias in node.names)
+        elif isinstance(node, ast.Import):
+            names.update(a.name for a in node.names if a.name.startswith("elastic_context"))
+    return {n for n in names if module_path(n) is not None}
+
+
+def closure(module: str) -> set[Path]:
+    seen, todo = set(), [module]
+    while todo:
+        path = module_path(todo.pop())
+        if path is None or path in seen:
+            continue
+        seen.add(path)
+        todo.extend(project_imports(path))
+    return {p for p in seen if p.name != "__init__.py"}  # package docstrings only: no behaviour
+
+
+def stages():
+    return yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+
+
+def test_every_imported_project_module_is_a_declared_dependency():
+    for name, stage in stages().items():
+        module = stage["cmd"].split("-m ", 1)[1].split()[0]
+        needed = {str(p.relative_to(ROOT)) for p in closure(module)}
+        declared = {d for d in stage["deps"] if d.startswith("src/")}
+        assert needed - declared == set(), f"stage {name} imports undeclared modules"
+        assert declared - needed == set(), f"stage {name} declares modules it does not import"

@@ -1,0 +1,73 @@
+"""Report stage pieces: Table I with paired comparisons, Fig. 5 from the forecast CSVs, index.html."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from elastic_context.errors import DataError
+from elastic_context.reports import html, sim
+from elastic_context.reports.stats import paired
+
+# per (variant, seed): force MSE of the two test textiles k = 30 and k = 90
+FORCE_MSE = {("baseline", 0): (4.0, 1.0), ("baseline", 1): (9.0, 4.0),
+             ("ec1", 0): (1.0, 0.25), ("ec1", 1): (1.0, 1.0)}
+
+
+def write_run(metrics, variant, seed, per_textile):
+    directory = metrics / variant
+    directory.mkdir(parents=True, exist_ok=True)
+    payload = {"variant": variant, "seed": seed, "force_mse_mean": float(np.mean(per_textile)),
+               "per_textile": {k: {"force_mse": f, "graph_mse": 1e-4} for k, f in zip(("30", "90"), per_textile)}}
+    (directory / f"{seed}.json").write_text(json.dumps(payload))
+    rows = ["k,step,displacement_m,true_force_n,predicted_force_n"]
+    rows += [f"{k},{step},{0.04 * step},{step * 0.5},{step * 0.45}" for k in (30, 90) for step in (1, 2, 3)]
+    (directory / f"{seed}_forecast.csv").write_text("\n".join(rows) + "\n")
+
+
+@pytest.fixture()
+def metrics(tmp_path):
+    for (variant, seed), values in FORCE_MSE.items():
+        write_run(tmp_path / "metrics", variant, seed, values)
+    return tmp_path / "metrics"
+
+
+def test_paired_statistics_by_hand():
+    result = paired([1.0, 1.0, 4.0], [4.0, 1.0, 1.0])
+    assert result["wins"] == 1 and result["pairs"] == 3
+    assert math.isclose(result["geo_mean_ratio"], 1.0)  # (1/4 · 1 · 4)^(1/3)
+
+
+def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path):
+    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    ec1_vs_baseline = summary["comparisons"]["ec1_vs_baseline"]
+    # per seed: ec1 means 0.625 and 1.0 vs baseline 2.5 and 6.5
+    assert ec1_vs_baseline["per_seed"]["wins"] == 2
+    assert math.isclose(ec1_vs_baseline["per_seed"]["geo_mean_ratio"], math.sqrt(0.625 / 2.5 * 1.0 / 6.5))
+    # per textile: ratios 1/4, 1/4, 1/9, 1/4
+    assert ec1_vs_baseline["per_textile"]["pairs"] == 4
+    assert math.isclose(ec1_vs_baseline["per_textile"]["geo_mean_ratio"], (1 / 4 * 1 / 4 * 1 / 9 * 1 / 4) ** 0.25)
+    assert math.isclose(summary["ratios"]["baseline_over_ec1"], 4.5 / 0.8125)
+    table = (tmp_path / "reports" / "table1.md").read_text()
+    assert "| ec1 vs baseline | 2 / 2 |" in table and "figures/sim_forecasts.png" in table
+    assert (tmp_path / "reports" / "figures" / "sim_forecasts.png").stat().st_size > 5000
+
+
+def test_report_reads_exactly_the_runs_of_the_params(metrics, tmp_path):
+    write_run(metrics, "ec1", 7, (100.0, 100.0))  # left over from an earlier params set
+    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    assert summary["rows"]["ec1"]["seeds"] == [0, 1]
+    with pytest.raises(DataError, match=r"ec2/0\.json: missing"):
+        sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec2"], [0])
+
+
+def test_index_html_is_self_contained(metrics, tmp_path):
+    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    extra = tmp_path / "reports" / "figures" / "sim_forecasts.png"
+    html.write_index(tmp_path / "reports" / "index.html", "Results", "intro *with* `code`",
+                     [tmp_path / "reports" / "table1.md"], [("a caption", extra)])
+    page = (tmp_path / "reports" / "index.html").read_text()
+    assert page.count("<table>") == 2 and "<em>with</em>" in page and "<code>code</code>" in page
+    assert page.count('src="data:image/png;base64,') == 2
+    assert 'src="figures' not in page and "http" not in page.split("<body>")[1]
