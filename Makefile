@@ -8,8 +8,12 @@ PYPROJECT_HASH := $(shell sha256sum pyproject.toml | cut -c1-16)
 STAMP := $(VENV)/.installed-$(PYPROJECT_HASH)
 TEST_STAMP := $(VENV)/.installed-test-$(PYPROJECT_HASH)
 export MLFLOW_TRACKING_URI ?= sqlite:///$(CURDIR)/mlflow.db
+PROFILE ?= default
+JOBS ?= 2
+# DVC runs stage commands through the shell: the venv's python must come first on PATH.
+DVC := PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc
 
-.PHONY: install install-test repro test ui clean-venv
+.PHONY: install install-test repro exp queue-start test ui clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,12 +33,25 @@ install: $(STAMP)
 
 install-test: $(TEST_STAMP)
 
-# DVC runs stage commands through the shell: the venv's python must come first on PATH.
 repro: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
+	$(DVC) repro
 	@echo
-	@echo "Results: data/ (datasets), metrics/ (per-run JSON), reports/ (tables and figures)."
+	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run JSON)."
 	@echo "MLflow runs: $(MLFLOW_TRACKING_URI)  (browse them with: make ui)"
+
+# One DVC experiment with a profile's params (default = params.yaml as it is; others: profiles/*.yaml).
+#   make exp PROFILE=paper            run it now, in the workspace
+#   make exp PROFILE=paper QUEUE=1    queue it instead; then `make queue-start` runs the queue
+exp: $(STAMP)
+	@set -f; args=$$($(BIN)/elastic-context profile $(PROFILE)) || exit 2; \
+	echo "dvc exp run $(if $(QUEUE),--queue )$$(echo $$args) $(EXP_ARGS)"; \
+	$(DVC) exp run $(if $(QUEUE),--queue) $$args $(EXP_ARGS)
+
+# Queued experiments run in temporary copies of the repo, JOBS at a time; their MLflow runs land in
+# this repo's mlflow.db (the URI is absolute) and their results come back as DVC experiments.
+queue-start: $(STAMP)
+	$(DVC) queue start -j $(JOBS)
+	@echo "Follow with: $(BIN)/dvc queue status; results: $(BIN)/dvc exp show"
 
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest

@@ -1,8 +1,9 @@
 # simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (n_ec × seed); both → report
-# Every stage lists the modules it imports, the params keys it reads and its data.
+# Every stage lists the modules it imports, the params keys it reads and its data. PYTHONPATH=src:
+# a stage runs the code of its own workspace (a queued experiment's copy too), not the installed one.
 stages:
   simulate:
-    cmd: python -m elastic_context.stages.simulate
+    cmd: PYTHONPATH=src python -m elastic_context.stages.simulate
     deps:
       - src/elastic_context/stages/simulate.py
       - src/elastic_context/config.py
@@ -27,7 +28,7 @@ stages:
           cache: false
 
   load_real:
-    cmd: python -m elastic_context.stages.load_real
+    cmd: PYTHONPATH=src python -m elastic_context.stages.load_real
     deps:
       - ${real.source_dir}
       - src/elastic_context/stages/load_real.py
@@ -51,7 +52,7 @@ stages:
     matrix:
       n_ec: ${train_real.n_ec}
       seed: ${train_real.seeds}
-    cmd: python -m elastic_context.stages.train_real --n-ec ${item.n_ec} --seed ${item.seed}
+    cmd: PYTHONPATH=src python -m elastic_context.stages.train_real --n-ec ${item.n_ec} --seed ${item.seed}
     deps:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
@@ -86,7 +87,7 @@ stages:
     matrix:
       variant: ${train_sim.variants}
       seed: ${train_sim.seeds}
-    cmd: python -m elastic_context.stages.train_sim --variant ${item.variant} --seed ${item.seed}
+    cmd: PYTHONPATH=src python -m elastic_context.stages.train_sim --variant ${item.variant} --seed ${item.seed}
     deps:
       - data/sim/episodes
       - src/elastic_context/stages/train_sim.py
@@ -128,11 +129,11 @@ stages:
       - metrics/train_sim/${item.variant}/${item.seed}_forecast.csv:
           cache: false
           x: displacement_m
-          y: [true_force_n, predicted_force_n]
-          title: Rollout force [N] vs gripper displacement [m], test textiles one after another
+          y: predicted_force_n
+          title: Rollout force [N] vs gripper displacement [m] (test textiles one after another)
 
   report:
-    cmd: python -m elastic_context.stages.report
+    cmd: PYTHONPATH=src python -m elastic_context.stages.report
     deps:
       - metrics/train_real
       - metrics/train_sim

@@ -26,7 +26,7 @@ import torch
 
 from elastic_context.config import load_params
 from elastic_context.data.sim_graphs import load_textiles
-from elastic_context.io import write_json_atomic
+from elastic_context.io import atomic_path, write_json_atomic
 from elastic_context.training.sim import evaluate, fit
 
 PLATEAU_TOLERANCE = 0.05
@@ -82,10 +82,9 @@ def plot(path: Path, runs: list[dict]) -> None:
     ax.set_title(f"EC-GNN loss per epoch (dashed: within {PLATEAU_TOLERANCE:.0%} of the best)")
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def main() -> None:

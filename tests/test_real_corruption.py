@@ -2,6 +2,7 @@
 or raises the project's own DataError — never a crash from inside h5py/numpy, never a wrong curve."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -67,16 +68,21 @@ def test_value_corruption_gives_valid_data_or_data_error(tmp_path_factory, scale
         assert np.all(trial.ec[5] > 0)
 
 
-def test_the_case_hypothesis_found_zeroed_bytes_inside_a_trial(tmp_path):
-    """57 zero bytes at 10.5 % of the file once bent EC_1 by 9 % without an error (a tracking glitch)."""
+@pytest.mark.parametrize("fraction, length, what", [
+    (0.10546875, 57, "57 zero bytes at 10.5 %: once bent EC_1 by 9 % (a tracking glitch)"),
+    (0.4429, 1023, "a 128-frame run of zeros in the bottom clamp's y: once gave EC_1 = 179 instead of 300"),
+    (0.5008, 1023, "a 128-frame run of zeros in the top clamp's y: once gave EC_1 = 112"),
+    (0.0868, 2048, "a 256-frame run of zero forces: once gave EC_1 = 277, then a jump back to the ramp"),
+])
+def test_runs_of_zeroed_bytes_that_once_bent_the_curve_silently(tmp_path, fraction, length, what):
     path = write_recording(tmp_path / "outputData_A B Rib X.h5", valid_trials())
     data = bytearray(path.read_bytes())
-    start = int(0.10546875 * (len(data) - 1))
-    data[start:start + 57] = bytes(57)
+    start = int(fraction * (len(data) - 1))
+    data[start:start + length] = bytes(length)
     path.write_bytes(bytes(data))
     try:
         textile = real.build_textile(real.read_recording(path), CFG)
     except DataError:
         return
     for trial in textile.trials:
-        np.testing.assert_allclose(trial.ec[1], 300.0, rtol=0.05)
+        np.testing.assert_allclose(trial.ec[1], 300.0, rtol=0.05, err_msg=what)

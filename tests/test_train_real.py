@@ -9,7 +9,7 @@ import yaml
 from mlflow.tracking import MlflowClient
 
 from elastic_context.cli import main as cli_main
-from elastic_context.config import RealConfig, TrainRealConfig
+from elastic_context.config import RealConfig
 from elastic_context.data import real
 from elastic_context.data.real_dataset import write_dataset
 from elastic_context.models.mlp import Standardizer, mlp

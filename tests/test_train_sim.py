@@ -100,3 +100,16 @@ def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatc
                      for i in (1, 2))
     assert first["per_textile"] == second["per_textile"] and first["force_mse_mean"] == second["force_mse_mean"]
     assert (tmp_path / "metrics1/ec1/0_forecast.csv").read_text() == (tmp_path / "metrics2/ec1/0_forecast.csv").read_text()
+
+
+def test_unreachable_tracking_store_fails_before_training(tmp_path, episodes, monkeypatch):
+    from elastic_context.tracking import TrackingError
+
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2}}))
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://127.0.0.1:9")  # discard port: nothing listens
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "2")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(TrackingError, match="unreachable"):
+        stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models")
+    assert not (tmp_path / "metrics").exists() and not (tmp_path / "models").exists()

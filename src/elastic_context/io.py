@@ -53,3 +53,30 @@ def write_text_atomic(destination: str | os.PathLike, text: str) -> None:
 
 def write_json_atomic(destination: str | os.PathLike, payload: Any) -> None:
     write_text_atomic(destination, json.dumps(payload, indent=2, sort_keys=False, allow_nan=False) + "\n")
+
+
+def remove_stale_temporaries(*directories: str | os.PathLike) -> list[Path]:
+    """Delete the temporaries an interrupted writer (kill -9, power loss) left in `directories`.
+
+    A stage calls this for its own output directories before writing: one stage runs at a time in
+    a workspace, so any temporary there is stale, and inside a DVC-tracked directory it would
+    otherwise be hashed, cached and pushed along with the real outputs."""
+    removed = []
+    for directory in map(Path, directories):
+        for stale in directory.glob(".*.tmp") if directory.is_dir() else ():
+            stale.unlink(missing_ok=True)
+            removed.append(stale)
+    return removed
+
+
+def save_torch_atomic(destination: str | os.PathLike, payload: Any) -> None:
+    """torch.save, atomically and byte-for-byte reproducible: saving to a path names the archive's
+    inner folder after the (random) temporary file, so the bytes are produced in memory first."""
+    import io
+
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    with atomic_path(destination) as tmp:
+        tmp.write_bytes(buffer.getvalue())

@@ -5,8 +5,9 @@ Where: `MLFLOW_TRACKING_URI` if set, else a SQLite store at the repository root.
 experiments in temporary copies of the repository, and their runs must still land in the one
 store the user browses with `make ui`.
 
-Reruns: a new run with the same name marks the older ones `superseded=true` (nothing is deleted,
-and the UI filter `tags.superseded != 'true'` shows only the current runs).
+Reruns: a new run with the same name (in the same DVC experiment) marks the older ones
+`superseded=true` (nothing is deleted, and the UI filter `tags.superseded != 'true'` shows only
+the current runs).
 
 Unreachable store: the stage fails *before* training with one line (`TrackingError`), so no
 compute is spent on results that could not be recorded; DVC metrics are only written by a run
@@ -35,8 +36,19 @@ def repo_root(start: Path | None = None) -> Path:
     return here
 
 
+def main_repo_root(start: Path | None = None) -> Path:
+    """The user's repository, also from inside the temporary copy that `dvc exp run --queue` or
+    `--temp` runs in (<repo>/.dvc/tmp/exps/<tmp>/): the copy's own store would be deleted with it."""
+    root = repo_root(start)
+    parts = root.parts
+    for i in range(len(parts) - 3):
+        if parts[i:i + 3] == (".dvc", "tmp", "exps"):
+            return Path(*parts[:i])
+    return root
+
+
 def default_tracking_uri(root: Path | None = None) -> str:
-    return f"sqlite:///{(root or repo_root()) / 'mlflow.db'}"
+    return f"sqlite:///{(root or main_repo_root()) / 'mlflow.db'}"
 
 
 def tracking_uri() -> str:
@@ -65,7 +77,7 @@ def open_experiment(name: str, uri: str | None = None):
     from mlflow.tracking import MlflowClient
 
     uri = uri or tracking_uri()
-    store_dir = repo_root()
+    store_dir = main_repo_root()
     if uri.startswith("sqlite:///"):
         store_dir = Path(uri.removeprefix("sqlite:///")).parent
         store_dir.mkdir(parents=True, exist_ok=True)
@@ -82,9 +94,12 @@ def open_experiment(name: str, uri: str | None = None):
 
 
 def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str]):
-    """A new run; older FINISHED/FAILED runs with the same name get `superseded=true`."""
-    previous = client.search_runs(
+    """A new run; older runs with the same name *and the same DVC experiment* (or none: plain
+    `dvc repro`) get `superseded=true`. Runs of other DVC experiments are other results, not
+    replaced ones, even when queued experiments run side by side."""
+    same_name = client.search_runs(
         [experiment_id], filter_string=f"tags.`mlflow.runName` = '{run_name}'", max_results=1000)
+    previous = [r for r in same_name if r.data.tags.get("dvc_exp_name") == tags.get("dvc_exp_name")]
     run = client.create_run(experiment_id, run_name=run_name, tags={**tags, "superseded": "false"})
     for old in previous:
         client.set_tag(old.info.run_id, "superseded", "true")

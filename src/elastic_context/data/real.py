@@ -13,9 +13,14 @@ Per trial (documented choices):
 - Single ramp: a trial whose force falls before its peak by more than max(8 N, half of what it
   already reached), or whose peak comes before its last quarter of frames, is rejected (in the
   public files relaxation drops at most 5.8 N and the peak lies in the last 8.4 % of frames).
+  Nor may the force rise between two frames by more than MAX_FORCE_JUMP_FRACTION of the trial's
+  peak (the public files: at most 20 %): a long run of zeroed or missing forces ends in such a jump.
 - Tracking glitches: a frame whose clamp-to-clamp length differs from the rolling median of
   `outlier_window` frames by more than TRACKING_GLITCH_MM is dropped (none in the 16 public
-  files; it guards against corrupted or mistracked positions silently bending the curve).
+  files; it guards against corrupted or mistracked positions silently bending the curve). A run
+  of bad frames longer than that window is its own median, so a trial whose clamp distance then
+  still jumps between consecutive frames by more than MAX_LENGTH_JUMP_FRACTION of l0 is rejected
+  (the public files move at most 1.8 % of l0 per frame).
 - Length L = clamp-to-clamp distance (Euclidean, mm/px scaled); l0 = L at the first frame;
   strain = (L − l0)/l0; line stress = F / width [N/m].
 - Loading curve: the monotone envelope of ec.loading_envelope (isotonic regression up to the peak).
@@ -43,6 +48,8 @@ from elastic_context.errors import DataError
 
 FILE_PREFIX = "outputData_"
 TRACKING_GLITCH_MM = 2.0
+MAX_LENGTH_JUMP_FRACTION = 0.1  # of l0, between consecutive kept frames
+MAX_FORCE_JUMP_FRACTION = 0.4  # of the trial's peak force, between consecutive kept frames
 _VIDEO = re.compile(r"^video(\d+)$")
 
 
@@ -192,6 +199,11 @@ def _check_single_ramp(forces: np.ndarray) -> None:
     if forces.size - 1 - peak > MAX_AFTER_PEAK_FRACTION * forces.size:
         raise DataError(f"the force peaks at frame {peak} of {forces.size}, long before the end: "
                         "not a single loading ramp (misread plateau or unloading)")
+    rises = np.diff(forces)
+    if rises.size and float(rises.max()) > MAX_FORCE_JUMP_FRACTION * float(forces[peak]):
+        frame = int(np.argmax(rises))
+        raise DataError(f"force jumps by {rises[frame]:.2f} N ({rises[frame] / forces[peak]:.0%} of its peak) after "
+                        f"frame {frame}: misread or missing frames")
     branch = forces[: peak + 1]
     reached = np.maximum.accumulate(branch)
     collapsed = reached - branch > np.maximum(COLLAPSE_MIN_DROP_N, COLLAPSE_FRACTION * reached)
@@ -225,6 +237,11 @@ def process_trial(raw: RawTrial, mm_per_px: float, width_m: float, cfg: RealConf
     l0 = float(length_m[0])
     if l0 <= 0:
         raise DataError("clamps coincide at the first frame (l0 = 0)")
+    jumps = np.abs(np.diff(length_m))
+    if jumps.size and float(jumps.max()) > MAX_LENGTH_JUMP_FRACTION * l0:
+        frame = int(np.argmax(jumps))
+        raise DataError(f"clamp distance jumps by {jumps[frame] * 1000:.1f} mm ({jumps[frame] / l0:.0%} of l0) after "
+                        f"frame {frame}: mistracked or corrupted positions")
     if float(length_m.min()) < 0.9 * l0:  # a stretch never brings the clamps 10 % closer than at rest
         raise DataError(f"clamp distance falls to {length_m.min() * 1000:.1f} mm, below 90 % of l0 = {l0 * 1000:.1f} mm "
                         "(mistracked or corrupted positions)")

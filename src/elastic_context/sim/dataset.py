@@ -15,6 +15,7 @@ from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from elastic_context.config import SimulateConfig
+from elastic_context.io import remove_stale_temporaries
 from elastic_context.sim import storage
 from elastic_context.sim.episode import Episode, EpisodeConfig, simulate_textile
 from elastic_context.sim.scene import SceneConfig, SimulationError
@@ -53,6 +54,7 @@ def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, worke
     """Every k not already on disk with the same config hash is simulated; failures are collected
     (their k and reason), the others are kept. Files for k outside `k_values` are removed."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out_dir)  # left by a writer that was killed; never reused
     digest = config_hash(cfg)
     wanted = {storage.episode_path(out_dir, k).name for k in k_values}
     for stale in out_dir.glob("*.h5"):

@@ -10,12 +10,13 @@ from elastic_context.config import load_params
 from elastic_context.data.real import json_ready, load_directory, summarize
 from elastic_context.data.real_dataset import write_dataset
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import write_json_atomic
+from elastic_context.io import remove_stale_temporaries, write_json_atomic
 from elastic_context.plots.real import plot_curves
 
 
 def run(params_path: Path, out_dir: Path) -> dict:
     cfg = load_params(params_path).real
+    remove_stale_temporaries(out_dir)
     result = load_directory(cfg.source_dir, cfg)
     write_dataset(out_dir / "dataset.h5", result.textiles, cfg.sigma_max, cfg.n_ec_max, cfg.n_steps)
     summary = json_ready(summarize(result))

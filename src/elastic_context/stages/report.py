@@ -14,7 +14,7 @@ from pathlib import Path
 
 from elastic_context.config import load_params
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import atomic_path
+from elastic_context.io import atomic_path, remove_stale_temporaries
 from elastic_context.reports import html, real, sim
 
 COPIED_FIGURES = (  # (source written by a data stage, name under reports/figures, caption)
@@ -27,6 +27,7 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 
 def run(params_path: Path, real_metrics: Path, sim_metrics: Path, out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
+    remove_stale_temporaries(out, out / "figures")
     summary = real.write_report(real_metrics, out, params.train_real.n_ec, params.train_real.seeds)
     table = sim.write_report(sim_metrics, out, params.train_sim.variants, params.train_sim.seeds)
     figures = []

@@ -20,7 +20,7 @@ from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import write_json_atomic
+from elastic_context.io import remove_stale_temporaries, write_json_atomic
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
@@ -69,6 +69,7 @@ def run(params_path: Path, n_ec: int, seed: int, dataset: Path, metrics_dir: Pat
     if not 0 <= n_ec <= params.real.n_ec_max:
         raise ElasticContextError(f"--n-ec {n_ec}: allowed 0..{params.real.n_ec_max} (real.n_ec_max)")
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    remove_stale_temporaries(metrics_dir / str(n_ec), model_dir / str(n_ec))
     textiles, meta = read_dataset(dataset)
     torch.set_num_threads(1)  # an 8-unit MLP: thread start-up costs more than it saves
     result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, n_ec, seed)
@@ -78,8 +79,8 @@ def run(params_path: Path, n_ec: int, seed: int, dataset: Path, metrics_dir: Pat
     run_params = {"n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
                   "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch,
                   "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
-    run_id = log_run(client, experiment_id, result, run_params, figure)
-    payload = {**metrics_payload(result), "mlflow_run_id": run_id}
+    log_run(client, experiment_id, result, run_params, figure)
+    payload = metrics_payload(result)  # no MLflow run id: the same inputs must give the same file
     save_model(model_dir / str(n_ec) / f"{seed}.pt", result, cfg)
     write_json_atomic(metrics_dir / str(n_ec) / f"{seed}.json", payload)
     return payload

@@ -21,7 +21,7 @@ from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.sim_graphs import load_textiles, variant_n_ec
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import atomic_path, write_json_atomic, write_text_atomic
+from elastic_context.io import remove_stale_temporaries, save_torch_atomic, write_json_atomic, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.training.sim import SimRunResult, train_and_evaluate
 
@@ -61,6 +61,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     except ValueError as error:
         raise ElasticContextError(f"--variant: {error}") from None
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    remove_stale_temporaries(metrics_dir / variant, model_dir / variant)
     textiles = load_textiles(episodes)
     torch.set_num_threads(cfg.threads)
     result = train_and_evaluate(textiles, cfg, variant, seed)
@@ -68,9 +69,8 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     out = model_dir / variant
     checkpoint, figure = out / f"{seed}.pt", out / f"{seed}_forecast.png"
     plot_sim_forecasts(figure, result, params.simulate.a_max_m)
-    with atomic_path(checkpoint) as tmp:
-        torch.save({"variant": variant, "seed": seed, "n_ec": n_ec, "hidden": cfg.hidden,
-                    "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()}, tmp)
+    save_torch_atomic(checkpoint, {"variant": variant, "seed": seed, "n_ec": n_ec, "hidden": cfg.hidden,
+                                   "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()})
     run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
                                                   "test_fraction", "val_fraction", "position_weight", "force_weight", "threads")},
                   "variant": variant, "n_ec": n_ec if n_ec is not None else 0, "seed": seed,
@@ -83,12 +83,12 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
             writer.writerow(["k", "force_mse_n2", "graph_mse_m2"])
             for k in result.test_ks:
                 writer.writerow([k, result.force_mse[k], result.graph_mse[k]])
-        run_id = log_run(client, experiment_id, result, run_params, [table, figure, checkpoint])
+        log_run(client, experiment_id, result, run_params, [table, figure, checkpoint])
     payload = {"variant": variant, "seed": seed, "units": {"force_mse": "N^2", "graph_mse": "m^2"},
                **result.aggregate(), "one_step_force_mse": result.one_step_force_mse,
                "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
                                for k in result.test_ks},
-               "test_ks": result.test_ks, "best_epoch": result.best_epoch, "mlflow_run_id": run_id}
+               "test_ks": result.test_ks, "best_epoch": result.best_epoch}  # no run id: same inputs, same file
     write_text_atomic(metrics_dir / variant / f"{seed}_forecast.csv", forecast_csv(result, params.simulate.a_max_m))
     write_json_atomic(metrics_dir / variant / f"{seed}.json", payload)
     return payload

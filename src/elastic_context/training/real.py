@@ -103,11 +103,10 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
 
 
 def save_model(path, result: RealRunResult, cfg: TrainRealConfig) -> None:
-    from elastic_context.io import atomic_path
+    from elastic_context.io import save_torch_atomic
 
-    with atomic_path(path) as tmp:
-        torch.save({"n_ec": result.n_ec, "seed": result.seed, "hidden": list(cfg.hidden), "lr": cfg.lr,
-                    "state_dict": result.module.state_dict(), "test_textiles": result.test_textiles}, tmp)
+    save_torch_atomic(path, {"n_ec": result.n_ec, "seed": result.seed, "hidden": list(cfg.hidden), "lr": cfg.lr,
+                             "state_dict": result.module.state_dict(), "test_textiles": result.test_textiles})
 
 
 def load_model(path) -> tuple[RealForceModule, dict]:

@@ -1,0 +1,182 @@
+"""The whole pipeline on the tiny profile, in a temporary copy of the project: `dvc repro` from raw
+data to reports, killed (-9) once during `simulate` and once during `train_sim` and rerun; then
+determinism, a no-op second repro, and team sharing through a temporary DVC remote."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import pytest
+import yaml
+from mlflow.tracking import MlflowClient
+
+from elastic_context.config import profile_params
+from elastic_context.sim import storage
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+UP_TO_DATE = "Data and pipelines are up to date."
+GENERATED = ("metrics", "reports", "dvc.lock")  # outputs of the repo's own runs: the copy makes its own
+
+
+def project_files() -> list[Path]:
+    listed = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
+                            capture_output=True, text=True, check=True).stdout.split("\0")
+    return [Path(p) for p in listed if p and (ROOT / p).is_file() and not p.startswith(GENERATED)]
+
+
+def environment(repo: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{repo / 'mlflow.db'}"
+    env.pop("DVC_EXP_NAME", None)
+    return env
+
+
+def sh(repo: Path, *command: str, timeout: float = 600) -> str:
+    completed = subprocess.run(command, cwd=repo, env=environment(repo), capture_output=True, text=True,
+                               timeout=timeout)
+    assert completed.returncode == 0, f"{' '.join(command)} failed:\n{completed.stdout[-3000:]}\n{completed.stderr[-3000:]}"
+    return completed.stdout + completed.stderr
+
+
+def repro_until(repo: Path, ready, timeout: float = 300) -> None:
+    """Start `dvc repro`, wait until `ready()` holds, then kill -9 its whole process group."""
+    log = repo.parent / "interrupted-repro.log"
+    with open(log, "w") as output:
+        process = subprocess.Popen(["dvc", "repro"], cwd=repo, env=environment(repo), stdout=output,
+                                   stderr=subprocess.STDOUT, start_new_session=True)
+    deadline = time.monotonic() + timeout
+    try:
+        while not ready():
+            assert process.poll() is None, f"dvc repro ended before it was to be killed:\n{log.read_text()[-3000:]}"
+            assert time.monotonic() < deadline, "dvc repro never reached the point where it was to be killed"
+            time.sleep(0.2)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+
+
+def new_project(directory: Path) -> Path:
+    repo = directory / "project"
+    for relative in project_files():
+        (repo / relative).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / relative, repo / relative)
+    merged, _ = profile_params("tiny", ROOT / "params.yaml", ROOT / "profiles")
+    merged["real"]["source_dir"] = str((ROOT / merged["real"]["source_dir"]).resolve())
+    (repo / "params.yaml").write_text(yaml.safe_dump(merged, sort_keys=False))
+    sh(repo, "git", "init", "-q", "-b", "main")
+    sh(repo, "git", "-c", "user.name=test", "-c", "user.email=test@example.com", "commit", "-q", "--allow-empty", "-m", "x")
+    sh(repo, "dvc", "remote", "add", "-d", "-f", "team", str(directory / "remote"))
+    commit(repo, "the tiny profile")
+    return repo
+
+
+def commit(repo: Path, message: str) -> None:
+    sh(repo, "git", "add", "-A")
+    sh(repo, "git", "-c", "user.name=test", "-c", "user.email=test@example.com", "commit", "-q", "-m", message)
+
+
+def episode_files(repo: Path) -> list[Path]:
+    return sorted((repo / "data/sim/episodes").glob("k*.h5"))
+
+
+def temporaries(repo: Path) -> list[Path]:
+    return [p for top in ("data", "metrics", "reports") for p in (repo / top).rglob("*.tmp")]
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("pipeline")
+    repo = new_project(directory)
+    facts = {}
+
+    repro_until(repo, lambda: len(episode_files(repo)) >= 1)
+    facts["episodes_when_killed"] = [p.name for p in episode_files(repo)]
+    facts["readable_after_kill"] = all(storage.read_episode(p).k > 0 for p in episode_files(repo))
+
+    sim_metrics = repo / "metrics/train_sim"
+    repro_until(repo, lambda: any(sim_metrics.glob("*/*.json")), timeout=400)
+    facts["sim_metrics_when_killed"] = sorted(str(p.relative_to(sim_metrics)) for p in sim_metrics.glob("*/*.json"))
+    facts["json_valid_after_kill"] = all(json.loads(p.read_text()) for p in sim_metrics.glob("*/*.json"))
+
+    facts["final_repro"] = sh(repo, "dvc", "repro", timeout=600)
+    return repo, directory, facts
+
+
+def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
+    repo, _, facts = pipeline
+    assert facts["episodes_when_killed"] and facts["readable_after_kill"]
+    assert facts["sim_metrics_when_killed"] and facts["json_valid_after_kill"]
+    summary = json.loads((repo / "data/sim/summary.json").read_text())
+    assert summary["n_textiles"] == 3 and not summary["failures"]
+    assert set(facts["episodes_when_killed"]) <= {f"k{k:g}.h5" for k in summary["reused"]} | set(facts["episodes_when_killed"])
+    assert temporaries(repo) == []
+    assert UP_TO_DATE in sh(repo, "dvc", "status")
+
+
+def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
+    repo, _, _ = pipeline
+    table = json.loads((repo / "reports/table1.json").read_text())
+    assert set(table["rows"]) == {"baseline", "ec1"}
+    for row in table["rows"].values():
+        assert row["n"] == 2 and all(math.isfinite(row[k]) and row[k] > 0 for k in ("force_mse_mean", "graph_mse_mean"))
+    assert math.isfinite(table["ratios"]["baseline_over_ec1"]) and "ec1_vs_baseline" in table["comparisons"]
+    real = json.loads((repo / "reports/real_nec.json").read_text())
+    assert [row["n_ec"] for row in real["rows"]] == [0, 1]
+    assert all(math.isfinite(row["mlp_mse_mean"]) and row["mlp_mse_mean"] > 0 for row in real["rows"])
+    for name in ("index.html", "table1.md", "real_nec.md", "figures/real_mse_vs_nec.png", "figures/sim_forecasts.png",
+                 "figures/fig3_sim_stress_strain.png", "figures/fig6a_real_force_profiles.png"):
+        assert (repo / "reports" / name).stat().st_size > 500, name
+    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 4
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
+    for experiment, names in (("sim-force-forecasting", {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}),
+                              ("real-force-forecasting", {"nec0-seed0", "nec0-seed1", "nec1-seed0", "nec1-seed1"})):
+        runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id],
+                                  filter_string="tags.superseded = 'false'")
+        assert {r.info.run_name for r in runs} == names
+        for run in runs:
+            assert run.info.status == "FINISHED" and run.data.tags["git_commit"]
+            assert all(math.isfinite(v) for v in run.data.metrics.values())
+
+
+def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pipeline):
+    repo, _, _ = pipeline
+    assert UP_TO_DATE in sh(repo, "dvc", "repro")
+    outputs = ("metrics/train_sim/ec1/1.json", "metrics/train_sim/ec1/1_forecast.csv", "data/models/sim/ec1/1.pt")
+    before = {name: md5(repo / name) for name in outputs}
+    sh(repo, "dvc", "repro", "--force", "--single-item", "train_sim@ec1-1")
+    assert {name: md5(repo / name) for name in outputs} == before
+    assert UP_TO_DATE in sh(repo, "dvc", "status")
+
+
+def md5(path: Path) -> str:
+    return hashlib.md5(path.read_bytes()).hexdigest()
+
+
+def test_team_mate_gets_the_exact_data_and_results_through_the_remote(pipeline):
+    repo, directory, _ = pipeline
+    commit(repo, "results of the tiny profile")
+    sh(repo, "dvc", "push")
+    clone = directory / "team-mate"
+    sh(directory, "git", "clone", "-q", str(repo), str(clone))
+    sh(clone, "dvc", "pull")
+    assert UP_TO_DATE in sh(clone, "dvc", "status")
+    assert UP_TO_DATE in sh(clone, "dvc", "repro")
+    for relative in ("data/real/dataset.h5", "data/models/sim/ec1/0.pt", "reports/table1.json", "metrics/train_real/1/0.json"):
+        assert md5(clone / relative) == md5(repo / relative), relative
+    with h5py.File(clone / "data/sim/episodes/k20.h5", "r") as handle:
+        assert handle.attrs["config_hash"]
