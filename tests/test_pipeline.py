@@ -36,19 +36,23 @@ def project_files() -> list[Path]:
     return [Path(p) for p in listed if p and (ROOT / p).is_file() and not p.startswith(GENERATED)]
 
 
-def environment(repo: Path) -> dict[str, str]:
+def environment(repo: Path, tracking_uri: bool = True) -> dict[str, str]:
+    """PATH with this venv first; MLFLOW_TRACKING_URI at the copy's store, or unset to exercise the
+    default (the repository root's mlflow.db, also from inside DVC's temporary experiment copies)."""
     env = dict(os.environ)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{repo / 'mlflow.db'}"
+    env.pop("MLFLOW_TRACKING_URI", None)
+    if tracking_uri:
+        env["MLFLOW_TRACKING_URI"] = f"sqlite:///{repo / 'mlflow.db'}"
     env.pop("DVC_EXP_NAME", None)
     return env
 
 
-def sh(repo: Path, *command: str, timeout: float = 600) -> str:
-    completed = subprocess.run(command, cwd=repo, env=environment(repo), capture_output=True, text=True,
-                               timeout=timeout)
+def sh(repo: Path, *command: str, timeout: float = 600, stdout_only: bool = False, tracking_uri: bool = True) -> str:
+    completed = subprocess.run(command, cwd=repo, env=environment(repo, tracking_uri), capture_output=True,
+                               text=True, timeout=timeout)
     assert completed.returncode == 0, f"{' '.join(command)} failed:\n{completed.stdout[-3000:]}\n{completed.stderr[-3000:]}"
-    return completed.stdout + completed.stderr
+    return completed.stdout if stdout_only else completed.stdout + completed.stderr
 
 
 def repro_until(repo: Path, ready, timeout: float = 300) -> None:
@@ -125,6 +129,9 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
     assert set(facts["episodes_when_killed"]) <= {f"k{k:g}.h5" for k in summary["reused"]} | set(facts["episodes_when_killed"])
     assert temporaries(repo) == []
     assert UP_TO_DATE in sh(repo, "dvc", "status")
+    # outputs only where the stages declare them: everything else git sees is unchanged
+    changed = [line[3:] for line in sh(repo, "git", "status", "--porcelain", "--untracked-files=all").splitlines()]
+    assert changed and all(path == "dvc.lock" or path.startswith(("metrics/", "reports/")) for path in changed), changed
 
 
 def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
@@ -180,3 +187,35 @@ def test_team_mate_gets_the_exact_data_and_results_through_the_remote(pipeline):
         assert md5(clone / relative) == md5(repo / relative), relative
     with h5py.File(clone / "data/sim/episodes/k20.h5", "r") as handle:
         assert handle.attrs["config_hash"]
+
+
+def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(pipeline):
+    repo, _, _ = pipeline
+    for epochs in (2, 4):
+        sh(repo, "dvc", "exp", "run", "--queue", "-n", f"epochs{epochs}", "-S", f"train_sim.epochs={epochs}")
+    sh(repo, "dvc", "queue", "start", "-j", "2", tracking_uri=False)
+    deadline = time.monotonic() + 500
+    status = sh(repo, "dvc", "queue", "status")
+    while "Running" in status or "Queued" in status:
+        assert time.monotonic() < deadline, status
+        time.sleep(5)
+        status = sh(repo, "dvc", "queue", "status")
+    assert status.count("Success") == 2, status
+
+    results = {}
+    for baseline in json.loads(sh(repo, "dvc", "exp", "show", "--json", stdout_only=True)):
+        for experiment in baseline.get("experiments") or []:
+            for rev in experiment["revs"]:
+                data = rev["data"]
+                results[rev["name"]] = (data["params"]["params.yaml"]["data"]["train_sim"]["epochs"],
+                                        data["metrics"]["reports/table1.json"]["data"]["rows"]["ec1"]["force_mse_mean"])
+    assert {name: epochs for name, (epochs, _) in results.items()} == {"epochs2": 2, "epochs4": 4}
+    assert all(math.isfinite(mse) and mse > 0 for _, mse in results.values())
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
+    experiment_id = client.get_experiment_by_name("sim-force-forecasting").experiment_id
+    for name, (epochs, _) in results.items():
+        runs = client.search_runs([experiment_id], filter_string=f"tags.dvc_exp_name = '{name}'")
+        assert {r.info.run_name for r in runs} == {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}
+        assert all(r.data.params["epochs"] == str(epochs) and r.data.tags["superseded"] == "false" for r in runs)
+    assert not list((repo / ".dvc/tmp/exps").glob("tmp*/mlflow.db"))  # no store left in a temporary copy

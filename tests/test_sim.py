@@ -99,3 +99,15 @@ def test_same_params_give_identical_episodes(tiny_episodes):
     np.testing.assert_array_equal(again.positions, first.positions)
     np.testing.assert_array_equal(again.force, first.force)
     np.testing.assert_array_equal(again.ec[5], first.ec[5])
+
+
+def test_a_failing_textile_is_reported_with_its_k_and_the_others_are_kept(tmp_path, tiny_episodes):
+    # A strain limit between what k = 119 and k = 20 need to reach σ_max: only the soft one fails.
+    limit = (tiny_episodes[20.0].stretch_strain.max() + tiny_episodes[119.0].stretch_strain.max()) / 2
+    cfg = dataclasses.replace(TINY, max_stretch_strain=float(limit))
+    run = simulate_all([20.0, 119.0], cfg, tmp_path, workers=2)
+    assert list(run.failures) == [20.0] and "k=20" in run.failures[20.0] and "never reached" in run.failures[20.0]
+    assert list(run.episodes) == [119.0] and storage.episode_path(tmp_path, 119.0).is_file()
+    assert not storage.episode_path(tmp_path, 20.0).exists()
+    summary = summarize(run)
+    assert summary["n_textiles"] == 1 and summary["failures"][0]["k"] == 20.0
