@@ -1,4 +1,5 @@
-# The default profile: the whole `make repro` fits in about 20 minutes on a 2-core CPU.
+# The default profile: a fresh clone's `make repro` took 980 s (install included) on a 2-core CPU.
+# Other profiles (profiles/paper.yaml, profiles/tiny.yaml) override a few values: make exp PROFILE=paper
 # Parsed and validated in one place: src/elastic_context/config.py.
 
 real:
@@ -24,8 +25,7 @@ train_real:
   test_per_stitch: 1
 
 simulate:
-  # Default profile: 8 textiles k = 20, 34, ..., 118. Paper profile (100 textiles):
-  #   dvc exp run -S simulate.k_step=1
+  # Default profile: 8 textiles k = 20, 34, ..., 118. The paper profile has 100 (k_step: 1).
   k_start: 20
   k_stop: 119
   k_step: 14
@@ -45,7 +45,7 @@ simulate:
 train_sim:
   variants: [baseline, oracle, ec1, ec2, ec5]
   seeds: [0, 1]               # paper profile: 3 seeds
-  epochs: 100                 # paper: 2000; the default profile trains far shorter (see README)
+  epochs: 100                 # paper: 2000; val loss has not flattened by 100 (docs/benchmarks.md)
   lr: 0.0003                  # paper
   batch_size: 32              # paper
   hidden: 16                  # paper
