@@ -126,12 +126,17 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
     assert facts["sim_metrics_when_killed"] and facts["json_valid_after_kill"]
     summary = json.loads((repo / "data/sim/summary.json").read_text())
     assert summary["n_textiles"] == 3 and not summary["failures"]
-    assert set(facts["episodes_when_killed"]) <= {f"k{k:g}.h5" for k in summary["reused"]} | set(facts["episodes_when_killed"])
+    # the rerun after the first kill reused every episode that was finished when it was killed
+    assert set(facts["episodes_when_killed"]) <= {f"k{k:g}.h5" for k in summary["reused"]}
     assert temporaries(repo) == []
     assert UP_TO_DATE in sh(repo, "dvc", "status")
     # outputs only where the stages declare them: everything else git sees is unchanged
+    lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
+    declared = {out["path"] for stage in lock.values() for out in stage.get("outs", [])}
     changed = [line[3:] for line in sh(repo, "git", "status", "--porcelain", "--untracked-files=all").splitlines()]
-    assert changed and all(path == "dvc.lock" or path.startswith(("metrics/", "reports/")) for path in changed), changed
+    undeclared = [path for path in changed if path != "dvc.lock"
+                  and not any(path == out or path.startswith(out.rstrip("/") + "/") for out in declared)]
+    assert changed and undeclared == []
 
 
 def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
