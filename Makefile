@@ -39,11 +39,13 @@ repro: $(STAMP)
 	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run JSON)."
 	@echo "MLflow runs: $(MLFLOW_TRACKING_URI)  (browse them with: make ui)"
 
-# One DVC experiment with a profile's params (default = params.yaml as it is; others: profiles/*.yaml).
-#   make exp PROFILE=paper            run it now, in the workspace
-#   make exp PROFILE=paper QUEUE=1    queue it instead; then `make queue-start` runs the queue
+# One DVC experiment with a profile's params (default = params.yaml as it is; others: profiles/*.yaml)
+# and any further values in SET:
+#   make exp PROFILE=paper                          run it now
+#   make exp SET="train_sim.lr=1e-3" QUEUE=1        queue one point of a sweep; `make queue-start` runs them
 exp: $(STAMP)
 	@set -f; args=$$($(BIN)/elastic-context profile $(PROFILE)) || exit 2; \
+	args="$$args $(foreach value,$(SET),-S $(value))"; \
 	echo "dvc exp run $(if $(QUEUE),--queue )$$(echo $$args) $(EXP_ARGS)"; \
 	$(DVC) exp run $(if $(QUEUE),--queue) $$args $(EXP_ARGS)
 

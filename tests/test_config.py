@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import yaml
@@ -74,8 +75,9 @@ def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):
 
 def test_profile_cli_prints_dvc_set_arguments_and_writes_params(tmp_path, capsys):
     assert cli_main(["profile", "paper"]) == 0
-    assert capsys.readouterr().out.split("\n")[:3] == [
-        "-S simulate.k_step=1", "-S train_sim.epochs=2000", "-S train_sim.seeds=[0,1,2]"]
+    source = (Path("params.yaml").resolve().parent / "../shared/data/stitch-by-stitch").resolve()
+    assert capsys.readouterr().out.split("\n")[:4] == [  # an absolute path: experiments run in copies elsewhere
+        f"-S real.source_dir={source}", "-S simulate.k_step=1", "-S train_sim.epochs=2000", "-S train_sim.seeds=[0,1,2]"]
     assert cli_main(["profile", "tiny", "--write", str(tmp_path / "params.yaml")]) == 0
     assert load_params(tmp_path / "params.yaml") == profile_params("tiny")[1]
     assert cli_main(["profile", "nope"]) == 2

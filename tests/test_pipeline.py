@@ -79,7 +79,8 @@ def new_project(directory: Path) -> Path:
         (repo / relative).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / relative, repo / relative)
     merged, _ = profile_params("tiny", ROOT / "params.yaml", ROOT / "profiles")
-    merged["real"]["source_dir"] = str((ROOT / merged["real"]["source_dir"]).resolve())
+    # relative, as in params.yaml: the queued experiments below must cope with that
+    merged["real"]["source_dir"] = os.path.relpath((ROOT / merged["real"]["source_dir"]).resolve(), repo)
     (repo / "params.yaml").write_text(yaml.safe_dump(merged, sort_keys=False))
     sh(repo, "git", "init", "-q", "-b", "main")
     sh(repo, "git", "-c", "user.name=test", "-c", "user.email=test@example.com", "commit", "-q", "--allow-empty", "-m", "x")
@@ -196,8 +197,12 @@ def test_team_mate_gets_the_exact_data_and_results_through_the_remote(pipeline):
 
 def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(pipeline):
     repo, _, _ = pipeline
+    # what `make exp SET=train_sim.epochs=<n> QUEUE=1` runs: the profile's arguments (here the default
+    # profile's: only real.source_dir made absolute, since the copies live in .dvc/tmp/exps/) + SET
+    profile_args = sh(repo, sys.executable, "-m", "elastic_context", "profile", "default", stdout_only=True).split()
+    assert profile_args[:1] == ["-S"] and profile_args[1].startswith("real.source_dir=/")
     for epochs in (2, 4):
-        sh(repo, "dvc", "exp", "run", "--queue", "-n", f"epochs{epochs}", "-S", f"train_sim.epochs={epochs}")
+        sh(repo, "dvc", "exp", "run", "--queue", "-n", f"epochs{epochs}", *profile_args, "-S", f"train_sim.epochs={epochs}")
     sh(repo, "dvc", "queue", "start", "-j", "2", tracking_uri=False)
     deadline = time.monotonic() + 500
     status = sh(repo, "dvc", "queue", "status")
@@ -223,4 +228,6 @@ def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(p
         runs = client.search_runs([experiment_id], filter_string=f"tags.dvc_exp_name = '{name}'")
         assert {r.info.run_name for r in runs} == {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}
         assert all(r.data.params["epochs"] == str(epochs) and r.data.tags["superseded"] == "false" for r in runs)
+    real_id = client.get_experiment_by_name("real-force-forecasting").experiment_id
+    assert client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'epochs2'") == []  # dataset unchanged
     assert not list((repo / ".dvc/tmp/exps").glob("tmp*/mlflow.db"))  # no store left in a temporary copy
