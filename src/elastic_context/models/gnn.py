@@ -10,12 +10,14 @@ Outputs: per-node displacement (3) and the graph's force (per-node head, then me
 Two interchangeable implementations with the same parameters:
 - `forward` on a PyG batch (`x` (N, F), `edge_index` (2, E), `edge_attr` (E, C), `batch` (N,)),
   built from `MessagePassing` layers — the reference;
-- `forward_shared` for B graphs that share one topology, with per-graph context: node tensors are
-  (B, V, F). Every linear part of Ψ moves from edges to nodes: its first layer is split as
-  W_i·h_i + W_s·h_s + W_c·c, with W_i·h_i + W_c·c computed per node (c is per graph) and
-  gathered to the edges; its last layer is linear, so it is applied after the sum over
-  neighbours (Σ_s (W z_is + b) = W Σ_s z_is + deg_i·b). Only ReLU and LayerNorm stay per edge.
-  Benchmark: benchmarks/gnn_throughput.py.
+- `forward_shared` for B graphs that share one topology, with per-graph context: inputs are
+  (B, V, F), and inside, tensors are feature-major (H, V, B), so every linear layer is one matrix
+  product over all nodes of all graphs. Every linear part of Ψ moves from edges to nodes: its first
+  layer is split as W_i·h_i + W_s·h_s + W_c·c (W_i and W_s in one product per node, W_c·c once per
+  graph); its last layer is linear, so it is applied after the sum over neighbours
+  (Σ_s (W z_is + b) = W Σ_s z_is + deg_i·b). Only ReLU and LayerNorm stay per edge, and those
+  run, with the gather and the sum, in one fused C++ kernel (models/fused.py), which also fuses
+  ReLU → LayerNorm in every MLP. Benchmark: benchmarks/gnn_throughput.py.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import torch
 from torch import nn
 from torch_geometric.nn import MessagePassing, global_mean_pool
 
+from elastic_context.models.fused import edge_message_sum, feature_major_mlp, matmul, relu_layer_norm
 from elastic_context.models.mlp import mlp
 
 NODE_INPUT = 7  # position (3) + action (3) + grasped flag (1)
@@ -54,16 +57,20 @@ class ProcessorBlock(MessagePassing):
         return self.message_rest(self.first_i(h_i) + self.first_s(h_j) + self.first_c(c))
 
     def forward_shared(self, h: torch.Tensor, source: torch.Tensor, target: torch.Tensor,
-                       c_projected: torch.Tensor, degree: torch.Tensor) -> torch.Tensor:
-        # Node-major: h (V, B, H), so a gather or scatter moves whole (B, H) rows at once.
-        # source, target: (E,); c_projected: (1, B, H) = W_c·c per graph; degree: (V, 1, 1)
+                       c: torch.Tensor, degree: torch.Tensor) -> torch.Tensor:
+        # Feature-major: h (H, V, B); source, target: (E,); c: (H, B) encoded context per graph;
+        # degree: (V,). Biases are folded where they cost a pass over (H, V, B) otherwise.
         _, norm, last = self.message_rest
-        receiver = self.first_i(h) + c_projected  # (V, B, H)
-        pre = receiver.index_select(0, target) + self.first_s(h).index_select(0, source)  # (E, B, H)
-        z = norm(torch.relu_(pre))  # (E, B, H); pre is a temporary, so ReLU may overwrite it
-        summed = torch.zeros_like(h).index_add_(0, target, z)  # (V, B, H)
-        aggregated = nn.functional.linear(summed, last.weight) + degree * last.bias  # (V, B, H)
-        return h + self.update_mlp(aggregated)
+        first_update, _, update_norm, second_update = self.update_mlp
+        per_graph = torch.addmm(self.first_i.bias.unsqueeze(1), self.first_c.weight, c)  # (H, B): W_c·c + b_i
+        projected = matmul(torch.cat([self.first_i.weight, self.first_s.weight]), h)  # (2H, V, B)
+        summed = edge_message_sum(projected, per_graph, norm, source, target)  # (H, V, B)
+        # Φ's first layer after Ψ's last: U1 (W Σ_s z + deg·b) + u1 = (U1 W) Σ_s z + (deg·U1 b + u1)
+        pre = matmul(first_update.weight @ last.weight, summed)  # (H, V, B)
+        shift = torch.outer(first_update.weight @ last.bias, degree) + first_update.bias.unsqueeze(1)  # (H, V)
+        hidden = relu_layer_norm(pre, update_norm, shift)  # (H, V, B)
+        flat = torch.addmm(h.reshape(h.shape[0], -1), second_update.weight, hidden.reshape(hidden.shape[0], -1))
+        return flat.view_as(h) + second_update.bias.view(-1, 1, 1)  # h + Φ(...)
 
 
 class ECGraphNet(nn.Module):
@@ -90,10 +97,10 @@ class ECGraphNet(nn.Module):
     def forward_shared(self, x, edge_index, context) -> tuple[torch.Tensor, torch.Tensor]:
         """x (B, V, 7), edge_index (2, E) shared by all graphs, context (B, C) → (B, V, 3), (B,)."""
         source, target = edge_index
-        degree = torch.bincount(target, minlength=x.shape[1]).to(x.dtype).view(-1, 1, 1)  # (V, 1, 1)
-        h = self.node_encoder(x.transpose(0, 1).contiguous())  # (V, B, H)
-        c = self.edge_encoder(context).unsqueeze(0)  # (1, B, H): one context per graph
+        degree = torch.bincount(target, minlength=x.shape[1]).to(x.dtype)  # (V,)
+        h = feature_major_mlp(self.node_encoder, x.permute(2, 1, 0).contiguous())  # (H, V, B)
+        c = feature_major_mlp(self.edge_encoder, context.t().contiguous())  # (H, B): one context per graph
         for block in self.blocks:
-            h = block.forward_shared(h, source, target, block.first_c(c), degree)
-        force = self.force_head(h).mean(dim=0).squeeze(-1)  # (B,)
-        return self.displacement_head(h).transpose(0, 1), force  # (B, V, 3), (B,)
+            h = block.forward_shared(h, source, target, c, degree)
+        force = feature_major_mlp(self.force_head, h).mean(dim=1).squeeze(0)  # (B,)
+        return feature_major_mlp(self.displacement_head, h).permute(2, 1, 0), force  # (B, V, 3), (B,)

@@ -1,0 +1,468 @@
+// Fused kernels for the EC-GNN on graphs that share one topology (models/fused.py).
+//
+// Layout: feature-major. A node tensor is (H, V, B): for one feature k and one node v, the B graphs
+// of a batch are contiguous. Every loop below runs over a tile of up to kLanes graphs of one node,
+// so the compiler vectorises it across graphs, and LayerNorm's sums over the H features are plain
+// vertical adds (no horizontal reductions, no per-row latency chains).
+//
+// 1. edge_message: the per-edge part of the message function Ψ. With projected (2H, V, B) =
+//    [W_i·h ; W_s·h] and the per-graph term c (H, B) (W_c·c + every constant shift),
+//      out[:, i, b] = Σ_{e: target[e] = i} LayerNorm(ReLU(projected[:H, i, b] + c[:, b] + projected[H:, source[e], b]))
+//    Edges are visited grouped by target (a stable counting sort), so each output tile is summed
+//    on the stack and written once; no (H, E, B) tensor exists, and the backward recomputes the
+//    per-edge values instead of storing them.
+// 2. relu_layer_norm: LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B), with an
+//    optional per-node shift (H, V) broadcast over the graphs: the hidden layer of every MLP here
+//    (the shift carries folded biases, e.g. deg_i·b of Ψ's last layer).
+//
+// Determinism: each tile of graphs is handled by one thread, which visits nodes and edges in a
+// fixed order; weight gradients are reduced over per-tile partial sums in a fixed order. So
+// results do not depend on the number of threads, and no two threads write one element.
+// Built with -ffp-contract=off, so no FMA contraction: the same numbers on every x86 vector width.
+#include <torch/extension.h>
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace {
+
+constexpr int64_t kLanes = 16;      // graphs per tile
+constexpr int64_t kMaxHidden = 64;  // tiles live on the stack: kMaxHidden × kLanes values
+
+// By value: std::max returns a reference, which g++ will not turn into a vector select.
+template <typename scalar_t>
+inline scalar_t relu(scalar_t value) {
+  return value > scalar_t(0) ? value : scalar_t(0);
+}
+
+// A tile's pre-activation: pre[k][j] = a[k·stride + j] + b[k·stride + j] + c[k·stride_c + j] (edge
+// form, all three per lane) or a[k·stride + j] + shift[k·stride_shift] (node form, shift optional).
+template <typename scalar_t>
+struct Pre {
+  const scalar_t* a;
+  const scalar_t* b;  // nullptr: node form
+  const scalar_t* c;
+  int64_t stride;  // between features, for a and b
+  int64_t stride_c;
+  const scalar_t* shift;  // node form; nullptr: no shift
+  int64_t stride_shift;
+};
+
+// After the call: xhat[k][j] = (ReLU(pre) − mean) · rstd, rstd[j], active[k][j] = (pre > 0).
+template <typename scalar_t, int64_t kL>
+inline void normalise_tile(const Pre<scalar_t>& pre, int64_t H, int64_t lanes, double eps,
+                           scalar_t (*xhat)[kLanes], scalar_t (*active)[kLanes], scalar_t* rstd) {
+  const int64_t L = kL > 0 ? kL : lanes;
+  scalar_t mean[kLanes] = {}, variance[kLanes] = {};
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* a = pre.a + k * pre.stride;
+    scalar_t* x = xhat[k];
+    scalar_t* on = active[k];
+    if (pre.b) {
+      const scalar_t* b = pre.b + k * pre.stride;
+      const scalar_t* c = pre.c + k * pre.stride_c;
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) {
+        const scalar_t value = a[j] + b[j] + c[j];
+        on[j] = value > scalar_t(0) ? scalar_t(1) : scalar_t(0);
+        x[j] = relu(value);
+      }
+    } else {
+      const scalar_t shift = pre.shift ? pre.shift[k * pre.stride_shift] : scalar_t(0);
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) {
+        const scalar_t value = a[j] + shift;
+        on[j] = value > scalar_t(0) ? scalar_t(1) : scalar_t(0);
+        x[j] = relu(value);
+      }
+    }
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) mean[j] += x[j];
+  }
+#pragma omp simd
+  for (int64_t j = 0; j < L; ++j) mean[j] /= scalar_t(H);
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t* x = xhat[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) {
+      x[j] -= mean[j];
+      variance[j] += x[j] * x[j];
+    }
+  }
+#pragma omp simd
+  for (int64_t j = 0; j < L; ++j) rstd[j] = scalar_t(1) / std::sqrt(variance[j] / scalar_t(H) + scalar_t(eps));
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t* x = xhat[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) x[j] *= rstd[j];
+  }
+}
+
+// acc[k][j] (+)= weight[k]·xhat[k][j] + bias[k]: LayerNorm's affine part.
+template <typename scalar_t, int64_t kL, bool kAccumulate>
+inline void affine_tile(scalar_t (*xhat)[kLanes], const scalar_t* weight, const scalar_t* bias, int64_t H,
+                        int64_t lanes, scalar_t* out, int64_t stride_out) {
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t* o = out + k * stride_out;
+    const scalar_t* x = xhat[k];
+    const scalar_t w = weight[k], beta = bias[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) {
+      const scalar_t z = x[j] * w + beta;
+      o[j] = kAccumulate ? o[j] + z : z;
+    }
+  }
+}
+
+// d pre[k][j] of one tile from d out (grad, per feature stride_grad); adds the tile's share of
+// d weight, d bias to d_weight[k][j], d_bias[k][j] (per lane, reduced later in a fixed order).
+template <typename scalar_t, int64_t kL>
+inline void backward_tile(const Pre<scalar_t>& pre, const scalar_t* grad, int64_t stride_grad, const scalar_t* weight,
+                          int64_t H, int64_t lanes, double eps, scalar_t (*d_pre)[kLanes],
+                          scalar_t (*d_weight)[kLanes], scalar_t (*d_bias)[kLanes]) {
+  const int64_t L = kL > 0 ? kL : lanes;
+  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
+  normalise_tile<scalar_t, kL>(pre, H, lanes, eps, xhat, active, rstd);
+  scalar_t mean_dn[kLanes] = {}, mean_dn_xhat[kLanes] = {};
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* g = grad + k * stride_grad;
+    const scalar_t w = weight[k];
+    scalar_t* dn = d_pre[k];  // holds d normed until the second pass
+    scalar_t* dw = d_weight[k];
+    scalar_t* db = d_bias[k];
+    const scalar_t* x = xhat[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) {
+      dn[j] = g[j] * w;
+      mean_dn[j] += dn[j];
+      mean_dn_xhat[j] += dn[j] * x[j];
+      dw[j] += g[j] * x[j];
+      db[j] += g[j];
+    }
+  }
+#pragma omp simd
+  for (int64_t j = 0; j < L; ++j) {
+    mean_dn[j] /= scalar_t(H);
+    mean_dn_xhat[j] /= scalar_t(H);
+  }
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t* dn = d_pre[k];
+    const scalar_t* x = xhat[k];
+    const scalar_t* on = active[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) dn[j] = on[j] * (rstd[j] * (dn[j] - mean_dn[j] - x[j] * mean_dn_xhat[j]));
+  }
+}
+
+template <typename scalar_t, int64_t kL>
+inline void add_tile(const scalar_t (*tile)[kLanes], int64_t H, int64_t lanes, scalar_t* into, int64_t stride) {
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t* o = into + k * stride;
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) o[j] += tile[k][j];
+  }
+}
+
+template <typename scalar_t, int64_t kL>
+inline void store_tile(const scalar_t (*tile)[kLanes], int64_t H, int64_t lanes, scalar_t* into, int64_t stride) {
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t* o = into + k * stride;
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) o[j] = tile[k][j];
+  }
+}
+
+// Calls body(tile, start, full) for the tiles of [0, count), one thread per tile range.
+template <typename Body>
+void for_each_tile(int64_t count, const Body& body) {
+  const int64_t tiles = (count + kLanes - 1) / kLanes;
+  at::parallel_for(0, tiles, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t t = begin; t < end; ++t) body(t, t * kLanes, std::min(kLanes, count - t * kLanes));
+  });
+}
+
+// Stable counting sort of the edges by target: edges of node v are order[offsets[v] .. offsets[v+1]).
+struct IncomingEdges {
+  std::vector<int64_t> offsets, order;
+};
+
+IncomingEdges group_by_target(const int64_t* target, int64_t E, int64_t V) {
+  IncomingEdges incoming{std::vector<int64_t>(V + 1, 0), std::vector<int64_t>(E)};
+  for (int64_t e = 0; e < E; ++e) ++incoming.offsets[target[e] + 1];
+  for (int64_t v = 0; v < V; ++v) incoming.offsets[v + 1] += incoming.offsets[v];
+  std::vector<int64_t> next(incoming.offsets.begin(), incoming.offsets.end() - 1);
+  for (int64_t e = 0; e < E; ++e) incoming.order[next[target[e]]++] = e;
+  return incoming;
+}
+
+// Sums per-tile, per-lane partials (tiles, H, kLanes) → (H,), sequentially in a fixed order.
+at::Tensor reduce_partials(const at::Tensor& partial) {
+  const int64_t tiles = partial.size(0), H = partial.size(1);
+  auto total = at::zeros({H}, partial.options());
+  AT_DISPATCH_FLOATING_TYPES(partial.scalar_type(), "reduce_partials", [&] {
+    const scalar_t* in = partial.data_ptr<scalar_t>();
+    scalar_t* out = total.data_ptr<scalar_t>();
+    for (int64_t t = 0; t < tiles; ++t)
+      for (int64_t k = 0; k < H; ++k)
+        for (int64_t j = 0; j < kLanes; ++j) out[k] += in[(t * H + k) * kLanes + j];
+  });
+  return total;
+}
+
+void check_norm(const at::Tensor& weight, const at::Tensor& bias, int64_t H) {
+  TORCH_CHECK(weight.dim() == 1 && weight.size(0) == H && bias.sizes() == weight.sizes() && weight.is_contiguous() &&
+                  bias.is_contiguous(),
+              "LayerNorm weight and bias must be contiguous (H,) with H = ", H);
+  TORCH_CHECK(H >= 1 && H <= kMaxHidden, "hidden size ", H, " is outside [1, ", kMaxHidden, "]");
+}
+
+void check_edges(const at::Tensor& projected, const at::Tensor& context, const at::Tensor& source,
+                 const at::Tensor& target) {
+  TORCH_CHECK(projected.dim() == 3 && projected.size(0) % 2 == 0 && projected.is_contiguous(),
+              "edge_message: projected must be contiguous (2H, V, B)");
+  TORCH_CHECK(context.dim() == 2 && 2 * context.size(0) == projected.size(0) &&
+                  context.size(1) == projected.size(2) && context.is_contiguous(),
+              "edge_message: context must be contiguous (H, B)");
+  TORCH_CHECK(source.scalar_type() == at::kLong && target.scalar_type() == at::kLong && source.dim() == 1 &&
+                  source.sizes() == target.sizes() && source.is_contiguous() && target.is_contiguous(),
+              "edge_message: source and target must be contiguous int64 (E,)");
+  const int64_t V = projected.size(1);
+  const int64_t* src = source.data_ptr<int64_t>();
+  const int64_t* dst = target.data_ptr<int64_t>();
+  for (int64_t e = 0; e < source.numel(); ++e) {
+    TORCH_CHECK(src[e] >= 0 && src[e] < V && dst[e] >= 0 && dst[e] < V, "edge_message: edge ", e,
+                " has a node index outside [0, ", V, ")");
+  }
+}
+
+template <typename scalar_t, int64_t kL>
+void edge_forward_tile(const scalar_t* p, const scalar_t* c, const scalar_t* w, const scalar_t* beta,
+                       const IncomingEdges& incoming, const int64_t* src, int64_t H, int64_t V, int64_t B,
+                       int64_t start, int64_t lanes, double eps, scalar_t* out) {
+  const int64_t plane = V * B;
+  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes], sum[kMaxHidden][kLanes];
+  for (int64_t v = 0; v < V; ++v) {
+    for (int64_t k = 0; k < H; ++k) std::fill(sum[k], sum[k] + kLanes, scalar_t(0));
+    for (int64_t n = incoming.offsets[v]; n < incoming.offsets[v + 1]; ++n) {
+      const int64_t e = incoming.order[n];
+      const Pre<scalar_t> pre{p + v * B + start, p + H * plane + src[e] * B + start, c + start, plane, B, nullptr, 0};
+      normalise_tile<scalar_t, kL>(pre, H, lanes, eps, xhat, active, rstd);
+      affine_tile<scalar_t, kL, true>(xhat, w, beta, H, lanes, &sum[0][0], kLanes);
+    }
+    store_tile<scalar_t, kL>(sum, H, lanes, out + v * B + start, plane);
+  }
+}
+
+template <typename scalar_t, int64_t kL>
+void edge_backward_tile(const scalar_t* g, const scalar_t* p, const scalar_t* c, const scalar_t* w,
+                        const IncomingEdges& incoming, const int64_t* src, int64_t H, int64_t V, int64_t B,
+                        int64_t start, int64_t lanes, double eps, scalar_t* dp, scalar_t* dc, scalar_t* dw_out,
+                        scalar_t* db_out) {
+  const int64_t plane = V * B;
+  scalar_t d_pre[kMaxHidden][kLanes], d_receiver[kMaxHidden][kLanes];
+  scalar_t d_context[kMaxHidden][kLanes] = {}, d_weight[kMaxHidden][kLanes] = {}, d_bias[kMaxHidden][kLanes] = {};
+  for (int64_t k = H; k < 2 * H; ++k)  // the sender half accumulates: zero this tile's lanes of it
+    for (int64_t v = 0; v < V; ++v) std::fill(dp + k * plane + v * B + start, dp + k * plane + v * B + start + lanes, 0);
+  for (int64_t v = 0; v < V; ++v) {
+    for (int64_t k = 0; k < H; ++k) std::fill(d_receiver[k], d_receiver[k] + kLanes, scalar_t(0));
+    for (int64_t n = incoming.offsets[v]; n < incoming.offsets[v + 1]; ++n) {
+      const int64_t e = incoming.order[n];
+      const int64_t sender = H * plane + src[e] * B + start;
+      const Pre<scalar_t> pre{p + v * B + start, p + sender, c + start, plane, B, nullptr, 0};
+      backward_tile<scalar_t, kL>(pre, g + v * B + start, plane, w, H, lanes, eps, d_pre, d_weight, d_bias);
+      add_tile<scalar_t, kL>(d_pre, H, lanes, &d_receiver[0][0], kLanes);
+      add_tile<scalar_t, kL>(d_pre, H, lanes, dp + sender, plane);
+    }
+    store_tile<scalar_t, kL>(d_receiver, H, lanes, dp + v * B + start, plane);
+    add_tile<scalar_t, kL>(d_receiver, H, lanes, &d_context[0][0], kLanes);
+  }
+  store_tile<scalar_t, kL>(d_context, H, lanes, dc + start, B);
+  store_tile<scalar_t, kL>(d_weight, H, kLanes, dw_out, kLanes);  // all lanes: unused ones hold zeros
+  store_tile<scalar_t, kL>(d_bias, H, kLanes, db_out, kLanes);
+}
+
+}  // namespace
+
+at::Tensor edge_message_forward(const at::Tensor& projected, const at::Tensor& context, const at::Tensor& weight,
+                                const at::Tensor& bias, const at::Tensor& source, const at::Tensor& target,
+                                double eps) {
+  check_edges(projected, context, source, target);
+  const int64_t H = projected.size(0) / 2, V = projected.size(1), B = projected.size(2), E = source.size(0);
+  check_norm(weight, bias, H);
+  auto out = at::empty({H, V, B}, projected.options());  // every element is written once
+  const IncomingEdges incoming = group_by_target(target.data_ptr<int64_t>(), E, V);
+  const int64_t* src = source.data_ptr<int64_t>();
+  AT_DISPATCH_FLOATING_TYPES(projected.scalar_type(), "edge_message_forward", [&] {
+    const scalar_t* p = projected.data_ptr<scalar_t>();
+    const scalar_t* c = context.data_ptr<scalar_t>();
+    const scalar_t* w = weight.data_ptr<scalar_t>();
+    const scalar_t* beta = bias.data_ptr<scalar_t>();
+    scalar_t* o = out.data_ptr<scalar_t>();
+    for_each_tile(B, [&](int64_t, int64_t start, int64_t lanes) {
+      if (lanes == kLanes) {
+        edge_forward_tile<scalar_t, kLanes>(p, c, w, beta, incoming, src, H, V, B, start, lanes, eps, o);
+      } else {
+        edge_forward_tile<scalar_t, 0>(p, c, w, beta, incoming, src, H, V, B, start, lanes, eps, o);
+      }
+    });
+  });
+  return out;
+}
+
+// Returns (d projected (2H, V, B), d context (H, B), d weight (H), d bias (H)).
+std::vector<at::Tensor> edge_message_backward(const at::Tensor& grad_out, const at::Tensor& projected,
+                                              const at::Tensor& context, const at::Tensor& weight,
+                                              const at::Tensor& bias, const at::Tensor& source,
+                                              const at::Tensor& target, double eps) {
+  check_edges(projected, context, source, target);
+  const int64_t H = projected.size(0) / 2, V = projected.size(1), B = projected.size(2), E = source.size(0);
+  check_norm(weight, bias, H);
+  auto grad = grad_out.contiguous();
+  auto d_projected = at::empty_like(projected);  // each tile writes (or zeroes, then adds to) its lanes
+  auto d_context = at::empty_like(context);
+  const int64_t tiles = (B + kLanes - 1) / kLanes;
+  auto d_weight_partial = at::empty({tiles, H, kLanes}, projected.options());
+  auto d_bias_partial = at::empty({tiles, H, kLanes}, projected.options());
+  const IncomingEdges incoming = group_by_target(target.data_ptr<int64_t>(), E, V);
+  const int64_t* src = source.data_ptr<int64_t>();
+  AT_DISPATCH_FLOATING_TYPES(projected.scalar_type(), "edge_message_backward", [&] {
+    const scalar_t* g = grad.data_ptr<scalar_t>();
+    const scalar_t* p = projected.data_ptr<scalar_t>();
+    const scalar_t* c = context.data_ptr<scalar_t>();
+    const scalar_t* w = weight.data_ptr<scalar_t>();
+    scalar_t* dp = d_projected.data_ptr<scalar_t>();
+    scalar_t* dc = d_context.data_ptr<scalar_t>();
+    scalar_t* dw = d_weight_partial.data_ptr<scalar_t>();
+    scalar_t* db = d_bias_partial.data_ptr<scalar_t>();
+    for_each_tile(B, [&](int64_t tile, int64_t start, int64_t lanes) {
+      scalar_t* dw_tile = dw + tile * H * kLanes;
+      scalar_t* db_tile = db + tile * H * kLanes;
+      if (lanes == kLanes) {
+        edge_backward_tile<scalar_t, kLanes>(g, p, c, w, incoming, src, H, V, B, start, lanes, eps, dp, dc, dw_tile,
+                                             db_tile);
+      } else {
+        edge_backward_tile<scalar_t, 0>(g, p, c, w, incoming, src, H, V, B, start, lanes, eps, dp, dc, dw_tile,
+                                        db_tile);
+      }
+    });
+  });
+  return {d_projected, d_context, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
+}
+
+namespace {
+
+void check_node_input(const at::Tensor& x, const at::Tensor& shift) {
+  TORCH_CHECK(x.dim() == 3 && x.is_contiguous(), "relu_layer_norm: x must be contiguous (H, V, B)");
+  TORCH_CHECK(!shift.defined() || shift.numel() == 0 ||
+                  (shift.dim() == 2 && shift.size(0) == x.size(0) && shift.size(1) == x.size(1) && shift.is_contiguous()),
+              "relu_layer_norm: node_shift must be empty or contiguous (H, V)");
+}
+
+template <typename scalar_t>
+Pre<scalar_t> node_pre(const scalar_t* x, const scalar_t* shift, int64_t V, int64_t B, int64_t v, int64_t start) {
+  return {x + v * B + start, nullptr, nullptr, V * B, 0, shift ? shift + v : nullptr, V};
+}
+
+}  // namespace
+
+at::Tensor relu_layer_norm_forward(const at::Tensor& x, const at::Tensor& node_shift, const at::Tensor& weight,
+                                   const at::Tensor& bias, double eps) {
+  check_node_input(x, node_shift);
+  const int64_t H = x.size(0), V = x.size(1), B = x.size(2);
+  check_norm(weight, bias, H);
+  auto out = at::empty_like(x);
+  const bool shifted = node_shift.defined() && node_shift.numel() > 0;
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "relu_layer_norm_forward", [&] {
+    const scalar_t* in = x.data_ptr<scalar_t>();
+    const scalar_t* shift = shifted ? node_shift.data_ptr<scalar_t>() : nullptr;
+    const scalar_t* w = weight.data_ptr<scalar_t>();
+    const scalar_t* beta = bias.data_ptr<scalar_t>();
+    scalar_t* o = out.data_ptr<scalar_t>();
+    at::parallel_for(0, V, 1, [&](int64_t v_begin, int64_t v_end) {
+      scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
+      for (int64_t v = v_begin; v < v_end; ++v) {
+        for (int64_t start = 0; start < B; start += kLanes) {
+          const int64_t lanes = std::min(kLanes, B - start);
+          const Pre<scalar_t> pre = node_pre(in, shift, V, B, v, start);
+          if (lanes == kLanes) {
+            normalise_tile<scalar_t, kLanes>(pre, H, lanes, eps, xhat, active, rstd);
+            affine_tile<scalar_t, kLanes, false>(xhat, w, beta, H, lanes, o + v * B + start, V * B);
+          } else {
+            normalise_tile<scalar_t, 0>(pre, H, lanes, eps, xhat, active, rstd);
+            affine_tile<scalar_t, 0, false>(xhat, w, beta, H, lanes, o + v * B + start, V * B);
+          }
+        }
+      }
+    });
+  });
+  return out;
+}
+
+// Returns (d x (H, V, B), d node_shift (H, V) or empty, d weight (H), d bias (H)).
+std::vector<at::Tensor> relu_layer_norm_backward(const at::Tensor& grad_out, const at::Tensor& x,
+                                                 const at::Tensor& node_shift, const at::Tensor& weight,
+                                                 const at::Tensor& bias, double eps) {
+  check_node_input(x, node_shift);
+  const int64_t H = x.size(0), V = x.size(1), B = x.size(2);
+  check_norm(weight, bias, H);
+  auto grad = grad_out.contiguous();
+  const bool shifted = node_shift.defined() && node_shift.numel() > 0;
+  auto d_x = at::empty_like(x);
+  auto d_shift = shifted ? at::empty_like(node_shift) : at::empty({0}, x.options());
+  auto d_weight_partial = at::empty({V, H, kLanes}, x.options());  // one partial per node, reduced in order
+  auto d_bias_partial = at::empty({V, H, kLanes}, x.options());
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "relu_layer_norm_backward", [&] {
+    const scalar_t* g = grad.data_ptr<scalar_t>();
+    const scalar_t* in = x.data_ptr<scalar_t>();
+    const scalar_t* shift = shifted ? node_shift.data_ptr<scalar_t>() : nullptr;
+    const scalar_t* w = weight.data_ptr<scalar_t>();
+    scalar_t* dx = d_x.data_ptr<scalar_t>();
+    scalar_t* ds = shifted ? d_shift.data_ptr<scalar_t>() : nullptr;
+    scalar_t* dw_all = d_weight_partial.data_ptr<scalar_t>();
+    scalar_t* db_all = d_bias_partial.data_ptr<scalar_t>();
+    at::parallel_for(0, V, 1, [&](int64_t v_begin, int64_t v_end) {
+      scalar_t d_pre[kMaxHidden][kLanes];
+      for (int64_t v = v_begin; v < v_end; ++v) {
+        scalar_t d_weight[kMaxHidden][kLanes] = {}, d_bias[kMaxHidden][kLanes] = {}, d_node[kMaxHidden][kLanes] = {};
+        for (int64_t start = 0; start < B; start += kLanes) {
+          const int64_t lanes = std::min(kLanes, B - start);
+          const Pre<scalar_t> pre = node_pre(in, shift, V, B, v, start);
+          if (lanes == kLanes) {
+            backward_tile<scalar_t, kLanes>(pre, g + v * B + start, V * B, w, H, lanes, eps, d_pre, d_weight, d_bias);
+            store_tile<scalar_t, kLanes>(d_pre, H, lanes, dx + v * B + start, V * B);
+            add_tile<scalar_t, kLanes>(d_pre, H, lanes, &d_node[0][0], kLanes);
+          } else {
+            backward_tile<scalar_t, 0>(pre, g + v * B + start, V * B, w, H, lanes, eps, d_pre, d_weight, d_bias);
+            store_tile<scalar_t, 0>(d_pre, H, lanes, dx + v * B + start, V * B);
+            add_tile<scalar_t, 0>(d_pre, H, lanes, &d_node[0][0], kLanes);
+          }
+        }
+        if (ds) {
+          for (int64_t k = 0; k < H; ++k) {
+            scalar_t total = 0;
+            for (int64_t j = 0; j < kLanes; ++j) total += d_node[k][j];
+            ds[k * V + v] = total;
+          }
+        }
+        store_tile<scalar_t, kLanes>(d_weight, H, kLanes, dw_all + v * H * kLanes, kLanes);
+        store_tile<scalar_t, kLanes>(d_bias, H, kLanes, db_all + v * H * kLanes, kLanes);
+      }
+    });
+  });
+  return {d_x, d_shift, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
+}
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("edge_message_forward", &edge_message_forward,
+        "Σ over incoming edges of LayerNorm(ReLU(receiver + context + sender)), feature-major (H, V, B)");
+  m.def("edge_message_backward", &edge_message_backward, "its backward");
+  m.def("relu_layer_norm_forward", &relu_layer_norm_forward,
+        "LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B)");
+  m.def("relu_layer_norm_backward", &relu_layer_norm_backward, "its backward");
+}

@@ -1,0 +1,198 @@
+"""Fused C++ kernels for the shared-topology GNN path (csrc/fused.cpp), compiled on first use.
+
+Tensors are feature-major: a node tensor is (H, V, B) (feature, node, graph), so that a linear
+layer is one (H_out × H_in) @ (H_in × V·B) product and the kernels vectorise across the graphs of
+a batch (LayerNorm's sums over 16 features become vertical adds).
+
+- `edge_message_sum`: summed[:, i, b] = Σ_{s ∈ N(i)} LayerNorm(ReLU(receiver[:, i, b] + c[:, b] + sender[:, s, b])),
+  what `ProcessorBlock.forward_shared` needs from the edges. In eager PyTorch it is a gather, adds,
+  ReLU, LayerNorm and a scatter, each a pass over an (E, B, H) tensor, forward and backward; the
+  kernel does it in one pass without any per-edge tensor and recomputes the per-edge values in
+  the backward instead of storing them.
+- `relu_layer_norm`: LayerNorm(ReLU(x)) over the features, the hidden layer of every MLP
+  (`feature_major_mlp`). PyTorch's CPU LayerNorm is slow on rows of 16 features.
+
+Build: `torch.utils.cpp_extension` with the machine's g++ (~25 s, once per machine and source
+version). The shared library is cached under $ELASTIC_CONTEXT_KERNEL_DIR (default
+~/.cache/elastic-context/kernels), named by a hash of the source, the flags and the torch version.
+Each build runs in its own temporary folder and the finished library is moved into place with one
+rename, so a build killed half-way, or two processes building at once, never leave a library that
+a later run would trust (torch's own build cache waits forever on the lock of a killed build).
+
+Set ELASTIC_CONTEXT_FUSED=0 to use the eager path instead; if the kernel cannot be built (no
+compiler), the eager path is used with one warning. Both give the same numbers to float rounding
+(tests/test_gnn.py).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.util
+import os
+import shutil
+import tempfile
+import warnings
+from pathlib import Path
+
+import torch
+from torch import nn
+
+SOURCE = Path(__file__).with_name("csrc") / "fused.cpp"
+MODULE_NAME = "elastic_context_fused"
+# -fno-trapping-math lets g++ turn the ReLU mask into a vector select (4× faster backward);
+# it changes no result. No -march flag: the library must run wherever the cache is read.
+CFLAGS = ["-O3", "-fopenmp", "-fno-trapping-math", "-march=native", "-ffp-contract=off"]
+
+
+def kernel_dir() -> Path:
+    default = Path.home() / ".cache" / "elastic-context" / "kernels"
+    return Path(os.environ.get("ELASTIC_CONTEXT_KERNEL_DIR", default))
+
+
+def library_path() -> Path:
+    key = hashlib.sha256()
+    key.update(SOURCE.read_bytes())
+    key.update(" ".join(CFLAGS).encode())
+    key.update(torch.__version__.encode())
+    return kernel_dir() / f"{MODULE_NAME}-{key.hexdigest()[:16]}.so"
+
+
+def _import_library(path: Path):
+    spec = importlib.util.spec_from_file_location(MODULE_NAME, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def build_library(path: Path) -> None:
+    from torch.utils.cpp_extension import load  # imports setuptools machinery: only when building
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    build = Path(tempfile.mkdtemp(prefix=".build-", dir=path.parent))
+    try:
+        load(MODULE_NAME, [str(SOURCE)], extra_cflags=CFLAGS, extra_ldflags=["-fopenmp"],
+             build_directory=str(build), verbose=False)
+        os.replace(build / f"{MODULE_NAME}.so", path)
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
+
+
+@functools.cache
+def compiled_kernel():
+    """The compiled module, or None when disabled or unbuildable (then the eager path runs)."""
+    if os.environ.get("ELASTIC_CONTEXT_FUSED", "1") == "0":
+        return None
+    path = library_path()
+    try:
+        if not path.is_file():
+            build_library(path)
+        return _import_library(path)
+    except Exception as error:  # no compiler, no headers, read-only cache: run eager, say so once
+        warnings.warn(f"fused kernels unavailable ({type(error).__name__}: {str(error)[:200]}); "
+                      "using the eager path", RuntimeWarning, stacklevel=2)
+        return None
+
+
+def fused_available() -> bool:
+    return compiled_kernel() is not None
+
+
+class _EdgeMessageSum(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, projected, context, weight, bias, source, target, eps):
+        projected, context = projected.contiguous(), context.contiguous()
+        ctx.save_for_backward(projected, context, weight, bias, source, target)
+        ctx.eps = eps
+        return compiled_kernel().edge_message_forward(projected, context, weight, bias, source, target, eps)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_summed):
+        d_projected, d_context, d_weight, d_bias = compiled_kernel().edge_message_backward(
+            grad_summed, *ctx.saved_tensors, ctx.eps)
+        return d_projected, d_context, d_weight, d_bias, None, None, None
+
+
+class _ReluLayerNorm(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, node_shift, weight, bias, eps):
+        x = x.contiguous()
+        shift = node_shift.contiguous() if node_shift is not None else x.new_empty(0)
+        ctx.save_for_backward(x, shift, weight, bias)
+        ctx.eps, ctx.shifted = eps, node_shift is not None
+        return compiled_kernel().relu_layer_norm_forward(x, shift, weight, bias, eps)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_out):
+        d_x, d_shift, d_weight, d_bias = compiled_kernel().relu_layer_norm_backward(
+            grad_out, *ctx.saved_tensors, ctx.eps)
+        return d_x, d_shift if ctx.shifted else None, d_weight, d_bias, None
+
+
+def edge_message_sum(projected: torch.Tensor, context: torch.Tensor, norm: nn.LayerNorm,
+                     source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Σ over incoming edges of LayerNorm(ReLU(receiver[target] + context + sender[source])), (H, V, B).
+
+    projected: (2H, V, B) = [receiver ; sender]; context: (H, B), one column per graph;
+    source, target: (E,) int64, shared by all B graphs."""
+    if compiled_kernel() is not None:
+        return _EdgeMessageSum.apply(projected, context, norm.weight, norm.bias, source, target, norm.eps)
+    receiver, sender = projected.chunk(2, dim=0)  # (H, V, B) each
+    pre = (receiver + context.unsqueeze(1)).index_select(1, target) + sender.index_select(1, source)  # (H, E, B)
+    z = norm(torch.relu_(pre).movedim(0, -1)).movedim(-1, 0)  # (H, E, B)
+    return torch.zeros_like(receiver).index_add_(1, target, z)  # (H, V, B)
+
+
+def relu_layer_norm(x: torch.Tensor, norm: nn.LayerNorm, node_shift: torch.Tensor | None = None) -> torch.Tensor:
+    """norm(ReLU(x + node_shift)) over the features of a feature-major x: (H, V, B) with an optional
+    per-node shift (H, V) broadcast over the graphs, or (H, B) without one."""
+    nodes = x if x.dim() == 3 else x.unsqueeze(1)  # (H, V, B)
+    if compiled_kernel() is None:
+        pre = nodes if node_shift is None else nodes + node_shift.unsqueeze(-1)
+        out = norm(torch.relu(pre).movedim(0, -1)).movedim(-1, 0)
+    else:
+        out = _ReluLayerNorm.apply(nodes, node_shift, norm.weight, norm.bias, norm.eps)
+    return out.view(x.shape)
+
+
+def matmul(weight: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """weight (H_out, H_in) applied to a feature-major x (H_in, ...) → (H_out, ...): one product."""
+    return (weight @ x.reshape(x.shape[0], -1)).view(weight.shape[0], *x.shape[1:])
+
+
+def linear(layer: nn.Linear, x: torch.Tensor) -> torch.Tensor:
+    """layer(x) for a feature-major x (H_in, ...) → (H_out, ...)."""
+    if layer.bias is None:
+        return matmul(layer.weight, x)
+    out = torch.addmm(layer.bias.unsqueeze(1), layer.weight, x.reshape(x.shape[0], -1))  # (H_out, N)
+    return out.view(layer.out_features, *x.shape[1:])
+
+
+def node_bias(bias: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """A per-feature bias (H,) as the per-node shift (H, V) of a feature-major x (·, V, B) or (·, B)."""
+    nodes = x.shape[1] if x.dim() == 3 else 1
+    return bias.unsqueeze(1).expand(-1, nodes)
+
+
+def feature_major_mlp(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """An `mlp(..., layer_norm=True)` on a feature-major x (H_in, ...), same parameters: each
+    Linear → ReLU → LayerNorm runs as one product and one fused kernel that adds the bias."""
+    modules = list(layers)
+    index = 0
+    while index < len(modules):
+        module = modules[index]
+        fusable = (isinstance(module, nn.Linear) and index + 2 < len(modules)
+                   and isinstance(modules[index + 1], nn.ReLU) and isinstance(modules[index + 2], nn.LayerNorm))
+        if fusable:
+            pre = matmul(module.weight, x)
+            shift = node_bias(module.bias, pre) if module.bias is not None else None
+            x = relu_layer_norm(pre, modules[index + 2], shift)
+            index += 3
+        elif isinstance(module, nn.Linear):
+            x = linear(module, x)
+            index += 1
+        else:
+            raise TypeError(f"feature_major_mlp: no feature-major form for {type(module).__name__} at {index}")
+    return x
