@@ -8,11 +8,15 @@ T = 8): forward, MSE of displacement and force, backward, Adam step (fused, both
 - reference: a list of `torch_geometric.data.Data` graphs (edge features = EC repeated on every
   edge) through `torch_geometric.loader.DataLoader`, `ECGraphNet.forward` (MessagePassing);
 - fast: resident (B, V, F) tensors indexed a batch at a time (`batch_loader`) and
-  `ECGraphNet.forward_shared` (W_c·c per graph, not per edge; one shared edge_index).
+  `ECGraphNet.forward_shared` (feature-major tensors, fused C++ kernels for the per-edge part of
+  Ψ and for ReLU → LayerNorm, W_c·c per graph, one shared edge_index).
 
-Before timing, one batch is run through both paths from the same weights and their losses
-and gradients are compared (they must agree to 1e-5). Prints a table and, as its last line,
-JSON with reference_graphs_per_s, fast_graphs_per_s and speedup.
+Before timing, one batch is run through both paths from the same weights and their outputs and
+gradients are compared: in float64 they must agree to 1e-10 (the same algebra; measured ~1e-14);
+in float32 both are also compared with the float64 result, because float32 rounding alone moves
+some gradients by more than 1e-5 on some batches (ReLU → LayerNorm rows with near-zero variance
+amplify it), for the reference path too. Prints a table and, as its last line, JSON with
+reference_graphs_per_s, fast_graphs_per_s and speedup.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import torch_geometric
 from torch_geometric.data import Data
 from torch_geometric.loader import DataLoader
 
+from elastic_context.models.fused import fused_available
 from elastic_context.models.gnn import NODE_INPUT, ECGraphNet
 from elastic_context.sim.mesh import grid_edges
 from elastic_context.training.batches import batch_loader
@@ -70,27 +75,40 @@ def fast_epoch(model, optimizer, loader, edge_index) -> None:
         optimizer.step()
 
 
-def check_same_numbers(model, edge_index, tensors) -> float:
-    """Largest absolute difference between the two paths' losses and gradients on one batch."""
-    x, context, displacement, force = (t[:BATCH] for t in tensors)
-    data = [Data(x=x[g], edge_index=edge_index, edge_attr=context[g].expand(edge_index.shape[1], -1))
-            for g in range(BATCH)]
-    batch = next(iter(DataLoader(data, batch_size=BATCH)))
-    differences = []
-    gradients = []
-    for run in ("reference", "fast"):
-        model.zero_grad()
-        if run == "reference":
-            out_disp, out_force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
-            out_disp = out_disp.reshape(BATCH, -1, 3)
-        else:
-            out_disp, out_force = model.forward_shared(x, edge_index, context)
-        loss = loss_of(out_disp, out_force, displacement, force)
-        loss.backward()
-        differences.append(float(loss))
-        gradients.append([p.grad.clone() for p in model.parameters()])
-    grad_diff = max(float((a - b).abs().max()) for a, b in zip(*gradients))
-    return max(abs(differences[0] - differences[1]), grad_diff)
+def outputs_and_gradients(model, edge_index, tensors, path: str, dtype: torch.dtype) -> list[torch.Tensor]:
+    """One batch through one path: [displacement, force, every parameter's gradient], as float64."""
+    model = copy.deepcopy(model).to(dtype)
+    x, context, displacement, force = (t[:BATCH].to(dtype) for t in tensors)
+    if path == "reference":
+        data = [Data(x=x[g], edge_index=edge_index, edge_attr=context[g].expand(edge_index.shape[1], -1))
+                for g in range(BATCH)]
+        batch = next(iter(DataLoader(data, batch_size=BATCH)))
+        out_disp, out_force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
+        out_disp = out_disp.reshape(BATCH, -1, 3)
+    else:
+        out_disp, out_force = model.forward_shared(x, edge_index, context)
+    loss_of(out_disp, out_force, displacement, force).backward()
+    return [out_disp.detach().double(), out_force.detach().double()] + [p.grad.double() for p in model.parameters()]
+
+
+def max_difference(a: list[torch.Tensor], b: list[torch.Tensor]) -> float:
+    return max(float((x - y).abs().max()) for x, y in zip(a, b))
+
+
+def check_same_numbers(model, edge_index, tensors) -> dict[str, float]:
+    """Largest absolute differences of outputs and gradients on one batch, from the same weights.
+
+    In float64 the two paths must agree to rounding (the algebra is the same): that is the gate.
+    In float32 both paths are compared with the float64 reference, so that the fast path's error
+    can be read against the float32 reference's own."""
+    truth = outputs_and_gradients(model, edge_index, tensors, "reference", torch.float64)
+    fast64 = outputs_and_gradients(model, edge_index, tensors, "fast", torch.float64)
+    reference32 = outputs_and_gradients(model, edge_index, tensors, "reference", torch.float32)
+    fast32 = outputs_and_gradients(model, edge_index, tensors, "fast", torch.float32)
+    return {"float64_fast_vs_reference": max_difference(fast64, truth),
+            "float32_fast_vs_reference": max_difference(fast32, reference32),
+            "float32_reference_vs_float64": max_difference(reference32, truth),
+            "float32_fast_vs_float64": max_difference(fast32, truth)}
 
 
 def interleaved_graphs_per_second(epochs: dict, graphs: int, rounds: int) -> dict[str, float]:
@@ -118,9 +136,10 @@ def main() -> None:
     edge_index = torch.as_tensor(grid_edges(GRID))
     tensors = synthetic_graphs(args.graphs, args.n_ec, seed=0)
     initial = ECGraphNet(n_ec=args.n_ec, hidden=16, steps=8)
-    max_difference = check_same_numbers(copy.deepcopy(initial), edge_index, tensors)
-    if max_difference > 1e-5:
-        raise SystemExit(f"the two paths disagree by {max_difference:.2e} (> 1e-5): not the same model")
+    differences = check_same_numbers(initial, edge_index, tensors)
+    if differences["float64_fast_vs_reference"] > 1e-10:
+        raise SystemExit(f"in float64 the two paths disagree by {differences['float64_fast_vs_reference']:.2e} "
+                         "(> 1e-10): not the same model")
 
     x, context, displacement, force = tensors
     data = [Data(x=x[g], edge_index=edge_index, edge_attr=context[g].expand(edge_index.shape[1], -1),
@@ -141,7 +160,8 @@ def main() -> None:
     result = {
         "graphs": args.graphs, "rounds": args.rounds, "batch_size": BATCH, "n_ec": args.n_ec,
         "nodes_per_graph": GRID * GRID, "directed_edges_per_graph": int(edge_index.shape[1]),
-        "max_abs_difference_loss_and_gradients": max_difference,
+        "max_abs_difference_outputs_and_gradients": {k: float(f"{v:.3g}") for k, v in differences.items()},
+        "fused_kernels": fused_available(),
         "reference_graphs_per_s": round(reference, 1), "fast_graphs_per_s": round(fast, 1),
         "reference_s_per_epoch": round(args.graphs / reference, 2), "fast_s_per_epoch": round(args.graphs / fast, 2),
         "speedup": round(fast / reference, 2),
@@ -152,7 +172,9 @@ def main() -> None:
     print(f"{'path':<34}{'graphs/s':>10}{'s/epoch':>10}")
     print(f"{'reference (PyG DataLoader)':<34}{reference:>10.1f}{args.graphs / reference:>10.2f}")
     print(f"{'fast (shared topology, resident)':<34}{fast:>10.1f}{args.graphs / fast:>10.2f}")
-    print(f"speed-up {fast / reference:.2f}×; paths agree to {max_difference:.1e}")
+    print(f"speed-up {fast / reference:.2f}×; fused kernels: {fused_available()}")
+    print("max |difference| of outputs and gradients on one batch, same weights: "
+          + ", ".join(f"{k} {v:.1e}" for k, v in differences.items()))
     print(json.dumps(result))
 
 
