@@ -14,7 +14,8 @@ a batch (LayerNorm's sums over 16 features become vertical adds).
 
 Build: `torch.utils.cpp_extension` with the machine's g++ (~25 s, once per machine and source
 version). The shared library is cached under $ELASTIC_CONTEXT_KERNEL_DIR (default
-~/.cache/elastic-context/kernels), named by a hash of the source, the flags and the torch version.
+~/.cache/elastic-context/kernels), named by a hash of the source, the flags, the torch version
+and the CPU (it is compiled for this CPU's vector instructions).
 Each build runs in its own temporary folder and the finished library is moved into place with one
 rename, so a build killed half-way, or two processes building at once, never leave a library that
 a later run would trust (torch's own build cache waits forever on the lock of a killed build).
@@ -30,6 +31,7 @@ import functools
 import hashlib
 import importlib.util
 import os
+import platform
 import shutil
 import tempfile
 import warnings
@@ -40,9 +42,13 @@ from torch import nn
 
 SOURCE = Path(__file__).with_name("csrc") / "fused.cpp"
 MODULE_NAME = "elastic_context_fused"
-# -fno-trapping-math lets g++ turn the ReLU mask into a vector select (4× faster backward);
-# it changes no result. No -march flag: the library must run wherever the cache is read.
-CFLAGS = ["-O3", "-fopenmp", "-fno-trapping-math", "-march=native", "-ffp-contract=off"]
+# -fno-trapping-math lets g++ turn the ReLU mask into a vector select, -fno-math-errno lets it
+# vectorise sqrt (results unchanged: errno is never read); -march=native with 512-bit
+# vectors where the CPU has them (a tile of 16 float lanes is one register); -ffp-contract=off
+# keeps FMA contraction out, so every vector width gives the same numbers. The library is built
+# for this CPU, so its cache key includes the CPU's model and flags (library_path).
+CFLAGS = ["-O3", "-fopenmp", "-fno-trapping-math", "-fno-math-errno", "-march=native", "-mprefer-vector-width=512",
+          "-ffp-contract=off"]
 
 
 def kernel_dir() -> Path:
@@ -50,11 +56,22 @@ def kernel_dir() -> Path:
     return Path(os.environ.get("ELASTIC_CONTEXT_KERNEL_DIR", default))
 
 
+def cpu_identity() -> bytes:
+    """The CPU's model name and feature flags (what -march=native compiles for), as bytes."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor().encode()
+    wanted = [line for line in lines if line.startswith(("model name", "flags"))]
+    return "\n".join(sorted(set(wanted))).encode()
+
+
 def library_path() -> Path:
     key = hashlib.sha256()
     key.update(SOURCE.read_bytes())
     key.update(" ".join(CFLAGS).encode())
     key.update(torch.__version__.encode())
+    key.update(cpu_identity())
     return kernel_dir() / f"{MODULE_NAME}-{key.hexdigest()[:16]}.so"
 
 

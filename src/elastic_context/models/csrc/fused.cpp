@@ -25,6 +25,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 #include <vector>
 
 namespace {
@@ -38,35 +39,35 @@ inline scalar_t relu(scalar_t value) {
   return value > scalar_t(0) ? value : scalar_t(0);
 }
 
-// A tile's pre-activation: pre[k][j] = a[k·stride + j] + b[k·stride + j] + c[k·stride_c + j] (edge
-// form, all three per lane) or a[k·stride + j] + shift[k·stride_shift] (node form, shift optional).
+// A tile's pre-activation: pre[k][j] = a[k·stride_a + j] (+ b[k·stride_b + j]) (+ shift[k·stride_shift]);
+// b and shift are optional (nullptr). Edge form: a = the receiver's tile (receiver + context, on
+// the stack), b = the sender's rows. Node form: a = x, shift = the per-node shift.
 template <typename scalar_t>
 struct Pre {
   const scalar_t* a;
-  const scalar_t* b;  // nullptr: node form
-  const scalar_t* c;
-  int64_t stride;  // between features, for a and b
-  int64_t stride_c;
-  const scalar_t* shift;  // node form; nullptr: no shift
+  int64_t stride_a;
+  const scalar_t* b;
+  int64_t stride_b;
+  const scalar_t* shift;
   int64_t stride_shift;
 };
 
 // After the call: xhat[k][j] = (ReLU(pre) − mean) · rstd, rstd[j], active[k][j] = (pre > 0).
-template <typename scalar_t, int64_t kL>
-inline void normalise_tile(const Pre<scalar_t>& pre, int64_t H, int64_t lanes, double eps,
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void normalise_tile(const Pre<scalar_t>& pre, int64_t dynamic_H, int64_t lanes, double eps,
                            scalar_t (*xhat)[kLanes], scalar_t (*active)[kLanes], scalar_t* rstd) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
   const int64_t L = kL > 0 ? kL : lanes;
   scalar_t mean[kLanes] = {}, variance[kLanes] = {};
   for (int64_t k = 0; k < H; ++k) {
-    const scalar_t* a = pre.a + k * pre.stride;
+    const scalar_t* a = pre.a + k * pre.stride_a;
     scalar_t* x = xhat[k];
     scalar_t* on = active[k];
     if (pre.b) {
-      const scalar_t* b = pre.b + k * pre.stride;
-      const scalar_t* c = pre.c + k * pre.stride_c;
+      const scalar_t* b = pre.b + k * pre.stride_b;
 #pragma omp simd
       for (int64_t j = 0; j < L; ++j) {
-        const scalar_t value = a[j] + b[j] + c[j];
+        const scalar_t value = a[j] + b[j];
         on[j] = value > scalar_t(0) ? scalar_t(1) : scalar_t(0);
         x[j] = relu(value);
       }
@@ -102,9 +103,10 @@ inline void normalise_tile(const Pre<scalar_t>& pre, int64_t H, int64_t lanes, d
 }
 
 // acc[k][j] (+)= weight[k]·xhat[k][j] + bias[k]: LayerNorm's affine part.
-template <typename scalar_t, int64_t kL, bool kAccumulate>
-inline void affine_tile(scalar_t (*xhat)[kLanes], const scalar_t* weight, const scalar_t* bias, int64_t H,
+template <typename scalar_t, int64_t kH, int64_t kL, bool kAccumulate>
+inline void affine_tile(scalar_t (*xhat)[kLanes], const scalar_t* weight, const scalar_t* bias, int64_t dynamic_H,
                         int64_t lanes, scalar_t* out, int64_t stride_out) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
   const int64_t L = kL > 0 ? kL : lanes;
   for (int64_t k = 0; k < H; ++k) {
     scalar_t* o = out + k * stride_out;
@@ -120,13 +122,14 @@ inline void affine_tile(scalar_t (*xhat)[kLanes], const scalar_t* weight, const 
 
 // d pre[k][j] of one tile from d out (grad, per feature stride_grad); adds the tile's share of
 // d weight, d bias to d_weight[k][j], d_bias[k][j] (per lane, reduced later in a fixed order).
-template <typename scalar_t, int64_t kL>
+template <typename scalar_t, int64_t kH, int64_t kL>
 inline void backward_tile(const Pre<scalar_t>& pre, const scalar_t* grad, int64_t stride_grad, const scalar_t* weight,
-                          int64_t H, int64_t lanes, double eps, scalar_t (*d_pre)[kLanes],
+                          int64_t dynamic_H, int64_t lanes, double eps, scalar_t (*d_pre)[kLanes],
                           scalar_t (*d_weight)[kLanes], scalar_t (*d_bias)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
   const int64_t L = kL > 0 ? kL : lanes;
   scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
-  normalise_tile<scalar_t, kL>(pre, H, lanes, eps, xhat, active, rstd);
+  normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
   scalar_t mean_dn[kLanes] = {}, mean_dn_xhat[kLanes] = {};
   for (int64_t k = 0; k < H; ++k) {
     const scalar_t* g = grad + k * stride_grad;
@@ -158,8 +161,9 @@ inline void backward_tile(const Pre<scalar_t>& pre, const scalar_t* grad, int64_
   }
 }
 
-template <typename scalar_t, int64_t kL>
-inline void add_tile(const scalar_t (*tile)[kLanes], int64_t H, int64_t lanes, scalar_t* into, int64_t stride) {
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void add_tile(const scalar_t (*tile)[kLanes], int64_t dynamic_H, int64_t lanes, scalar_t* into, int64_t stride) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
   const int64_t L = kL > 0 ? kL : lanes;
   for (int64_t k = 0; k < H; ++k) {
     scalar_t* o = into + k * stride;
@@ -168,8 +172,9 @@ inline void add_tile(const scalar_t (*tile)[kLanes], int64_t H, int64_t lanes, s
   }
 }
 
-template <typename scalar_t, int64_t kL>
-inline void store_tile(const scalar_t (*tile)[kLanes], int64_t H, int64_t lanes, scalar_t* into, int64_t stride) {
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void store_tile(const scalar_t (*tile)[kLanes], int64_t dynamic_H, int64_t lanes, scalar_t* into, int64_t stride) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
   const int64_t L = kL > 0 ? kL : lanes;
   for (int64_t k = 0; k < H; ++k) {
     scalar_t* o = into + k * stride;
@@ -185,6 +190,24 @@ void for_each_tile(int64_t count, const Body& body) {
   at::parallel_for(0, tiles, 1, [&](int64_t begin, int64_t end) {
     for (int64_t t = begin; t < end; ++t) body(t, t * kLanes, std::min(kLanes, count - t * kLanes));
   });
+}
+
+// Calls body(kH, kL) with compile-time constants: H = 16 (this project's hidden size) and full
+// tiles get fully unrolled code, anything else the generic loops.
+template <typename Body>
+inline void with_shape(int64_t H, int64_t lanes, const Body& body) {
+  using Sixteen = std::integral_constant<int64_t, 16>;
+  using Any = std::integral_constant<int64_t, 0>;
+  using Full = std::integral_constant<int64_t, kLanes>;
+  if (H == 16 && lanes == kLanes) {
+    body(Sixteen{}, Full{});
+  } else if (H == 16) {
+    body(Sixteen{}, Any{});
+  } else if (lanes == kLanes) {
+    body(Any{}, Full{});
+  } else {
+    body(Any{}, Any{});
+  }
 }
 
 // Stable counting sort of the edges by target: edges of node v are order[offsets[v] .. offsets[v+1]).
@@ -241,50 +264,122 @@ void check_edges(const at::Tensor& projected, const at::Tensor& context, const a
   }
 }
 
-template <typename scalar_t, int64_t kL>
-void edge_forward_tile(const scalar_t* p, const scalar_t* c, const scalar_t* w, const scalar_t* beta,
-                       const IncomingEdges& incoming, const int64_t* src, int64_t H, int64_t V, int64_t B,
-                       int64_t start, int64_t lanes, double eps, scalar_t* out) {
-  const int64_t plane = V * B;
-  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes], sum[kMaxHidden][kLanes];
-  for (int64_t v = 0; v < V; ++v) {
-    for (int64_t k = 0; k < H; ++k) std::fill(sum[k], sum[k] + kLanes, scalar_t(0));
-    for (int64_t n = incoming.offsets[v]; n < incoming.offsets[v + 1]; ++n) {
-      const int64_t e = incoming.order[n];
-      const Pre<scalar_t> pre{p + v * B + start, p + H * plane + src[e] * B + start, c + start, plane, B, nullptr, 0};
-      normalise_tile<scalar_t, kL>(pre, H, lanes, eps, xhat, active, rstd);
-      affine_tile<scalar_t, kL, true>(xhat, w, beta, H, lanes, &sum[0][0], kLanes);
-    }
-    store_tile<scalar_t, kL>(sum, H, lanes, out + v * B + start, plane);
+// receiver[k][j] = projected[k, v, start + j] + context[k, start + j]: the part of every incoming
+// edge's pre-activation that belongs to the receiving node, computed once per node.
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void receiver_tile(const scalar_t* p, const scalar_t* c, int64_t dynamic_H, int64_t plane, int64_t B, int64_t lanes,
+                          scalar_t (*receiver)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* pk = p + k * plane;
+    const scalar_t* ck = c + k * B;
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) receiver[k][j] = pk[j] + ck[j];
   }
 }
 
-template <typename scalar_t, int64_t kL>
+// Per node: Σ_e LayerNorm(ReLU(...)) = weight ⊙ Σ_e xhat_e + deg·bias, so the affine part runs
+// once per node, not per edge.
+template <typename scalar_t, int64_t kH, int64_t kL>
+void edge_forward_tile(const scalar_t* p, const scalar_t* c, const scalar_t* w, const scalar_t* beta,
+                       const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H, int64_t V, int64_t B,
+                       int64_t start, int64_t lanes, double eps, scalar_t* out) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t plane = V * B;
+  const int64_t L = kL > 0 ? kL : lanes;
+  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
+  scalar_t receiver[kMaxHidden][kLanes], xhat_sum[kMaxHidden][kLanes];
+  for (int64_t v = 0; v < V; ++v) {
+    receiver_tile<scalar_t, kH, kL>(p + v * B + start, c + start, H, plane, B, lanes, receiver);
+    for (int64_t k = 0; k < H; ++k) std::fill(xhat_sum[k], xhat_sum[k] + kLanes, scalar_t(0));
+    for (int64_t n = incoming.offsets[v]; n < incoming.offsets[v + 1]; ++n) {
+      const Pre<scalar_t> pre{&receiver[0][0], kLanes, p + H * plane + src[incoming.order[n]] * B + start, plane,
+                              nullptr, 0};
+      normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
+      add_tile<scalar_t, kH, kL>(xhat, H, lanes, &xhat_sum[0][0], kLanes);
+    }
+    const scalar_t degree = scalar_t(incoming.offsets[v + 1] - incoming.offsets[v]);
+    for (int64_t k = 0; k < H; ++k) {
+      scalar_t* o = out + k * plane + v * B + start;
+      const scalar_t wk = w[k], shift = degree * beta[k];
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) o[j] = wk * xhat_sum[k][j] + shift;
+    }
+  }
+}
+
+// Per node v, with g = d out[:, v]: d normed = g ⊙ weight and its mean over features are the same
+// for every incoming edge, and Σ_e (g ⊙ xhat_e) = g ⊙ Σ_e xhat_e; only the rest runs per edge.
+template <typename scalar_t, int64_t kH, int64_t kL>
 void edge_backward_tile(const scalar_t* g, const scalar_t* p, const scalar_t* c, const scalar_t* w,
-                        const IncomingEdges& incoming, const int64_t* src, int64_t H, int64_t V, int64_t B,
+                        const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H, int64_t V, int64_t B,
                         int64_t start, int64_t lanes, double eps, scalar_t* dp, scalar_t* dc, scalar_t* dw_out,
                         scalar_t* db_out) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
   const int64_t plane = V * B;
-  scalar_t d_pre[kMaxHidden][kLanes], d_receiver[kMaxHidden][kLanes];
+  const int64_t L = kL > 0 ? kL : lanes;
+  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
+  scalar_t receiver[kMaxHidden][kLanes], d_normed[kMaxHidden][kLanes], xhat_sum[kMaxHidden][kLanes];
+  scalar_t d_receiver[kMaxHidden][kLanes], d_pre[kLanes];
   scalar_t d_context[kMaxHidden][kLanes] = {}, d_weight[kMaxHidden][kLanes] = {}, d_bias[kMaxHidden][kLanes] = {};
   for (int64_t k = H; k < 2 * H; ++k)  // the sender half accumulates: zero this tile's lanes of it
     for (int64_t v = 0; v < V; ++v) std::fill(dp + k * plane + v * B + start, dp + k * plane + v * B + start + lanes, 0);
   for (int64_t v = 0; v < V; ++v) {
-    for (int64_t k = 0; k < H; ++k) std::fill(d_receiver[k], d_receiver[k] + kLanes, scalar_t(0));
-    for (int64_t n = incoming.offsets[v]; n < incoming.offsets[v + 1]; ++n) {
-      const int64_t e = incoming.order[n];
-      const int64_t sender = H * plane + src[e] * B + start;
-      const Pre<scalar_t> pre{p + v * B + start, p + sender, c + start, plane, B, nullptr, 0};
-      backward_tile<scalar_t, kL>(pre, g + v * B + start, plane, w, H, lanes, eps, d_pre, d_weight, d_bias);
-      add_tile<scalar_t, kL>(d_pre, H, lanes, &d_receiver[0][0], kLanes);
-      add_tile<scalar_t, kL>(d_pre, H, lanes, dp + sender, plane);
+    const int64_t first = incoming.offsets[v], last = incoming.offsets[v + 1];
+    const scalar_t degree = scalar_t(last - first);
+    const scalar_t* gv = g + v * B + start;
+    scalar_t mean_dn[kLanes] = {};
+    for (int64_t k = 0; k < H; ++k) {
+      const scalar_t* gk = gv + k * plane;
+      const scalar_t wk = w[k];
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) {
+        d_normed[k][j] = gk[j] * wk;
+        mean_dn[j] += d_normed[k][j];
+        d_bias[k][j] += degree * gk[j];
+      }
+      std::fill(xhat_sum[k], xhat_sum[k] + kLanes, scalar_t(0));
+      std::fill(d_receiver[k], d_receiver[k] + kLanes, scalar_t(0));
     }
-    store_tile<scalar_t, kL>(d_receiver, H, lanes, dp + v * B + start, plane);
-    add_tile<scalar_t, kL>(d_receiver, H, lanes, &d_context[0][0], kLanes);
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) mean_dn[j] /= scalar_t(H);
+    receiver_tile<scalar_t, kH, kL>(p + v * B + start, c + start, H, plane, B, lanes, receiver);
+    for (int64_t n = first; n < last; ++n) {
+      const int64_t sender = H * plane + src[incoming.order[n]] * B + start;
+      const Pre<scalar_t> pre{&receiver[0][0], kLanes, p + sender, plane, nullptr, 0};
+      normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
+      scalar_t mean_dn_xhat[kLanes] = {};
+      for (int64_t k = 0; k < H; ++k) {
+#pragma omp simd
+        for (int64_t j = 0; j < L; ++j) {
+          mean_dn_xhat[j] += d_normed[k][j] * xhat[k][j];
+          xhat_sum[k][j] += xhat[k][j];
+        }
+      }
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) mean_dn_xhat[j] /= scalar_t(H);
+      for (int64_t k = 0; k < H; ++k) {
+        scalar_t* ds = dp + sender + k * plane;
+#pragma omp simd
+        for (int64_t j = 0; j < L; ++j) {
+          d_pre[j] = active[k][j] * (rstd[j] * (d_normed[k][j] - mean_dn[j] - xhat[k][j] * mean_dn_xhat[j]));
+          d_receiver[k][j] += d_pre[j];
+          ds[j] += d_pre[j];
+        }
+      }
+    }
+    for (int64_t k = 0; k < H; ++k) {
+      const scalar_t* gk = gv + k * plane;
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) d_weight[k][j] += gk[j] * xhat_sum[k][j];
+    }
+    store_tile<scalar_t, kH, kL>(d_receiver, H, lanes, dp + v * B + start, plane);
+    add_tile<scalar_t, kH, kL>(d_receiver, H, lanes, &d_context[0][0], kLanes);
   }
-  store_tile<scalar_t, kL>(d_context, H, lanes, dc + start, B);
-  store_tile<scalar_t, kL>(d_weight, H, kLanes, dw_out, kLanes);  // all lanes: unused ones hold zeros
-  store_tile<scalar_t, kL>(d_bias, H, kLanes, db_out, kLanes);
+  store_tile<scalar_t, kH, kL>(d_context, H, lanes, dc + start, B);
+  store_tile<scalar_t, kH, kL>(d_weight, H, kLanes, dw_out, kLanes);  // all lanes: unused ones hold zeros
+  store_tile<scalar_t, kH, kL>(d_bias, H, kLanes, db_out, kLanes);
 }
 
 }  // namespace
@@ -305,11 +400,9 @@ at::Tensor edge_message_forward(const at::Tensor& projected, const at::Tensor& c
     const scalar_t* beta = bias.data_ptr<scalar_t>();
     scalar_t* o = out.data_ptr<scalar_t>();
     for_each_tile(B, [&](int64_t, int64_t start, int64_t lanes) {
-      if (lanes == kLanes) {
-        edge_forward_tile<scalar_t, kLanes>(p, c, w, beta, incoming, src, H, V, B, start, lanes, eps, o);
-      } else {
-        edge_forward_tile<scalar_t, 0>(p, c, w, beta, incoming, src, H, V, B, start, lanes, eps, o);
-      }
+      with_shape(H, lanes, [&](auto kH, auto kL) {
+        edge_forward_tile<scalar_t, kH(), kL()>(p, c, w, beta, incoming, src, H, V, B, start, lanes, eps, o);
+      });
     });
   });
   return out;
@@ -343,13 +436,10 @@ std::vector<at::Tensor> edge_message_backward(const at::Tensor& grad_out, const 
     for_each_tile(B, [&](int64_t tile, int64_t start, int64_t lanes) {
       scalar_t* dw_tile = dw + tile * H * kLanes;
       scalar_t* db_tile = db + tile * H * kLanes;
-      if (lanes == kLanes) {
-        edge_backward_tile<scalar_t, kLanes>(g, p, c, w, incoming, src, H, V, B, start, lanes, eps, dp, dc, dw_tile,
-                                             db_tile);
-      } else {
-        edge_backward_tile<scalar_t, 0>(g, p, c, w, incoming, src, H, V, B, start, lanes, eps, dp, dc, dw_tile,
-                                        db_tile);
-      }
+      with_shape(H, lanes, [&](auto kH, auto kL) {
+        edge_backward_tile<scalar_t, kH(), kL()>(g, p, c, w, incoming, src, H, V, B, start, lanes, eps, dp, dc,
+                                                 dw_tile, db_tile);
+      });
     });
   });
   return {d_projected, d_context, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
@@ -366,7 +456,7 @@ void check_node_input(const at::Tensor& x, const at::Tensor& shift) {
 
 template <typename scalar_t>
 Pre<scalar_t> node_pre(const scalar_t* x, const scalar_t* shift, int64_t V, int64_t B, int64_t v, int64_t start) {
-  return {x + v * B + start, nullptr, nullptr, V * B, 0, shift ? shift + v : nullptr, V};
+  return {x + v * B + start, V * B, nullptr, 0, shift ? shift + v : nullptr, V};
 }
 
 }  // namespace
@@ -390,13 +480,10 @@ at::Tensor relu_layer_norm_forward(const at::Tensor& x, const at::Tensor& node_s
         for (int64_t start = 0; start < B; start += kLanes) {
           const int64_t lanes = std::min(kLanes, B - start);
           const Pre<scalar_t> pre = node_pre(in, shift, V, B, v, start);
-          if (lanes == kLanes) {
-            normalise_tile<scalar_t, kLanes>(pre, H, lanes, eps, xhat, active, rstd);
-            affine_tile<scalar_t, kLanes, false>(xhat, w, beta, H, lanes, o + v * B + start, V * B);
-          } else {
-            normalise_tile<scalar_t, 0>(pre, H, lanes, eps, xhat, active, rstd);
-            affine_tile<scalar_t, 0, false>(xhat, w, beta, H, lanes, o + v * B + start, V * B);
-          }
+          with_shape(H, lanes, [&](auto kH, auto kL) {
+            normalise_tile<scalar_t, kH(), kL()>(pre, H, lanes, eps, xhat, active, rstd);
+            affine_tile<scalar_t, kH(), kL(), false>(xhat, w, beta, H, lanes, o + v * B + start, V * B);
+          });
         }
       }
     });
@@ -433,15 +520,12 @@ std::vector<at::Tensor> relu_layer_norm_backward(const at::Tensor& grad_out, con
         for (int64_t start = 0; start < B; start += kLanes) {
           const int64_t lanes = std::min(kLanes, B - start);
           const Pre<scalar_t> pre = node_pre(in, shift, V, B, v, start);
-          if (lanes == kLanes) {
-            backward_tile<scalar_t, kLanes>(pre, g + v * B + start, V * B, w, H, lanes, eps, d_pre, d_weight, d_bias);
-            store_tile<scalar_t, kLanes>(d_pre, H, lanes, dx + v * B + start, V * B);
-            add_tile<scalar_t, kLanes>(d_pre, H, lanes, &d_node[0][0], kLanes);
-          } else {
-            backward_tile<scalar_t, 0>(pre, g + v * B + start, V * B, w, H, lanes, eps, d_pre, d_weight, d_bias);
-            store_tile<scalar_t, 0>(d_pre, H, lanes, dx + v * B + start, V * B);
-            add_tile<scalar_t, 0>(d_pre, H, lanes, &d_node[0][0], kLanes);
-          }
+          with_shape(H, lanes, [&](auto kH, auto kL) {
+            backward_tile<scalar_t, kH(), kL()>(pre, g + v * B + start, V * B, w, H, lanes, eps, d_pre, d_weight,
+                                                d_bias);
+            store_tile<scalar_t, kH(), kL()>(d_pre, H, lanes, dx + v * B + start, V * B);
+            add_tile<scalar_t, kH(), kL()>(d_pre, H, lanes, &d_node[0][0], kLanes);
+          });
         }
         if (ds) {
           for (int64_t k = 0; k < H; ++k) {
@@ -450,8 +534,8 @@ std::vector<at::Tensor> relu_layer_norm_backward(const at::Tensor& grad_out, con
             ds[k * V + v] = total;
           }
         }
-        store_tile<scalar_t, kLanes>(d_weight, H, kLanes, dw_all + v * H * kLanes, kLanes);
-        store_tile<scalar_t, kLanes>(d_bias, H, kLanes, db_all + v * H * kLanes, kLanes);
+        store_tile<scalar_t, 0, kLanes>(d_weight, H, kLanes, dw_all + v * H * kLanes, kLanes);
+        store_tile<scalar_t, 0, kLanes>(d_bias, H, kLanes, db_all + v * H * kLanes, kLanes);
       }
     });
   });
