@@ -96,6 +96,8 @@ stages:
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/models/csrc/fused.cpp
+      - src/elastic_context/models/fused.py
       - src/elastic_context/models/gnn.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/sim_module.py
@@ -106,6 +108,7 @@ stages:
       - src/elastic_context/sim/storage.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
+      - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/sim.py
     params:
       - simulate.a_max_m

@@ -4,7 +4,8 @@ the same model, the same weights and the same batches, measured side by side in 
     python benchmarks/gnn_throughput.py [--graphs 2640] [--rounds 3] [--n-ec 5]
 
 Both paths do the same training work per batch of 32 graphs (paper scale: 12×12 grid, hidden 16,
-T = 8): forward, MSE of displacement and force, backward, Adam step (fused, both paths).
+T = 8): forward, MSE of displacement and force, backward, Adam step (fused, both paths; the fast
+path runs it once over one buffer holding all parameters, the same arithmetic per element).
 - reference: a list of `torch_geometric.data.Data` graphs (edge features = EC repeated on every
   edge) through `torch_geometric.loader.DataLoader`, `ECGraphNet.forward` (MessagePassing);
 - fast: resident (B, V, F) tensors indexed a batch at a time (`batch_loader`) and
@@ -37,6 +38,7 @@ from torch_geometric.loader import DataLoader
 from elastic_context.models.fused import fused_available
 from elastic_context.models.gnn import NODE_INPUT, ECGraphNet
 from elastic_context.sim.mesh import grid_edges
+from elastic_context.training.flat_parameters import flatten_parameters
 from elastic_context.training.batches import batch_loader
 
 GRID = 12
@@ -70,7 +72,7 @@ def fast_epoch(model, optimizer, loader, edge_index) -> None:
     for x, context, target_displacement, target_force in loader:
         displacement, force = model.forward_shared(x, edge_index, context)
         loss = loss_of(displacement, force, target_displacement, target_force)
-        optimizer.zero_grad()
+        optimizer.zero_grad(set_to_none=False)  # the parameters' gradients are views of the flat one
         loss.backward()
         optimizer.step()
 
@@ -150,7 +152,7 @@ def main() -> None:
     reference_optimizer = torch.optim.Adam(reference_model.parameters(), lr=3e-4, fused=True)
     fast_loader = batch_loader(tensors, BATCH, seed=0)
     fast_model = copy.deepcopy(initial)
-    fast_optimizer = torch.optim.Adam(fast_model.parameters(), lr=3e-4, fused=True)
+    fast_optimizer = torch.optim.Adam([flatten_parameters(fast_model.parameters())], lr=3e-4, fused=True)
     speeds = interleaved_graphs_per_second({
         "reference": lambda: reference_epoch(reference_model, reference_optimizer, reference_loader),
         "fast": lambda: fast_epoch(fast_model, fast_optimizer, fast_loader, edge_index),

@@ -28,6 +28,13 @@ def project_imports(path: Path) -> set[str]:
     return {n for n in names if module_path(n) is not None}
 
 
+def native_sources(path: Path) -> set[Path]:
+    """C++ sources a module compiles: string constants naming a .cpp file in its csrc/ folder."""
+    names = {node.value for node in ast.walk(ast.parse(path.read_text()))
+             if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value.endswith(".cpp")}
+    return {path.parent / "csrc" / name for name in names if (path.parent / "csrc" / name).is_file()}
+
+
 def closure(module: str) -> set[Path]:
     seen, todo = set(), [module]
     while todo:
@@ -36,7 +43,8 @@ def closure(module: str) -> set[Path]:
             continue
         seen.add(path)
         todo.extend(project_imports(path))
-    return {p for p in seen if p.name != "__init__.py"}  # package docstrings only: no behaviour
+    sources = set().union(*(native_sources(p) for p in seen))
+    return {p for p in seen if p.name != "__init__.py"} | sources  # __init__: package docstrings only
 
 
 def stages():

@@ -1,5 +1,7 @@
 """The EC graph network: shapes, fast path == reference, permutation equivariance, EC reaches output."""
 
+import copy
+
 import pytest
 import torch
 from torch_geometric.data import Batch, Data
@@ -37,22 +39,70 @@ def outputs_and_gradients(model, x, context, batch, shared: bool):
     return displacement.detach(), force.detach(), [p.grad.clone() for p in model.parameters()]
 
 
-@pytest.mark.parametrize("dtype, tolerance", [(torch.float32, 1e-5), (torch.float64, 1e-12)])
-def test_shared_topology_path_equals_reference_outputs_and_gradients(dtype, tolerance):
-    """Same weights, same numbers. In float32 the sums run in another order, so gradients are
-    compared relative to each tensor's largest entry; float64 shows the algebra is exact."""
-    torch.manual_seed(0)
-    model = ECGraphNet(n_ec=5).to(dtype)
-    x, context, batch = make_batch(4, 5)
-    x, context = x.to(dtype), context.to(dtype)
+def in_dtype(model, x, context, batch, dtype):
+    batch = batch.clone()
     batch.x, batch.edge_attr = batch.x.to(dtype), batch.edge_attr.to(dtype)
-    ref_disp, ref_force, ref_grads = outputs_and_gradients(model, x, context, batch, shared=False)
-    fast_disp, fast_force, fast_grads = outputs_and_gradients(model, x, context, batch, shared=True)
+    return model.to(dtype), x.to(dtype), context.to(dtype), batch
+
+
+def assert_same(fast, ref, tolerance):
+    fast_disp, fast_force, fast_grads = fast
+    ref_disp, ref_force, ref_grads = ref
     torch.testing.assert_close(fast_disp, ref_disp, atol=tolerance, rtol=tolerance)
     torch.testing.assert_close(fast_force, ref_force, atol=tolerance, rtol=tolerance)
-    for fast, ref in zip(fast_grads, ref_grads):
-        assert torch.isfinite(fast).all()
-        assert float((fast - ref).abs().max()) <= tolerance * max(float(ref.abs().max()), 1.0)
+    for fast_grad, ref_grad in zip(fast_grads, ref_grads):
+        assert torch.isfinite(fast_grad).all()
+        assert float((fast_grad - ref_grad).abs().max()) <= tolerance * max(float(ref_grad.abs().max()), 1.0)
+
+
+@pytest.mark.parametrize("graphs", [4, 20, 33])  # the fused kernels' tiles: partial, full + partial, 2 full + 1
+def test_shared_topology_path_equals_reference_in_float64(graphs):
+    """Same weights, same numbers: in float64 the two paths agree to rounding (the algebra is exact)."""
+    torch.manual_seed(0)
+    model, x, context, batch = in_dtype(ECGraphNet(n_ec=5), *make_batch(graphs, 5), torch.float64)
+    assert_same(outputs_and_gradients(model, x, context, batch, shared=True),
+                outputs_and_gradients(model, x, context, batch, shared=False), 1e-12)
+
+
+def test_shared_topology_path_equals_reference_in_float32():
+    """In float32 the sums run in another order, so gradients are compared relative to each
+    tensor's largest entry."""
+    torch.manual_seed(0)
+    model, x, context, batch = in_dtype(ECGraphNet(n_ec=5), *make_batch(4, 5), torch.float32)
+    assert_same(outputs_and_gradients(model, x, context, batch, shared=True),
+                outputs_and_gradients(model, x, context, batch, shared=False), 1e-5)
+
+
+def flat(result):
+    displacement, force, gradients = result
+    return [displacement.double(), force.double()] + [g.double() for g in gradients]
+
+
+def error(result, truth) -> float:
+    return max(float((a - b).abs().max()) for a, b in zip(flat(result), flat(truth)))
+
+
+@pytest.mark.parametrize("graphs", [4, 20, 33])
+def test_float32_error_of_the_fast_path_is_that_of_float32_rounding(graphs):
+    """Against the float64 result, the fast path's float32 error is no larger than what float32
+    rounding does to the reference itself. Some batches sit where the loss is ill-conditioned
+    (with 33 graphs here, a 1-ulp change of the input moves gradients by ~1e-3 in the reference
+    too, about every second perturbation): no reimplementation can promise 1e-5 there, so the
+    yardstick is the reference's largest error over 16 fixed 1-ulp perturbations of its input."""
+    torch.manual_seed(0)
+    network = ECGraphNet(n_ec=5)
+    x, context, batch = make_batch(graphs, 5)
+    truth = outputs_and_gradients(*in_dtype(copy.deepcopy(network), x, context, batch, torch.float64), shared=False)
+    model, x32, context32, batch32 = in_dtype(network, x, context, batch, torch.float32)
+    fast_error = error(outputs_and_gradients(model, x32, context32, batch32, shared=True), truth)
+    reference_errors = [error(outputs_and_gradients(model, x32, context32, batch32, shared=False), truth)]
+    generator = torch.Generator().manual_seed(1)
+    for _ in range(16):
+        nudged = x32 * (1 + 1.2e-7 * torch.randn(x32.shape, generator=generator))  # ~1 ulp
+        nudged_batch = batch32.clone()
+        nudged_batch.x = nudged.reshape(-1, nudged.shape[-1])
+        reference_errors.append(error(outputs_and_gradients(model, nudged, context32, nudged_batch, shared=False), truth))
+    assert fast_error <= max(1e-5, 2 * max(reference_errors)), (fast_error, reference_errors)
 
 
 def test_relabelling_nodes_permutes_the_outputs():

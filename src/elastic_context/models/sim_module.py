@@ -13,6 +13,7 @@ import torch
 
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.mlp import Standardizer
+from elastic_context.training.flat_parameters import flatten_parameters
 
 
 class SimForceModule(pl.LightningModule):
@@ -62,4 +63,8 @@ class SimForceModule(pl.LightningModule):
         self.log("val/force_mse", force_mse, on_epoch=True, batch_size=batch[0].shape[0])
 
     def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)  # one kernel per step, not per tensor
+        # One buffer for all parameters: the Adam step is one kernel, with the same numbers.
+        return torch.optim.Adam([flatten_parameters(self.parameters())], lr=self.lr, fused=True)
+
+    def optimizer_zero_grad(self, epoch, batch_idx, optimizer):
+        optimizer.zero_grad(set_to_none=False)  # in place: the parameters' gradients are views of it

@@ -1,0 +1,88 @@
+"""The fused C++ kernels of the shared-topology path: built here, exact, deterministic, safe to build."""
+
+import os
+
+import pytest
+import torch
+
+from elastic_context.models import fused
+from elastic_context.models.gnn import ECGraphNet
+from elastic_context.sim.mesh import grid_edges
+
+EDGES = torch.as_tensor(grid_edges(4))
+
+
+def batch(graphs: int, dtype=torch.float64):
+    generator = torch.Generator().manual_seed(0)
+    return (torch.randn(graphs, 16, 7, generator=generator, dtype=dtype),
+            torch.randn(graphs, 3, generator=generator, dtype=dtype))
+
+
+def outputs_and_gradients(model, x, context):
+    model.zero_grad()
+    displacement, force = model.forward_shared(x, EDGES, context)
+    (displacement.square().mean() + force.square().mean()).backward()
+    return [displacement.detach(), force.detach()] + [p.grad.clone() for p in model.parameters()]
+
+
+def test_the_kernels_are_built_on_this_machine():
+    # CI and developer machines have g++: the fast path must not silently fall back to eager.
+    assert fused.fused_available(), "the fused kernels did not build (see the RuntimeWarning)"
+
+
+def test_the_eager_fallback_gives_the_same_numbers(monkeypatch):
+    torch.manual_seed(0)
+    model = ECGraphNet(n_ec=3).double()
+    x, context = batch(20)
+    with_kernels = outputs_and_gradients(model, x, context)
+    monkeypatch.setattr(fused, "compiled_kernel", lambda: None)
+    eager = outputs_and_gradients(model, x, context)
+    for a, b in zip(with_kernels, eager):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-12)
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    torch.manual_seed(0)
+    model = ECGraphNet(n_ec=3)
+    x, context = batch(33, torch.float32)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = outputs_and_gradients(model, x, context)
+        torch.set_num_threads(2)
+        two = outputs_and_gradients(model, x, context)
+    finally:
+        torch.set_num_threads(threads)
+    for a, b in zip(one, two):
+        assert torch.equal(a, b)
+
+
+def test_an_edge_index_outside_the_graph_is_refused():
+    norm = torch.nn.LayerNorm(16)
+    projected, context = torch.randn(32, 16, 4), torch.randn(16, 4)
+    source, target = EDGES.clone()
+    source[3] = 16  # one past the last node
+    with pytest.raises(RuntimeError, match="edge 3 has a node index outside"):
+        fused.edge_message_sum(projected, context, norm, source, target)
+
+
+def test_a_build_that_fails_half_way_leaves_nothing_a_later_run_would_trust(tmp_path, monkeypatch):
+    import torch.utils.cpp_extension
+
+    def crashing_load(name, sources, build_directory, **_):
+        (tmp_path / "kernels" / os.path.basename(build_directory) / f"{name}.so").write_bytes(b"half a library")
+        raise RuntimeError("compiler killed")
+
+    monkeypatch.setattr(torch.utils.cpp_extension, "load", crashing_load)
+    library = tmp_path / "kernels" / "lib.so"
+    with pytest.raises(RuntimeError, match="compiler killed"):
+        fused.build_library(library)
+    assert not library.exists()
+    assert list((tmp_path / "kernels").iterdir()) == []  # the temporary build folder is gone too
+
+
+def test_the_library_cache_key_changes_with_the_source_and_the_cpu(monkeypatch, tmp_path):
+    key = fused.library_path()
+    monkeypatch.setattr(fused, "cpu_identity", lambda: b"another cpu")
+    assert fused.library_path() != key
+    assert key.parent == fused.kernel_dir() and key.name.startswith(fused.MODULE_NAME)
