@@ -11,6 +11,8 @@ a batch (LayerNorm's sums over 16 features become vertical adds).
   the backward instead of storing them.
 - `relu_layer_norm`: LayerNorm(ReLU(x)) over the features, the hidden layer of every MLP
   (`feature_major_mlp`). PyTorch's CPU LayerNorm is slow on rows of 16 features.
+- `node_update`: Φ with its residual, h + U2·LayerNorm(ReLU(M·s + shift)) + u2, in one pass over
+  the nodes (two 16 × 16 products per node done in the kernel, not as separate matrix products).
 
 Build: `torch.utils.cpp_extension` with the machine's g++ (~25 s, once per machine and source
 version). The shared library is cached under $ELASTIC_CONTEXT_KERNEL_DIR (default
@@ -146,6 +148,33 @@ class _ReluLayerNorm(torch.autograd.Function):
         d_x, d_shift, d_weight, d_bias = compiled_kernel().relu_layer_norm_backward(
             grad_out, *ctx.saved_tensors, ctx.eps)
         return d_x, d_shift if ctx.shifted else None, d_weight, d_bias, None
+
+
+class _NodeUpdate(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, h, summed, shift, product, second_weight, second_bias, norm_weight, norm_bias, eps):
+        h, summed, shift = h.contiguous(), summed.contiguous(), shift.contiguous()
+        product, second_weight = product.contiguous(), second_weight.contiguous()
+        ctx.save_for_backward(summed, shift, product, second_weight, second_bias, norm_weight, norm_bias)
+        ctx.eps = eps
+        return compiled_kernel().node_update_forward(h, summed, shift, product, second_weight, second_bias,
+                                                     norm_weight, norm_bias, eps)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_out):
+        grads = compiled_kernel().node_update_backward(grad_out, *ctx.saved_tensors, ctx.eps)
+        return (grad_out, *grads, None)  # d h = d out: the residual
+
+
+def node_update(h: torch.Tensor, summed: torch.Tensor, shift: torch.Tensor, product: torch.Tensor,
+                second: nn.Linear, norm: nn.LayerNorm) -> torch.Tensor:
+    """h + second(norm(ReLU(product · summed + shift))): Φ with its residual, feature-major.
+
+    h, summed: (H, V, B); shift: (H, V); product: (H, H), Φ's first layer folded with Ψ's last."""
+    if compiled_kernel() is None:
+        return h + linear(second, relu_layer_norm(matmul(product, summed), norm, shift))
+    return _NodeUpdate.apply(h, summed, shift, product, second.weight, second.bias, norm.weight, norm.bias, norm.eps)
 
 
 def edge_message_sum(projected: torch.Tensor, context: torch.Tensor, norm: nn.LayerNorm,

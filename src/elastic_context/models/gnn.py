@@ -26,7 +26,7 @@ import torch
 from torch import nn
 from torch_geometric.nn import MessagePassing, global_mean_pool
 
-from elastic_context.models.fused import edge_message_sum, feature_major_mlp, matmul, relu_layer_norm
+from elastic_context.models.fused import edge_message_sum, feature_major_mlp, matmul, node_update
 from elastic_context.models.mlp import mlp
 
 NODE_INPUT = 7  # position (3) + action (3) + grasped flag (1)
@@ -66,11 +66,9 @@ class ProcessorBlock(MessagePassing):
         projected = matmul(torch.cat([self.first_i.weight, self.first_s.weight]), h)  # (2H, V, B)
         summed = edge_message_sum(projected, per_graph, norm, source, target)  # (H, V, B)
         # Φ's first layer after Ψ's last: U1 (W Σ_s z + deg·b) + u1 = (U1 W) Σ_s z + (deg·U1 b + u1)
-        pre = matmul(first_update.weight @ last.weight, summed)  # (H, V, B)
+        product = first_update.weight @ last.weight  # (H, H)
         shift = torch.outer(first_update.weight @ last.bias, degree) + first_update.bias.unsqueeze(1)  # (H, V)
-        hidden = relu_layer_norm(pre, update_norm, shift)  # (H, V, B)
-        flat = torch.addmm(h.reshape(h.shape[0], -1), second_update.weight, hidden.reshape(hidden.shape[0], -1))
-        return flat.view_as(h) + second_update.bias.view(-1, 1, 1)  # h + Φ(...)
+        return node_update(h, summed, shift, product, second_update, update_norm)  # h + Φ(...), (H, V, B)
 
 
 class ECGraphNet(nn.Module):

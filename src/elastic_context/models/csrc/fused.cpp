@@ -122,14 +122,17 @@ inline void affine_tile(scalar_t (*xhat)[kLanes], const scalar_t* weight, const 
 
 // d pre[k][j] of one tile from d out (grad, per feature stride_grad); adds the tile's share of
 // d weight, d bias to d_weight[k][j], d_bias[k][j] (per lane, reduced later in a fixed order).
+// The LayerNorm + ReLU backward of one tile from its forward state (xhat, active, rstd): d pre
+// from d out (grad, per feature stride_grad); adds the tile's share of d weight, d bias to
+// d_weight[k][j], d_bias[k][j] (per lane, reduced later in a fixed order).
 template <typename scalar_t, int64_t kH, int64_t kL>
-inline void backward_tile(const Pre<scalar_t>& pre, const scalar_t* grad, int64_t stride_grad, const scalar_t* weight,
-                          int64_t dynamic_H, int64_t lanes, double eps, scalar_t (*d_pre)[kLanes],
-                          scalar_t (*d_weight)[kLanes], scalar_t (*d_bias)[kLanes]) {
+inline void normalised_backward_tile(const scalar_t (*xhat)[kLanes], const scalar_t (*active)[kLanes],
+                                     const scalar_t* rstd, const scalar_t* grad, int64_t stride_grad,
+                                     const scalar_t* weight, int64_t dynamic_H, int64_t lanes,
+                                     scalar_t (*d_pre)[kLanes], scalar_t (*d_weight)[kLanes],
+                                     scalar_t (*d_bias)[kLanes]) {
   const int64_t H = kH > 0 ? kH : dynamic_H;
   const int64_t L = kL > 0 ? kL : lanes;
-  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
-  normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
   scalar_t mean_dn[kLanes] = {}, mean_dn_xhat[kLanes] = {};
   for (int64_t k = 0; k < H; ++k) {
     const scalar_t* g = grad + k * stride_grad;
@@ -159,6 +162,17 @@ inline void backward_tile(const Pre<scalar_t>& pre, const scalar_t* grad, int64_
 #pragma omp simd
     for (int64_t j = 0; j < L; ++j) dn[j] = on[j] * (rstd[j] * (dn[j] - mean_dn[j] - x[j] * mean_dn_xhat[j]));
   }
+}
+
+// The same, recomputing the forward state from the pre-activation.
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void backward_tile(const Pre<scalar_t>& pre, const scalar_t* grad, int64_t stride_grad, const scalar_t* weight,
+                          int64_t dynamic_H, int64_t lanes, double eps, scalar_t (*d_pre)[kLanes],
+                          scalar_t (*d_weight)[kLanes], scalar_t (*d_bias)[kLanes]) {
+  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
+  normalise_tile<scalar_t, kH, kL>(pre, dynamic_H, lanes, eps, xhat, active, rstd);
+  normalised_backward_tile<scalar_t, kH, kL>(xhat, active, rstd, grad, stride_grad, weight, dynamic_H, lanes, d_pre,
+                                             d_weight, d_bias);
 }
 
 template <typename scalar_t, int64_t kH, int64_t kL>
@@ -542,6 +556,245 @@ std::vector<at::Tensor> relu_layer_norm_backward(const at::Tensor& grad_out, con
   return {d_x, d_shift, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
 }
 
+// 3. node_update: Φ with its residual, for every node of every graph:
+//      out = h + U2 · LayerNorm(ReLU(M · s + shift)) + u2
+//    with s (H, V, B) the summed messages, M = U1·W (Φ's first layer after Ψ's last), shift (H, V)
+//    the folded biases. Replaces two products, the fused ReLU → LayerNorm and two adds, forward
+//    and backward, by one pass over the nodes; the backward recomputes y instead of storing it.
+namespace {
+
+constexpr int64_t kNodeChunks = 4;  // fixed node chunks: weight-gradient partials do not depend on threads
+
+// out[k][j] = Σ_m weight[k·H + m] · in[m][j] (+ add[k]).
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void matvec_tile(const scalar_t* weight, const scalar_t (*in)[kLanes], scalar_t (*out)[kLanes],
+                        int64_t dynamic_H, int64_t lanes) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t acc[kLanes] = {};
+    for (int64_t m = 0; m < H; ++m) {
+      const scalar_t wkm = weight[k * H + m];
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) acc[j] += wkm * in[m][j];
+    }
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) out[k][j] = acc[j];
+  }
+}
+
+// out[m][j] = Σ_k weight[k·H + m] · in[k][j]: the transposed product.
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void matvec_transposed_tile(const scalar_t* weight, const scalar_t (*in)[kLanes], scalar_t (*out)[kLanes],
+                                   int64_t dynamic_H, int64_t lanes) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t m = 0; m < H; ++m) std::fill(out[m], out[m] + kLanes, scalar_t(0));
+  for (int64_t k = 0; k < H; ++k) {
+    for (int64_t m = 0; m < H; ++m) {
+      const scalar_t wkm = weight[k * H + m];
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) out[m][j] += wkm * in[k][j];
+    }
+  }
+}
+
+// acc[k][m][j] += a[k][j] · b[m][j]: per-lane outer products, reduced over lanes later.
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void outer_tile(const scalar_t (*a)[kLanes], const scalar_t (*b)[kLanes], scalar_t* acc, int64_t dynamic_H,
+                       int64_t lanes) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    for (int64_t m = 0; m < H; ++m) {
+      scalar_t* row = acc + (k * H + m) * kLanes;
+#pragma omp simd
+      for (int64_t j = 0; j < L; ++j) row[j] += a[k][j] * b[m][j];
+    }
+  }
+}
+
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void load_tile(const scalar_t* from, int64_t stride, int64_t dynamic_H, int64_t lanes,
+                      scalar_t (*tile)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* row = from + k * stride;
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) tile[k][j] = row[j];
+  }
+}
+
+// pre = M·s + shift, then xhat, active, rstd of ReLU(pre) and y = LayerNorm(...) for one tile.
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void update_hidden_tile(const scalar_t (*s_tile)[kLanes], const scalar_t* M, const scalar_t* shift,
+                               int64_t stride_shift, const scalar_t* ln_w, const scalar_t* ln_b, int64_t H,
+                               int64_t lanes, double eps, scalar_t (*xhat)[kLanes], scalar_t (*active)[kLanes],
+                               scalar_t* rstd, scalar_t (*y)[kLanes]) {
+  scalar_t pre[kMaxHidden][kLanes];
+  matvec_tile<scalar_t, kH, kL>(M, s_tile, pre, H, lanes);
+  const Pre<scalar_t> in{&pre[0][0], kLanes, nullptr, 0, shift, stride_shift};
+  normalise_tile<scalar_t, kH, kL>(in, H, lanes, eps, xhat, active, rstd);
+  for (int64_t k = 0; k < H; ++k) std::fill(y[k], y[k] + kLanes, scalar_t(0));
+  affine_tile<scalar_t, kH, kL, true>(xhat, ln_w, ln_b, H, lanes, &y[0][0], kLanes);
+}
+
+// out[k][j] = h[k][j] + (delta[k][j] + bias[k]) for one tile (feature stride `stride`).
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void residual_tile(const scalar_t* h, const scalar_t (*delta)[kLanes], const scalar_t* bias, int64_t dynamic_H,
+                          int64_t lanes, int64_t stride, scalar_t* out) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* hk = h + k * stride;
+    scalar_t* ok = out + k * stride;
+    const scalar_t b = bias[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) ok[j] = hk[j] + (delta[k][j] + b);
+  }
+}
+
+// Sums per-lane accumulators (rows, kLanes) into rows values, in lane order.
+template <typename scalar_t>
+inline void reduce_lanes(const scalar_t* acc, int64_t rows, scalar_t* into) {
+  for (int64_t r = 0; r < rows; ++r) {
+    scalar_t total = 0;
+    for (int64_t j = 0; j < kLanes; ++j) total += acc[r * kLanes + j];
+    into[r] = total;
+  }
+}
+
+template <typename Body>
+void for_each_node_chunk(int64_t V, const Body& body) {
+  const int64_t size = (V + kNodeChunks - 1) / kNodeChunks;
+  at::parallel_for(0, kNodeChunks, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t chunk = begin; chunk < end; ++chunk) body(chunk, chunk * size, std::min(V, (chunk + 1) * size));
+  });
+}
+
+void check_update(const at::Tensor& h, const at::Tensor& s, const at::Tensor& shift, const at::Tensor& M,
+                  const at::Tensor& U2, const at::Tensor& u2) {
+  TORCH_CHECK(h.dim() == 3 && h.is_contiguous() && s.sizes() == h.sizes() && s.is_contiguous(),
+              "node_update: h and s must be contiguous (H, V, B)");
+  const int64_t H = h.size(0), V = h.size(1);
+  TORCH_CHECK(shift.dim() == 2 && shift.size(0) == H && shift.size(1) == V && shift.is_contiguous(),
+              "node_update: shift must be contiguous (H, V)");
+  TORCH_CHECK(M.dim() == 2 && M.size(0) == H && M.size(1) == H && M.is_contiguous() && U2.sizes() == M.sizes() &&
+                  U2.is_contiguous() && u2.dim() == 1 && u2.size(0) == H,
+              "node_update: M and U2 must be contiguous (H, H), u2 (H,)");
+}
+
+}  // namespace
+
+at::Tensor node_update_forward(const at::Tensor& h, const at::Tensor& s, const at::Tensor& shift, const at::Tensor& M,
+                               const at::Tensor& U2, const at::Tensor& u2, const at::Tensor& ln_w,
+                               const at::Tensor& ln_b, double eps) {
+  check_update(h, s, shift, M, U2, u2);
+  const int64_t H = h.size(0), V = h.size(1), B = h.size(2), plane = V * B;
+  check_norm(ln_w, ln_b, H);
+  auto out = at::empty_like(h);
+  AT_DISPATCH_FLOATING_TYPES(h.scalar_type(), "node_update_forward", [&] {
+    const scalar_t* hp = h.data_ptr<scalar_t>();
+    const scalar_t* sp = s.data_ptr<scalar_t>();
+    const scalar_t* shp = shift.data_ptr<scalar_t>();
+    const scalar_t* Mp = M.data_ptr<scalar_t>();
+    const scalar_t* U2p = U2.data_ptr<scalar_t>();
+    const scalar_t* u2p = u2.data_ptr<scalar_t>();
+    const scalar_t* wp = ln_w.data_ptr<scalar_t>();
+    const scalar_t* bp = ln_b.data_ptr<scalar_t>();
+    scalar_t* op = out.data_ptr<scalar_t>();
+    for_each_node_chunk(V, [&](int64_t, int64_t v_begin, int64_t v_end) {
+      scalar_t s_tile[kMaxHidden][kLanes], xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
+      scalar_t y[kMaxHidden][kLanes], delta[kMaxHidden][kLanes];
+      for (int64_t v = v_begin; v < v_end; ++v) {
+        for (int64_t start = 0; start < B; start += kLanes) {
+          const int64_t lanes = std::min(kLanes, B - start), offset = v * B + start;
+          with_shape(H, lanes, [&](auto kH, auto kL) {
+            load_tile<scalar_t, kH(), kL()>(sp + offset, plane, H, lanes, s_tile);
+            update_hidden_tile<scalar_t, kH(), kL()>(s_tile, Mp, shp + v, V, wp, bp, H, lanes, eps, xhat, active,
+                                                     rstd, y);
+            matvec_tile<scalar_t, kH(), kL()>(U2p, y, delta, H, lanes);
+            residual_tile<scalar_t, kH(), kL()>(hp + offset, delta, u2p, H, lanes, plane, op + offset);
+          });
+        }
+      }
+    });
+  });
+  return out;
+}
+
+// Returns (d s (H, V, B), d shift (H, V), d M (H, H), d U2 (H, H), d u2 (H), d ln_w (H), d ln_b (H));
+// d h is d out itself (the residual).
+std::vector<at::Tensor> node_update_backward(const at::Tensor& grad_out, const at::Tensor& s, const at::Tensor& shift,
+                                             const at::Tensor& M, const at::Tensor& U2, const at::Tensor& u2,
+                                             const at::Tensor& ln_w, const at::Tensor& ln_b, double eps) {
+  check_update(s, s, shift, M, U2, u2);
+  const int64_t H = s.size(0), V = s.size(1), B = s.size(2), plane = V * B;
+  check_norm(ln_w, ln_b, H);
+  auto grad = grad_out.contiguous();
+  auto d_s = at::empty_like(s);
+  auto d_shift = at::empty_like(shift);
+  auto d_M = at::empty({kNodeChunks, H, H}, s.options());  // per node chunk, summed below in order
+  auto d_U2 = at::empty({kNodeChunks, H, H}, s.options());
+  auto d_vectors = at::empty({kNodeChunks, 3, H}, s.options());  // d u2, d ln_w, d ln_b
+  AT_DISPATCH_FLOATING_TYPES(s.scalar_type(), "node_update_backward", [&] {
+    const scalar_t* gp = grad.data_ptr<scalar_t>();
+    const scalar_t* sp = s.data_ptr<scalar_t>();
+    const scalar_t* shp = shift.data_ptr<scalar_t>();
+    const scalar_t* Mp = M.data_ptr<scalar_t>();
+    const scalar_t* U2p = U2.data_ptr<scalar_t>();
+    const scalar_t* wp = ln_w.data_ptr<scalar_t>();
+    const scalar_t* bp = ln_b.data_ptr<scalar_t>();
+    scalar_t* dsp = d_s.data_ptr<scalar_t>();
+    scalar_t* dshp = d_shift.data_ptr<scalar_t>();
+    for_each_node_chunk(V, [&](int64_t chunk, int64_t v_begin, int64_t v_end) {
+      std::vector<scalar_t> acc_M(H * H * kLanes, 0), acc_U2(H * H * kLanes, 0);
+      scalar_t acc_u2[kMaxHidden][kLanes] = {}, acc_w[kMaxHidden][kLanes] = {}, acc_b[kMaxHidden][kLanes] = {};
+      scalar_t s_tile[kMaxHidden][kLanes], g_tile[kMaxHidden][kLanes], xhat[kMaxHidden][kLanes];
+      scalar_t active[kMaxHidden][kLanes], rstd[kLanes], y[kMaxHidden][kLanes], d_y[kMaxHidden][kLanes];
+      scalar_t d_pre[kMaxHidden][kLanes], d_s_tile[kMaxHidden][kLanes];
+      for (int64_t v = v_begin; v < v_end; ++v) {
+        scalar_t d_shift_lanes[kMaxHidden][kLanes] = {};
+        for (int64_t start = 0; start < B; start += kLanes) {
+          const int64_t lanes = std::min(kLanes, B - start), offset = v * B + start;
+          with_shape(H, lanes, [&](auto kH, auto kL) {
+            load_tile<scalar_t, kH(), kL()>(sp + offset, plane, H, lanes, s_tile);
+            load_tile<scalar_t, kH(), kL()>(gp + offset, plane, H, lanes, g_tile);
+            update_hidden_tile<scalar_t, kH(), kL()>(s_tile, Mp, shp + v, V, wp, bp, H, lanes, eps, xhat, active,
+                                                     rstd, y);
+            add_tile<scalar_t, kH(), kL()>(g_tile, H, lanes, &acc_u2[0][0], kLanes);
+            outer_tile<scalar_t, kH(), kL()>(g_tile, y, acc_U2.data(), H, lanes);
+            matvec_transposed_tile<scalar_t, kH(), kL()>(U2p, g_tile, d_y, H, lanes);
+            normalised_backward_tile<scalar_t, kH(), kL()>(xhat, active, rstd, &d_y[0][0], kLanes, wp, H, lanes,
+                                                           d_pre, acc_w, acc_b);
+            add_tile<scalar_t, kH(), kL()>(d_pre, H, lanes, &d_shift_lanes[0][0], kLanes);
+            outer_tile<scalar_t, kH(), kL()>(d_pre, s_tile, acc_M.data(), H, lanes);
+            matvec_transposed_tile<scalar_t, kH(), kL()>(Mp, d_pre, d_s_tile, H, lanes);
+            store_tile<scalar_t, kH(), kL()>(d_s_tile, H, lanes, dsp + offset, plane);
+          });
+        }
+        scalar_t lane_sums[kMaxHidden];
+        reduce_lanes(&d_shift_lanes[0][0], H, lane_sums);
+        for (int64_t k = 0; k < H; ++k) dshp[k * V + v] = lane_sums[k];
+      }
+      reduce_lanes(acc_M.data(), H * H, d_M.data_ptr<scalar_t>() + chunk * H * H);
+      reduce_lanes(acc_U2.data(), H * H, d_U2.data_ptr<scalar_t>() + chunk * H * H);
+      scalar_t* vectors = d_vectors.data_ptr<scalar_t>() + chunk * 3 * H;
+      reduce_lanes(&acc_u2[0][0], H, vectors);
+      reduce_lanes(&acc_w[0][0], H, vectors + H);
+      reduce_lanes(&acc_b[0][0], H, vectors + 2 * H);
+    });
+  });
+  auto sum_chunks = [](const at::Tensor& partial) {  // in chunk order: deterministic
+    auto total = partial[0].clone();
+    for (int64_t c = 1; c < partial.size(0); ++c) total.add_(partial[c]);
+    return total;
+  };
+  auto vectors = sum_chunks(d_vectors);
+  return {d_s, d_shift, sum_chunks(d_M), sum_chunks(d_U2), vectors[0], vectors[1], vectors[2]};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("edge_message_forward", &edge_message_forward,
         "Σ over incoming edges of LayerNorm(ReLU(receiver + context + sender)), feature-major (H, V, B)");
@@ -549,4 +802,6 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("relu_layer_norm_forward", &relu_layer_norm_forward,
         "LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B)");
   m.def("relu_layer_norm_backward", &relu_layer_norm_backward, "its backward");
+  m.def("node_update_forward", &node_update_forward, "h + U2 · LayerNorm(ReLU(M · s + shift)) + u2, (H, V, B)");
+  m.def("node_update_backward", &node_update_backward, "its backward (d h = d out)");
 }
