@@ -150,6 +150,22 @@ class _ReluLayerNorm(torch.autograd.Function):
         return d_x, d_shift if ctx.shifted else None, d_weight, d_bias, None
 
 
+class _EdgeBlock(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, h, projection, context, weight, bias, source, target, eps):
+        h, projection, context = h.contiguous(), projection.contiguous(), context.contiguous()
+        ctx.save_for_backward(h, projection, context, weight, bias, source, target)
+        ctx.eps = eps
+        return compiled_kernel().edge_block_forward(h, projection, context, weight, bias, source, target, eps)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_summed):
+        d_h, d_projection, d_context, d_weight, d_bias = compiled_kernel().edge_block_backward(
+            grad_summed, *ctx.saved_tensors, ctx.eps)
+        return d_h, d_projection, d_context, d_weight, d_bias, None, None, None
+
+
 class _NodeUpdate(torch.autograd.Function):
     @staticmethod
     def forward(ctx, h, summed, shift, product, second_weight, second_bias, norm_weight, norm_bias, eps):
@@ -175,6 +191,16 @@ def node_update(h: torch.Tensor, summed: torch.Tensor, shift: torch.Tensor, prod
     if compiled_kernel() is None:
         return h + linear(second, relu_layer_norm(matmul(product, summed), norm, shift))
     return _NodeUpdate.apply(h, summed, shift, product, second.weight, second.bias, norm.weight, norm.bias, norm.eps)
+
+
+def projected_message_sum(h: torch.Tensor, projection: torch.Tensor, context: torch.Tensor, norm: nn.LayerNorm,
+                          source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """`edge_message_sum` of [W_i·h ; W_s·h] with the projection done inside the kernel, (H, V, B).
+
+    h: (H, V, B); projection: (2H, H) = [W_i ; W_s]; context: (H, B)."""
+    if compiled_kernel() is None:
+        return edge_message_sum(matmul(projection, h), context, norm, source, target)
+    return _EdgeBlock.apply(h, projection, context, norm.weight, norm.bias, source, target, norm.eps)
 
 
 def edge_message_sum(projected: torch.Tensor, context: torch.Tensor, norm: nn.LayerNorm,

@@ -655,6 +655,91 @@ inline void residual_tile(const scalar_t* h, const scalar_t (*delta)[kLanes], co
   }
 }
 
+// rows[k][j] += from[k·stride + j]
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void add_rows(const scalar_t* from, int64_t stride, int64_t dynamic_H, int64_t lanes, scalar_t (*rows)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* f = from + k * stride;
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) rows[k][j] += f[j];
+  }
+}
+
+// out[k·stride + j] = weight[k] · sum[k][j] + degree · bias[k]: LayerNorm's affine part, summed over edges.
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void scale_shift_store(const scalar_t (*sum)[kLanes], const scalar_t* weight, const scalar_t* bias,
+                              scalar_t degree, int64_t dynamic_H, int64_t lanes, scalar_t* out, int64_t stride) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    scalar_t* o = out + k * stride;
+    const scalar_t wk = weight[k], shift = degree * bias[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) o[j] = wk * sum[k][j] + shift;
+  }
+}
+
+// Per receiving node, from g = d out[:, v]: d normed = g ⊙ weight, its mean over features, and
+// d bias += degree · g (every incoming edge adds g to it).
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void node_gradient_terms(const scalar_t* g, int64_t stride, const scalar_t* weight, scalar_t degree,
+                                int64_t dynamic_H, int64_t lanes, scalar_t (*d_normed)[kLanes], scalar_t* mean_dn,
+                                scalar_t (*d_bias)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* gk = g + k * stride;
+    const scalar_t wk = weight[k];
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) {
+      d_normed[k][j] = gk[j] * wk;
+      mean_dn[j] += d_normed[k][j];
+      d_bias[k][j] += degree * gk[j];
+    }
+  }
+#pragma omp simd
+  for (int64_t j = 0; j < L; ++j) mean_dn[j] /= scalar_t(H);
+}
+
+// One edge's d pre from its forward state and its receiver's d normed; adds xhat to xhat_sum.
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void edge_gradient(const scalar_t (*xhat)[kLanes], const scalar_t (*active)[kLanes], const scalar_t* rstd,
+                          const scalar_t (*d_normed)[kLanes], const scalar_t* mean_dn, int64_t dynamic_H,
+                          int64_t lanes, scalar_t (*d_pre)[kLanes], scalar_t (*xhat_sum)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  scalar_t mean_dn_xhat[kLanes] = {};
+  for (int64_t k = 0; k < H; ++k) {
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) {
+      mean_dn_xhat[j] += d_normed[k][j] * xhat[k][j];
+      xhat_sum[k][j] += xhat[k][j];
+    }
+  }
+#pragma omp simd
+  for (int64_t j = 0; j < L; ++j) mean_dn_xhat[j] /= scalar_t(H);
+  for (int64_t k = 0; k < H; ++k) {
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j)
+      d_pre[k][j] = active[k][j] * (rstd[j] * (d_normed[k][j] - mean_dn[j] - xhat[k][j] * mean_dn_xhat[j]));
+  }
+}
+
+// d_weight[k][j] += g[k·stride + j] · sum[k][j]
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void accumulate_product(const scalar_t* g, int64_t stride, const scalar_t (*sum)[kLanes], int64_t dynamic_H,
+                               int64_t lanes, scalar_t (*d_weight)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  for (int64_t k = 0; k < H; ++k) {
+    const scalar_t* gk = g + k * stride;
+#pragma omp simd
+    for (int64_t j = 0; j < L; ++j) d_weight[k][j] += gk[j] * sum[k][j];
+  }
+}
+
 // Sums per-lane accumulators (rows, kLanes) into rows values, in lane order.
 template <typename scalar_t>
 inline void reduce_lanes(const scalar_t* acc, int64_t rows, scalar_t* into) {
@@ -795,6 +880,204 @@ std::vector<at::Tensor> node_update_backward(const at::Tensor& grad_out, const a
   return {d_s, d_shift, sum_chunks(d_M), sum_chunks(d_U2), vectors[0], vectors[1], vectors[2]};
 }
 
+// 4. edge_block: edge_message with the node projection folded in. From h (H, V, B) and
+//      W = [W_i ; W_s] (2H, H), c (H, B):  out[:, i] = Σ_{e: target[e] = i} LayerNorm(ReLU(W_i h_i + c + W_s h_source[e]))
+//    The projections are computed per tile into a scratch buffer (V × H × kLanes, cache-resident)
+//    instead of as a (2H, V, B) tensor written and read back, and the backward returns d h and
+//    d W directly (no (2H, V, B) gradient either).
+namespace {
+
+template <typename scalar_t>
+using TileRows = scalar_t (*)[kLanes];
+
+template <typename scalar_t>
+TileRows<scalar_t> node_rows(std::vector<scalar_t>& scratch, int64_t v, int64_t H) {
+  return reinterpret_cast<TileRows<scalar_t>>(scratch.data() + v * H * kLanes);
+}
+
+// receiver[k][j] = (W_i h_v)[k][j] + c[k, start + j]
+template <typename scalar_t, int64_t kH, int64_t kL>
+inline void project_receiver(const scalar_t (*h_tile)[kLanes], const scalar_t* W, const scalar_t* c, int64_t B,
+                             int64_t dynamic_H, int64_t lanes, scalar_t (*receiver)[kLanes]) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  matvec_tile<scalar_t, kH, kL>(W, h_tile, receiver, H, lanes);
+  add_rows<scalar_t, kH, kL>(c, B, H, lanes, receiver);
+}
+
+template <typename scalar_t, int64_t kH, int64_t kL>
+void edge_block_forward_tile(const scalar_t* hp, const scalar_t* W, const scalar_t* c, const scalar_t* w,
+                             const scalar_t* beta, const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H,
+                             int64_t V, int64_t B, int64_t start, int64_t lanes, double eps, scalar_t* out) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  const int64_t plane = V * B;
+  std::vector<scalar_t> senders(V * H * kLanes);
+  scalar_t h_tile[kMaxHidden][kLanes], receiver[kMaxHidden][kLanes], xhat[kMaxHidden][kLanes];
+  scalar_t active[kMaxHidden][kLanes], rstd[kLanes], xhat_sum[kMaxHidden][kLanes];
+  for (int64_t v = 0; v < V; ++v) {
+    load_tile<scalar_t, kH, kL>(hp + v * B + start, plane, H, lanes, h_tile);
+    matvec_tile<scalar_t, kH, kL>(W + H * H, h_tile, node_rows(senders, v, H), H, lanes);
+  }
+  for (int64_t v = 0; v < V; ++v) {
+    load_tile<scalar_t, kH, kL>(hp + v * B + start, plane, H, lanes, h_tile);
+    project_receiver<scalar_t, kH, kL>(h_tile, W, c + start, B, H, lanes, receiver);
+    for (int64_t k = 0; k < H; ++k) std::fill(xhat_sum[k], xhat_sum[k] + kLanes, scalar_t(0));
+    for (int64_t n = incoming.offsets[v]; n < incoming.offsets[v + 1]; ++n) {
+      const Pre<scalar_t> pre{&receiver[0][0], kLanes, &node_rows(senders, src[incoming.order[n]], H)[0][0], kLanes,
+                              nullptr, 0};
+      normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
+      add_tile<scalar_t, kH, kL>(xhat, H, lanes, &xhat_sum[0][0], kLanes);
+    }
+    const scalar_t degree = scalar_t(incoming.offsets[v + 1] - incoming.offsets[v]);
+    scale_shift_store<scalar_t, kH, kL>(xhat_sum, w, beta, degree, H, lanes, out + v * B + start, plane);
+  }
+  (void)L;
+}
+
+template <typename scalar_t, int64_t kH, int64_t kL>
+void edge_block_backward_tile(const scalar_t* g, const scalar_t* hp, const scalar_t* W, const scalar_t* c,
+                              const scalar_t* w, const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H,
+                              int64_t V, int64_t B, int64_t start, int64_t lanes, double eps, scalar_t* d_h,
+                              scalar_t* d_c, scalar_t* d_W_tile, scalar_t* d_w_tile, scalar_t* d_b_tile) {
+  const int64_t H = kH > 0 ? kH : dynamic_H;
+  const int64_t L = kL > 0 ? kL : lanes;
+  const int64_t plane = V * B;
+  std::vector<scalar_t> senders(V * H * kLanes), d_senders(V * H * kLanes, 0), d_receivers(V * H * kLanes);
+  std::vector<scalar_t> acc_W(2 * H * H * kLanes, 0);  // per-lane d W, rows [W_i ; W_s]
+  scalar_t h_tile[kMaxHidden][kLanes], receiver[kMaxHidden][kLanes], xhat[kMaxHidden][kLanes];
+  scalar_t active[kMaxHidden][kLanes], rstd[kLanes], xhat_sum[kMaxHidden][kLanes], d_normed[kMaxHidden][kLanes];
+  scalar_t d_pre[kMaxHidden][kLanes], d_back[kMaxHidden][kLanes];
+  scalar_t d_context[kMaxHidden][kLanes] = {}, d_weight[kMaxHidden][kLanes] = {}, d_bias[kMaxHidden][kLanes] = {};
+  for (int64_t v = 0; v < V; ++v) {
+    load_tile<scalar_t, kH, kL>(hp + v * B + start, plane, H, lanes, h_tile);
+    matvec_tile<scalar_t, kH, kL>(W + H * H, h_tile, node_rows(senders, v, H), H, lanes);
+  }
+  for (int64_t v = 0; v < V; ++v) {
+    const int64_t first = incoming.offsets[v], last = incoming.offsets[v + 1];
+    const scalar_t* gv = g + v * B + start;
+    load_tile<scalar_t, kH, kL>(hp + v * B + start, plane, H, lanes, h_tile);
+    project_receiver<scalar_t, kH, kL>(h_tile, W, c + start, B, H, lanes, receiver);
+    scalar_t mean_dn[kLanes] = {};
+    node_gradient_terms<scalar_t, kH, kL>(gv, plane, w, scalar_t(last - first), H, lanes, d_normed, mean_dn, d_bias);
+    TileRows<scalar_t> d_receiver = node_rows(d_receivers, v, H);
+    for (int64_t k = 0; k < H; ++k) {
+      std::fill(xhat_sum[k], xhat_sum[k] + kLanes, scalar_t(0));
+      std::fill(d_receiver[k], d_receiver[k] + kLanes, scalar_t(0));
+    }
+    for (int64_t n = first; n < last; ++n) {
+      const int64_t sender = src[incoming.order[n]];
+      const Pre<scalar_t> pre{&receiver[0][0], kLanes, &node_rows(senders, sender, H)[0][0], kLanes, nullptr, 0};
+      normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
+      edge_gradient<scalar_t, kH, kL>(xhat, active, rstd, d_normed, mean_dn, H, lanes, d_pre, xhat_sum);
+      add_tile<scalar_t, kH, kL>(d_pre, H, lanes, &d_receiver[0][0], kLanes);
+      add_tile<scalar_t, kH, kL>(d_pre, H, lanes, &node_rows(d_senders, sender, H)[0][0], kLanes);
+    }
+    accumulate_product<scalar_t, kH, kL>(gv, plane, xhat_sum, H, lanes, d_weight);
+    add_tile<scalar_t, kH, kL>(d_receiver, H, lanes, &d_context[0][0], kLanes);
+  }
+  for (int64_t v = 0; v < V; ++v) {  // d h = W_iᵀ d receiver + W_sᵀ d sender; d W = Σ d (·) ⊗ h
+    load_tile<scalar_t, kH, kL>(hp + v * B + start, plane, H, lanes, h_tile);
+    TileRows<scalar_t> d_receiver = node_rows(d_receivers, v, H), d_sender = node_rows(d_senders, v, H);
+    matvec_transposed_tile<scalar_t, kH, kL>(W, d_receiver, d_back, H, lanes);
+    matvec_transposed_tile<scalar_t, kH, kL>(W + H * H, d_sender, d_pre, H, lanes);
+    add_tile<scalar_t, kH, kL>(d_pre, H, lanes, &d_back[0][0], kLanes);
+    store_tile<scalar_t, kH, kL>(d_back, H, lanes, d_h + v * B + start, plane);
+    outer_tile<scalar_t, kH, kL>(d_receiver, h_tile, acc_W.data(), H, lanes);
+    outer_tile<scalar_t, kH, kL>(d_sender, h_tile, acc_W.data() + H * H * kLanes, H, lanes);
+  }
+  reduce_lanes(acc_W.data(), 2 * H * H, d_W_tile);
+  store_tile<scalar_t, kH, kL>(d_context, H, lanes, d_c + start, B);
+  store_tile<scalar_t, 0, kLanes>(d_weight, H, kLanes, d_w_tile, kLanes);
+  store_tile<scalar_t, 0, kLanes>(d_bias, H, kLanes, d_b_tile, kLanes);
+  (void)L;
+}
+
+void check_block(const at::Tensor& h, const at::Tensor& W, const at::Tensor& c, const at::Tensor& source,
+                 const at::Tensor& target) {
+  TORCH_CHECK(h.dim() == 3 && h.is_contiguous(), "edge_block: h must be contiguous (H, V, B)");
+  const int64_t H = h.size(0);
+  TORCH_CHECK(W.dim() == 2 && W.size(0) == 2 * H && W.size(1) == H && W.is_contiguous(),
+              "edge_block: W must be contiguous (2H, H)");
+  TORCH_CHECK(c.dim() == 2 && c.size(0) == H && c.size(1) == h.size(2) && c.is_contiguous(),
+              "edge_block: context must be contiguous (H, B)");
+  TORCH_CHECK(source.scalar_type() == at::kLong && target.scalar_type() == at::kLong && source.dim() == 1 &&
+                  source.sizes() == target.sizes() && source.is_contiguous() && target.is_contiguous(),
+              "edge_block: source and target must be contiguous int64 (E,)");
+  const int64_t V = h.size(1);
+  const int64_t* src = source.data_ptr<int64_t>();
+  const int64_t* dst = target.data_ptr<int64_t>();
+  for (int64_t e = 0; e < source.numel(); ++e) {
+    TORCH_CHECK(src[e] >= 0 && src[e] < V && dst[e] >= 0 && dst[e] < V, "edge_block: edge ", e,
+                " has a node index outside [0, ", V, ")");
+  }
+}
+
+}  // namespace
+
+at::Tensor edge_block_forward(const at::Tensor& h, const at::Tensor& W, const at::Tensor& c, const at::Tensor& weight,
+                              const at::Tensor& bias, const at::Tensor& source, const at::Tensor& target, double eps) {
+  check_block(h, W, c, source, target);
+  const int64_t H = h.size(0), V = h.size(1), B = h.size(2), E = source.size(0);
+  check_norm(weight, bias, H);
+  auto out = at::empty_like(h);
+  const IncomingEdges incoming = group_by_target(target.data_ptr<int64_t>(), E, V);
+  const int64_t* src = source.data_ptr<int64_t>();
+  AT_DISPATCH_FLOATING_TYPES(h.scalar_type(), "edge_block_forward", [&] {
+    const scalar_t* hp = h.data_ptr<scalar_t>();
+    const scalar_t* Wp = W.data_ptr<scalar_t>();
+    const scalar_t* cp = c.data_ptr<scalar_t>();
+    const scalar_t* wp = weight.data_ptr<scalar_t>();
+    const scalar_t* bp = bias.data_ptr<scalar_t>();
+    scalar_t* o = out.data_ptr<scalar_t>();
+    for_each_tile(B, [&](int64_t, int64_t start, int64_t lanes) {
+      with_shape(H, lanes, [&](auto kH, auto kL) {
+        edge_block_forward_tile<scalar_t, kH(), kL()>(hp, Wp, cp, wp, bp, incoming, src, H, V, B, start, lanes, eps, o);
+      });
+    });
+  });
+  return out;
+}
+
+// Returns (d h (H, V, B), d W (2H, H), d context (H, B), d weight (H), d bias (H)).
+std::vector<at::Tensor> edge_block_backward(const at::Tensor& grad_out, const at::Tensor& h, const at::Tensor& W,
+                                            const at::Tensor& c, const at::Tensor& weight, const at::Tensor& bias,
+                                            const at::Tensor& source, const at::Tensor& target, double eps) {
+  check_block(h, W, c, source, target);
+  const int64_t H = h.size(0), V = h.size(1), B = h.size(2), E = source.size(0);
+  check_norm(weight, bias, H);
+  auto grad = grad_out.contiguous();
+  auto d_h = at::empty_like(h);
+  auto d_c = at::empty_like(c);
+  const int64_t tiles = (B + kLanes - 1) / kLanes;
+  auto d_W_partial = at::empty({tiles, 2 * H, H}, h.options());
+  auto d_weight_partial = at::empty({tiles, H, kLanes}, h.options());
+  auto d_bias_partial = at::empty({tiles, H, kLanes}, h.options());
+  const IncomingEdges incoming = group_by_target(target.data_ptr<int64_t>(), E, V);
+  const int64_t* src = source.data_ptr<int64_t>();
+  AT_DISPATCH_FLOATING_TYPES(h.scalar_type(), "edge_block_backward", [&] {
+    const scalar_t* g = grad.data_ptr<scalar_t>();
+    const scalar_t* hp = h.data_ptr<scalar_t>();
+    const scalar_t* Wp = W.data_ptr<scalar_t>();
+    const scalar_t* cp = c.data_ptr<scalar_t>();
+    const scalar_t* wp = weight.data_ptr<scalar_t>();
+    scalar_t* dhp = d_h.data_ptr<scalar_t>();
+    scalar_t* dcp = d_c.data_ptr<scalar_t>();
+    scalar_t* dWp = d_W_partial.data_ptr<scalar_t>();
+    scalar_t* dwp = d_weight_partial.data_ptr<scalar_t>();
+    scalar_t* dbp = d_bias_partial.data_ptr<scalar_t>();
+    for_each_tile(B, [&](int64_t tile, int64_t start, int64_t lanes) {
+      with_shape(H, lanes, [&](auto kH, auto kL) {
+        edge_block_backward_tile<scalar_t, kH(), kL()>(g, hp, Wp, cp, wp, incoming, src, H, V, B, start, lanes, eps,
+                                                       dhp, dcp, dWp + tile * 2 * H * H, dwp + tile * H * kLanes,
+                                                       dbp + tile * H * kLanes);
+      });
+    });
+  });
+  auto d_W = d_W_partial[0].clone();  // tiles summed in order: deterministic
+  for (int64_t t = 1; t < tiles; ++t) d_W.add_(d_W_partial[t]);
+  return {d_h, d_W, d_c, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("edge_message_forward", &edge_message_forward,
         "Σ over incoming edges of LayerNorm(ReLU(receiver + context + sender)), feature-major (H, V, B)");
@@ -804,4 +1087,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("relu_layer_norm_backward", &relu_layer_norm_backward, "its backward");
   m.def("node_update_forward", &node_update_forward, "h + U2 · LayerNorm(ReLU(M · s + shift)) + u2, (H, V, B)");
   m.def("node_update_backward", &node_update_backward, "its backward (d h = d out)");
+  m.def("edge_block_forward", &edge_block_forward,
+        "Σ over incoming edges of LayerNorm(ReLU(W_i h_i + c + W_s h_s)), feature-major (H, V, B)");
+  m.def("edge_block_backward", &edge_block_backward, "its backward");
 }
