@@ -150,6 +150,37 @@ class _ReluLayerNorm(torch.autograd.Function):
         return d_x, d_shift if ctx.shifted else None, d_weight, d_bias, None
 
 
+class _MessageBlock(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, h, W_i, W_s, b_i, W_c, c, ln_w, ln_b, source, target, eps):
+        inputs = [t.contiguous() for t in (h, W_i, W_s, b_i, W_c, c, ln_w, ln_b, source, target)]
+        ctx.save_for_backward(*inputs)
+        ctx.eps = eps
+        return compiled_kernel().message_block_forward(*inputs, eps)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_summed):
+        grads = compiled_kernel().message_block_backward(grad_summed.contiguous(), *ctx.saved_tensors, ctx.eps)
+        return (*grads, None, None, None)
+
+
+class _UpdateBlock(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, h, s, U1, W, b, u1, degree, U2, u2, ln_w, ln_b, eps):
+        inputs = [t.contiguous() for t in (s, U1, W, b, u1, degree, U2, u2, ln_w, ln_b)]
+        ctx.save_for_backward(*inputs)
+        ctx.eps = eps
+        return compiled_kernel().update_block_forward(h.contiguous(), *inputs, eps)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_out):
+        d_s, d_U1, d_W, d_b, d_u1, d_U2, d_u2, d_ln_w, d_ln_b = compiled_kernel().update_block_backward(
+            grad_out.contiguous(), *ctx.saved_tensors, ctx.eps)
+        return grad_out, d_s, d_U1, d_W, d_b, d_u1, None, d_U2, d_u2, d_ln_w, d_ln_b, None
+
+
 class _EdgeBlock(torch.autograd.Function):
     @staticmethod
     def forward(ctx, h, projection, context, weight, bias, source, target, eps):
@@ -191,6 +222,31 @@ def node_update(h: torch.Tensor, summed: torch.Tensor, shift: torch.Tensor, prod
     if compiled_kernel() is None:
         return h + linear(second, relu_layer_norm(matmul(product, summed), norm, shift))
     return _NodeUpdate.apply(h, summed, shift, product, second.weight, second.bias, norm.weight, norm.bias, norm.eps)
+
+
+def message_block(h: torch.Tensor, c: torch.Tensor, first_i: nn.Linear, first_s: nn.Linear, first_c: nn.Linear,
+                  norm: nn.LayerNorm, source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Σ over incoming edges of norm(ReLU(W_i·h_i + b_i + W_c·c + W_s·h_s)), (H, V, B): Ψ up to its
+    last (linear) layer. h: (H, V, B); c: (H, B), the encoded context of each graph."""
+    if compiled_kernel() is None:
+        per_graph = torch.addmm(first_i.bias.unsqueeze(1), first_c.weight, c)  # (H, B)
+        projection = torch.cat([first_i.weight, first_s.weight])  # (2H, H)
+        return projected_message_sum(h, projection, per_graph, norm, source, target)
+    return _MessageBlock.apply(h, first_i.weight, first_s.weight, first_i.bias, first_c.weight, c, norm.weight,
+                               norm.bias, source, target, norm.eps)
+
+
+def update_block(h: torch.Tensor, summed: torch.Tensor, last: nn.Linear, first: nn.Linear, norm: nn.LayerNorm,
+                 second: nn.Linear, degree: torch.Tensor) -> torch.Tensor:
+    """h + Φ(last(summed) with deg·b): the residual update of a block, (H, V, B).
+
+    Φ's first layer after Ψ's last: U1 (W Σ_s z + deg·b) + u1 = (U1 W) Σ_s z + (deg·U1 b + u1)."""
+    if compiled_kernel() is None:
+        product = first.weight @ last.weight  # (H, H)
+        shift = torch.outer(first.weight @ last.bias, degree) + first.bias.unsqueeze(1)  # (H, V)
+        return node_update(h, summed, shift, product, second, norm)
+    return _UpdateBlock.apply(h, summed, first.weight, last.weight, last.bias, first.bias, degree, second.weight,
+                              second.bias, norm.weight, norm.bias, norm.eps)
 
 
 def projected_message_sum(h: torch.Tensor, projection: torch.Tensor, context: torch.Tensor, norm: nn.LayerNorm,

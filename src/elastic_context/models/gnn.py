@@ -26,7 +26,7 @@ import torch
 from torch import nn
 from torch_geometric.nn import MessagePassing, global_mean_pool
 
-from elastic_context.models.fused import feature_major_mlp, node_update, projected_message_sum
+from elastic_context.models.fused import feature_major_mlp, message_block, update_block
 from elastic_context.models.mlp import mlp
 
 NODE_INPUT = 7  # position (3) + action (3) + grasped flag (1)
@@ -62,13 +62,8 @@ class ProcessorBlock(MessagePassing):
         # degree: (V,). Biases are folded where they cost a pass over (H, V, B) otherwise.
         _, norm, last = self.message_rest
         first_update, _, update_norm, second_update = self.update_mlp
-        per_graph = torch.addmm(self.first_i.bias.unsqueeze(1), self.first_c.weight, c)  # (H, B): W_c·c + b_i
-        projection = torch.cat([self.first_i.weight, self.first_s.weight])  # (2H, H): W_i and W_s together
-        summed = projected_message_sum(h, projection, per_graph, norm, source, target)  # (H, V, B)
-        # Φ's first layer after Ψ's last: U1 (W Σ_s z + deg·b) + u1 = (U1 W) Σ_s z + (deg·U1 b + u1)
-        product = first_update.weight @ last.weight  # (H, H)
-        shift = torch.outer(first_update.weight @ last.bias, degree) + first_update.bias.unsqueeze(1)  # (H, V)
-        return node_update(h, summed, shift, product, second_update, update_norm)  # h + Φ(...), (H, V, B)
+        summed = message_block(h, c, self.first_i, self.first_s, self.first_c, norm, source, target)  # (H, V, B)
+        return update_block(h, summed, last, first_update, update_norm, second_update, degree)  # h + Φ(...)
 
 
 class ECGraphNet(nn.Module):

@@ -1078,6 +1078,66 @@ std::vector<at::Tensor> edge_block_backward(const at::Tensor& grad_out, const at
   return {d_h, d_W, d_c, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
 }
 
+// 5. Whole-block entry points: the small per-block products that feed the kernels (W_c·c + b_i,
+//    [W_i ; W_s], U1·W, deg·U1·b + u1) are formed here, and their gradients returned per parameter,
+//    so one autograd node per block half replaces a dozen small PyTorch ops.
+at::Tensor message_block_forward(const at::Tensor& h, const at::Tensor& W_i, const at::Tensor& W_s,
+                                 const at::Tensor& b_i, const at::Tensor& W_c, const at::Tensor& c,
+                                 const at::Tensor& ln_w, const at::Tensor& ln_b, const at::Tensor& source,
+                                 const at::Tensor& target, double eps) {
+  const auto per_graph = at::addmm(b_i.unsqueeze(1), W_c, c);  // (H, B)
+  return edge_block_forward(h, at::cat({W_i, W_s}), per_graph, ln_w, ln_b, source, target, eps);
+}
+
+// Returns (d h, d W_i, d W_s, d b_i, d W_c, d c, d ln_w, d ln_b).
+std::vector<at::Tensor> message_block_backward(const at::Tensor& grad_out, const at::Tensor& h, const at::Tensor& W_i,
+                                               const at::Tensor& W_s, const at::Tensor& b_i, const at::Tensor& W_c,
+                                               const at::Tensor& c, const at::Tensor& ln_w, const at::Tensor& ln_b,
+                                               const at::Tensor& source, const at::Tensor& target, double eps) {
+  const int64_t H = h.size(0);
+  const auto per_graph = at::addmm(b_i.unsqueeze(1), W_c, c);
+  auto grads = edge_block_backward(grad_out, h, at::cat({W_i, W_s}), per_graph, ln_w, ln_b, source, target, eps);
+  const at::Tensor& d_per_graph = grads[2];  // (H, B)
+  return {grads[0],
+          grads[1].narrow(0, 0, H).contiguous(),
+          grads[1].narrow(0, H, H).contiguous(),
+          d_per_graph.sum(1),
+          at::mm(d_per_graph, c.t()),
+          at::mm(W_c.t(), d_per_graph),
+          grads[3],
+          grads[4]};
+}
+
+at::Tensor update_block_forward(const at::Tensor& h, const at::Tensor& s, const at::Tensor& U1, const at::Tensor& W,
+                                const at::Tensor& b, const at::Tensor& u1, const at::Tensor& degree,
+                                const at::Tensor& U2, const at::Tensor& u2, const at::Tensor& ln_w,
+                                const at::Tensor& ln_b, double eps) {
+  const auto M = at::mm(U1, W);                                                    // (H, H)
+  const auto shift = at::outer(at::mv(U1, b), degree).add_(u1.unsqueeze(1));       // (H, V)
+  return node_update_forward(h, s, shift, M, U2, u2, ln_w, ln_b, eps);
+}
+
+// Returns (d s, d U1, d W, d b, d u1, d U2, d u2, d ln_w, d ln_b); d h is d out (the residual).
+std::vector<at::Tensor> update_block_backward(const at::Tensor& grad_out, const at::Tensor& s, const at::Tensor& U1,
+                                              const at::Tensor& W, const at::Tensor& b, const at::Tensor& u1,
+                                              const at::Tensor& degree, const at::Tensor& U2, const at::Tensor& u2,
+                                              const at::Tensor& ln_w, const at::Tensor& ln_b, double eps) {
+  const auto M = at::mm(U1, W);
+  const auto shift = at::outer(at::mv(U1, b), degree).add_(u1.unsqueeze(1));
+  auto grads = node_update_backward(grad_out, s, shift, M, U2, u2, ln_w, ln_b, eps);
+  const at::Tensor &d_shift = grads[1], &d_M = grads[2];
+  const auto q = at::mv(d_shift, degree);  // (H,): d (U1·b)
+  return {grads[0],
+          at::mm(d_M, W.t()).add_(at::outer(q, b)),
+          at::mm(U1.t(), d_M),
+          at::mv(U1.t(), q),
+          d_shift.sum(1),
+          grads[3],
+          grads[4],
+          grads[5],
+          grads[6]};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("edge_message_forward", &edge_message_forward,
         "Σ over incoming edges of LayerNorm(ReLU(receiver + context + sender)), feature-major (H, V, B)");
@@ -1090,4 +1150,8 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("edge_block_forward", &edge_block_forward,
         "Σ over incoming edges of LayerNorm(ReLU(W_i h_i + c + W_s h_s)), feature-major (H, V, B)");
   m.def("edge_block_backward", &edge_block_backward, "its backward");
+  m.def("message_block_forward", &message_block_forward, "Ψ summed over incoming edges, from the block's parameters");
+  m.def("message_block_backward", &message_block_backward, "its backward, per parameter");
+  m.def("update_block_forward", &update_block_forward, "h + Φ(Σ Ψ), from the block's parameters");
+  m.def("update_block_backward", &update_block_backward, "its backward, per parameter");
 }
