@@ -1080,12 +1080,49 @@ std::vector<at::Tensor> edge_block_backward(const at::Tensor& grad_out, const at
 
 // 5. Whole-block entry points: the small per-block products that feed the kernels (W_c·c + b_i,
 //    [W_i ; W_s], U1·W, deg·U1·b + u1) are formed here, and their gradients returned per parameter,
-//    so one autograd node per block half replaces a dozen small PyTorch ops.
+//    so one autograd node per block half replaces a dozen small PyTorch ops. These products are
+//    16 × 16 × 32 at most: plain loops beat a BLAS call's overhead, and their order is fixed.
+namespace {
+
+// op(a) · op(b) (+ bias broadcast over columns) for small contiguous matrices; op = transpose if asked.
+at::Tensor small_mm(const at::Tensor& a, bool transpose_a, const at::Tensor& b, bool transpose_b,
+                    const at::Tensor& column_bias = at::Tensor()) {
+  const int64_t n = transpose_a ? a.size(1) : a.size(0), k = transpose_a ? a.size(0) : a.size(1);
+  const int64_t m = transpose_b ? b.size(0) : b.size(1);
+  TORCH_CHECK((transpose_b ? b.size(1) : b.size(0)) == k, "small_mm: inner sizes differ");
+  auto a_c = a.contiguous(), b_c = b.contiguous();
+  auto out = at::empty({n, m}, a.options());
+  AT_DISPATCH_FLOATING_TYPES(a.scalar_type(), "small_mm", [&] {
+    const scalar_t* A = a_c.data_ptr<scalar_t>();
+    const scalar_t* Bm = b_c.data_ptr<scalar_t>();
+    const scalar_t* bias = column_bias.defined() ? column_bias.data_ptr<scalar_t>() : nullptr;
+    scalar_t* O = out.data_ptr<scalar_t>();
+    const int64_t lda = a.size(1), ldb = b.size(1);
+    for (int64_t i = 0; i < n; ++i) {
+      for (int64_t j = 0; j < m; ++j) {
+        scalar_t total = bias ? bias[i] : scalar_t(0);
+        for (int64_t p = 0; p < k; ++p) {
+          const scalar_t x = transpose_a ? A[p * lda + i] : A[i * lda + p];
+          const scalar_t y = transpose_b ? Bm[j * ldb + p] : Bm[p * ldb + j];
+          total += x * y;
+        }
+        O[i * m + j] = total;
+      }
+    }
+  });
+  return out;
+}
+
+at::Tensor column(const at::Tensor& v) { return v.reshape({-1, 1}); }
+at::Tensor row(const at::Tensor& v) { return v.reshape({1, -1}); }
+
+}  // namespace
+
 at::Tensor message_block_forward(const at::Tensor& h, const at::Tensor& W_i, const at::Tensor& W_s,
                                  const at::Tensor& b_i, const at::Tensor& W_c, const at::Tensor& c,
                                  const at::Tensor& ln_w, const at::Tensor& ln_b, const at::Tensor& source,
                                  const at::Tensor& target, double eps) {
-  const auto per_graph = at::addmm(b_i.unsqueeze(1), W_c, c);  // (H, B)
+  const auto per_graph = small_mm(W_c, false, c, false, b_i);  // (H, B) = W_c·c + b_i
   return edge_block_forward(h, at::cat({W_i, W_s}), per_graph, ln_w, ln_b, source, target, eps);
 }
 
@@ -1095,15 +1132,16 @@ std::vector<at::Tensor> message_block_backward(const at::Tensor& grad_out, const
                                                const at::Tensor& c, const at::Tensor& ln_w, const at::Tensor& ln_b,
                                                const at::Tensor& source, const at::Tensor& target, double eps) {
   const int64_t H = h.size(0);
-  const auto per_graph = at::addmm(b_i.unsqueeze(1), W_c, c);
+  const auto per_graph = small_mm(W_c, false, c, false, b_i);
   auto grads = edge_block_backward(grad_out, h, at::cat({W_i, W_s}), per_graph, ln_w, ln_b, source, target, eps);
   const at::Tensor& d_per_graph = grads[2];  // (H, B)
+  const auto ones = at::ones({d_per_graph.size(1), 1}, d_per_graph.options());
   return {grads[0],
           grads[1].narrow(0, 0, H).contiguous(),
           grads[1].narrow(0, H, H).contiguous(),
-          d_per_graph.sum(1),
-          at::mm(d_per_graph, c.t()),
-          at::mm(W_c.t(), d_per_graph),
+          small_mm(d_per_graph, false, ones, false).reshape({H}),
+          small_mm(d_per_graph, false, c, true),
+          small_mm(W_c, true, d_per_graph, false),
           grads[3],
           grads[4]};
 }
@@ -1112,8 +1150,8 @@ at::Tensor update_block_forward(const at::Tensor& h, const at::Tensor& s, const 
                                 const at::Tensor& b, const at::Tensor& u1, const at::Tensor& degree,
                                 const at::Tensor& U2, const at::Tensor& u2, const at::Tensor& ln_w,
                                 const at::Tensor& ln_b, double eps) {
-  const auto M = at::mm(U1, W);                                                    // (H, H)
-  const auto shift = at::outer(at::mv(U1, b), degree).add_(u1.unsqueeze(1));       // (H, V)
+  const auto M = small_mm(U1, false, W, false);                                         // (H, H)
+  const auto shift = small_mm(small_mm(U1, false, column(b), false), false, row(degree), false, u1);  // (H, V)
   return node_update_forward(h, s, shift, M, U2, u2, ln_w, ln_b, eps);
 }
 
@@ -1122,16 +1160,18 @@ std::vector<at::Tensor> update_block_backward(const at::Tensor& grad_out, const 
                                               const at::Tensor& W, const at::Tensor& b, const at::Tensor& u1,
                                               const at::Tensor& degree, const at::Tensor& U2, const at::Tensor& u2,
                                               const at::Tensor& ln_w, const at::Tensor& ln_b, double eps) {
-  const auto M = at::mm(U1, W);
-  const auto shift = at::outer(at::mv(U1, b), degree).add_(u1.unsqueeze(1));
+  const int64_t H = U1.size(0);
+  const auto M = small_mm(U1, false, W, false);
+  const auto shift = small_mm(small_mm(U1, false, column(b), false), false, row(degree), false, u1);
   auto grads = node_update_backward(grad_out, s, shift, M, U2, u2, ln_w, ln_b, eps);
   const at::Tensor &d_shift = grads[1], &d_M = grads[2];
-  const auto q = at::mv(d_shift, degree);  // (H,): d (U1·b)
+  const auto q = small_mm(d_shift, false, column(degree), false);  // (H, 1): d (U1·b)
+  const auto ones = at::ones({d_shift.size(1), 1}, d_shift.options());
   return {grads[0],
-          at::mm(d_M, W.t()).add_(at::outer(q, b)),
-          at::mm(U1.t(), d_M),
-          at::mv(U1.t(), q),
-          d_shift.sum(1),
+          small_mm(d_M, false, W, true).add_(small_mm(q, false, row(b), false)),
+          small_mm(U1, true, d_M, false),
+          small_mm(U1, true, q, false).reshape({H}),
+          small_mm(d_shift, false, ones, false).reshape({H}),
           grads[3],
           grads[4],
           grads[5],
