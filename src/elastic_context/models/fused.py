@@ -45,12 +45,13 @@ from torch import nn
 SOURCE = Path(__file__).with_name("csrc") / "fused.cpp"
 MODULE_NAME = "elastic_context_fused"
 # -fno-trapping-math lets g++ turn the ReLU mask into a vector select, -fno-math-errno lets it
-# vectorise sqrt (results unchanged: errno is never read); -march=native with 512-bit
-# vectors where the CPU has them (a tile of 16 float lanes is one register); -ffp-contract=off
-# keeps FMA contraction out, so every vector width gives the same numbers. The library is built
-# for this CPU, so its cache key includes the CPU's model and flags (library_path).
+# vectorise sqrt (neither changes a result: errno and FP traps are never read); -march=native with
+# 512-bit vectors where the CPU has them (a tile of 16 float lanes is one register);
+# -ffp-contract=fast fuses multiply-adds (the in-kernel 16 × 16 products are a third of the work).
+# Results are deterministic on a machine; the library is built for this CPU, so its cache key
+# includes the CPU's model and flags (library_path).
 CFLAGS = ["-O3", "-fopenmp", "-fno-trapping-math", "-fno-math-errno", "-march=native", "-mprefer-vector-width=512",
-          "-ffp-contract=off"]
+          "-ffp-contract=fast"]
 
 
 def kernel_dir() -> Path:

@@ -18,7 +18,6 @@
 // Determinism: each tile of graphs is handled by one thread, which visits nodes and edges in a
 // fixed order; weight gradients are reduced over per-tile partial sums in a fixed order. So
 // results do not depend on the number of threads, and no two threads write one element.
-// Built with -ffp-contract=off, so no FMA contraction: the same numbers on every x86 vector width.
 #include <torch/extension.h>
 
 #include <ATen/Parallel.h>
