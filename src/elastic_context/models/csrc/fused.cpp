@@ -251,6 +251,23 @@ at::Tensor reduce_partials(const at::Tensor& partial) {
   return total;
 }
 
+// Sums a (C, ...) tensor of partials over its first dimension, sequentially in order: one loop,
+// not C tensor ops.
+at::Tensor sum_leading(const at::Tensor& partial) {
+  const int64_t parts = partial.size(0), size = partial[0].numel();
+  auto total = at::empty(partial.sizes().slice(1), partial.options());
+  AT_DISPATCH_FLOATING_TYPES(partial.scalar_type(), "sum_leading", [&] {
+    const scalar_t* in = partial.data_ptr<scalar_t>();
+    scalar_t* out = total.data_ptr<scalar_t>();
+    for (int64_t i = 0; i < size; ++i) {
+      scalar_t value = 0;
+      for (int64_t p = 0; p < parts; ++p) value += in[p * size + i];
+      out[i] = value;
+    }
+  });
+  return total;
+}
+
 void check_norm(const at::Tensor& weight, const at::Tensor& bias, int64_t H) {
   TORCH_CHECK(weight.dim() == 1 && weight.size(0) == H && bias.sizes() == weight.sizes() && weight.is_contiguous() &&
                   bias.is_contiguous(),
@@ -870,13 +887,8 @@ std::vector<at::Tensor> node_update_backward(const at::Tensor& grad_out, const a
       reduce_lanes(&acc_b[0][0], H, vectors + 2 * H);
     });
   });
-  auto sum_chunks = [](const at::Tensor& partial) {  // in chunk order: deterministic
-    auto total = partial[0].clone();
-    for (int64_t c = 1; c < partial.size(0); ++c) total.add_(partial[c]);
-    return total;
-  };
-  auto vectors = sum_chunks(d_vectors);
-  return {d_s, d_shift, sum_chunks(d_M), sum_chunks(d_U2), vectors[0], vectors[1], vectors[2]};
+  auto vectors = sum_leading(d_vectors);
+  return {d_s, d_shift, sum_leading(d_M), sum_leading(d_U2), vectors[0], vectors[1], vectors[2]};
 }
 
 // 4. edge_block: edge_message with the node projection folded in. From h (H, V, B) and
@@ -1072,8 +1084,7 @@ std::vector<at::Tensor> edge_block_backward(const at::Tensor& grad_out, const at
       });
     });
   });
-  auto d_W = d_W_partial[0].clone();  // tiles summed in order: deterministic
-  for (int64_t t = 1; t < tiles; ++t) d_W.add_(d_W_partial[t]);
+  auto d_W = sum_leading(d_W_partial);
   return {d_h, d_W, d_c, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
 }
 
