@@ -151,6 +151,21 @@ class _ReluLayerNorm(torch.autograd.Function):
         return d_x, d_shift if ctx.shifted else None, d_weight, d_bias, None
 
 
+class _MLP(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, U1, b1, ln_w, ln_b, U2, b2, eps):
+        out, pre, y = compiled_kernel().mlp_forward(x.contiguous(), U1, b1, ln_w, ln_b, U2, b2, eps)
+        ctx.save_for_backward(x, pre, y, U1, b1, ln_w, ln_b, U2)
+        ctx.eps = eps
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_out):
+        d_x, *grads = compiled_kernel().mlp_backward(grad_out, *ctx.saved_tensors, ctx.needs_input_grad[0], ctx.eps)
+        return (d_x if ctx.needs_input_grad[0] else None, *grads, None)
+
+
 class _MessageBlock(torch.autograd.Function):
     @staticmethod
     def forward(ctx, h, W_i, W_s, b_i, W_c, c, ln_w, ln_b, source, target, eps):
@@ -306,9 +321,18 @@ def node_bias(bias: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
 
 
 def feature_major_mlp(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """An `mlp(..., layer_norm=True)` on a feature-major x (H_in, ...), same parameters: each
-    Linear → ReLU → LayerNorm runs as one product and one fused kernel that adds the bias."""
+    """An `mlp(..., layer_norm=True)` on a feature-major x (H_in, ...), same parameters. The
+    one-hidden-layer form used here (Linear → ReLU → LayerNorm → Linear) is one fused autograd
+    node; otherwise each Linear → ReLU → LayerNorm runs as one product and one fused kernel."""
     modules = list(layers)
+    single_hidden = (len(modules) == 4 and isinstance(modules[0], nn.Linear) and isinstance(modules[1], nn.ReLU)
+                     and isinstance(modules[2], nn.LayerNorm) and isinstance(modules[3], nn.Linear)
+                     and modules[0].bias is not None and modules[3].bias is not None)
+    if single_hidden and compiled_kernel() is not None:
+        first, _, norm, second = modules
+        nodes = x if x.dim() == 3 else x.unsqueeze(1)  # (I, V, B)
+        out = _MLP.apply(nodes, first.weight, first.bias, norm.weight, norm.bias, second.weight, second.bias, norm.eps)
+        return out if x.dim() == 3 else out.squeeze(1)
     index = 0
     while index < len(modules):
         module = modules[index]

@@ -1188,6 +1188,39 @@ std::vector<at::Tensor> update_block_backward(const at::Tensor& grad_out, const 
           grads[6]};
 }
 
+// 6. mlp: second(LayerNorm(ReLU(first(x)))) for the encoders and heads, x (I, V, B) → (O, V, B);
+//    the products are BLAS calls, the ReLU → LayerNorm the fused kernel. One autograd node per MLP.
+// Returns (out, pre, y): pre = first(x) and y = LayerNorm(ReLU(pre)) are kept for the backward.
+std::vector<at::Tensor> mlp_forward(const at::Tensor& x, const at::Tensor& U1, const at::Tensor& b1,
+                                    const at::Tensor& ln_w, const at::Tensor& ln_b, const at::Tensor& U2,
+                                    const at::Tensor& b2, double eps) {
+  TORCH_CHECK(x.dim() == 3 && x.size(0) == U1.size(1) && U2.size(1) == U1.size(0), "mlp: shapes do not chain");
+  const int64_t H = U1.size(0), O = U2.size(0), V = x.size(1), B = x.size(2);
+  const auto pre = at::mm(U1, x.reshape({x.size(0), -1})).view({H, V, B});
+  const auto y = relu_layer_norm_forward(pre, b1.unsqueeze(1).expand({H, V}).contiguous(), ln_w, ln_b, eps);
+  const auto out = at::addmm(b2.unsqueeze(1), U2, y.view({H, -1})).view({O, V, B});
+  return {out, pre, y};
+}
+
+// Returns (d x (empty unless asked), d U1, d b1, d ln_w, d ln_b, d U2, d b2).
+std::vector<at::Tensor> mlp_backward(const at::Tensor& grad_out, const at::Tensor& x, const at::Tensor& pre,
+                                     const at::Tensor& y, const at::Tensor& U1, const at::Tensor& b1,
+                                     const at::Tensor& ln_w, const at::Tensor& ln_b, const at::Tensor& U2,
+                                     bool input_gradient, double eps) {
+  const int64_t H = U1.size(0), V = x.size(1), B = x.size(2);
+  const auto d_out = grad_out.contiguous().view({U2.size(0), -1});
+  const auto d_y = at::mm(U2.t(), d_out).view({H, V, B});
+  auto norm_grads = relu_layer_norm_backward(d_y, pre, b1.unsqueeze(1).expand({H, V}).contiguous(), ln_w, ln_b, eps);
+  const auto d_pre = norm_grads[0].view({H, -1});
+  return {input_gradient ? at::mm(U1.t(), d_pre).view(x.sizes()) : at::empty({0}, x.options()),
+          at::mm(d_pre, x.reshape({x.size(0), -1}).t()),
+          sum_leading(norm_grads[1].t().contiguous()),
+          norm_grads[2],
+          norm_grads[3],
+          at::mm(d_out, y.view({H, -1}).t()),
+          sum_leading(d_out.t().contiguous())};
+}
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("edge_message_forward", &edge_message_forward,
         "Σ over incoming edges of LayerNorm(ReLU(receiver + context + sender)), feature-major (H, V, B)");
@@ -1204,4 +1237,6 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("message_block_backward", &message_block_backward, "its backward, per parameter");
   m.def("update_block_forward", &update_block_forward, "h + Φ(Σ Ψ), from the block's parameters");
   m.def("update_block_backward", &update_block_backward, "its backward, per parameter");
+  m.def("mlp_forward", &mlp_forward, "second(LayerNorm(ReLU(first(x)))), feature-major (I, V, B) → (O, V, B)");
+  m.def("mlp_backward", &mlp_backward, "its backward");
 }
