@@ -58,12 +58,13 @@ def test_results_do_not_depend_on_the_thread_count():
 
 
 def test_an_edge_index_outside_the_graph_is_refused():
-    norm = torch.nn.LayerNorm(16)
-    projected, context = torch.randn(32, 16, 4), torch.randn(16, 4)
+    torch.manual_seed(0)
+    block = ECGraphNet(n_ec=1).blocks[0]
+    h, c = torch.randn(16, 16, 4), torch.randn(16, 4)
     source, target = EDGES.clone()
     source[3] = 16  # one past the last node
     with pytest.raises(RuntimeError, match="edge 3 has a node index outside"):
-        fused.edge_message_sum(projected, context, norm, source, target)
+        fused.message_block(h, c, block.first_i, block.first_s, block.first_c, block.message_rest[1], source, target)
 
 
 def test_a_build_that_fails_half_way_leaves_nothing_a_later_run_would_trust(tmp_path, monkeypatch):

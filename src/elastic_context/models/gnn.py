@@ -11,13 +11,13 @@ Two interchangeable implementations with the same parameters:
 - `forward` on a PyG batch (`x` (N, F), `edge_index` (2, E), `edge_attr` (E, C), `batch` (N,)),
   built from `MessagePassing` layers — the reference;
 - `forward_shared` for B graphs that share one topology, with per-graph context: inputs are
-  (B, V, F), and inside, tensors are feature-major (H, V, B), so every linear layer is one matrix
-  product over all nodes of all graphs. Every linear part of Ψ moves from edges to nodes: its first
-  layer is split as W_i·h_i + W_s·h_s + W_c·c (W_i and W_s in one product per node, W_c·c once per
-  graph); its last layer is linear, so it is applied after the sum over neighbours
-  (Σ_s (W z_is + b) = W Σ_s z_is + deg_i·b). Only ReLU and LayerNorm stay per edge, and those
-  run, with the gather and the sum, in one fused C++ kernel (models/fused.py), which also fuses
-  ReLU → LayerNorm in every MLP. Benchmark: benchmarks/gnn_throughput.py.
+  (B, V, F), and inside, tensors are feature-major (H, V, B). Every linear part of Ψ moves from
+  edges to nodes: its first layer is split as W_i·h_i + W_s·h_s + W_c·c (W_c·c once per graph);
+  its last layer is linear, so it is applied after the sum over neighbours
+  (Σ_s (W z_is + b) = W Σ_s z_is + deg_i·b) and folded into Φ's first layer. Only ReLU and
+  LayerNorm stay per edge. Each block runs as two fused C++ kernels (models/fused.py: the message
+  sum, and the residual update), each encoder and head as one. Benchmark:
+  benchmarks/gnn_throughput.py.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ class ProcessorBlock(MessagePassing):
     def forward_shared(self, h: torch.Tensor, source: torch.Tensor, target: torch.Tensor,
                        c: torch.Tensor, degree: torch.Tensor) -> torch.Tensor:
         # Feature-major: h (H, V, B); source, target: (E,); c: (H, B) encoded context per graph;
-        # degree: (V,). Biases are folded where they cost a pass over (H, V, B) otherwise.
+        # degree: (V,) incoming edges per node
         _, norm, last = self.message_rest
         first_update, _, update_norm, second_update = self.update_mlp
         summed = message_block(h, c, self.first_i, self.first_s, self.first_c, norm, source, target)  # (H, V, B)

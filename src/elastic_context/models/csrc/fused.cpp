@@ -5,19 +5,19 @@
 // so the compiler vectorises it across graphs, and LayerNorm's sums over the H features are plain
 // vertical adds (no horizontal reductions, no per-row latency chains).
 //
-// 1. edge_message: the per-edge part of the message function Ψ. With projected (2H, V, B) =
-//    [W_i·h ; W_s·h] and the per-graph term c (H, B) (W_c·c + every constant shift),
-//      out[:, i, b] = Σ_{e: target[e] = i} LayerNorm(ReLU(projected[:H, i, b] + c[:, b] + projected[H:, source[e], b]))
-//    Edges are visited grouped by target (a stable counting sort), so each output tile is summed
-//    on the stack and written once; no (H, E, B) tensor exists, and the backward recomputes the
-//    per-edge values instead of storing them.
-// 2. relu_layer_norm: LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B), with an
-//    optional per-node shift (H, V) broadcast over the graphs: the hidden layer of every MLP here
-//    (the shift carries folded biases, e.g. deg_i·b of Ψ's last layer).
+// Building blocks: the tile operations (normalise_tile: ReLU → LayerNorm statistics; its
+// backward; small products), then
+//   relu_layer_norm  LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B);
+//   node_update      h + U2 · LayerNorm(ReLU(M · s + shift)) + u2 (Φ with its residual);
+//   edge_block       Σ_{e: target[e] = i} LayerNorm(ReLU(W_i h_i + c + W_s h_source[e])) (Ψ before
+//                    its last layer), edges visited grouped by target;
+// and the entry points Python calls, one autograd node each (section 5 and 6): message_block,
+// update_block, mlp.
 //
 // Determinism: each tile of graphs is handled by one thread, which visits nodes and edges in a
-// fixed order; weight gradients are reduced over per-tile partial sums in a fixed order. So
-// results do not depend on the number of threads, and no two threads write one element.
+// fixed order; weight gradients are reduced over per-tile (or per node-chunk) partial sums in a
+// fixed order. So results do not depend on the number of threads, and no two threads write one
+// element.
 #include <torch/extension.h>
 
 #include <ATen/Parallel.h>
@@ -275,205 +275,7 @@ void check_norm(const at::Tensor& weight, const at::Tensor& bias, int64_t H) {
   TORCH_CHECK(H >= 1 && H <= kMaxHidden, "hidden size ", H, " is outside [1, ", kMaxHidden, "]");
 }
 
-void check_edges(const at::Tensor& projected, const at::Tensor& context, const at::Tensor& source,
-                 const at::Tensor& target) {
-  TORCH_CHECK(projected.dim() == 3 && projected.size(0) % 2 == 0 && projected.is_contiguous(),
-              "edge_message: projected must be contiguous (2H, V, B)");
-  TORCH_CHECK(context.dim() == 2 && 2 * context.size(0) == projected.size(0) &&
-                  context.size(1) == projected.size(2) && context.is_contiguous(),
-              "edge_message: context must be contiguous (H, B)");
-  TORCH_CHECK(source.scalar_type() == at::kLong && target.scalar_type() == at::kLong && source.dim() == 1 &&
-                  source.sizes() == target.sizes() && source.is_contiguous() && target.is_contiguous(),
-              "edge_message: source and target must be contiguous int64 (E,)");
-  const int64_t V = projected.size(1);
-  const int64_t* src = source.data_ptr<int64_t>();
-  const int64_t* dst = target.data_ptr<int64_t>();
-  for (int64_t e = 0; e < source.numel(); ++e) {
-    TORCH_CHECK(src[e] >= 0 && src[e] < V && dst[e] >= 0 && dst[e] < V, "edge_message: edge ", e,
-                " has a node index outside [0, ", V, ")");
-  }
-}
-
-// receiver[k][j] = projected[k, v, start + j] + context[k, start + j]: the part of every incoming
-// edge's pre-activation that belongs to the receiving node, computed once per node.
-template <typename scalar_t, int64_t kH, int64_t kL>
-inline void receiver_tile(const scalar_t* p, const scalar_t* c, int64_t dynamic_H, int64_t plane, int64_t B, int64_t lanes,
-                          scalar_t (*receiver)[kLanes]) {
-  const int64_t H = kH > 0 ? kH : dynamic_H;
-  const int64_t L = kL > 0 ? kL : lanes;
-  for (int64_t k = 0; k < H; ++k) {
-    const scalar_t* pk = p + k * plane;
-    const scalar_t* ck = c + k * B;
-#pragma omp simd
-    for (int64_t j = 0; j < L; ++j) receiver[k][j] = pk[j] + ck[j];
-  }
-}
-
-// Per node: Σ_e LayerNorm(ReLU(...)) = weight ⊙ Σ_e xhat_e + deg·bias, so the affine part runs
-// once per node, not per edge.
-template <typename scalar_t, int64_t kH, int64_t kL>
-void edge_forward_tile(const scalar_t* p, const scalar_t* c, const scalar_t* w, const scalar_t* beta,
-                       const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H, int64_t V, int64_t B,
-                       int64_t start, int64_t lanes, double eps, scalar_t* out) {
-  const int64_t H = kH > 0 ? kH : dynamic_H;
-  const int64_t plane = V * B;
-  const int64_t L = kL > 0 ? kL : lanes;
-  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
-  scalar_t receiver[kMaxHidden][kLanes], xhat_sum[kMaxHidden][kLanes];
-  for (int64_t v = 0; v < V; ++v) {
-    receiver_tile<scalar_t, kH, kL>(p + v * B + start, c + start, H, plane, B, lanes, receiver);
-    for (int64_t k = 0; k < H; ++k) std::fill(xhat_sum[k], xhat_sum[k] + kLanes, scalar_t(0));
-    for (int64_t n = incoming.offsets[v]; n < incoming.offsets[v + 1]; ++n) {
-      const Pre<scalar_t> pre{&receiver[0][0], kLanes, p + H * plane + src[incoming.order[n]] * B + start, plane,
-                              nullptr, 0};
-      normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
-      add_tile<scalar_t, kH, kL>(xhat, H, lanes, &xhat_sum[0][0], kLanes);
-    }
-    const scalar_t degree = scalar_t(incoming.offsets[v + 1] - incoming.offsets[v]);
-    for (int64_t k = 0; k < H; ++k) {
-      scalar_t* o = out + k * plane + v * B + start;
-      const scalar_t wk = w[k], shift = degree * beta[k];
-#pragma omp simd
-      for (int64_t j = 0; j < L; ++j) o[j] = wk * xhat_sum[k][j] + shift;
-    }
-  }
-}
-
-// Per node v, with g = d out[:, v]: d normed = g ⊙ weight and its mean over features are the same
-// for every incoming edge, and Σ_e (g ⊙ xhat_e) = g ⊙ Σ_e xhat_e; only the rest runs per edge.
-template <typename scalar_t, int64_t kH, int64_t kL>
-void edge_backward_tile(const scalar_t* g, const scalar_t* p, const scalar_t* c, const scalar_t* w,
-                        const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H, int64_t V, int64_t B,
-                        int64_t start, int64_t lanes, double eps, scalar_t* dp, scalar_t* dc, scalar_t* dw_out,
-                        scalar_t* db_out) {
-  const int64_t H = kH > 0 ? kH : dynamic_H;
-  const int64_t plane = V * B;
-  const int64_t L = kL > 0 ? kL : lanes;
-  scalar_t xhat[kMaxHidden][kLanes], active[kMaxHidden][kLanes], rstd[kLanes];
-  scalar_t receiver[kMaxHidden][kLanes], d_normed[kMaxHidden][kLanes], xhat_sum[kMaxHidden][kLanes];
-  scalar_t d_receiver[kMaxHidden][kLanes], d_pre[kLanes];
-  scalar_t d_context[kMaxHidden][kLanes] = {}, d_weight[kMaxHidden][kLanes] = {}, d_bias[kMaxHidden][kLanes] = {};
-  for (int64_t k = H; k < 2 * H; ++k)  // the sender half accumulates: zero this tile's lanes of it
-    for (int64_t v = 0; v < V; ++v) std::fill(dp + k * plane + v * B + start, dp + k * plane + v * B + start + lanes, 0);
-  for (int64_t v = 0; v < V; ++v) {
-    const int64_t first = incoming.offsets[v], last = incoming.offsets[v + 1];
-    const scalar_t degree = scalar_t(last - first);
-    const scalar_t* gv = g + v * B + start;
-    scalar_t mean_dn[kLanes] = {};
-    for (int64_t k = 0; k < H; ++k) {
-      const scalar_t* gk = gv + k * plane;
-      const scalar_t wk = w[k];
-#pragma omp simd
-      for (int64_t j = 0; j < L; ++j) {
-        d_normed[k][j] = gk[j] * wk;
-        mean_dn[j] += d_normed[k][j];
-        d_bias[k][j] += degree * gk[j];
-      }
-      std::fill(xhat_sum[k], xhat_sum[k] + kLanes, scalar_t(0));
-      std::fill(d_receiver[k], d_receiver[k] + kLanes, scalar_t(0));
-    }
-#pragma omp simd
-    for (int64_t j = 0; j < L; ++j) mean_dn[j] /= scalar_t(H);
-    receiver_tile<scalar_t, kH, kL>(p + v * B + start, c + start, H, plane, B, lanes, receiver);
-    for (int64_t n = first; n < last; ++n) {
-      const int64_t sender = H * plane + src[incoming.order[n]] * B + start;
-      const Pre<scalar_t> pre{&receiver[0][0], kLanes, p + sender, plane, nullptr, 0};
-      normalise_tile<scalar_t, kH, kL>(pre, H, lanes, eps, xhat, active, rstd);
-      scalar_t mean_dn_xhat[kLanes] = {};
-      for (int64_t k = 0; k < H; ++k) {
-#pragma omp simd
-        for (int64_t j = 0; j < L; ++j) {
-          mean_dn_xhat[j] += d_normed[k][j] * xhat[k][j];
-          xhat_sum[k][j] += xhat[k][j];
-        }
-      }
-#pragma omp simd
-      for (int64_t j = 0; j < L; ++j) mean_dn_xhat[j] /= scalar_t(H);
-      for (int64_t k = 0; k < H; ++k) {
-        scalar_t* ds = dp + sender + k * plane;
-#pragma omp simd
-        for (int64_t j = 0; j < L; ++j) {
-          d_pre[j] = active[k][j] * (rstd[j] * (d_normed[k][j] - mean_dn[j] - xhat[k][j] * mean_dn_xhat[j]));
-          d_receiver[k][j] += d_pre[j];
-          ds[j] += d_pre[j];
-        }
-      }
-    }
-    for (int64_t k = 0; k < H; ++k) {
-      const scalar_t* gk = gv + k * plane;
-#pragma omp simd
-      for (int64_t j = 0; j < L; ++j) d_weight[k][j] += gk[j] * xhat_sum[k][j];
-    }
-    store_tile<scalar_t, kH, kL>(d_receiver, H, lanes, dp + v * B + start, plane);
-    add_tile<scalar_t, kH, kL>(d_receiver, H, lanes, &d_context[0][0], kLanes);
-  }
-  store_tile<scalar_t, kH, kL>(d_context, H, lanes, dc + start, B);
-  store_tile<scalar_t, kH, kL>(d_weight, H, kLanes, dw_out, kLanes);  // all lanes: unused ones hold zeros
-  store_tile<scalar_t, kH, kL>(d_bias, H, kLanes, db_out, kLanes);
-}
-
 }  // namespace
-
-at::Tensor edge_message_forward(const at::Tensor& projected, const at::Tensor& context, const at::Tensor& weight,
-                                const at::Tensor& bias, const at::Tensor& source, const at::Tensor& target,
-                                double eps) {
-  check_edges(projected, context, source, target);
-  const int64_t H = projected.size(0) / 2, V = projected.size(1), B = projected.size(2), E = source.size(0);
-  check_norm(weight, bias, H);
-  auto out = at::empty({H, V, B}, projected.options());  // every element is written once
-  const IncomingEdges incoming = group_by_target(target.data_ptr<int64_t>(), E, V);
-  const int64_t* src = source.data_ptr<int64_t>();
-  AT_DISPATCH_FLOATING_TYPES(projected.scalar_type(), "edge_message_forward", [&] {
-    const scalar_t* p = projected.data_ptr<scalar_t>();
-    const scalar_t* c = context.data_ptr<scalar_t>();
-    const scalar_t* w = weight.data_ptr<scalar_t>();
-    const scalar_t* beta = bias.data_ptr<scalar_t>();
-    scalar_t* o = out.data_ptr<scalar_t>();
-    for_each_tile(B, [&](int64_t, int64_t start, int64_t lanes) {
-      with_shape(H, lanes, [&](auto kH, auto kL) {
-        edge_forward_tile<scalar_t, kH(), kL()>(p, c, w, beta, incoming, src, H, V, B, start, lanes, eps, o);
-      });
-    });
-  });
-  return out;
-}
-
-// Returns (d projected (2H, V, B), d context (H, B), d weight (H), d bias (H)).
-std::vector<at::Tensor> edge_message_backward(const at::Tensor& grad_out, const at::Tensor& projected,
-                                              const at::Tensor& context, const at::Tensor& weight,
-                                              const at::Tensor& bias, const at::Tensor& source,
-                                              const at::Tensor& target, double eps) {
-  check_edges(projected, context, source, target);
-  const int64_t H = projected.size(0) / 2, V = projected.size(1), B = projected.size(2), E = source.size(0);
-  check_norm(weight, bias, H);
-  auto grad = grad_out.contiguous();
-  auto d_projected = at::empty_like(projected);  // each tile writes (or zeroes, then adds to) its lanes
-  auto d_context = at::empty_like(context);
-  const int64_t tiles = (B + kLanes - 1) / kLanes;
-  auto d_weight_partial = at::empty({tiles, H, kLanes}, projected.options());
-  auto d_bias_partial = at::empty({tiles, H, kLanes}, projected.options());
-  const IncomingEdges incoming = group_by_target(target.data_ptr<int64_t>(), E, V);
-  const int64_t* src = source.data_ptr<int64_t>();
-  AT_DISPATCH_FLOATING_TYPES(projected.scalar_type(), "edge_message_backward", [&] {
-    const scalar_t* g = grad.data_ptr<scalar_t>();
-    const scalar_t* p = projected.data_ptr<scalar_t>();
-    const scalar_t* c = context.data_ptr<scalar_t>();
-    const scalar_t* w = weight.data_ptr<scalar_t>();
-    scalar_t* dp = d_projected.data_ptr<scalar_t>();
-    scalar_t* dc = d_context.data_ptr<scalar_t>();
-    scalar_t* dw = d_weight_partial.data_ptr<scalar_t>();
-    scalar_t* db = d_bias_partial.data_ptr<scalar_t>();
-    for_each_tile(B, [&](int64_t tile, int64_t start, int64_t lanes) {
-      scalar_t* dw_tile = dw + tile * H * kLanes;
-      scalar_t* db_tile = db + tile * H * kLanes;
-      with_shape(H, lanes, [&](auto kH, auto kL) {
-        edge_backward_tile<scalar_t, kH(), kL()>(g, p, c, w, incoming, src, H, V, B, start, lanes, eps, dp, dc,
-                                                 dw_tile, db_tile);
-      });
-    });
-  });
-  return {d_projected, d_context, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
-}
 
 namespace {
 
@@ -572,7 +374,7 @@ std::vector<at::Tensor> relu_layer_norm_backward(const at::Tensor& grad_out, con
   return {d_x, d_shift, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
 }
 
-// 3. node_update: Φ with its residual, for every node of every graph:
+// node_update: Φ with its residual, for every node of every graph:
 //      out = h + U2 · LayerNorm(ReLU(M · s + shift)) + u2
 //    with s (H, V, B) the summed messages, M = U1·W (Φ's first layer after Ψ's last), shift (H, V)
 //    the folded biases. Replaces two products, the fused ReLU → LayerNorm and two adds, forward
@@ -891,7 +693,7 @@ std::vector<at::Tensor> node_update_backward(const at::Tensor& grad_out, const a
   return {d_s, d_shift, sum_leading(d_M), sum_leading(d_U2), vectors[0], vectors[1], vectors[2]};
 }
 
-// 4. edge_block: edge_message with the node projection folded in. From h (H, V, B) and
+// edge_block: the message sum with the node projection folded in. From h (H, V, B) and
 //      W = [W_i ; W_s] (2H, H), c (H, B):  out[:, i] = Σ_{e: target[e] = i} LayerNorm(ReLU(W_i h_i + c + W_s h_source[e]))
 //    The projections are computed per tile into a scratch buffer (V × H × kLanes, cache-resident)
 //    instead of as a (2H, V, B) tensor written and read back, and the backward returns d h and
@@ -1088,7 +890,7 @@ std::vector<at::Tensor> edge_block_backward(const at::Tensor& grad_out, const at
   return {d_h, d_W, d_c, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
 }
 
-// 5. Whole-block entry points: the small per-block products that feed the kernels (W_c·c + b_i,
+// Entry points (5): whole blocks: the small per-block products that feed the kernels (W_c·c + b_i,
 //    [W_i ; W_s], U1·W, deg·U1·b + u1) are formed here, and their gradients returned per parameter,
 //    so one autograd node per block half replaces a dozen small PyTorch ops. These products are
 //    16 × 16 × 32 at most: plain loops beat a BLAS call's overhead, and their order is fixed.
@@ -1188,7 +990,7 @@ std::vector<at::Tensor> update_block_backward(const at::Tensor& grad_out, const 
           grads[6]};
 }
 
-// 6. mlp: second(LayerNorm(ReLU(first(x)))) for the encoders and heads, x (I, V, B) → (O, V, B);
+// Entry point (6): mlp, second(LayerNorm(ReLU(first(x)))) for the encoders and heads, x (I, V, B) → (O, V, B);
 //    the products are BLAS calls, the ReLU → LayerNorm the fused kernel. One autograd node per MLP.
 // Returns (out, pre, y): pre = first(x) and y = LayerNorm(ReLU(pre)) are kept for the backward.
 std::vector<at::Tensor> mlp_forward(const at::Tensor& x, const at::Tensor& U1, const at::Tensor& b1,
@@ -1222,17 +1024,6 @@ std::vector<at::Tensor> mlp_backward(const at::Tensor& grad_out, const at::Tenso
 }
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.def("edge_message_forward", &edge_message_forward,
-        "Σ over incoming edges of LayerNorm(ReLU(receiver + context + sender)), feature-major (H, V, B)");
-  m.def("edge_message_backward", &edge_message_backward, "its backward");
-  m.def("relu_layer_norm_forward", &relu_layer_norm_forward,
-        "LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B)");
-  m.def("relu_layer_norm_backward", &relu_layer_norm_backward, "its backward");
-  m.def("node_update_forward", &node_update_forward, "h + U2 · LayerNorm(ReLU(M · s + shift)) + u2, (H, V, B)");
-  m.def("node_update_backward", &node_update_backward, "its backward (d h = d out)");
-  m.def("edge_block_forward", &edge_block_forward,
-        "Σ over incoming edges of LayerNorm(ReLU(W_i h_i + c + W_s h_s)), feature-major (H, V, B)");
-  m.def("edge_block_backward", &edge_block_backward, "its backward");
   m.def("message_block_forward", &message_block_forward, "Ψ summed over incoming edges, from the block's parameters");
   m.def("message_block_backward", &message_block_backward, "its backward, per parameter");
   m.def("update_block_forward", &update_block_forward, "h + Φ(Σ Ψ), from the block's parameters");
