@@ -113,18 +113,18 @@ def check_same_numbers(model, edge_index, tensors) -> dict[str, float]:
             "float32_fast_vs_float64": max_difference(fast32, truth)}
 
 
-def interleaved_graphs_per_second(epochs: dict, graphs: int, rounds: int) -> dict[str, float]:
-    """Median graphs/s per path over `rounds` rounds, each round one epoch of every path in turn,
-    so that a noisy neighbour on a shared machine slows both paths alike."""
+def interleaved_epoch_seconds(epochs: dict, rounds: int) -> dict[str, list[float]]:
+    """Seconds per epoch of each path over `rounds` rounds, each round one epoch of every path in
+    turn, so that a noisy neighbour on a shared machine slows both paths alike."""
     for run_epoch in epochs.values():
-        run_epoch()  # warm-up: allocator, first-call dispatch
+        run_epoch()  # warm-up: allocator, first-call dispatch, kernel build
     seconds = {name: [] for name in epochs}
     for _ in range(rounds):
         for name, run_epoch in epochs.items():
             start = time.perf_counter()
             run_epoch()
             seconds[name].append(time.perf_counter() - start)
-    return {name: graphs / statistics.median(values) for name, values in seconds.items()}
+    return seconds
 
 
 def main() -> None:
@@ -153,11 +153,15 @@ def main() -> None:
     fast_loader = batch_loader(tensors, BATCH, seed=0)
     fast_model = copy.deepcopy(initial)
     fast_optimizer = torch.optim.Adam([flatten_parameters(fast_model.parameters())], lr=3e-4, fused=True)
-    speeds = interleaved_graphs_per_second({
+    seconds = interleaved_epoch_seconds({
         "reference": lambda: reference_epoch(reference_model, reference_optimizer, reference_loader),
         "fast": lambda: fast_epoch(fast_model, fast_optimizer, fast_loader, edge_index),
-    }, args.graphs, args.rounds)
-    reference, fast = speeds["reference"], speeds["fast"]
+    }, args.rounds)
+    reference = args.graphs / statistics.median(seconds["reference"])
+    fast = args.graphs / statistics.median(seconds["fast"])
+    # The speed-up of each round (its two epochs ran back to back), then the median over rounds:
+    # robust to the machine's speed drifting between rounds.
+    paired = statistics.median(r / f for r, f in zip(seconds["reference"], seconds["fast"]))
 
     result = {
         "graphs": args.graphs, "rounds": args.rounds, "batch_size": BATCH, "n_ec": args.n_ec,
@@ -166,7 +170,9 @@ def main() -> None:
         "fused_kernels": fused_available(),
         "reference_graphs_per_s": round(reference, 1), "fast_graphs_per_s": round(fast, 1),
         "reference_s_per_epoch": round(args.graphs / reference, 2), "fast_s_per_epoch": round(args.graphs / fast, 2),
-        "speedup": round(fast / reference, 2),
+        "speedup": round(paired, 2),
+        "speedup_of_medians": round(fast / reference, 2),
+        "round_speedups": [round(r / f, 2) for r, f in zip(seconds["reference"], seconds["fast"])],
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
                    f"({torch.get_num_threads()} threads), torch_geometric {torch_geometric.__version__}, "
                    f"Python {platform.python_version()}",
@@ -174,7 +180,8 @@ def main() -> None:
     print(f"{'path':<34}{'graphs/s':>10}{'s/epoch':>10}")
     print(f"{'reference (PyG DataLoader)':<34}{reference:>10.1f}{args.graphs / reference:>10.2f}")
     print(f"{'fast (shared topology, resident)':<34}{fast:>10.1f}{args.graphs / fast:>10.2f}")
-    print(f"speed-up {fast / reference:.2f}×; fused kernels: {fused_available()}")
+    print(f"speed-up {paired:.2f}× (median over rounds; of the median epochs: {fast / reference:.2f}×); "
+          f"fused kernels: {fused_available()}")
     print("max |difference| of outputs and gradients on one batch, same weights: "
           + ", ".join(f"{k} {v:.1e}" for k, v in differences.items()))
     print(json.dumps(result))
