@@ -29,16 +29,18 @@ import os
 import platform
 import statistics
 import time
+from pathlib import Path
 
 import torch
 import torch_geometric
 from torch_geometric.data import Data
 from torch_geometric.loader import DataLoader
 
+from elastic_context.io import write_text_atomic
 from elastic_context.models.fused import fused_available
 from elastic_context.models.gnn import NODE_INPUT, ECGraphNet
 from elastic_context.sim.mesh import grid_edges
-from elastic_context.training.flat_parameters import flatten_parameters
+from elastic_context.training.flat_parameters import FlatAdam
 from elastic_context.training.batches import batch_loader
 
 GRID = 12
@@ -72,7 +74,7 @@ def fast_epoch(model, optimizer, loader, edge_index) -> None:
     for x, context, target_displacement, target_force in loader:
         displacement, force = model.forward_shared(x, edge_index, context)
         loss = loss_of(displacement, force, target_displacement, target_force)
-        optimizer.zero_grad(set_to_none=False)  # the parameters' gradients are views of the flat one
+        optimizer.zero_grad()
         loss.backward()
         optimizer.step()
 
@@ -132,6 +134,7 @@ def main() -> None:
     parser.add_argument("--graphs", type=int, default=2640, help="training graphs per epoch (paper: 2640)")
     parser.add_argument("--rounds", type=int, default=3, help="timed epochs per path (after one warm-up epoch)")
     parser.add_argument("--n-ec", type=int, default=5)
+    parser.add_argument("--out", type=Path, help="also write the JSON result here (atomically)")
     args = parser.parse_args()
 
     torch.manual_seed(0)
@@ -152,7 +155,7 @@ def main() -> None:
     reference_optimizer = torch.optim.Adam(reference_model.parameters(), lr=3e-4, fused=True)
     fast_loader = batch_loader(tensors, BATCH, seed=0)
     fast_model = copy.deepcopy(initial)
-    fast_optimizer = torch.optim.Adam([flatten_parameters(fast_model.parameters())], lr=3e-4, fused=True)
+    fast_optimizer = FlatAdam(fast_model.parameters(), lr=3e-4)
     seconds = interleaved_epoch_seconds({
         "reference": lambda: reference_epoch(reference_model, reference_optimizer, reference_loader),
         "fast": lambda: fast_epoch(fast_model, fast_optimizer, fast_loader, edge_index),
@@ -184,6 +187,8 @@ def main() -> None:
           f"fused kernels: {fused_available()}")
     print("max |difference| of outputs and gradients on one batch, same weights: "
           + ", ".join(f"{k} {v:.1e}" for k, v in differences.items()))
+    if args.out is not None:
+        write_text_atomic(args.out, json.dumps(result, indent=2) + "\n")
     print(json.dumps(result))
 
 

@@ -1,49 +1,80 @@
-"""The flat-buffer optimizer step does exactly what the per-tensor step does."""
+"""FlatAdam does exactly what per-tensor fused Adam does, with plain loops and through Lightning."""
 
 import copy
 
 import pytest
+import pytorch_lightning as pl
 import torch
 
 from elastic_context.models.gnn import ECGraphNet
+from elastic_context.models.sim_module import SimForceModule
 from elastic_context.sim.mesh import grid_edges
-from elastic_context.training.flat_parameters import flatten_parameters
+from elastic_context.training.batches import batch_loader, quiet_lightning
+from elastic_context.training.flat_parameters import FlatAdam, flatten_parameters
 
 EDGES = torch.as_tensor(grid_edges(4))
 
 
-def train_steps(model, optimizer, zero_grad, steps: int = 3):
+def synthetic(graphs: int = 40):
     generator = torch.Generator().manual_seed(0)
-    for _ in range(steps):
-        x = torch.randn(5, 16, 7, generator=generator)
-        context = torch.randn(5, 2, generator=generator)
-        zero_grad()
-        displacement, force = model.forward_shared(x, EDGES, context)
+    return (torch.randn(graphs, 16, 7, generator=generator), torch.randn(graphs, 2, generator=generator),
+            torch.randn(graphs, 16, 3, generator=generator), torch.randn(graphs, generator=generator))
+
+
+def train_steps(model, optimizer, steps: int = 3):
+    x, context, _, _ = synthetic(5 * steps)
+    for step in range(steps):
+        optimizer.zero_grad()
+        displacement, force = model.forward_shared(x[5 * step:5 * step + 5], EDGES, context[5 * step:5 * step + 5])
         (displacement.square().mean() + force.square().mean()).backward()
         optimizer.step()
 
 
-def test_adam_on_the_flat_buffer_equals_adam_per_tensor_exactly():
+def assert_same_parameters(a: torch.nn.Module, b: torch.nn.Module):
+    for (name, p), q in zip(a.named_parameters(), b.parameters()):
+        assert torch.equal(p, q), name
+
+
+def test_flat_adam_equals_adam_per_tensor_exactly():
     torch.manual_seed(0)
     per_tensor = ECGraphNet(n_ec=2)
-    flat_model = copy.deepcopy(per_tensor)
-    optimizer = torch.optim.Adam(per_tensor.parameters(), lr=3e-3, fused=True)
-    train_steps(per_tensor, optimizer, optimizer.zero_grad)
+    flat = copy.deepcopy(per_tensor)
+    train_steps(per_tensor, torch.optim.Adam(per_tensor.parameters(), lr=3e-3, fused=True))
+    optimizer = FlatAdam(flat.parameters(), lr=3e-3)
+    train_steps(flat, optimizer)
+    assert_same_parameters(per_tensor, flat)
+    assert all(p.grad is None for p in flat.parameters())  # cleared: the next backward starts fresh
+    assert optimizer.param_groups[0]["params"][0].numel() == sum(p.numel() for p in flat.parameters())
 
-    buffer = flatten_parameters(flat_model.parameters())
-    flat_optimizer = torch.optim.Adam([buffer], lr=3e-3, fused=True)
-    train_steps(flat_model, flat_optimizer, lambda: flat_optimizer.zero_grad(set_to_none=False))
 
-    for (name, a), b in zip(per_tensor.named_parameters(), flat_model.parameters()):
-        assert torch.equal(a, b), name
-        assert torch.equal(a.grad, b.grad), name
-    assert buffer.numel() == sum(p.numel() for p in per_tensor.parameters())
+class PerTensorAdamModule(SimForceModule):
+    def configure_optimizers(self):
+        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)
+
+
+def test_flat_adam_through_lightning_equals_per_tensor_adam_exactly():
+    """Lightning steps with a closure and resets module gradients itself: FlatAdam must still
+    do exactly what per-tensor Adam does (a first version that kept gradient views did nothing)."""
+    quiet_lightning()
+    tensors = synthetic()
+    modules = []
+    for module_class in (SimForceModule, PerTensorAdamModule):
+        pl.seed_everything(0, verbose=False)
+        module = module_class(ECGraphNet(n_ec=2), EDGES, context_dim=2, lr=3e-3)
+        module.fit_normalisers(*tensors)
+        before = copy.deepcopy(module.network.state_dict())
+        trainer = pl.Trainer(max_epochs=2, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
+                             enable_progress_bar=False, enable_model_summary=False, deterministic=True)
+        trainer.fit(module, train_dataloaders=batch_loader(tensors, 8, seed=0))
+        modules.append(module)
+        assert any(not torch.equal(before[name], p) for name, p in module.network.state_dict().items())
+    assert_same_parameters(modules[0].network, modules[1].network)
 
 
 def test_parameters_become_views_of_the_buffer_with_their_values_kept():
     layer = torch.nn.Linear(3, 2)
     before = [p.detach().clone() for p in layer.parameters()]
-    buffer = flatten_parameters(layer.parameters())
+    buffer = flatten_parameters(list(layer.parameters()))
     assert torch.equal(buffer.detach(), torch.cat([b.reshape(-1) for b in before]))
     with torch.no_grad():
         buffer.add_(1.0)

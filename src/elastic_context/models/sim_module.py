@@ -13,7 +13,7 @@ import torch
 
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.mlp import Standardizer
-from elastic_context.training.flat_parameters import flatten_parameters
+from elastic_context.training.flat_parameters import FlatAdam
 
 
 class SimForceModule(pl.LightningModule):
@@ -63,8 +63,4 @@ class SimForceModule(pl.LightningModule):
         self.log("val/force_mse", force_mse, on_epoch=True, batch_size=batch[0].shape[0])
 
     def configure_optimizers(self):
-        # One buffer for all parameters: the Adam step is one kernel, with the same numbers.
-        return torch.optim.Adam([flatten_parameters(self.parameters())], lr=self.lr, fused=True)
-
-    def optimizer_zero_grad(self, epoch, batch_idx, optimizer):
-        optimizer.zero_grad(set_to_none=False)  # in place: the parameters' gradients are views of it
+        return FlatAdam(self.parameters(), lr=self.lr)  # one buffer, one kernel per step, the same numbers
