@@ -43,13 +43,25 @@ def test_flat_adam_equals_adam_per_tensor_exactly():
     optimizer = FlatAdam(flat.parameters(), lr=3e-3)
     train_steps(flat, optimizer)
     assert_same_parameters(per_tensor, flat)
-    assert all(p.grad is None for p in flat.parameters())  # cleared: the next backward starts fresh
     assert optimizer.param_groups[0]["params"][0].numel() == sum(p.numel() for p in flat.parameters())
 
 
 class PerTensorAdamModule(SimForceModule):
     def configure_optimizers(self):
         return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)
+
+
+def test_gradients_that_bypass_the_views_are_gathered():
+    torch.manual_seed(0)
+    per_tensor = ECGraphNet(n_ec=2)
+    flat = copy.deepcopy(per_tensor)
+    train_steps(per_tensor, torch.optim.Adam(per_tensor.parameters(), lr=3e-3, fused=True))
+    optimizer = FlatAdam(flat.parameters(), lr=3e-3)
+    zero_grad = optimizer.zero_grad
+    optimizer.zero_grad = lambda: flat.zero_grad(set_to_none=True)  # what Lightning does to the module
+    train_steps(flat, optimizer)
+    optimizer.zero_grad = zero_grad
+    assert_same_parameters(per_tensor, flat)
 
 
 def test_flat_adam_through_lightning_equals_per_tensor_adam_exactly():

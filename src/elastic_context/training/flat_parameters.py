@@ -30,25 +30,39 @@ def flatten_parameters(parameters: list[nn.Parameter]) -> nn.Parameter:
 
 
 class FlatAdam(torch.optim.Adam):
-    """Fused Adam on one buffer: each step gathers the parameters' gradients into it (one cat),
-    updates it in one kernel (the parameters are views of it), and clears the parameters'
-    gradients, so the next backward starts from none whoever zeroes what in between (Lightning
-    resets module gradients to None on its own). No gradient accumulation across steps."""
+    """Fused Adam on one buffer, with the same numbers as per-tensor Adam.
+
+    Every parameter is a view of the buffer, and `zero_grad` makes every parameter's `.grad` a
+    view of one gradient buffer (zeroed in place), so backward accumulates straight into it and
+    the step is one kernel. Callers that reset module gradients themselves (Lightning sets them to
+    None before training) break those views; `step` notices and gathers the gradients instead.
+    """
 
     def __init__(self, parameters: Iterable[nn.Parameter], lr: float):
         self._module_parameters = [p for p in parameters if p.requires_grad]
         self._buffer = flatten_parameters(self._module_parameters)
         super().__init__([self._buffer], lr=lr, fused=True)
+        self._grad_buffer = torch.zeros_like(self._buffer)
+        self._grad_views = []
+        offset = 0
+        for p in self._module_parameters:
+            self._grad_views.append(self._grad_buffer[offset:offset + p.numel()].view_as(p))
+            offset += p.numel()
+        self._buffer.grad = self._grad_buffer
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        self._grad_buffer.zero_()
+        for p, view in zip(self._module_parameters, self._grad_views):
+            p.grad = view
 
     def step(self, closure=None):
         loss = None
-        if closure is not None:  # Lightning passes forward + backward as the closure
+        if closure is not None:  # Lightning passes zero_grad + forward + backward as the closure
             with torch.enable_grad():
                 loss = closure()
-        with torch.no_grad():
-            self._buffer.grad = torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1)
-                                           for p in self._module_parameters])
-        super().step()
-        for p in self._module_parameters:
-            p.grad = None
-        return loss
+        if any(p.grad is not view for p, view in zip(self._module_parameters, self._grad_views)):
+            with torch.no_grad():  # gradients landed elsewhere: gather them
+                self._grad_buffer.copy_(torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1)
+                                                   for p in self._module_parameters]))
+        self._buffer.grad = self._grad_buffer
+        return super().step()
