@@ -35,33 +35,33 @@ def assert_same_parameters(a: torch.nn.Module, b: torch.nn.Module):
         assert torch.equal(p, q), name
 
 
-def test_flat_adam_equals_adam_per_tensor_exactly():
+def trained_pair(zero_grad_by_module: bool):
+    """(per-tensor Adam model, FlatAdam model) after the same steps from the same weights."""
     torch.manual_seed(0)
     per_tensor = ECGraphNet(n_ec=2)
     flat = copy.deepcopy(per_tensor)
     train_steps(per_tensor, torch.optim.Adam(per_tensor.parameters(), lr=3e-3, fused=True))
     optimizer = FlatAdam(flat.parameters(), lr=3e-3)
+    if zero_grad_by_module:  # what Lightning does: reset the module's gradients to None
+        optimizer.zero_grad = lambda: flat.zero_grad(set_to_none=True)
     train_steps(flat, optimizer)
+    return per_tensor, flat, optimizer
+
+
+def test_flat_adam_equals_adam_per_tensor_exactly():
+    per_tensor, flat, optimizer = trained_pair(zero_grad_by_module=False)
     assert_same_parameters(per_tensor, flat)
     assert optimizer.param_groups[0]["params"][0].numel() == sum(p.numel() for p in flat.parameters())
+
+
+def test_gradients_that_bypass_the_views_are_gathered():
+    per_tensor, flat, _ = trained_pair(zero_grad_by_module=True)
+    assert_same_parameters(per_tensor, flat)
 
 
 class PerTensorAdamModule(SimForceModule):
     def configure_optimizers(self):
         return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)
-
-
-def test_gradients_that_bypass_the_views_are_gathered():
-    torch.manual_seed(0)
-    per_tensor = ECGraphNet(n_ec=2)
-    flat = copy.deepcopy(per_tensor)
-    train_steps(per_tensor, torch.optim.Adam(per_tensor.parameters(), lr=3e-3, fused=True))
-    optimizer = FlatAdam(flat.parameters(), lr=3e-3)
-    zero_grad = optimizer.zero_grad
-    optimizer.zero_grad = lambda: flat.zero_grad(set_to_none=True)  # what Lightning does to the module
-    train_steps(flat, optimizer)
-    optimizer.zero_grad = zero_grad
-    assert_same_parameters(per_tensor, flat)
 
 
 def test_flat_adam_through_lightning_equals_per_tensor_adam_exactly():
