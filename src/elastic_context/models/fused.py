@@ -38,6 +38,7 @@ import importlib.util
 import os
 import platform
 import shutil
+import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -93,11 +94,15 @@ def build_library(path: Path) -> None:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     build = Path(tempfile.mkdtemp(prefix=".build-", dir=path.parent))
+    search_path = os.environ.get("PATH", "")
+    # ninja (a dependency) lives beside this interpreter, which need not be on PATH (make test)
+    os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), search_path])
     try:
         load(MODULE_NAME, [str(SOURCE)], extra_cflags=CFLAGS, extra_ldflags=["-fopenmp"],
              build_directory=str(build), verbose=False)
         os.replace(build / f"{MODULE_NAME}.so", path)
     finally:
+        os.environ["PATH"] = search_path
         shutil.rmtree(build, ignore_errors=True)
 
 
