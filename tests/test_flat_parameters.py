@@ -76,7 +76,8 @@ def test_flat_adam_through_lightning_equals_per_tensor_adam_exactly():
         module.fit_normalisers(*tensors)
         before = copy.deepcopy(module.network.state_dict())
         trainer = pl.Trainer(max_epochs=2, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
-                             enable_progress_bar=False, enable_model_summary=False, deterministic=True)
+                             enable_progress_bar=False, enable_model_summary=False, deterministic=True,
+                             limit_val_batches=0)
         trainer.fit(module, train_dataloaders=batch_loader(tensors, 8, seed=0))
         modules.append(module)
         assert any(not torch.equal(before[name], p) for name, p in module.network.state_dict().items())
