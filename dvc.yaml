@@ -117,10 +117,12 @@ stages:
       - train_sim.batch_size
       - train_sim.hidden
       - train_sim.message_steps
-      - train_sim.test_fraction
-      - train_sim.val_fraction
+      - train_sim.folds
+      - train_sim.val_textiles
       - train_sim.position_weight
       - train_sim.force_weight
+      - train_sim.position_noise_m
+      - train_sim.selection
       - train_sim.threads
     outs:
       - data/models/sim/${item.variant}/${item.seed}.pt
@@ -163,6 +165,8 @@ stages:
       - reports/table1.md:
           cache: false
       - reports/figures/sim_forecasts.png:
+          cache: false
+      - reports/figures/sim_error_by_k.png:
           cache: false
       - reports/figures/fig3_sim_stress_strain.png:
           cache: false

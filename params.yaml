@@ -50,8 +50,10 @@ train_sim:
   batch_size: 32              # paper
   hidden: 16                  # paper
   message_steps: 8            # paper
-  test_fraction: 0.2          # paper
-  val_fraction: 0.1
+  folds: 5                    # cross-validation over textiles, stratified over k; seed s tests fold s mod 5 (paper: 80/20)
+  val_textiles: 3             # model selection on 3 textiles spread over k, not on one
   position_weight: 1.0
   force_weight: 1.0
+  position_noise_m: 0.0       # training noise on input positions [m] (GNS, MeshGraphNets)
+  selection: rollout          # keep the epoch with the lowest validation rollout force MSE (what Table I scores)
   threads: 2                  # fixed (not all cores): the numbers depend on the thread count

@@ -8,7 +8,7 @@ import pytest
 
 from elastic_context.errors import DataError
 from elastic_context.reports import html, sim
-from elastic_context.reports.stats import paired
+from elastic_context.reports.stats import paired, ratio_of_means
 
 # per (variant, seed): force MSE of the two test textiles k = 30 and k = 90
 FORCE_MSE = {("baseline", 0): (4.0, 1.0), ("baseline", 1): (9.0, 4.0),
@@ -39,6 +39,24 @@ def test_paired_statistics_by_hand():
     assert math.isclose(result["geo_mean_ratio"], 1.0)  # (1/4 · 1 · 4)^(1/3)
 
 
+def test_one_sided_p_is_half_the_two_sided_when_the_effect_points_that_way():
+    a, b = [1.0, 2.0, 1.5, 0.5], [2.0, 5.0, 2.0, 4.0]
+    result = paired(a, b)
+    assert math.isclose(result["p_value_one_sided_t"], result["p_value_log_paired_t"] / 2)
+    assert math.isclose(result["p_value_one_sided_wilcoxon"], 1 / 16)  # all 4 signs agree: 1 of 2^4 sign patterns
+    assert paired(b, a)["p_value_one_sided_t"] > 0.5
+
+
+def test_ratio_of_means_and_its_bootstrap_interval():
+    result = ratio_of_means([4.0, 9.0, 1.0, 4.0], [1.0, 1.0, 0.25, 1.0])
+    assert math.isclose(result["ratio"], 18 / 3.25) and result["pairs"] == 4
+    assert result["ci95_low"] <= result["ratio"] <= result["ci95_high"]
+    # each resample's ratio lies between the smallest and largest per-pair ratio (4 and 9)
+    assert 4.0 <= result["ci95_low"] and result["ci95_high"] <= 9.0
+    constant = ratio_of_means([2.0, 4.0, 6.0], [1.0, 2.0, 3.0])
+    assert constant["ci95_low"] == constant["ci95_high"] == constant["ratio"] == 2.0
+
+
 def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path):
     summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
     ec1_vs_baseline = summary["comparisons"]["ec1_vs_baseline"]
@@ -49,6 +67,10 @@ def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path
     assert ec1_vs_baseline["per_textile"]["pairs"] == 4
     assert math.isclose(ec1_vs_baseline["per_textile"]["geo_mean_ratio"], (1 / 4 * 1 / 4 * 1 / 9 * 1 / 4) ** 0.25)
     assert math.isclose(summary["ratios"]["baseline_over_ec1"], 4.5 / 0.8125)
+    interval = summary["ratio_intervals"]["baseline_over_ec1"]
+    assert math.isclose(interval["ratio"], 4.5 / 0.8125)
+    assert interval["per_seed"] == {"0": 2.5 / 0.625, "1": 6.5 / 1.0} and interval["min_per_seed"] == 4.0
+    assert (tmp_path / "reports" / "figures" / "sim_error_by_k.png").stat().st_size > 5000
     table = (tmp_path / "reports" / "table1.md").read_text()
     assert "| ec1 vs baseline | 2 / 2 |" in table and "figures/sim_forecasts.png" in table
     assert (tmp_path / "reports" / "figures" / "sim_forecasts.png").stat().st_size > 5000
@@ -68,6 +90,7 @@ def test_index_html_is_self_contained(metrics, tmp_path):
     html.write_index(tmp_path / "reports" / "index.html", "Results", "intro *with* `code`",
                      [tmp_path / "reports" / "table1.md"], [("a caption", extra)])
     page = (tmp_path / "reports" / "index.html").read_text()
-    assert page.count("<table>") == 2 and "<em>with</em>" in page and "<code>code</code>" in page
-    assert page.count('src="data:image/png;base64,') == 2
+    # Table I, its ratio table and its paired comparisons; Fig. 5, the error-by-k figure and the extra one
+    assert page.count("<table>") == 3 and "<em>with</em>" in page and "<code>code</code>" in page
+    assert page.count('src="data:image/png;base64,') == 3
     assert 'src="figures' not in page and "http" not in page.split("<body>")[1]

@@ -40,9 +40,36 @@ def episodes(tmp_path):
 
 
 def test_split_never_puts_a_test_textile_in_training():
-    train, val, test = sg.split_textiles([float(k) for k in range(20, 120)], seed=0, test_fraction=0.2, val_fraction=0.1)
-    assert len(test) == 20 and len(val) == 10 and len(train) == 70
+    train, val, test = sg.split_textiles([float(k) for k in range(20, 120)], seed=0, folds=5, val_textiles=8)
+    assert len(test) == 20 and len(val) == 8 and len(train) == 72
     assert not (set(train) & set(test)) and not (set(val) & set(test)) and not (set(train) & set(val))
+
+
+def test_folds_of_one_repetition_test_every_textile_once_and_span_k():
+    ks = [float(k) for k in range(20, 40)]  # 20 textiles, 5 folds of 4
+    tested = [sg.split_textiles(ks, seed, folds=5, val_textiles=3)[2] for seed in range(5)]
+    assert sorted(k for fold in tested for k in fold) == ks
+    for fold in tested:  # stratified: one textile from each block of 5 consecutive k
+        assert [int((k - 20) // 5) for k in fold] == [0, 1, 2, 3]
+    # the next repetition (seeds 5..9) draws another partition of the same kind
+    assert [sg.split_textiles(ks, seed, 5, 3)[2] for seed in range(5, 10)] != tested
+
+
+def test_validation_is_stratified_and_inside_the_training_range():
+    ks = [float(k) for k in range(20, 40)]
+    for seed in range(10):
+        train, val, test = sg.split_textiles(ks, seed, folds=5, val_textiles=3)
+        assert len(val) == 3 and min(train) < min(val) and max(val) < max(train)
+        assert len({int((k - min(train)) // 6) for k in val}) >= 2  # not bunched in one part of the range
+
+
+def test_too_few_textiles_for_the_folds_is_a_data_error():
+    from elastic_context.errors import DataError
+
+    with pytest.raises(DataError, match="train_sim.folds"):
+        sg.split_textiles([20.0, 30.0], seed=0, folds=5, val_textiles=1)
+    with pytest.raises(DataError, match="train_sim.val_textiles"):
+        sg.split_textiles([20.0, 30.0, 40.0, 50.0, 60.0], seed=0, folds=5, val_textiles=3)
 
 
 def test_variant_contexts(episodes):
@@ -68,7 +95,7 @@ def test_rollout_feeds_back_its_own_predictions(episodes):
 
 
 def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
-    params = {"train_sim": {"epochs": 2, "batch_size": 16, "test_fraction": 0.34, "val_fraction": 0.17}}
+    params = {"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1}}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
@@ -93,7 +120,7 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
 
 def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatch):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(
-        {"train_sim": {"epochs": 2, "batch_size": 16, "test_fraction": 0.34, "val_fraction": 0.17}}))
+        {"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1}}))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
     first, second = (stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / f"metrics{i}", tmp_path / "models")
@@ -113,3 +140,40 @@ def test_unreachable_tracking_store_fails_before_training(tmp_path, episodes, mo
     with pytest.raises(TrackingError, match="unreachable"):
         stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models")
     assert not (tmp_path / "metrics").exists() and not (tmp_path / "models").exists()
+
+
+def test_training_noise_perturbs_positions_and_its_target_undoes_it():
+    from elastic_context.models.gnn import ECGraphNet
+    from elastic_context.models.sim_module import SimForceModule
+
+    edges = torch.as_tensor(mesh.grid_edges(GRID))
+    inputs = torch.rand(4, GRID * GRID, 7)
+    displacement, force, context = torch.rand(4, GRID * GRID, 3), torch.rand(4), torch.ones(4, 1)
+
+    def noisy(seed):
+        module = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, 1e-3, position_noise_m=0.01, noise_seed=seed)
+        return module.with_position_noise((inputs, context, displacement, force))
+
+    moved, same_context, target, same_force = noisy(3)
+    assert same_context is context and same_force is force
+    torch.testing.assert_close(moved[..., :3] + target, inputs[..., :3] + displacement)  # x̃ + target = x^{t+1}
+    assert torch.equal(moved[..., 3:], inputs[..., 3:])  # actions and flags are not perturbed
+    assert abs(float((moved[..., :3] - inputs[..., :3]).std()) - 0.01) < 0.001
+    assert torch.equal(noisy(3)[0], moved) and not torch.equal(noisy(4)[0], moved)  # seeded, not global state
+    clean = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, 1e-3)
+    assert clean.with_position_noise((inputs, context, displacement, force))[0] is inputs
+
+
+@pytest.mark.parametrize("selection, key", [("rollout", "val/rollout_force_mse"), ("one_step", "val/loss")])
+def test_the_kept_weights_are_those_of_the_best_epoch_by_the_selection_criterion(episodes, selection, key):
+    from dataclasses import replace
+
+    from elastic_context.config import TrainSimConfig
+    from elastic_context.training.sim import fit
+
+    cfg = replace(TrainSimConfig(), epochs=4, batch_size=16, folds=3, val_textiles=1, selection=selection,
+                  position_noise_m=0.001, threads=1)
+    fitted = fit(sg.load_textiles(episodes), cfg, "ec1", seed=0)
+    history = fitted.best.history
+    assert len(history) == 4 and {"val/loss", "val/rollout_force_mse", "val/rollout_graph_mse"} <= set(history[0])
+    assert fitted.best.best_epoch == int(np.argmin([row[key] for row in history]))

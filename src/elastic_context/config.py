@@ -134,10 +134,12 @@ class TrainSimConfig:
     batch_size: int = 32  # paper
     hidden: int = 16  # paper
     message_steps: int = 8  # paper: T = 8
-    test_fraction: float = 0.2  # paper: 20 of 100 textiles
-    val_fraction: float = 0.1
+    folds: int = 5  # cross-validation over textiles: seed s tests fold s mod folds (5 folds: the paper's 80/20)
+    val_textiles: int = 3  # model selection on several textiles, stratified over k
     position_weight: float = 1.0
     force_weight: float = 1.0
+    position_noise_m: float = 0.0  # std of the training noise on input positions (GNS, MeshGraphNets)
+    selection: str = "rollout"  # rollout: validation rollout force MSE; one_step: one-step validation loss
     threads: int = 2  # fixed, not "all cores": float sums, hence the numbers, depend on the thread count
 
     def validate(self, simulated_n_ec: tuple[int, ...]) -> None:
@@ -152,13 +154,14 @@ class TrainSimConfig:
         _non_empty("train_sim.seeds", self.seeds)
         for seed in self.seeds:
             _at_least("train_sim.seeds", seed, 0)
-        for key in ("epochs", "batch_size", "hidden", "message_steps", "threads"):
+        for key in ("epochs", "batch_size", "hidden", "message_steps", "threads", "val_textiles"):
             _at_least(f"train_sim.{key}", getattr(self, key), 1)
-        for key in ("lr", "test_fraction", "val_fraction"):
-            _positive(f"train_sim.{key}", getattr(self, key))
-        if self.test_fraction + self.val_fraction >= 1:
-            raise ConfigError(f"train_sim.test_fraction + val_fraction = {self.test_fraction + self.val_fraction:g}; "
-                              "allowed: < 1 (training textiles must remain)")
+        _at_least("train_sim.folds", self.folds, 2)
+        _positive("train_sim.lr", self.lr)
+        if self.position_noise_m < 0:
+            raise ConfigError(f"train_sim.position_noise_m: {self.position_noise_m!r} is not allowed; allowed: a number >= 0")
+        if self.selection not in ("rollout", "one_step"):
+            raise ConfigError(f"train_sim.selection: {self.selection!r} is not allowed; allowed: rollout, one_step")
 
 
 @dataclass(frozen=True)

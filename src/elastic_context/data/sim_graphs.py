@@ -56,15 +56,43 @@ def load_textiles(episode_dir: str | Path) -> list[SimTextile]:
     return textiles
 
 
-def split_textiles(ks: list[float], seed: int, test_fraction: float, val_fraction: float):
-    """(train, val, test) lists of k; test = round(test_fraction·n) ≥ 1 textiles never seen in training."""
-    rng = np.random.default_rng(seed)
-    order = [ks[i] for i in rng.permutation(len(ks))]
-    n_test = max(1, int(round(test_fraction * len(ks))))
-    n_val = max(1, int(round(val_fraction * len(ks))))
-    if n_test + n_val >= len(ks):
-        raise DataError(f"{len(ks)} textiles are too few for {n_test} test + {n_val} validation textiles")
-    return sorted(order[n_test + n_val:]), sorted(order[n_test:n_test + n_val]), sorted(order[:n_test])
+def fold_of(ks: list[float], repetition: int, folds: int) -> dict[float, int]:
+    """Cross-validation folds stratified over k: the textiles sorted by k are cut into consecutive
+    blocks of `folds`, and a permutation drawn for each block (from `repetition`) gives each of its
+    textiles a different fold. So every fold spans the whole k range, and folds differ in size by
+    at most one textile."""
+    rng = np.random.default_rng([repetition, 0])
+    ordered = sorted(ks)
+    assignment = {}
+    for start in range(0, len(ordered), folds):
+        block = ordered[start:start + folds]
+        for k, fold in zip(block, rng.permutation(folds)[:len(block)]):
+            assignment[k] = int(fold)
+    return assignment
+
+
+def split_textiles(ks: list[float], seed: int, folds: int, val_textiles: int):
+    """(train, val, test) lists of k for one run.
+
+    The seed picks a repetition of `folds`-fold cross-validation and a fold in it: seed s tests
+    fold s mod folds of repetition s // folds, so seeds 0 … folds−1 test every textile exactly once.
+    The validation textiles are drawn from the others, stratified over k (one from each of
+    `val_textiles` consecutive blocks), never the lowest or highest remaining k, so training
+    always spans the range that validation covers."""
+    if len(ks) < folds:
+        raise DataError(f"{len(ks)} textiles are too few for {folds} cross-validation folds (train_sim.folds)")
+    repetition, fold = divmod(seed, folds)
+    assignment = fold_of(ks, repetition, folds)
+    test = sorted(k for k in ks if assignment[k] == fold)
+    rest = sorted(k for k in ks if assignment[k] != fold)
+    interior = rest[1:-1]
+    if val_textiles > len(interior) - 1:
+        raise DataError(f"{len(ks)} textiles leave {len(rest)} outside the test fold: too few for "
+                        f"{val_textiles} validation textiles and training (train_sim.val_textiles)")
+    rng = np.random.default_rng([seed, 1])
+    val = sorted(interior[int(rng.choice(block))] for block in np.array_split(np.arange(len(interior)), val_textiles))
+    train = [k for k in rest if k not in val]
+    return train, val, test
 
 
 def context(textile: SimTextile, variant: str) -> np.ndarray:

@@ -4,6 +4,12 @@ The network (an ECGraphNet) is passed in. Inputs, contexts and both targets are 
 with stored training-split statistics (`Standardizer` buffers, saved with the model), so
 `predict` takes and returns physical units (m, N). Batches are resident tensors of graphs that
 share one topology: (inputs (B, V, 7), context (B, C), displacement (B, V, 3), force (B,)).
+
+Training noise (GNS, MeshGraphNets): with `position_noise_m` > 0 every training batch sees its
+input positions perturbed by N(0, σ²) per coordinate, and the displacement target is corrected
+to x^{t+1} − x̃^t, so the model learns to pull a drifted state back. A rollout feeds the model its
+own slightly wrong positions; without noise it has only ever seen exact ones. The noise is drawn
+from the module's own generator (seeded), never from global RNG state.
 """
 
 from __future__ import annotations
@@ -18,10 +24,13 @@ from elastic_context.training.flat_parameters import FlatAdam
 
 class SimForceModule(pl.LightningModule):
     def __init__(self, network: ECGraphNet, edge_index: torch.Tensor, context_dim: int, lr: float,
-                 position_weight: float = 1.0, force_weight: float = 1.0):
+                 position_weight: float = 1.0, force_weight: float = 1.0, position_noise_m: float = 0.0,
+                 noise_seed: int = 0):
         super().__init__()
         self.network = network
         self.lr, self.position_weight, self.force_weight = lr, position_weight, force_weight
+        self.position_noise_m = position_noise_m
+        self.noise_generator = torch.Generator().manual_seed(noise_seed)
         self.register_buffer("edge_index", edge_index.long())
         self.input_norm = Standardizer(7)
         self.context_norm = Standardizer(context_dim)
@@ -52,8 +61,19 @@ class SimForceModule(pl.LightningModule):
         force_mse = torch.mean((self.force_norm.inverse(predicted_force.unsqueeze(-1)).squeeze(-1) - force) ** 2)
         return loss, force_mse
 
+    def with_position_noise(self, batch):
+        """The batch with noisy input positions and the displacement target that undoes the noise."""
+        if self.position_noise_m <= 0:
+            return batch
+        inputs, context, displacement, force = batch
+        noise = self.position_noise_m * torch.randn(displacement.shape, generator=self.noise_generator,
+                                                    dtype=displacement.dtype)
+        noisy = inputs.clone()
+        noisy[..., :3] += noise
+        return noisy, context, displacement - noise, force
+
     def training_step(self, batch, batch_idx):
-        loss, _ = self.model_step(batch)
+        loss, _ = self.model_step(self.with_position_noise(batch))
         self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch[0].shape[0])
         return loss
 

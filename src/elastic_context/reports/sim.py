@@ -1,5 +1,7 @@
 """Table I: rollout force and graph errors of the simulated-textile GNNs beside the paper's numbers,
-paired comparisons across seeds, and the forecasts of baseline vs ec1 (paper Fig. 5)."""
+paired comparisons across seeds and (seed, test textile) pairs, the ratios baseline/ec1 and
+ec1/oracle with bootstrap intervals, the forecasts of baseline vs ec1 (paper Fig. 5), and the
+rollout force error against k (where the baseline fails)."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import numpy as np  # noqa: E402
 from elastic_context.errors import DataError  # noqa: E402
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
 from elastic_context.reports.runs import read_run_metrics  # noqa: E402
-from elastic_context.reports.stats import paired  # noqa: E402
+from elastic_context.reports.stats import paired, ratio_of_means  # noqa: E402
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
     "oracle": ((0.207, 0.239), (0.885, 0.301)),
@@ -29,6 +31,7 @@ ORDER = ["oracle", "baseline", "ec1", "ec2", "ec5"]
 
 
 COMPARISONS = (("ec1", "baseline"), ("ec1", "oracle"), ("ec2", "ec1"), ("ec5", "ec1"))
+RATIOS = (("baseline", "ec1"), ("ec1", "oracle"))  # (numerator, denominator) of the headline ratios
 
 
 def collect(metrics_dir: str | Path, variants, seeds) -> dict[str, dict[int, dict]]:
@@ -37,14 +40,31 @@ def collect(metrics_dir: str | Path, variants, seeds) -> dict[str, dict[int, dic
             for variant in variants}
 
 
+def textile_pairs(runs: dict[str, dict[int, dict]], a: str, b: str) -> list[tuple[int, str, float, float]]:
+    """(seed, k, force MSE of a, force MSE of b) for every (seed, test textile) both runs share."""
+    return [(s, k, runs[a][s]["per_textile"][k]["force_mse"], runs[b][s]["per_textile"][k]["force_mse"])
+            for s in sorted(set(runs[a]) & set(runs[b])) for k in runs[a][s]["per_textile"]]
+
+
 def compare(runs: dict[str, dict[int, dict]], a: str, b: str) -> dict:
     """a vs b on the same splits: per seed (mean over its test textiles) and per (seed, test textile)."""
     seeds = sorted(set(runs[a]) & set(runs[b]))
     per_seed = paired([runs[a][s]["force_mse_mean"] for s in seeds], [runs[b][s]["force_mse_mean"] for s in seeds])
-    pairs = [(runs[a][s]["per_textile"][k]["force_mse"], runs[b][s]["per_textile"][k]["force_mse"])
-             for s in seeds for k in runs[a][s]["per_textile"]]
-    per_textile = paired([x for x, _ in pairs], [y for _, y in pairs])
+    pairs = textile_pairs(runs, a, b)
+    per_textile = paired([x for _, _, x, _ in pairs], [y for _, _, _, y in pairs])
     return {"per_seed": per_seed, "per_textile": per_textile}
+
+
+def ratio_interval(runs: dict[str, dict[int, dict]], numerator: str, denominator: str) -> dict:
+    """Ratio of mean force MSEs over the (seed, test textile) pairs with its bootstrap interval,
+    and the same ratio within each seed."""
+    pairs = textile_pairs(runs, numerator, denominator)
+    result = ratio_of_means([x for _, _, x, _ in pairs], [y for _, _, _, y in pairs])
+    result["per_seed"] = {str(seed): float(np.mean([x for s, _, x, _ in pairs if s == seed])
+                                           / np.mean([y for s, _, _, y in pairs if s == seed]))
+                          for seed in sorted({s for s, _, _, _ in pairs})}
+    result["min_per_seed"] = min(result["per_seed"].values())
+    return result
 
 
 def summarize(runs: dict[str, dict[int, dict]]) -> dict:
@@ -61,7 +81,8 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
     if "ec1" in rows and "oracle" in rows:
         ratios["ec1_over_oracle"] = rows["ec1"]["force_mse_mean"] / rows["oracle"]["force_mse_mean"]
     comparisons = {f"{a}_vs_{b}": compare(runs, a, b) for a, b in COMPARISONS if a in runs and b in runs}
-    return {"rows": rows, "ratios": ratios, "comparisons": comparisons,
+    intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b) for a, b in RATIOS if a in runs and b in runs}
+    return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "comparisons": comparisons,
             "paper_ratios": {"baseline_over_ec1": 3.169 / 0.269, "ec1_over_oracle": 0.269 / 0.207}}
 
 
@@ -80,24 +101,33 @@ def markdown(summary: dict) -> str:
                        if paper else "— | —")
         lines.append(f"| {variant} | {row['force_mse_mean']:.3f} ± {row['force_mse_std']:.3f} | "
                      f"{row['graph_mse_mean']:.2e} ± {row['graph_mse_std']:.1e} | {paper_cells} |")
-    lines += [""]
-    for key, label in (("baseline_over_ec1", "baseline / ec1"), ("ec1_over_oracle", "ec1 / oracle")):
-        if key in summary["ratios"]:
-            lines.append(f"- force error {label}: {summary['ratios'][key]:.2f}× (paper {summary['paper_ratios'][key]:.2f}×)")
+    lines += ["", "## The ratios the paper reports", "",
+              "Ratio of mean rollout force MSEs over every (seed, test textile) pair, with a 95 % bootstrap",
+              "interval (10 000 resamples of the pairs), and the same ratio within each seed.", "",
+              "| ratio | ours | 95 % interval | per seed | paper |", "|---|---:|---:|---|---:|"]
+    for key, interval in summary.get("ratio_intervals", {}).items():
+        per_seed = ", ".join(f"{value:.2f}" for value in interval["per_seed"].values())
+        lines.append(f"| {key.replace('_over_', ' / ')} | {interval['ratio']:.2f}× | "
+                     f"{interval['ci95_low']:.2f}–{interval['ci95_high']:.2f} | {per_seed} | "
+                     f"{summary['paper_ratios'][key]:.2f}× |")
     if summary["comparisons"]:
         lines += ["", "## Paired comparisons (same test textiles per seed)", "",
                   "Force MSE of the first model over the second. Per seed: the mean over that seed's test textiles;",
-                  "per textile: every (seed, test textile) pair. p: paired t-test on log MSE.", "",
+                  "per textile: every (seed, test textile) pair. p: paired t-test on log MSE, two-sided; p<: the",
+                  "same test one-sided (the first model has the lower error); W<: one-sided Wilcoxon signed-rank.", "",
                   "| comparison | wins / seeds | ratio per seed (geo. mean) | p | wins / textiles | "
-                  "ratio per textile (geo. mean) | p |", "|---|---:|---:|---:|---:|---:|---:|"]
+                  "ratio per textile (geo. mean) | p | p< | W< |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for key, value in summary["comparisons"].items():
             seed, textile = value["per_seed"], value["per_textile"]
             lines.append(f"| {key.replace('_vs_', ' vs ')} | {seed['wins']} / {seed['pairs']} | "
                          f"{seed['geo_mean_ratio']:.3f} | {seed['p_value_log_paired_t']:.3g} | "
                          f"{textile['wins']} / {textile['pairs']} | {textile['geo_mean_ratio']:.3f} | "
-                         f"{textile['p_value_log_paired_t']:.3g} |")
+                         f"{textile['p_value_log_paired_t']:.3g} | {textile['p_value_one_sided_t']:.3g} | "
+                         f"{textile['p_value_one_sided_wilcoxon']:.3g} |")
     seeds = sorted({s for row in rows.values() for s in row["seeds"]})
     lines += ["", f"Seeds: {seeds}; test textiles per run: see metrics/train_sim/<variant>/<seed>.json.", ""]
+    if summary.get("error_by_k_figure"):
+        lines += [f"![Rollout force MSE against k]({summary['error_by_k_figure']})", ""]
     if summary.get("forecast_figure"):
         lines += [f"![Force forecasts (paper Fig. 5)]({summary['forecast_figure']})", ""]
     return "\n".join(lines)
@@ -134,6 +164,27 @@ def plot_forecasts(path: str | Path, metrics_dir: str | Path, variants, seed: in
     plt.close(fig)
 
 
+def plot_error_by_k(path: str | Path, runs: dict[str, dict[int, dict]]) -> None:
+    """Rollout force MSE of every (seed, test textile) against k, per variant (log scale)."""
+    fig, axis = plt.subplots(figsize=(6.5, 4))
+    markers = {"baseline": "s", "oracle": "^", "ec1": "o"}
+    for variant in [v for v in ("baseline", "oracle", "ec1") if v in runs] or list(runs):
+        points = sorted((float(k), value["force_mse"]) for run in runs[variant].values()
+                        for k, value in run["per_textile"].items())
+        ks, errors = np.array(points).T
+        axis.plot(ks, errors, markers.get(variant, "."), ms=4, alpha=0.6, label=variant)
+        unique = np.unique(ks)
+        axis.plot(unique, [np.exp(np.mean(np.log(errors[ks == k]))) for k in unique], "-", lw=1,
+                  color=axis.lines[-1].get_color())
+    axis.set(yscale="log", xlabel="spring stiffness k of the unseen textile", ylabel="rollout force MSE [N²]",
+             title="Unseen textiles: every (seed, textile); line: geometric mean per k")
+    axis.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
 def write_report(metrics_dir: str | Path, out_dir: str | Path, variants, seeds) -> dict:
     runs = collect(metrics_dir, variants, seeds)
     summary = summarize(runs)
@@ -141,6 +192,9 @@ def write_report(metrics_dir: str | Path, out_dir: str | Path, variants, seeds) 
     figure = Path(out_dir) / "figures" / "sim_forecasts.png"
     plot_forecasts(figure, metrics_dir, shown, min(seeds))
     summary["forecast_figure"] = str(figure.relative_to(out_dir))
+    by_k = Path(out_dir) / "figures" / "sim_error_by_k.png"
+    plot_error_by_k(by_k, runs)
+    summary["error_by_k_figure"] = str(by_k.relative_to(out_dir))
     write_text_atomic(Path(out_dir) / "table1.md", markdown(summary))
     write_text_atomic(Path(out_dir) / "table1.json", json.dumps(summary, indent=2) + "\n")
     return summary

@@ -72,9 +72,11 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     save_torch_atomic(checkpoint, {"variant": variant, "seed": seed, "n_ec": n_ec, "hidden": cfg.hidden,
                                    "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()})
     run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
-                                                  "test_fraction", "val_fraction", "position_weight", "force_weight", "threads")},
+                                                  "folds", "val_textiles", "position_weight", "force_weight", "position_noise_m",
+                                                  "selection", "threads")},
                   "variant": variant, "n_ec": n_ec if n_ec is not None else 0, "seed": seed,
                   "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
+                  "val_ks": ";".join(f"{k:g}" for k in result.val_ks),
                   "best_epoch": result.best_epoch}
     with tempfile.TemporaryDirectory() as scratch:
         table = Path(scratch) / "per_textile.csv"
@@ -88,7 +90,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                **result.aggregate(), "one_step_force_mse": result.one_step_force_mse,
                "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
                                for k in result.test_ks},
-               "test_ks": result.test_ks, "best_epoch": result.best_epoch}  # no run id: same inputs, same file
+               "test_ks": result.test_ks, "val_ks": result.val_ks, "best_epoch": result.best_epoch}  # no run id: same inputs, same file
     write_text_atomic(metrics_dir / variant / f"{seed}_forecast.csv", forecast_csv(result, params.simulate.a_max_m))
     write_json_atomic(metrics_dir / variant / f"{seed}.json", payload)
     return payload

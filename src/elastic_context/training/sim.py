@@ -4,6 +4,11 @@ rollout on unseen textiles: pure library, no tracking here.
 Rollout (paper Table I): from the first graph of a test textile, the model is applied to its own
 predicted positions for every action; per textile, force MSE [N²] over the steps and graph MSE
 [m²] (mean squared node-position error over nodes, coordinates and steps).
+
+Model selection (`train_sim.selection`): the weights kept are those of the epoch with the lowest
+`rollout` force MSE over the validation textiles (what Table I scores), or the lowest one-step
+validation loss (`one_step`, the paper's usual criterion). One-step loss keeps improving while
+rollouts get worse (docs/benchmarks.md), which is why `rollout` is the default.
 """
 
 from __future__ import annotations
@@ -22,13 +27,21 @@ from elastic_context.models.sim_module import SimForceModule
 from elastic_context.training.batches import batch_loader, quiet_lightning
 
 
+SELECTION_METRIC = {"rollout": "val/rollout_force_mse", "one_step": "val/loss"}
+
+
 class BestValidation(pl.Callback):
     """Keeps the weights of the best validation epoch (in memory) and the per-epoch history.
 
-    `milestones`: epoch counts at which to keep a copy of the best-so-far weights as well, i.e.
-    what a run with `max_epochs = milestone` would have kept (used to measure the schedule)."""
+    `rollout_textiles`: validation textiles rolled out after every epoch (their force and graph
+    MSE join the history as val/rollout_force_mse and val/rollout_graph_mse). `criterion`: the
+    history key whose minimum selects the weights. `milestones`: epoch counts at which to keep a
+    copy of the best-so-far weights as well, i.e. what a run with `max_epochs = milestone` would
+    have kept (used to measure the schedule)."""
 
-    def __init__(self, milestones: tuple[int, ...] = ()):
+    def __init__(self, criterion: str = "val/loss", rollout_textiles: list[sg.SimTextile] = (), variant: str = "",
+                 milestones: tuple[int, ...] = ()):
+        self.criterion, self.rollout_textiles, self.variant = criterion, list(rollout_textiles), variant
         self.best_loss, self.best_state, self.best_epoch = float("inf"), None, -1
         self.history: list[dict[str, float]] = []
         self.milestones = set(milestones)
@@ -36,9 +49,11 @@ class BestValidation(pl.Callback):
 
     def on_train_epoch_end(self, trainer, pl_module):  # runs after the epoch's validation
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+        if self.rollout_textiles:
+            metrics.update(rollout_scores(pl_module, self.rollout_textiles, self.variant, prefix="val/rollout_"))
         self.history.append(metrics)
-        if metrics["val/loss"] < self.best_loss:
-            self.best_loss, self.best_epoch = metrics["val/loss"], trainer.current_epoch
+        if metrics[self.criterion] < self.best_loss:
+            self.best_loss, self.best_epoch = metrics[self.criterion], trainer.current_epoch
             self.best_state = copy.deepcopy(pl_module.state_dict())
         if trainer.current_epoch + 1 in self.milestones:
             self.at_milestone[trainer.current_epoch + 1] = (self.best_epoch, self.best_state)
@@ -70,18 +85,39 @@ def _tensors(*arrays) -> tuple[torch.Tensor, ...]:
 
 
 @torch.no_grad()
-def rollout(module: SimForceModule, textile: sg.SimTextile, variant: str) -> tuple[np.ndarray, np.ndarray]:
-    """(predicted positions (T + 1, V, 3), predicted force (T,)) fed back on their own predictions."""
-    c = torch.as_tensor(sg.context(textile, variant), dtype=torch.float32).unsqueeze(0)
-    positions = [textile.positions[0]]
+def rollout_many(module: SimForceModule, textiles: list[sg.SimTextile], variant: str) -> tuple[np.ndarray, np.ndarray]:
+    """(predicted positions (N, T + 1, V, 3), predicted forces (N, T)) of N textiles rolled out side
+    by side (one batch per step), each fed back on its own predictions."""
+    c = torch.as_tensor(np.stack([sg.context(t, variant) for t in textiles]), dtype=torch.float32)
+    positions = [np.stack([t.positions[0] for t in textiles])]
     forces = []
-    for t in range(textile.actions.shape[0]):
-        inputs = torch.as_tensor(sg.node_inputs(positions[-1], textile.actions[t], textile.grasped),
-                                 dtype=torch.float32).unsqueeze(0)
-        displacement, force = module.predict(inputs, c)
-        positions.append(positions[-1] + displacement[0].numpy().astype(float))
-        forces.append(float(force[0]))
-    return np.asarray(positions), np.asarray(forces)
+    for step in range(textiles[0].actions.shape[0]):
+        inputs = np.stack([sg.node_inputs(positions[-1][i], t.actions[step], t.grasped) for i, t in enumerate(textiles)])
+        displacement, force = module.predict(torch.as_tensor(inputs, dtype=torch.float32), c)
+        positions.append(positions[-1] + displacement.numpy().astype(float))
+        forces.append(force.numpy().astype(float))
+    return np.stack(positions, axis=1), np.stack(forces, axis=1)
+
+
+def rollout(module: SimForceModule, textile: sg.SimTextile, variant: str) -> tuple[np.ndarray, np.ndarray]:
+    """(predicted positions (T + 1, V, 3), predicted force (T,)) of one textile."""
+    positions, forces = rollout_many(module, [textile], variant)
+    return positions[0], forces[0]
+
+
+def rollout_errors(module, textiles: list[sg.SimTextile], variant: str):
+    """Per textile: rollout force MSE [N²], graph MSE [m²], and the predicted forces."""
+    positions, forces = rollout_many(module, textiles, variant)
+    true_force = np.stack([t.force[1:] for t in textiles])
+    true_positions = np.stack([t.positions[1:] for t in textiles])
+    force_mse = np.mean((forces - true_force) ** 2, axis=1)
+    graph_mse = np.mean((positions[:, 1:] - true_positions) ** 2, axis=(1, 2, 3))
+    return force_mse, graph_mse, forces
+
+
+def rollout_scores(module, textiles: list[sg.SimTextile], variant: str, prefix: str) -> dict[str, float]:
+    force_mse, graph_mse, _ = rollout_errors(module, textiles, variant)
+    return {f"{prefix}force_mse": float(force_mse.mean()), f"{prefix}graph_mse": float(graph_mse.mean())}
 
 
 @dataclass
@@ -100,7 +136,7 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     quiet_lightning()
     pl.seed_everything(seed, workers=True, verbose=False)
     by_k = {t.k: t for t in textiles}
-    train_ks, val_ks, test_ks = sg.split_textiles(sorted(by_k), seed, cfg.test_fraction, cfg.val_fraction)
+    train_ks, val_ks, test_ks = sg.split_textiles(sorted(by_k), seed, cfg.folds, cfg.val_textiles)
     train = _tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
     val = _tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
 
@@ -108,9 +144,10 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     network = ECGraphNet(n_ec=n_ec, hidden=cfg.hidden, steps=cfg.message_steps)
     edge_index = torch.as_tensor(textiles[0].edges)
     module = SimForceModule(network, edge_index, context_dim=train[1].shape[1], lr=cfg.lr,
-                            position_weight=cfg.position_weight, force_weight=cfg.force_weight)
+                            position_weight=cfg.position_weight, force_weight=cfg.force_weight,
+                            position_noise_m=cfg.position_noise_m, noise_seed=seed)
     module.fit_normalisers(*train)
-    best = BestValidation(milestones)
+    best = BestValidation(SELECTION_METRIC[cfg.selection], [by_k[k] for k in val_ks], variant, milestones)
     trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False,
                          enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
                          deterministic=True, callbacks=[best], num_sanity_val_steps=0)
@@ -124,13 +161,10 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
 def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
     """The force-forecasting rollout and one-step errors on the test textiles, in physical units."""
     module, by_k, test_ks = fitted.module, fitted.by_k, fitted.test_ks
-    force_mse, graph_mse, forecasts = {}, {}, {}
-    for k in test_ks:
-        textile = by_k[k]
-        positions, forces = rollout(module, textile, variant)
-        force_mse[k] = float(np.mean((forces - textile.force[1:]) ** 2))
-        graph_mse[k] = float(np.mean((positions[1:] - textile.positions[1:]) ** 2))
-        forecasts[k] = (textile.force[1:], forces)
+    force_errors, graph_errors, predicted = rollout_errors(module, [by_k[k] for k in test_ks], variant)
+    force_mse = {k: float(e) for k, e in zip(test_ks, force_errors)}
+    graph_mse = {k: float(e) for k, e in zip(test_ks, graph_errors)}
+    forecasts = {k: (by_k[k].force[1:], forces) for k, forces in zip(test_ks, predicted)}
     test = _tensors(*sg.one_step_arrays([by_k[k] for k in test_ks], variant))
     with torch.no_grad():
         _, one_step_force = module.predict(test[0], test[1])
