@@ -123,6 +123,7 @@ stages:
       - train_sim.force_weight
       - train_sim.position_noise_m
       - train_sim.selection
+      - train_sim.val_rollout_every
       - train_sim.threads
     outs:
       - data/models/sim/${item.variant}/${item.seed}.pt

@@ -17,7 +17,7 @@ real:
 
 train_real:
   n_ec: [0, 1, 2, 3, 4, 5]
-  seeds: [0, 1, 2, 3, 4, 5]
+  seeds: [0, 1, 2]            # 3 seeds in the 30-min default; the paper profile runs 6
   hidden: [8, 8]
   epochs: 1000
   lr: 0.01
@@ -25,10 +25,10 @@ train_real:
   test_per_stitch: 1
 
 simulate:
-  # Default profile: 8 textiles k = 20, 34, ..., 118. The paper profile has 100 (k_step: 1).
+  # Default profile: 20 textiles k = 20, 25, ..., 115 (5 folds of 4 unseen textiles). The paper profile has 100 (k_step: 1).
   k_start: 20
   k_stop: 119
-  k_step: 14
+  k_step: 5
   workers: 2                  # processes; PyBullet is single-threaded, so at most one per core
   sigma_max_pa: 6000.0        # the paper's 3e4 Pa (5.4 N) is beyond a stable stretch for k = 20
   n_ec: [1, 2, 5]
@@ -43,9 +43,9 @@ simulate:
   n_actions: 33               # paper
 
 train_sim:
-  variants: [baseline, oracle, ec1, ec2, ec5]
-  seeds: [0, 1]               # paper profile: 3 seeds
-  epochs: 100                 # paper: 2000; val loss has not flattened by 100 (docs/benchmarks.md)
+  variants: [baseline, oracle, ec1]  # Table I's question; ec2 and ec5 run in the paper profile (30-min budget)
+  seeds: [0, 1, 2, 3, 4]      # one repetition of 5-fold cross-validation: every textile is tested once; 5..9 is another
+  epochs: 50                  # paper: 2000; the kept epoch is chosen by validation rollout (docs/benchmarks.md)
   lr: 0.0003                  # paper
   batch_size: 32              # paper
   hidden: 16                  # paper
@@ -56,4 +56,5 @@ train_sim:
   force_weight: 1.0
   position_noise_m: 0.0       # training noise on input positions [m] (GNS, MeshGraphNets)
   selection: rollout          # keep the epoch with the lowest validation rollout force MSE (what Table I scores)
+  val_rollout_every: 5        # a validation rollout every 5 epochs and at the last: a third of a run's time when every epoch
   threads: 2                  # fixed (not all cores): the numbers depend on the thread count

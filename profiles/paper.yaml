@@ -1,10 +1,18 @@
-# The published scale (paper §IV): 100 simulated textiles (k = 20..119), 2000 GNN epochs, 3 seeds.
-# Values not listed here come from params.yaml (the default profile); train_real is already at paper
-# scale there (n_EC 0..5, 6 seeds, 1000 epochs). Run it as an experiment:
+# The published scale (paper §IV): 100 simulated textiles (k = 20..119), 80/20 split (5 folds: seeds
+# 0, 1, 2 test three different fifths), all five variants, 3 seeds. Values not listed here come from
+# params.yaml (the default profile), except train_real's 6 seeds (the default runs 3 to fit 30 minutes).
+# Run it as an experiment:
 #   make exp PROFILE=paper          (or: dvc exp run $(elastic-context profile paper))
-# Measured cost on the 2-core CI machine: simulate about 1 h (docs/benchmarks.md); train_sim 15 runs.
+# A killed run resumes where it stopped: finished textiles and finished (variant, seed) runs are kept.
+# Epochs: the paper trains 2000; here one epoch over 72 training textiles is ~75 optimiser steps and
+# ~2 s, so 2000 epochs x 15 runs would be ~17 h on 2 cores. The weights kept are those of the best
+# validation rollout (train_sim.selection), measured against epochs in docs/table1_paper.md.
 simulate:
   k_step: 1
 train_sim:
-  epochs: 2000
+  variants: [baseline, oracle, ec1, ec2, ec5]
   seeds: [0, 1, 2]
+  epochs: 50
+  val_textiles: 8
+train_real:
+  seeds: [0, 1, 2, 3, 4, 5]

@@ -1,10 +1,11 @@
-# A smoke-scale profile for the whole-pipeline integration test (tests/test_pipeline.py): 3 simulated
-# textiles with a shorter dressing task, 2 GNN variants and 2 real n_EC values × 2 seeds, few epochs.
+# A smoke-scale profile for the whole-pipeline integration test (tests/test_pipeline.py): 4 simulated
+# textiles with a shorter dressing task (4 folds: one test and one validation textile per run), 2 GNN
+# variants and 2 real n_EC values × 2 seeds, few epochs.
 # Numbers from it only show that every stage runs; they mean nothing about the paper's claims.
 simulate:
   k_start: 20
-  k_stop: 118
-  k_step: 49
+  k_stop: 119
+  k_step: 33
   n_ec: [1]
   a_max_m: 0.04
   n_actions: 11
@@ -12,6 +13,8 @@ train_sim:
   variants: [baseline, ec1]
   seeds: [0, 1]
   epochs: 3
+  folds: 4
+  val_textiles: 1
 train_real:
   n_ec: [0, 1]
   seeds: [0, 1]

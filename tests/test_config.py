@@ -62,10 +62,12 @@ def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stag
 
 def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):
     assert profile_overrides("default") == {}
-    assert profile_overrides("paper") == {"simulate.k_step": 1, "train_sim.epochs": 2000, "train_sim.seeds": [0, 1, 2]}
+    assert profile_overrides("paper") == {"simulate.k_step": 1, "train_sim.variants": ["baseline", "oracle", "ec1", "ec2", "ec5"],
+                                          "train_sim.seeds": [0, 1, 2], "train_sim.epochs": 50, "train_sim.val_textiles": 8,
+                                          "train_real.seeds": [0, 1, 2, 3, 4, 5]}
     merged, params = profile_params("paper")
-    assert len(params.simulate.k_values()) == 100 and params.train_sim.epochs == 2000
-    assert merged["train_real"]["seeds"] == [0, 1, 2, 3, 4, 5]  # untouched keys keep params.yaml's values
+    assert len(params.simulate.k_values()) == 100 and params.train_sim.folds == 5  # 80/20: 20 unseen textiles per run
+    assert merged["train_real"]["epochs"] == 1000 and merged["simulate"]["k_start"] == 20  # untouched keys keep params.yaml's values
     with pytest.raises(ConfigError, match="profile: 'papr' does not exist; allowed: default, paper, tiny"):
         profile_overrides("papr")
     (tmp_path / "broken.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
@@ -76,8 +78,9 @@ def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):
 def test_profile_cli_prints_dvc_set_arguments_and_writes_params(tmp_path, capsys):
     assert cli_main(["profile", "paper"]) == 0
     source = (Path("params.yaml").resolve().parent / "../shared/data/stitch-by-stitch").resolve()
-    assert capsys.readouterr().out.split("\n")[:4] == [  # an absolute path: experiments run in copies elsewhere
-        f"-S real.source_dir={source}", "-S simulate.k_step=1", "-S train_sim.epochs=2000", "-S train_sim.seeds=[0,1,2]"]
+    assert capsys.readouterr().out.split("\n")[:5] == [  # an absolute path: experiments run in copies elsewhere
+        f"-S real.source_dir={source}", "-S simulate.k_step=1", "-S train_sim.variants=[baseline,oracle,ec1,ec2,ec5]",
+        "-S train_sim.seeds=[0,1,2]", "-S train_sim.epochs=50"]
     assert cli_main(["profile", "tiny", "--write", str(tmp_path / "params.yaml")]) == 0
     assert load_params(tmp_path / "params.yaml") == profile_params("tiny")[1]
     assert cli_main(["profile", "nope"]) == 2

@@ -126,7 +126,7 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
     assert facts["episodes_when_killed"] and facts["readable_after_kill"]
     assert facts["sim_metrics_when_killed"] and facts["json_valid_after_kill"]
     summary = json.loads((repo / "data/sim/summary.json").read_text())
-    assert summary["n_textiles"] == 3 and not summary["failures"]
+    assert summary["n_textiles"] == 4 and not summary["failures"]
     # the rerun after the first kill reused every episode that was finished when it was killed
     assert set(facts["episodes_when_killed"]) <= {f"k{k:g}.h5" for k in summary["reused"]}
     assert temporaries(repo) == []
@@ -151,9 +151,10 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     assert [row["n_ec"] for row in real["rows"]] == [0, 1]
     assert all(math.isfinite(row["mlp_mse_mean"]) and row["mlp_mse_mean"] > 0 for row in real["rows"])
     for name in ("index.html", "table1.md", "real_nec.md", "figures/real_mse_vs_nec.png", "figures/sim_forecasts.png",
+                 "figures/sim_error_by_k.png",
                  "figures/fig3_sim_stress_strain.png", "figures/fig6a_real_force_profiles.png"):
         assert (repo / "reports" / name).stat().st_size > 500, name
-    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 4
+    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 5
 
     client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
     for experiment, names in (("sim-force-forecasting", {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}),

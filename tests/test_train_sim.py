@@ -70,6 +70,8 @@ def test_too_few_textiles_for_the_folds_is_a_data_error():
         sg.split_textiles([20.0, 30.0], seed=0, folds=5, val_textiles=1)
     with pytest.raises(DataError, match="train_sim.val_textiles"):
         sg.split_textiles([20.0, 30.0, 40.0, 50.0, 60.0], seed=0, folds=5, val_textiles=3)
+    train, val, test = sg.split_textiles([20.0, 30.0, 40.0, 50.0], seed=0, folds=4, val_textiles=1)
+    assert len(test) == 1 and len(val) == 1 and len(train) == 2 and min(train) < val[0] < max(train)
 
 
 def test_variant_contexts(episodes):
@@ -171,9 +173,12 @@ def test_the_kept_weights_are_those_of_the_best_epoch_by_the_selection_criterion
     from elastic_context.config import TrainSimConfig
     from elastic_context.training.sim import fit
 
-    cfg = replace(TrainSimConfig(), epochs=4, batch_size=16, folds=3, val_textiles=1, selection=selection,
-                  position_noise_m=0.001, threads=1)
+    cfg = replace(TrainSimConfig(), epochs=5, batch_size=16, folds=3, val_textiles=1, selection=selection,
+                  position_noise_m=0.001, val_rollout_every=2, threads=1)
     fitted = fit(sg.load_textiles(episodes), cfg, "ec1", seed=0)
     history = fitted.best.history
-    assert len(history) == 4 and {"val/loss", "val/rollout_force_mse", "val/rollout_graph_mse"} <= set(history[0])
-    assert fitted.best.best_epoch == int(np.argmin([row[key] for row in history]))
+    rolled_out = [epoch for epoch, row in enumerate(history) if "val/rollout_force_mse" in row]
+    assert len(history) == 5 and rolled_out == [1, 3, 4]  # every 2nd epoch and the last
+    assert {"val/loss", "val/rollout_graph_mse"} <= set(history[1]) and "val/loss" in history[0]
+    candidates = rolled_out if selection == "rollout" else range(5)
+    assert fitted.best.best_epoch == min(candidates, key=lambda epoch: history[epoch][key])

@@ -140,6 +140,7 @@ class TrainSimConfig:
     force_weight: float = 1.0
     position_noise_m: float = 0.0  # std of the training noise on input positions (GNS, MeshGraphNets)
     selection: str = "rollout"  # rollout: validation rollout force MSE; one_step: one-step validation loss
+    val_rollout_every: int = 1  # epochs between validation rollouts (and so between candidate weights)
     threads: int = 2  # fixed, not "all cores": float sums, hence the numbers, depend on the thread count
 
     def validate(self, simulated_n_ec: tuple[int, ...]) -> None:
@@ -154,7 +155,7 @@ class TrainSimConfig:
         _non_empty("train_sim.seeds", self.seeds)
         for seed in self.seeds:
             _at_least("train_sim.seeds", seed, 0)
-        for key in ("epochs", "batch_size", "hidden", "message_steps", "threads", "val_textiles"):
+        for key in ("epochs", "batch_size", "hidden", "message_steps", "threads", "val_textiles", "val_rollout_every"):
             _at_least(f"train_sim.{key}", getattr(self, key), 1)
         _at_least("train_sim.folds", self.folds, 2)
         _positive("train_sim.lr", self.lr)

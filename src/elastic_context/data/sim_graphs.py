@@ -86,7 +86,7 @@ def split_textiles(ks: list[float], seed: int, folds: int, val_textiles: int):
     test = sorted(k for k in ks if assignment[k] == fold)
     rest = sorted(k for k in ks if assignment[k] != fold)
     interior = rest[1:-1]
-    if val_textiles > len(interior) - 1:
+    if val_textiles > len(interior):
         raise DataError(f"{len(ks)} textiles leave {len(rest)} outside the test fold: too few for "
                         f"{val_textiles} validation textiles and training (train_sim.val_textiles)")
     rng = np.random.default_rng([seed, 1])

@@ -67,6 +67,19 @@ def ratio_interval(runs: dict[str, dict[int, dict]], numerator: str, denominator
     return result
 
 
+def error_by_k_extremes(seeds: dict[int, dict]) -> dict | None:
+    """Mean force MSE of the test textiles in the lowest and highest fifth of the tested k vs the rest."""
+    points = [(float(k), value["force_mse"]) for run in seeds.values() for k, value in run["per_textile"].items()]
+    ks = np.array([k for k, _ in points])
+    low, high = np.quantile(ks, [0.2, 0.8])
+    outer = [e for k, e in points if k <= low or k >= high]
+    inner = [e for k, e in points if low < k < high]
+    if not outer or not inner:
+        return None
+    return {"outer_mean": float(np.mean(outer)), "inner_mean": float(np.mean(inner)),
+            "outer_over_inner": float(np.mean(outer) / np.mean(inner))}
+
+
 def summarize(runs: dict[str, dict[int, dict]]) -> dict:
     rows = {}
     for variant, seeds in runs.items():
@@ -82,7 +95,8 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
         ratios["ec1_over_oracle"] = rows["ec1"]["force_mse_mean"] / rows["oracle"]["force_mse_mean"]
     comparisons = {f"{a}_vs_{b}": compare(runs, a, b) for a, b in COMPARISONS if a in runs and b in runs}
     intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b) for a, b in RATIOS if a in runs and b in runs}
-    return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "comparisons": comparisons,
+    extra = {"baseline_error_by_k": error_by_k_extremes(runs["baseline"])} if "baseline" in runs else {}
+    return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "comparisons": comparisons, **extra,
             "paper_ratios": {"baseline_over_ec1": 3.169 / 0.269, "ec1_over_oracle": 0.269 / 0.207}}
 
 
@@ -110,6 +124,7 @@ def markdown(summary: dict) -> str:
         lines.append(f"| {key.replace('_over_', ' / ')} | {interval['ratio']:.2f}× | "
                      f"{interval['ci95_low']:.2f}–{interval['ci95_high']:.2f} | {per_seed} | "
                      f"{summary['paper_ratios'][key]:.2f}× |")
+    lines += reading(summary)
     if summary["comparisons"]:
         lines += ["", "## Paired comparisons (same test textiles per seed)", "",
                   "Force MSE of the first model over the second. Per seed: the mean over that seed's test textiles;",
@@ -131,6 +146,36 @@ def markdown(summary: dict) -> str:
     if summary.get("forecast_figure"):
         lines += [f"![Force forecasts (paper Fig. 5)]({summary['forecast_figure']})", ""]
     return "\n".join(lines)
+
+
+def reading(summary: dict) -> list[str]:
+    """What the headline numbers say, in words, with the numbers they rest on."""
+    intervals, comparisons = summary.get("ratio_intervals", {}), summary["comparisons"]
+    if "baseline_over_ec1" not in intervals or "ec1_vs_baseline" not in comparisons:
+        return []
+    ratio, test = intervals["baseline_over_ec1"], comparisons["ec1_vs_baseline"]["per_textile"]
+    lines = ["", "## What the numbers say", "",
+             f"- Without elastic information the rollout force error is {ratio['ratio']:.1f}× that of ec1 "
+             f"(95 % interval {ratio['ci95_low']:.1f}–{ratio['ci95_high']:.1f}×, over {ratio['pairs']} (seed, unseen "
+             f"textile) pairs); ec1 is better on {test['wins']} of {test['pairs']} pairs (one-sided paired t-test on "
+             f"log MSE: p = {test['p_value_one_sided_t']:.2g}). Within a seed the ratio is at least "
+             f"{ratio['min_per_seed']:.1f}×."]
+    if "ec1_over_oracle" in intervals:
+        oracle = intervals["ec1_over_oracle"]
+        lines.append(f"- One EC value comes within {oracle['ratio']:.2f}× of the oracle, which is given the "
+                     f"simulator's true k (interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×); the paper "
+                     f"reports {summary['paper_ratios']['ec1_over_oracle']:.2f}×.")
+    graphs = [row["graph_mse_mean"] for row in summary["rows"].values()]
+    lines.append(f"- Graph errors (node positions) range {min(graphs):.2e}–{max(graphs):.2e} m² across variants "
+                 f"({max(graphs) / min(graphs):.2f}× apart): all variants move the cloth alike; what EC changes "
+                 "is the force.")
+    extremes = summary.get("baseline_error_by_k")
+    if extremes:
+        lines.append(f"- Where the baseline fails (figure of error against k): its error on the softest and stiffest "
+                     f"fifths of the tested k is {extremes['outer_over_inner']:.1f}× its error on the middle three "
+                     f"fifths (means {extremes['outer_mean']:.3f} vs {extremes['inner_mean']:.3f} N²); it forecasts "
+                     "one average textile.")
+    return lines
 
 
 def read_forecast(path: Path) -> dict[float, np.ndarray]:

@@ -73,7 +73,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                                    "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()})
     run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
                                                   "folds", "val_textiles", "position_weight", "force_weight", "position_noise_m",
-                                                  "selection", "threads")},
+                                                  "selection", "val_rollout_every", "threads")},
                   "variant": variant, "n_ec": n_ec if n_ec is not None else 0, "seed": seed,
                   "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
                   "val_ks": ";".join(f"{k:g}" for k in result.val_ks),

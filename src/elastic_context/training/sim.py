@@ -33,15 +33,17 @@ SELECTION_METRIC = {"rollout": "val/rollout_force_mse", "one_step": "val/loss"}
 class BestValidation(pl.Callback):
     """Keeps the weights of the best validation epoch (in memory) and the per-epoch history.
 
-    `rollout_textiles`: validation textiles rolled out after every epoch (their force and graph
-    MSE join the history as val/rollout_force_mse and val/rollout_graph_mse). `criterion`: the
-    history key whose minimum selects the weights. `milestones`: epoch counts at which to keep a
+    `rollout_textiles`: validation textiles rolled out after every `rollout_every`-th epoch and
+    the last (their force and graph MSE join that epoch's history as val/rollout_force_mse and
+    val/rollout_graph_mse). `criterion`: the history key whose minimum selects the weights, among
+    the epochs that have it. `milestones`: epoch counts at which to keep a
     copy of the best-so-far weights as well, i.e. what a run with `max_epochs = milestone` would
     have kept (used to measure the schedule)."""
 
     def __init__(self, criterion: str = "val/loss", rollout_textiles: list[sg.SimTextile] = (), variant: str = "",
-                 milestones: tuple[int, ...] = ()):
+                 milestones: tuple[int, ...] = (), rollout_every: int = 1):
         self.criterion, self.rollout_textiles, self.variant = criterion, list(rollout_textiles), variant
+        self.rollout_every = rollout_every
         self.best_loss, self.best_state, self.best_epoch = float("inf"), None, -1
         self.history: list[dict[str, float]] = []
         self.milestones = set(milestones)
@@ -49,10 +51,11 @@ class BestValidation(pl.Callback):
 
     def on_train_epoch_end(self, trainer, pl_module):  # runs after the epoch's validation
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-        if self.rollout_textiles:
+        epochs_done = trainer.current_epoch + 1
+        if self.rollout_textiles and (epochs_done % self.rollout_every == 0 or epochs_done == trainer.max_epochs):
             metrics.update(rollout_scores(pl_module, self.rollout_textiles, self.variant, prefix="val/rollout_"))
         self.history.append(metrics)
-        if metrics[self.criterion] < self.best_loss:
+        if self.criterion in metrics and metrics[self.criterion] < self.best_loss:
             self.best_loss, self.best_epoch = metrics[self.criterion], trainer.current_epoch
             self.best_state = copy.deepcopy(pl_module.state_dict())
         if trainer.current_epoch + 1 in self.milestones:
@@ -147,7 +150,8 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
                             position_weight=cfg.position_weight, force_weight=cfg.force_weight,
                             position_noise_m=cfg.position_noise_m, noise_seed=seed)
     module.fit_normalisers(*train)
-    best = BestValidation(SELECTION_METRIC[cfg.selection], [by_k[k] for k in val_ks], variant, milestones)
+    best = BestValidation(SELECTION_METRIC[cfg.selection], [by_k[k] for k in val_ks], variant, milestones,
+                          cfg.val_rollout_every)
     trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False,
                          enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
                          deterministic=True, callbacks=[best], num_sanity_val_steps=0)
