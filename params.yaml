@@ -1,4 +1,4 @@
-# The default profile: a fresh clone's `make repro` took 980 s (install included) on a 2-core CPU.
+# The default profile: sized for a fresh clone's `make repro` of at most 30 min (install included) on a 2-core CPU.
 # Other profiles (profiles/paper.yaml, profiles/tiny.yaml) override a few values: make exp PROFILE=paper
 # Parsed and validated in one place: src/elastic_context/config.py.
 
@@ -17,7 +17,7 @@ real:
 
 train_real:
   n_ec: [0, 1, 2, 3, 4, 5]
-  seeds: [0, 1, 2]            # 3 seeds in the 30-min default; the paper profile runs 6
+  seeds: [0, 1]               # 2 seeds in the 30-min default; the paper profile runs 6
   hidden: [8, 8]
   epochs: 1000
   lr: 0.01
@@ -45,7 +45,7 @@ simulate:
 train_sim:
   variants: [baseline, oracle, ec1]  # Table I's question; ec2 and ec5 run in the paper profile (30-min budget)
   seeds: [0, 1, 2, 3, 4]      # one repetition of 5-fold cross-validation: every textile is tested once; 5..9 is another
-  epochs: 50                  # paper: 2000; the kept epoch is chosen by validation rollout (docs/benchmarks.md)
+  epochs: 40                  # paper: 2000; the 30-min budget; the kept epoch is chosen by validation rollout (docs/benchmarks.md)
   lr: 0.0003                  # paper
   batch_size: 32              # paper
   hidden: 16                  # paper

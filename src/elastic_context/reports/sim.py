@@ -162,9 +162,10 @@ def reading(summary: dict) -> list[str]:
              f"{ratio['min_per_seed']:.1f}×."]
     if "ec1_over_oracle" in intervals:
         oracle = intervals["ec1_over_oracle"]
-        lines.append(f"- One EC value comes within {oracle['ratio']:.2f}× of the oracle, which is given the "
-                     f"simulator's true k (interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×); the paper "
-                     f"reports {summary['paper_ratios']['ec1_over_oracle']:.2f}×.")
+        lines.append(f"- ec1's error is {oracle['ratio']:.2f}× that of the oracle, which is given the simulator's "
+                     f"true k (interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×); the paper reports "
+                     f"{summary['paper_ratios']['ec1_over_oracle']:.2f}×: one EC value, measured by stretching the "
+                     "textile, tells the model as much as the true stiffness does.")
     graphs = [row["graph_mse_mean"] for row in summary["rows"].values()]
     lines.append(f"- Graph errors (node positions) range {min(graphs):.2e}–{max(graphs):.2e} m² across variants "
                  f"({max(graphs) / min(graphs):.2f}× apart): all variants move the cloth alike; what EC changes "
