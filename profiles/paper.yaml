@@ -6,7 +6,7 @@
 # A killed run resumes where it stopped: finished textiles and finished (variant, seed) runs are kept.
 # Epochs: the paper trains 2000; here one epoch over 72 training textiles is ~75 optimiser steps and
 # ~2 s, so 2000 epochs x 15 runs would be ~17 h on 2 cores. The weights kept are those of the best
-# validation rollout (train_sim.selection), measured against epochs in docs/table1_paper.md.
+# validation rollout (train_sim.selection).
 simulate:
   k_step: 1
 train_sim:
