@@ -88,13 +88,9 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
         rows[variant] = {"seeds": sorted(seeds), "n": len(force),
                          "force_mse_mean": float(np.mean(force)), "force_mse_std": float(np.std(force)),
                          "graph_mse_mean": float(np.mean(graph)), "graph_mse_std": float(np.std(graph))}
-    ratios = {}
-    if "baseline" in rows and "ec1" in rows:
-        ratios["baseline_over_ec1"] = rows["baseline"]["force_mse_mean"] / rows["ec1"]["force_mse_mean"]
-    if "ec1" in rows and "oracle" in rows:
-        ratios["ec1_over_oracle"] = rows["ec1"]["force_mse_mean"] / rows["oracle"]["force_mse_mean"]
     comparisons = {f"{a}_vs_{b}": compare(runs, a, b) for a, b in COMPARISONS if a in runs and b in runs}
     intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b) for a, b in RATIOS if a in runs and b in runs}
+    ratios = {key: interval["ratio"] for key, interval in intervals.items()}
     extra = {"baseline_error_by_k": error_by_k_extremes(runs["baseline"])} if "baseline" in runs else {}
     return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "comparisons": comparisons, **extra,
             "paper_ratios": {"baseline_over_ec1": 3.169 / 0.269, "ec1_over_oracle": 0.269 / 0.207}}
