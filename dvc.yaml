@@ -66,8 +66,10 @@ stages:
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/real_module.py
       - src/elastic_context/plots/forecast.py
+      - src/elastic_context/reports/runs.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
+      - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
     params:
       - real.n_ec_max
@@ -79,6 +81,9 @@ stages:
     outs:
       - data/models/real/${item.n_ec}/${item.seed}.pt
       - data/models/real/${item.n_ec}/${item.seed}_forecast.png
+      # per test textile and the split: read by the report, kept out of `metrics:` (README)
+      - results/train_real/${item.n_ec}/${item.seed}.json:
+          cache: false
     metrics:
       - metrics/train_real/${item.n_ec}/${item.seed}.json:
           cache: false
@@ -102,6 +107,7 @@ stages:
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/sim_module.py
       - src/elastic_context/plots/forecast.py
+      - src/elastic_context/reports/runs.py
       - src/elastic_context/sim/episode.py
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/scene.py
@@ -109,6 +115,7 @@ stages:
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/flat_parameters.py
+      - src/elastic_context/training/progress.py
       - src/elastic_context/training/sim.py
     params:
       - simulate.a_max_m
@@ -128,11 +135,13 @@ stages:
     outs:
       - data/models/sim/${item.variant}/${item.seed}.pt
       - data/models/sim/${item.variant}/${item.seed}_forecast.png
+      - results/train_sim/${item.variant}/${item.seed}.json:
+          cache: false
     metrics:
       - metrics/train_sim/${item.variant}/${item.seed}.json:
           cache: false
     plots:
-      - metrics/train_sim/${item.variant}/${item.seed}_forecast.csv:
+      - results/train_sim/${item.variant}/${item.seed}_forecast.csv:
           cache: false
           x: displacement_m
           y: predicted_force_n
@@ -141,8 +150,8 @@ stages:
   report:
     cmd: PYTHONPATH=src python -m elastic_context.stages.report
     deps:
-      - metrics/train_real
-      - metrics/train_sim
+      - results/train_real
+      - results/train_sim
       - data/sim/stress_strain.png
       - data/real/curves.png
       - src/elastic_context/stages/report.py
@@ -165,6 +174,8 @@ stages:
           cache: false
       - reports/table1.md:
           cache: false
+      - reports/table1_detail.json:
+          cache: false
       - reports/figures/sim_forecasts.png:
           cache: false
       - reports/figures/sim_error_by_k.png:
@@ -174,6 +185,8 @@ stages:
       - reports/figures/fig6a_real_force_profiles.png:
           cache: false
       - reports/real_nec.md:
+          cache: false
+      - reports/real_nec_detail.json:
           cache: false
       - reports/figures/real_mse_vs_nec.png:
           cache: false

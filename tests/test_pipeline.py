@@ -8,6 +8,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -27,7 +28,7 @@ pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 UP_TO_DATE = "Data and pipelines are up to date."
-GENERATED = ("metrics", "reports", "dvc.lock")  # outputs of the repo's own runs: the copy makes its own
+GENERATED = ("metrics", "results", "reports", "dvc.lock")  # outputs of the repo's own runs: the copy makes its own
 
 
 def project_files() -> list[Path]:
@@ -99,7 +100,7 @@ def episode_files(repo: Path) -> list[Path]:
 
 
 def temporaries(repo: Path) -> list[Path]:
-    return [p for top in ("data", "metrics", "reports") for p in (repo / top).rglob("*.tmp")]
+    return [p for top in ("data", "metrics", "results", "reports") for p in (repo / top).rglob("*.tmp")]
 
 
 @pytest.fixture(scope="module")
@@ -142,12 +143,14 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
 
 def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     repo, _, _ = pipeline
-    table = json.loads((repo / "reports/table1.json").read_text())
+    table = json.loads((repo / "reports/table1_detail.json").read_text())
     assert set(table["rows"]) == {"baseline", "ec1"}
     for row in table["rows"].values():
         assert row["n"] == 2 and all(math.isfinite(row[k]) and row[k] > 0 for k in ("force_mse_mean", "graph_mse_mean"))
     assert math.isfinite(table["ratios"]["baseline_over_ec1"]) and "ec1_vs_baseline" in table["comparisons"]
-    real = json.loads((repo / "reports/real_nec.json").read_text())
+    declared = json.loads((repo / "reports/table1.json").read_text())
+    assert declared["force_mse"] == {v: row["force_mse_mean"] for v, row in table["rows"].items()}
+    real = json.loads((repo / "reports/real_nec_detail.json").read_text())
     assert [row["n_ec"] for row in real["rows"]] == [0, 1]
     assert all(math.isfinite(row["mlp_mse_mean"]) and row["mlp_mse_mean"] > 0 for row in real["rows"])
     for name in ("index.html", "table1.md", "real_nec.md", "figures/real_mse_vs_nec.png", "figures/sim_forecasts.png",
@@ -170,7 +173,8 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
 def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pipeline):
     repo, _, _ = pipeline
     assert UP_TO_DATE in sh(repo, "dvc", "repro")
-    outputs = ("metrics/train_sim/ec1/1.json", "metrics/train_sim/ec1/1_forecast.csv", "data/models/sim/ec1/1.pt")
+    outputs = ("metrics/train_sim/ec1/1.json", "results/train_sim/ec1/1.json", "results/train_sim/ec1/1_forecast.csv",
+               "data/models/sim/ec1/1.pt")
     before = {name: md5(repo / name) for name in outputs}
     sh(repo, "dvc", "repro", "--force", "--single-item", "train_sim@ec1-1")
     assert {name: md5(repo / name) for name in outputs} == before
@@ -196,7 +200,9 @@ def test_team_mate_gets_the_exact_data_and_results_through_the_remote(pipeline):
         assert handle.attrs["config_hash"]
 
 
-def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(pipeline):
+@pytest.fixture(scope="module")
+def sweep(pipeline):
+    """Two queued experiments (train_sim.epochs 2 and 4) run two at a time; their DVC results."""
     repo, _, _ = pipeline
     # what `make exp SET=train_sim.epochs=<n> QUEUE=1` runs: the profile's arguments (here the default
     # profile's: only real.source_dir made absolute, since the copies live in .dvc/tmp/exps/) + SET
@@ -219,7 +225,13 @@ def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(p
             for rev in experiment["revs"]:
                 data = rev["data"]
                 results[rev["name"]] = (data["params"]["params.yaml"]["data"]["train_sim"]["epochs"],
-                                        data["metrics"]["reports/table1.json"]["data"]["rows"]["ec1"]["force_mse_mean"])
+                                        data["metrics"]["reports/table1.json"]["data"]["force_mse"]["ec1"])
+    return results
+
+
+def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(pipeline, sweep):
+    repo, _, _ = pipeline
+    results = sweep
     assert {name: epochs for name, (epochs, _) in results.items()} == {"epochs2": 2, "epochs4": 4}
     assert all(math.isfinite(mse) and mse > 0 for _, mse in results.values())
 
@@ -232,3 +244,44 @@ def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(p
     real_id = client.get_experiment_by_name("real-force-forecasting").experiment_id
     assert client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'epochs2'") == []  # dataset unchanged
     assert not list((repo / ".dvc/tmp/exps").glob("tmp*/mlflow.db"))  # no store left in a temporary copy
+
+
+def documented_comparison_commands() -> list[str]:
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("<!-- comparison commands:", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    return [line.split("  #")[0].strip() for line in block.splitlines() if line.startswith("dvc ")]
+
+
+def flat_keys(tree: dict, prefix: str = "") -> set[str]:
+    keys = set()
+    for key, value in tree.items():
+        keys |= flat_keys(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}"}
+    return keys
+
+
+def test_readme_comparison_commands_print_readable_tables_at_120_columns(pipeline, sweep):
+    repo, _, _ = pipeline
+    commands = documented_comparison_commands()
+    assert len(commands) >= 5 and any("metrics diff" in c for c in commands)
+    for command in commands:
+        command = command.replace("<rev-a>", "epochs2").replace("<rev-b>", "epochs4")
+        completed = subprocess.run(["bash", "-c", command], cwd=repo, env={**environment(repo), "COLUMNS": "120"},
+                                   capture_output=True, text=True, timeout=120)
+        assert completed.returncode == 0, f"{command}: {completed.stderr[-2000:]}"
+        lines = [line for line in completed.stdout.splitlines() if line.strip()]
+        assert lines and "…" not in completed.stdout, f"{command}: a collapsed column\n{completed.stdout}"
+        assert max(map(len, lines)) <= 120, f"{command}: wider than 120 columns\n{completed.stdout}"
+        if command.startswith("dvc exp show"):
+            header = next(line for line in lines if "Experiment" in line).split()
+            keep = command.split("--keep '")[1].split("'")[0].removeprefix("Experiment|")
+            assert header[0] == "Experiment" and header[1:] and all(re.search(keep, name) for name in header[1:]), command
+            assert "epochs2" in completed.stdout and "epochs4" in completed.stdout
+        elif command.startswith("dvc metrics show"):
+            files = list((repo / command.split()[3]).glob("*/*.json"))
+            declared = set().union(*(flat_keys(json.loads(p.read_text())) for p in files))
+            assert set(lines[0].split()) == {"Path"} | declared and len(lines) == 1 + len(files), command
+        else:  # metrics diff: one row per changed metric, named as in the declared files
+            assert lines[0].split() == ["Path", "Metric", "epochs2", "epochs4", "Change"], command
+            names = {line.split()[1] for line in lines[1:]}
+            assert names and names <= flat_keys(json.loads((repo / "reports/table1.json").read_text())), names
+            assert "force_mse.ec1" in names

@@ -76,6 +76,23 @@ def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path
     assert (tmp_path / "reports" / "figures" / "sim_forecasts.png").stat().st_size > 5000
 
 
+def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, tmp_path):
+    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    declared = json.loads((tmp_path / "reports" / "table1.json").read_text())
+    assert set(declared) == {"force_mse", "force_std", "graph_mse", "graph_std", "baseline_over_ec1"}
+    assert declared["force_mse"] == {"baseline": 4.5, "ec1": 0.8125}  # means over the 4 (seed, textile) pairs
+    assert declared["graph_mse"] == {"baseline": 100.0, "ec1": 100.0}  # 1e-4 m² in mm²
+    ratio = declared["baseline_over_ec1"]
+    assert set(ratio) == {"ratio", "ci_low", "ci_high", "p_one_sided"} and math.isclose(ratio["ratio"], 4.5 / 0.8125)
+    detail = json.loads((tmp_path / "reports" / "table1_detail.json").read_text())
+    assert ratio["p_one_sided"] == detail["comparisons"]["ec1_vs_baseline"]["per_textile"]["p_value_one_sided_t"]
+
+    def keys(tree, prefix=""):
+        for key, value in tree.items():
+            yield from keys(value, f"{prefix}{key}.") if isinstance(value, dict) else [f"{prefix}{key}"]
+    assert all(" " not in key and not key.split(".")[-1].isdigit() for key in keys(declared))
+
+
 def test_report_reads_exactly_the_runs_of_the_params(metrics, tmp_path):
     write_run(metrics, "ec1", 7, (100.0, 100.0))  # left over from an earlier params set
     summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])

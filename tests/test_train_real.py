@@ -69,7 +69,8 @@ def tiny_project(tmp_path, monkeypatch):
 
 
 def run_stage(root, n_ec, seed):
-    return stage.run(root / "params.yaml", n_ec, seed, root / "dataset.h5", root / "metrics", root / "models")
+    return stage.run(root / "params.yaml", n_ec, seed, root / "dataset.h5", root / "metrics", root / "models",
+                     root / "results")
 
 
 def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsys):
@@ -79,9 +80,14 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
             payload = run_stage(root, n_ec, seed)
             assert np.isfinite(payload["force_mse"]) and payload["force_mse"] > 0
             assert len(payload["test_textiles"]) == 4
-    saved = json.loads((root / "metrics" / "1" / "0.json").read_text())
+    saved = json.loads((root / "results" / "1" / "0.json").read_text())
     assert {"force_mse", "reference_mse", "floor_mse", "per_textile"} <= set(saved)
-    assert saved["reference_mse"] is not None and json.loads((root / "metrics/0/0.json").read_text())["reference_mse"] is None
+    assert saved["reference_mse"] is not None and json.loads((root / "results/0/0.json").read_text())["reference_mse"] is None
+    # the declared metrics: the three scalars (no reference without an EC), no per-textile keys
+    declared = {n: json.loads((root / "metrics" / n / "0.json").read_text()) for n in ("0", "1")}
+    assert declared["1"] == {"force_mse": saved["force_mse"], "reference_mse": saved["reference_mse"],
+                             "floor_mse": saved["floor_mse"]}
+    assert set(declared["0"]) == {"force_mse", "floor_mse"}
 
     client = MlflowClient(tracking_uri=uri)
     experiment = client.get_experiment_by_name(stage.EXPERIMENT)
@@ -98,9 +104,12 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     again = client.search_runs([experiment.experiment_id], filter_string="tags.`mlflow.runName` = 'nec1-seed0'")
     assert sorted(r.data.tags["superseded"] for r in again) == ["false", "true"]
 
-    summary = write_report(root / "metrics", root / "reports", n_ecs=(0, 1), seeds=(0, 1))
+    summary = write_report(root / "results", root / "reports", n_ecs=(0, 1), seeds=(0, 1))
     assert [row["n_ec"] for row in summary["rows"]] == [0, 1]
     assert summary["comparisons"]["nec0_vs_nec1"]["pairs"] == 2
+    declared = json.loads((root / "reports" / "real_nec.json").read_text())
+    assert declared["mlp_mse"] == {"nec0": summary["rows"][0]["mlp_mse_mean"], "nec1": summary["rows"][1]["mlp_mse_mean"]}
+    assert set(declared) == {"mlp_mse", "mlp_std", "reference_mse", "floor_mse"} and set(declared["reference_mse"]) == {"nec1"}
     assert (root / "reports" / "real_nec.md").read_text().startswith("# Real textiles")
     assert (root / "reports" / "figures" / "real_mse_vs_nec.png").stat().st_size > 1000
 

@@ -1,6 +1,7 @@
 """EC-GNN training on simulated textiles: splits, rollout feedback, a fast stage run into SQLite MLflow."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -102,12 +103,17 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(tmp_path)
-    payloads = {v: stage.run(tmp_path / "params.yaml", v, 0, episodes, tmp_path / "metrics", tmp_path / "models")
+    payloads = {v: stage.run(tmp_path / "params.yaml", v, 0, episodes, tmp_path / "metrics", tmp_path / "models",
+                             tmp_path / "results")
                 for v in ("baseline", "ec1")}
     for payload in payloads.values():
         assert {"force_mse_mean", "force_mse_std", "graph_mse_mean", "graph_mse_std"} <= set(payload)
         assert np.isfinite(payload["force_mse_mean"]) and len(payload["test_ks"]) == 2
-    assert json.loads((tmp_path / "metrics" / "ec1" / "0.json").read_text())["variant"] == "ec1"
+    assert json.loads((tmp_path / "results" / "ec1" / "0.json").read_text())["variant"] == "ec1"
+    declared = json.loads((tmp_path / "metrics" / "ec1" / "0.json").read_text())
+    assert set(declared) == {"force_mse", "force_std", "graph_mse", "graph_std", "one_step_mse", "best_epoch"}
+    assert declared["force_mse"] == payloads["ec1"]["force_mse_mean"]
+    assert math.isclose(declared["graph_mse"], payloads["ec1"]["graph_mse_mean"] * 1e6)  # mm²
     client = MlflowClient(tracking_uri=uri)
     experiment = client.get_experiment_by_name(stage.EXPERIMENT)
     runs = {r.info.run_name: r for r in client.search_runs([experiment.experiment_id])}
@@ -125,10 +131,11 @@ def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatc
         {"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1}}))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
-    first, second = (stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / f"metrics{i}", tmp_path / "models")
-                     for i in (1, 2))
+    first, second = (stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / f"metrics{i}", tmp_path / "models",
+                               tmp_path / f"results{i}") for i in (1, 2))
     assert first["per_textile"] == second["per_textile"] and first["force_mse_mean"] == second["force_mse_mean"]
-    assert (tmp_path / "metrics1/ec1/0_forecast.csv").read_text() == (tmp_path / "metrics2/ec1/0_forecast.csv").read_text()
+    assert (tmp_path / "results1/ec1/0_forecast.csv").read_text() == (tmp_path / "results2/ec1/0_forecast.csv").read_text()
+    assert (tmp_path / "metrics1/ec1/0.json").read_text() == (tmp_path / "metrics2/ec1/0.json").read_text()
 
 
 def test_unreachable_tracking_store_fails_before_training(tmp_path, episodes, monkeypatch):
@@ -140,7 +147,7 @@ def test_unreachable_tracking_store_fails_before_training(tmp_path, episodes, mo
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "2")
     monkeypatch.chdir(tmp_path)
     with pytest.raises(TrackingError, match="unreachable"):
-        stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models")
+        stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models", tmp_path / "results")
     assert not (tmp_path / "metrics").exists() and not (tmp_path / "models").exists()
 
 

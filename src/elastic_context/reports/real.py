@@ -12,14 +12,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
-from elastic_context.reports.runs import read_run_metrics  # noqa: E402
+from elastic_context.reports.runs import read_run_detail  # noqa: E402
 from elastic_context.reports.stats import paired  # noqa: E402
 
 
-def collect(metrics_dir: str | Path, n_ecs, seeds) -> dict[int, dict[int, dict]]:
-    """{n_ec: {seed: metrics}} from metrics/train_real/<n_ec>/<seed>.json for exactly the runs of the
+def collect(results_dir: str | Path, n_ecs, seeds) -> dict[int, dict[int, dict]]:
+    """{n_ec: {seed: metrics}} from results/train_real/<n_ec>/<seed>.json for exactly the runs of the
     params (a file left from an earlier params set is not read)."""
-    return {n_ec: {seed: read_run_metrics(Path(metrics_dir) / str(n_ec) / f"{seed}.json") for seed in seeds}
+    return {n_ec: {seed: read_run_detail(Path(results_dir) / str(n_ec) / f"{seed}.json") for seed in seeds}
             for n_ec in n_ecs}
 
 
@@ -56,6 +56,18 @@ def summarize(runs: dict[int, dict[int, dict]]) -> dict:
             comparisons["nec0_over_nec1_min_ratio"] = float(min(ratios)) if ratios else None
     splits = {str(s): runs[min(runs)][s]["test_textiles"] for s in sorted(runs[min(runs)])} if runs else {}
     return {"rows": rows, "comparisons": comparisons, "splits": splits}
+
+
+def declared_metrics(summary: dict) -> dict:
+    """What `dvc exp show` compares (reports/real_nec.json): the n_EC table, keyed `nec<n>`; the paired
+    comparisons and splits are in real_nec_detail.json."""
+    rows = {f"nec{row['n_ec']}": row for row in summary["rows"]}
+    declared = {"mlp_mse": {key: row["mlp_mse_mean"] for key, row in rows.items()},
+                "mlp_std": {key: row["mlp_mse_std"] for key, row in rows.items()},
+                "reference_mse": {key: row["reference_mse_mean"] for key, row in rows.items()
+                                  if row["reference_mse_mean"] is not None},
+                "floor_mse": {key: row["floor_mse_mean"] for key, row in rows.items()}}
+    return {name: values for name, values in declared.items() if values}
 
 
 def _fmt(mean, std, digits=2) -> str:
@@ -122,11 +134,12 @@ def plot_csv(summary: dict) -> str:
     return "\n".join([header, *lines]) + "\n"
 
 
-def write_report(metrics_dir: str | Path, out_dir: str | Path, n_ecs, seeds) -> dict:
+def write_report(results_dir: str | Path, out_dir: str | Path, n_ecs, seeds) -> dict:
     out_dir = Path(out_dir)
-    summary = summarize(collect(metrics_dir, n_ecs, seeds))
+    summary = summarize(collect(results_dir, n_ecs, seeds))
     plot(out_dir / "figures" / "real_mse_vs_nec.png", summary)
     write_text_atomic(out_dir / "real_nec.md", markdown(summary))
     write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(summary))
-    write_text_atomic(out_dir / "real_nec.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(out_dir / "real_nec_detail.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(out_dir / "real_nec.json", json.dumps(declared_metrics(summary), indent=2) + "\n")
     return summary

@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 
 from elastic_context.errors import DataError  # noqa: E402
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
-from elastic_context.reports.runs import read_run_metrics  # noqa: E402
+from elastic_context.reports.runs import MM2_PER_M2, read_run_detail  # noqa: E402
 from elastic_context.reports.stats import paired, ratio_of_means  # noqa: E402
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
@@ -34,9 +34,9 @@ COMPARISONS = (("ec1", "baseline"), ("ec1", "oracle"), ("ec2", "ec1"), ("ec5", "
 RATIOS = (("baseline", "ec1"), ("ec1", "oracle"))  # (numerator, denominator) of the headline ratios
 
 
-def collect(metrics_dir: str | Path, variants, seeds) -> dict[str, dict[int, dict]]:
+def collect(results_dir: str | Path, variants, seeds) -> dict[str, dict[int, dict]]:
     """{variant: {seed: metrics}} for exactly the runs of the params."""
-    return {variant: {seed: read_run_metrics(Path(metrics_dir) / variant / f"{seed}.json") for seed in seeds}
+    return {variant: {seed: read_run_detail(Path(results_dir) / variant / f"{seed}.json") for seed in seeds}
             for variant in variants}
 
 
@@ -96,6 +96,24 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
             "paper_ratios": {"baseline_over_ec1": 3.169 / 0.269, "ec1_over_oracle": 0.269 / 0.207}}
 
 
+def declared_metrics(summary: dict) -> dict:
+    """What `dvc exp show` compares (reports/table1.json): Table I's rows, graph errors in mm², and
+    the two ratios with their 95 % interval and p over (seed, test textile) pairs: one-sided for
+    ec1 < baseline, two-sided for ec1 vs oracle. The rest is in table1_detail.json."""
+    rows = summary["rows"]
+    declared = {"force_mse": {v: row["force_mse_mean"] for v, row in rows.items()},
+                "force_std": {v: row["force_mse_std"] for v, row in rows.items()},
+                "graph_mse": {v: row["graph_mse_mean"] * MM2_PER_M2 for v, row in rows.items()},
+                "graph_std": {v: row["graph_mse_std"] * MM2_PER_M2 for v, row in rows.items()}}
+    tests = {"baseline_over_ec1": ("ec1_vs_baseline", "p_one_sided", "p_value_one_sided_t"),
+             "ec1_over_oracle": ("ec1_vs_oracle", "p_two_sided", "p_value_log_paired_t")}
+    for key, interval in summary["ratio_intervals"].items():
+        comparison, name, source = tests[key]
+        declared[key] = {"ratio": interval["ratio"], "ci_low": interval["ci95_low"], "ci_high": interval["ci95_high"],
+                         name: summary["comparisons"][comparison]["per_textile"][source]}
+    return declared
+
+
 def markdown(summary: dict) -> str:
     lines = ["# Table I: force-forecasting rollout on unseen simulated textiles", "",
              "Rollout from the first graph of each test textile over the 33 actions, predictions fed back.",
@@ -136,7 +154,7 @@ def markdown(summary: dict) -> str:
                          f"{textile['p_value_log_paired_t']:.3g} | {textile['p_value_one_sided_t']:.3g} | "
                          f"{textile['p_value_one_sided_wilcoxon']:.3g} |")
     seeds = sorted({s for row in rows.values() for s in row["seeds"]})
-    lines += ["", f"Seeds: {seeds}; test textiles per run: see metrics/train_sim/<variant>/<seed>.json.", ""]
+    lines += ["", f"Seeds: {seeds}; test textiles per run: see results/train_sim/<variant>/<seed>.json.", ""]
     if summary.get("error_by_k_figure"):
         lines += [f"![Rollout force MSE against k]({summary['error_by_k_figure']})", ""]
     if summary.get("forecast_figure"):
@@ -187,11 +205,11 @@ def read_forecast(path: Path) -> dict[float, np.ndarray]:
     return {k: np.asarray(values) for k, values in rows.items()}
 
 
-def plot_forecasts(path: str | Path, metrics_dir: str | Path, variants, seed: int) -> None:
+def plot_forecasts(path: str | Path, results_dir: str | Path, variants, seed: int) -> None:
     """Paper Fig. 5: per variant, the rollout (lines) vs the simulation (dots) on the test textiles."""
     fig, axes = plt.subplots(1, len(variants), figsize=(5 * len(variants), 3.8), squeeze=False, sharey=True)
     for axis, variant in zip(axes[0], variants):
-        forecasts = read_forecast(Path(metrics_dir) / variant / f"{seed}_forecast.csv")
+        forecasts = read_forecast(Path(results_dir) / variant / f"{seed}_forecast.csv")
         colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(forecasts), 1)))
         for (k, values), color in zip(sorted(forecasts.items()), colors):
             axis.plot(values[:, 0] * 100, values[:, 1], "o", ms=2.5, color=color)
@@ -227,16 +245,17 @@ def plot_error_by_k(path: str | Path, runs: dict[str, dict[int, dict]]) -> None:
     plt.close(fig)
 
 
-def write_report(metrics_dir: str | Path, out_dir: str | Path, variants, seeds) -> dict:
-    runs = collect(metrics_dir, variants, seeds)
+def write_report(results_dir: str | Path, out_dir: str | Path, variants, seeds) -> dict:
+    runs = collect(results_dir, variants, seeds)
     summary = summarize(runs)
     shown = [v for v in ("baseline", "ec1") if v in runs] or list(variants)[:2]
     figure = Path(out_dir) / "figures" / "sim_forecasts.png"
-    plot_forecasts(figure, metrics_dir, shown, min(seeds))
+    plot_forecasts(figure, results_dir, shown, min(seeds))
     summary["forecast_figure"] = str(figure.relative_to(out_dir))
     by_k = Path(out_dir) / "figures" / "sim_error_by_k.png"
     plot_error_by_k(by_k, runs)
     summary["error_by_k_figure"] = str(by_k.relative_to(out_dir))
     write_text_atomic(Path(out_dir) / "table1.md", markdown(summary))
-    write_text_atomic(Path(out_dir) / "table1.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(Path(out_dir) / "table1_detail.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(Path(out_dir) / "table1.json", json.dumps(declared_metrics(summary), indent=2) + "\n")
     return summary

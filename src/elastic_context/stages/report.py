@@ -25,11 +25,11 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 )
 
 
-def run(params_path: Path, real_metrics: Path, sim_metrics: Path, out: Path) -> tuple[dict, dict]:
+def run(params_path: Path, real_results: Path, sim_results: Path, out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
     remove_stale_temporaries(out, out / "figures")
-    summary = real.write_report(real_metrics, out, params.train_real.n_ec, params.train_real.seeds)
-    table = sim.write_report(sim_metrics, out, params.train_sim.variants, params.train_sim.seeds)
+    summary = real.write_report(real_results, out, params.train_real.n_ec, params.train_real.seeds)
+    table = sim.write_report(sim_results, out, params.train_sim.variants, params.train_sim.seeds)
     figures = []
     for source, name, caption in COPIED_FIGURES:
         if not Path(source).is_file():
@@ -46,12 +46,12 @@ def run(params_path: Path, real_metrics: Path, sim_metrics: Path, out: Path) -> 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
-    parser.add_argument("--sim-metrics-dir", type=Path, default=Path("metrics/train_sim"))
+    parser.add_argument("--real-results-dir", type=Path, default=Path("results/train_real"))
+    parser.add_argument("--sim-results-dir", type=Path, default=Path("results/train_sim"))
     parser.add_argument("--out", type=Path, default=Path("reports"))
     args = parser.parse_args(argv)
     try:
-        summary, table = run(args.params, args.metrics_dir, args.sim_metrics_dir, args.out)
+        summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.out)
     except ElasticContextError as error:
         print(f"report: error: {error}", file=sys.stderr)
         return 1

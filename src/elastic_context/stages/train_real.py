@@ -1,6 +1,7 @@
 """Stage train_real (DVC matrix n_ec × seed): train the real-world MLP, track it, write metrics.
 
-Writes metrics/train_real/<n_ec>/<seed>.json and data/models/real/<n_ec>/<seed>.pt, and one
+Writes metrics/train_real/<n_ec>/<seed>.json (the declared scalars), results/train_real/<n_ec>/<seed>.json
+(per test textile, splits), data/models/real/<n_ec>/<seed>.pt, and one
 MLflow run `nec<n>-seed<s>` in experiment `real-force-forecasting`.
 """
 
@@ -20,8 +21,10 @@ from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import remove_stale_temporaries, write_json_atomic
+from elastic_context.io import remove_stale_temporaries
 from elastic_context.plots.forecast import plot_real_forecasts
+from elastic_context.reports.runs import real_scalars, write_run
+from elastic_context.training.progress import announce
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
 EXPERIMENT = "real-force-forecasting"
@@ -63,13 +66,15 @@ def log_run(client, experiment_id: str, result: RealRunResult, params: dict, fig
     return run_id
 
 
-def run(params_path: Path, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path) -> dict:
+def run(params_path: Path, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path,
+        results_dir: Path) -> dict:
     params = load_params(params_path)
     cfg = params.train_real
     if not 0 <= n_ec <= params.real.n_ec_max:
         raise ElasticContextError(f"--n-ec {n_ec}: allowed 0..{params.real.n_ec_max} (real.n_ec_max)")
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    remove_stale_temporaries(metrics_dir / str(n_ec), model_dir / str(n_ec))
+    remove_stale_temporaries(metrics_dir / str(n_ec), model_dir / str(n_ec), results_dir / str(n_ec))
+    announce("train_real", (n_ec, seed), cfg.n_ec, cfg.seeds)  # a progress line only: no output reads the lists
     textiles, meta = read_dataset(dataset)
     torch.set_num_threads(1)  # an 8-unit MLP: thread start-up costs more than it saves
     result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, n_ec, seed)
@@ -82,7 +87,8 @@ def run(params_path: Path, n_ec: int, seed: int, dataset: Path, metrics_dir: Pat
     log_run(client, experiment_id, result, run_params, figure)
     payload = metrics_payload(result)  # no MLflow run id: the same inputs must give the same file
     save_model(model_dir / str(n_ec) / f"{seed}.pt", result, cfg)
-    write_json_atomic(metrics_dir / str(n_ec) / f"{seed}.json", payload)
+    write_run(metrics_dir / str(n_ec) / f"{seed}.json", real_scalars(payload), results_dir / str(n_ec) / f"{seed}.json",
+              payload)
     return payload
 
 
@@ -94,9 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
     parser.add_argument("--model-dir", type=Path, default=Path("data/models/real"))
+    parser.add_argument("--results-dir", type=Path, default=Path("results/train_real"))
     args = parser.parse_args(argv)
     try:
-        payload = run(args.params, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir)
+        payload = run(args.params, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
+                      args.results_dir)
     except ElasticContextError as error:
         print(f"train_real: error: {error}", file=sys.stderr)
         return 1

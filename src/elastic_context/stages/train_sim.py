@@ -1,6 +1,7 @@
 """Stage train_sim (DVC matrix variant × seed): train the EC-GNN, roll it out, track it, write metrics.
 
-Writes metrics/train_sim/<variant>/<seed>.json and <seed>_forecast.csv (the rollouts),
+Writes metrics/train_sim/<variant>/<seed>.json (the declared scalars), results/train_sim/<variant>/
+<seed>.json (per test textile, splits) and <seed>_forecast.csv (the rollouts),
 data/models/sim/<variant>/<seed>.pt (weights of the
 best validation epoch, normalisers included) and one MLflow run `<variant>-seed<s>` in experiment
 `sim-force-forecasting`.
@@ -21,8 +22,10 @@ from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.sim_graphs import load_textiles, variant_n_ec
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import remove_stale_temporaries, save_torch_atomic, write_json_atomic, write_text_atomic
+from elastic_context.io import remove_stale_temporaries, save_torch_atomic, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
+from elastic_context.reports.runs import sim_scalars, write_run
+from elastic_context.training.progress import announce
 from elastic_context.training.sim import SimRunResult, train_and_evaluate
 
 EXPERIMENT = "sim-force-forecasting"
@@ -53,7 +56,8 @@ def forecast_csv(result: SimRunResult, a_max_m: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir: Path, model_dir: Path) -> dict:
+def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir: Path, model_dir: Path,
+        results_dir: Path) -> dict:
     params = load_params(params_path)
     cfg = params.train_sim
     try:
@@ -61,7 +65,8 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     except ValueError as error:
         raise ElasticContextError(f"--variant: {error}") from None
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    remove_stale_temporaries(metrics_dir / variant, model_dir / variant)
+    remove_stale_temporaries(metrics_dir / variant, model_dir / variant, results_dir / variant)
+    announce("train_sim", (variant, seed), cfg.variants, cfg.seeds)  # a progress line only: no output reads the lists
     textiles = load_textiles(episodes)
     torch.set_num_threads(cfg.threads)
     result = train_and_evaluate(textiles, cfg, variant, seed)
@@ -91,8 +96,8 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
                                for k in result.test_ks},
                "test_ks": result.test_ks, "val_ks": result.val_ks, "best_epoch": result.best_epoch}  # no run id: same inputs, same file
-    write_text_atomic(metrics_dir / variant / f"{seed}_forecast.csv", forecast_csv(result, params.simulate.a_max_m))
-    write_json_atomic(metrics_dir / variant / f"{seed}.json", payload)
+    write_text_atomic(results_dir / variant / f"{seed}_forecast.csv", forecast_csv(result, params.simulate.a_max_m))
+    write_run(metrics_dir / variant / f"{seed}.json", sim_scalars(payload), results_dir / variant / f"{seed}.json", payload)
     return payload
 
 
@@ -104,9 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=Path, default=Path(EPISODES))
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_sim"))
     parser.add_argument("--model-dir", type=Path, default=Path("data/models/sim"))
+    parser.add_argument("--results-dir", type=Path, default=Path("results/train_sim"))
     args = parser.parse_args(argv)
     try:
-        payload = run(args.params, args.variant, args.seed, args.episodes, args.metrics_dir, args.model_dir)
+        payload = run(args.params, args.variant, args.seed, args.episodes, args.metrics_dir, args.model_dir,
+                      args.results_dir)
     except ElasticContextError as error:
         print(f"train_sim: error: {error}", file=sys.stderr)
         return 1

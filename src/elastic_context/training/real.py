@@ -14,6 +14,7 @@ from elastic_context.data.real import Textile
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.training.batches import batch_loader, quiet_lightning
+from elastic_context.training.progress import EpochProgress
 
 
 class EpochHistory(pl.Callback):
@@ -73,7 +74,8 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
     history = EpochHistory()
     trainer = pl.Trainer(
         max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
-        enable_progress_bar=False, enable_model_summary=False, deterministic=True, callbacks=[history],
+        enable_progress_bar=False, enable_model_summary=False, deterministic=True,
+        callbacks=[history, EpochProgress(f"train_real n_ec {n_ec} seed {seed}")],
     )
     trainer.fit(module, train_dataloaders=batch_loader(tensors, cfg.batch_size, seed))
     module.eval()

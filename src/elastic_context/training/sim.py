@@ -25,6 +25,7 @@ from elastic_context.data import sim_graphs as sg
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.training.batches import batch_loader, quiet_lightning
+from elastic_context.training.progress import EpochProgress
 
 
 SELECTION_METRIC = {"rollout": "val/rollout_force_mse", "one_step": "val/loss"}
@@ -154,7 +155,8 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
                           cfg.val_rollout_every)
     trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False,
                          enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-                         deterministic=True, callbacks=[best], num_sanity_val_steps=0)
+                         deterministic=True, callbacks=[best, EpochProgress(f"train_sim {variant} seed {seed}")],
+                         num_sanity_val_steps=0)
     trainer.fit(module, train_dataloaders=batch_loader(train, cfg.batch_size, seed),
                 val_dataloaders=batch_loader(val, max(len(val[0]), 1), seed))
     module.load_state_dict(best.best_state)
