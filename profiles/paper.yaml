@@ -4,8 +4,8 @@
 # Run it as an experiment:
 #   make exp PROFILE=paper          (or: dvc exp run $(elastic-context profile paper))
 # A killed run resumes where it stopped: finished textiles and finished (variant, seed) runs are kept.
-# Epochs: the paper trains 2000; here one epoch over 72 training textiles is ~75 optimiser steps and
-# ~2 s, so 2000 epochs x 15 runs would be ~17 h on 2 cores. The weights kept are those of the best
+# Epochs: the paper trains 2000; here one epoch over 72 training textiles is ~75 optimiser steps, and
+# a 50-epoch run took about 1 min on 2 cores (2026-12-15), so 2000 epochs x 15 runs would be ~10 h. The weights kept are those of the best
 # validation rollout (train_sim.selection).
 simulate:
   k_step: 1
