@@ -36,7 +36,7 @@ install-test: $(TEST_STAMP)
 repro: $(STAMP)
 	$(DVC) repro
 	@echo
-	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run JSON)."
+	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run scalars), results/ (per-run detail)."
 	@echo "MLflow runs: $(MLFLOW_TRACKING_URI)  (browse them with: make ui)"
 
 # One DVC experiment with a profile's params (default = params.yaml as it is; others: profiles/*.yaml)
