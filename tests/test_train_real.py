@@ -97,6 +97,9 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert {"test/force_mse", "test/floor_mse", "test/reference_mse", "train/loss"} <= set(run.data.metrics)
     assert len(client.get_metric_history(run.info.run_id, "train/loss")) == 3
     assert run.data.params["n_ec"] == "1" and run.data.tags["seed"] == "0" and "git_commit" in run.data.tags
+    from importlib import metadata
+    assert run.data.tags["version.torch"] == metadata.version("torch")
+    assert {f"version.{p}" for p in ("pytorch-lightning", "torch-geometric", "pybullet", "mlflow", "dvc")} <= set(run.data.tags)
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"per_textile.csv", "0_forecast.png"} <= artifacts
 

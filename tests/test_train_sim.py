@@ -124,6 +124,7 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
     assert len(client.get_metric_history(runs["ec1-seed0"].info.run_id, "val/loss")) == 2
     assert {"per_textile.csv", "0_forecast.png", "0.pt"} <= {a.path for a in client.list_artifacts(runs["ec1-seed0"].info.run_id)}
     assert runs["ec1-seed0"].data.params["variant"] == "ec1" and "dataset_dvc_md5" in runs["ec1-seed0"].data.params
+    assert runs["ec1-seed0"].data.tags["version.pybullet"] and runs["ec1-seed0"].data.tags["version.torch-geometric"]
 
 
 def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatch):

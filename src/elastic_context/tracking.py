@@ -63,9 +63,25 @@ def git_commit(root: Path | None = None) -> str:
         return "unknown"
 
 
+RECORDED_PACKAGES = ("torch", "pytorch-lightning", "torch-geometric", "pybullet", "mlflow", "dvc")
+
+
+def package_versions() -> dict[str, str]:
+    """`version.<package>` tags: the versions that produced a run (requirements.lock pins them all)."""
+    from importlib import metadata
+
+    versions = {}
+    for package in RECORDED_PACKAGES:
+        try:
+            versions[f"version.{package}"] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[f"version.{package}"] = "not installed"
+    return versions
+
+
 def provenance_tags() -> dict[str, str]:
-    """Tags that trace a run to its code and DVC experiment."""
-    tags = {"git_commit": git_commit()}
+    """Tags that trace a run to its code, package versions and DVC experiment."""
+    tags = {"git_commit": git_commit(), **package_versions()}
     for variable, tag in (("DVC_EXP_NAME", "dvc_exp_name"), ("DVC_EXP_BASELINE_REV", "dvc_exp_baseline_rev")):
         if os.environ.get(variable):
             tags[tag] = os.environ[variable]
