@@ -1,4 +1,4 @@
-# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (n_ec × seed); both → report
+# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (model × n_ec × seed); both → report
 # Every stage lists the modules it imports, the params keys it reads and its data. PYTHONPATH=src:
 # a stage runs the code of its own workspace (a queued experiment's copy too), not the installed one.
 stages:
@@ -50,9 +50,10 @@ stages:
 
   train_real:
     matrix:
+      model: ${train_real.models}
       n_ec: ${train_real.n_ec}
       seed: ${train_real.seeds}
-    cmd: PYTHONPATH=src python -m elastic_context.stages.train_real --n-ec ${item.n_ec} --seed ${item.seed}
+    cmd: PYTHONPATH=src python -m elastic_context.stages.train_real --model ${item.model} --n-ec ${item.n_ec} --seed ${item.seed}
     deps:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
@@ -79,13 +80,13 @@ stages:
       - train_real.batch_size
       - train_real.test_per_stitch
     outs:
-      - data/models/real/${item.n_ec}/${item.seed}.pt
-      - data/models/real/${item.n_ec}/${item.seed}_forecast.png
+      - data/models/real/${item.model}/${item.n_ec}/${item.seed}.pt
+      - data/models/real/${item.model}/${item.n_ec}/${item.seed}_forecast.png
       # per test textile and the split: read by the report, kept out of `metrics:` (README)
-      - results/train_real/${item.n_ec}/${item.seed}.json:
+      - results/train_real/${item.model}/${item.n_ec}/${item.seed}.json:
           cache: false
     metrics:
-      - metrics/train_real/${item.n_ec}/${item.seed}.json:
+      - metrics/train_real/${item.model}/${item.n_ec}/${item.seed}.json:
           cache: false
 
   train_sim:
@@ -165,6 +166,7 @@ stages:
       - src/elastic_context/reports/stats.py
     params:
       # which runs make up the tables (a metrics file of an earlier params set is not read)
+      - train_real.models
       - train_real.n_ec
       - train_real.seeds
       - train_sim.variants
@@ -199,5 +201,5 @@ stages:
       - reports/real_nec_plot.csv:
           cache: false
           x: n_ec
-          y: mlp_mse_mean
+          y: [mlp_mse_mean, ec_curve_mse_mean, pchip_reference_mse_mean]
           title: Force MSE [N²] vs n_EC on unseen real textiles

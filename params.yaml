@@ -16,6 +16,7 @@ real:
   min_frames: 50
 
 train_real:
+  models: [mlp, ec_curve]     # mlp: the paper's 2×8 MLP on [strain, log EC]; ec_curve: the EC points' monotone cubic + a learned correction (docs/data.md)
   n_ec: [0, 1, 2, 3, 4, 5]
   seeds: [0, 1]               # 2 seeds in the 30-min default; the paper profile runs 6
   hidden: [8, 8]

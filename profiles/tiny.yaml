@@ -1,6 +1,6 @@
 # A smoke-scale profile for the whole-pipeline integration test (tests/test_pipeline.py): 4 simulated
 # textiles with a shorter dressing task (4 folds: one test and one validation textile per run), 2 GNN
-# variants and 2 real n_EC values × 2 seeds, few epochs.
+# variants and both real models × 2 n_EC values × 2 seeds, few epochs.
 # Numbers from it only show that every stage runs; they mean nothing about the paper's claims.
 simulate:
   k_start: 20

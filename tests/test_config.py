@@ -15,6 +15,7 @@ BAD_PARAMS = [
     ({"train_real": {"n_ec": [-1]}}, "train_real.n_ec: -1 is not allowed; allowed: integers 0..5"),
     ({"train_real": {"epochs": "many"}}, "train_real.epochs: 'many' is not allowed; allowed: an integer"),
     ({"train_real": {"seeds": []}}, "train_real.seeds: empty list"),
+    ({"train_real": {"models": ["mlp", "gp"]}}, "train_real.models: 'gp' is not allowed; allowed: mlp, ec_curve"),
     ({"simulate": {"workers": 0}}, "simulate.workers: 0 is not allowed; allowed: an integer >= 1"),
     ({"simulate": {"k_start": 50, "k_stop": 20}}, "simulate.k_stop: 20 is not allowed"),
     ({"simulate": {"n_ec": []}}, "simulate.n_ec: empty list"),
@@ -50,7 +51,7 @@ def test_not_yaml_and_missing_files(tmp_path):
 @pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "report"])
 def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stage):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
-    extra = {"train_real": ["--n-ec", "1", "--seed", "0"], "train_sim": ["--variant", "ec1", "--seed", "0"]}
+    extra = {"train_real": ["--model", "mlp", "--n-ec", "1", "--seed", "0"], "train_sim": ["--variant", "ec1", "--seed", "0"]}
     completed = subprocess.run([sys.executable, "-m", f"elastic_context.stages.{stage}", "--params", "params.yaml",
                                 *extra.get(stage, [])], cwd=tmp_path, capture_output=True, text=True,
                                env={"MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}", "PATH": ""})

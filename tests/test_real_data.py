@@ -133,7 +133,7 @@ def test_split_is_stratified_by_stitch_and_seeded(tmp_path):
 def test_forecast_inputs_never_reveal_the_trial_end(tmp_path):
     write_textile(tmp_path, "A B Garter X", modulus=300.0, n_trials=3)
     (textile,) = real.load_directory(tmp_path, CFG).textiles
-    samples = rs.training_samples([textile], n_ec=2)
+    samples = rs.training_samples([textile], n_ec=2, model="mlp", sigma_max=CFG.sigma_max)
     # features are [strain, log e_1, log e_2] only: no step index, no per-trial step size
     assert samples.features.shape[1] == 3
     np.testing.assert_allclose(samples.features[:33, 0], textile.trials[1].step_strain)
@@ -183,3 +183,55 @@ def test_facts_of_the_shared_stitch_by_stitch_files():
     preloaded = [(path.name, raw.name) for path in files for raw in real.read_recording(path).trials
                  if real.is_preloaded(raw, CFG)]
     assert len(preloaded) == 5
+
+
+def test_monotone_cubic_reference_is_exact_for_a_linear_material_and_the_line_for_one_point(tmp_path):
+    write_textile(tmp_path, "A B Garter X", modulus=300.0, n_trials=3)
+    (textile,) = real.load_directory(tmp_path, CFG).textiles
+    context, targets, _ = rs.test_pairs(textile)
+    strain = targets[0].step_strain
+    for n in (1, 2, 5):  # collinear EC points: the cubic is their line, and so is its continuation
+        np.testing.assert_allclose(rs.pchip_reference_force(strain, context, textile.width_m, n, 180.0),
+                                   targets[0].step_force, atol=0.05)
+    np.testing.assert_allclose(rs.pchip_reference_stress(strain, context, 1, 180.0), strain * context.ec[1][0])
+
+
+def test_monotone_cubic_reference_passes_through_the_ec_points_and_continues_along_its_end_tangent(tmp_path):
+    write_textile(tmp_path, "A B Garter X", modulus=300.0, n_trials=3, curvature=2.0)  # stiffening curve
+    (textile,) = real.load_directory(tmp_path, CFG).textiles
+    context = textile.trials[0]
+    strains, stresses = rs.ec_points(context, 4, 180.0)
+    np.testing.assert_allclose(stresses, [0.0, 45.0, 90.0, 135.0, 180.0])
+    np.testing.assert_allclose(rs.pchip_reference_stress(strains, context, 4, 180.0), stresses, atol=1e-9)
+    grid = np.linspace(0.0, 2.0 * strains[-1], 400)
+    stress = rs.pchip_reference_stress(grid, context, 4, 180.0)
+    assert stress[0] == 0.0 and np.all(np.diff(stress) >= 0)  # zero at zero strain, monotone
+    beyond = grid[grid > strains[-1]]
+    slopes = np.diff(rs.pchip_reference_stress(beyond, context, 4, 180.0)) / np.diff(beyond)
+    np.testing.assert_allclose(slopes, slopes[0], rtol=1e-9)  # a straight continuation
+
+
+def test_ec_curve_inputs_are_the_strain_relative_to_the_last_ec_point(tmp_path):
+    write_textile(tmp_path, "A B Garter X", modulus=300.0, n_trials=3)
+    (textile,) = real.load_directory(tmp_path, CFG).textiles
+    context = textile.trials[0]
+    strain = np.array([0.0, 0.3, 0.6, 1.2])
+    features, base = rs.model_inputs("ec_curve", strain, context, 3, 180.0)
+    last = 180.0 / context.ec[3][-1]
+    np.testing.assert_allclose(features[:, 0], strain / last)
+    np.testing.assert_allclose(base, rs.pchip_reference_stress(strain, context, 3, 180.0))
+    features, base = rs.model_inputs("ec_curve", strain, context, 0, 180.0)  # no EC: the strain itself, no base
+    np.testing.assert_allclose(features[:, 0], strain)
+    np.testing.assert_allclose(base, 0.0)
+    features, base = rs.model_inputs("mlp", strain, context, 2, 180.0)
+    np.testing.assert_allclose(features[1], [0.3, *np.log(context.ec[2])])
+    np.testing.assert_allclose(base, 0.0)
+
+
+def test_a_file_with_only_the_conditioning_stretch_names_the_flag_that_keeps_it(tmp_path, capsys):
+    write_textile(tmp_path, "A B Garter X", modulus=300.0, n_trials=1)
+    code = cli_main(["real", "inspect", str(tmp_path)])
+    error = capsys.readouterr().err
+    assert code == 2 and error.count("\n") == 1
+    assert "video1: conditioning first stretch" in error and "--keep-conditioning" in error
+    assert "real.exclude_conditioning: false" in error

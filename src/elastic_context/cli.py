@@ -85,29 +85,41 @@ def _cmd_real_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _aggregate(pairs: list[float]) -> dict | None:
+    return {"mse_mean": float(np.mean(pairs)), "pairs": len(pairs)} if pairs else None
+
+
 def _cmd_real_evaluate(args: argparse.Namespace) -> int:
+    """Scores every saved model on DIR. A textile counts as *seen* by a model when its sample id is
+    among that model's training textiles; `unseen` aggregates only (model, textile) pairs that were
+    not, so it is the one number to read as generalisation."""
     from elastic_context.data import real_samples as rs
-    from elastic_context.training.real import load_model, predict_force
+    from elastic_context.training.real import load_model
 
     args.dir = args.data_dir
     result = _load_real(Path(args.data_dir), _real_config(args))
-    models = sorted(Path(args.models).glob("*/*.pt"))
-    if not models:
-        raise UserError(f"{args.models}: no trained models (*/<seed>.pt); run `dvc repro train_real` first")
-    scores: dict[int, list[dict[str, float]]] = {}
-    for path in models:
-        module, meta = load_model(path)
-        n_ec = int(meta["n_ec"])
-        scores.setdefault(n_ec, []).append(rs.per_textile_mse(
-            result.textiles, lambda x, c, t: predict_force(module, x, c, t.step_strain, n_ec)))
+    paths = sorted(Path(args.models).glob("*/*/*.pt"))
+    if not paths:
+        raise UserError(f"{args.models}: no trained models (<model>/<n_ec>/<seed>.pt); run `dvc repro train_real` first")
+    runs: dict[tuple[str, int], list[tuple[dict[str, float], set[str]]]] = {}
+    for path in paths:
+        try:
+            forecaster, meta = load_model(path)
+        except (KeyError, RuntimeError, ValueError) as error:
+            raise UserError(f"{path}: not a train_real model of this version ({error}); rerun `dvc repro train_real`") from None
+        scores = rs.per_textile_mse(result.textiles, lambda x, c, t: forecaster.predict(x, c, t.step_strain))
+        runs.setdefault((forecaster.model, forecaster.n_ec), []).append((scores, set(meta["train_textiles"])))
     same_trial = [t.sample_id for t in result.textiles if rs.test_pairs(t)[2]]
-    output = {}
-    for n_ec, per_seed in sorted(scores.items()):
-        means = np.array([np.mean(list(s.values())) for s in per_seed])
-        output[str(n_ec)] = {
-            "mse_mean": float(means.mean()), "mse_std": float(means.std(ddof=1)) if means.size > 1 else 0.0,
-            "seeds": len(per_seed),
-            "per_textile": {tid: float(np.mean([s[tid] for s in per_seed])) for tid in per_seed[0]},
+    output: dict[str, dict] = {}
+    for (model, n_ec), seeds in sorted(runs.items()):
+        unseen = [s[tid] for s, seen in seeds for tid in s if tid not in seen]
+        seen_pairs = [s[tid] for s, seen in seeds for tid in s if tid in seen]
+        output.setdefault(model, {})[str(n_ec)] = {
+            "models": len(seeds),
+            "unseen": _aggregate(unseen), "seen": _aggregate(seen_pairs),
+            "per_textile": {tid: {"mse_mean": float(np.mean([s[tid] for s, _seen in seeds])),
+                                  "seen_in_training_by": sum(tid in seen for _s, seen in seeds)}
+                            for tid in seeds[0][0]},
             "same_trial_context": same_trial,
         }
     print(json.dumps(output, indent=2))
@@ -171,9 +183,11 @@ def build_parser() -> argparse.ArgumentParser:
     real_commands = real_parser.add_subparsers(dest="real_command", required=True)
     inspect = real_commands.add_parser("inspect", help="JSON summary of every recording in DIR")
     inspect.add_argument("dir", help="directory of *.h5 recordings")
-    evaluate = real_commands.add_parser("evaluate", help="evaluate the trained MLPs (every n_ec, all seeds) on DIR")
+    evaluate = real_commands.add_parser(
+        "evaluate", help="evaluate the trained force models (every model, n_ec and seed) on DIR; textiles a model "
+                         "was trained on are marked seen and aggregated apart from the unseen ones")
     evaluate.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
-    evaluate.add_argument("--models", default="data/models/real", help="trained models, <n_ec>/<seed>.pt")
+    evaluate.add_argument("--models", default="data/models/real", help="trained models, <model>/<n_ec>/<seed>.pt")
     for sub in (inspect, evaluate):
         sub.add_argument("--sigma-max", type=float, default=180.0, help="σ_max [N/m] (default 180)")
         sub.add_argument("--keep-conditioning", action="store_true",

@@ -55,10 +55,14 @@ class RealConfig:
             raise ConfigError("real.source_dir: empty; allowed: a directory of *.h5 recordings")
 
 
+REAL_MODELS = ("mlp", "ec_curve")  # the paper's MLP; the EC read as curve points with a learned correction (docs/data.md)
+
+
 @dataclass(frozen=True)
 class TrainRealConfig:
-    """`train_real:` — the real-world MLP over n_ec × seed (stage train_real)."""
+    """`train_real:` — the real-world force models over model × n_ec × seed (stage train_real)."""
 
+    models: tuple[str, ...] = REAL_MODELS
     n_ec: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
     hidden: tuple[int, ...] = (8, 8)  # paper: two hidden layers of 8 units
@@ -68,6 +72,10 @@ class TrainRealConfig:
     test_per_stitch: int = 1  # unseen textiles per stitch pattern and split
 
     def validate(self, n_ec_max: int) -> None:
+        _non_empty("train_real.models", self.models)
+        for model in self.models:
+            if model not in REAL_MODELS:
+                raise ConfigError(f"train_real.models: {model!r} is not allowed; allowed: {', '.join(REAL_MODELS)}")
         _non_empty("train_real.n_ec", self.n_ec)
         for n in self.n_ec:
             if not isinstance(n, int) or not 0 <= n <= n_ec_max:

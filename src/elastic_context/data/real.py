@@ -51,6 +51,11 @@ TRACKING_GLITCH_MM = 2.0
 MAX_LENGTH_JUMP_FRACTION = 0.1  # of l0, between consecutive kept frames
 MAX_FORCE_JUMP_FRACTION = 0.4  # of the trial's peak force, between consecutive kept frames
 _VIDEO = re.compile(r"^video(\d+)$")
+CONDITIONING_REASON = "conditioning first stretch (real.exclude_conditioning)"
+# A file whose only trial is video1 is excluded rather than used: the first stretch is systematically
+# stiffer, and mixing it into the data silently would bias every EC read from it. The user decides.
+CONDITIONING_HINT = ("; to use video1, pass --keep-conditioning (elastic-context real …) "
+                     "or set real.exclude_conditioning: false (params.yaml)")
 
 
 @dataclass(frozen=True)
@@ -271,7 +276,7 @@ def build_textile(recording: Recording, cfg: RealConfig) -> Textile:
     trials, excluded = [], list(recording.problems)
     for index, raw in enumerate(recording.trials):
         if cfg.exclude_conditioning and index == 0 and raw.name == "video1":
-            excluded.append((raw.name, "conditioning first stretch (real.exclude_conditioning)"))
+            excluded.append((raw.name, CONDITIONING_REASON))
             continue
         if cfg.exclude_preloaded and is_preloaded(raw, cfg):
             excluded.append((raw.name, "starts pre-loaded: first frames missing (real.exclude_preloaded)"))
@@ -306,7 +311,8 @@ def load_directory(source_dir: str | Path, cfg: RealConfig) -> LoadResult:
             result.textiles.append(textile)
         else:
             reasons = "; ".join(f"{name}: {why}" for name, why in textile.excluded)
-            result.excluded_textiles.append((textile.sample_id, f"no usable trial ({reasons})"))
+            hint = CONDITIONING_HINT if any(why == CONDITIONING_REASON for _name, why in textile.excluded) else ""
+            result.excluded_textiles.append((textile.sample_id, f"no usable trial ({reasons}){hint}"))
     if not result.textiles:
         details = "; ".join(f"{sid}: {why}" for sid, why in result.excluded_textiles[:3])
         raise DataError(f"{source}: no usable recording ({details})")

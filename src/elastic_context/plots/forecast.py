@@ -24,7 +24,7 @@ def plot_real_forecasts(path: str | Path, result) -> None:
         axis.set_xlabel("strain [-]")
     axes[0][0].set_ylabel("force [N]")
     axes[0][0].legend(fontsize=8)
-    fig.suptitle(f"Real textiles, n_EC = {result.n_ec}, seed {result.seed}", fontsize=10)
+    fig.suptitle(f"Real textiles, {result.model}, n_EC = {result.n_ec}, seed {result.seed}", fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")

@@ -1,4 +1,10 @@
-"""The real-textile comparison (paper Fig. 6b): force MSE vs n_EC with references and paired tests."""
+"""The real-textile comparison (paper Fig. 6b): force MSE vs n_EC for every model family, beside the
+no-learning references, with paired tests per seed and per (seed, test textile).
+
+Conventions: means ± standard deviations over seeds use ddof = 1. Paired tests are those of
+reports/stats.py (t-test on log MSE, two-sided p). The references and the floor do not depend on the
+model, so they are read from the first model's runs.
+"""
 
 from __future__ import annotations
 
@@ -15,91 +21,144 @@ from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
 from elastic_context.reports.runs import read_run_detail  # noqa: E402
 from elastic_context.reports.stats import paired  # noqa: E402
 
+MODEL_LABELS = {"mlp": "paper MLP (2×8)", "ec_curve": "EC curve (learned correction)"}
+REFERENCES = (  # (key in a run's detail, label): no learning, from the EC points
+    ("reference", "linear EC reference"),
+    ("pchip_reference", "monotone-cubic EC reference"),
+)
 
-def collect(results_dir: str | Path, n_ecs, seeds) -> dict[int, dict[int, dict]]:
-    """{n_ec: {seed: metrics}} from results/train_real/<n_ec>/<seed>.json for exactly the runs of the
-    params (a file left from an earlier params set is not read)."""
-    return {n_ec: {seed: read_run_detail(Path(results_dir) / str(n_ec) / f"{seed}.json") for seed in seeds}
-            for n_ec in n_ecs}
+
+def collect(results_dir: str | Path, models, n_ecs, seeds) -> dict[str, dict[int, dict[int, dict]]]:
+    """{model: {n_ec: {seed: detail}}} from results/train_real/<model>/<n_ec>/<seed>.json for exactly
+    the runs of the params (a file left from an earlier params set is not read)."""
+    return {model: {n_ec: {seed: read_run_detail(Path(results_dir) / model / str(n_ec) / f"{seed}.json")
+                           for seed in seeds} for n_ec in n_ecs} for model in models}
 
 
-def _mean_std(values) -> tuple[float, float]:
-    values = np.asarray(values, dtype=float)
+def _mean_std(values) -> tuple[float | None, float | None]:
+    values = np.asarray([v for v in values if v is not None], dtype=float)
+    if values.size == 0:
+        return None, None
     return float(values.mean()), float(values.std(ddof=1)) if values.size > 1 else 0.0
 
 
-def summarize(runs: dict[int, dict[int, dict]]) -> dict:
+def _per_seed(runs: dict[int, dict], key: str = "force_mse") -> list[float]:
+    return [runs[seed][key] for seed in sorted(runs)]
+
+
+def _per_textile(runs: dict[int, dict], key: str = "per_textile") -> list[float]:
+    return [runs[seed][key][textile] for seed in sorted(runs) for textile in sorted(runs[seed][key])]
+
+
+def _compare(a_runs, b_runs, a_key="force_mse", b_key="force_mse") -> dict:
+    """Paired over seeds and over (seed, test textile): a's MSE against b's on the same splits."""
+    textile_key = lambda key: "per_textile" if key == "force_mse" else key.removesuffix("_mse") + "_per_textile"  # noqa: E731
+    return {"per_seed": paired(_per_seed(a_runs, a_key), _per_seed(b_runs, b_key)),
+            "per_textile": paired(_per_textile(a_runs, textile_key(a_key)), _per_textile(b_runs, textile_key(b_key)))}
+
+
+def summarize(runs: dict[str, dict[int, dict[int, dict]]]) -> dict:
+    models = list(runs)
+    first = runs[models[0]]
     rows = []
-    for n_ec in sorted(runs):
-        seeds = sorted(runs[n_ec])
-        mlp = [runs[n_ec][s]["force_mse"] for s in seeds]
-        reference = [runs[n_ec][s]["reference_mse"] for s in seeds if runs[n_ec][s]["reference_mse"] is not None]
-        floor = [runs[n_ec][s]["floor_mse"] for s in seeds]
-        row = {"n_ec": n_ec, "seeds": seeds}
-        row["mlp_mse_mean"], row["mlp_mse_std"] = _mean_std(mlp)
-        row["reference_mse_mean"], row["reference_mse_std"] = _mean_std(reference) if reference else (None, None)
-        row["floor_mse_mean"], row["floor_mse_std"] = _mean_std(floor)
+    for n_ec in sorted(first):
+        row = {"n_ec": n_ec, "seeds": sorted(first[n_ec])}
+        for model in models:
+            row[f"{model}_mse_mean"], row[f"{model}_mse_std"] = _mean_std(_per_seed(runs[model][n_ec]))
+        for key, _label in (*REFERENCES, ("floor", "floor")):
+            row[f"{key}_mse_mean"], row[f"{key}_mse_std"] = _mean_std(_per_seed(first[n_ec], f"{key}_mse"))
         rows.append(row)
-    comparisons = {}
-    if 1 in runs:
-        for n_ec in sorted(runs):
-            if n_ec == 1:
-                continue
-            common = sorted(set(runs[n_ec]) & set(runs[1]))
-            a = np.array([runs[n_ec][s]["force_mse"] for s in common])
-            b = np.array([runs[1][s]["force_mse"] for s in common])
-            comparisons[f"nec{n_ec}_vs_nec1"] = paired(a, b) if common else None
-        if 0 in runs:
-            common = sorted(set(runs[0]) & set(runs[1]))
-            ratios = [runs[0][s]["force_mse"] / runs[1][s]["force_mse"] for s in common]
-            comparisons["nec0_over_nec1_ratio_per_seed"] = dict(zip(map(str, common), ratios))
-            comparisons["nec0_over_nec1_min_ratio"] = float(min(ratios)) if ratios else None
-    splits = {str(s): runs[min(runs)][s]["test_textiles"] for s in sorted(runs[min(runs)])} if runs else {}
-    return {"rows": rows, "comparisons": comparisons, "splits": splits}
+    comparisons: dict[str, dict] = {}
+    for model in models:
+        by_n = runs[model]
+        if 1 in by_n:
+            for n_ec in sorted(by_n):
+                if n_ec != 1:
+                    comparisons[f"{model}/nec{n_ec}_vs_nec1"] = _compare(by_n[n_ec], by_n[1])
+            if 0 in by_n:
+                ratios = {str(s): by_n[0][s]["force_mse"] / by_n[1][s]["force_mse"] for s in sorted(by_n[0])}
+                comparisons[f"{model}/nec0_over_nec1_ratio_per_seed"] = ratios
+                comparisons[f"{model}/nec0_over_nec1_min_ratio"] = float(min(ratios.values()))
+        if model != "mlp":
+            for n_ec in sorted(n for n in by_n if n >= 1):
+                comparisons[f"{model}/nec{n_ec}_vs_pchip_reference"] = _compare(by_n[n_ec], first[n_ec],
+                                                                               b_key="pchip_reference_mse")
+            if "mlp" in runs:
+                for n_ec in sorted(by_n):
+                    comparisons[f"{model}/nec{n_ec}_vs_mlp"] = _compare(by_n[n_ec], runs["mlp"][n_ec])
+    lowest = min(first)
+    splits = {str(s): first[lowest][s]["test_textiles"] for s in sorted(first[lowest])}
+    return {"models": models, "rows": rows, "comparisons": comparisons, "splits": splits}
 
 
 def declared_metrics(summary: dict) -> dict:
     """What `dvc exp show` compares (reports/real_nec.json): the n_EC table, keyed `nec<n>`; the paired
     comparisons and splits are in real_nec_detail.json."""
     rows = {f"nec{row['n_ec']}": row for row in summary["rows"]}
-    declared = {"mlp_mse": {key: row["mlp_mse_mean"] for key, row in rows.items()},
-                "mlp_std": {key: row["mlp_mse_std"] for key, row in rows.items()},
-                "reference_mse": {key: row["reference_mse_mean"] for key, row in rows.items()
-                                  if row["reference_mse_mean"] is not None},
-                "floor_mse": {key: row["floor_mse_mean"] for key, row in rows.items()}}
-    return {name: values for name, values in declared.items() if values}
+    names = [name for model in summary["models"] for name in (f"{model}_mse", f"{model}_std")]
+    names += [f"{key}_mse" for key, _label in REFERENCES] + ["floor_mse"]
+    declared = {}
+    for name in names:
+        column = f"{name.removesuffix('_std')}_mse_std" if name.endswith("_std") else f"{name}_mean"
+        values = {key: row[column] for key, row in rows.items() if row[column] is not None}
+        if values:
+            declared[name] = values
+    return declared
 
 
 def _fmt(mean, std, digits=2) -> str:
     return "—" if mean is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
+def _comparison_row(label: str, value: dict) -> str:
+    seed, textile = value["per_seed"], value["per_textile"]
+    return (f"| {label} | {seed['wins']} / {seed['pairs']} | {seed['geo_mean_ratio']:.3f} | "
+            f"{seed['p_value_log_paired_t']:.3g} | {textile['wins']} / {textile['pairs']} | "
+            f"{textile['geo_mean_ratio']:.3f} | {textile['p_value_log_paired_t']:.3g} |")
+
+
 def markdown(summary: dict) -> str:
+    models = summary["models"]
+    columns = [MODEL_LABELS.get(m, m) for m in models] + [label for _key, label in REFERENCES] + ["floor"]
     lines = [
         "# Real textiles: force MSE vs EC dimension (paper Fig. 6b)",
         "",
         "Force-forecasting MSE [N²] on unseen stitch-by-stitch textiles (one per stitch pattern per seed),",
-        "mean ± std over seeds. *EC reference*: no learning, piecewise-linear stress through the EC points",
-        "(extrapolated past σ_max). *Floor*: the context trial's own full loading curve.",
+        "mean ± std over seeds (ddof = 1). Learned: *paper MLP*, the paper's 2×8 MLP on [strain, log EC];",
+        "*EC curve*, the monotone cubic through (0, 0) and the EC points plus a learned correction in the",
+        "strain relative to the last EC point (docs/data.md). No learning: the *linear* and the",
+        "*monotone-cubic* curve through (0, 0) and the EC points, continued linearly past the last point;",
+        "the *floor*, the context trial's own full loading curve.",
         "",
-        "| n_EC | MLP | EC reference | floor |",
-        "|---:|---:|---:|---:|",
+        "| n_EC | " + " | ".join(columns) + " |",
+        "|---:|" + "---:|" * len(columns),
     ]
     for row in summary["rows"]:
-        lines.append(f"| {row['n_ec']} | {_fmt(row['mlp_mse_mean'], row['mlp_mse_std'])} | "
-                     f"{_fmt(row['reference_mse_mean'], row['reference_mse_std'])} | "
-                     f"{_fmt(row['floor_mse_mean'], row['floor_mse_std'])} |")
+        cells = [_fmt(row[f"{m}_mse_mean"], row[f"{m}_mse_std"]) for m in models]
+        cells += [_fmt(row[f"{key}_mse_mean"], row[f"{key}_mse_std"]) for key, _label in (*REFERENCES, ("floor", ""))]
+        lines.append(f"| {row['n_ec']} | " + " | ".join(cells) + " |")
     comparisons = summary["comparisons"]
-    lines += ["", "## Paired comparisons across seeds (same split per seed)", "",
-              "| comparison | wins / seeds | geometric-mean MSE ratio | paired t-test on log MSE, p |", "|---|---:|---:|---:|"]
+    lines += ["", "## Paired comparisons (same split per seed)", "",
+              "Wins of the first against the second, geometric-mean MSE ratio (first/second) and the paired",
+              "t-test on log MSE (two-sided p), over seeds and over (seed, test textile) pairs.", "",
+              "| comparison | wins / seeds | ratio | p | wins / (seed, textile) | ratio | p |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
     for key, value in comparisons.items():
-        if key.endswith("_vs_nec1") and value:
-            lines.append(f"| n_EC = {key[3:key.index('_')]} vs n_EC = 1 | {value['wins']} / {value['pairs']} | "
-                         f"{value['geo_mean_ratio']:.3f} | {value['p_value_log_paired_t']:.3g} |")
-    if comparisons.get("nec0_over_nec1_min_ratio") is not None:
-        per_seed = ", ".join(f"seed {s}: {r:.1f}×" for s, r in comparisons["nec0_over_nec1_ratio_per_seed"].items())
-        lines += ["", f"n_EC = 0 over n_EC = 1 MSE ratio per seed: {per_seed} "
-                      f"(minimum {comparisons['nec0_over_nec1_min_ratio']:.1f}×)."]
+        model, name = key.split("/", 1)
+        label = MODEL_LABELS.get(model, model).split(" (")[0]
+        n_ec = name[3:name.index("_")] if name.startswith("nec") else ""
+        if name.endswith("_vs_nec1"):
+            lines.append(_comparison_row(f"{label}: n_EC = {n_ec} vs n_EC = 1", value))
+        elif name.endswith("_vs_pchip_reference"):
+            lines.append(_comparison_row(f"{label} vs monotone-cubic reference, n_EC = {n_ec}", value))
+        elif name.endswith("_vs_mlp"):
+            lines.append(_comparison_row(f"{label} vs paper MLP, n_EC = {n_ec}", value))
+    for model in models:
+        per_seed = comparisons.get(f"{model}/nec0_over_nec1_ratio_per_seed")
+        if per_seed:
+            text = ", ".join(f"seed {s}: {r:.1f}×" for s, r in per_seed.items())
+            lines += ["", f"{MODEL_LABELS.get(model, model)}, n_EC = 0 over n_EC = 1 MSE ratio per seed: {text} "
+                          f"(minimum {comparisons[f'{model}/nec0_over_nec1_min_ratio']:.1f}×)."]
     lines += ["", "## Test textiles per seed", ""]
     lines += [f"- seed {seed}: {', '.join(ids)}" for seed, ids in summary["splits"].items()]
     lines += ["", "![MSE vs n_EC](figures/real_mse_vs_nec.png)", ""]
@@ -108,19 +167,17 @@ def markdown(summary: dict) -> str:
 
 def plot(path: str | Path, summary: dict) -> None:
     rows = summary["rows"]
-    n = np.array([r["n_ec"] for r in rows])
-    fig, axis = plt.subplots(figsize=(6, 4))
-    axis.errorbar(n, [r["mlp_mse_mean"] for r in rows], yerr=[r["mlp_mse_std"] for r in rows],
-                  fmt="o-", capsize=3, label="MLP (mean ± std over seeds)")
-    with_ref = [r for r in rows if r["reference_mse_mean"] is not None]
-    axis.plot([r["n_ec"] for r in with_ref], [r["reference_mse_mean"] for r in with_ref], "s:", color="tab:green",
-              label="EC reference (no learning)")
-    axis.plot(n, [r["floor_mse_mean"] for r in rows], "-", color="grey", label="floor (own curve)")
-    level = [r["mlp_mse_mean"] for r in rows if r["n_ec"] == 1]
-    if level:
-        axis.axhline(level[0], ls="--", color="tab:blue", lw=1, label="MLP n_EC = 1")
+    fig, axis = plt.subplots(figsize=(6.5, 4.2))
+    for model, style in zip(summary["models"], ("o-", "D-", "^-")):
+        n = [r["n_ec"] for r in rows]
+        axis.errorbar(n, [r[f"{model}_mse_mean"] for r in rows], yerr=[r[f"{model}_mse_std"] for r in rows],
+                      fmt=style, capsize=3, label=f"{MODEL_LABELS.get(model, model)}, mean ± std over seeds")
+    for (key, label), style in zip(REFERENCES, ("s:", "v:")):
+        with_ref = [r for r in rows if r[f"{key}_mse_mean"] is not None]
+        axis.plot([r["n_ec"] for r in with_ref], [r[f"{key}_mse_mean"] for r in with_ref], style, label=f"{label} (no learning)")
+    axis.plot([r["n_ec"] for r in rows], [r["floor_mse_mean"] for r in rows], "-", color="grey", label="floor (own curve)")
     axis.set(yscale="log", xlabel="n_EC", ylabel="force MSE [N²]", title="Unseen real textiles")
-    axis.legend(fontsize=8)
+    axis.legend(fontsize=7)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -128,15 +185,15 @@ def plot(path: str | Path, summary: dict) -> None:
 
 
 def plot_csv(summary: dict) -> str:
-    header = "n_ec,mlp_mse_mean,reference_mse_mean,floor_mse_mean"
-    lines = [f"{r['n_ec']},{r['mlp_mse_mean']},{'' if r['reference_mse_mean'] is None else r['reference_mse_mean']},"
-             f"{r['floor_mse_mean']}" for r in summary["rows"]]
-    return "\n".join([header, *lines]) + "\n"
+    columns = [f"{m}_mse_mean" for m in summary["models"]] + [f"{k}_mse_mean" for k, _l in REFERENCES] + ["floor_mse_mean"]
+    lines = [",".join(["n_ec", *columns])]
+    lines += [",".join([str(r["n_ec"]), *("" if r[c] is None else repr(r[c]) for c in columns)]) for r in summary["rows"]]
+    return "\n".join(lines) + "\n"
 
 
-def write_report(results_dir: str | Path, out_dir: str | Path, n_ecs, seeds) -> dict:
+def write_report(results_dir: str | Path, out_dir: str | Path, models, n_ecs, seeds) -> dict:
     out_dir = Path(out_dir)
-    summary = summarize(collect(results_dir, n_ecs, seeds))
+    summary = summarize(collect(results_dir, models, n_ecs, seeds))
     plot(out_dir / "figures" / "real_mse_vs_nec.png", summary)
     write_text_atomic(out_dir / "real_nec.md", markdown(summary))
     write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(summary))

@@ -34,9 +34,11 @@ def sim_scalars(detail: dict) -> dict:
 
 
 def real_scalars(detail: dict) -> dict:
-    """Per (n_ec, seed): force MSE [N²] of the model, of the no-learning EC reference (absent for
-    n_ec = 0) and of the floor, each the mean over the test textiles."""
-    scalars = {"force_mse": detail["force_mse"], "reference_mse": detail["reference_mse"], "floor_mse": detail["floor_mse"]}
+    """Per (model, n_ec, seed): force MSE [N²] of the model, of the two no-learning EC references
+    (piecewise-linear and monotone cubic; absent for n_ec = 0) and of the floor, each the mean over
+    the test textiles."""
+    scalars = {"force_mse": detail["force_mse"], "reference_mse": detail["reference_mse"],
+               "pchip_reference_mse": detail["pchip_reference_mse"], "floor_mse": detail["floor_mse"]}
     return {key: value for key, value in scalars.items() if value is not None}
 
 

@@ -28,7 +28,8 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 def run(params_path: Path, real_results: Path, sim_results: Path, out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
     remove_stale_temporaries(out, out / "figures")
-    summary = real.write_report(real_results, out, params.train_real.n_ec, params.train_real.seeds)
+    summary = real.write_report(real_results, out, params.train_real.models, params.train_real.n_ec,
+                                params.train_real.seeds)
     table = sim.write_report(sim_results, out, params.train_sim.variants, params.train_sim.seeds)
     figures = []
     for source, name, caption in COPIED_FIGURES:

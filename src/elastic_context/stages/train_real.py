@@ -1,8 +1,9 @@
-"""Stage train_real (DVC matrix n_ec × seed): train the real-world MLP, track it, write metrics.
+"""Stage train_real (DVC matrix model × n_ec × seed): train one real-world force model, track it, write metrics.
 
-Writes metrics/train_real/<n_ec>/<seed>.json (the declared scalars), results/train_real/<n_ec>/<seed>.json
-(per test textile, splits), data/models/real/<n_ec>/<seed>.pt, and one
-MLflow run `nec<n>-seed<s>` in experiment `real-force-forecasting`.
+Writes metrics/train_real/<model>/<n_ec>/<seed>.json (the declared scalars),
+results/train_real/<model>/<n_ec>/<seed>.json (per test textile, splits),
+data/models/real/<model>/<n_ec>/<seed>.pt, and one MLflow run `<model>-nec<n>-seed<s>` in
+experiment `real-force-forecasting`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import torch
 from mlflow.entities import Metric, Param
 
 from elastic_context import tracking
-from elastic_context.config import load_params
+from elastic_context.config import REAL_MODELS, load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.errors import ElasticContextError
 from elastic_context.io import remove_stale_temporaries
@@ -32,31 +33,36 @@ EXPERIMENT = "real-force-forecasting"
 
 def metrics_payload(result: RealRunResult) -> dict:
     return {
-        "n_ec": result.n_ec, "seed": result.seed, "units": "N^2",
-        "force_mse": result.force_mse, "reference_mse": result.reference_mse, "floor_mse": result.floor_mse,
+        "model": result.model, "n_ec": result.n_ec, "seed": result.seed, "units": "N^2",
+        "force_mse": result.force_mse, "reference_mse": result.reference_mse,
+        "pchip_reference_mse": result.pchip_reference_mse, "floor_mse": result.floor_mse,
         "per_textile": result.per_textile, "reference_per_textile": result.reference_per_textile,
-        "floor_per_textile": result.floor_per_textile, "test_textiles": result.test_textiles,
+        "pchip_reference_per_textile": result.pchip_reference_per_textile,
+        "floor_per_textile": result.floor_per_textile, "train_textiles": result.train_textiles, "test_textiles": result.test_textiles,
         "same_trial_context": result.same_trial_context, "final_train_loss": result.train_loss[-1],
     }
 
 
 def log_run(client, experiment_id: str, result: RealRunResult, params: dict, figure: Path) -> str:
-    run = tracking.start_run(client, experiment_id, f"nec{result.n_ec}-seed{result.seed}",
-                             {**tracking.provenance_tags(), "n_ec": str(result.n_ec), "seed": str(result.seed)})
+    run = tracking.start_run(client, experiment_id, f"{result.model}-nec{result.n_ec}-seed{result.seed}",
+                             {**tracking.provenance_tags(), "model": result.model, "n_ec": str(result.n_ec),
+                              "seed": str(result.seed)})
     run_id = run.info.run_id
     client.log_batch(run_id, params=[Param(k, str(v)) for k, v in params.items()])
     history = [Metric("train/loss", loss, 0, epoch) for epoch, loss in enumerate(result.train_loss)]
     finals = {"test/force_mse": result.force_mse, "test/floor_mse": result.floor_mse}
     if result.reference_mse is not None:
         finals["test/reference_mse"] = result.reference_mse
+        finals["test/pchip_reference_mse"] = result.pchip_reference_mse
     history += [Metric(k, v, 0, 0) for k, v in finals.items()]
     tracking.log_metrics(client, run_id, history)
     table = io.StringIO()
     writer = csv.writer(table)
-    writer.writerow(["textile", "force_mse_n2", "reference_mse_n2", "floor_mse_n2"])
+    writer.writerow(["textile", "force_mse_n2", "reference_mse_n2", "pchip_reference_mse_n2", "floor_mse_n2"])
     for textile, value in result.per_textile.items():
         reference = result.reference_per_textile[textile] if result.reference_per_textile else ""
-        writer.writerow([textile, value, reference, result.floor_per_textile[textile]])
+        pchip = result.pchip_reference_per_textile[textile] if result.pchip_reference_per_textile else ""
+        writer.writerow([textile, value, reference, pchip, result.floor_per_textile[textile]])
     with tempfile.TemporaryDirectory() as scratch:
         csv_path = Path(scratch) / "per_textile.csv"
         csv_path.write_text(table.getvalue())
@@ -66,34 +72,39 @@ def log_run(client, experiment_id: str, result: RealRunResult, params: dict, fig
     return run_id
 
 
-def run(params_path: Path, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path,
+def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path,
         results_dir: Path) -> dict:
     params = load_params(params_path)
     cfg = params.train_real
+    if model not in REAL_MODELS:
+        raise ElasticContextError(f"--model {model}: allowed {', '.join(REAL_MODELS)}")
     if not 0 <= n_ec <= params.real.n_ec_max:
         raise ElasticContextError(f"--n-ec {n_ec}: allowed 0..{params.real.n_ec_max} (real.n_ec_max)")
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    remove_stale_temporaries(metrics_dir / str(n_ec), model_dir / str(n_ec), results_dir / str(n_ec))
-    announce("train_real", (n_ec, seed), cfg.n_ec, cfg.seeds)  # a progress line only: no output reads the lists
+    run_dir = Path(model) / str(n_ec)
+    remove_stale_temporaries(metrics_dir / run_dir, model_dir / run_dir, results_dir / run_dir)
+    # a progress line only: no output reads the lists
+    announce("train_real", (model, n_ec, seed), cfg.models, cfg.n_ec, cfg.seeds)
     textiles, meta = read_dataset(dataset)
     torch.set_num_threads(1)  # an 8-unit MLP: thread start-up costs more than it saves
-    result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, n_ec, seed)
+    result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, model, n_ec, seed)
 
-    figure = model_dir / str(n_ec) / f"{seed}_forecast.png"
+    figure = model_dir / run_dir / f"{seed}_forecast.png"
     plot_real_forecasts(figure, result)
-    run_params = {"n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
+    run_params = {"model": model, "n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
                   "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch,
                   "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
     log_run(client, experiment_id, result, run_params, figure)
     payload = metrics_payload(result)  # no MLflow run id: the same inputs must give the same file
-    save_model(model_dir / str(n_ec) / f"{seed}.pt", result, cfg)
-    write_run(metrics_dir / str(n_ec) / f"{seed}.json", real_scalars(payload), results_dir / str(n_ec) / f"{seed}.json",
+    save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
+    write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",
               payload)
     return payload
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", choices=REAL_MODELS, required=True)
     parser.add_argument("--n-ec", type=int, required=True)
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
@@ -103,14 +114,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results-dir", type=Path, default=Path("results/train_real"))
     args = parser.parse_args(argv)
     try:
-        payload = run(args.params, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
+        payload = run(args.params, args.model, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
                       args.results_dir)
     except ElasticContextError as error:
         print(f"train_real: error: {error}", file=sys.stderr)
         return 1
     reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
-    print(f"train_real n_ec={args.n_ec} seed={args.seed}: force MSE {payload['force_mse']:.2f} N² "
-          f"(EC reference {reference}, floor {payload['floor_mse']:.2f})")
+    pchip = "—" if payload["pchip_reference_mse"] is None else f"{payload['pchip_reference_mse']:.2f}"
+    print(f"train_real {args.model} n_ec={args.n_ec} seed={args.seed}: force MSE {payload['force_mse']:.2f} N² "
+          f"(EC references: linear {reference}, monotone cubic {pchip}; floor {payload['floor_mse']:.2f})")
     return 0
 
 
