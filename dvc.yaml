@@ -200,6 +200,12 @@ stages:
     plots:
       - reports/real_nec_plot.csv:
           cache: false
-          x: n_ec
-          y: [mlp_mse_mean, ec_curve_mse_mean, pchip_reference_mse_mean]
-          title: Force MSE [N²] vs n_EC on unseen real textiles
+
+# Plot definitions for `dvc plots show`: the n_EC curve of both real-world models beside the
+# monotone-cubic reference (a stage-level plot takes one y column only).
+plots:
+  - real_mse_vs_nec:
+      title: Force MSE [N²] vs n_EC on unseen real textiles
+      x: n_ec
+      y:
+        reports/real_nec_plot.csv: [mlp_mse_mean, ec_curve_mse_mean, pchip_reference_mse_mean]
