@@ -278,7 +278,7 @@ def test_readme_comparison_commands_print_readable_tables_at_120_columns(pipelin
             assert header[0] == "Experiment" and header[1:] and all(re.search(keep, name) for name in header[1:]), command
             assert "epochs2" in completed.stdout and "epochs4" in completed.stdout
         elif command.startswith("dvc metrics show"):
-            files = list((repo / command.split()[3]).glob("*/*.json"))
+            files = list((repo / command.split()[3]).rglob("*.json"))
             declared = set().union(*(flat_keys(json.loads(p.read_text())) for p in files))
             assert set(lines[0].split()) == {"Path"} | declared and len(lines) == 1 + len(files), command
         else:  # metrics diff: one row per changed metric, named as in the declared files
