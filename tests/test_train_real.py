@@ -1,6 +1,7 @@
 """Real-world force models: behaviour, and a fast end-to-end stage run into a real SQLite MLflow store."""
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -180,3 +181,25 @@ def test_unreachable_tracking_store_fails_before_training(tiny_project, monkeypa
     with pytest.raises(TrackingError, match="unreachable"):
         run_stage(root, "mlp", 0, 0)
     assert not (root / "metrics").exists() and not (root / "models").exists()
+
+
+def test_the_mlflow_run_spans_its_training_and_the_experiment_opens_as_model_training(tiny_project, monkeypatch):
+    root, uri = tiny_project
+    spans = []
+    train = stage.train_and_evaluate
+
+    def timed(*args, **kwargs):
+        started = time.time() * 1000
+        result = train(*args, **kwargs)
+        spans.append((started, time.time() * 1000))
+        return result
+
+    monkeypatch.setattr(stage, "train_and_evaluate", timed)
+    run_stage(root, "ec_curve", 1, 0)
+    client = MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name(stage.EXPERIMENT)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+    (run,) = client.search_runs([experiment.experiment_id])
+    (started, ended), = spans
+    assert run.info.start_time <= started and run.info.end_time >= ended  # its Duration covers the training
+    assert run.info.end_time - run.info.start_time < (ended - started) + 10_000  # and is not inflated

@@ -12,12 +12,18 @@ the current runs).
 Unreachable store: the stage fails *before* training with one line (`TrackingError`), so no
 compute is spent on results that could not be recorded; DVC metrics are only written by a run
 that was also tracked.
+
+The UI: experiments carry `mlflow.experimentKind = custom_model_development`, so MLflow 3 opens
+them on the runs table and metric charts of model training (not on its GenAI trace pages), and a
+run is recorded after training with the training's own start and end times (its Duration).
 """
 
 from __future__ import annotations
 
 import os
 import subprocess
+import tempfile
+import time
 from pathlib import Path
 
 from elastic_context.errors import ElasticContextError
@@ -88,6 +94,14 @@ def provenance_tags() -> dict[str, str]:
     return tags
 
 
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"  # MLflow 3's UI: the model-training view, not GenAI traces
+
+
+def now_ms() -> int:
+    return int(time.time() * 1000)
+
+
 def open_experiment(name: str, uri: str | None = None):
     """(MlflowClient, experiment id), or TrackingError naming the URI when the store is unusable."""
     from mlflow.tracking import MlflowClient
@@ -104,23 +118,47 @@ def open_experiment(name: str, uri: str | None = None):
         experiment = client.get_experiment_by_name(name)
         experiment_id = (experiment.experiment_id if experiment
                          else client.create_experiment(name, artifact_location=artifacts))
+        if experiment is None or experiment.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
+            client.set_experiment_tag(experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
     except Exception as error:  # MLflow raises many types (REST, SQLAlchemy, OSError)
         raise TrackingError(f"MLflow tracking store {uri} is unreachable: {str(error).splitlines()[0][:200]}") from None
     return client, experiment_id
 
 
-def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str]):
+def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str], start_time_ms: int | None = None):
     """A new run; older runs with the same name *and the same DVC experiment* (or none: plain
     `dvc repro`) get `superseded=true`. Runs of other DVC experiments are other results, not
     replaced ones, even when queued experiments run side by side."""
     same_name = client.search_runs(
         [experiment_id], filter_string=f"tags.`mlflow.runName` = '{run_name}'", max_results=1000)
     previous = [r for r in same_name if r.data.tags.get("dvc_exp_name") == tags.get("dvc_exp_name")]
-    run = client.create_run(experiment_id, run_name=run_name, tags={**tags, "superseded": "false"})
+    run = client.create_run(experiment_id, run_name=run_name, tags={**tags, "superseded": "false"},
+                            start_time=start_time_ms)
     for old in previous:
         client.set_tag(old.info.run_id, "superseded", "true")
         client.set_tag(old.info.run_id, "superseded_by", run.info.run_id)
     return run
+
+
+def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], params: dict, metrics: list,
+               artifacts: list[Path], texts: dict[str, str], started_ms: int) -> str:
+    """One finished training run: provenance and `tags`, `params` (stringified), `metrics` (MLflow
+    Metric entities), artifact files and in-memory text files (name → content), timed from
+    `started_ms` (when training began) to now. Returns the run id."""
+    from mlflow.entities import Param
+
+    run = start_run(client, experiment_id, run_name, {**provenance_tags(), **tags}, start_time_ms=started_ms)
+    run_id = run.info.run_id
+    client.log_batch(run_id, params=[Param(key, str(value)) for key, value in params.items()])
+    log_metrics(client, run_id, metrics)
+    with tempfile.TemporaryDirectory() as scratch:
+        for name, content in texts.items():
+            (Path(scratch) / name).write_text(content, encoding="utf-8")
+            client.log_artifact(run_id, str(Path(scratch) / name))
+    for artifact in artifacts:
+        client.log_artifact(run_id, str(artifact))
+    client.set_terminated(run_id, "FINISHED", end_time=now_ms())
+    return run_id
 
 
 def log_metrics(client, run_id: str, metrics: list) -> None:

@@ -12,11 +12,10 @@ import argparse
 import csv
 import io
 import sys
-import tempfile
 from pathlib import Path
 
 import torch
-from mlflow.entities import Metric, Param
+from mlflow.entities import Metric
 
 from elastic_context import tracking
 from elastic_context.config import REAL_MODELS, load_params
@@ -43,33 +42,24 @@ def metrics_payload(result: RealRunResult) -> dict:
     }
 
 
-def log_run(client, experiment_id: str, result: RealRunResult, params: dict, figure: Path) -> str:
-    run = tracking.start_run(client, experiment_id, f"{result.model}-nec{result.n_ec}-seed{result.seed}",
-                             {**tracking.provenance_tags(), "model": result.model, "n_ec": str(result.n_ec),
-                              "seed": str(result.seed)})
-    run_id = run.info.run_id
-    client.log_batch(run_id, params=[Param(k, str(v)) for k, v in params.items()])
+def run_metrics(result: RealRunResult) -> list[Metric]:
     history = [Metric("train/loss", loss, 0, epoch) for epoch, loss in enumerate(result.train_loss)]
     finals = {"test/force_mse": result.force_mse, "test/floor_mse": result.floor_mse}
     if result.reference_mse is not None:
         finals["test/reference_mse"] = result.reference_mse
         finals["test/pchip_reference_mse"] = result.pchip_reference_mse
-    history += [Metric(k, v, 0, 0) for k, v in finals.items()]
-    tracking.log_metrics(client, run_id, history)
+    return history + [Metric(k, v, 0, 0) for k, v in finals.items()]
+
+
+def per_textile_csv(result: RealRunResult) -> str:
     table = io.StringIO()
-    writer = csv.writer(table)
+    writer = csv.writer(table, lineterminator="\n")
     writer.writerow(["textile", "force_mse_n2", "reference_mse_n2", "pchip_reference_mse_n2", "floor_mse_n2"])
     for textile, value in result.per_textile.items():
         reference = result.reference_per_textile[textile] if result.reference_per_textile else ""
         pchip = result.pchip_reference_per_textile[textile] if result.pchip_reference_per_textile else ""
         writer.writerow([textile, value, reference, pchip, result.floor_per_textile[textile]])
-    with tempfile.TemporaryDirectory() as scratch:
-        csv_path = Path(scratch) / "per_textile.csv"
-        csv_path.write_text(table.getvalue())
-        client.log_artifact(run_id, str(csv_path))
-        client.log_artifact(run_id, str(figure))
-    client.set_terminated(run_id, "FINISHED")
-    return run_id
+    return table.getvalue()
 
 
 def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path,
@@ -87,6 +77,7 @@ def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metr
     announce("train_real", (model, n_ec, seed), cfg.models, cfg.n_ec, cfg.seeds)
     textiles, meta = read_dataset(dataset)
     torch.set_num_threads(1)  # an 8-unit MLP: thread start-up costs more than it saves
+    started_ms = tracking.now_ms()
     result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, model, n_ec, seed)
 
     figure = model_dir / run_dir / f"{seed}_forecast.png"
@@ -94,7 +85,9 @@ def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metr
     run_params = {"model": model, "n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
                   "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch,
                   "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
-    log_run(client, experiment_id, result, run_params, figure)
+    tracking.record_run(client, experiment_id, f"{model}-nec{n_ec}-seed{seed}",
+                        {"model": model, "n_ec": str(n_ec), "seed": str(seed)}, run_params, run_metrics(result),
+                        [figure], {"per_textile.csv": per_textile_csv(result)}, started_ms)
     payload = metrics_payload(result)  # no MLflow run id: the same inputs must give the same file
     save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
     write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import sys
-import tempfile
 from pathlib import Path
 
 import torch
-from mlflow.entities import Metric, Param
+from mlflow.entities import Metric
 
 from elastic_context import tracking
 from elastic_context.config import load_params
@@ -32,19 +32,20 @@ EXPERIMENT = "sim-force-forecasting"
 EPISODES = "data/sim/episodes"
 
 
-def log_run(client, experiment_id: str, result: SimRunResult, params: dict, artifacts: list[Path]) -> str:
-    run = tracking.start_run(client, experiment_id, f"{result.variant}-seed{result.seed}",
-                             {**tracking.provenance_tags(), "variant": result.variant, "seed": str(result.seed)})
-    run_id = run.info.run_id
-    client.log_batch(run_id, params=[Param(k, str(v)) for k, v in params.items()])
+def run_metrics(result: SimRunResult) -> list[Metric]:
     metrics = [Metric(name, value, 0, epoch) for epoch, row in enumerate(result.history) for name, value in row.items()]
     metrics += [Metric(f"test/{name}", value, 0, 0) for name, value in result.aggregate().items()]
     metrics.append(Metric("test/one_step_force_mse", result.one_step_force_mse, 0, 0))
-    tracking.log_metrics(client, run_id, metrics)
-    for artifact in artifacts:
-        client.log_artifact(run_id, str(artifact))
-    client.set_terminated(run_id, "FINISHED")
-    return run_id
+    return metrics
+
+
+def per_textile_csv(result: SimRunResult) -> str:
+    table = io.StringIO()
+    writer = csv.writer(table, lineterminator="\n")
+    writer.writerow(["k", "force_mse_n2", "graph_mse_m2"])
+    for k in result.test_ks:
+        writer.writerow([k, result.force_mse[k], result.graph_mse[k]])
+    return table.getvalue()
 
 
 def forecast_csv(result: SimRunResult, a_max_m: float) -> str:
@@ -69,6 +70,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     announce("train_sim", (variant, seed), cfg.variants, cfg.seeds)  # a progress line only: no output reads the lists
     textiles = load_textiles(episodes)
     torch.set_num_threads(cfg.threads)
+    started_ms = tracking.now_ms()
     result = train_and_evaluate(textiles, cfg, variant, seed)
 
     out = model_dir / variant
@@ -83,14 +85,9 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                   "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
                   "val_ks": ";".join(f"{k:g}" for k in result.val_ks),
                   "best_epoch": result.best_epoch}
-    with tempfile.TemporaryDirectory() as scratch:
-        table = Path(scratch) / "per_textile.csv"
-        with open(table, "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(["k", "force_mse_n2", "graph_mse_m2"])
-            for k in result.test_ks:
-                writer.writerow([k, result.force_mse[k], result.graph_mse[k]])
-        log_run(client, experiment_id, result, run_params, [table, figure, checkpoint])
+    tracking.record_run(client, experiment_id, f"{variant}-seed{seed}", {"variant": variant, "seed": str(seed)},
+                        run_params, run_metrics(result), [figure, checkpoint],
+                        {"per_textile.csv": per_textile_csv(result)}, started_ms)
     payload = {"variant": variant, "seed": seed, "units": {"force_mse": "N^2", "graph_mse": "m^2"},
                **result.aggregate(), "one_step_force_mse": result.one_step_force_mse,
                "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
