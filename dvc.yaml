@@ -6,6 +6,7 @@ stages:
     cmd: PYTHONPATH=src python -m elastic_context.stages.simulate
     deps:
       - src/elastic_context/stages/simulate.py
+      - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py

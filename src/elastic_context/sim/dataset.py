@@ -1,12 +1,16 @@
-"""Simulate many textiles in a process pool, reusing finished episodes whose config matches."""
+"""Simulate many textiles in parallel, reusing finished episodes whose config matches.
+
+The textiles run as tasks of `compute.executor`: local processes by default, or a Dask cluster's
+workers (ELASTIC_CONTEXT_SCHEDULER). A task returns its episode and this process writes it
+(atomically), so workers need no shared file system, and a worker that dies mid-textile loses
+only that textile, which the scheduler reruns elsewhere.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
 import json
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,6 +18,7 @@ import numpy as np
 from scipy.stats import spearmanr
 from tqdm import tqdm
 
+from elastic_context import compute
 from elastic_context.config import SimulateConfig
 from elastic_context.io import remove_stale_temporaries
 from elastic_context.sim import storage
@@ -34,13 +39,12 @@ def config_hash(cfg: EpisodeConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _simulate_and_write(k: float, cfg: EpisodeConfig, path: str, digest: str) -> tuple[float, str | None]:
+def simulate_one(k: float, cfg: EpisodeConfig) -> tuple[float, Episode | None, str | None]:
+    """(k, episode, None), or (k, None, reason) when the textile failed the stability check."""
     try:
-        episode = simulate_textile(k, cfg)
+        return k, simulate_textile(k, cfg), None
     except SimulationError as error:
-        return k, str(error)
-    storage.write_episode(Path(path), episode, cfg, digest)
-    return k, None
+        return k, None, str(error)
 
 
 @dataclass
@@ -69,15 +73,16 @@ def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, worke
         else:
             todo.append(k)
     if todo:
-        context = multiprocessing.get_context("spawn")  # a fresh interpreter per worker: no shared PyBullet state
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=context) as pool:
-            futures = [pool.submit(_simulate_and_write, k, cfg, str(storage.episode_path(out_dir, k)), digest)
-                       for k in todo]
-            for future in tqdm(as_completed(futures), total=len(futures), desc="simulate textiles", unit="textile"):
-                k, failure = future.result()
+        with compute.executor(min(workers, len(todo))) as pool:
+            tqdm.write(f"simulate: {len(todo)} textile(s) on {pool.where}")
+            futures = [pool.submit(simulate_one, k, cfg) for k in todo]
+            for future in tqdm(pool.as_completed(futures), total=len(futures), desc="simulate textiles", unit="textile"):
+                k, episode, failure = future.result()
                 if failure:
                     run.failures[k] = failure
                     tqdm.write(f"simulate: FAILED {failure}")
+                else:
+                    storage.write_episode(storage.episode_path(out_dir, k), episode, cfg, digest)
     for k in k_values:
         if k not in run.failures:
             run.episodes[k] = storage.read_episode(storage.episode_path(out_dir, k))

@@ -1,0 +1,96 @@
+"""Where fanned-out work runs: local processes (the default) or the workers of a Dask cluster.
+
+The compute setting is the environment variable `ELASTIC_CONTEXT_SCHEDULER`, not a param: an
+address says where a cluster lives, not what is computed, and the same params must give the same
+outputs on either.
+- unset or empty: a local process pool (`spawn`: a fresh interpreter per worker, no shared state),
+  with the stage's own worker count. Nothing to start.
+- `tcp://host:8786`: that Dask scheduler. Its workers run the tasks (their number is the
+  cluster's; the stage's worker count is not used). Workers must run this project's code: start
+  them from the same checkout and environment (README, "Running on a cluster"); a worker running
+  other simulator code is refused (`code_digest`).
+
+Both are `concurrent.futures`-style executors: `submit(fn, *args)` → future, `as_completed`,
+`future.result()`. A Dask task whose worker dies is rerun on another worker by the scheduler.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed as local_as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from elastic_context.errors import ElasticContextError
+
+SCHEDULER_ENV = "ELASTIC_CONTEXT_SCHEDULER"
+CONNECT_TIMEOUT_S = 20
+
+
+class ComputeError(ElasticContextError):
+    """The configured Dask scheduler cannot be reached, or its workers cannot run this code."""
+
+
+@dataclass
+class Executor:
+    """A pool's `submit` and the matching `as_completed`, and where the work runs (for messages)."""
+
+    submit: Callable[..., Any]
+    as_completed: Callable[..., Iterator]
+    where: str
+
+
+def scheduler_address() -> str | None:
+    return os.environ.get(SCHEDULER_ENV, "").strip() or None
+
+
+def code_digest(package_dir: Path | None = None) -> str:
+    """A digest of this package's Python sources: equal on a client and a worker that run the same code."""
+    root = package_dir or Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def worker_code_digest() -> str:
+    """`code_digest` as a worker computes it (a module-level function: a worker runs its own copy)."""
+    return code_digest()
+
+
+@contextmanager
+def executor(workers: int) -> Iterator[Executor]:
+    address = scheduler_address()
+    if address is None:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=max(workers, 1), mp_context=context) as pool:
+            yield Executor(pool.submit, local_as_completed, f"{workers} local process(es)")
+        return
+    from distributed import Client
+    from distributed import as_completed as dask_as_completed
+
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError) as error:
+        raise ComputeError(f"{SCHEDULER_ENV}={address}: no Dask scheduler reachable ({error})") from None
+    with client:
+        digests = client.run(worker_code_digest)  # {worker address: digest}, on every worker
+        mine = code_digest()
+        stale = sorted(worker for worker, digest in digests.items() if digest != mine)
+        if not digests:
+            raise ComputeError(f"{SCHEDULER_ENV}={address}: the scheduler has no workers")
+        if stale:
+            raise ComputeError(f"{SCHEDULER_ENV}={address}: worker(s) {', '.join(stale)} run other elastic_context "
+                               "code than this checkout; start them from it (README, Running on a cluster)")
+
+        def submit(fn, *args):
+            return client.submit(fn, *args, pure=False)
+
+        yield Executor(submit, dask_as_completed, f"Dask scheduler {address} ({len(digests)} workers)")

@@ -1,0 +1,159 @@
+"""The compute setting's cluster mode against a real Dask scheduler and 2 workers on 127.0.0.1.
+
+Each is a separate process started with the `dask` command line, as a user would; everything the
+fixture starts is stopped afterwards. The textiles are test_sim's small scene (a few seconds
+each), not the tiny profile's (about a minute each), to keep CI's budget.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from elastic_context import compute
+from elastic_context.sim import storage
+from elastic_context.sim.dataset import simulate_all
+from test_sim import TINY
+
+ROOT = Path(__file__).resolve().parents[1]
+DASK = Path(sys.executable).parent / "dask"
+KS = [20.0, 40.0, 60.0, 80.0, 100.0, 119.0]
+EPISODE_FIELDS = ("positions", "actions", "force_vectors", "force", "stretch_strain", "stretch_stress")
+
+pytestmark = pytest.mark.slow
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class LocalCluster:
+    """`dask scheduler` and `dask worker` processes on 127.0.0.1 (no nanny: a killed worker stays dead)."""
+
+    def __init__(self, directory: Path):
+        self.directory = directory
+        self.address = f"tcp://127.0.0.1:{free_port()}"
+        self.environment = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+        self.environment.pop(compute.SCHEDULER_ENV, None)
+        self.processes: dict[str, subprocess.Popen] = {}
+
+    def _start(self, name: str, *arguments: str) -> None:
+        log = open(self.directory / f"{name}.log", "w")
+        self.processes[name] = subprocess.Popen([str(DASK), *arguments], env=self.environment, stdout=log,
+                                                stderr=subprocess.STDOUT, start_new_session=True)
+
+    def start(self, workers: int) -> "LocalCluster":
+        port = self.address.rsplit(":", 1)[1]
+        self._start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard")
+        for index in range(workers):
+            self._start(f"worker{index}", "worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                        "--name", f"worker{index}", "--local-directory", str(self.directory / f"worker{index}"))
+        from distributed import Client
+
+        with Client(self.address, timeout=60) as client:
+            client.wait_for_workers(workers, timeout=60)
+        return self
+
+    def stop(self) -> None:
+        for process in self.processes.values():
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGTERM)
+        for process in self.processes.values():
+            try:
+                process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+
+
+@pytest.fixture()
+def cluster(tmp_path, monkeypatch):
+    running = LocalCluster(tmp_path).start(workers=2)
+    monkeypatch.setenv(compute.SCHEDULER_ENV, running.address)
+    yield running
+    running.stop()
+    assert all(process.poll() is not None for process in running.processes.values())
+
+
+def assert_same_episodes(directory: Path, expected: Path) -> None:
+    for k in KS:
+        got, want = (storage.read_episode(storage.episode_path(d, k)) for d in (directory, expected))
+        for field in EPISODE_FIELDS:
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=f"k={k:g} {field}")
+        for n in want.ec:
+            np.testing.assert_array_equal(got.ec[n], want.ec[n])
+
+
+@pytest.fixture(scope="module")
+def local_episodes(tmp_path_factory):
+    """The reference: the same textiles in local processes, no cluster configured."""
+    directory = tmp_path_factory.mktemp("local")
+    environment = os.environ.pop(compute.SCHEDULER_ENV, None)
+    try:
+        run = simulate_all(KS, TINY, directory, workers=2)
+    finally:
+        if environment is not None:
+            os.environ[compute.SCHEDULER_ENV] = environment
+    assert not run.failures
+    return directory
+
+
+def test_textiles_run_on_the_cluster_and_give_bit_identical_episodes(cluster, local_episodes, tmp_path, capsys):
+    run = simulate_all(KS, TINY, tmp_path / "episodes", workers=2)
+    assert not run.failures and sorted(run.episodes) == KS
+    assert f"on Dask scheduler {cluster.address} (2 workers)" in capsys.readouterr().out
+    assert_same_episodes(tmp_path / "episodes", local_episodes)
+    again = simulate_all(KS, TINY, tmp_path / "episodes", workers=2)  # reuse works as locally
+    assert sorted(again.reused) == KS
+
+
+def test_a_worker_killed_mid_textile_loses_only_that_textile(cluster, local_episodes, tmp_path):
+    from distributed import Client
+
+    outcome = {}
+    worker = threading.Thread(target=lambda: outcome.update(run=simulate_all(KS, TINY, tmp_path / "episodes", 2)))
+    worker.start()
+    victim = cluster.processes["worker0"]
+    with Client(cluster.address) as client:
+        deadline = time.monotonic() + 60
+        while True:
+            busy = {info["name"]: len(client.processing().get(address, ()))
+                    for address, info in client.scheduler_info()["workers"].items()}
+            if busy.get("worker0"):
+                break
+            assert time.monotonic() < deadline, "worker0 never got a textile"
+            time.sleep(0.05)
+        time.sleep(0.5)  # inside the textile, a few seconds long
+        os.killpg(victim.pid, signal.SIGKILL)
+    worker.join(timeout=300)
+    assert not worker.is_alive() and victim.poll() is not None
+    run = outcome["run"]
+    assert not run.failures and sorted(run.episodes) == KS
+    assert_same_episodes(tmp_path / "episodes", local_episodes)
+    assert not list((tmp_path / "episodes").glob("*.tmp*"))
+
+
+def test_workers_running_other_code_are_refused(cluster, tmp_path, monkeypatch):
+    monkeypatch.setattr(compute, "code_digest", lambda package_dir=None: "not-the-workers")
+    with pytest.raises(compute.ComputeError, match="run other elastic_context code"):
+        simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
+    assert not list((tmp_path / "episodes").glob("*.h5"))
+
+
+def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch):
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    monkeypatch.setenv(compute.SCHEDULER_ENV, address)
+    monkeypatch.setattr(compute, "CONNECT_TIMEOUT_S", 2)
+    with pytest.raises(compute.ComputeError, match=f"ELASTIC_CONTEXT_SCHEDULER={address}: no Dask scheduler reachable"):
+        simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
