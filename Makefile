@@ -73,7 +73,8 @@ test: $(TEST_STAMP)
 	$(BIN)/python -m pytest
 
 ui: $(STAMP)
-	@echo "MLflow UI on http://127.0.0.1:5000 (store: $(MLFLOW_TRACKING_URI))"
+	@echo "MLflow UI on http://127.0.0.1:5000 (store: $(MLFLOW_TRACKING_URI)); the runs and their charts:"
+	@$(BIN)/elastic-context ui-urls --store "$(MLFLOW_TRACKING_URI)"
 	$(BIN)/mlflow ui --backend-store-uri "$(MLFLOW_TRACKING_URI)" --host 127.0.0.1 --port 5000
 
 clean-venv:

@@ -161,6 +161,28 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     return 0
 
 
+PROJECT_EXPERIMENTS = ("sim-force-forecasting", "real-force-forecasting")
+
+
+def training_view_url(base_url: str, experiment_id: str) -> str:
+    """An experiment's page in MLflow 3's model-training view: its runs with their metric charts.
+    The UI's own default is the GenAI view (traces), kept per browser; the query selects the other."""
+    return f"{base_url.rstrip('/')}/#/experiments/{experiment_id}/runs?workflowType=machine_learning&compareRunsMode=CHART"
+
+
+def _cmd_ui_urls(args: argparse.Namespace) -> int:
+    from mlflow.tracking import MlflowClient
+
+    from elastic_context.tracking import tracking_uri
+
+    client = MlflowClient(tracking_uri=args.store or tracking_uri())
+    for name in PROJECT_EXPERIMENTS:
+        experiment = client.get_experiment_by_name(name)
+        if experiment is not None:
+            print(f"{name}: {training_view_url(args.base_url, experiment.experiment_id)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elastic-context", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -203,6 +225,11 @@ def build_parser() -> argparse.ArgumentParser:
     profile.add_argument("--profiles-dir", default="profiles", help="directory of profile overlays")
     profile.add_argument("--write", metavar="FILE", help="write the whole params file with the profile applied")
     profile.set_defaults(handler=_cmd_profile)
+
+    ui_urls = commands.add_parser("ui-urls", help="the project's experiments in the MLflow UI's model-training view")
+    ui_urls.add_argument("--base-url", default="http://127.0.0.1:5000", help="where the UI is served")
+    ui_urls.add_argument("--store", help="tracking URI (default: MLFLOW_TRACKING_URI or the repository's mlflow.db)")
+    ui_urls.set_defaults(handler=_cmd_ui_urls)
     return parser
 
 
