@@ -107,12 +107,12 @@ def open_experiment(name: str, uri: str | None = None):
     from mlflow.tracking import MlflowClient
 
     uri = uri or tracking_uri()
-    store_dir = main_repo_root()
+    artifacts = None  # a tracking server stores artifacts where it is configured to (a shared server's own)
     if uri.startswith("sqlite:///"):
         store_dir = Path(uri.removeprefix("sqlite:///")).parent
         store_dir.mkdir(parents=True, exist_ok=True)
-    # An absolute artifact root beside the store: MLflow's default (./mlruns) is relative to the cwd.
-    artifacts = (store_dir / "mlartifacts" / name).resolve().as_uri()
+        # An absolute artifact root beside the store: MLflow's default (./mlruns) is relative to the cwd.
+        artifacts = (store_dir / "mlartifacts" / name).resolve().as_uri()
     try:
         client = MlflowClient(tracking_uri=uri)
         experiment = client.get_experiment_by_name(name)

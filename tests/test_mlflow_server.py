@@ -1,0 +1,80 @@
+"""Team tracking: a training stage against a real `mlflow server` on 127.0.0.1 (SQLite backend,
+artifacts served by the server), as a lab shares one server (README, "Running on a cluster")."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from elastic_context.stages import train_real as stage
+from test_train_real import run_stage, tiny_project  # noqa: F401  (the fixture)
+
+MLFLOW = Path(sys.executable).parent / "mlflow"
+
+pytestmark = pytest.mark.slow
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture()
+def mlflow_server(tmp_path):
+    port = free_port()
+    server_dir = tmp_path / "server"
+    server_dir.mkdir()
+    log = open(tmp_path / "mlflow-server.log", "w")
+    process = subprocess.Popen(
+        [str(MLFLOW), "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
+         "--backend-store-uri", f"sqlite:///{server_dir / 'mlflow.db'}",
+         "--artifacts-destination", str(server_dir / "artifacts"), "--serve-artifacts"],
+        cwd=server_dir, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 90
+    while True:
+        try:
+            with urllib.request.urlopen(f"{url}/health", timeout=2) as response:
+                if response.status == 200:
+                    break
+        except OSError:
+            pass
+        assert process.poll() is None, (tmp_path / "mlflow-server.log").read_text()[-3000:]
+        assert time.monotonic() < deadline, "mlflow server did not come up"
+        time.sleep(0.5)
+    yield url, server_dir
+    os.killpg(process.pid, signal.SIGTERM)
+    try:
+        process.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+
+
+def test_runs_and_artifacts_go_to_a_shared_tracking_server(tiny_project, mlflow_server, monkeypatch, tmp_path):  # noqa: F811
+    root, _sqlite = tiny_project
+    url, server_dir = mlflow_server
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", url)
+    payload = run_stage(root, "ec_curve", 1, 0)
+
+    client = MlflowClient(tracking_uri=url)
+    experiment = client.get_experiment_by_name(stage.EXPERIMENT)
+    assert experiment.artifact_location.startswith("mlflow-artifacts:")  # the server's store, not this machine's
+    (run,) = client.search_runs([experiment.experiment_id])
+    assert run.info.run_name == "ec_curve-nec1-seed0" and run.info.status == "FINISHED"
+    assert run.data.metrics["test/force_mse"] == pytest.approx(payload["force_mse"])
+    downloaded = Path(client.download_artifacts(run.info.run_id, "per_textile.csv", str(tmp_path)))
+    assert downloaded.read_text().splitlines()[0].startswith("textile,force_mse_n2")
+    stored = list((server_dir / "artifacts").rglob("per_textile.csv"))
+    assert len(stored) == 1 and stored[0].read_bytes() == downloaded.read_bytes()  # held by the server
+    assert not (root / "mlartifacts").exists() and not (server_dir / "mlruns").exists()
