@@ -80,6 +80,7 @@ stages:
       - train_real.lr
       - train_real.batch_size
       - train_real.test_per_stitch
+      - train_real.accelerator
     outs:
       - data/models/real/${item.model}/${item.n_ec}/${item.seed}.pt
       - data/models/real/${item.model}/${item.n_ec}/${item.seed}_forecast.png
@@ -134,6 +135,7 @@ stages:
       - train_sim.selection
       - train_sim.val_rollout_every
       - train_sim.threads
+      - train_sim.accelerator
     outs:
       - data/models/sim/${item.variant}/${item.seed}.pt
       - data/models/sim/${item.variant}/${item.seed}_forecast.png

@@ -24,6 +24,7 @@ train_real:
   lr: 0.01
   batch_size: 8192            # >= the ~5.9k training samples: one full batch per epoch (converges like 1024, 3× faster)
   test_per_stitch: 1
+  accelerator: cpu            # or cuda (eager PyTorch on the GPU; docs/benchmarks.md: what a GPU buys at this size)
 
 simulate:
   # Default profile: 20 textiles k = 20, 25, ..., 115 (5 folds of 4 unseen textiles). The paper profile has 100 (k_step: 1).
@@ -59,3 +60,4 @@ train_sim:
   selection: rollout          # keep the epoch with the lowest validation rollout force MSE (what Table I scores)
   val_rollout_every: 5        # a validation rollout every 5 epochs and at the last: a third of a run's time when every epoch
   threads: 2                  # fixed (not all cores): the numbers depend on the thread count
+  accelerator: cpu            # or cuda (eager PyTorch on the GPU; the fused kernels are CPU code)

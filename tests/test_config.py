@@ -24,6 +24,8 @@ BAD_PARAMS = [
     ({"train_sim": {"seeds": []}}, "train_sim.seeds: empty list"),
     ({"train_sim": {"lr": -1}}, "train_sim.lr: -1.0 is not allowed; allowed: a number > 0"),
     ({"train_sim": {"threads": 0}}, "train_sim.threads: 0 is not allowed"),
+    ({"train_sim": {"accelerator": "tpu"}}, "train_sim.accelerator: 'tpu' is not allowed; allowed: cpu, cuda"),
+    ({"train_real": {"accelerator": "gpu"}}, "train_real.accelerator: 'gpu' is not allowed; allowed: cpu, cuda"),
     ({"real": {"sigma_maxx": 1.0}}, "real.sigma_maxx: unknown key"),
     ({"realdata": {}}, "realdata: unknown section"),
 ]

@@ -87,3 +87,16 @@ def test_the_library_cache_key_changes_with_the_source_and_the_cpu(monkeypatch, 
     monkeypatch.setattr(fused, "cpu_identity", lambda: b"another cpu")
     assert fused.library_path() != key
     assert key.parent == fused.kernel_dir() and key.name.startswith(fused.MODULE_NAME)
+
+
+def test_only_cpu_tensors_take_the_kernels_other_devices_the_eager_path():
+    assert fused.uses_kernel(torch.zeros(16, 4, 2)) == fused.fused_available()
+    assert not fused.uses_kernel(torch.zeros(16, 4, 2, device="meta"))  # any non-CPU device: eager, never built
+    model = ECGraphNet(n_ec=1, hidden=16, steps=1).to("meta")  # shapes only: runs no kernel
+    h = fused.feature_major_mlp(model.node_encoder, torch.zeros(7, 16, 3, device="meta"))
+    block = model.blocks[0]
+    _, norm, _ = block.message_rest
+    source, target = torch.as_tensor(grid_edges(4)).to("meta")
+    summed = fused.message_block(h, torch.zeros(16, 3, device="meta"), block.first_i, block.first_s, block.first_c,
+                                 norm, source, target)
+    assert h.shape == summed.shape == (16, 16, 3) and summed.device.type == "meta"

@@ -13,6 +13,7 @@ from elastic_context.cli import main as cli_main
 from elastic_context.config import RealConfig
 from elastic_context.data import real
 from elastic_context.data.real_dataset import write_dataset
+from elastic_context.errors import ConfigError
 from elastic_context.models.mlp import Standardizer, mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.reports.real import write_report
@@ -203,3 +204,14 @@ def test_the_mlflow_run_spans_its_training_and_the_experiment_opens_as_model_tra
     (started, ended), = spans
     assert run.info.start_time <= started and run.info.end_time >= ended  # its Duration covers the training
     assert run.info.end_time - run.info.start_time < (ended - started) + 10_000  # and is not inflated
+
+
+def test_cuda_where_there_is_none_fails_before_training_naming_the_key(tiny_project, monkeypatch):
+    root, _ = tiny_project
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"]["accelerator"] = "cuda"
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ConfigError, match=r"train_real\.accelerator: 'cuda' is not available on this machine"):
+        run_stage(root, "mlp", 1, 0)
+    assert not (root / "metrics").exists() and not (root / "results").exists()

@@ -88,6 +88,8 @@ def test_rollout_feeds_back_its_own_predictions(episodes):
     textile = sg.load_textiles(episodes)[0]
 
     class StandStill:
+        device = torch.device("cpu")
+
         def predict(self, inputs, context):
             return torch.zeros(1, inputs.shape[1], 3), torch.zeros(1)
 

@@ -55,6 +55,7 @@ class RealConfig:
             raise ConfigError("real.source_dir: empty; allowed: a directory of *.h5 recordings")
 
 
+ACCELERATORS = ("cpu", "cuda")  # cuda: eager PyTorch on the GPU (the fused kernels are CPU code)
 REAL_MODELS = ("mlp", "ec_curve")  # the paper's MLP; the EC read as curve points with a learned correction (docs/data.md)
 
 
@@ -70,8 +71,10 @@ class TrainRealConfig:
     lr: float = 1e-2
     batch_size: int = 8192  # full batch: the training set has ~5.9k samples
     test_per_stitch: int = 1  # unseen textiles per stitch pattern and split
+    accelerator: str = "cpu"
 
     def validate(self, n_ec_max: int) -> None:
+        _one_of("train_real.accelerator", self.accelerator, ACCELERATORS)
         _non_empty("train_real.models", self.models)
         for model in self.models:
             if model not in REAL_MODELS:
@@ -150,8 +153,10 @@ class TrainSimConfig:
     selection: str = "rollout"  # rollout: validation rollout force MSE; one_step: one-step validation loss
     val_rollout_every: int = 1  # epochs between validation rollouts (and so between candidate weights)
     threads: int = 2  # fixed, not "all cores": float sums, hence the numbers, depend on the thread count
+    accelerator: str = "cpu"
 
     def validate(self, simulated_n_ec: tuple[int, ...]) -> None:
+        _one_of("train_sim.accelerator", self.accelerator, ACCELERATORS)
         _non_empty("train_sim.variants", self.variants)
         for variant in self.variants:
             if variant in ("baseline", "oracle"):
@@ -196,6 +201,11 @@ def _positive(key: str, value: float) -> None:
 def _at_least(key: str, value: int, low: int) -> None:
     if value < low:
         raise ConfigError(f"{key}: {value!r} is not allowed; allowed: an integer >= {low}")
+
+
+def _one_of(key: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ConfigError(f"{key}: {value!r} is not allowed; allowed: {', '.join(allowed)}")
 
 
 def _non_empty(key: str, values) -> None:

@@ -126,6 +126,13 @@ def fused_available() -> bool:
     return compiled_kernel() is not None
 
 
+def uses_kernel(x: torch.Tensor) -> bool:
+    """Whether `x` runs through the fused kernels: CPU tensors, when the kernels are built. The
+    kernels are CPU code; tensors on a GPU take the eager path (the device is checked first, so a
+    GPU run never compiles them)."""
+    return x.device.type == "cpu" and compiled_kernel() is not None
+
+
 class _MLP(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, U1, b1, ln_w, ln_b, U2, b2, eps):
@@ -187,7 +194,7 @@ def message_block(h: torch.Tensor, c: torch.Tensor, first_i: nn.Linear, first_s:
     """Σ over incoming edges of norm(ReLU(W_i·h_i + b_i + W_c·c + W_s·h_s)), (H, V, B): Ψ up to its
     last (linear) layer. h: (H, V, B); c: (H, B), the encoded context of each graph;
     source, target: (E,) int64, shared by all B graphs."""
-    if compiled_kernel() is not None:
+    if uses_kernel(h):
         return _MessageBlock.apply(h, first_i.weight, first_s.weight, first_i.bias, first_c.weight, c, norm.weight,
                                    norm.bias, source, target, norm.eps)
     receiver = matmul(first_i.weight, h) + torch.addmm(first_i.bias.unsqueeze(1), first_c.weight, c).unsqueeze(1)
@@ -201,7 +208,7 @@ def update_block(h: torch.Tensor, summed: torch.Tensor, last: nn.Linear, first: 
 
     Φ's first layer after Ψ's last: U1 (W Σ_s z + deg·b) + u1 = (U1 W) Σ_s z + (deg·U1 b + u1).
     summed: (H, V, B); degree: (V,)."""
-    if compiled_kernel() is not None:
+    if uses_kernel(h):
         return _UpdateBlock.apply(h, summed, first.weight, last.weight, last.bias, first.bias, degree, second.weight,
                                   second.bias, norm.weight, norm.bias, norm.eps)
     shift = torch.outer(first.weight @ last.bias, degree) + first.bias.unsqueeze(1)  # (H, V)
@@ -217,7 +224,7 @@ def feature_major_mlp(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
             and isinstance(second, nn.Linear)):
         raise TypeError("feature_major_mlp: expected Linear → ReLU → LayerNorm → Linear")
     nodes = x if x.dim() == 3 else x.unsqueeze(1)  # (I, V, B)
-    if compiled_kernel() is not None:
+    if uses_kernel(nodes):
         out = _MLP.apply(nodes, first.weight, first.bias, norm.weight, norm.bias, second.weight, second.bias, norm.eps)
     else:
         hidden = eager_relu_layer_norm(matmul(first.weight, nodes) + first.bias.view(-1, 1, 1), norm)

@@ -67,7 +67,7 @@ class SimForceModule(pl.LightningModule):
             return batch
         inputs, context, displacement, force = batch
         noise = self.position_noise_m * torch.randn(displacement.shape, generator=self.noise_generator,
-                                                    dtype=displacement.dtype)
+                                                    dtype=displacement.dtype).to(displacement.device)  # CPU stream
         noisy = inputs.clone()
         noisy[..., :3] += noise
         return noisy, context, displacement - noise, force

@@ -1,4 +1,4 @@
-"""Training batches from resident tensors, shared by both training loops, and a quiet Lightning."""
+"""Training batches from resident tensors, shared by both training loops, the accelerator, and a quiet Lightning."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import warnings
 
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
+
+from elastic_context.errors import ConfigError
 
 
 class ResidentBatches(Dataset):
@@ -48,3 +50,14 @@ def quiet_lightning() -> None:
         logging.getLogger(name).setLevel(logging.ERROR)
     warnings.filterwarnings("ignore", ".*does not have many workers.*")
     warnings.filterwarnings("ignore", ".*LeafSpec.*")
+
+
+def lightning_accelerator(key: str, accelerator: str) -> str:
+    """Lightning's name for a params accelerator (`cpu`, `cuda`); asking for CUDA where there is none
+    is an error naming the key, before anything is trained."""
+    if accelerator != "cuda":
+        return "cpu"
+    if not torch.cuda.is_available():
+        raise ConfigError(f"{key}: 'cuda' is not available on this machine (torch.cuda.is_available() is False); "
+                          "allowed here: cpu")
+    return "gpu"

@@ -15,7 +15,7 @@ from torch import nn
 
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
-from elastic_context.training.batches import batch_loader, quiet_lightning
+from elastic_context.training.batches import batch_loader, lightning_accelerator, quiet_lightning
 from elastic_context.training.progress import EpochProgress
 
 
@@ -38,10 +38,12 @@ class RealForecaster:
 
     def predict(self, textile: Textile, context: Trial, strain: np.ndarray) -> np.ndarray:
         features, base = rs.model_inputs(self.model, strain, context, self.n_ec, self.sigma_max)
-        as_float = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
+        device = self.module.device
+        as_float = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731
         with torch.no_grad():
-            force = self.module(as_float(features), torch.full((features.shape[0],), textile.width_m), as_float(base))
-        return force.numpy().astype(float)
+            force = self.module(as_float(features), torch.full((features.shape[0],), textile.width_m, device=device),
+                                as_float(base))
+        return force.cpu().numpy().astype(float)
 
 
 @dataclass
@@ -95,7 +97,8 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
     module.fit_normalisers(*tensors)
     history = EpochHistory()
     trainer = pl.Trainer(
-        max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
+        max_epochs=cfg.epochs, accelerator=lightning_accelerator("train_real.accelerator", cfg.accelerator), devices=1,
+        logger=False, enable_checkpointing=False,
         enable_progress_bar=False, enable_model_summary=False, deterministic=True,
         callbacks=[history, EpochProgress(f"train_real {model} n_ec {n_ec} seed {seed}")],
     )

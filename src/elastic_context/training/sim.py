@@ -24,7 +24,7 @@ from elastic_context.config import TrainSimConfig
 from elastic_context.data import sim_graphs as sg
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
-from elastic_context.training.batches import batch_loader, quiet_lightning
+from elastic_context.training.batches import batch_loader, lightning_accelerator, quiet_lightning
 from elastic_context.training.progress import EpochProgress
 
 
@@ -91,15 +91,17 @@ def _tensors(*arrays) -> tuple[torch.Tensor, ...]:
 @torch.no_grad()
 def rollout_many(module: SimForceModule, textiles: list[sg.SimTextile], variant: str) -> tuple[np.ndarray, np.ndarray]:
     """(predicted positions (N, T + 1, V, 3), predicted forces (N, T)) of N textiles rolled out side
-    by side (one batch per step), each fed back on its own predictions."""
-    c = torch.as_tensor(np.stack([sg.context(t, variant) for t in textiles]), dtype=torch.float32)
+    by side (one batch per step), each fed back on its own predictions. The model runs on its own
+    device (`module.device`); positions are fed back in float64 on the CPU."""
+    device = module.device
+    c = torch.as_tensor(np.stack([sg.context(t, variant) for t in textiles]), dtype=torch.float32, device=device)
     positions = [np.stack([t.positions[0] for t in textiles])]
     forces = []
     for step in range(textiles[0].actions.shape[0]):
         inputs = np.stack([sg.node_inputs(positions[-1][i], t.actions[step], t.grasped) for i, t in enumerate(textiles)])
-        displacement, force = module.predict(torch.as_tensor(inputs, dtype=torch.float32), c)
-        positions.append(positions[-1] + displacement.numpy().astype(float))
-        forces.append(force.numpy().astype(float))
+        displacement, force = module.predict(torch.as_tensor(inputs, dtype=torch.float32, device=device), c)
+        positions.append(positions[-1] + displacement.cpu().numpy().astype(float))
+        forces.append(force.cpu().numpy().astype(float))
     return np.stack(positions, axis=1), np.stack(forces, axis=1)
 
 
@@ -153,7 +155,8 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     module.fit_normalisers(*train)
     best = BestValidation(SELECTION_METRIC[cfg.selection], [by_k[k] for k in val_ks], variant, milestones,
                           cfg.val_rollout_every)
-    trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator="cpu", devices=1, logger=False,
+    trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator=lightning_accelerator("train_sim.accelerator", cfg.accelerator),
+                         devices=1, logger=False,
                          enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
                          deterministic=True, callbacks=[best, EpochProgress(f"train_sim {variant} seed {seed}")],
                          num_sanity_val_steps=0)
@@ -173,7 +176,8 @@ def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
     forecasts = {k: (by_k[k].force[1:], forces) for k, forces in zip(test_ks, predicted)}
     test = _tensors(*sg.one_step_arrays([by_k[k] for k in test_ks], variant))
     with torch.no_grad():
-        _, one_step_force = module.predict(test[0], test[1])
+        _, one_step_force = module.predict(test[0].to(module.device), test[1].to(module.device))
+    one_step_force = one_step_force.cpu()
     return SimRunResult(
         variant=variant, seed=seed, train_ks=fitted.train_ks, val_ks=fitted.val_ks, test_ks=test_ks,
         force_mse=force_mse, graph_mse=graph_mse,
