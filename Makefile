@@ -16,7 +16,7 @@ JOBS ?= 2
 # DVC runs stage commands through the shell: the venv's python must come first on PATH.
 DVC := PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc
 
-.PHONY: install install-test lock repro exp queue-start test ui clean-venv
+.PHONY: install install-test lock repro exp queue-start test test-fast ui clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -71,6 +71,10 @@ queue-start: $(STAMP)
 
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest
+
+# The inner loop: everything but the `slow` end-to-end tests (CI runs them all: make test).
+test-fast: $(TEST_STAMP)
+	$(BIN)/python -m pytest -m "not slow"
 
 ui: $(STAMP)
 	@echo "MLflow UI on http://127.0.0.1:5000 (store: $(MLFLOW_TRACKING_URI)); the runs and their charts:"

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
-import subprocess
 import sys
 import threading
 import time
@@ -22,6 +20,7 @@ import pytest
 from elastic_context import compute
 from elastic_context.sim import storage
 from elastic_context.sim.dataset import simulate_all
+from servers import free_port, start, stop
 from test_sim import TINY
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,12 +31,6 @@ EPISODE_FIELDS = ("positions", "actions", "force_vectors", "force", "stretch_str
 pytestmark = pytest.mark.slow
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 class LocalCluster:
     """`dask scheduler` and `dask worker` processes on 127.0.0.1 (no nanny: a killed worker stays dead)."""
 
@@ -46,12 +39,10 @@ class LocalCluster:
         self.address = f"tcp://127.0.0.1:{free_port()}"
         self.environment = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
         self.environment.pop(compute.SCHEDULER_ENV, None)
-        self.processes: dict[str, subprocess.Popen] = {}
+        self.processes: dict = {}  # name → Popen
 
     def _start(self, name: str, *arguments: str) -> None:
-        log = open(self.directory / f"{name}.log", "w")
-        self.processes[name] = subprocess.Popen([str(DASK), *arguments], env=self.environment, stdout=log,
-                                                stderr=subprocess.STDOUT, start_new_session=True)
+        self.processes[name] = start([str(DASK), *arguments], self.directory / f"{name}.log", env=self.environment)
 
     def start(self, workers: int) -> "LocalCluster":
         port = self.address.rsplit(":", 1)[1]
@@ -67,14 +58,7 @@ class LocalCluster:
 
     def stop(self) -> None:
         for process in self.processes.values():
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGTERM)
-        for process in self.processes.values():
-            try:
-                process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait()
+            stop(process)
 
 
 @pytest.fixture()

@@ -3,19 +3,14 @@ artifacts served by the server), as a lab shares one server (README, "Running on
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
 import sys
-import time
-import urllib.request
 from pathlib import Path
 
 import pytest
 from mlflow.tracking import MlflowClient
 
 from elastic_context.stages import train_real as stage
+from servers import free_port, start, stop, wait_until_healthy
 from test_train_real import run_stage, tiny_project  # noqa: F401  (the fixture)
 
 MLFLOW = Path(sys.executable).parent / "mlflow"
@@ -23,42 +18,20 @@ MLFLOW = Path(sys.executable).parent / "mlflow"
 pytestmark = pytest.mark.slow
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 @pytest.fixture()
 def mlflow_server(tmp_path):
     port = free_port()
     server_dir = tmp_path / "server"
     server_dir.mkdir()
-    log = open(tmp_path / "mlflow-server.log", "w")
-    process = subprocess.Popen(
+    log = tmp_path / "mlflow-server.log"
+    process = start(
         [str(MLFLOW), "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
          "--backend-store-uri", f"sqlite:///{server_dir / 'mlflow.db'}",
-         "--artifacts-destination", str(server_dir / "artifacts"), "--serve-artifacts"],
-        cwd=server_dir, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+         "--artifacts-destination", str(server_dir / "artifacts"), "--serve-artifacts"], log, cwd=server_dir)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 90
-    while True:
-        try:
-            with urllib.request.urlopen(f"{url}/health", timeout=2) as response:
-                if response.status == 200:
-                    break
-        except OSError:
-            pass
-        assert process.poll() is None, (tmp_path / "mlflow-server.log").read_text()[-3000:]
-        assert time.monotonic() < deadline, "mlflow server did not come up"
-        time.sleep(0.5)
+    wait_until_healthy(f"{url}/health", process, log)
     yield url, server_dir
-    os.killpg(process.pid, signal.SIGTERM)
-    try:
-        process.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait()
+    stop(process)
 
 
 def test_runs_and_artifacts_go_to_a_shared_tracking_server(tiny_project, mlflow_server, monkeypatch, tmp_path):  # noqa: F811

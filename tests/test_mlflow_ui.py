@@ -5,15 +5,10 @@ filled, an experiment's page from `elastic-context ui-urls` rendered by headless
 from __future__ import annotations
 
 import html
-import os
 import re
 import shutil
-import signal
-import socket
 import subprocess
 import sys
-import time
-import urllib.request
 from pathlib import Path
 
 import pytest
@@ -21,17 +16,12 @@ import yaml
 
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_sim as stage
+from servers import free_port, start, stop, wait_until_healthy
 from test_train_sim import episodes  # noqa: F401  (the fixture)
 
 MLFLOW = Path(sys.executable).parent / "mlflow"
 
 pytestmark = pytest.mark.slow
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def rendered_text(url: str, profile: Path) -> str:
@@ -57,29 +47,13 @@ def mlflow_ui(tmp_path, episodes, monkeypatch):  # noqa: F811
         stage.run(tmp_path / "params.yaml", variant, 0, episodes, tmp_path / "metrics", tmp_path / "models",
                   tmp_path / "results")
     port = free_port()
-    log = open(tmp_path / "mlflow-ui.log", "w")
-    process = subprocess.Popen([str(MLFLOW), "ui", "--backend-store-uri", store, "--host", "127.0.0.1",
-                                "--port", str(port), "--workers", "1"],
-                               stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    log = tmp_path / "mlflow-ui.log"
+    process = start([str(MLFLOW), "ui", "--backend-store-uri", store, "--host", "127.0.0.1", "--port", str(port),
+                     "--workers", "1"], log)
     base = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 90
-    while True:
-        try:
-            with urllib.request.urlopen(f"{base}/health", timeout=2) as response:
-                if response.status == 200:
-                    break
-        except OSError:
-            pass
-        assert process.poll() is None, (tmp_path / "mlflow-ui.log").read_text()[-3000:]
-        assert time.monotonic() < deadline, "mlflow ui did not come up"
-        time.sleep(0.5)
+    wait_until_healthy(f"{base}/health", process, log)
     yield base, store
-    os.killpg(process.pid, signal.SIGTERM)
-    try:
-        process.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait()
+    stop(process)
 
 
 def test_an_experiment_opens_on_its_training_runs_and_metric_charts(mlflow_ui, tmp_path, capsys):

@@ -111,3 +111,20 @@ def test_index_html_is_self_contained(metrics, tmp_path):
     assert page.count("<table>") == 3 and "<em>with</em>" in page and "<code>code</code>" in page
     assert page.count('src="data:image/png;base64,') == 3
     assert 'src="figures' not in page and "http" not in page.split("<body>")[1]
+
+
+def test_a_p_value_that_cannot_be_computed_is_null_with_its_reason_never_nan():
+    import json as json_module
+
+    from elastic_context.reports.stats import format_p
+
+    single = paired([1.0], [2.0])
+    assert single["wins"] == 1 and single["p_value_log_paired_t"] is None and "1 pair(s)" in single["p_value_note"]
+    equal = paired([1.0, 2.0], [1.0, 2.0])
+    assert equal["p_value_one_sided_t"] is None and "equal" in equal["p_value_note"]
+    diverged = paired([float("inf"), 1.0, 2.0], [1.0, 1.0, 1.0])  # a run whose error blew up: t-test undefined
+    assert diverged["p_value_log_paired_t"] is None and diverged["p_value_one_sided_wilcoxon"] == 1.0
+    assert "undefined" in diverged["p_value_note"]
+    for result in (single, equal, diverged):
+        assert "NaN" not in json_module.dumps(result)
+    assert format_p(None) == "—" and format_p(0.012345) == "0.0123"

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
 from elastic_context.reports.runs import read_run_detail  # noqa: E402
-from elastic_context.reports.stats import paired  # noqa: E402
+from elastic_context.reports.stats import format_p, paired  # noqa: E402
 
 MODEL_LABELS = {"mlp": "paper MLP (2×8)", "ec_curve": "EC curve (learned correction)"}
 REFERENCES = (  # (key in a run's detail, label): no learning, from the EC points
@@ -113,8 +113,8 @@ def _fmt(mean, std, digits=2) -> str:
 def _comparison_row(label: str, value: dict) -> str:
     seed, textile = value["per_seed"], value["per_textile"]
     return (f"| {label} | {seed['wins']} / {seed['pairs']} | {seed['geo_mean_ratio']:.3f} | "
-            f"{seed['p_value_log_paired_t']:.3g} | {textile['wins']} / {textile['pairs']} | "
-            f"{textile['geo_mean_ratio']:.3f} | {textile['p_value_log_paired_t']:.3g} |")
+            f"{format_p(seed['p_value_log_paired_t'])} | {textile['wins']} / {textile['pairs']} | "
+            f"{textile['geo_mean_ratio']:.3f} | {format_p(textile['p_value_log_paired_t'])} |")
 
 
 def markdown(summary: dict) -> str:

@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 from elastic_context.errors import DataError  # noqa: E402
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
 from elastic_context.reports.runs import MM2_PER_M2, read_run_detail  # noqa: E402
-from elastic_context.reports.stats import paired, ratio_of_means  # noqa: E402
+from elastic_context.reports.stats import format_p, paired, ratio_of_means  # noqa: E402
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
     "oracle": ((0.207, 0.239), (0.885, 0.301)),
@@ -93,7 +93,7 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
     ratios = {key: interval["ratio"] for key, interval in intervals.items()}
     extra = {"baseline_error_by_k": error_by_k_extremes(runs["baseline"])} if "baseline" in runs else {}
     return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "comparisons": comparisons, **extra,
-            "paper_ratios": {"baseline_over_ec1": 3.169 / 0.269, "ec1_over_oracle": 0.269 / 0.207}}
+            "paper_ratios": {f"{a}_over_{b}": PAPER_TABLE_1[a][0][0] / PAPER_TABLE_1[b][0][0] for a, b in RATIOS}}
 
 
 def declared_metrics(summary: dict) -> dict:
@@ -118,8 +118,8 @@ def markdown(summary: dict) -> str:
     lines = ["# Table I: force-forecasting rollout on unseen simulated textiles", "",
              "Rollout from the first graph of each test textile over the 33 actions, predictions fed back.",
              "Ours: mean ± std over test textiles and seeds; force MSE [N²], graph MSE [m²] (mean squared",
-             "node-position error). Paper: its Table I (units as printed there: [N] and [m]).", "",
-             "| model | force error (ours) | graph error (ours) | force error (paper) | graph error (paper) |",
+             "node-position error). Paper: its Table I, whose columns are printed with the units [N] and [m].", "",
+             "| model | force MSE [N²] (ours) | graph MSE [m²] (ours) | force error [N] (paper) | graph error [m] (paper) |",
              "|---|---:|---:|---:|---:|"]
     rows = summary["rows"]
     for variant in [v for v in ORDER if v in rows] + sorted(set(rows) - set(ORDER)):
@@ -149,10 +149,10 @@ def markdown(summary: dict) -> str:
         for key, value in summary["comparisons"].items():
             seed, textile = value["per_seed"], value["per_textile"]
             lines.append(f"| {key.replace('_vs_', ' vs ')} | {seed['wins']} / {seed['pairs']} | "
-                         f"{seed['geo_mean_ratio']:.3f} | {seed['p_value_log_paired_t']:.3g} | "
+                         f"{seed['geo_mean_ratio']:.3f} | {format_p(seed['p_value_log_paired_t'])} | "
                          f"{textile['wins']} / {textile['pairs']} | {textile['geo_mean_ratio']:.3f} | "
-                         f"{textile['p_value_log_paired_t']:.3g} | {textile['p_value_one_sided_t']:.3g} | "
-                         f"{textile['p_value_one_sided_wilcoxon']:.3g} |")
+                         f"{format_p(textile['p_value_log_paired_t'])} | {format_p(textile['p_value_one_sided_t'])} | "
+                         f"{format_p(textile['p_value_one_sided_wilcoxon'])} |")
     seeds = sorted({s for row in rows.values() for s in row["seeds"]})
     lines += ["", f"Seeds: {seeds}; test textiles per run: see results/train_sim/<variant>/<seed>.json.", ""]
     if summary.get("error_by_k_figure"):
@@ -172,7 +172,7 @@ def reading(summary: dict) -> list[str]:
              f"- Without elastic information the rollout force error is {ratio['ratio']:.1f}× that of ec1 "
              f"(95 % interval {ratio['ci95_low']:.1f}–{ratio['ci95_high']:.1f}×, over {ratio['pairs']} (seed, unseen "
              f"textile) pairs); ec1 is better on {test['wins']} of {test['pairs']} pairs (one-sided paired t-test on "
-             f"log MSE: p = {test['p_value_one_sided_t']:.2g}). Within a seed the ratio is at least "
+             f"log MSE: p = {format_p(test['p_value_one_sided_t'], 2)}). Within a seed the ratio is at least "
              f"{ratio['min_per_seed']:.1f}×."]
     if "ec1_over_oracle" in intervals:
         oracle = intervals["ec1_over_oracle"]
