@@ -11,6 +11,9 @@ from elastic_context.cli import main as cli_main
 from elastic_context.config import TrainRealConfig, load_params, parse_params, profile_overrides, profile_params
 from elastic_context.errors import ConfigError
 
+ROOT = Path(__file__).resolve().parents[1]
+PROFILES = ROOT / "profiles"
+
 BAD_PARAMS = [
     ({"train_real": {"n_ec": [-1]}}, "train_real.n_ec: -1 is not allowed; allowed: integers 0..5"),
     ({"train_real": {"epochs": "many"}}, "train_real.epochs: 'many' is not allowed; allowed: an integer"),
@@ -64,27 +67,35 @@ def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stag
 
 
 def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):
-    assert profile_overrides("default") == {}
-    assert profile_overrides("paper") == {"simulate.k_step": 1, "train_sim.variants": ["baseline", "oracle", "ec1", "ec2", "ec5"],
-                                          "train_sim.seeds": [0, 1, 2], "train_sim.epochs": 50, "train_sim.val_textiles": 8,
-                                          "train_real.seeds": [0, 1, 2, 3, 4, 5]}
-    merged, params = profile_params("paper")
-    assert len(params.simulate.k_values()) == 100 and params.train_sim.folds == 5  # 80/20: 20 unseen textiles per run
-    assert merged["train_real"]["epochs"] == 1000 and merged["simulate"]["k_start"] == 20  # untouched keys keep params.yaml's values
+    assert profile_overrides("default", PROFILES) == {}
+    overlay = yaml.safe_load((PROFILES / "paper.yaml").read_text())
+    overrides = profile_overrides("paper", PROFILES)
+    assert overrides == {f"{section}.{key}": value for section, values in overlay.items() for key, value in values.items()}
+    base = yaml.safe_load((ROOT / "params.yaml").read_text())
+    merged, params = profile_params("paper", ROOT / "params.yaml", PROFILES)
+    for dotted, value in overrides.items():  # the overlay's values replace params.yaml's ...
+        section, key = dotted.split(".")
+        assert merged[section][key] == value
+    for section, values in base.items():  # ... and every other key keeps params.yaml's value
+        for key, value in values.items():
+            if f"{section}.{key}" not in overrides:
+                assert merged[section][key] == value, f"{section}.{key}"
+    assert len(params.simulate.k_values()) == 100 and params.train_sim.folds == 5  # the paper: 100 textiles, 80/20
     with pytest.raises(ConfigError, match="profile: 'papr' does not exist; allowed: default, paper, tiny"):
-        profile_overrides("papr")
+        profile_overrides("papr", PROFILES)
     (tmp_path / "broken.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
     with pytest.raises(ConfigError, match="train_sim.seeds: empty list"):
-        profile_params("broken", profiles_dir=tmp_path)
+        profile_params("broken", ROOT / "params.yaml", tmp_path)
 
 
 def test_profile_cli_prints_dvc_set_arguments_and_writes_params(tmp_path, capsys):
-    assert cli_main(["profile", "paper"]) == 0
-    source = (Path("params.yaml").resolve().parent / "../shared/data/stitch-by-stitch").resolve()
+    paths = ["--params", str(ROOT / "params.yaml"), "--profiles-dir", str(PROFILES)]
+    assert cli_main(["profile", "paper", *paths]) == 0
+    source = (ROOT / yaml.safe_load((ROOT / "params.yaml").read_text())["real"]["source_dir"]).resolve()
     assert capsys.readouterr().out.split("\n")[:5] == [  # an absolute path: experiments run in copies elsewhere
         f"-S real.source_dir={source}", "-S simulate.k_step=1", "-S train_sim.variants=[baseline,oracle,ec1,ec2,ec5]",
         "-S train_sim.seeds=[0,1,2]", "-S train_sim.epochs=50"]
-    assert cli_main(["profile", "tiny", "--write", str(tmp_path / "params.yaml")]) == 0
-    assert load_params(tmp_path / "params.yaml") == profile_params("tiny")[1]
-    assert cli_main(["profile", "nope"]) == 2
+    assert cli_main(["profile", "tiny", *paths, "--write", str(tmp_path / "params.yaml")]) == 0
+    assert load_params(tmp_path / "params.yaml") == profile_params("tiny", ROOT / "params.yaml", PROFILES)[1]
+    assert cli_main(["profile", "nope", *paths]) == 2
     assert "profile: 'nope' does not exist" in capsys.readouterr().err
