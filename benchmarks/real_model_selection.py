@@ -77,19 +77,12 @@ def tensors(pairs, n_ec, sigma_max, inputs) -> tuple[torch.Tensor, ...]:
     return tuple(torch.as_tensor(np.concatenate([p[i] for p in parts]), dtype=torch.float32) for i in range(5))
 
 
-def training_pairs(textiles):
-    for textile in textiles:
-        trials = textile.trials
-        pairs = [(c, t) for c in trials for t in trials if c is not t] or [(trials[0], trials[0])]
-        yield from ((textile, c, t) for c, t in pairs)
-
-
 def score(candidate: Candidate, textiles, seed: int, n_ec: int, sigma_max: float, epochs: int) -> tuple[float, float]:
     """(candidate MSE, monotone-cubic reference MSE) [N²] over the seed's unseen textiles."""
     torch.manual_seed(seed)
     train_ids, test_ids = rs.split_textiles(textiles, seed, 1)
     by_id = {t.sample_id: t for t in textiles}
-    x, base, u, force, width = tensors(training_pairs([by_id[i] for i in train_ids]), n_ec, sigma_max, candidate.inputs)
+    x, base, u, force, width = tensors(rs.training_pairs([by_id[i] for i in train_ids]), n_ec, sigma_max, candidate.inputs)
     mean, std = x.mean(0), x.std(0).clamp_min(1e-6)
     layers, size = [], x.shape[1]
     for hidden in candidate.hidden:

@@ -59,7 +59,7 @@ def test_ec_curve_starts_at_its_reference_is_zero_at_zero_strain_and_learns_a_co
     base = 180.0 * u.squeeze(-1) ** 2  # a stiffening reference curve [N/m]
     width = torch.full((64,), 0.1)
     force = 1.2 * base * width  # the truth: 20 % stiffer than the reference
-    module.fit_normalisers(u, force, width, base)
+    module.fit_normalisers(u, force, width)
     torch.testing.assert_close(module(u, width, base), base * width)  # untrained: exactly the reference
     optimiser = module.configure_optimizers()
     for _ in range(50):

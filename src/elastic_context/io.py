@@ -8,6 +8,8 @@ the temporary file is removed and the destination is left as it was.
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import json
 import os
 import tempfile
@@ -44,6 +46,15 @@ def atomic_path(destination: str | os.PathLike, suffix: str | None = None) -> It
         os.replace(tmp, destination)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def csv_text(header: list[str], rows) -> str:
+    """A CSV table as text (newline line ends), e.g. for an MLflow artifact."""
+    table = io.StringIO()
+    writer = csv.writer(table, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return table.getvalue()
 
 
 def write_text_atomic(destination: str | os.PathLike, text: str) -> None:

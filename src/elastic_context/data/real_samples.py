@@ -102,12 +102,17 @@ def concat(parts: list[Samples], n_columns: int) -> Samples:
     return Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in Samples.__dataclass_fields__))
 
 
-def training_samples(textiles: list[Textile], n_ec: int, model: str, sigma_max: float) -> Samples:
-    parts = []
+def training_pairs(textiles: list[Textile]):
+    """(textile, context trial, target trial) for every ordered pair of a textile's trials (its one
+    trial with itself when it has only one)."""
     for textile in textiles:
         trials = textile.trials
         pairs = [(c, t) for c in trials for t in trials if c is not t] or [(trials[0], trials[0])]
-        parts.extend(_pair_rows(textile, c, t, n_ec, model, sigma_max) for c, t in pairs)
+        yield from ((textile, c, t) for c, t in pairs)
+
+
+def training_samples(textiles: list[Textile], n_ec: int, model: str, sigma_max: float) -> Samples:
+    parts = [_pair_rows(textile, c, t, n_ec, model, sigma_max) for textile, c, t in training_pairs(textiles)]
     return concat(parts, n_features(model, n_ec))
 
 

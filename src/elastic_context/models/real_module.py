@@ -33,8 +33,7 @@ class RealForceModule(pl.LightningModule):
         self.register_buffer("force_scale", torch.ones(()))
 
     @torch.no_grad()
-    def fit_normalisers(self, features: torch.Tensor, force: torch.Tensor, width: torch.Tensor,
-                        base: torch.Tensor | None = None) -> None:
+    def fit_normalisers(self, features: torch.Tensor, force: torch.Tensor, width: torch.Tensor) -> None:
         self.input_norm.fit(features)
         self.stress_norm.fit((force / width).unsqueeze(-1))
         self.force_scale.copy_(force.std(unbiased=False).clamp_min(1e-9))

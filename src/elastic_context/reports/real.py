@@ -50,11 +50,15 @@ def _per_textile(runs: dict[int, dict], key: str = "per_textile") -> list[float]
     return [runs[seed][key][textile] for seed in sorted(runs) for textile in sorted(runs[seed][key])]
 
 
-def _compare(a_runs, b_runs, a_key="force_mse", b_key="force_mse") -> dict:
-    """Paired over seeds and over (seed, test textile): a's MSE against b's on the same splits."""
-    textile_key = lambda key: "per_textile" if key == "force_mse" else key.removesuffix("_mse") + "_per_textile"  # noqa: E731
-    return {"per_seed": paired(_per_seed(a_runs, a_key), _per_seed(b_runs, b_key)),
-            "per_textile": paired(_per_textile(a_runs, textile_key(a_key)), _per_textile(b_runs, textile_key(b_key)))}
+MODEL_SCORES = ("force_mse", "per_textile")  # a run's (mean, per-test-textile) keys for the model itself
+PCHIP_SCORES = ("pchip_reference_mse", "pchip_reference_per_textile")
+
+
+def _compare(a_runs, b_runs, b_scores: tuple[str, str] = MODEL_SCORES) -> dict:
+    """Paired over seeds and over (seed, test textile): a's model MSE against b's `b_scores` on the same splits."""
+    mean_key, textile_key = b_scores
+    return {"per_seed": paired(_per_seed(a_runs), _per_seed(b_runs, mean_key)),
+            "per_textile": paired(_per_textile(a_runs), _per_textile(b_runs, textile_key))}
 
 
 def summarize(runs: dict[str, dict[int, dict[int, dict]]]) -> dict:
@@ -81,8 +85,7 @@ def summarize(runs: dict[str, dict[int, dict[int, dict]]]) -> dict:
                 comparisons[f"{model}/nec0_over_nec1_min_ratio"] = float(min(ratios.values()))
         if model != "mlp":
             for n_ec in sorted(n for n in by_n if n >= 1):
-                comparisons[f"{model}/nec{n_ec}_vs_pchip_reference"] = _compare(by_n[n_ec], first[n_ec],
-                                                                               b_key="pchip_reference_mse")
+                comparisons[f"{model}/nec{n_ec}_vs_pchip_reference"] = _compare(by_n[n_ec], first[n_ec], PCHIP_SCORES)
             if "mlp" in runs:
                 for n_ec in sorted(by_n):
                     comparisons[f"{model}/nec{n_ec}_vs_mlp"] = _compare(by_n[n_ec], runs["mlp"][n_ec])

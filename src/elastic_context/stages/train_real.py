@@ -9,8 +9,6 @@ experiment `real-force-forecasting`.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import sys
 from pathlib import Path
 
@@ -21,7 +19,7 @@ from elastic_context import tracking
 from elastic_context.config import REAL_MODELS, load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import remove_stale_temporaries
+from elastic_context.io import csv_text, remove_stale_temporaries
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.reports.runs import real_scalars, write_run
 from elastic_context.training.progress import announce
@@ -52,14 +50,10 @@ def run_metrics(result: RealRunResult) -> list[Metric]:
 
 
 def per_textile_csv(result: RealRunResult) -> str:
-    table = io.StringIO()
-    writer = csv.writer(table, lineterminator="\n")
-    writer.writerow(["textile", "force_mse_n2", "reference_mse_n2", "pchip_reference_mse_n2", "floor_mse_n2"])
-    for textile, value in result.per_textile.items():
-        reference = result.reference_per_textile[textile] if result.reference_per_textile else ""
-        pchip = result.pchip_reference_per_textile[textile] if result.pchip_reference_per_textile else ""
-        writer.writerow([textile, value, reference, pchip, result.floor_per_textile[textile]])
-    return table.getvalue()
+    references = [result.reference_per_textile or {}, result.pchip_reference_per_textile or {}]
+    return csv_text(["textile", "force_mse_n2", "reference_mse_n2", "pchip_reference_mse_n2", "floor_mse_n2"],
+                    ([textile, value, *(r.get(textile, "") for r in references), result.floor_per_textile[textile]]
+                     for textile, value in result.per_textile.items()))
 
 
 def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path,
@@ -83,7 +77,7 @@ def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metr
     figure = model_dir / run_dir / f"{seed}_forecast.png"
     plot_real_forecasts(figure, result)
     run_params = {"model": model, "n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
-                  "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch,
+                  "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch, "accelerator": cfg.accelerator,
                   "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
     tracking.record_run(client, experiment_id, f"{model}-nec{n_ec}-seed{seed}",
                         {"model": model, "n_ec": str(n_ec), "seed": str(seed)}, run_params, run_metrics(result),

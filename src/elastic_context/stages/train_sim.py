@@ -10,8 +10,6 @@ best validation epoch, normalisers included) and one MLflow run `<variant>-seed<
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import sys
 from pathlib import Path
 
@@ -22,7 +20,7 @@ from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.sim_graphs import load_textiles, variant_n_ec
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import remove_stale_temporaries, save_torch_atomic, write_text_atomic
+from elastic_context.io import csv_text, remove_stale_temporaries, save_torch_atomic, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.reports.runs import sim_scalars, write_run
 from elastic_context.training.progress import announce
@@ -40,12 +38,8 @@ def run_metrics(result: SimRunResult) -> list[Metric]:
 
 
 def per_textile_csv(result: SimRunResult) -> str:
-    table = io.StringIO()
-    writer = csv.writer(table, lineterminator="\n")
-    writer.writerow(["k", "force_mse_n2", "graph_mse_m2"])
-    for k in result.test_ks:
-        writer.writerow([k, result.force_mse[k], result.graph_mse[k]])
-    return table.getvalue()
+    return csv_text(["k", "force_mse_n2", "graph_mse_m2"],
+                    ([k, result.force_mse[k], result.graph_mse[k]] for k in result.test_ks))
 
 
 def forecast_csv(result: SimRunResult, a_max_m: float) -> str:
@@ -80,7 +74,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                                    "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()})
     run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
                                                   "folds", "val_textiles", "position_weight", "force_weight", "position_noise_m",
-                                                  "selection", "val_rollout_every", "threads")},
+                                                  "selection", "val_rollout_every", "threads", "accelerator")},
                   "variant": variant, "n_ec": n_ec if n_ec is not None else 0, "seed": seed,
                   "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
                   "val_ks": ";".join(f"{k:g}" for k in result.val_ks),

@@ -7,12 +7,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytorch_lightning as pl
 import torch
+from torch import nn
 
 from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
 from elastic_context.data.real import Textile, Trial
-from torch import nn
-
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.training.batches import batch_loader, lightning_accelerator, quiet_lightning
@@ -39,10 +38,9 @@ class RealForecaster:
     def predict(self, textile: Textile, context: Trial, strain: np.ndarray) -> np.ndarray:
         features, base = rs.model_inputs(self.model, strain, context, self.n_ec, self.sigma_max)
         device = self.module.device
-        as_float = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)  # noqa: E731
         with torch.no_grad():
-            force = self.module(as_float(features), torch.full((features.shape[0],), textile.width_m, device=device),
-                                as_float(base))
+            force = self.module(_float32(features, device), torch.full((features.shape[0],), textile.width_m, device=device),
+                                _float32(base, device))
         return force.cpu().numpy().astype(float)
 
 
@@ -67,9 +65,13 @@ class RealRunResult:
     predictions: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
 
 
+def _float32(array, device=None) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(array, dtype=np.float32), device=device)
+
+
 def _tensors(samples: rs.Samples) -> tuple[torch.Tensor, ...]:
-    as_float = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
-    return as_float(samples.features), as_float(samples.force), as_float(samples.width), as_float(samples.base_stress)
+    """A training batch: (features, force, width, base stress), the order RealForceModule takes."""
+    return tuple(_float32(a) for a in (samples.features, samples.force, samples.width, samples.base_stress))
 
 
 def build_module(model: str, n_ec: int, hidden, lr: float, sigma_max: float) -> RealForceModule:
@@ -94,7 +96,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
     tensors = _tensors(rs.training_samples(train, n_ec, model, sigma_max))
 
     module = build_module(model, n_ec, cfg.hidden, cfg.lr, sigma_max)
-    module.fit_normalisers(*tensors)
+    module.fit_normalisers(*tensors[:3])
     history = EpochHistory()
     trainer = pl.Trainer(
         max_epochs=cfg.epochs, accelerator=lightning_accelerator("train_real.accelerator", cfg.accelerator), devices=1,
