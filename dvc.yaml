@@ -58,6 +58,7 @@ stages:
     deps:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
+      - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/real.py
       - src/elastic_context/data/real_dataset.py
@@ -71,6 +72,7 @@ stages:
       - src/elastic_context/reports/runs.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
+      - src/elastic_context/training/matrix_runs.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
     params:
@@ -99,6 +101,7 @@ stages:
     deps:
       - data/sim/episodes
       - src/elastic_context/stages/train_sim.py
+      - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/sim_graphs.py
       - src/elastic_context/ec.py
@@ -118,6 +121,7 @@ stages:
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/flat_parameters.py
+      - src/elastic_context/training/matrix_runs.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/sim.py
     params:

@@ -21,8 +21,10 @@ import pytest
 import yaml
 from mlflow.tracking import MlflowClient
 
+from elastic_context import compute
 from elastic_context.config import profile_params
 from elastic_context.sim import storage
+from servers import free_port, start, stop
 
 pytestmark = pytest.mark.slow
 
@@ -286,3 +288,76 @@ def test_readme_comparison_commands_print_readable_tables_at_120_columns(pipelin
             names = {line.split()[1] for line in lines[1:]}
             assert names and names <= flat_keys(json.loads((repo / "reports/table1.json").read_text())), names
             assert "force_mse.ec1" in names
+
+
+def documented_cluster_steps() -> list[str]:
+    """The commands of README's "Running on a cluster" block, without their comments."""
+    section = (ROOT / "README.md").read_text().split("## Running on a cluster", 1)[1]
+    block = section.split("```bash\n", 1)[1].split("```", 1)[0]
+    return [line.split("  #")[0].strip() for line in block.splitlines() if line.strip() and not line.startswith("#")]
+
+
+def on_this_machine(step: str, port: int) -> str:
+    """A README step for a one-machine cluster: the head node is 127.0.0.1, 2 workers."""
+    step = step.replace("--host 0.0.0.0", "--host 127.0.0.1").replace("tcp://head:", "tcp://127.0.0.1:")
+    return re.sub(r"--nworkers \d+", "--nworkers 2", step.replace("8786", str(port)))
+
+
+def test_readme_cluster_steps_train_every_run_on_two_workers_bit_identically(pipeline, tmp_path):
+    """README's cluster section, step by step, in a copy of the tiny project whose training outputs
+    are gone: the runs train on the workers in parallel and give the local pipeline's files exactly."""
+    repo, _, _ = pipeline
+    copy = repo.parent / "cluster-project"  # beside the project: real.source_dir is relative
+    shutil.rmtree(copy, ignore_errors=True)
+    for relative in project_files():
+        (copy / relative).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(repo / relative, copy / relative)
+    for relative in ("params.yaml", "dvc.lock", "data/sim", "data/real"):  # upstream stages stay up to date
+        if (repo / relative).is_dir():
+            shutil.copytree(repo / relative, copy / relative, dirs_exist_ok=True)
+        else:
+            shutil.copy2(repo / relative, copy / relative)
+    (copy / ".venv").symlink_to(Path(sys.executable).parents[1])
+    sh(copy, "git", "init", "-q", "-b", "main")
+    commit(copy, "the tiny profile, trained on a cluster")
+
+    steps = documented_cluster_steps()
+    assert [step.split()[:2] for step in steps[:2]] == [["dask", "scheduler"], ["PYTHONPATH=src", ".venv/bin/dask"]]
+    assert steps[2].startswith(f"export {compute.SCHEDULER_ENV}=") and steps[3:] == ["make repro"]
+    port = free_port()
+    env = environment(copy)
+    env.pop(compute.SCHEDULER_ENV, None)
+    processes = [start(["bash", "-c", on_this_machine(step, port)], tmp_path / f"{name}.log", cwd=copy, env=env)
+                 for name, step in (("scheduler", steps[0]), ("workers", steps[1]))]
+    try:
+        name, value = on_this_machine(steps[2], port).removeprefix("export ").split("=", 1)
+        from distributed import Client
+
+        with Client(value, timeout=60) as client:
+            client.wait_for_workers(2, timeout=90)
+        # the install stamp is the venv's, which this test shares (`make` checks it, here unchanged)
+        completed = subprocess.run(["make", "repro", "STAMP="], cwd=copy, env={**env, name: value}, capture_output=True,
+                                   text=True, timeout=900)
+        log = completed.stdout + completed.stderr
+        assert completed.returncode == 0, log[-4000:]
+    finally:
+        for process in processes:
+            stop(process)
+    assert all(process.poll() is not None for process in processes)
+    assert f"train_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
+    assert f"train_real: 8 run(s) on Dask scheduler {value} (2 workers)" in log
+
+    produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
+                if p.is_file() and p.suffix in (".json", ".csv", ".pt")]
+    assert len(produced) == 12 + 12 + 4 + 12  # 12 runs' metrics and results, 4 rollout CSVs, 12 models
+    assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
+    for report in ("reports/table1.json", "reports/real_nec.json"):
+        assert md5(copy / report) == md5(repo / report)
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{copy / 'mlflow.db'}")
+    for experiment in ("sim-force-forecasting", "real-force-forecasting"):
+        runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+        workers = {run.data.tags["ran_on"] for run in runs}
+        assert len(workers) == 2 and all(w.startswith("dask worker ") for w in workers), workers  # in parallel
+        assert all(0 < run.info.end_time - run.info.start_time for run in runs)
+    assert not list((copy / ".elastic-context/runs").rglob("*.pt"))  # every result was taken by its stage

@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import multiprocessing
 import os
+import sys
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as local_as_completed
@@ -44,6 +45,7 @@ class Executor:
     submit: Callable[..., Any]
     as_completed: Callable[..., Iterator]
     where: str
+    scatter: Callable[[Any], Any] = lambda data: data  # data every task reads: sent to each worker once
 
 
 def scheduler_address() -> str | None:
@@ -58,6 +60,18 @@ def code_digest(package_dir: Path | None = None) -> str:
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
+
+
+def where_this_runs() -> str:
+    """`dask worker <name>` inside a Dask task, else `local process` (for run provenance)."""
+    if "distributed" in sys.modules:
+        from distributed import get_worker
+
+        try:
+            return f"dask worker {get_worker().name}"
+        except ValueError:  # not inside a task
+            pass
+    return "local process"
 
 
 def worker_code_digest() -> str:
@@ -93,4 +107,7 @@ def executor(workers: int) -> Iterator[Executor]:
         def submit(fn, *args):
             return client.submit(fn, *args, pure=False)
 
-        yield Executor(submit, dask_as_completed, f"Dask scheduler {address} ({len(digests)} workers)")
+        def scatter(data):
+            return client.scatter([data], broadcast=True)[0]  # one future: a bare list would scatter per element
+
+        yield Executor(submit, dask_as_completed, f"Dask scheduler {address} ({len(digests)} workers)", scatter)

@@ -141,10 +141,10 @@ def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str], s
 
 
 def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], params: dict, metrics: list,
-               artifacts: list[Path], texts: dict[str, str], started_ms: int) -> str:
+               artifacts: list[Path], texts: dict[str, str], started_ms: int, ended_ms: int | None = None) -> str:
     """One finished training run: provenance and `tags`, `params` (stringified), `metrics` (MLflow
     Metric entities), artifact files and in-memory text files (name → content), timed from
-    `started_ms` (when training began) to now. Returns the run id."""
+    `started_ms` (when training began) to `ended_ms` (when it ended; now if None). Returns the run id."""
     from mlflow.entities import Param
 
     run = start_run(client, experiment_id, run_name, {**provenance_tags(), **tags}, start_time_ms=started_ms)
@@ -157,7 +157,7 @@ def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], 
             client.log_artifact(run_id, str(Path(scratch) / name))
     for artifact in artifacts:
         client.log_artifact(run_id, str(artifact))
-    client.set_terminated(run_id, "FINISHED", end_time=now_ms())
+    client.set_terminated(run_id, "FINISHED", end_time=ended_ms if ended_ms is not None else now_ms())
     return run_id
 
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from functools import partial
 from pathlib import Path
 
-import torch
 from mlflow.entities import Metric
 
 from elastic_context import tracking
@@ -22,6 +22,7 @@ from elastic_context.errors import ElasticContextError
 from elastic_context.io import csv_text, remove_stale_temporaries
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.reports.runs import real_scalars, write_run
+from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
@@ -70,9 +71,11 @@ def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metr
     # a progress line only: no output reads the lists
     announce("train_real", (model, n_ec, seed), cfg.models, cfg.n_ec, cfg.seeds)
     textiles, meta = read_dataset(dataset)
-    torch.set_num_threads(1)  # an 8-unit MLP: thread start-up costs more than it saves
-    started_ms = tracking.now_ms()
-    result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, model, n_ec, seed)
+    matrix = Matrix.of("train_real", cfg, {"model": "models", "n_ec": "n_ec", "seed": "seeds"}, dataset)
+    task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
+    # one thread: for an 8-unit MLP thread start-up costs more than it saves
+    outcome = outcome_for(matrix, {"model": model, "n_ec": n_ec, "seed": seed}, task, textiles, threads=1)
+    result = outcome.result
 
     figure = model_dir / run_dir / f"{seed}_forecast.png"
     plot_real_forecasts(figure, result)
@@ -80,8 +83,9 @@ def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metr
                   "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch, "accelerator": cfg.accelerator,
                   "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
     tracking.record_run(client, experiment_id, f"{model}-nec{n_ec}-seed{seed}",
-                        {"model": model, "n_ec": str(n_ec), "seed": str(seed)}, run_params, run_metrics(result),
-                        [figure], {"per_textile.csv": per_textile_csv(result)}, started_ms)
+                        {"model": model, "n_ec": str(n_ec), "seed": str(seed), "ran_on": outcome.ran_on}, run_params,
+                        run_metrics(result), [figure], {"per_textile.csv": per_textile_csv(result)},
+                        outcome.started_ms, outcome.ended_ms)
     payload = metrics_payload(result)  # no MLflow run id: the same inputs must give the same file
     save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
     write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from functools import partial
 from pathlib import Path
 
-import torch
 from mlflow.entities import Metric
 
 from elastic_context import tracking
@@ -23,6 +23,7 @@ from elastic_context.errors import ElasticContextError
 from elastic_context.io import csv_text, remove_stale_temporaries, save_torch_atomic, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.reports.runs import sim_scalars, write_run
+from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
 from elastic_context.training.sim import SimRunResult, train_and_evaluate
 
@@ -63,9 +64,10 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     remove_stale_temporaries(metrics_dir / variant, model_dir / variant, results_dir / variant)
     announce("train_sim", (variant, seed), cfg.variants, cfg.seeds)  # a progress line only: no output reads the lists
     textiles = load_textiles(episodes)
-    torch.set_num_threads(cfg.threads)
-    started_ms = tracking.now_ms()
-    result = train_and_evaluate(textiles, cfg, variant, seed)
+    matrix = Matrix.of("train_sim", cfg, {"variant": "variants", "seed": "seeds"}, episodes)
+    outcome = outcome_for(matrix, {"variant": variant, "seed": seed}, partial(train_and_evaluate, cfg=cfg), textiles,
+                          cfg.threads)
+    result = outcome.result
 
     out = model_dir / variant
     checkpoint, figure = out / f"{seed}.pt", out / f"{seed}_forecast.png"
@@ -79,9 +81,10 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                   "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
                   "val_ks": ";".join(f"{k:g}" for k in result.val_ks),
                   "best_epoch": result.best_epoch}
-    tracking.record_run(client, experiment_id, f"{variant}-seed{seed}", {"variant": variant, "seed": str(seed)},
-                        run_params, run_metrics(result), [figure, checkpoint],
-                        {"per_textile.csv": per_textile_csv(result)}, started_ms)
+    tracking.record_run(client, experiment_id, f"{variant}-seed{seed}",
+                        {"variant": variant, "seed": str(seed), "ran_on": outcome.ran_on}, run_params,
+                        run_metrics(result), [figure, checkpoint], {"per_textile.csv": per_textile_csv(result)},
+                        outcome.started_ms, outcome.ended_ms)
     payload = {"variant": variant, "seed": seed, "units": {"force_mse": "N^2", "graph_mse": "m^2"},
                **result.aggregate(), "one_step_force_mse": result.one_step_force_mse,
                "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}

@@ -1,0 +1,192 @@
+"""The runs of a DVC matrix stage: trained in the stage's own process, or together on a Dask cluster.
+
+DVC starts a matrix stage's items one after another, each in a process of its own. Without a
+cluster (`compute.SCHEDULER_ENV` unset) each item trains its run there, as it always has.
+
+With a cluster, the first item DVC starts asks DVC which other items of the same matrix are stale
+(`dvc status`: the same answer `dvc repro` acts on, so up-to-date items are never retrained),
+submits its own run and theirs to the workers at once, waits for all of them, and keeps the
+others' results in the run cache. The items DVC starts next find their result there, write their
+outputs and log their MLflow runs without training. DVC keeps its per-item caching, locks and
+`dvc exp show`; the training itself runs in parallel, one run per worker thread.
+
+The run cache (`RUN_CACHE/<stage>/<key>.pt`, untracked) holds a result until its item takes it. Its
+key digests everything the run reads: the stage, the item, the params and data it reads, and the
+package's code. So a result is only ever handed to the run it was computed for, and results of an
+interrupted `dvc repro` wait for the next one. A run is deterministic at a fixed thread count,
+which is pinned per run (`threads`), so a result is bit-identical wherever it was computed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from itertools import product
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+from tqdm import tqdm
+
+from elastic_context import compute
+from elastic_context.io import remove_stale_temporaries, save_torch_atomic
+
+RUN_CACHE = Path(".elastic-context/runs")
+
+
+@dataclass(frozen=True)
+class Matrix:
+    """One DVC matrix stage as the params define it: its name, its items (axis → value, in the
+    order of dvc.yaml's `matrix`) and what every run reads besides its item (JSON-able)."""
+
+    stage: str
+    items: tuple[dict[str, Any], ...]
+    inputs: dict[str, Any]
+
+    @classmethod
+    def of(cls, stage: str, config, axes: dict[str, str], data: Path) -> "Matrix":
+        """The matrix of `stage` over `axes` (item key → the config field listing its values), in
+        dvc.yaml's order; its runs read the rest of `config` and the file or directory `data`."""
+        items = tuple(dict(zip(axes, values)) for values in product(*(getattr(config, field) for field in axes.values())))
+        settings = {name: value for name, value in dataclasses.asdict(config).items() if name not in axes.values()}
+        return cls(stage, items, {"config": settings, "data": files_digest(data)})
+
+    def dvc_name(self, item: dict[str, Any]) -> str:
+        """DVC's name of the item's stage, e.g. `train_sim@ec1-0`."""
+        return f"{self.stage}@{'-'.join(str(value) for value in item.values())}"
+
+    def key(self, item: dict[str, Any]) -> str:
+        text = json.dumps({"stage": self.stage, "item": item, "inputs": self.inputs, "code": compute.code_digest()},
+                          sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+@dataclass
+class Outcome:
+    """A run's result, when its training started and ended (epoch ms) and where it ran."""
+
+    result: Any
+    started_ms: int
+    ended_ms: int
+    ran_on: str
+
+
+def files_digest(path: Path) -> str:
+    """A digest of a file's bytes, or of every file under a directory (names included)."""
+    digest = hashlib.sha256()
+    for file in sorted(p for p in ([path] if path.is_file() else path.rglob("*")) if p.is_file()):
+        digest.update(file.relative_to(path).as_posix().encode() if file != path else b"")
+        digest.update(file.read_bytes())
+    return digest.hexdigest()[:24]
+
+
+def run_pinned(threads: int, task: Callable, data: Any, item: dict[str, Any]) -> Outcome:
+    """`task(data, **item)` at `threads` torch threads (a module-level function: workers import it)."""
+    torch.set_num_threads(threads)
+    started_ms = math.floor(time.time() * 1000)
+    result = task(data, **item)
+    return Outcome(result, started_ms, math.ceil(time.time() * 1000), compute.where_this_runs())
+
+
+def run_on_worker(threads: int, task: Callable, data: Any, item: dict[str, Any]) -> Outcome:
+    """`run_pinned` with the result as `torch.save` bytes: torch keeps tensors that share one
+    storage (the EC-GNN's flat parameters) sharing it, which Dask's own tensor serialisation does
+    not, and a checkpoint written from the result would then differ in its bytes."""
+    outcome = run_pinned(threads, task, data, item)
+    buffer = io.BytesIO()
+    torch.save(outcome.result, buffer)
+    outcome.result = buffer.getvalue()
+    return outcome
+
+
+def stale_items(matrix: Matrix, current: dict[str, Any]) -> list[dict[str, Any]]:
+    """The items of `matrix` besides `current` that DVC would rerun now. Empty where DVC cannot
+    tell (not a DVC repo, a stage started by hand with items dvc.yaml does not have)."""
+    names = {matrix.dvc_name(item): item for item in matrix.items if item != current}
+    dvc = Path(sys.executable).parent / "dvc"
+    if not names or not (dvc.exists() or shutil.which("dvc")):
+        return []
+    completed = subprocess.run([str(dvc) if dvc.exists() else "dvc", "status", "--json", *names],
+                               capture_output=True, text=True)
+    try:
+        stale = json.loads(completed.stdout) if completed.returncode == 0 else {}
+    except json.JSONDecodeError:
+        stale = {}
+    return [item for name, item in names.items() if name in stale]
+
+
+class RunCache:
+    """Finished results waiting for their item, one file per key."""
+
+    def __init__(self, directory: Path):
+        self.directory = directory
+
+    def path(self, key: str) -> Path:
+        return self.directory / f"{key}.pt"
+
+    def put(self, key: str, outcome: Outcome) -> None:
+        save_torch_atomic(self.path(key), outcome)
+
+    def take(self, key: str) -> Outcome | None:
+        """The result for `key`, removed from the cache (its item writes it out now), or None."""
+        path = self.path(key)
+        if not path.exists():
+            return None
+        outcome = torch.load(path, weights_only=False)  # written by this project's own runs only
+        path.unlink()
+        return outcome
+
+    def keep_only(self, keys: set[str]) -> None:
+        """Drop results no item of the current params can take (from earlier params or code)."""
+        remove_stale_temporaries(self.directory)
+        for path in self.directory.glob("*.pt"):
+            if path.stem not in keys:
+                path.unlink(missing_ok=True)
+
+
+def outcome_for(matrix: Matrix, item: dict[str, Any], task: Callable, data: Any, threads: int,
+                cache_root: Path = RUN_CACHE) -> Outcome:
+    """The outcome of `item`'s run: `task(data, **item)` here, or on the cluster with the matrix's
+    other stale runs (module docstring)."""
+    if compute.scheduler_address() is None:
+        return run_pinned(threads, task, data, item)
+    cache = RunCache(cache_root / matrix.stage)
+    waiting = cache.take(matrix.key(item))
+    if waiting is not None:
+        tqdm.write(f"{matrix.stage}: {matrix.dvc_name(item)} trained earlier with the matrix, on {waiting.ran_on}")
+        return waiting
+    cache.keep_only({matrix.key(other) for other in matrix.items})
+    todo = [item] + [other for other in stale_items(matrix, item) if not cache.path(matrix.key(other)).exists()]
+    mine: Outcome | None = None
+    failure: BaseException | None = None
+    with compute.executor(len(todo)) as pool:
+        tqdm.write(f"{matrix.stage}: {len(todo)} run(s) on {pool.where}")
+        shared = pool.scatter(data)
+        futures = {pool.submit(run_on_worker, threads, task, shared, run): run for run in todo}
+        for future in tqdm(pool.as_completed(futures), total=len(futures), desc=f"{matrix.stage} runs", unit="run"):
+            run = futures[future]
+            try:
+                outcome = future.result()
+            except Exception as error:  # noqa: BLE001 — another item's failure is its own stage's to report
+                if run == item:
+                    failure = error
+                else:
+                    tqdm.write(f"{matrix.stage}: {matrix.dvc_name(run)} failed on the cluster ({error}); "
+                               "DVC reruns it as its own stage")
+                continue
+            outcome.result = torch.load(io.BytesIO(outcome.result), weights_only=False)  # our workers' own bytes
+            if run == item:
+                mine = outcome
+            else:
+                cache.put(matrix.key(run), outcome)
+    if failure is not None:
+        raise failure
+    return mine
