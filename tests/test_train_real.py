@@ -2,6 +2,7 @@
 
 import json
 import time
+from functools import partial
 
 import numpy as np
 import pytest
@@ -35,7 +36,7 @@ def test_standardizer_is_invertible():
 
 def test_force_is_width_times_predicted_stress_and_one_step_lowers_the_loss():
     torch.manual_seed(0)
-    module = RealForceModule(mlp(2, (8, 8), 1), n_features=2, lr=1e-2)
+    module = RealForceModule(mlp(2, (8, 8), 1), n_features=2, optimizer=partial(torch.optim.Adam, lr=1e-2))
     features = torch.rand(64, 2)
     width = torch.full((64,), 0.1)
     force = 50.0 * features[:, 0] * (1 + features[:, 1]) * width

@@ -2,6 +2,7 @@
 
 import json
 import math
+from functools import partial
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from elastic_context.stages import train_sim as stage
 from elastic_context.training.sim import rollout
 
 GRID = 12
+ADAM = partial(torch.optim.Adam, lr=1e-3)
 
 
 def fake_episode(k: float, steps: int = 33) -> Episode:
@@ -163,7 +165,7 @@ def test_training_noise_perturbs_positions_and_its_target_undoes_it():
     displacement, force, context = torch.rand(4, GRID * GRID, 3), torch.rand(4), torch.ones(4, 1)
 
     def noisy(seed):
-        module = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, 1e-3, position_noise_m=0.01, noise_seed=seed)
+        module = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, ADAM, position_noise_m=0.01, noise_seed=seed)
         return module.with_position_noise((inputs, context, displacement, force))
 
     moved, same_context, target, same_force = noisy(3)
@@ -172,7 +174,7 @@ def test_training_noise_perturbs_positions_and_its_target_undoes_it():
     assert torch.equal(moved[..., 3:], inputs[..., 3:])  # actions and flags are not perturbed
     assert abs(float((moved[..., :3] - inputs[..., :3]).std()) - 0.01) < 0.001
     assert torch.equal(noisy(3)[0], moved) and not torch.equal(noisy(4)[0], moved)  # seeded, not global state
-    clean = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, 1e-3)
+    clean = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, ADAM)
     assert clean.with_position_noise((inputs, context, displacement, force))[0] is inputs
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import pytorch_lightning as pl
 import torch
 from torch import nn
@@ -10,7 +12,7 @@ from elastic_context.models.mlp import Standardizer
 
 
 class RealForceModule(pl.LightningModule):
-    """The network is passed in; inputs are standardised with stored, training-split statistics,
+    """The network and the optimiser (a callable: parameters → torch Optimizer) are passed in; inputs are standardised with stored, training-split statistics,
     and the loss is the force MSE scaled by the training force spread (so the training objective is
     the reported metric, in a well-conditioned unit).
 
@@ -23,10 +25,11 @@ class RealForceModule(pl.LightningModule):
     Batches are (features (B, F), force (B,) [N], width (B,) [m], base stress (B,) [N/m]).
     """
 
-    def __init__(self, network: nn.Module, n_features: int, lr: float, residual_scale: float | None = None):
+    def __init__(self, network: nn.Module, n_features: int, optimizer: Callable[..., torch.optim.Optimizer],
+                 residual_scale: float | None = None):
         super().__init__()
         self.network = network
-        self.lr = lr
+        self.optimizer = optimizer
         self.residual_scale = residual_scale
         self.input_norm = Standardizer(n_features)
         self.stress_norm = Standardizer(1)
@@ -59,4 +62,4 @@ class RealForceModule(pl.LightningModule):
         return loss
 
     def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)  # one kernel per step, not per tensor
+        return self.optimizer(self.parameters())

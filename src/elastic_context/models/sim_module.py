@@ -1,6 +1,6 @@
 """LightningModule for the simulated textiles: one-step graph dynamics and force, physical units out.
 
-The network (an ECGraphNet) is passed in. Inputs, contexts and both targets are standardised
+The network (an ECGraphNet) and the optimiser (a callable: parameters → torch Optimizer) are passed in. Inputs, contexts and both targets are standardised
 with stored training-split statistics (`Standardizer` buffers, saved with the model), so
 `predict` takes and returns physical units (m, N). Batches are resident tensors of graphs that
 share one topology: (inputs (B, V, 7), context (B, C), displacement (B, V, 3), force (B,)).
@@ -14,21 +14,23 @@ from the module's own generator (seeded), never from global RNG state.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import pytorch_lightning as pl
 import torch
 
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.mlp import Standardizer
-from elastic_context.training.flat_parameters import FlatAdam
 
 
 class SimForceModule(pl.LightningModule):
-    def __init__(self, network: ECGraphNet, edge_index: torch.Tensor, context_dim: int, lr: float,
-                 position_weight: float = 1.0, force_weight: float = 1.0, position_noise_m: float = 0.0,
+    def __init__(self, network: ECGraphNet, edge_index: torch.Tensor, context_dim: int,
+                 optimizer: Callable[..., torch.optim.Optimizer], position_weight: float = 1.0, force_weight: float = 1.0, position_noise_m: float = 0.0,
                  noise_seed: int = 0):
         super().__init__()
         self.network = network
-        self.lr, self.position_weight, self.force_weight = lr, position_weight, force_weight
+        self.optimizer = optimizer
+        self.position_weight, self.force_weight = position_weight, force_weight
         self.position_noise_m = position_noise_m
         self.noise_generator = torch.Generator().manual_seed(noise_seed)
         self.register_buffer("edge_index", edge_index.long())
@@ -83,4 +85,4 @@ class SimForceModule(pl.LightningModule):
         self.log("val/force_mse", force_mse, on_epoch=True, batch_size=batch[0].shape[0])
 
     def configure_optimizers(self):
-        return FlatAdam(self.parameters(), lr=self.lr)  # one buffer, one kernel per step, the same numbers
+        return self.optimizer(self.parameters())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import pytorch_lightning as pl
@@ -77,12 +78,13 @@ def _tensors(samples: rs.Samples) -> tuple[torch.Tensor, ...]:
 def build_module(model: str, n_ec: int, hidden, lr: float, sigma_max: float) -> RealForceModule:
     n_features = rs.n_features(model, n_ec)
     network = mlp(n_features, hidden, 1)
+    optimizer = partial(torch.optim.Adam, lr=lr, fused=True)  # one kernel per step, not one per tensor
     if model == "mlp":
-        return RealForceModule(network, n_features=n_features, lr=lr)
+        return RealForceModule(network, n_features=n_features, optimizer=optimizer)
     # ec_curve starts as its no-learning reference: the correction's output layer starts at zero
     nn.init.zeros_(network[-1].weight)
     nn.init.zeros_(network[-1].bias)
-    return RealForceModule(network, n_features=n_features, lr=lr, residual_scale=sigma_max)
+    return RealForceModule(network, n_features=n_features, optimizer=optimizer, residual_scale=sigma_max)
 
 
 def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int,

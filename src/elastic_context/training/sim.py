@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import pytorch_lightning as pl
@@ -25,6 +26,7 @@ from elastic_context.data import sim_graphs as sg
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.training.batches import batch_loader, lightning_accelerator, quiet_lightning
+from elastic_context.training.flat_parameters import FlatAdam
 from elastic_context.training.progress import EpochProgress
 
 
@@ -149,7 +151,8 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     n_ec = sg.variant_n_ec(variant) or 0
     network = ECGraphNet(n_ec=n_ec, hidden=cfg.hidden, steps=cfg.message_steps)
     edge_index = torch.as_tensor(textiles[0].edges)
-    module = SimForceModule(network, edge_index, context_dim=train[1].shape[1], lr=cfg.lr,
+    # FlatAdam: one buffer and one kernel per step, the same numbers as Adam
+    module = SimForceModule(network, edge_index, context_dim=train[1].shape[1], optimizer=partial(FlatAdam, lr=cfg.lr),
                             position_weight=cfg.position_weight, force_weight=cfg.force_weight,
                             position_noise_m=cfg.position_noise_m, noise_seed=seed)
     module.fit_normalisers(*train)
