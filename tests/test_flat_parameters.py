@@ -1,6 +1,7 @@
 """FlatAdam does exactly what per-tensor fused Adam does, with plain loops and through Lightning."""
 
 import copy
+from functools import partial
 
 import pytest
 import pytorch_lightning as pl
@@ -59,20 +60,15 @@ def test_gradients_that_bypass_the_views_are_gathered():
     assert_same_parameters(per_tensor, flat)
 
 
-class PerTensorAdamModule(SimForceModule):
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)
-
-
 def test_flat_adam_through_lightning_equals_per_tensor_adam_exactly():
     """Lightning steps with a closure and resets module gradients itself: FlatAdam must still
     do exactly what per-tensor Adam does (a first version that kept gradient views did nothing)."""
     quiet_lightning()
     tensors = synthetic()
     modules = []
-    for module_class in (SimForceModule, PerTensorAdamModule):
+    for optimizer in (partial(FlatAdam, lr=3e-3), partial(torch.optim.Adam, lr=3e-3, fused=True)):
         pl.seed_everything(0, verbose=False)
-        module = module_class(ECGraphNet(n_ec=2), EDGES, context_dim=2, lr=3e-3)
+        module = SimForceModule(ECGraphNet(n_ec=2), EDGES, context_dim=2, optimizer=optimizer)
         module.fit_normalisers(*tensors)
         before = copy.deepcopy(module.network.state_dict())
         trainer = pl.Trainer(max_epochs=2, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
