@@ -15,6 +15,7 @@ stages:
       - src/elastic_context/sim/dataset.py
       - src/elastic_context/sim/episode.py
       - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/records.py
       - src/elastic_context/sim/scene.py
       - src/elastic_context/sim/storage.py
     params:
@@ -36,6 +37,7 @@ stages:
       - src/elastic_context/config.py
       - src/elastic_context/data/real.py
       - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/data/real_records.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
@@ -60,8 +62,8 @@ stages:
       - src/elastic_context/stages/train_real.py
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
-      - src/elastic_context/data/real.py
       - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/data/real_records.py
       - src/elastic_context/data/real_samples.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
@@ -104,7 +106,6 @@ stages:
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/sim_graphs.py
-      - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
       - src/elastic_context/models/csrc/fused.cpp
@@ -114,9 +115,8 @@ stages:
       - src/elastic_context/models/sim_module.py
       - src/elastic_context/plots/forecast.py
       - src/elastic_context/reports/runs.py
-      - src/elastic_context/sim/episode.py
       - src/elastic_context/sim/mesh.py
-      - src/elastic_context/sim/scene.py
+      - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py

@@ -27,10 +27,11 @@ from pathlib import Path
 import pybullet as pb
 
 from elastic_context.config import SimulateConfig
+from elastic_context.errors import SimulationError
 from elastic_context.io import write_json_atomic
 from elastic_context.sim.dataset import episode_config
 from elastic_context.sim.episode import dressing_task
-from elastic_context.sim.scene import ClothScene, SimulationError
+from elastic_context.sim.scene import ClothScene
 
 CURRENT = "current"
 LEVERS = {  # name → EpisodeConfig changes

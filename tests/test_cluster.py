@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from elastic_context import compute
+from elastic_context.errors import ComputeError
 from elastic_context.sim import storage
 from elastic_context.sim.dataset import simulate_all
 from servers import free_port, start, stop
@@ -130,7 +131,7 @@ def test_a_worker_killed_mid_textile_loses_only_that_textile(cluster, local_epis
 
 def test_workers_running_other_code_are_refused(cluster, tmp_path, monkeypatch):
     monkeypatch.setattr(compute, "code_digest", lambda package_dir=None: "not-the-workers")
-    with pytest.raises(compute.ComputeError, match="run other elastic_context code"):
+    with pytest.raises(ComputeError, match="run other elastic_context code"):
         simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
     assert not list((tmp_path / "episodes").glob("*.h5"))
 
@@ -139,5 +140,5 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch):
     address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
     monkeypatch.setenv(compute.SCHEDULER_ENV, address)
     monkeypatch.setattr(compute, "CONNECT_TIMEOUT_S", 2)
-    with pytest.raises(compute.ComputeError, match=f"ELASTIC_CONTEXT_SCHEDULER={address}: no Dask scheduler reachable"):
+    with pytest.raises(ComputeError, match=f"ELASTIC_CONTEXT_SCHEDULER={address}: no Dask scheduler reachable"):
         simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)

@@ -7,8 +7,9 @@ import pytest
 
 from elastic_context.sim import mesh, storage
 from elastic_context.sim.dataset import config_hash, simulate_all, summarize
-from elastic_context.sim.episode import EpisodeConfig, context_stretch, simulate_textile
-from elastic_context.sim.scene import SceneConfig, SimulationError
+from elastic_context.errors import SimulationError
+from elastic_context.sim.episode import context_stretch, simulate_textile
+from elastic_context.sim.records import EpisodeConfig, SceneConfig
 
 
 def test_downsampling_weights_are_a_partition_of_unity_and_keep_corners():

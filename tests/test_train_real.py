@@ -19,7 +19,7 @@ from elastic_context.models.mlp import Standardizer, mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.reports.real import write_report
 from elastic_context.stages import train_real as stage
-from elastic_context.tracking import TrackingError
+from elastic_context.errors import TrackingError
 from elastic_context.training.real import build_module
 from synthetic import write_textile
 

@@ -12,7 +12,7 @@ from mlflow.tracking import MlflowClient
 
 from elastic_context.data import sim_graphs as sg
 from elastic_context.sim import mesh, storage
-from elastic_context.sim.episode import Episode, EpisodeConfig
+from elastic_context.sim.records import Episode, EpisodeConfig
 from elastic_context.stages import train_sim as stage
 from elastic_context.training.sim import rollout
 
@@ -144,7 +144,7 @@ def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatc
 
 
 def test_unreachable_tracking_store_fails_before_training(tmp_path, episodes, monkeypatch):
-    from elastic_context.tracking import TrackingError
+    from elastic_context.errors import TrackingError
 
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2}}))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://127.0.0.1:9")  # discard port: nothing listens

@@ -1,7 +1,7 @@
 """The `elastic-context` command line: one entry point, one subcommand per user task.
 
-Errors a user can fix (bad file, bad value) end with one line on stderr and exit code 2;
-nothing is printed on stdout then.
+Errors a user can fix (bad file, bad value: an `ElasticContextError`) end with one line on stderr
+and exit code 2; nothing is printed on stdout then.
 """
 
 from __future__ import annotations
@@ -15,25 +15,22 @@ from pathlib import Path
 import numpy as np
 
 from elastic_context import ec
+from elastic_context.errors import DataError, ElasticContextError
 
 EXIT_USAGE = 2
-
-
-class UserError(Exception):
-    """An input problem the user can fix; reported as one line, exit code 2."""
 
 
 def read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a recording with header `extension_m,force_n`; returns (extension [m], force [N])."""
     if not path.is_file():
-        raise UserError(f"{path}: no such file")
+        raise DataError(f"{path}: no such file")
     try:
         with open(path, newline="", encoding="utf-8") as handle:
             reader = csv.DictReader(handle)
             header = [name.strip() for name in (reader.fieldnames or [])]
             missing = {"extension_m", "force_n"} - set(header)
             if missing:
-                raise UserError(f"{path}: header must contain extension_m,force_n; missing {', '.join(sorted(missing))}")
+                raise DataError(f"{path}: header must contain extension_m,force_n; missing {', '.join(sorted(missing))}")
             reader.fieldnames = header
             extension, force = [], []
             for line_number, row in enumerate(reader, start=2):
@@ -41,9 +38,9 @@ def read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
                     extension.append(float(row["extension_m"]))
                     force.append(float(row["force_n"]))
                 except (TypeError, ValueError):
-                    raise UserError(f"{path}:{line_number}: not a number in extension_m/force_n: {row}") from None
+                    raise DataError(f"{path}:{line_number}: not a number in extension_m/force_n: {row}") from None
     except UnicodeDecodeError:
-        raise UserError(f"{path}: not a text CSV file") from None
+        raise DataError(f"{path}: not a text CSV file") from None
     return np.asarray(extension), np.asarray(force)
 
 
@@ -55,7 +52,7 @@ def _cmd_ec(args: argparse.Namespace) -> int:
         strain, stress = ec.stress_strain(force, extension, l0=args.l0, area=args.area)
         vector = ec.elastic_context(strain, stress, n_ec=args.n_ec, sigma_max=args.sigma_max)
     except ValueError as error:
-        raise UserError(f"{args.file}: {error}") from None
+        raise DataError(f"{args.file}: {error}") from None
     print(json.dumps({"n_ec": args.n_ec, "sigma_max": args.sigma_max, "ec": vector.tolist(), "units": "Pa"}))
     return 0
 
@@ -69,12 +66,8 @@ def _real_config(args: argparse.Namespace):
 
 def _load_real(directory: Path, cfg):
     from elastic_context.data import real
-    from elastic_context.errors import DataError
 
-    try:
-        return real.load_directory(directory, cfg)
-    except DataError as error:
-        raise UserError(str(error)) from None
+    return real.load_directory(directory, cfg)
 
 
 def _cmd_real_inspect(args: argparse.Namespace) -> int:
@@ -100,13 +93,13 @@ def _cmd_real_evaluate(args: argparse.Namespace) -> int:
     result = _load_real(Path(args.data_dir), _real_config(args))
     paths = sorted(Path(args.models).glob("*/*/*.pt"))
     if not paths:
-        raise UserError(f"{args.models}: no trained models (<model>/<n_ec>/<seed>.pt); run `dvc repro train_real` first")
+        raise DataError(f"{args.models}: no trained models (<model>/<n_ec>/<seed>.pt); run `dvc repro train_real` first")
     runs: dict[tuple[str, int], list[tuple[dict[str, float], set[str]]]] = {}
     for path in paths:
         try:
             forecaster, meta = load_model(path)
         except (KeyError, RuntimeError, ValueError) as error:
-            raise UserError(f"{path}: not a train_real model of this version ({error}); rerun `dvc repro train_real`") from None
+            raise DataError(f"{path}: not a train_real model of this version ({error}); rerun `dvc repro train_real`") from None
         scores = rs.per_textile_mse(result.textiles, lambda x, c, t: forecaster.predict(x, c, t.step_strain))
         runs.setdefault((forecaster.model, forecaster.n_ec), []).append((scores, set(meta["train_textiles"])))
     same_trial = [t.sample_id for t in result.textiles if rs.test_pairs(t)[2]]
@@ -139,14 +132,10 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     import yaml
 
     from elastic_context.config import profile_overrides, profile_params
-    from elastic_context.errors import ConfigError
     from elastic_context.io import write_text_atomic
 
-    try:
-        merged, _validated = profile_params(args.name, args.params, args.profiles_dir)
-        overrides = profile_overrides(args.name, args.profiles_dir)
-    except ConfigError as error:
-        raise UserError(str(error)) from None
+    merged, _validated = profile_params(args.name, args.params, args.profiles_dir)
+    overrides = profile_overrides(args.name, args.profiles_dir)
     if args.write:
         header = f"# params.yaml with profile {args.name!r} applied (elastic-context profile {args.name} --write)\n"
         write_text_atomic(Path(args.write), header + yaml.safe_dump(merged, sort_keys=False))
@@ -238,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.handler(args)
-    except UserError as error:
+    except ElasticContextError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
 

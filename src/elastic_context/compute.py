@@ -28,14 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from elastic_context.errors import ElasticContextError
+from elastic_context.errors import ComputeError
 
 SCHEDULER_ENV = "ELASTIC_CONTEXT_SCHEDULER"
 CONNECT_TIMEOUT_S = 20
-
-
-class ComputeError(ElasticContextError):
-    """The configured Dask scheduler cannot be reached, or its workers cannot run this code."""
 
 
 @dataclass

@@ -26,11 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from elastic_context.errors import ElasticContextError
-
-
-class TrackingError(ElasticContextError):
-    """The MLflow tracking store cannot be reached or written."""
+from elastic_context.errors import TrackingError
 
 
 def repo_root(start: Path | None = None) -> Path:

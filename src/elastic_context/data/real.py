@@ -44,6 +44,7 @@ from scipy.ndimage import median_filter
 
 from elastic_context import ec
 from elastic_context.config import RealConfig
+from elastic_context.data.real_records import Textile, Trial
 from elastic_context.errors import DataError
 
 FILE_PREFIX = "outputData_"
@@ -73,33 +74,6 @@ class Recording:
     fabric_px: float
     trials: tuple[RawTrial, ...]
     problems: tuple[tuple[str, str], ...] = ()  # (trial, reason) for trials unreadable in the file
-
-
-@dataclass(frozen=True)
-class Trial:
-    name: str
-    l0_m: float
-    n_outliers: int
-    curve_strain: np.ndarray  # monotone loading envelope knots [-]
-    curve_stress: np.ndarray  # [N/m]
-    ec: dict[int, np.ndarray]  # n → (n,) [N/m]
-    step_strain: np.ndarray  # (n_steps,) [-]
-    step_force: np.ndarray  # (n_steps,) [N]
-
-    @property
-    def max_strain(self) -> float:
-        return float(self.curve_strain[-1])
-
-
-@dataclass(frozen=True)
-class Textile:
-    sample_id: str
-    yarn: str
-    stitch: str
-    direction: str
-    width_m: float
-    trials: tuple[Trial, ...]
-    excluded: tuple[tuple[str, str], ...] = ()  # (trial, reason)
 
 
 @dataclass

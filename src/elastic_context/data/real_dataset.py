@@ -15,7 +15,7 @@ from pathlib import Path
 
 import h5py
 
-from elastic_context.data.real import Textile, Trial
+from elastic_context.data.real_records import Textile, Trial
 from elastic_context.errors import DataError
 from elastic_context.io import atomic_path
 

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from elastic_context import ec as ec_core
-from elastic_context.data.real import Textile, Trial
+from elastic_context.data.real_records import Textile, Trial
 
 
 @dataclass(frozen=True)

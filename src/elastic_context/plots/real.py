@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from elastic_context import ec  # noqa: E402
-from elastic_context.data.real import Textile  # noqa: E402
+from elastic_context.data.real_records import Textile  # noqa: E402
 from elastic_context.io import atomic_path  # noqa: E402
 
 

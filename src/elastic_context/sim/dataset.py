@@ -22,8 +22,9 @@ from elastic_context import compute
 from elastic_context.config import SimulateConfig
 from elastic_context.io import remove_stale_temporaries
 from elastic_context.sim import storage
-from elastic_context.sim.episode import Episode, EpisodeConfig, simulate_textile
-from elastic_context.sim.scene import SceneConfig, SimulationError
+from elastic_context.errors import SimulationError
+from elastic_context.sim.episode import simulate_textile
+from elastic_context.sim.records import Episode, EpisodeConfig, SceneConfig
 
 
 def episode_config(cfg: SimulateConfig) -> EpisodeConfig:

@@ -20,50 +20,14 @@ before subsampling.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from elastic_context import ec
 from elastic_context.sim import mesh
-from elastic_context.sim.scene import ClothScene, SceneConfig, SimulationError
-
-
-@dataclass(frozen=True)
-class EpisodeConfig:
-    scene: SceneConfig = field(default_factory=SceneConfig)
-    area_m2: float = 0.18e-3  # A0 (paper)
-    sigma_max_pa: float = 6000.0  # see docs/data.md: the paper's 3e4 Pa is out of reach for k = 20
-    n_ec: tuple[int, ...] = (1, 2, 5)
-    stretch_dt: float = 1.0 / 240.0  # no contact in stage 1: stable at the coarser step
-    task_dt: float = 1.0 / 960.0  # cloth–sphere contact under tension needs it for k up to 119
-    stretch_settle_s: float = 0.5  # the hanging cloth must be at rest before the tare
-    task_settle_s: float = 0.25
-    stretch_speed: float = 0.1  # m/s per gripper
-    max_stretch_strain: float = 1.5
-    task_speed: float = 0.1  # m/s
-    a_max_m: float = 0.12
-    n_actions: int = 33
-    n_coarse: int = 12
-    contact_rise_n: float = 0.05  # force rise over its running minimum that marks first contact
-    max_approach_m: float = 0.15
-    smooth_window: int = 21
-    smooth_polyorder: int = 3
-
-
-@dataclass
-class Episode:
-    k: float
-    stretch_strain: np.ndarray  # (S,)
-    stretch_stress: np.ndarray  # (S,) [Pa], smoothed
-    stretch_force_raw: np.ndarray  # (S,) [N]
-    ec: dict[int, np.ndarray]  # n → (n,) [Pa]
-    positions: np.ndarray  # (n_actions + 1, n_coarse², 3) [m]
-    actions: np.ndarray  # (n_actions, 3) [m]
-    force_vectors: np.ndarray  # (n_actions + 1, 2, 3) [N], smoothed
-    force: np.ndarray  # (n_actions + 1,) [N] mean gripper force magnitude, smoothed
-    steps: int
-    wall_s: float
+from elastic_context.errors import SimulationError
+from elastic_context.sim.records import Episode, EpisodeConfig
+from elastic_context.sim.scene import ClothScene
 
 
 def _settle(scene: ClothScene, steps: int) -> np.ndarray:

@@ -13,39 +13,16 @@ sensed force above `max_force`, or a node deeper than `max_penetration` inside t
 from __future__ import annotations
 
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pybullet as pb
 
+from elastic_context.errors import SimulationError
 from elastic_context.sim import mesh
+from elastic_context.sim.records import SceneConfig
 
 GRAVITY = 9.81
-
-
-class SimulationError(RuntimeError):
-    """A textile became unstable; the message names its k."""
-
-
-@dataclass(frozen=True)
-class SceneConfig:
-    n_vertices: int = 25
-    side_m: float = 0.18
-    cloth_mass_kg: float = 0.1
-    bending: float = 0.1
-    damping: float = 1.5
-    friction: float = 0.5
-    collision_margin_m: float = 0.003
-    face_contact: int = 1
-    gripper_mass_kg: float = 0.2
-    kp: float = 400.0  # N/m
-    grasp_count: int = 5
-    sphere_radius_m: float = 0.05
-    cloth_height_m: float = 0.08  # cloth plane above the sphere centre
-    max_node_speed: float = 20.0  # m/s
-    max_force: float = 200.0  # N
-    max_penetration_m: float = 0.01
 
 
 class ClothScene:

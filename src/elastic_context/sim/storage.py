@@ -22,7 +22,7 @@ import numpy as np
 from elastic_context.errors import DataError
 from elastic_context.io import atomic_path
 from elastic_context.sim import mesh
-from elastic_context.sim.episode import Episode, EpisodeConfig
+from elastic_context.sim.records import Episode, EpisodeConfig
 
 
 def episode_path(directory: Path, k: float) -> Path:

@@ -12,7 +12,7 @@ from torch import nn
 
 from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
-from elastic_context.data.real import Textile, Trial
+from elastic_context.data.real_records import Textile, Trial
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.training.batches import batch_loader, lightning_accelerator, quiet_lightning
