@@ -17,7 +17,6 @@ import collections
 import json
 import multiprocessing
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +34,7 @@ def run(job: tuple[str, int, dict, str, str]) -> dict:
     from elastic_context.training.sim import evaluate, fit
 
     torch.set_num_threads(1)
-    cfg = replace(load_params(params).train_sim, **overrides)
+    cfg = load_params(params).train_sim.model_copy(update=overrides)
     started = time.perf_counter()
     fitted = fit(load_textiles(episodes), cfg, variant, seed)
     result = evaluate(fitted, variant, seed)

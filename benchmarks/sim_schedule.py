@@ -18,7 +18,6 @@ import json
 import multiprocessing
 import os
 import platform
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +48,7 @@ def milestones_up_to(epochs: int) -> tuple[int, ...]:
 def measure(job: tuple[str, int, int, str, str]) -> dict:
     variant, seed, epochs, params_path, episodes = job
     torch.set_num_threads(1)
-    cfg = replace(load_params(Path(params_path)).train_sim, epochs=epochs)
+    cfg = load_params(Path(params_path)).train_sim.model_copy(update={"epochs": epochs})
     milestones = milestones_up_to(epochs)
     fitted = fit(load_textiles(episodes), cfg, variant, seed, milestones)
     schedule = {}

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from elastic_context.cli import main as cli_main
-from elastic_context.config import TrainRealConfig, load_params, parse_params, profile_overrides, profile_params
+from elastic_context.config import Params, TrainRealConfig, load_params, parse_params, profile_overrides, profile_params
 from elastic_context.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,6 +43,16 @@ def test_bad_values_name_the_key_value_and_what_is_allowed(raw, message):
 
 def test_empty_params_give_the_documented_defaults():
     assert parse_params({}).train_real == TrainRealConfig()
+
+
+def test_params_yaml_states_every_key_with_its_one_default():
+    """params.yaml is the default profile: every key the models validate, at the models' defaults."""
+    stated = yaml.safe_load((ROOT / "params.yaml").read_text())
+    assert set(stated) == set(Params.model_fields)
+    for section, values in stated.items():
+        model = Params.model_fields[section].annotation
+        assert set(values) == set(model.model_fields), section
+    assert load_params(ROOT / "params.yaml") == Params()
 
 
 def test_not_yaml_and_missing_files(tmp_path):

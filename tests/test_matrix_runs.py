@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import subprocess
 import sys
@@ -47,9 +46,9 @@ def test_the_key_follows_what_the_run_reads_and_nothing_else(tmp_path, monkeypat
     key = matrix.key(item)
     assert matrix.key({"variant": "ec1", "seed": 1}) != key
     assert Matrix.of("train_real", cfg, axes, data).key(item) != key
-    assert Matrix.of("train_sim", dataclasses.replace(cfg, lr=cfg.lr * 2), axes, data).key(item) != key
+    assert Matrix.of("train_sim", cfg.model_copy(update={'lr': cfg.lr * 2}), axes, data).key(item) != key
     # more seeds in the matrix: the runs already there read the same, so keep their keys
-    assert Matrix.of("train_sim", dataclasses.replace(cfg, seeds=(*cfg.seeds, 99)), axes, data).key(item) == key
+    assert Matrix.of("train_sim", cfg.model_copy(update={'seeds': (*cfg.seeds, 99)}), axes, data).key(item) == key
     (data / "k20.h5").write_bytes(b"two")
     assert Matrix.of("train_sim", cfg, axes, data).key(item) != key
     (data / "k20.h5").write_bytes(b"one")

@@ -5,11 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from elastic_context.sim import mesh, storage
-from elastic_context.sim.dataset import config_hash, simulate_all, summarize
+from elastic_context.config import SimulateConfig
 from elastic_context.errors import SimulationError
+from elastic_context.sim import mesh, storage
+from elastic_context.sim.dataset import config_hash, episode_config, simulate_all, summarize
 from elastic_context.sim.episode import context_stretch, simulate_textile
-from elastic_context.sim.records import EpisodeConfig, SceneConfig
 
 
 def test_downsampling_weights_are_a_partition_of_unity_and_keep_corners():
@@ -32,9 +32,10 @@ def test_grid_edges_and_grasped_nodes():
     assert graph_low.tolist() == [5, 6] and graph_high.tolist() == [137, 138]
 
 
-TINY = EpisodeConfig(
-    scene=SceneConfig(n_vertices=9, grasp_count=3), n_coarse=4, n_actions=6, task_settle_s=0.1, smooth_window=11,
-    task_dt=1 / 480, sigma_max_pa=3000.0,
+DEFAULT = episode_config(SimulateConfig())
+TINY = dataclasses.replace(
+    DEFAULT, scene=dataclasses.replace(DEFAULT.scene, n_vertices=9, grasp_count=3), n_coarse=4, n_actions=6,
+    task_settle_s=0.1, smooth_window=11, task_dt=1 / 480, sigma_max_pa=3000.0,
 )
 
 
@@ -52,9 +53,9 @@ def test_tiny_scene_physics(tiny_episodes):
         assert episode.positions.shape == (7, 16, 3) and episode.actions.shape == (6, 3)
         assert np.all(episode.actions[:, 2] < 0)  # the grippers pull down
         assert episode.force[-1] > episode.force[0]  # the cloth tightens over the sphere
-        radius = SceneConfig().sphere_radius_m
+        radius = TINY.scene.sphere_radius_m
         # graph nodes stay outside the sphere (up to the documented penetration tolerance)
-        assert np.linalg.norm(episode.positions, axis=-1).min() > radius - SceneConfig().max_penetration_m
+        assert np.linalg.norm(episode.positions, axis=-1).min() > radius - TINY.scene.max_penetration_m
     assert soft.ec[1][0] < medium.ec[1][0] < stiff.ec[1][0]
     assert soft.force[-1] < stiff.force[-1]
 

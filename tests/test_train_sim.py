@@ -10,9 +10,11 @@ import torch
 import yaml
 from mlflow.tracking import MlflowClient
 
+from elastic_context.config import SimulateConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
 from elastic_context.sim import mesh, storage
-from elastic_context.sim.records import Episode, EpisodeConfig
+from elastic_context.sim.dataset import episode_config
+from elastic_context.sim.records import Episode
 from elastic_context.stages import train_sim as stage
 from elastic_context.training.sim import rollout
 
@@ -38,7 +40,7 @@ def fake_episode(k: float, steps: int = 33) -> Episode:
 def episodes(tmp_path):
     directory = tmp_path / "episodes"
     for k in (20.0, 40.0, 60.0, 80.0, 100.0, 119.0):
-        storage.write_episode(storage.episode_path(directory, k), fake_episode(k), EpisodeConfig(), "test")
+        storage.write_episode(storage.episode_path(directory, k), fake_episode(k), episode_config(SimulateConfig()), "test")
     return directory
 
 
@@ -83,7 +85,7 @@ def test_variant_contexts(episodes):
     assert sg.context(textile, "oracle").tolist() == [20.0]
     np.testing.assert_allclose(sg.context(textile, "ec2"), np.log([6000.0, 6000.0]))
     with pytest.raises(ValueError, match="unknown variant"):
-        sg.variant_n_ec("ec0")
+        variant_n_ec("ec0")
 
 
 def test_rollout_feeds_back_its_own_predictions(episodes):
@@ -180,13 +182,11 @@ def test_training_noise_perturbs_positions_and_its_target_undoes_it():
 
 @pytest.mark.parametrize("selection, key", [("rollout", "val/rollout_force_mse"), ("one_step", "val/loss")])
 def test_the_kept_weights_are_those_of_the_best_epoch_by_the_selection_criterion(episodes, selection, key):
-    from dataclasses import replace
-
     from elastic_context.config import TrainSimConfig
     from elastic_context.training.sim import fit
 
-    cfg = replace(TrainSimConfig(), epochs=5, batch_size=16, folds=3, val_textiles=1, selection=selection,
-                  position_noise_m=0.001, val_rollout_every=2, threads=1)
+    cfg = TrainSimConfig(epochs=5, batch_size=16, folds=3, val_textiles=1, selection=selection,
+                         position_noise_m=0.001, val_rollout_every=2, threads=1)
     fitted = fit(sg.load_textiles(episodes), cfg, "ec1", seed=0)
     history = fitted.best.history
     rolled_out = [epoch for epoch, row in enumerate(history) if "val/rollout_force_mse" in row]

@@ -8,17 +8,16 @@ displacement x^{t+1} − x^t [m] and the force F^{t+1} [N].
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from elastic_context.config import variant_n_ec
 from elastic_context.errors import DataError
 from elastic_context.sim import storage
 
-_EC_VARIANT = re.compile(r"^ec(\d+)$")
 
 
 @dataclass(frozen=True)
@@ -30,16 +29,6 @@ class SimTextile:
     ec: dict[int, np.ndarray]  # n → (n,) [Pa]
     grasped: np.ndarray  # (G,) node indices carrying the action
     edges: np.ndarray  # (2, E)
-
-
-def variant_n_ec(variant: str) -> int | None:
-    """n_ec of an `ec<n>` variant; None for baseline/oracle; ValueError for an unknown name."""
-    if variant in ("baseline", "oracle"):
-        return None
-    match = _EC_VARIANT.match(variant)
-    if not match or int(match.group(1)) < 1:
-        raise ValueError(f"unknown variant {variant!r}; allowed: baseline, oracle, ec<n> with n >= 1")
-    return int(match.group(1))
 
 
 def load_textiles(episode_dir: str | Path) -> list[SimTextile]:

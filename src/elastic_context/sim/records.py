@@ -5,18 +5,20 @@ never PyBullet; the simulator (scene.py, episode.py) fills it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SceneConfig:
+    """The scene. The keys without a default are params (simulate.*, config.py: their one default)."""
+
+    cloth_mass_kg: float
+    bending: float
+    damping: float
     n_vertices: int = 25
     side_m: float = 0.18
-    cloth_mass_kg: float = 0.1
-    bending: float = 0.1
-    damping: float = 1.5
     friction: float = 0.5
     collision_margin_m: float = 0.003
     face_contact: int = 1
@@ -30,21 +32,24 @@ class SceneConfig:
     max_penetration_m: float = 0.01
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EpisodeConfig:
-    scene: SceneConfig = field(default_factory=SceneConfig)
+    """One textile's episode. The keys without a default are params (simulate.*; sim/dataset.py's
+    `episode_config` fills them from config.py's SimulateConfig, their one default)."""
+
+    scene: SceneConfig
+    sigma_max_pa: float  # see docs/data.md: the paper's 3e4 Pa is out of reach for k = 20
+    n_ec: tuple[int, ...]
+    stretch_dt: float  # no contact in stage 1: stable at the coarser step
+    task_dt: float  # cloth–sphere contact under tension needs it for k up to 119
+    stretch_speed: float  # m/s per gripper
+    task_speed: float  # m/s
+    a_max_m: float
+    n_actions: int
     area_m2: float = 0.18e-3  # A0 (paper)
-    sigma_max_pa: float = 6000.0  # see docs/data.md: the paper's 3e4 Pa is out of reach for k = 20
-    n_ec: tuple[int, ...] = (1, 2, 5)
-    stretch_dt: float = 1.0 / 240.0  # no contact in stage 1: stable at the coarser step
-    task_dt: float = 1.0 / 960.0  # cloth–sphere contact under tension needs it for k up to 119
     stretch_settle_s: float = 0.5  # the hanging cloth must be at rest before the tare
     task_settle_s: float = 0.25
-    stretch_speed: float = 0.1  # m/s per gripper
     max_stretch_strain: float = 1.5
-    task_speed: float = 0.1  # m/s
-    a_max_m: float = 0.12
-    n_actions: int = 33
     n_coarse: int = 12
     contact_rise_n: float = 0.05  # force rise over its running minimum that marks first contact
     max_approach_m: float = 0.15

@@ -17,8 +17,8 @@ from pathlib import Path
 from mlflow.entities import Metric
 
 from elastic_context import tracking
-from elastic_context.config import load_params
-from elastic_context.data.sim_graphs import load_textiles, variant_n_ec
+from elastic_context.config import load_params, variant_n_ec
+from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.errors import ElasticContextError
 from elastic_context.io import csv_text, remove_stale_temporaries, save_torch_atomic, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts

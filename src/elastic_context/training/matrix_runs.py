@@ -19,7 +19,6 @@ which is pinned per run (`threads`), so a result is bit-identical wherever it wa
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import io
 import json
@@ -56,7 +55,7 @@ class Matrix:
         """The matrix of `stage` over `axes` (item key → the config field listing its values), in
         dvc.yaml's order; its runs read the rest of `config` and the file or directory `data`."""
         items = tuple(dict(zip(axes, values)) for values in product(*(getattr(config, field) for field in axes.values())))
-        settings = {name: value for name, value in dataclasses.asdict(config).items() if name not in axes.values()}
+        settings = {name: value for name, value in config.model_dump().items() if name not in axes.values()}
         return cls(stage, items, {"config": settings, "data": files_digest(data)})
 
     def dvc_name(self, item: dict[str, Any]) -> str:

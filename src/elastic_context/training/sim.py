@@ -21,7 +21,7 @@ import numpy as np
 import pytorch_lightning as pl
 import torch
 
-from elastic_context.config import TrainSimConfig
+from elastic_context.config import TrainSimConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
@@ -148,7 +148,7 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     train = _tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
     val = _tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
 
-    n_ec = sg.variant_n_ec(variant) or 0
+    n_ec = variant_n_ec(variant) or 0
     network = ECGraphNet(n_ec=n_ec, hidden=cfg.hidden, steps=cfg.message_steps)
     edge_index = torch.as_tensor(textiles[0].edges)
     # FlatAdam: one buffer and one kernel per step, the same numbers as Adam
