@@ -34,6 +34,7 @@ stages:
     deps:
       - ${real.source_dir}
       - src/elastic_context/stages/load_real.py
+      - src/elastic_context/stages/entry.py
       - src/elastic_context/config.py
       - src/elastic_context/data/real.py
       - src/elastic_context/data/real_dataset.py
@@ -60,6 +61,7 @@ stages:
     deps:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
+      - src/elastic_context/stages/entry.py
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/real_dataset.py
@@ -103,6 +105,7 @@ stages:
     deps:
       - data/sim/episodes
       - src/elastic_context/stages/train_sim.py
+      - src/elastic_context/stages/entry.py
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/sim_graphs.py
@@ -163,6 +166,7 @@ stages:
       - data/sim/stress_strain.png
       - data/real/curves.png
       - src/elastic_context/stages/report.py
+      - src/elastic_context/stages/entry.py
       - src/elastic_context/config.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py

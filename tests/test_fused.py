@@ -31,6 +31,7 @@ def test_the_kernels_are_built_on_this_machine():
 
 
 def test_the_eager_fallback_gives_the_same_numbers(monkeypatch):
+    assert fused.fused_available(), "no kernels: this would compare the eager path with itself"
     torch.manual_seed(0)
     model = ECGraphNet(n_ec=3).double()
     x, context = batch(20)
@@ -90,8 +91,8 @@ def test_the_library_cache_key_changes_with_the_source_and_the_cpu(monkeypatch, 
 
 
 def test_only_cpu_tensors_take_the_kernels_other_devices_the_eager_path():
-    assert fused.uses_kernel(torch.zeros(16, 4, 2)) == fused.fused_available()
-    assert not fused.uses_kernel(torch.zeros(16, 4, 2, device="meta"))  # any non-CPU device: eager, never built
+    assert fused.uses_kernel(torch.zeros(16, 4, 2), 16) == fused.fused_available()
+    assert not fused.uses_kernel(torch.zeros(16, 4, 2, device="meta"), 16)  # any non-CPU device: eager, never built
     model = ECGraphNet(n_ec=1, hidden=16, steps=1).to("meta")  # shapes only: runs no kernel
     h = fused.feature_major_mlp(model.node_encoder, torch.zeros(7, 16, 3, device="meta"))
     block = model.blocks[0]
@@ -100,3 +101,30 @@ def test_only_cpu_tensors_take_the_kernels_other_devices_the_eager_path():
     summed = fused.message_block(h, torch.zeros(16, 3, device="meta"), block.first_i, block.first_s, block.first_c,
                                  norm, source, target)
     assert h.shape == summed.shape == (16, 16, 3) and summed.device.type == "meta"
+
+
+def test_the_width_limit_is_the_kernels_own():
+    source = fused.SOURCE.read_text()
+    assert f"constexpr int64_t kMaxHidden = {fused.MAX_HIDDEN};" in source
+
+
+@pytest.mark.parametrize("hidden", [24, fused.MAX_HIDDEN + 32])  # not a tile's 16; beyond the kernels' tiles
+def test_a_width_other_than_16_runs_through_the_path_that_serves_it(hidden, recwarn):
+    assert fused.fused_available()
+    torch.manual_seed(0)
+    model = ECGraphNet(n_ec=3, hidden=hidden, steps=2).double()
+    x, context = batch(20)
+    served = outputs_and_gradients(model, x, context)
+    too_wide = [w for w in recwarn.list if "runs the eager path" in str(w.message)]
+    assert len(too_wide) == (hidden > fused.MAX_HIDDEN)  # one warning, not one per layer
+    assert fused.uses_kernel(x.permute(2, 1, 0), hidden) == (hidden <= fused.MAX_HIDDEN)
+    from torch_geometric.data import Batch, Data
+
+    graphs = [Data(x=x[g], edge_index=EDGES, edge_attr=context[g].expand(EDGES.shape[1], -1)) for g in range(20)]
+    reference = Batch.from_data_list(graphs)
+    model.zero_grad()
+    displacement, force = model(reference.x, reference.edge_index, reference.edge_attr, reference.batch)
+    (displacement.square().mean() + force.square().mean()).backward()
+    expected = [displacement.detach().reshape(20, 16, 3), force.detach()] + [p.grad.clone() for p in model.parameters()]
+    for a, b in zip(served, expected):
+        torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-10)

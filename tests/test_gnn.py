@@ -125,3 +125,21 @@ def test_the_context_reaches_the_force_prediction():
     _, force = model.forward_shared(x, EDGES, context)
     _, other = model.forward_shared(x, EDGES, context + 1.0)
     assert not torch.allclose(force, other)
+
+
+def test_the_layer_order_the_kernels_read_is_what_mlp_builds():
+    from torch import nn
+
+    from elastic_context.models.fused import feature_major_mlp
+    from elastic_context.models.gnn import MESSAGE_REST
+    from elastic_context.models.mlp import ONE_HIDDEN_LAYER_NORMED, mlp
+
+    assert tuple(type(layer) for layer in mlp(7, (16,), 3, layer_norm=True)) == ONE_HIDDEN_LAYER_NORMED
+    block = ECGraphNet(n_ec=1).blocks[0]
+    assert tuple(type(layer) for layer in block.message_rest) == MESSAGE_REST
+    reordered = nn.Sequential(nn.Linear(7, 16), nn.LayerNorm(16), nn.ReLU(), nn.Linear(16, 3))
+    with pytest.raises(TypeError, match="expected layers Linear → ReLU → LayerNorm → Linear, got Linear → LayerNorm"):
+        feature_major_mlp(reordered, torch.zeros(7, 16, 2))
+    block.message_rest = nn.Sequential(nn.LayerNorm(16), nn.ReLU(), nn.Linear(16, 16))
+    with pytest.raises(TypeError, match="expected layers ReLU → LayerNorm → Linear"):
+        block.forward_shared(torch.zeros(16, 16, 2), *EDGES, torch.zeros(16, 2), torch.ones(16))

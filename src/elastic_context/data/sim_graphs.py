@@ -16,6 +16,7 @@ import numpy as np
 
 from elastic_context.config import variant_n_ec
 from elastic_context.errors import DataError
+from elastic_context.models.gnn import NODE_INPUT
 from elastic_context.sim import storage
 
 
@@ -97,7 +98,7 @@ def context(textile: SimTextile, variant: str) -> np.ndarray:
 
 def node_inputs(positions: np.ndarray, action: np.ndarray, grasped: np.ndarray) -> np.ndarray:
     """(V, 7): position ‖ action on grasped nodes ‖ grasped flag."""
-    inputs = np.zeros((positions.shape[0], 7))
+    inputs = np.zeros((positions.shape[0], NODE_INPUT))
     inputs[:, :3] = positions
     inputs[grasped, 3:6] = action
     inputs[grasped, 6] = 1.0

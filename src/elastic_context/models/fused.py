@@ -46,7 +46,10 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from elastic_context.models.mlp import ONE_HIDDEN_LAYER_NORMED, check_layer_order
+
 SOURCE = Path(__file__).with_name("csrc") / "fused.cpp"
+MAX_HIDDEN = 64  # fused.cpp's kMaxHidden: its tiles live on the stack; wider models run the eager path
 MODULE_NAME = "elastic_context_fused"
 # -fno-trapping-math lets g++ turn the ReLU mask into a vector select, -fno-math-errno lets it
 # vectorise sqrt (neither changes a result: errno and FP traps are never read); -march=native with
@@ -126,11 +129,22 @@ def fused_available() -> bool:
     return compiled_kernel() is not None
 
 
-def uses_kernel(x: torch.Tensor) -> bool:
-    """Whether `x` runs through the fused kernels: CPU tensors, when the kernels are built. The
-    kernels are CPU code; tensors on a GPU take the eager path (the device is checked first, so a
-    GPU run never compiles them)."""
-    return x.device.type == "cpu" and compiled_kernel() is not None
+@functools.cache
+def _warn_too_wide(hidden: int) -> None:
+    warnings.warn(f"fused kernels serve widths up to {MAX_HIDDEN}; hidden = {hidden} runs the eager path",
+                  RuntimeWarning, stacklevel=3)
+
+
+def uses_kernel(x: torch.Tensor, hidden: int) -> bool:
+    """Whether `x` of a model `hidden` units wide runs through the fused kernels: CPU tensors, when
+    the kernels are built and serve that width. The kernels are CPU code; tensors on a GPU take the
+    eager path (the device is checked first, so a GPU run never compiles them)."""
+    if x.device.type != "cpu" or compiled_kernel() is None:
+        return False
+    if hidden > MAX_HIDDEN:
+        _warn_too_wide(hidden)
+        return False
+    return True
 
 
 class _MLP(torch.autograd.Function):
@@ -194,7 +208,7 @@ def message_block(h: torch.Tensor, c: torch.Tensor, first_i: nn.Linear, first_s:
     """Σ over incoming edges of norm(ReLU(W_i·h_i + b_i + W_c·c + W_s·h_s)), (H, V, B): Ψ up to its
     last (linear) layer. h: (H, V, B); c: (H, B), the encoded context of each graph;
     source, target: (E,) int64, shared by all B graphs."""
-    if uses_kernel(h):
+    if uses_kernel(h, h.shape[0]):
         return _MessageBlock.apply(h, first_i.weight, first_s.weight, first_i.bias, first_c.weight, c, norm.weight,
                                    norm.bias, source, target, norm.eps)
     receiver = matmul(first_i.weight, h) + torch.addmm(first_i.bias.unsqueeze(1), first_c.weight, c).unsqueeze(1)
@@ -208,7 +222,7 @@ def update_block(h: torch.Tensor, summed: torch.Tensor, last: nn.Linear, first: 
 
     Φ's first layer after Ψ's last: U1 (W Σ_s z + deg·b) + u1 = (U1 W) Σ_s z + (deg·U1 b + u1).
     summed: (H, V, B); degree: (V,)."""
-    if uses_kernel(h):
+    if uses_kernel(h, h.shape[0]):
         return _UpdateBlock.apply(h, summed, first.weight, last.weight, last.bias, first.bias, degree, second.weight,
                                   second.bias, norm.weight, norm.bias, norm.eps)
     shift = torch.outer(first.weight @ last.bias, degree) + first.bias.unsqueeze(1)  # (H, V)
@@ -217,14 +231,11 @@ def update_block(h: torch.Tensor, summed: torch.Tensor, last: nn.Linear, first: 
 
 
 def feature_major_mlp(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """An `mlp(hidden=(H,), layer_norm=True)` (Linear → ReLU → LayerNorm → Linear) on a
-    feature-major x (I, V, B) or (I, B); same parameters, one fused autograd node."""
-    first, relu, norm, second = layers
-    if not (isinstance(first, nn.Linear) and isinstance(relu, nn.ReLU) and isinstance(norm, nn.LayerNorm)
-            and isinstance(second, nn.Linear)):
-        raise TypeError("feature_major_mlp: expected Linear → ReLU → LayerNorm → Linear")
+    """An `mlp(hidden=(H,), layer_norm=True)` (Linear → ReLU → LayerNorm → Linear, mlp.py's
+    layer order) on a feature-major x (I, V, B) or (I, B); same parameters, one fused autograd node."""
+    first, relu, norm, second = check_layer_order(layers, ONE_HIDDEN_LAYER_NORMED)
     nodes = x if x.dim() == 3 else x.unsqueeze(1)  # (I, V, B)
-    if uses_kernel(nodes):
+    if uses_kernel(nodes, max(first.out_features, nodes.shape[0])):
         out = _MLP.apply(nodes, first.weight, first.bias, norm.weight, norm.bias, second.weight, second.bias, norm.eps)
     else:
         hidden = eager_relu_layer_norm(matmul(first.weight, nodes) + first.bias.view(-1, 1, 1), norm)

@@ -27,9 +27,10 @@ from torch import nn
 from torch_geometric.nn import MessagePassing, global_mean_pool
 
 from elastic_context.models.fused import feature_major_mlp, message_block, update_block
-from elastic_context.models.mlp import mlp
+from elastic_context.models.mlp import ONE_HIDDEN_LAYER_NORMED, check_layer_order, mlp
 
 NODE_INPUT = 7  # position (3) + action (3) + grasped flag (1)
+MESSAGE_REST = (nn.ReLU, nn.LayerNorm, nn.Linear)  # Ψ after its split first layer
 
 
 def edge_input_dim(n_ec: int) -> int:
@@ -44,7 +45,7 @@ class ProcessorBlock(MessagePassing):
         self.first_i = nn.Linear(hidden, hidden)  # W_i (with the bias)
         self.first_s = nn.Linear(hidden, hidden, bias=False)  # W_s
         self.first_c = nn.Linear(hidden, hidden, bias=False)  # W_c
-        self.message_rest = nn.Sequential(nn.ReLU(), nn.LayerNorm(hidden), nn.Linear(hidden, hidden))  # Ψ, rest
+        self.message_rest = nn.Sequential(nn.ReLU(), nn.LayerNorm(hidden), nn.Linear(hidden, hidden))  # MESSAGE_REST
         self.update_mlp = mlp(hidden, (hidden,), hidden, layer_norm=True)  # Φ: no LayerNorm on its final layer
 
     def forward(self, h: torch.Tensor, edge_index: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
@@ -60,8 +61,8 @@ class ProcessorBlock(MessagePassing):
                        c: torch.Tensor, degree: torch.Tensor) -> torch.Tensor:
         # Feature-major: h (H, V, B); source, target: (E,); c: (H, B) encoded context per graph;
         # degree: (V,) incoming edges per node
-        _, norm, last = self.message_rest
-        first_update, _, update_norm, second_update = self.update_mlp
+        _, norm, last = check_layer_order(self.message_rest, MESSAGE_REST)
+        first_update, _, update_norm, second_update = check_layer_order(self.update_mlp, ONE_HIDDEN_LAYER_NORMED)
         summed = message_block(h, c, self.first_i, self.first_s, self.first_c, norm, source, target)  # (H, V, B)
         return update_block(h, summed, last, first_update, update_norm, second_update, degree)  # h + Φ(...)
 

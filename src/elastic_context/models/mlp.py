@@ -8,6 +8,12 @@ import torch
 from torch import nn
 
 
+# The layer order of `mlp(in, (H,), out, layer_norm=True)`. The fused kernels (models/fused.py) and
+# the GNN's shared-topology path (models/gnn.py) read an mlp's layers by position, so this order
+# is a contract: `check_layer_order` enforces it where they unpack, tests/test_gnn.py pins it.
+ONE_HIDDEN_LAYER_NORMED = (nn.Linear, nn.ReLU, nn.LayerNorm, nn.Linear)
+
+
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, layer_norm: bool = False) -> nn.Sequential:
     """Linear → ReLU (→ LayerNorm) per hidden layer, then a plain linear output layer.
 
@@ -22,6 +28,15 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, layer_norm: bool = Fal
         width = size
     layers.append(nn.Linear(width, out_dim))
     return nn.Sequential(*layers)
+
+
+def check_layer_order(layers: nn.Sequential, expected: tuple[type, ...]) -> nn.Sequential:
+    """`layers`, if its modules are of the `expected` types in that order; TypeError otherwise."""
+    found = tuple(type(layer) for layer in layers)
+    if found != expected:
+        raise TypeError(f"expected layers {' → '.join(t.__name__ for t in expected)}, "
+                        f"got {' → '.join(t.__name__ for t in found)}")
+    return layers
 
 
 class Standardizer(nn.Module):

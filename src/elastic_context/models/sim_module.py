@@ -19,7 +19,7 @@ from typing import Callable
 import pytorch_lightning as pl
 import torch
 
-from elastic_context.models.gnn import ECGraphNet
+from elastic_context.models.gnn import NODE_INPUT, ECGraphNet
 from elastic_context.models.mlp import Standardizer
 
 
@@ -34,7 +34,7 @@ class SimForceModule(pl.LightningModule):
         self.position_noise_m = position_noise_m
         self.noise_generator = torch.Generator().manual_seed(noise_seed)
         self.register_buffer("edge_index", edge_index.long())
-        self.input_norm = Standardizer(7)
+        self.input_norm = Standardizer(NODE_INPUT)
         self.context_norm = Standardizer(context_dim)
         self.displacement_norm = Standardizer(3)
         self.force_norm = Standardizer(1)

@@ -9,9 +9,9 @@ from pathlib import Path
 from elastic_context.config import load_params
 from elastic_context.data.real import json_ready, load_directory, summarize
 from elastic_context.data.real_dataset import write_dataset
-from elastic_context.errors import ElasticContextError
 from elastic_context.io import remove_stale_temporaries, write_json_atomic
 from elastic_context.plots.real import plot_curves
+from elastic_context.stages.entry import stage_main
 
 
 def run(params_path: Path, out_dir: Path) -> dict:
@@ -29,14 +29,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--out", type=Path, default=Path("data/real"))
-    args = parser.parse_args(argv)
-    try:
+
+    def work(args) -> str:
         summary = run(args.params, args.out)
-    except ElasticContextError as error:
-        print(f"load_real: error: {error}", file=sys.stderr)
-        return 1
-    print(f"load_real: {summary['n_textiles']} textiles, {summary['n_trials']} trials → {args.out}")
-    return 0
+        return f"load_real: {summary['n_textiles']} textiles, {summary['n_trials']} trials → {args.out}"
+
+    return stage_main("load_real", parser, argv, work)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from elastic_context.config import load_params
 from elastic_context.errors import ElasticContextError
 from elastic_context.io import atomic_path, remove_stale_temporaries
 from elastic_context.reports import html, real, sim
+from elastic_context.stages.entry import stage_main
 
 COPIED_FIGURES = (  # (source written by a data stage, name under reports/figures, caption)
     ("data/sim/stress_strain.png", "fig3_sim_stress_strain.png",
@@ -50,15 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--real-results-dir", type=Path, default=Path("results/train_real"))
     parser.add_argument("--sim-results-dir", type=Path, default=Path("results/train_sim"))
     parser.add_argument("--out", type=Path, default=Path("reports"))
-    args = parser.parse_args(argv)
-    try:
+
+    def work(args) -> str:
         summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.out)
-    except ElasticContextError as error:
-        print(f"report: error: {error}", file=sys.stderr)
-        return 1
-    print(f"report: {len(summary['rows'])} n_EC values → {args.out}/real_nec.md; "
-          f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")
-    return 0
+        return (f"report: {len(summary['rows'])} n_EC values → {args.out}/real_nec.md; "
+                f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")
+
+    return stage_main("report", parser, argv, work)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from elastic_context.errors import ElasticContextError
 from elastic_context.io import csv_text, remove_stale_temporaries
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.reports.runs import real_scalars, write_run
+from elastic_context.stages.entry import stage_main
 from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
@@ -103,18 +104,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
     parser.add_argument("--model-dir", type=Path, default=Path("data/models/real"))
     parser.add_argument("--results-dir", type=Path, default=Path("results/train_real"))
-    args = parser.parse_args(argv)
-    try:
+
+    def work(args) -> str:
         payload = run(args.params, args.model, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
                       args.results_dir)
-    except ElasticContextError as error:
-        print(f"train_real: error: {error}", file=sys.stderr)
-        return 1
-    reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
-    pchip = "—" if payload["pchip_reference_mse"] is None else f"{payload['pchip_reference_mse']:.2f}"
-    print(f"train_real {args.model} n_ec={args.n_ec} seed={args.seed}: force MSE {payload['force_mse']:.2f} N² "
-          f"(EC references: linear {reference}, monotone cubic {pchip}; floor {payload['floor_mse']:.2f})")
-    return 0
+        reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
+        pchip = "—" if payload["pchip_reference_mse"] is None else f"{payload['pchip_reference_mse']:.2f}"
+        return (f"train_real {args.model} n_ec={args.n_ec} seed={args.seed}: force MSE {payload['force_mse']:.2f} N² "
+                f"(EC references: linear {reference}, monotone cubic {pchip}; floor {payload['floor_mse']:.2f})")
+
+    return stage_main("train_real", parser, argv, work)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from elastic_context.errors import ElasticContextError
 from elastic_context.io import csv_text, remove_stale_temporaries, save_torch_atomic, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.reports.runs import sim_scalars, write_run
+from elastic_context.stages.entry import stage_main
 from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
 from elastic_context.training.sim import SimRunResult, train_and_evaluate
@@ -104,16 +105,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_sim"))
     parser.add_argument("--model-dir", type=Path, default=Path("data/models/sim"))
     parser.add_argument("--results-dir", type=Path, default=Path("results/train_sim"))
-    args = parser.parse_args(argv)
-    try:
+
+    def work(args) -> str:
         payload = run(args.params, args.variant, args.seed, args.episodes, args.metrics_dir, args.model_dir,
                       args.results_dir)
-    except ElasticContextError as error:
-        print(f"train_sim: error: {error}", file=sys.stderr)
-        return 1
-    print(f"train_sim {args.variant} seed={args.seed}: rollout force MSE {payload['force_mse_mean']:.3f} ± "
-          f"{payload['force_mse_std']:.3f} N², graph MSE {payload['graph_mse_mean']:.2e} m²")
-    return 0
+        return (f"train_sim {args.variant} seed={args.seed}: rollout force MSE {payload['force_mse_mean']:.3f} ± "
+                f"{payload['force_mse_std']:.3f} N², graph MSE {payload['graph_mse_mean']:.2e} m²")
+
+    return stage_main("train_sim", parser, argv, work)
 
 
 if __name__ == "__main__":
