@@ -118,6 +118,7 @@ stages:
       - src/elastic_context/models/sim_module.py
       - src/elastic_context/plots/forecast.py
       - src/elastic_context/reports/runs.py
+      - src/elastic_context/reports/stats.py
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py

@@ -39,16 +39,12 @@ def step_costs(steps: int) -> dict:
 
     with ClothScene(60.0, cfg.scene, cfg.task_dt, with_sphere=True, cloth_height=cfg.scene.cloth_height_m) as scene:
         for _ in range(100):  # drape onto the sphere first: the contact solve is the expensive part
-            scene.step()
-        previous = scene.positions()
+            scene.checked_step()
         pb.stepSimulation = timed_step
         try:
             started = time.perf_counter()
             for _ in range(steps):
-                forces = scene.step()
-                positions = scene.positions()
-                scene.check(positions, previous, forces)
-                previous = positions
+                scene.checked_step()
             total = time.perf_counter() - started
         finally:
             pb.stepSimulation = bare_step

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
 from elastic_context.reports.runs import read_run_detail  # noqa: E402
-from elastic_context.reports.stats import format_p, paired  # noqa: E402
+from elastic_context.reports.stats import format_p, paired, sample_std  # noqa: E402
 
 MODEL_LABELS = {"mlp": "paper MLP (2×8)", "ec_curve": "EC curve (learned correction)"}
 REFERENCES = (  # (key in a run's detail, label): no learning, from the EC points
@@ -39,7 +39,7 @@ def _mean_std(values) -> tuple[float | None, float | None]:
     values = np.asarray([v for v in values if v is not None], dtype=float)
     if values.size == 0:
         return None, None
-    return float(values.mean()), float(values.std(ddof=1)) if values.size > 1 else 0.0
+    return float(values.mean()), sample_std(values)
 
 
 def _per_seed(runs: dict[int, dict], key: str = "force_mse") -> list[float]:

@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 from elastic_context.errors import DataError  # noqa: E402
 from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
 from elastic_context.reports.runs import MM2_PER_M2, read_run_detail  # noqa: E402
-from elastic_context.reports.stats import format_p, paired, ratio_of_means  # noqa: E402
+from elastic_context.reports.stats import format_p, paired, ratio_of_means, sample_std  # noqa: E402
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
     "oracle": ((0.207, 0.239), (0.885, 0.301)),
@@ -86,8 +86,8 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
         force = [v["force_mse"] for run in seeds.values() for v in run["per_textile"].values()]
         graph = [v["graph_mse"] for run in seeds.values() for v in run["per_textile"].values()]
         rows[variant] = {"seeds": sorted(seeds), "n": len(force),
-                         "force_mse_mean": float(np.mean(force)), "force_mse_std": float(np.std(force)),
-                         "graph_mse_mean": float(np.mean(graph)), "graph_mse_std": float(np.std(graph))}
+                         "force_mse_mean": float(np.mean(force)), "force_mse_std": sample_std(force),
+                         "graph_mse_mean": float(np.mean(graph)), "graph_mse_std": sample_std(graph)}
     comparisons = {f"{a}_vs_{b}": compare(runs, a, b) for a, b in COMPARISONS if a in runs and b in runs}
     intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b) for a, b in RATIOS if a in runs and b in runs}
     ratios = {key: interval["ratio"] for key, interval in intervals.items()}
@@ -117,7 +117,7 @@ def declared_metrics(summary: dict) -> dict:
 def markdown(summary: dict) -> str:
     lines = ["# Table I: force-forecasting rollout on unseen simulated textiles", "",
              "Rollout from the first graph of each test textile over the 33 actions, predictions fed back.",
-             "Ours: mean ± std over test textiles and seeds; force MSE [N²], graph MSE [m²] (mean squared",
+             "Ours: mean ± std (ddof = 1) over test textiles and seeds; force MSE [N²], graph MSE [m²] (mean squared",
              "node-position error). Paper: its Table I, whose columns are printed with the units [N] and [m].", "",
              "| model | force MSE [N²] (ours) | graph MSE [m²] (ours) | force error [N] (paper) | graph error [m] (paper) |",
              "|---|---:|---:|---:|---:|"]

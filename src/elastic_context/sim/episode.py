@@ -32,15 +32,7 @@ from elastic_context.sim.scene import ClothScene
 
 def _settle(scene: ClothScene, steps: int) -> np.ndarray:
     """Hold still for `steps`; returns the (steps, 2, 3) forces sensed meanwhile."""
-    previous = scene.positions()
-    sensed = []
-    for _ in range(steps):
-        forces = scene.step()
-        positions = scene.positions()
-        scene.check(positions, previous, forces)
-        previous = positions
-        sensed.append(forces)
-    return np.asarray(sensed)
+    return np.asarray([scene.checked_step() for _ in range(steps)])
 
 
 def context_stretch(k: float, cfg: EpisodeConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -57,16 +49,12 @@ def context_stretch(k: float, cfg: EpisodeConfig) -> tuple[np.ndarray, np.ndarra
         step_length = cfg.stretch_speed * cfg.stretch_dt
         # The recording starts at rest: the held samples at zero extension open the curve.
         extension, tension = [0.0] * held_tension.size, list(held_tension - tare)
-        previous = scene.positions()
         steps = settle_steps
         while True:
             scene.targets[0, 1] -= step_length
             scene.targets[1, 1] += step_length
-            forces = scene.step()
+            forces = scene.checked_step()
             steps += 1
-            positions = scene.positions()
-            scene.check(positions, previous, forces)
-            previous = positions
             separation = scene.gripper_position(1)[1] - scene.gripper_position(0)[1]
             extension.append(separation - start)
             tension.append(0.5 * (forces[0, 1] - forces[1, 1]) - tare)  # the cloth pulls each gripper inward
@@ -91,16 +79,12 @@ def dressing_task(k: float, cfg: EpisodeConfig):
         steps = int(round(cfg.task_settle_s / cfg.task_dt))
         _settle(scene, steps)
         step_length = cfg.task_speed * cfg.task_dt
-        previous = scene.positions()
         approached, recent, lowest = 0.0, [], np.inf
         while True:  # approach until first contact: the force starts to rise above its running minimum
             scene.targets[:, 2] -= step_length
             approached += step_length
-            forces = scene.step()
+            forces = scene.checked_step()
             steps += 1
-            positions = scene.positions()
-            scene.check(positions, previous, forces)
-            previous = positions
             recent = (recent + [float(np.linalg.norm(forces, axis=1).mean())])[-cfg.smooth_window:]
             level = float(np.mean(recent))
             lowest = min(lowest, level)
@@ -111,18 +95,14 @@ def dressing_task(k: float, cfg: EpisodeConfig):
         per_action = max(1, int(round(cfg.a_max_m / cfg.n_actions / step_length)))
         move = cfg.a_max_m / cfg.n_actions / per_action
         force_series = [forces]
-        snapshots = [previous]
+        snapshots = [scene.last_positions]
         record_at = [0]
         for _ in range(cfg.n_actions):
             for _ in range(per_action):
                 scene.targets[:, 2] -= move
-                forces = scene.step()
+                force_series.append(scene.checked_step())
                 steps += 1
-                positions = scene.positions()
-                scene.check(positions, previous, forces)
-                previous = positions
-                force_series.append(forces)
-            snapshots.append(previous)
+            snapshots.append(scene.last_positions)
             record_at.append(len(force_series) - 1)
     series = np.asarray(force_series)  # (T, 2, 3)
     smoothed = np.stack([[ec.smooth(series[:, g, c], cfg.smooth_window, cfg.smooth_polyorder)

@@ -56,6 +56,7 @@ class ClothScene:
             self.grippers.append(body)
         self.targets = np.array([self.gripper_position(i) for i in range(2)])
         self.kd = 2.0 * np.sqrt(cfg.kp * cfg.gripper_mass_kg)
+        self.last_positions = self.positions()  # after the latest checked step: what the next one is checked against
 
     def __enter__(self) -> "ClothScene":
         return self
@@ -92,7 +93,15 @@ class ClothScene:
             forces[index] = m * acceleration - commands[index] - weight
         return forces
 
-    def check(self, positions: np.ndarray, previous: np.ndarray, forces: np.ndarray) -> None:
+    def checked_step(self) -> np.ndarray:
+        """`step`, then the stability guard on the new state; returns the (2, 3) gripper forces [N]."""
+        forces = self.step()
+        positions = self.positions()
+        self._check(positions, self.last_positions, forces)
+        self.last_positions = positions
+        return forces
+
+    def _check(self, positions: np.ndarray, previous: np.ndarray, forces: np.ndarray) -> None:
         """Raise SimulationError naming k when the state is unphysical."""
         if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(forces))):
             raise SimulationError(f"k={self.k:g}: NaN or infinite state")
@@ -106,7 +115,3 @@ class ClothScene:
             depth = self.cfg.sphere_radius_m - float(np.min(np.linalg.norm(positions, axis=1)))
             if depth > self.cfg.max_penetration_m:
                 raise SimulationError(f"k={self.k:g}: cloth {depth * 1000:.1f} mm inside the sphere (tunnelling)")
-
-    def sphere_gap(self, positions: np.ndarray) -> float:
-        """Distance from the sphere surface to the nearest vertex [m] (negative: inside)."""
-        return float(np.min(np.linalg.norm(positions, axis=1))) - self.cfg.sphere_radius_m

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import warnings
 
+import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
@@ -38,6 +39,11 @@ class ShuffledIndexBatches(Sampler):
     def __iter__(self):
         order = torch.randperm(self.size, generator=self.generator)
         yield from torch.split(order, self.batch_size)
+
+
+def float32_tensors(*arrays, device=None) -> tuple[torch.Tensor, ...]:
+    """Arrays as float32 tensors (on `device`): what both trainers feed their modules."""
+    return tuple(torch.as_tensor(np.asarray(a, dtype=np.float32), device=device) for a in arrays)
 
 
 def batch_loader(tensors: tuple[torch.Tensor, ...], batch_size: int, seed: int) -> DataLoader:

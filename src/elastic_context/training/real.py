@@ -15,7 +15,7 @@ from elastic_context.data import real_samples as rs
 from elastic_context.data.real_records import Textile, Trial
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
-from elastic_context.training.batches import batch_loader, lightning_accelerator, quiet_lightning
+from elastic_context.training.batches import batch_loader, float32_tensors, lightning_accelerator, quiet_lightning
 from elastic_context.training.progress import EpochProgress
 
 
@@ -40,8 +40,8 @@ class RealForecaster:
         features, base = rs.model_inputs(self.model, strain, context, self.n_ec, self.sigma_max)
         device = self.module.device
         with torch.no_grad():
-            force = self.module(_float32(features, device), torch.full((features.shape[0],), textile.width_m, device=device),
-                                _float32(base, device))
+            features, base = float32_tensors(features, base, device=device)
+            force = self.module(features, torch.full((features.shape[0],), textile.width_m, device=device), base)
         return force.cpu().numpy().astype(float)
 
 
@@ -66,13 +66,9 @@ class RealRunResult:
     predictions: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
 
 
-def _float32(array, device=None) -> torch.Tensor:
-    return torch.as_tensor(np.asarray(array, dtype=np.float32), device=device)
-
-
 def _tensors(samples: rs.Samples) -> tuple[torch.Tensor, ...]:
     """A training batch: (features, force, width, base stress), the order RealForceModule takes."""
-    return tuple(_float32(a) for a in (samples.features, samples.force, samples.width, samples.base_stress))
+    return float32_tensors(samples.features, samples.force, samples.width, samples.base_stress)
 
 
 def build_module(model: str, n_ec: int, hidden, lr: float, sigma_max: float) -> RealForceModule:

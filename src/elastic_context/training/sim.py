@@ -25,7 +25,8 @@ from elastic_context.config import TrainSimConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
-from elastic_context.training.batches import batch_loader, lightning_accelerator, quiet_lightning
+from elastic_context.reports.stats import sample_std
+from elastic_context.training.batches import batch_loader, float32_tensors, lightning_accelerator, quiet_lightning
 from elastic_context.training.flat_parameters import FlatAdam
 from elastic_context.training.progress import EpochProgress
 
@@ -82,12 +83,8 @@ class SimRunResult:
 
     def aggregate(self) -> dict[str, float]:
         force, graph = np.array(list(self.force_mse.values())), np.array(list(self.graph_mse.values()))
-        return {"force_mse_mean": float(force.mean()), "force_mse_std": float(force.std()),
-                "graph_mse_mean": float(graph.mean()), "graph_mse_std": float(graph.std())}
-
-
-def _tensors(*arrays) -> tuple[torch.Tensor, ...]:
-    return tuple(torch.as_tensor(np.asarray(a, dtype=np.float32)) for a in arrays)
+        return {"force_mse_mean": float(force.mean()), "force_mse_std": sample_std(force),
+                "graph_mse_mean": float(graph.mean()), "graph_mse_std": sample_std(graph)}
 
 
 @torch.no_grad()
@@ -145,8 +142,8 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     pl.seed_everything(seed, workers=True, verbose=False)
     by_k = {t.k: t for t in textiles}
     train_ks, val_ks, test_ks = sg.split_textiles(sorted(by_k), seed, cfg.folds, cfg.val_textiles)
-    train = _tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
-    val = _tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
+    train = float32_tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
+    val = float32_tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
 
     n_ec = variant_n_ec(variant) or 0
     network = ECGraphNet(n_ec=n_ec, hidden=cfg.hidden, steps=cfg.message_steps)
@@ -177,7 +174,7 @@ def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
     force_mse = {k: float(e) for k, e in zip(test_ks, force_errors)}
     graph_mse = {k: float(e) for k, e in zip(test_ks, graph_errors)}
     forecasts = {k: (by_k[k].force[1:], forces) for k, forces in zip(test_ks, predicted)}
-    test = _tensors(*sg.one_step_arrays([by_k[k] for k in test_ks], variant))
+    test = float32_tensors(*sg.one_step_arrays([by_k[k] for k in test_ks], variant))
     with torch.no_grad():
         _, one_step_force = module.predict(test[0].to(module.device), test[1].to(module.device))
     one_step_force = one_step_force.cpu()
