@@ -10,6 +10,7 @@ import torch
 import yaml
 from mlflow.tracking import MlflowClient
 
+from elastic_context.cli import main as cli_main
 from elastic_context.config import SimulateConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
 from elastic_context.sim import mesh, storage
@@ -131,6 +132,28 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
     assert {"per_textile.csv", "0_forecast.png", "0.pt"} <= {a.path for a in client.list_artifacts(runs["ec1-seed0"].info.run_id)}
     assert runs["ec1-seed0"].data.params["variant"] == "ec1" and "dataset_dvc_md5" in runs["ec1-seed0"].data.params
     assert runs["ec1-seed0"].data.tags["version.pybullet"] and runs["ec1-seed0"].data.tags["version.torch-geometric"]
+
+
+def test_a_saved_model_rolls_out_again_through_sim_evaluate(tmp_path, episodes, monkeypatch, capsys):
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3,
+                                                                        "val_textiles": 1}}))
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    monkeypatch.chdir(tmp_path)
+    payload = stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models",
+                        tmp_path / "results")
+    assert cli_main(["sim", "evaluate", "--episodes", str(episodes), "--models", str(tmp_path / "models")]) == 0
+    scored = json.loads(capsys.readouterr().out)["ec1"]
+    train_ks = set(payload["test_ks"] + payload["val_ks"]) ^ {20.0, 40.0, 60.0, 80.0, 100.0, 119.0}
+    assert scored["models"] == 1 and len(scored["per_textile"]) == 6
+    assert {float(k) for k, row in scored["per_textile"].items() if row["seen_in_training_by"]} == train_ks
+    assert scored["unseen"]["pairs"] == 3 and scored["seen"]["pairs"] == 3  # 3 folds: 2 test + 1 validation, 3 train
+    for k in payload["test_ks"]:  # the stage's own rollout scores, from the saved weights
+        expected = payload["per_textile"][f"{k:g}"]
+        row = scored["per_textile"][f"{k:g}"]
+        assert row["force_mse_mean"] == pytest.approx(expected["force_mse"], rel=1e-5)
+        assert row["graph_mse_mean"] == pytest.approx(expected["graph_mse"], rel=1e-5)
+    assert cli_main(["sim", "evaluate", "--episodes", str(episodes), "--models", str(tmp_path / "none")]) == 2
+    assert "no trained models" in capsys.readouterr().err
 
 
 def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatch):

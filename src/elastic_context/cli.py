@@ -78,43 +78,78 @@ def _cmd_real_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _aggregate(pairs: list[float]) -> dict | None:
-    return {"mse_mean": float(np.mean(pairs)), "pairs": len(pairs)} if pairs else None
+def _seen_and_unseen(runs: list[tuple[dict[str, dict[str, float]], set[str]]], **extra) -> dict:
+    """One saved model per entry of `runs`: (its scores per textile id → {metric: value}, the ids it
+    was trained on). A textile is *seen* by a model when it was among that model's training
+    textiles; `unseen` aggregates only the (model, textile) pairs that were not, so it is the one
+    number to read as generalisation."""
+    metrics = sorted(next(iter(runs[0][0].values())))
+
+    def aggregate(pairs: list[dict[str, float]]) -> dict | None:
+        if not pairs:
+            return None
+        return {**{f"{m}_mean": float(np.mean([p[m] for p in pairs])) for m in metrics}, "pairs": len(pairs)}
+
+    textiles = list(runs[0][0])
+    return {
+        "models": len(runs),
+        "unseen": aggregate([s[t] for s, seen in runs for t in s if t not in seen]),
+        "seen": aggregate([s[t] for s, seen in runs for t in s if t in seen]),
+        "per_textile": {t: {**{f"{m}_mean": float(np.mean([s[t][m] for s, _ in runs])) for m in metrics},
+                            "seen_in_training_by": sum(t in seen for _, seen in runs)} for t in textiles},
+        **extra,
+    }
+
+
+def _saved_models(directory: str, pattern: str, stage: str) -> list[Path]:
+    paths = sorted(Path(directory).glob(pattern))
+    if not paths:
+        raise DataError(f"{directory}: no trained models ({pattern.replace('*', '<…>')}); run `dvc repro {stage}` first")
+    return paths
 
 
 def _cmd_real_evaluate(args: argparse.Namespace) -> int:
-    """Scores every saved model on DIR. A textile counts as *seen* by a model when its sample id is
-    among that model's training textiles; `unseen` aggregates only (model, textile) pairs that were
-    not, so it is the one number to read as generalisation."""
+    """Scores every saved real-world model on DIR, seen and unseen textiles apart (`_seen_and_unseen`)."""
     from elastic_context.data import real_samples as rs
     from elastic_context.training.real import load_model
 
     args.dir = args.data_dir
     result = _load_real(Path(args.data_dir), _real_config(args))
-    paths = sorted(Path(args.models).glob("*/*/*.pt"))
-    if not paths:
-        raise DataError(f"{args.models}: no trained models (<model>/<n_ec>/<seed>.pt); run `dvc repro train_real` first")
-    runs: dict[tuple[str, int], list[tuple[dict[str, float], set[str]]]] = {}
-    for path in paths:
+    runs: dict[tuple[str, int], list] = {}
+    for path in _saved_models(args.models, "*/*/*.pt", "train_real"):
         try:
             forecaster, meta = load_model(path)
         except (KeyError, RuntimeError, ValueError) as error:
             raise DataError(f"{path}: not a train_real model of this version ({error}); rerun `dvc repro train_real`") from None
         scores = rs.per_textile_mse(result.textiles, lambda x, c, t: forecaster.predict(x, c, t.step_strain))
-        runs.setdefault((forecaster.model, forecaster.n_ec), []).append((scores, set(meta["train_textiles"])))
+        runs.setdefault((forecaster.model, forecaster.n_ec), []).append(
+            ({tid: {"mse": value} for tid, value in scores.items()}, set(meta["train_textiles"])))
     same_trial = [t.sample_id for t in result.textiles if rs.test_pairs(t)[2]]
     output: dict[str, dict] = {}
     for (model, n_ec), seeds in sorted(runs.items()):
-        unseen = [s[tid] for s, seen in seeds for tid in s if tid not in seen]
-        seen_pairs = [s[tid] for s, seen in seeds for tid in s if tid in seen]
-        output.setdefault(model, {})[str(n_ec)] = {
-            "models": len(seeds),
-            "unseen": _aggregate(unseen), "seen": _aggregate(seen_pairs),
-            "per_textile": {tid: {"mse_mean": float(np.mean([s[tid] for s, _seen in seeds])),
-                                  "seen_in_training_by": sum(tid in seen for _s, seen in seeds)}
-                            for tid in seeds[0][0]},
-            "same_trial_context": same_trial,
-        }
+        output.setdefault(model, {})[str(n_ec)] = _seen_and_unseen(seeds, same_trial_context=same_trial)
+    print(json.dumps(output, indent=2))
+    return 0
+
+
+def _cmd_sim_evaluate(args: argparse.Namespace) -> int:
+    """Rolls out every saved EC-GNN (variant/seed) on every episode in DIR, seen and unseen textiles apart."""
+    from elastic_context.data.sim_graphs import load_textiles
+    from elastic_context.training.sim import load_model, rollout_errors
+
+    textiles = load_textiles(args.episodes)
+    runs: dict[str, list] = {}
+    for path in _saved_models(args.models, "*/*.pt", "train_sim"):
+        try:
+            module, meta = load_model(path)
+            force, graph, _ = rollout_errors(module, textiles, meta["variant"])
+        except (KeyError, RuntimeError, ValueError) as error:
+            raise DataError(f"{path}: not a train_sim model of this version for these episodes ({error}); "
+                            "rerun `dvc repro train_sim`") from None
+        scores = {f"{t.k:g}": {"force_mse": float(f), "graph_mse": float(g)} for t, f, g in zip(textiles, force, graph)}
+        runs.setdefault(meta["variant"], []).append((scores, {f"{k:g}" for k in meta["train_ks"]}))
+    output = {variant: _seen_and_unseen(seeds, units={"force_mse": "N^2", "graph_mse": "m^2"})
+              for variant, seeds in runs.items()}
     print(json.dumps(output, indent=2))
     return 0
 
@@ -205,6 +240,15 @@ def build_parser() -> argparse.ArgumentParser:
                          help="keep video1 (by default excluded as the conditioning stretch)")
     inspect.set_defaults(handler=_cmd_real_inspect)
     evaluate.set_defaults(handler=_cmd_real_evaluate)
+
+    sim_parser = commands.add_parser("sim", help="simulated textiles (episodes written by the simulate stage)")
+    sim_commands = sim_parser.add_subparsers(dest="sim_command", required=True)
+    sim_evaluate = sim_commands.add_parser(
+        "evaluate", help="roll out the trained EC-GNNs (every variant and seed) on the episodes; textiles a model was "
+                         "trained on are marked seen and aggregated apart from the unseen ones")
+    sim_evaluate.add_argument("--episodes", default="data/sim/episodes", help="directory of k<k>.h5 episodes")
+    sim_evaluate.add_argument("--models", default="data/models/sim", help="trained models, <variant>/<seed>.pt")
+    sim_evaluate.set_defaults(handler=_cmd_sim_evaluate)
 
     profile = commands.add_parser(
         "profile", help="a params profile (default, paper, tiny, ...): print its `dvc exp run -S` arguments "

@@ -157,6 +157,14 @@ def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], 
     return run_id
 
 
+def run_metrics(history: list[dict[str, float]], finals: dict[str, float]) -> list:
+    """MLflow Metric entities: each epoch's row of `history` at its epoch as step, then `finals`."""
+    from mlflow.entities import Metric
+
+    return ([Metric(name, value, 0, epoch) for epoch, row in enumerate(history) for name, value in row.items()]
+            + [Metric(name, value, 0, 0) for name, value in finals.items()])
+
+
 def log_metrics(client, run_id: str, metrics: list) -> None:
     """Log MLflow Metric entities in batches (MLflow caps one log_batch at 1000 metrics)."""
     for start in range(0, len(metrics), 1000):

@@ -25,7 +25,7 @@ from elastic_context.models.mlp import Standardizer
 
 class SimForceModule(pl.LightningModule):
     def __init__(self, network: ECGraphNet, edge_index: torch.Tensor, context_dim: int,
-                 optimizer: Callable[..., torch.optim.Optimizer], position_weight: float = 1.0, force_weight: float = 1.0, position_noise_m: float = 0.0,
+                 optimizer: Callable[..., torch.optim.Optimizer] | None = None, position_weight: float = 1.0, force_weight: float = 1.0, position_noise_m: float = 0.0,
                  noise_seed: int = 0):
         super().__init__()
         self.network = network
@@ -85,4 +85,6 @@ class SimForceModule(pl.LightningModule):
         self.log("val/force_mse", force_mse, on_epoch=True, batch_size=batch[0].shape[0])
 
     def configure_optimizers(self):
+        if self.optimizer is None:
+            raise RuntimeError("SimForceModule: no optimiser was passed in (a loaded model only predicts)")
         return self.optimizer(self.parameters())

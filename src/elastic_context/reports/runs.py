@@ -6,6 +6,9 @@
   mm², not m²). Nothing else lives under metrics/, so `dvc metrics show metrics/<stage>` is a table.
 - `results/<stage>/<run>/<seed>.json`: everything the report needs (per test textile, splits,
   units); a plain output that `dvc exp show` does not expand into hundreds of columns.
+
+Also the CSV files a run adds: its per-textile table (an MLflow artifact) and train_sim's rollouts.
+No run id goes into any of them: the same inputs give the same files.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import json
 from pathlib import Path
 
 from elastic_context.errors import DataError
-from elastic_context.io import write_json_atomic
+from elastic_context.io import csv_text, write_json_atomic
 
 MM2_PER_M2 = 1e6
 
@@ -23,6 +26,50 @@ def write_run(metrics_path: Path, scalars: dict, detail_path: Path, detail: dict
     """The detail first: a run whose metrics file exists has its detail too."""
     write_json_atomic(detail_path, detail)
     write_json_atomic(metrics_path, scalars)
+
+
+def sim_detail(result) -> dict:
+    """results/train_sim/<variant>/<seed>.json of a training.sim.SimRunResult."""
+    return {"variant": result.variant, "seed": result.seed, "units": {"force_mse": "N^2", "graph_mse": "m^2"},
+            **result.aggregate(), "one_step_force_mse": result.one_step_force_mse,
+            "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
+                            for k in result.test_ks},
+            "test_ks": result.test_ks, "val_ks": result.val_ks, "best_epoch": result.best_epoch}
+
+
+def sim_per_textile_csv(result) -> str:
+    return csv_text(["k", "force_mse_n2", "graph_mse_m2"],
+                    ([k, result.force_mse[k], result.graph_mse[k]] for k in result.test_ks))
+
+
+def sim_forecast_csv(result, a_max_m: float) -> str:
+    """The rollout of every test textile: true and predicted force per action (paper Fig. 5 data)."""
+    lines = ["k,step,displacement_m,true_force_n,predicted_force_n"]
+    for k, (true, predicted) in sorted(result.forecasts.items()):
+        for step, (f_true, f_predicted) in enumerate(zip(true, predicted), start=1):
+            lines.append(f"{k:g},{step},{a_max_m * step / true.size:.6g},{f_true:.6g},{f_predicted:.6g}")
+    return "\n".join(lines) + "\n"
+
+
+def real_detail(result) -> dict:
+    """results/train_real/<model>/<n_ec>/<seed>.json of a training.real.RealRunResult."""
+    return {
+        "model": result.model, "n_ec": result.n_ec, "seed": result.seed, "units": "N^2",
+        "force_mse": result.force_mse, "reference_mse": result.reference_mse,
+        "pchip_reference_mse": result.pchip_reference_mse, "floor_mse": result.floor_mse,
+        "per_textile": result.per_textile, "reference_per_textile": result.reference_per_textile,
+        "pchip_reference_per_textile": result.pchip_reference_per_textile,
+        "floor_per_textile": result.floor_per_textile, "train_textiles": result.train_textiles,
+        "test_textiles": result.test_textiles, "same_trial_context": result.same_trial_context,
+        "final_train_loss": result.train_loss[-1],
+    }
+
+
+def real_per_textile_csv(result) -> str:
+    references = [result.reference_per_textile or {}, result.pchip_reference_per_textile or {}]
+    return csv_text(["textile", "force_mse_n2", "reference_mse_n2", "pchip_reference_mse_n2", "floor_mse_n2"],
+                    ([textile, value, *(r.get(textile, "") for r in references), result.floor_per_textile[textile]]
+                     for textile, value in result.per_textile.items()))
 
 
 def sim_scalars(detail: dict) -> dict:

@@ -13,15 +13,13 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from mlflow.entities import Metric
-
 from elastic_context import tracking
 from elastic_context.config import REAL_MODELS, load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import csv_text, remove_stale_temporaries
+from elastic_context.io import remove_stale_temporaries
 from elastic_context.plots.forecast import plot_real_forecasts
-from elastic_context.reports.runs import real_scalars, write_run
+from elastic_context.reports.runs import real_detail, real_per_textile_csv, real_scalars, write_run
 from elastic_context.stages.entry import stage_main
 from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
@@ -30,32 +28,12 @@ from elastic_context.training.real import RealRunResult, save_model, train_and_e
 EXPERIMENT = "real-force-forecasting"
 
 
-def metrics_payload(result: RealRunResult) -> dict:
-    return {
-        "model": result.model, "n_ec": result.n_ec, "seed": result.seed, "units": "N^2",
-        "force_mse": result.force_mse, "reference_mse": result.reference_mse,
-        "pchip_reference_mse": result.pchip_reference_mse, "floor_mse": result.floor_mse,
-        "per_textile": result.per_textile, "reference_per_textile": result.reference_per_textile,
-        "pchip_reference_per_textile": result.pchip_reference_per_textile,
-        "floor_per_textile": result.floor_per_textile, "train_textiles": result.train_textiles, "test_textiles": result.test_textiles,
-        "same_trial_context": result.same_trial_context, "final_train_loss": result.train_loss[-1],
-    }
-
-
-def run_metrics(result: RealRunResult) -> list[Metric]:
-    history = [Metric("train/loss", loss, 0, epoch) for epoch, loss in enumerate(result.train_loss)]
+def real_metrics(result: RealRunResult) -> list:
     finals = {"test/force_mse": result.force_mse, "test/floor_mse": result.floor_mse}
     if result.reference_mse is not None:
         finals["test/reference_mse"] = result.reference_mse
         finals["test/pchip_reference_mse"] = result.pchip_reference_mse
-    return history + [Metric(k, v, 0, 0) for k, v in finals.items()]
-
-
-def per_textile_csv(result: RealRunResult) -> str:
-    references = [result.reference_per_textile or {}, result.pchip_reference_per_textile or {}]
-    return csv_text(["textile", "force_mse_n2", "reference_mse_n2", "pchip_reference_mse_n2", "floor_mse_n2"],
-                    ([textile, value, *(r.get(textile, "") for r in references), result.floor_per_textile[textile]]
-                     for textile, value in result.per_textile.items()))
+    return tracking.run_metrics([{"train/loss": loss} for loss in result.train_loss], finals)
 
 
 def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path,
@@ -85,9 +63,9 @@ def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metr
                   "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
     tracking.record_run(client, experiment_id, f"{model}-nec{n_ec}-seed{seed}",
                         {"model": model, "n_ec": str(n_ec), "seed": str(seed), "ran_on": outcome.ran_on}, run_params,
-                        run_metrics(result), [figure], {"per_textile.csv": per_textile_csv(result)},
+                        real_metrics(result), [figure], {"per_textile.csv": real_per_textile_csv(result)},
                         outcome.started_ms, outcome.ended_ms)
-    payload = metrics_payload(result)  # no MLflow run id: the same inputs must give the same file
+    payload = real_detail(result)
     save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
     write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",
               payload)

@@ -14,43 +14,20 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from mlflow.entities import Metric
-
 from elastic_context import tracking
 from elastic_context.config import load_params, variant_n_ec
 from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.errors import ElasticContextError
-from elastic_context.io import csv_text, remove_stale_temporaries, save_torch_atomic, write_text_atomic
+from elastic_context.io import remove_stale_temporaries, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
-from elastic_context.reports.runs import sim_scalars, write_run
+from elastic_context.reports.runs import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
 from elastic_context.stages.entry import stage_main
 from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
-from elastic_context.training.sim import SimRunResult, train_and_evaluate
+from elastic_context.training.sim import save_model, train_and_evaluate
 
 EXPERIMENT = "sim-force-forecasting"
 EPISODES = "data/sim/episodes"
-
-
-def run_metrics(result: SimRunResult) -> list[Metric]:
-    metrics = [Metric(name, value, 0, epoch) for epoch, row in enumerate(result.history) for name, value in row.items()]
-    metrics += [Metric(f"test/{name}", value, 0, 0) for name, value in result.aggregate().items()]
-    metrics.append(Metric("test/one_step_force_mse", result.one_step_force_mse, 0, 0))
-    return metrics
-
-
-def per_textile_csv(result: SimRunResult) -> str:
-    return csv_text(["k", "force_mse_n2", "graph_mse_m2"],
-                    ([k, result.force_mse[k], result.graph_mse[k]] for k in result.test_ks))
-
-
-def forecast_csv(result: SimRunResult, a_max_m: float) -> str:
-    """The rollout of every test textile: true and predicted force per action (paper Fig. 5 data)."""
-    lines = ["k,step,displacement_m,true_force_n,predicted_force_n"]
-    for k, (true, predicted) in sorted(result.forecasts.items()):
-        for step, (f_true, f_predicted) in enumerate(zip(true, predicted), start=1):
-            lines.append(f"{k:g},{step},{a_max_m * step / true.size:.6g},{f_true:.6g},{f_predicted:.6g}")
-    return "\n".join(lines) + "\n"
 
 
 def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir: Path, model_dir: Path,
@@ -73,8 +50,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     out = model_dir / variant
     checkpoint, figure = out / f"{seed}.pt", out / f"{seed}_forecast.png"
     plot_sim_forecasts(figure, result, params.simulate.a_max_m)
-    save_torch_atomic(checkpoint, {"variant": variant, "seed": seed, "n_ec": n_ec, "hidden": cfg.hidden,
-                                   "message_steps": cfg.message_steps, "state_dict": result.module.state_dict()})
+    save_model(checkpoint, result, cfg)
     run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
                                                   "folds", "val_textiles", "position_weight", "force_weight", "position_noise_m",
                                                   "selection", "val_rollout_every", "threads", "accelerator")},
@@ -82,16 +58,14 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                   "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
                   "val_ks": ";".join(f"{k:g}" for k in result.val_ks),
                   "best_epoch": result.best_epoch}
+    finals = {f"test/{name}": value for name, value in result.aggregate().items()}
+    metrics = tracking.run_metrics(result.history, {**finals, "test/one_step_force_mse": result.one_step_force_mse})
     tracking.record_run(client, experiment_id, f"{variant}-seed{seed}",
-                        {"variant": variant, "seed": str(seed), "ran_on": outcome.ran_on}, run_params,
-                        run_metrics(result), [figure, checkpoint], {"per_textile.csv": per_textile_csv(result)},
+                        {"variant": variant, "seed": str(seed), "ran_on": outcome.ran_on}, run_params, metrics,
+                        [figure, checkpoint], {"per_textile.csv": sim_per_textile_csv(result)},
                         outcome.started_ms, outcome.ended_ms)
-    payload = {"variant": variant, "seed": seed, "units": {"force_mse": "N^2", "graph_mse": "m^2"},
-               **result.aggregate(), "one_step_force_mse": result.one_step_force_mse,
-               "per_textile": {f"{k:g}": {"force_mse": result.force_mse[k], "graph_mse": result.graph_mse[k]}
-                               for k in result.test_ks},
-               "test_ks": result.test_ks, "val_ks": result.val_ks, "best_epoch": result.best_epoch}  # no run id: same inputs, same file
-    write_text_atomic(results_dir / variant / f"{seed}_forecast.csv", forecast_csv(result, params.simulate.a_max_m))
+    payload = sim_detail(result)
+    write_text_atomic(results_dir / variant / f"{seed}_forecast.csv", sim_forecast_csv(result, params.simulate.a_max_m))
     write_run(metrics_dir / variant / f"{seed}.json", sim_scalars(payload), results_dir / variant / f"{seed}.json", payload)
     return payload
 

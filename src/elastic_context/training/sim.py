@@ -23,6 +23,7 @@ import torch
 
 from elastic_context.config import TrainSimConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
+from elastic_context.io import save_torch_atomic
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.reports.stats import sample_std
@@ -187,3 +188,22 @@ def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
 
 def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int) -> SimRunResult:
     return evaluate(fit(textiles, cfg, variant, seed), variant, seed)
+
+
+def save_model(path, result: SimRunResult, cfg: TrainSimConfig) -> None:
+    """The run's kept weights with what rebuilds them and which textiles it saw (`load_model`)."""
+    save_torch_atomic(path, {"variant": result.variant, "seed": result.seed, "n_ec": variant_n_ec(result.variant),
+                             "hidden": cfg.hidden, "message_steps": cfg.message_steps,
+                             "state_dict": result.module.state_dict(), "train_ks": result.train_ks,
+                             "val_ks": result.val_ks, "test_ks": result.test_ks})
+
+
+def load_model(path) -> tuple[SimForceModule, dict]:
+    """A saved train_sim model, ready to predict, and its checkpoint's metadata."""
+    payload = torch.load(path, map_location="cpu", weights_only=True)
+    state = payload["state_dict"]
+    network = ECGraphNet(n_ec=int(payload["n_ec"] or 0), hidden=int(payload["hidden"]), steps=int(payload["message_steps"]))
+    module = SimForceModule(network, state["edge_index"], context_dim=state["context_norm.mean"].numel())
+    module.load_state_dict(state)
+    module.eval()
+    return module, payload
