@@ -62,7 +62,7 @@ def test_gradients_that_bypass_the_views_are_gathered():
 
 def test_flat_adam_through_lightning_equals_per_tensor_adam_exactly():
     """Lightning steps with a closure and resets module gradients itself: FlatAdam must still
-    do exactly what per-tensor Adam does (a first version that kept gradient views did nothing)."""
+    do exactly what per-tensor Adam does, gradients and all."""
     quiet_lightning()
     tensors = synthetic()
     modules = []
