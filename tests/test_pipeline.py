@@ -303,16 +303,17 @@ def on_this_machine(step: str, port: int) -> str:
     return re.sub(r"--nworkers \d+", "--nworkers 2", step.replace("8786", str(port)))
 
 
-def test_readme_cluster_steps_train_every_run_on_two_workers_bit_identically(pipeline, tmp_path):
-    """README's cluster section, step by step, in a copy of the tiny project whose training outputs
-    are gone: the runs train on the workers in parallel and give the local pipeline's files exactly."""
+def test_readme_cluster_steps_simulate_and_train_on_two_workers_bit_identically(pipeline, tmp_path):
+    """README's cluster section, step by step, in a copy of the tiny project without its episodes
+    and training outputs: the textiles simulate and the runs train on the workers, in parallel, and
+    give the local pipeline's files exactly."""
     repo, _, _ = pipeline
     copy = repo.parent / "cluster-project"  # beside the project: real.source_dir is relative
     shutil.rmtree(copy, ignore_errors=True)
     for relative in project_files():
         (copy / relative).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(repo / relative, copy / relative)
-    for relative in ("params.yaml", "dvc.lock", "data/sim", "data/real"):  # upstream stages stay up to date
+    for relative in ("params.yaml", "dvc.lock", "data/real"):  # load_real stays up to date; simulate reruns
         if (repo / relative).is_dir():
             shutil.copytree(repo / relative, copy / relative, dirs_exist_ok=True)
         else:
@@ -344,9 +345,16 @@ def test_readme_cluster_steps_train_every_run_on_two_workers_bit_identically(pip
         for process in processes:
             stop(process)
     assert all(process.poll() is not None for process in processes)
+    assert f"simulate: 4 textile(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_real: 8 run(s) on Dask scheduler {value} (2 workers)" in log
 
+    episodes = [p.relative_to(repo) for p in episode_files(repo)]
+    assert len(episodes) == 4 and [p.relative_to(copy) for p in episode_files(copy)] == episodes
+    for relative in episodes:  # the same data (an episode file also records its wall time)
+        local, clustered = storage.read_episode(repo / relative), storage.read_episode(copy / relative)
+        for field in ("positions", "actions", "force_vectors", "force", "stretch_strain", "stretch_stress"):
+            assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
                 if p.is_file() and p.suffix in (".json", ".csv", ".pt")]
     assert len(produced) == 12 + 12 + 4 + 12  # 12 runs' metrics and results, 4 rollout CSVs, 12 models
