@@ -15,6 +15,7 @@ or written out as a whole params file (`elastic-context profile NAME --write FIL
 from __future__ import annotations
 
 import re
+import typing
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -27,8 +28,11 @@ DEFAULT_PARAMS = Path("params.yaml")
 PROFILES_DIR = Path("profiles")
 DEFAULT_PROFILE = "default"
 
-ACCELERATORS = ("cpu", "cuda")  # cuda: eager PyTorch on the GPU (the fused kernels are CPU code)
-REAL_MODELS = ("mlp", "ec_curve")  # the paper's MLP; the EC read as curve points with a learned correction (docs/data.md)
+# cuda: eager PyTorch on the GPU (the fused kernels are CPU code)
+Accelerator = Literal["cpu", "cuda"]
+# the paper's MLP; the EC read as curve points with a learned correction (docs/data.md)
+RealModel = Literal["mlp", "ec_curve"]
+REAL_MODELS = typing.get_args(RealModel)
 FIXED_VARIANTS = ("baseline", "oracle")
 _EC_VARIANT = re.compile(r"^ec(\d+)$")
 
@@ -36,16 +40,14 @@ _EC_VARIANT = re.compile(r"^ec(\d+)$")
 Int = Annotated[int, Strict()]
 Count = Annotated[int, Strict(), Field(ge=1)]
 Seed = Annotated[int, Strict(), Field(ge=0)]
-Number = Annotated[float, Strict()]
 Positive = Annotated[float, Strict(), Field(gt=0.0)]
 NonNegative = Annotated[float, Strict(), Field(ge=0.0)]
 Flag = Annotated[bool, Strict()]
 Text = Annotated[str, Strict(), Field(min_length=1)]
-Accelerator = Literal["cpu", "cuda"]
 
 
-def _values(item):
-    return Field(default=item, min_length=1)
+def _non_empty_list(default: tuple):
+    return Field(default=default, min_length=1)
 
 
 def variant_n_ec(variant: str) -> int | None:
@@ -81,10 +83,10 @@ class RealConfig(Section):
 class TrainRealConfig(Section):
     """`train_real:` — the real-world force models over model × n_ec × seed (stage train_real)."""
 
-    models: tuple[Literal["mlp", "ec_curve"], ...] = _values(REAL_MODELS)
-    n_ec: tuple[Int, ...] = _values((0, 1, 2, 3, 4, 5))  # each within 0..real.n_ec_max (checked with it)
-    seeds: tuple[Seed, ...] = _values((0, 1))  # the paper profile runs 6
-    hidden: tuple[Count, ...] = _values((8, 8))  # paper: two hidden layers of 8 units
+    models: tuple[RealModel, ...] = _non_empty_list(REAL_MODELS)
+    n_ec: tuple[Int, ...] = _non_empty_list((0, 1, 2, 3, 4, 5))  # each within 0..real.n_ec_max (checked with it)
+    seeds: tuple[Seed, ...] = _non_empty_list((0, 1))  # the paper profile runs 6
+    hidden: tuple[Count, ...] = _non_empty_list((8, 8))  # paper: two hidden layers of 8 units
     epochs: Count = 1000  # paper
     lr: Positive = 1e-2
     batch_size: Count = 8192  # full batch: the training set has ~5.9k samples
@@ -100,7 +102,7 @@ class SimulateConfig(Section):
     k_step: Count = 5
     workers: Count = 2  # processes; PyBullet is single-threaded, so at most one per core
     sigma_max_pa: Positive = 6000.0
-    n_ec: tuple[Count, ...] = _values((1, 2, 5))
+    n_ec: tuple[Count, ...] = _non_empty_list((1, 2, 5))
     cloth_mass_kg: Positive = 0.1
     bending: NonNegative = 0.1
     damping: Positive = 1.5
@@ -118,8 +120,8 @@ class SimulateConfig(Section):
 class TrainSimConfig(Section):
     """`train_sim:` — EC-GNN variants × seeds on the simulated textiles (stage train_sim)."""
 
-    variants: tuple[Text, ...] = _values(("baseline", "oracle", "ec1"))  # baseline, oracle, ec<n> for n in simulate.n_ec
-    seeds: tuple[Seed, ...] = _values((0, 1, 2, 3, 4))
+    variants: tuple[Text, ...] = _non_empty_list(("baseline", "oracle", "ec1"))  # baseline, oracle, ec<n> for n in simulate.n_ec
+    seeds: tuple[Seed, ...] = _non_empty_list((0, 1, 2, 3, 4))
     epochs: Count = 40
     lr: Positive = 3e-4  # paper
     batch_size: Count = 32  # paper
