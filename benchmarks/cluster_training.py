@@ -25,7 +25,7 @@ from pathlib import Path
 
 from elastic_context.config import profile_params
 from elastic_context.data.real_dataset import read_dataset
-from elastic_context.training.matrix_runs import Matrix, run_on_worker, run_pinned
+from elastic_context.training.matrix_runs import Matrix, from_worker, run_on_worker, run_pinned
 from elastic_context.training.real import train_and_evaluate
 
 
@@ -41,9 +41,6 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=1)
     parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
     args = parser.parse_args()
-    import io
-
-    import torch
     from distributed import LocalCluster
 
     _, params = profile_params(args.profile)
@@ -62,10 +59,8 @@ def main() -> None:
             times["sequential"].append(time.perf_counter() - started)
             started = time.perf_counter()
             futures = [client.submit(run_on_worker, 1, task, shared, item, pure=False) for item in items]
-            there = client.gather(futures)
+            there = [from_worker(outcome) for outcome in client.gather(futures)]
             times["dask_2"].append(time.perf_counter() - started)
-            for outcome in there:
-                outcome.result = torch.load(io.BytesIO(outcome.result), weights_only=False)
             mismatched = [item for item, a, b in zip(items, here, there) if scores(a) != scores(b)]
             if mismatched:
                 raise SystemExit(f"runs differ between this process and the workers: {mismatched}")

@@ -16,6 +16,7 @@ Both are `concurrent.futures`-style executors: `submit(fn, *args)` → future, `
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import multiprocessing
 import os
@@ -48,8 +49,10 @@ def scheduler_address() -> str | None:
     return os.environ.get(SCHEDULER_ENV, "").strip() or None
 
 
+@functools.cache
 def code_digest(package_dir: Path | None = None) -> str:
-    """A digest of this package's Python sources: equal on a client and a worker that run the same code."""
+    """A digest of this package's Python sources: equal on a client and a worker that run the same
+    code. Read once per process: the code a process runs does not change under it."""
     root = package_dir or Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):

@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from itertools import product
 from pathlib import Path
 from typing import Any, Callable
@@ -35,7 +36,7 @@ from typing import Any, Callable
 import torch
 from tqdm import tqdm
 
-from elastic_context import compute
+from elastic_context import compute, tracking
 from elastic_context.io import remove_stale_temporaries, save_torch_atomic
 
 RUN_CACHE = Path(".elastic-context/runs")
@@ -44,11 +45,13 @@ RUN_CACHE = Path(".elastic-context/runs")
 @dataclass(frozen=True)
 class Matrix:
     """One DVC matrix stage as the params define it: its name, its items (axis → value, in the
-    order of dvc.yaml's `matrix`) and what every run reads besides its item (JSON-able)."""
+    order of dvc.yaml's `matrix`), the settings every run reads besides its item (JSON-able) and
+    the file or directory of data they read (digested only when a key is needed: on a cluster)."""
 
     stage: str
     items: tuple[dict[str, Any], ...]
     inputs: dict[str, Any]
+    data: Path | None = None
 
     @classmethod
     def of(cls, stage: str, config, axes: dict[str, str], data: Path) -> "Matrix":
@@ -56,15 +59,19 @@ class Matrix:
         dvc.yaml's order; its runs read the rest of `config` and the file or directory `data`."""
         items = tuple(dict(zip(axes, values)) for values in product(*(getattr(config, field) for field in axes.values())))
         settings = {name: value for name, value in config.model_dump().items() if name not in axes.values()}
-        return cls(stage, items, {"config": settings, "data": files_digest(data)})
+        return cls(stage, items, {"config": settings}, data)
 
     def dvc_name(self, item: dict[str, Any]) -> str:
         """DVC's name of the item's stage, e.g. `train_sim@ec1-0`."""
         return f"{self.stage}@{'-'.join(str(value) for value in item.values())}"
 
+    @cached_property
+    def _data_digest(self) -> str | None:
+        return None if self.data is None else files_digest(self.data)
+
     def key(self, item: dict[str, Any]) -> str:
-        text = json.dumps({"stage": self.stage, "item": item, "inputs": self.inputs, "code": compute.code_digest()},
-                          sort_keys=True, default=str)
+        text = json.dumps({"stage": self.stage, "item": item, "inputs": self.inputs, "data": self._data_digest,
+                           "code": compute.code_digest()}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -90,7 +97,7 @@ def files_digest(path: Path) -> str:
 def run_pinned(threads: int, task: Callable, data: Any, item: dict[str, Any]) -> Outcome:
     """`task(data, **item)` at `threads` torch threads (a module-level function: workers import it)."""
     torch.set_num_threads(threads)
-    started_ms = math.floor(time.time() * 1000)
+    started_ms = tracking.now_ms()
     result = task(data, **item)
     return Outcome(result, started_ms, math.ceil(time.time() * 1000), compute.where_this_runs())
 
@@ -106,15 +113,21 @@ def run_on_worker(threads: int, task: Callable, data: Any, item: dict[str, Any])
     return outcome
 
 
+def from_worker(outcome: Outcome) -> Outcome:
+    """An outcome of `run_on_worker` with its result loaded back (our own workers' bytes)."""
+    outcome.result = torch.load(io.BytesIO(outcome.result), weights_only=False)
+    return outcome
+
+
 def stale_items(matrix: Matrix, current: dict[str, Any]) -> list[dict[str, Any]]:
     """The items of `matrix` besides `current` that DVC would rerun now. Empty where DVC cannot
     tell (not a DVC repo, a stage started by hand with items dvc.yaml does not have)."""
     names = {matrix.dvc_name(item): item for item in matrix.items if item != current}
-    dvc = Path(sys.executable).parent / "dvc"
-    if not names or not (dvc.exists() or shutil.which("dvc")):
+    beside = Path(sys.executable).parent / "dvc"  # this environment's DVC, which need not be on PATH
+    dvc = str(beside) if beside.exists() else shutil.which("dvc")
+    if not names or dvc is None:
         return []
-    completed = subprocess.run([str(dvc) if dvc.exists() else "dvc", "status", "--json", *names],
-                               capture_output=True, text=True)
+    completed = subprocess.run([dvc, "status", "--json", *names], capture_output=True, text=True)
     try:
         stale = json.loads(completed.stdout) if completed.returncode == 0 else {}
     except json.JSONDecodeError:
@@ -181,7 +194,7 @@ def outcome_for(matrix: Matrix, item: dict[str, Any], task: Callable, data: Any,
                     tqdm.write(f"{matrix.stage}: {matrix.dvc_name(run)} failed on the cluster ({error}); "
                                "DVC reruns it as its own stage")
                 continue
-            outcome.result = torch.load(io.BytesIO(outcome.result), weights_only=False)  # our workers' own bytes
+            outcome = from_worker(outcome)
             if run == item:
                 mine = outcome
             else:
