@@ -1,4 +1,4 @@
-# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (model × n_ec × seed); both → report
+# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (split × model × n_ec × seed); both → report
 # Every stage lists the modules it imports, the params keys it reads and its data. PYTHONPATH=src:
 # a stage runs the code of its own workspace (a queued experiment's copy too), not the installed one.
 stages:
@@ -54,10 +54,11 @@ stages:
 
   train_real:
     matrix:
+      split: ${train_real.splits}
       model: ${train_real.models}
       n_ec: ${train_real.n_ec}
       seed: ${train_real.seeds}
-    cmd: PYTHONPATH=src python -m elastic_context.stages.train_real --model ${item.model} --n-ec ${item.n_ec} --seed ${item.seed}
+    cmd: PYTHONPATH=src python -m elastic_context.stages.train_real --split ${item.split} --model ${item.model} --n-ec ${item.n_ec} --seed ${item.seed}
     deps:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
@@ -86,15 +87,19 @@ stages:
       - train_real.lr
       - train_real.batch_size
       - train_real.test_per_stitch
+      - train_real.stretch_test_textiles
+      - train_real.ec_curve_tail
+      - train_real.ec_curve_beyond
+      - train_real.ec_curve_fade_width
       - train_real.accelerator
     outs:
-      - data/models/real/${item.model}/${item.n_ec}/${item.seed}.pt
-      - data/models/real/${item.model}/${item.n_ec}/${item.seed}_forecast.png
+      - data/models/real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.pt
+      - data/models/real/${item.split}/${item.model}/${item.n_ec}/${item.seed}_forecast.png
       # per test textile and the split: read by the report, kept out of `metrics:` (README)
-      - results/train_real/${item.model}/${item.n_ec}/${item.seed}.json:
+      - results/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
           cache: false
     metrics:
-      - metrics/train_real/${item.model}/${item.n_ec}/${item.seed}.json:
+      - metrics/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
           cache: false
 
   train_sim:
@@ -178,6 +183,7 @@ stages:
       - src/elastic_context/reports/stats.py
     params:
       # which runs make up the tables (a metrics file of an earlier params set is not read)
+      - train_real.splits
       - train_real.models
       - train_real.n_ec
       - train_real.seeds
@@ -203,6 +209,8 @@ stages:
       - reports/real_nec_detail.json:
           cache: false
       - reports/figures/real_mse_vs_nec.png:
+          cache: false
+      - reports/figures/real_beyond_range.png:
           cache: false
     metrics:
       - reports/real_nec.json:

@@ -24,6 +24,11 @@ train_real:
   lr: 0.01
   batch_size: 8192            # >= the ~5.9k training samples: one full batch per epoch (converges like 1024, 3× faster)
   test_per_stitch: 1
+  splits: [stitch, stretch]   # stitch: one textile per stitch pattern held out per seed; stretch: the stretchiest held out (docs/data.md)
+  stretch_test_textiles: 4    # the stretch split's unseen textiles: those whose test trials reach the largest u = ε/ε(σ_max)
+  ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen: docs/real_extrapolation_selection.md)
+  ec_curve_beyond: fade       # ec_curve's correction past its training range: free, hold (its value at the edge) or fade (to zero)
+  ec_curve_fade_width: 0.1    # in u, the width over which `fade` takes the correction to zero
   accelerator: cpu            # or cuda (eager PyTorch on the GPU; docs/benchmarks.md: what a GPU buys at this size)
 
 simulate:

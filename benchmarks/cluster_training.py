@@ -2,7 +2,7 @@
 
     python benchmarks/cluster_training.py [--profile default] [--runs 12] [--rounds 1]
 
-The first `--runs` items of the profile's train_real matrix (model × n_ec × seed, dvc.yaml's order)
+The first `--runs` items of the profile's train_real matrix (split × model × n_ec × seed, dvc.yaml's order)
 are trained (a) one after another in this process, as DVC's matrix stages do without a cluster,
 and (b) submitted together to a `distributed.LocalCluster` of 2 single-thread worker processes,
 as the first stale item of a matrix does with one (training/matrix_runs.py). Both pin each run to
@@ -27,6 +27,7 @@ from elastic_context.config import profile_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.training.matrix_runs import Matrix, from_worker, run_on_worker, run_pinned
 from elastic_context.training.real import train_and_evaluate
+from elastic_context.stages.train_real import MATRIX_AXES
 
 
 def scores(outcome) -> dict:
@@ -46,7 +47,7 @@ def main() -> None:
     _, params = profile_params(args.profile)
     cfg = params.train_real
     textiles, meta = read_dataset(args.dataset)
-    items = Matrix.of("train_real", cfg, {"model": "models", "n_ec": "n_ec", "seed": "seeds"}, args.dataset).items
+    items = Matrix.of("train_real", cfg, MATRIX_AXES, args.dataset).items
     items = items[: args.runs]
     task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
     times: dict[str, list[float]] = {"sequential": [], "dask_2": []}

@@ -1,6 +1,6 @@
 # A smoke-scale profile for the whole-pipeline integration test (tests/test_pipeline.py): 4 simulated
 # textiles with a shorter dressing task (4 folds: one test and one validation textile per run), 2 GNN
-# variants and both real models × 2 n_EC values × 2 seeds, few epochs.
+# variants and both real models × 2 n_EC values × 2 seeds on the stitch splits, few epochs.
 # Numbers from it only show that every stage runs; they mean nothing about the paper's claims.
 simulate:
   k_start: 20
@@ -16,6 +16,7 @@ train_sim:
   folds: 4
   val_textiles: 1
 train_real:
+  splits: [stitch]  # the stretch split runs in tests/test_train_real.py
   n_ec: [0, 1]
   seeds: [0, 1]
   epochs: 100

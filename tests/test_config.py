@@ -66,7 +66,7 @@ def test_not_yaml_and_missing_files(tmp_path):
 @pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "report"])
 def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stage):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
-    extra = {"train_real": ["--model", "mlp", "--n-ec", "1", "--seed", "0"], "train_sim": ["--variant", "ec1", "--seed", "0"]}
+    extra = {"train_real": ["--split", "stitch", "--model", "mlp", "--n-ec", "1", "--seed", "0"], "train_sim": ["--variant", "ec1", "--seed", "0"]}
     completed = subprocess.run([sys.executable, "-m", f"elastic_context.stages.{stage}", "--params", "params.yaml",
                                 *extra.get(stage, [])], cwd=tmp_path, capture_output=True, text=True,
                                env={"MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}", "PATH": ""})

@@ -15,6 +15,7 @@ import torch
 
 from elastic_context import compute
 from elastic_context.config import load_params
+from elastic_context.stages import train_real as train_real_stage
 from elastic_context.training import matrix_runs
 from elastic_context.training.matrix_runs import Matrix, Outcome, RunCache, outcome_for
 
@@ -24,7 +25,7 @@ DVC = Path(sys.executable).parent / "dvc"
 
 def matrices(params_path: Path = ROOT / "params.yaml", data: Path = ROOT / "params.yaml") -> list[Matrix]:
     params = load_params(params_path)
-    return [Matrix.of("train_real", params.train_real, {"model": "models", "n_ec": "n_ec", "seed": "seeds"}, data),
+    return [Matrix.of("train_real", params.train_real, train_real_stage.MATRIX_AXES, data),
             Matrix.of("train_sim", params.train_sim, {"variant": "variants", "seed": "seeds"}, data)]
 
 

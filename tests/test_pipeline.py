@@ -152,18 +152,18 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     assert math.isfinite(table["ratios"]["baseline_over_ec1"]) and "ec1_vs_baseline" in table["comparisons"]
     declared = json.loads((repo / "reports/table1.json").read_text())
     assert declared["force_mse"] == {v: row["force_mse_mean"] for v, row in table["rows"].items()}
-    real = json.loads((repo / "reports/real_nec_detail.json").read_text())
+    real = json.loads((repo / "reports/real_nec_detail.json").read_text())["stitch"]
     assert [row["n_ec"] for row in real["rows"]] == [0, 1]
     assert all(math.isfinite(row[f"{m}_mse_mean"]) and row[f"{m}_mse_mean"] > 0 for row in real["rows"] for m in ("mlp", "ec_curve"))
     for name in ("index.html", "table1.md", "real_nec.md", "figures/real_mse_vs_nec.png", "figures/sim_forecasts.png",
-                 "figures/sim_error_by_k.png",
+                 "figures/sim_error_by_k.png", "figures/real_beyond_range.png",
                  "figures/fig3_sim_stress_strain.png", "figures/fig6a_real_force_profiles.png"):
         assert (repo / "reports" / name).stat().st_size > 500, name
-    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 5
+    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 6
 
     client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
     for experiment, names in (("sim-force-forecasting", {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}),
-                              ("real-force-forecasting", {f"{m}-nec{n}-seed{s}" for m in ("mlp", "ec_curve")
+                              ("real-force-forecasting", {f"stitch-{m}-nec{n}-seed{s}" for m in ("mlp", "ec_curve")
                                                           for n in (0, 1) for s in (0, 1)})):
         runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id],
                                   filter_string="tags.superseded = 'false'")
@@ -197,7 +197,7 @@ def test_team_mate_gets_the_exact_data_and_results_through_the_remote(pipeline):
     sh(clone, "dvc", "pull")
     assert UP_TO_DATE in sh(clone, "dvc", "status")
     assert UP_TO_DATE in sh(clone, "dvc", "repro")
-    for relative in ("data/real/dataset.h5", "data/models/sim/ec1/0.pt", "reports/table1.json", "metrics/train_real/ec_curve/1/0.json"):
+    for relative in ("data/real/dataset.h5", "data/models/sim/ec1/0.pt", "reports/table1.json", "metrics/train_real/stitch/ec_curve/1/0.json"):
         assert md5(clone / relative) == md5(repo / relative), relative
     with h5py.File(clone / "data/sim/episodes/k20.h5", "r") as handle:
         assert handle.attrs["config_hash"]

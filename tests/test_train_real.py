@@ -41,7 +41,7 @@ def test_force_is_width_times_predicted_stress_and_one_step_lowers_the_loss():
     width = torch.full((64,), 0.1)
     force = 50.0 * features[:, 0] * (1 + features[:, 1]) * width
     base = torch.zeros(64)
-    module.fit_normalisers(features, force, width)
+    module.fit_normalisers(features, force, width, features[:, 0].double())
     torch.testing.assert_close(module(features, 2 * width, base), 2 * module(features, width, base))
     torch.testing.assert_close(module(features, width, base + 7.0), module(features, width, base))  # the MLP has no base
     optimiser = module.configure_optimizers()
@@ -60,7 +60,7 @@ def test_ec_curve_starts_at_its_reference_is_zero_at_zero_strain_and_learns_a_co
     base = 180.0 * u.squeeze(-1) ** 2  # a stiffening reference curve [N/m]
     width = torch.full((64,), 0.1)
     force = 1.2 * base * width  # the truth: 20 % stiffer than the reference
-    module.fit_normalisers(u, force, width)
+    module.fit_normalisers(u, force, width, u[:, 0].double())
     torch.testing.assert_close(module(u, width, base), base * width)  # untrained: exactly the reference
     optimiser = module.configure_optimizers()
     for _ in range(50):
@@ -94,37 +94,52 @@ def tiny_project(tmp_path, monkeypatch):
     return tmp_path, uri
 
 
-def run_stage(root, model, n_ec, seed):
-    return stage.run(root / "params.yaml", model, n_ec, seed, root / "dataset.h5", root / "metrics", root / "models",
+def run_stage(root, model, n_ec, seed, split="stitch"):
+    return stage.run(root / "params.yaml", split, model, n_ec, seed, root / "dataset.h5", root / "metrics", root / "models",
                      root / "results")
 
 
 def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsys):
     root, uri = tiny_project
-    for model in ("mlp", "ec_curve"):
-        for n_ec in (0, 1):
-            for seed in (0, 1):
-                payload = run_stage(root, model, n_ec, seed)
-                assert np.isfinite(payload["force_mse"]) and payload["force_mse"] > 0
-                assert len(payload["test_textiles"]) == 4 and payload["model"] == model
-    saved = json.loads((root / "results" / "mlp" / "1" / "0.json").read_text())
-    assert {"force_mse", "reference_mse", "pchip_reference_mse", "floor_mse", "per_textile"} <= set(saved)
-    assert saved["reference_mse"] is not None and json.loads((root / "results/mlp/0/0.json").read_text())["reference_mse"] is None
-    curve = json.loads((root / "results" / "ec_curve" / "1" / "0.json").read_text())
+    for split in ("stitch", "stretch"):
+        for model in ("mlp", "ec_curve"):
+            for n_ec in (0, 1):
+                for seed in (0, 1):
+                    payload = run_stage(root, model, n_ec, seed, split)
+                    assert np.isfinite(payload["force_mse"]) and payload["force_mse"] > 0
+                    assert len(payload["test_textiles"]) == 4 and payload["model"] == model
+    results = root / "results" / "stitch"
+    saved = json.loads((results / "mlp" / "1" / "0.json").read_text())
+    assert {"force_mse", "reference_mse", "pchip_reference_mse", "floor_mse", "per_textile", "range_scores"} <= set(saved)
+    assert saved["reference_mse"] is not None and json.loads((results / "mlp/0/0.json").read_text())["reference_mse"] is None
+    curve = json.loads((results / "ec_curve" / "1" / "0.json").read_text())
     assert curve["pchip_reference_mse"] == saved["pchip_reference_mse"] and curve["test_textiles"] == saved["test_textiles"]
+    # the stretch split holds out the same stretchiest textiles whatever the seed, and they reach past every training u
+    stretch = [json.loads((root / "results/stretch/ec_curve/1" / f"{s}.json").read_text()) for s in (0, 1)]
+    assert stretch[0]["test_textiles"] == stretch[1]["test_textiles"]
+    assert stretch[0]["range_scores"]["model"]["beyond_frames"] > 0
     # the declared metrics: the scalars (no references without an EC), no per-textile keys
-    declared = {n: json.loads((root / "metrics" / "mlp" / n / "0.json").read_text()) for n in ("0", "1")}
-    assert declared["1"] == {"force_mse": saved["force_mse"], "reference_mse": saved["reference_mse"],
-                             "pchip_reference_mse": saved["pchip_reference_mse"], "floor_mse": saved["floor_mse"]}
-    assert set(declared["0"]) == {"force_mse", "floor_mse"}
+    declared = {n: json.loads((root / "metrics" / "stitch" / "mlp" / n / "0.json").read_text()) for n in ("0", "1")}
+    scores = saved["range_scores"]
+    expected = {"force_mse": saved["force_mse"], "reference_mse": saved["reference_mse"],
+                "pchip_reference_mse": saved["pchip_reference_mse"], "floor_mse": saved["floor_mse"],
+                "beyond_frames": scores["model"]["beyond_frames"]}
+    if scores["model"]["beyond_mse"] is not None:
+        expected |= {"beyond_mse": scores["model"]["beyond_mse"], "pchip_beyond_mse": scores["pchip_reference"]["beyond_mse"]}
+    assert declared["1"] == expected
+    assert set(declared["0"]) <= {"force_mse", "floor_mse", "beyond_mse", "beyond_frames"}  # no references without an EC
 
     client = MlflowClient(tracking_uri=uri)
     experiment = client.get_experiment_by_name(stage.EXPERIMENT)
     runs = client.search_runs([experiment.experiment_id])
     assert sorted(r.info.run_name for r in runs) == sorted(
-        f"{m}-nec{n}-seed{s}" for m in ("mlp", "ec_curve") for n in (0, 1) for s in (0, 1))
-    run = next(r for r in runs if r.info.run_name == "mlp-nec1-seed0")
-    assert {"test/force_mse", "test/floor_mse", "test/reference_mse", "test/pchip_reference_mse", "train/loss"} <= set(run.data.metrics)
+        f"{split}-{m}-nec{n}-seed{s}" for split in ("stitch", "stretch") for m in ("mlp", "ec_curve") for n in (0, 1)
+        for s in (0, 1))
+    run = next(r for r in runs if r.info.run_name == "stitch-mlp-nec1-seed0")
+    assert {"test/force_mse", "test/floor_mse", "test/reference_mse", "test/pchip_reference_mse", "train/loss",
+            "test/force_mse_within", "test/beyond_frames", "train/u_max"} <= set(run.data.metrics)
+    stretched = next(r for r in runs if r.info.run_name == "stretch-ec_curve-nec1-seed0")
+    assert {"test/force_mse_beyond", "test/pchip_reference_mse_beyond"} <= set(stretched.data.metrics)
     assert len(client.get_metric_history(run.info.run_id, "train/loss")) == 3
     assert run.data.params["n_ec"] == "1" and run.data.params["model"] == "mlp" and run.data.tags["seed"] == "0"
     assert "git_commit" in run.data.tags
@@ -135,37 +150,54 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert {"per_textile.csv", "0_forecast.png"} <= artifacts
 
     run_stage(root, "mlp", 1, 0)  # a rerun: the older run is tagged, not duplicated silently
-    again = client.search_runs([experiment.experiment_id], filter_string="tags.`mlflow.runName` = 'mlp-nec1-seed0'")
+    again = client.search_runs([experiment.experiment_id], filter_string="tags.`mlflow.runName` = 'stitch-mlp-nec1-seed0'")
     assert sorted(r.data.tags["superseded"] for r in again) == ["false", "true"]
 
-    summary = write_report(root / "results", root / "reports", models=("mlp", "ec_curve"), n_ecs=(0, 1), seeds=(0, 1))
+    summaries = write_report(root / "results", root / "reports", splits=("stitch", "stretch"), models=("mlp", "ec_curve"),
+                             n_ecs=(0, 1), seeds=(0, 1))
+    summary = summaries["stitch"]
     assert [row["n_ec"] for row in summary["rows"]] == [0, 1]
     comparisons = summary["comparisons"]
     assert comparisons["mlp/nec0_vs_nec1"]["per_seed"]["pairs"] == 2
     assert comparisons["ec_curve/nec0_vs_nec1"]["per_textile"]["pairs"] == 8  # 2 seeds × 4 test textiles
     assert comparisons["ec_curve/nec1_vs_pchip_reference"]["per_seed"]["pairs"] == 2
-    declared = json.loads((root / "reports" / "real_nec.json").read_text())
+    reports = json.loads((root / "reports" / "real_nec.json").read_text())
+    assert set(reports) == {"stitch", "stretch"}
+    declared = reports["stitch"]
     assert declared["mlp_mse"] == {"nec0": summary["rows"][0]["mlp_mse_mean"], "nec1": summary["rows"][1]["mlp_mse_mean"]}
-    assert set(declared) == {"mlp_mse", "mlp_std", "ec_curve_mse", "ec_curve_std", "reference_mse",
-                             "pchip_reference_mse", "floor_mse"}
+    assert {"mlp_mse", "mlp_std", "ec_curve_mse", "ec_curve_std", "reference_mse", "pchip_reference_mse",
+            "floor_mse"} <= set(declared)
     assert set(declared["reference_mse"]) == set(declared["pchip_reference_mse"]) == {"nec1"}
+    stretch_row = summaries["stretch"]["range_rows"][1]
+    assert reports["stretch"]["ec_curve_beyond_mse"]["nec1"] == stretch_row["ec_curve_beyond_mse"]
+    assert stretch_row["beyond_frames"] > 0 and stretch_row["ec_curve_beyond_wins"][1] == 2
     markdown = (root / "reports" / "real_nec.md").read_text()
     assert markdown.startswith("# Real textiles") and "| EC curve vs monotone-cubic reference, n_EC = 1 | " in markdown
-    assert (root / "reports" / "figures" / "real_mse_vs_nec.png").stat().st_size > 1000
+    assert "## The stretch split (the stretchiest textiles unseen)" in markdown and "/cubic beyond (wins)" in markdown
+    for name in ("real_mse_vs_nec.png", "real_beyond_range.png"):
+        assert (root / "reports" / "figures" / name).stat().st_size > 1000
 
     code = cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models")])
     output = json.loads(capsys.readouterr().out)
     assert code == 0 and set(output) == {"mlp", "ec_curve"} and set(output["ec_curve"]) == {"0", "1"}
     scored = output["mlp"]["1"]
-    assert scored["models"] == 2 and len(scored["per_textile"]) == 8
-    # each seed's model saw 4 of the 8 textiles: 2 × 4 unseen and 2 × 4 seen (model, textile) pairs
-    assert scored["unseen"]["pairs"] == 8 and scored["seen"]["pairs"] == 8
-    for seed in (0, 1):
-        for textile in json.loads((root / "results" / "mlp" / "1" / f"{seed}.json").read_text())["test_textiles"]:
-            assert scored["per_textile"][textile]["seen_in_training_by"] < 2
-    unseen_by_seed = [json.loads((root / "results/mlp/1" / f"{s}.json").read_text())["per_textile"] for s in (0, 1)]
-    expected = np.mean([value for per in unseen_by_seed for value in per.values()])
-    assert scored["unseen"]["mse_mean"] == pytest.approx(expected, rel=1e-5)  # the stage's own test scores
+    assert scored["models"] == 4 and len(scored["per_textile"]) == 8  # 2 seeds × 2 split families
+    # each model saw 4 of the 8 textiles: 4 × 4 unseen and 4 × 4 seen (model, textile) pairs
+    assert scored["unseen"]["pairs"] == 16 and scored["seen"]["pairs"] == 16
+    stitch_runs = [json.loads((results / "mlp/1" / f"{s}.json").read_text()) for s in (0, 1)]
+    stretch_runs = [json.loads((root / "results/stretch/mlp/1" / f"{s}.json").read_text()) for s in (0, 1)]
+    for run in stitch_runs + stretch_runs:
+        for textile in run["test_textiles"]:
+            assert scored["per_textile"][textile]["seen_in_training_by"] < 4
+    expected = np.mean([value for run in stitch_runs + stretch_runs for value in run["per_textile"].values()])
+    assert scored["unseen"]["mse_mean"] == pytest.approx(expected, rel=1e-5)  # the stages' own test scores
+    # the share of frames beyond each model's training range, per textile: the stages' own, averaged over the models
+    for textile in scored["per_textile"]:
+        shares = [run["beyond_fraction"][textile] for run in stitch_runs + stretch_runs if textile in run["beyond_fraction"]]
+        if len(shares) == 4:  # a textile every model held out
+            assert scored["per_textile"][textile]["beyond_fraction_mean"] == pytest.approx(np.mean(shares))
+        low, high = scored["per_textile"][textile]["relative_strain_range"]
+        assert 0.0 == low < 1.0 < high
 
 
 def test_same_params_twice_give_identical_metrics(tiny_project):
@@ -216,3 +248,110 @@ def test_cuda_where_there_is_none_fails_before_training_naming_the_key(tiny_proj
     with pytest.raises(ConfigError, match=r"train_real\.accelerator: 'cuda' is not available on this machine"):
         run_stage(root, "mlp", 1, 0)
     assert not (root / "metrics").exists() and not (root / "results").exists()
+
+
+def _trained_looking_correction(beyond: str) -> RealForceModule:
+    """An ec_curve module with random (non-zero) correction weights and a training range of u ≤ 1.2."""
+    torch.manual_seed(3)
+    module = build_module("ec_curve", 2, (8, 8), 1e-2, sigma_max=180.0, beyond=beyond, fade_width=0.25)
+    torch.nn.init.normal_(module.network[-1].weight)
+    u = torch.linspace(0.0, 1.2, 50).unsqueeze(-1)
+    module.fit_normalisers(u, torch.ones(50), torch.full((50,), 0.1), u[:, 0].double())
+    return module
+
+
+def test_the_correction_is_bounded_beyond_the_training_range():
+    u = torch.tensor([[0.6], [1.2], [1.3], [2.0], [40.0]])
+    held = _trained_looking_correction("hold").correction(u)
+    free = _trained_looking_correction("free").correction(u)
+    faded = _trained_looking_correction("fade").correction(u)
+    edge = held[1]
+    assert edge != 0.0 and torch.equal(held[:2], free[:2]) and torch.equal(faded[:2], free[:2])  # one function within
+    assert torch.equal(held[2:], edge.expand(3))  # hold: the value at the edge, however far
+    assert abs(free[-1]) > 10 * abs(edge)  # free: the network extrapolates (the failure being fixed)
+    # fade: linearly from the edge's value to zero over 0.25 in u, zero from there on
+    torch.testing.assert_close(faded[2:], torch.stack([edge * (1 - 0.1 / 0.25), edge * 0, edge * 0]))
+
+
+def test_the_training_range_is_stored_with_the_model(tmp_path):
+    module = _trained_looking_correction("hold")
+    assert module.train_range.tolist() == [0.0, pytest.approx(1.2)]
+    restored = build_module("ec_curve", 2, (8, 8), 1e-2, sigma_max=180.0, beyond="hold", fade_width=0.25)
+    restored.load_state_dict(module.state_dict())
+    assert torch.equal(restored.train_range, module.train_range)
+
+
+@pytest.mark.parametrize("tail", ["tangent", "curvature"])
+def test_trained_on_truncated_curves_it_stays_near_its_reference_beyond_the_cut(tiny_project, tail):
+    from elastic_context.config import TrainRealConfig
+    from elastic_context.data import real_samples as rs
+    from elastic_context.data.real_dataset import read_dataset
+    from elastic_context.training.real import train_and_evaluate
+
+    root, _ = tiny_project
+    textiles, meta = read_dataset(root / "dataset.h5")
+    sigma_max = float(meta["sigma_max"])
+    cfg = TrainRealConfig(epochs=200, batch_size=4096, ec_curve_tail=tail)
+    result = train_and_evaluate(textiles, sigma_max, cfg, "ec_curve", 2, 0, "stitch", train_max_relative_strain=1.0)
+    assert result.train_range[1] <= 1.0
+    test = [t for t in textiles if t.sample_id in result.test_textiles]
+
+    def beyond_mse(predict):
+        _, u, errors = rs.frame_errors(test, predict, 2, sigma_max)
+        return rs.range_scores(u, errors, result.train_range[1])
+
+    model = beyond_mse(lambda x, c, t: result.forecaster.predict(x, c, t.step_strain))
+    reference = beyond_mse(lambda x, c, t: x.width_m * rs.pchip_reference_stress(t.step_strain, c, 2, sigma_max, tail))
+    assert model["beyond_frames"] > model["within_frames"]  # the synthetic curves reach u ≈ 1.4–5: most lie past the cut
+    assert model["beyond_mse"] <= 1.1 * reference["beyond_mse"]
+    assert model == result.range_scores["model"]
+
+
+def test_the_curvature_tail_continues_the_cubic_with_its_end_curvature_and_stays_monotone():
+    from elastic_context.data import real_samples as rs
+    from elastic_context.data.real_records import Trial
+
+    # EC points of σ = 100·ε², σ_max = 100: ε_i = sqrt(σ_i/100)
+    stresses = np.array([50.0, 100.0])
+    context = Trial("video2", 0.05, 0, np.array([0.0, 1.0]), np.array([0.0, 100.0]), {2: stresses / np.sqrt(stresses / 100)},
+                    np.zeros(3), np.zeros(3))
+    strain = np.array([0.5, 1.0, 1.5, 3.0])
+    tangent = rs.pchip_reference_stress(strain, context, 2, 100.0, "tangent")
+    curved = rs.pchip_reference_stress(strain, context, 2, 100.0, "curvature")
+    np.testing.assert_allclose(curved[:2], tangent[:2])  # the same cubic up to the last EC point
+    assert np.all(curved[2:] > tangent[2:]) and np.all(np.diff(curved) > 0)  # it stiffens, never softens
+    # past the last point: the tangent plus ½κΔ² with κ = 200, the curve's own curvature (exact on a quadratic)
+    np.testing.assert_allclose(curved[2:] - tangent[2:], 0.5 * 200.0 * np.array([0.5, 2.0]) ** 2)
+    one_point = Trial("video2", 0.05, 0, np.array([0.0, 1.0]), np.array([0.0, 100.0]), {1: np.array([100.0])},
+                      np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(rs.pchip_reference_stress(strain, one_point, 1, 100.0, "curvature"), 100.0 * strain)
+
+
+def test_real_evaluate_and_inspect_say_when_a_recording_lies_mostly_beyond_the_training_range(tiny_project, capsys):
+    from elastic_context.config import TrainRealConfig
+    from elastic_context.data.real_dataset import read_dataset
+    from elastic_context.training.real import save_model, train_and_evaluate
+
+    root, _ = tiny_project
+    textiles, meta = read_dataset(root / "dataset.h5")
+    cfg = TrainRealConfig(epochs=5, batch_size=4096)
+    result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, "ec_curve", 1, 0, "stitch",
+                                train_max_relative_strain=0.5)  # trained on the first half of every curve only
+    save_model(root / "cut" / "stitch" / "ec_curve" / "1" / "0.pt", result, cfg)
+
+    assert cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "cut")]) == 0
+    captured = capsys.readouterr()
+    per_textile = json.loads(captured.out)["ec_curve"]["1"]["per_textile"]
+    for textile, scores in per_textile.items():
+        assert 0.5 < scores["beyond_fraction_mean"] <= 1.0 and scores["mostly_beyond_training_range"] is True
+        assert scores["relative_strain_range"][1] > result.train_range[1]
+    warnings = [line for line in captured.err.splitlines() if line.startswith("warning: ")]
+    assert len(warnings) == len(per_textile) and "beyond the training range of the ec_curve n_EC=1 models" in warnings[0]
+
+    assert cli_main(["real", "inspect", str(root / "recordings"), "--models", str(root / "cut")]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    first = summary["textiles"][0]
+    assert first["beyond_training_range"]["ec_curve n_EC=1"] == per_textile[first["sample_id"]]["beyond_fraction_mean"]
+    assert first["relative_strain_range"] == per_textile[first["sample_id"]]["relative_strain_range"]
+    assert captured.err.count("warning: ") == len(per_textile)

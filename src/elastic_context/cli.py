@@ -70,12 +70,78 @@ def _load_real(directory: Path, cfg):
     return real.load_directory(directory, cfg)
 
 
+MOST = 0.5  # "most of a recording": the share of its frames beyond a model's training range that warns
+
+
+def _relative_strain_ranges(textiles, sigma_max: float) -> dict[str, list[float]]:
+    """Per textile: [min, max] of u = ε/ε(σ_max) over its test frames (context: its first trial)."""
+    from elastic_context.data import real_samples as rs
+
+    ranges = {}
+    for textile in textiles:
+        context, targets, _ = rs.test_pairs(textile)
+        u = np.concatenate([rs.relative_strain(t.step_strain, context, 1, sigma_max) for t in targets])
+        ranges[textile.sample_id] = [float(u.min()), float(u.max())]
+    return ranges
+
+
+def _warn_beyond(beyond: dict[str, dict[str, float]], ranges: dict[str, list[float]]) -> None:
+    """One line on stderr per textile most of whose frames lie beyond the training range of the
+    models that read an EC (`beyond`: textile → {"<model> n_EC=<n>": fraction, mean over seeds})."""
+    for textile, fractions in beyond.items():
+        worst = max(fractions, key=fractions.get, default=None)
+        if worst is not None and fractions[worst] > MOST:
+            print(f"warning: {textile}: {fractions[worst]:.0%} of its frames lie beyond the training range of the "
+                  f"{worst} models (u up to {ranges[textile][1]:.2f}); their forecasts there extrapolate",
+                  file=sys.stderr)
+
+
 def _cmd_real_inspect(args: argparse.Namespace) -> int:
     from elastic_context.data import real
 
     result = _load_real(Path(args.dir), _real_config(args))
-    print(json.dumps(real.json_ready(real.summarize(result)), indent=2))
+    summary = real.json_ready(real.summarize(result))
+    ranges = _relative_strain_ranges(result.textiles, args.sigma_max)
+    beyond = _beyond_fractions(result.textiles, args.models, args.sigma_max) if args.models else {}
+    for textile in summary["textiles"]:
+        textile["relative_strain_range"] = ranges[textile["sample_id"]]
+        if args.models:
+            textile["beyond_training_range"] = beyond[textile["sample_id"]]
+    print(json.dumps(summary, indent=2))
+    _warn_beyond({t: {k: v for k, v in f.items() if " n_EC=0" not in k} for t, f in beyond.items()}, ranges)
     return 0
+
+
+def _beyond_fractions(textiles, models_dir: str, sigma_max: float) -> dict[str, dict[str, float]]:
+    """Per textile and saved (model, n_EC): the share of its test frames beyond the models' training
+    range, mean over the saved seeds and splits."""
+    shares: dict[str, dict[str, list[float]]] = {t.sample_id: {} for t in textiles}
+    for forecaster, _meta in _load_models(models_dir):
+        for textile_id, share in _model_beyond_fraction(forecaster, textiles, sigma_max).items():
+            shares[textile_id].setdefault(f"{forecaster.model} n_EC={forecaster.n_ec}", []).append(share)
+    return {t: {name: float(np.mean(values)) for name, values in sorted(f.items())} for t, f in shares.items()}
+
+
+def _model_beyond_fraction(forecaster, textiles, sigma_max: float) -> dict[str, float]:
+    from elastic_context.data import real_samples as rs
+
+    fractions = {}
+    for textile in textiles:
+        context, targets, _ = rs.test_pairs(textile)
+        u = np.concatenate([rs.relative_strain(t.step_strain, context, forecaster.n_ec, sigma_max) for t in targets])
+        fractions[textile.sample_id] = float(np.mean(u > forecaster.train_range[1]))
+    return fractions
+
+
+def _load_models(models_dir: str):
+    """(forecaster, payload) of every saved train_real model under models_dir."""
+    from elastic_context.training.real import load_model
+
+    for path in _saved_models(models_dir, "*/*/*/*.pt", "train_real"):
+        try:
+            yield load_model(path)
+        except (KeyError, RuntimeError, ValueError) as error:
+            raise DataError(f"{path}: not a train_real model of this version ({error}); rerun `dvc repro train_real`") from None
 
 
 def _seen_and_unseen(runs: list[tuple[dict[str, dict[str, float]], set[str]]], **extra) -> dict:
@@ -109,26 +175,33 @@ def _saved_models(directory: str, pattern: str, stage: str) -> list[Path]:
 
 
 def _cmd_real_evaluate(args: argparse.Namespace) -> int:
-    """Scores every saved real-world model on DIR, seen and unseen textiles apart (`_seen_and_unseen`)."""
+    """Scores every saved real-world model on DIR, seen and unseen textiles apart (`_seen_and_unseen`),
+    with the share of each textile's frames beyond the models' training range."""
     from elastic_context.data import real_samples as rs
-    from elastic_context.training.real import load_model
 
     args.dir = args.data_dir
     result = _load_real(Path(args.data_dir), _real_config(args))
     runs: dict[tuple[str, int], list] = {}
-    for path in _saved_models(args.models, "*/*/*.pt", "train_real"):
-        try:
-            forecaster, meta = load_model(path)
-        except (KeyError, RuntimeError, ValueError) as error:
-            raise DataError(f"{path}: not a train_real model of this version ({error}); rerun `dvc repro train_real`") from None
+    for forecaster, meta in _load_models(args.models):
         scores = rs.per_textile_mse(result.textiles, lambda x, c, t: forecaster.predict(x, c, t.step_strain))
+        beyond = _model_beyond_fraction(forecaster, result.textiles, args.sigma_max)
         runs.setdefault((forecaster.model, forecaster.n_ec), []).append(
-            ({tid: {"mse": value} for tid, value in scores.items()}, set(meta["train_textiles"])))
+            ({tid: {"mse": value, "beyond_fraction": beyond[tid]} for tid, value in scores.items()},
+             set(meta["train_textiles"])))
     same_trial = [t.sample_id for t in result.textiles if rs.test_pairs(t)[2]]
+    ranges = _relative_strain_ranges(result.textiles, args.sigma_max)
     output: dict[str, dict] = {}
+    beyond_by_textile: dict[str, dict[str, float]] = {t: {} for t in ranges}
     for (model, n_ec), seeds in sorted(runs.items()):
-        output.setdefault(model, {})[str(n_ec)] = _seen_and_unseen(seeds, same_trial_context=same_trial)
+        scored = _seen_and_unseen(seeds, same_trial_context=same_trial)
+        for textile, values in scored["per_textile"].items():
+            values["relative_strain_range"] = ranges[textile]
+            values["mostly_beyond_training_range"] = values["beyond_fraction_mean"] > MOST
+            if n_ec > 0:
+                beyond_by_textile[textile][f"{model} n_EC={n_ec}"] = values["beyond_fraction_mean"]
+        output.setdefault(model, {})[str(n_ec)] = scored
     print(json.dumps(output, indent=2))
+    _warn_beyond(beyond_by_textile, ranges)
     return 0
 
 
@@ -229,11 +302,13 @@ def build_parser() -> argparse.ArgumentParser:
     real_commands = real_parser.add_subparsers(dest="real_command", required=True)
     inspect = real_commands.add_parser("inspect", help="JSON summary of every recording in DIR")
     inspect.add_argument("dir", help="directory of *.h5 recordings")
+    inspect.add_argument("--models", help="trained models (<split>/<model>/<n_ec>/<seed>.pt): also report the share "
+                                          "of each textile's frames beyond their training range")
     evaluate = real_commands.add_parser(
         "evaluate", help="evaluate the trained force models (every model, n_ec and seed) on DIR; textiles a model "
                          "was trained on are marked seen and aggregated apart from the unseen ones")
     evaluate.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
-    evaluate.add_argument("--models", default="data/models/real", help="trained models, <model>/<n_ec>/<seed>.pt")
+    evaluate.add_argument("--models", default="data/models/real", help="trained models, <split>/<model>/<n_ec>/<seed>.pt")
     for sub in (inspect, evaluate):
         sub.add_argument("--sigma-max", type=float, default=180.0, help="σ_max [N/m] (default 180)")
         sub.add_argument("--keep-conditioning", action="store_true",

@@ -33,6 +33,9 @@ Accelerator = Literal["cpu", "cuda"]
 # the paper's MLP; the EC read as curve points with a learned correction (docs/data.md)
 RealModel = Literal["mlp", "ec_curve"]
 REAL_MODELS = typing.get_args(RealModel)
+# stitch: one textile per stitch pattern held out (seeded); stretch: the stretchiest held out (data/real_samples.py)
+RealSplit = Literal["stitch", "stretch"]
+REAL_SPLITS = typing.get_args(RealSplit)
 FIXED_VARIANTS = ("baseline", "oracle")
 _EC_VARIANT = re.compile(r"^ec(\d+)$")
 
@@ -91,6 +94,11 @@ class TrainRealConfig(Section):
     lr: Positive = 1e-2
     batch_size: Count = 8192  # full batch: the training set has ~5.9k samples
     test_per_stitch: Count = 1  # unseen textiles per stitch pattern and split
+    splits: tuple[RealSplit, ...] = _non_empty_list(REAL_SPLITS)
+    stretch_test_textiles: Count = 4  # the stretch split holds out this many of the stretchiest textiles
+    ec_curve_tail: Literal["tangent", "curvature"] = "curvature"  # ec_curve's base past the last EC point
+    ec_curve_beyond: Literal["free", "hold", "fade"] = "fade"  # its correction past the training range
+    ec_curve_fade_width: Positive = 0.1  # in u, for ec_curve_beyond: fade
     accelerator: Accelerator = "cpu"
 
 

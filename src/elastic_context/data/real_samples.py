@@ -1,9 +1,13 @@
 """Forecasting samples of the real textiles: splits, (context, target) pairs, features, references.
 
 Protocol (paper §IV-C, adapted to the 16 stitch-by-stitch samples):
-- Split by textile, stratified by stitch pattern: per stitch, `test_per_stitch` of its textiles
-  are held out (seeded). Holding out both directions of one stitch is a far harder, different
-  question; we never do it.
+- Split by textile (`train_real.splits`):
+  - `stitch`: stratified by stitch pattern: per stitch, `test_per_stitch` of its textiles are held
+    out (seeded). Holding out both directions of one stitch is a far harder, different question;
+    we never do it.
+  - `stretch`: the `stretch_test_textiles` textiles whose test trials stretch furthest past their
+    last EC point (largest u, below) are held out, so that the forecasts must reach beyond the
+    range of every training textile. It does not depend on the seed.
 - A textile's EC comes from a *context* trial and the targets are its *other* trials. Test
   textiles use their first usable trial as context; training textiles use every ordered pair
   (context c, target t ≠ c), which teaches the model the trial-to-trial spread. A textile with a
@@ -18,6 +22,10 @@ Protocol (paper §IV-C, adapted to the 16 stitch-by-stitch samples):
   (F = w·σ), so the model is size-invariant like the EC itself. Every metric is in N².
 - No-learning references: the piecewise-linear and the monotone-cubic (PCHIP) curve through
   (0, 0) and the EC points, each continued linearly past the last point.
+- The range variable (`relative_strain`): u = ε/ε_n, the strain relative to the last EC point (for
+  every n_EC ≥ 1 that point sits at σ_max, so u does not depend on n_EC), or the strain itself
+  with no EC. A test frame lies *within* a model's training range when its u is at most the
+  largest u of the model's training samples, and *beyond* it otherwise (`range_scores`).
 """
 
 from __future__ import annotations
@@ -41,6 +49,12 @@ class Samples:
     width: np.ndarray  # (S,) [m]
     textile: np.ndarray  # (S,) sample ids
     target_trial: np.ndarray  # (S,) trial names
+    relative_strain: np.ndarray  # (S,) the range variable u
+
+    def up_to(self, max_relative_strain: float) -> "Samples":
+        """The rows whose u is at most `max_relative_strain` (training on truncated curves)."""
+        keep = self.relative_strain <= max_relative_strain
+        return Samples(*(getattr(self, name)[keep] for name in Samples.__dataclass_fields__))
 
 
 def split_textiles(textiles: list[Textile], seed: int, test_per_stitch: int) -> tuple[list[str], list[str]]:
@@ -59,6 +73,25 @@ def split_textiles(textiles: list[Textile], seed: int, test_per_stitch: int) -> 
     return sorted(train), sorted(test)
 
 
+def stretch(textile: Textile, sigma_max: float) -> float:
+    """The largest u of a textile's test frames (its targets' strains over its context's ε(σ_max))."""
+    context, targets, _ = test_pairs(textile)
+    return max(float(relative_strain(t.step_strain, context, 1, sigma_max).max()) for t in targets)
+
+
+def stretch_split(textiles: list[Textile], n_test: int, sigma_max: float) -> tuple[list[str], list[str]]:
+    """(train ids, test ids): the `n_test` textiles of largest `stretch` are held out."""
+    ranked = sorted(textiles, key=lambda t: (-stretch(t, sigma_max), t.sample_id))
+    test = [t.sample_id for t in ranked[:n_test]]
+    return sorted(t.sample_id for t in textiles if t.sample_id not in test), sorted(test)
+
+
+def relative_strain(strain: np.ndarray, context: Trial, n_ec: int, sigma_max: float) -> np.ndarray:
+    """u = ε/ε_n given the context trial's EC (the strain itself for n_ec = 0)."""
+    strain = np.asarray(strain, dtype=float)
+    return strain / ec_points(context, n_ec, sigma_max)[0][-1] if n_ec > 0 else strain
+
+
 def context_features(trial: Trial, n_ec: int) -> np.ndarray:
     return np.log(trial.ec[n_ec]) if n_ec > 0 else np.empty(0)
 
@@ -73,32 +106,35 @@ def n_features(model: str, n_ec: int) -> int:
     return 1 + n_ec if model == "mlp" else 1
 
 
-def model_inputs(model: str, strain: np.ndarray, context: Trial, n_ec: int, sigma_max: float
+def model_inputs(model: str, strain: np.ndarray, context: Trial, n_ec: int, sigma_max: float, tail: str = "tangent"
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """(features (S, F), base stress (S,) [N/m]) of `model` at these strains, given the context trial."""
+    """(features (S, F), base stress (S,) [N/m]) of `model` at these strains, given the context trial;
+    `tail` is how ec_curve's base continues past the last EC point (`pchip_reference_stress`)."""
     strain = np.asarray(strain, dtype=float)
     if model == "mlp":
         features = np.column_stack([strain, np.tile(context_features(context, n_ec), (strain.size, 1))])
         return features, np.zeros(strain.size)
     if n_ec == 0:
         return strain[:, None], np.zeros(strain.size)
-    last_strain = ec_points(context, n_ec, sigma_max)[0][-1]
-    return (strain / last_strain)[:, None], pchip_reference_stress(strain, context, n_ec, sigma_max)
+    return (relative_strain(strain, context, n_ec, sigma_max)[:, None],
+            pchip_reference_stress(strain, context, n_ec, sigma_max, tail))
 
 
-def _pair_rows(textile: Textile, context: Trial, target: Trial, n_ec: int, model: str, sigma_max: float) -> Samples:
+def _pair_rows(textile: Textile, context: Trial, target: Trial, n_ec: int, model: str, sigma_max: float,
+               tail: str) -> Samples:
     steps = target.step_strain.size
-    features, base = model_inputs(model, target.step_strain, context, n_ec, sigma_max)
+    features, base = model_inputs(model, target.step_strain, context, n_ec, sigma_max, tail)
     return Samples(
         features=features, base_stress=base, force=target.step_force.copy(), width=np.full(steps, textile.width_m),
         textile=np.full(steps, textile.sample_id, dtype=object), target_trial=np.full(steps, target.name, dtype=object),
+        relative_strain=relative_strain(target.step_strain, context, n_ec, sigma_max),
     )
 
 
 def concat(parts: list[Samples], n_columns: int) -> Samples:
     if not parts:
         return Samples(np.empty((0, n_columns)), np.empty(0), np.empty(0), np.empty(0), np.empty(0, dtype=object),
-                       np.empty(0, dtype=object))
+                       np.empty(0, dtype=object), np.empty(0))
     return Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in Samples.__dataclass_fields__))
 
 
@@ -111,8 +147,8 @@ def training_pairs(textiles: list[Textile]):
         yield from ((textile, c, t) for c, t in pairs)
 
 
-def training_samples(textiles: list[Textile], n_ec: int, model: str, sigma_max: float) -> Samples:
-    parts = [_pair_rows(textile, c, t, n_ec, model, sigma_max) for textile, c, t in training_pairs(textiles)]
+def training_samples(textiles: list[Textile], n_ec: int, model: str, sigma_max: float, tail: str = "tangent") -> Samples:
+    parts = [_pair_rows(textile, c, t, n_ec, model, sigma_max, tail) for textile, c, t in training_pairs(textiles)]
     return concat(parts, n_features(model, n_ec))
 
 
@@ -139,16 +175,31 @@ def ec_reference_force(strain: np.ndarray, context: Trial, width_m: float, n_ec:
     return width_m * extrapolating_interp(strain, xp, fp, tail_fraction=1.0 / n_ec)
 
 
-def pchip_reference_stress(strain: np.ndarray, context: Trial, n_ec: int, sigma_max: float) -> np.ndarray:
-    """No-learning reference [N/m]: the monotone cubic (PCHIP) through (0, 0) and the EC points,
-    continued past the last point along its end tangent. Monotone and zero at zero strain, as every
-    loading curve is; with one EC point it is the line through it."""
+TAILS = ("tangent", "curvature")
+
+
+def pchip_reference_stress(strain: np.ndarray, context: Trial, n_ec: int, sigma_max: float,
+                           tail: str = "tangent") -> np.ndarray:
+    """No-learning reference [N/m]: the monotone cubic (PCHIP) through (0, 0) and the EC points.
+    Monotone and zero at zero strain, as every loading curve is; with one EC point it is the line
+    through it. Past the last point it continues along its end tangent (`tail="tangent"`, the
+    reference), or with the stiffening the last three points show (`"curvature"`: the quadratic
+    with the end tangent's slope and the curvature κ = 2·(s_n − s_{n−1})/(ε_n − ε_{n−2}) of the
+    last two secant slopes s, exact on a quadratic curve; κ < 0 is taken as 0, so the tail never
+    softens). With one EC point there is no curvature to read: both tails are the line."""
+    if tail not in TAILS:
+        raise ValueError(f"tail {tail!r}: allowed {', '.join(TAILS)}")
     xp, fp = ec_points(context, n_ec, sigma_max)
     curve = PchipInterpolator(xp, fp, extrapolate=False)
     end_slope = float(curve.derivative()(xp[-1]))
+    bend = 0.0
+    if tail == "curvature" and xp.size > 2:
+        secants = np.diff(fp[-3:]) / np.diff(xp[-3:])
+        bend = max(2.0 * (secants[1] - secants[0]) / (xp[-1] - xp[-3]), 0.0)
     strain = np.asarray(strain, dtype=float)
     inside = curve(np.clip(strain, 0.0, xp[-1]))
-    return np.where(strain > xp[-1], fp[-1] + end_slope * (strain - xp[-1]), inside)
+    past = strain - xp[-1]
+    return np.where(past > 0, fp[-1] + end_slope * past + 0.5 * bend * past**2, inside)
 
 
 def pchip_reference_force(strain: np.ndarray, context: Trial, width_m: float, n_ec: int, sigma_max: float) -> np.ndarray:
@@ -158,6 +209,28 @@ def pchip_reference_force(strain: np.ndarray, context: Trial, width_m: float, n_
 def floor_force(strain: np.ndarray, context: Trial, width_m: float) -> np.ndarray:
     """The floor: predict with the context trial's own full loading curve (extrapolated at the end)."""
     return width_m * extrapolating_interp(strain, context.curve_strain, context.curve_stress)
+
+
+def frame_errors(textiles: list[Textile], predict, n_ec: int, sigma_max: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sample id, u, squared force error [N²]) of every test frame; predict as in per_textile_mse."""
+    ids, u, errors = [], [], []
+    for textile in textiles:
+        context, targets, _ = test_pairs(textile)
+        for target in targets:
+            ids += [textile.sample_id] * target.step_strain.size
+            u.append(relative_strain(target.step_strain, context, n_ec, sigma_max))
+            errors.append((predict(textile, context, target) - target.step_force) ** 2)
+    return np.asarray(ids, dtype=object), np.concatenate(u), np.concatenate(errors)
+
+
+def range_scores(u: np.ndarray, squared_errors: np.ndarray, max_relative_strain: float) -> dict:
+    """Force MSE [N²] pooled over the frames within (u ≤ max_relative_strain) and beyond it; None
+    where there is no such frame."""
+    beyond = u > max_relative_strain
+    pooled = lambda mask: float(np.mean(squared_errors[mask])) if mask.any() else None  # noqa: E731
+    return {"within_mse": pooled(~beyond), "beyond_mse": pooled(beyond),
+            "within_frames": int((~beyond).sum()), "beyond_frames": int(beyond.sum())}
 
 
 def per_textile_mse(textiles: list[Textile], predict) -> dict[str, float]:

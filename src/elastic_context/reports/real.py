@@ -1,9 +1,12 @@
 """The real-textile comparison (paper Fig. 6b): force MSE vs n_EC for every model family, beside the
-no-learning references, with paired tests per seed and per (seed, test textile).
+no-learning references, with paired tests per seed and per (seed, test textile); per split family
+(`train_real.splits`), and within and beyond each run's training range.
 
 Conventions: means ± standard deviations over seeds use ddof = 1. Paired tests are those of
 reports/stats.py (t-test on log MSE, two-sided p). The references and the floor do not depend on the
-model, so they are read from the first model's runs.
+model, so they are read from the first model's runs. Within/beyond MSEs are pooled over a run's test
+frames on either side of its training range (data/real_samples.py), then averaged over the seeds
+that have such frames; the beyond ratio of a model to the monotone cubic is the ratio of those means.
 """
 
 from __future__ import annotations
@@ -28,10 +31,16 @@ REFERENCES = (  # (key in a run's detail, label): no learning, from the EC point
 )
 
 
-def collect(results_dir: str | Path, models, n_ecs, seeds) -> dict[str, dict[int, dict[int, dict]]]:
-    """{model: {n_ec: {seed: detail}}} from results/train_real/<model>/<n_ec>/<seed>.json for exactly
-    the runs of the params (a file left from an earlier params set is not read)."""
-    return {model: {n_ec: {seed: read_run_detail(Path(results_dir) / model / str(n_ec) / f"{seed}.json")
+SPLIT_TITLES = {"stitch": "Stitch-stratified splits (one unseen textile per stitch pattern and seed)",
+                "stretch": "The stretch split (the stretchiest textiles unseen)"}
+# the tolerance of "no worse than the no-learning curve it corrects" beyond the training range (issue bar)
+BEYOND_TOLERANCE = 1.05
+
+
+def collect(results_dir: str | Path, split: str, models, n_ecs, seeds) -> dict[str, dict[int, dict[int, dict]]]:
+    """{model: {n_ec: {seed: detail}}} from results/train_real/<split>/<model>/<n_ec>/<seed>.json for
+    exactly the runs of the params (a file left from an earlier params set is not read)."""
+    return {model: {n_ec: {seed: read_run_detail(Path(results_dir) / split / model / str(n_ec) / f"{seed}.json")
                            for seed in seeds} for n_ec in n_ecs} for model in models}
 
 
@@ -91,12 +100,44 @@ def summarize(runs: dict[str, dict[int, dict[int, dict]]]) -> dict:
                     comparisons[f"{model}/nec{n_ec}_vs_mlp"] = _compare(by_n[n_ec], runs["mlp"][n_ec])
     lowest = min(first)
     splits = {str(s): first[lowest][s]["test_textiles"] for s in sorted(first[lowest])}
-    return {"models": models, "rows": rows, "comparisons": comparisons, "splits": splits}
+    return {"models": models, "rows": rows, "comparisons": comparisons, "splits": splits,
+            "range_rows": range_rows(runs)}
+
+
+RANGE_SCORED = ("pchip_reference", "reference", "floor")  # the references, read from the first model's runs
+
+
+def range_rows(runs: dict[str, dict[int, dict[int, dict]]]) -> list[dict]:
+    """Per n_EC: within/beyond MSE (mean over seeds with such frames) of every model and reference,
+    the frames on each side, each model's beyond ratio to the monotone cubic and its wins per seed."""
+    models = list(runs)
+    first = runs[models[0]]
+    rows = []
+    for n_ec in sorted(first):
+        seeds = sorted(first[n_ec])
+        row = {"n_ec": n_ec, "u_max_per_seed": {str(s): first[n_ec][s]["train_range_u"][1] for s in seeds}}
+        for side in ("within", "beyond"):
+            row[f"{side}_frames"] = sum(first[n_ec][s]["range_scores"]["model"][f"{side}_frames"] for s in seeds)
+        scored = [(m, runs[m][n_ec], "model") for m in models] + [(r, first[n_ec], r) for r in RANGE_SCORED]
+        for name, by_seed, key in scored:
+            for side in ("within", "beyond"):
+                values = [by_seed[s]["range_scores"].get(key, {}).get(f"{side}_mse") for s in seeds]
+                row[f"{name}_{side}_mse"], row[f"{name}_{side}_std"] = _mean_std(values)
+        cubic = [first[n_ec][s]["range_scores"].get("pchip_reference", {}).get("beyond_mse") for s in seeds]
+        for model in models:
+            mine = [runs[model][n_ec][s]["range_scores"]["model"]["beyond_mse"] for s in seeds]
+            pairs = [(a, b) for a, b in zip(mine, cubic) if a is not None and b is not None]
+            row[f"{model}_beyond_ratio"] = (float(np.mean([a for a, _ in pairs]) / np.mean([b for _, b in pairs]))
+                                            if pairs else None)
+            row[f"{model}_beyond_wins"] = [sum(a < b for a, b in pairs), len(pairs)]
+        rows.append(row)
+    return rows
 
 
 def declared_metrics(summary: dict) -> dict:
-    """What `dvc exp show` compares (reports/real_nec.json): the n_EC table, keyed `nec<n>`; the paired
-    comparisons and splits are in real_nec_detail.json."""
+    """What `dvc exp show` compares (reports/real_nec.json, one of these per split family): the n_EC
+    table, keyed `nec<n>`, and every model's and the monotone cubic's MSE beyond the training range;
+    the paired comparisons and splits are in real_nec_detail.json."""
     rows = {f"nec{row['n_ec']}": row for row in summary["rows"]}
     names = [name for model in summary["models"] for name in (f"{model}_mse", f"{model}_std")]
     names += [f"{key}_mse" for key, _label in REFERENCES] + ["floor_mse"]
@@ -106,6 +147,11 @@ def declared_metrics(summary: dict) -> dict:
         values = {key: row[column] for key, row in rows.items() if row[column] is not None}
         if values:
             declared[name] = values
+    for name in [*summary["models"], "pchip_reference"]:
+        values = {f"nec{row['n_ec']}": row[f"{name}_beyond_mse"] for row in summary["range_rows"]
+                  if row[f"{name}_beyond_mse"] is not None}
+        if values:
+            declared[f"{name}_beyond_mse"] = values
     return declared
 
 
@@ -120,19 +166,28 @@ def _comparison_row(label: str, value: dict) -> str:
             f"{textile['geo_mean_ratio']:.3f} | {format_p(textile['p_value_log_paired_t'])} |")
 
 
-def markdown(summary: dict) -> str:
-    models = summary["models"]
-    columns = [MODEL_LABELS.get(m, m) for m in models] + [label for _key, label in REFERENCES] + ["floor"]
+def markdown(summaries: dict[str, dict]) -> str:
     lines = [
         "# Real textiles: force MSE vs EC dimension (paper Fig. 6b)",
         "",
-        "Force-forecasting MSE [N²] on unseen stitch-by-stitch textiles (one per stitch pattern per seed),",
-        "mean ± std over seeds (ddof = 1). Learned: *paper MLP*, the paper's 2×8 MLP on [strain, log EC];",
-        "*EC curve*, the monotone cubic through (0, 0) and the EC points plus a learned correction in the",
-        "strain relative to the last EC point (docs/data.md). No learning: the *linear* and the",
-        "*monotone-cubic* curve through (0, 0) and the EC points, continued linearly past the last point;",
-        "the *floor*, the context trial's own full loading curve.",
-        "",
+        "Force-forecasting MSE [N²] on unseen stitch-by-stitch textiles, mean ± std over seeds (ddof = 1).",
+        "Learned: *paper MLP*, the paper's 2×8 MLP on [strain, log EC]; *EC curve*, the monotone cubic",
+        "through (0, 0) and the EC points plus a learned correction in the strain relative to the last EC",
+        "point (docs/data.md). No learning: the *linear* and the *monotone-cubic* curve through (0, 0) and",
+        "the EC points, continued linearly past the last point; the *floor*, the context trial's own full",
+        "loading curve.",
+    ]
+    for split, summary in summaries.items():
+        lines += ["", f"## {SPLIT_TITLES.get(split, split)}", "", *_split_markdown(summary)]
+    lines += ["", "![MSE vs n_EC](figures/real_mse_vs_nec.png)", "",
+              "![MSE beyond the training range](figures/real_beyond_range.png)", ""]
+    return "\n".join(lines)
+
+
+def _split_markdown(summary: dict) -> list[str]:
+    models = summary["models"]
+    columns = [MODEL_LABELS.get(m, m) for m in models] + [label for _key, label in REFERENCES] + ["floor"]
+    lines = [
         "| n_EC | " + " | ".join(columns) + " |",
         "|---:|" + "---:|" * len(columns),
     ]
@@ -141,7 +196,7 @@ def markdown(summary: dict) -> str:
         cells += [_fmt(row[f"{key}_mse_mean"], row[f"{key}_mse_std"]) for key, _label in (*REFERENCES, ("floor", ""))]
         lines.append(f"| {row['n_ec']} | " + " | ".join(cells) + " |")
     comparisons = summary["comparisons"]
-    lines += ["", "## Paired comparisons (same split per seed)", "",
+    lines += ["", "### Paired comparisons (same split per seed)", "",
               "Wins of the first against the second, geometric-mean MSE ratio (first/second) and the paired",
               "t-test on log MSE (two-sided p), over seeds and over (seed, test textile) pairs.", "",
               "| comparison | wins / seeds | ratio | p | wins / (seed, textile) | ratio | p |",
@@ -162,10 +217,53 @@ def markdown(summary: dict) -> str:
             text = ", ".join(f"seed {s}: {r:.1f}×" for s, r in per_seed.items())
             lines += ["", f"{MODEL_LABELS.get(model, model)}, n_EC = 0 over n_EC = 1 MSE ratio per seed: {text} "
                           f"(minimum {comparisons[f'{model}/nec0_over_nec1_min_ratio']:.1f}×)."]
-    lines += ["", "## Test textiles per seed", ""]
+    lines += ["", "### Within and beyond the training range", "", *range_markdown(summary)]
+    lines += ["", "### Test textiles per seed", ""]
     lines += [f"- seed {seed}: {', '.join(ids)}" for seed, ids in summary["splits"].items()]
-    lines += ["", "![MSE vs n_EC](figures/real_mse_vs_nec.png)", ""]
-    return "\n".join(lines)
+    return lines
+
+
+def range_markdown(summary: dict) -> list[str]:
+    """The within/beyond table and the sentence its numbers choose."""
+    models, rows = summary["models"], summary["range_rows"]
+    names = [(m, MODEL_LABELS.get(m, m).split(" (")[0]) for m in models] + [
+        ("pchip_reference", "monotone cubic"), ("reference", "linear"), ("floor", "floor")]
+    u_max = sorted({round(u, 3) for row in rows for u in row["u_max_per_seed"].values()})
+    lines = [f"A test frame is *beyond* when its u = ε/ε(σ_max) exceeds the largest u of the run's training "
+             f"samples (here {', '.join(f'{u:g}' for u in u_max)} over the runs); MSE [N²] pooled over a run's "
+             "frames on each side, mean ± std over the seeds that have such frames (ddof = 1). *ratio*: a model's "
+             "beyond MSE over the monotone cubic's on the same frames (ratio of the means over seeds).", "",
+             "| n_EC | frames within / beyond | " + " | ".join(f"{label}, within" for _, label in names) + " | "
+             + " | ".join(f"{label}, beyond" for _, label in names) + " | "
+             + " | ".join(f"{MODEL_LABELS.get(m, m).split(' (')[0]}/cubic beyond (wins)" for m in models) + " |",
+             "|---:|---:|" + "---:|" * (2 * len(names) + len(models))]
+    for row in rows:
+        cells = [f"{row['within_frames']} / {row['beyond_frames']}"]
+        cells += [_fmt(row[f"{n}_within_mse"], row[f"{n}_within_std"]) for n, _ in names]
+        cells += [_fmt(row[f"{n}_beyond_mse"], row[f"{n}_beyond_std"]) for n, _ in names]
+        for model in models:
+            ratio, (wins, pairs) = row[f"{model}_beyond_ratio"], row[f"{model}_beyond_wins"]
+            cells.append("—" if ratio is None else f"{ratio:.2f} ({wins}/{pairs})")
+        lines.append(f"| {row['n_ec']} | " + " | ".join(cells) + " |")
+    lines += ["", *[beyond_sentence(model, rows) for model in models]]
+    return lines
+
+
+def beyond_sentence(model: str, rows: list[dict]) -> str:
+    """Whether `model` beyond its training range stays within BEYOND_TOLERANCE of the monotone cubic
+    at every n_EC ≥ 1 that has beyond frames, said as the numbers say it."""
+    label = MODEL_LABELS.get(model, model).split(" (")[0]
+    scored = [(row["n_ec"], row[f"{model}_beyond_ratio"]) for row in rows
+              if row["n_ec"] >= 1 and row[f"{model}_beyond_ratio"] is not None]
+    if not scored:
+        return f"{label}: no test frame lies beyond the training range of these runs, so nothing is said about it there."
+    worse = [(n, r) for n, r in scored if r > BEYOND_TOLERANCE]
+    span = f"{min(r for _, r in scored):.2f}–{max(r for _, r in scored):.2f}×"
+    if not worse:
+        return (f"{label} beyond its training range stays within {BEYOND_TOLERANCE:g}× of the monotone cubic at "
+                f"every n_EC ≥ 1 with such frames ({span}).")
+    listed = ", ".join(f"n_EC = {n}: {r:.2f}×" for n, r in worse)
+    return f"{label} beyond its training range is worse than the monotone cubic by more than {BEYOND_TOLERANCE:g}× at {listed}."
 
 
 def plot(path: str | Path, summary: dict) -> None:
@@ -194,12 +292,36 @@ def plot_csv(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(results_dir: str | Path, out_dir: str | Path, models, n_ecs, seeds) -> dict:
+def plot_beyond(path: str | Path, summaries: dict[str, dict]) -> None:
+    """Force MSE beyond the training range against n_EC, one panel per split family."""
+    fig, axes = plt.subplots(1, len(summaries), figsize=(5.2 * len(summaries), 3.8), squeeze=False)
+    for axis, (split, summary) in zip(axes[0], summaries.items()):
+        rows = [r for r in summary["range_rows"] if r["n_ec"] >= 1]
+        for name, style in [*zip(summary["models"], ("o-", "D-")), ("pchip_reference", "v:")]:
+            with_values = [r for r in rows if r[f"{name}_beyond_mse"] is not None]
+            label = MODEL_LABELS.get(name, "monotone-cubic EC reference (no learning)")
+            axis.plot([r["n_ec"] for r in with_values], [r[f"{name}_beyond_mse"] for r in with_values], style, label=label)
+        frames = sum(r["beyond_frames"] for r in rows)
+        axis.set(yscale="log", xlabel="n_EC", ylabel="force MSE beyond the training range [N²]",
+                 title=f"{split} split ({frames} frames beyond, all n_EC ≥ 1)")
+        if frames:
+            axis.legend(fontsize=7)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def write_report(results_dir: str | Path, out_dir: str | Path, splits, models, n_ecs, seeds) -> dict[str, dict]:
+    """Every split family's summary; the n_EC figure and plot data are the first split's."""
     out_dir = Path(out_dir)
-    summary = summarize(collect(results_dir, models, n_ecs, seeds))
-    plot(out_dir / "figures" / "real_mse_vs_nec.png", summary)
-    write_text_atomic(out_dir / "real_nec.md", markdown(summary))
-    write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(summary))
-    write_text_atomic(out_dir / "real_nec_detail.json", json.dumps(summary, indent=2) + "\n")
-    write_text_atomic(out_dir / "real_nec.json", json.dumps(declared_metrics(summary), indent=2) + "\n")
-    return summary
+    summaries = {split: summarize(collect(results_dir, split, models, n_ecs, seeds)) for split in splits}
+    first = summaries[splits[0]]
+    plot(out_dir / "figures" / "real_mse_vs_nec.png", first)
+    plot_beyond(out_dir / "figures" / "real_beyond_range.png", summaries)
+    write_text_atomic(out_dir / "real_nec.md", markdown(summaries))
+    write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(first))
+    write_text_atomic(out_dir / "real_nec_detail.json", json.dumps(summaries, indent=2) + "\n")
+    declared = {split: declared_metrics(summary) for split, summary in summaries.items()}
+    write_text_atomic(out_dir / "real_nec.json", json.dumps(declared, indent=2) + "\n")
+    return summaries

@@ -52,16 +52,17 @@ def sim_forecast_csv(result, a_max_m: float) -> str:
 
 
 def real_detail(result) -> dict:
-    """results/train_real/<model>/<n_ec>/<seed>.json of a training.real.RealRunResult."""
+    """results/train_real/<split>/<model>/<n_ec>/<seed>.json of a training.real.RealRunResult."""
     return {
-        "model": result.model, "n_ec": result.n_ec, "seed": result.seed, "units": "N^2",
+        "model": result.model, "n_ec": result.n_ec, "seed": result.seed, "split": result.split, "units": "N^2",
         "force_mse": result.force_mse, "reference_mse": result.reference_mse,
         "pchip_reference_mse": result.pchip_reference_mse, "floor_mse": result.floor_mse,
         "per_textile": result.per_textile, "reference_per_textile": result.reference_per_textile,
         "pchip_reference_per_textile": result.pchip_reference_per_textile,
         "floor_per_textile": result.floor_per_textile, "train_textiles": result.train_textiles,
         "test_textiles": result.test_textiles, "same_trial_context": result.same_trial_context,
-        "final_train_loss": result.train_loss[-1],
+        "train_range_u": list(result.train_range), "range_scores": result.range_scores,
+        "beyond_fraction": result.beyond_fraction, "final_train_loss": result.train_loss[-1],
     }
 
 
@@ -81,11 +82,16 @@ def sim_scalars(detail: dict) -> dict:
 
 
 def real_scalars(detail: dict) -> dict:
-    """Per (model, n_ec, seed): force MSE [N²] of the model, of the two no-learning EC references
-    (piecewise-linear and monotone cubic; absent for n_ec = 0) and of the floor, each the mean over
-    the test textiles."""
+    """Per (split, model, n_ec, seed): force MSE [N²] of the model, of the two no-learning EC
+    references (piecewise-linear and monotone cubic; absent for n_ec = 0) and of the floor, each the
+    mean over the test textiles; the model's and the monotone cubic's MSE pooled over the test
+    frames beyond the training range (absent when there is none) and the count of those frames."""
+    scores = detail["range_scores"]
     scalars = {"force_mse": detail["force_mse"], "reference_mse": detail["reference_mse"],
-               "pchip_reference_mse": detail["pchip_reference_mse"], "floor_mse": detail["floor_mse"]}
+               "pchip_reference_mse": detail["pchip_reference_mse"], "floor_mse": detail["floor_mse"],
+               "beyond_mse": scores["model"]["beyond_mse"],
+               "pchip_beyond_mse": scores.get("pchip_reference", {}).get("beyond_mse"),
+               "beyond_frames": scores["model"]["beyond_frames"]}
     return {key: value for key, value in scalars.items() if value is not None}
 
 

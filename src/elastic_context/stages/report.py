@@ -29,8 +29,8 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 def run(params_path: Path, real_results: Path, sim_results: Path, out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
     remove_stale_temporaries(out, out / "figures")
-    summary = real.write_report(real_results, out, params.train_real.models, params.train_real.n_ec,
-                                params.train_real.seeds)
+    summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
+                                params.train_real.n_ec, params.train_real.seeds)
     table = sim.write_report(sim_results, out, params.train_sim.variants, params.train_sim.seeds)
     figures = []
     for source, name, caption in COPIED_FIGURES:
@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def work(args) -> str:
         summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.out)
-        return (f"report: {len(summary['rows'])} n_EC values → {args.out}/real_nec.md; "
+        n_ecs = len(next(iter(summary.values()))["rows"])
+        return (f"report: {len(summary)} split families × {n_ecs} n_EC values → {args.out}/real_nec.md; "
                 f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")
 
     return stage_main("report", parser, argv, work)

@@ -1,9 +1,9 @@
-"""Stage train_real (DVC matrix model × n_ec × seed): train one real-world force model, track it, write metrics.
+"""Stage train_real (DVC matrix split × model × n_ec × seed): train one real-world force model, track it, write metrics.
 
-Writes metrics/train_real/<model>/<n_ec>/<seed>.json (the declared scalars),
-results/train_real/<model>/<n_ec>/<seed>.json (per test textile, splits),
-data/models/real/<model>/<n_ec>/<seed>.pt, and one MLflow run `<model>-nec<n>-seed<s>` in
-experiment `real-force-forecasting`.
+Writes metrics/train_real/<split>/<model>/<n_ec>/<seed>.json (the declared scalars),
+results/train_real/<split>/<model>/<n_ec>/<seed>.json (per test textile, splits, within and beyond
+the training range), data/models/real/<split>/<model>/<n_ec>/<seed>.pt, and one MLflow run
+`<split>-<model>-nec<n>-seed<s>` in experiment `real-force-forecasting`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from functools import partial
 from pathlib import Path
 
 from elastic_context import tracking
-from elastic_context.config import REAL_MODELS, load_params
+from elastic_context.config import REAL_MODELS, REAL_SPLITS, load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.errors import ElasticContextError
 from elastic_context.io import remove_stale_temporaries
@@ -26,6 +26,10 @@ from elastic_context.training.progress import announce
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
 EXPERIMENT = "real-force-forecasting"
+MATRIX_AXES = {"split": "splits", "model": "models", "n_ec": "n_ec", "seed": "seeds"}  # dvc.yaml's matrix order
+
+
+SCORED = {"model": "force", "reference": "reference", "pchip_reference": "pchip_reference", "floor": "floor"}
 
 
 def real_metrics(result: RealRunResult) -> list:
@@ -33,36 +37,49 @@ def real_metrics(result: RealRunResult) -> list:
     if result.reference_mse is not None:
         finals["test/reference_mse"] = result.reference_mse
         finals["test/pchip_reference_mse"] = result.pchip_reference_mse
+    for name, label in SCORED.items():
+        for side in ("within", "beyond"):
+            value = result.range_scores.get(name, {}).get(f"{side}_mse")
+            if value is not None:
+                finals[f"test/{label}_mse_{side}"] = value
+    finals["test/beyond_frames"] = result.range_scores["model"]["beyond_frames"]
+    finals["train/u_max"] = result.train_range[1]
     return tracking.run_metrics([{"train/loss": loss} for loss in result.train_loss], finals)
 
 
-def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path, model_dir: Path,
-        results_dir: Path) -> dict:
+def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path,
+        model_dir: Path, results_dir: Path) -> dict:
     params = load_params(params_path)
     cfg = params.train_real
     if model not in REAL_MODELS:
         raise ElasticContextError(f"--model {model}: allowed {', '.join(REAL_MODELS)}")
+    if split not in REAL_SPLITS:
+        raise ElasticContextError(f"--split {split}: allowed {', '.join(REAL_SPLITS)}")
     if not 0 <= n_ec <= params.real.n_ec_max:
         raise ElasticContextError(f"--n-ec {n_ec}: allowed 0..{params.real.n_ec_max} (real.n_ec_max)")
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    run_dir = Path(model) / str(n_ec)
+    run_dir = Path(split) / model / str(n_ec)
     remove_stale_temporaries(metrics_dir / run_dir, model_dir / run_dir, results_dir / run_dir)
     # a progress line only: no output reads the lists
-    announce("train_real", (model, n_ec, seed), cfg.models, cfg.n_ec, cfg.seeds)
+    announce("train_real", (split, model, n_ec, seed), cfg.splits, cfg.models, cfg.n_ec, cfg.seeds)
     textiles, meta = read_dataset(dataset)
-    matrix = Matrix.of("train_real", cfg, {"model": "models", "n_ec": "n_ec", "seed": "seeds"}, dataset)
+    matrix = Matrix.of("train_real", cfg, MATRIX_AXES, dataset)
     task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
     # one thread: for an 8-unit MLP thread start-up costs more than it saves
-    outcome = outcome_for(matrix, {"model": model, "n_ec": n_ec, "seed": seed}, task, textiles, threads=1)
+    outcome = outcome_for(matrix, {"split": split, "model": model, "n_ec": n_ec, "seed": seed}, task, textiles,
+                          threads=1)
     result = outcome.result
 
     figure = model_dir / run_dir / f"{seed}_forecast.png"
     plot_real_forecasts(figure, result)
-    run_params = {"model": model, "n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
+    run_params = {"split": split, "model": model, "n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
                   "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch, "accelerator": cfg.accelerator,
-                  "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles)}
-    tracking.record_run(client, experiment_id, f"{model}-nec{n_ec}-seed{seed}",
-                        {"model": model, "n_ec": str(n_ec), "seed": str(seed), "ran_on": outcome.ran_on}, run_params,
+                  "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles),
+                  "stretch_test_textiles": cfg.stretch_test_textiles, "ec_curve_tail": cfg.ec_curve_tail,
+                  "ec_curve_beyond": cfg.ec_curve_beyond, "ec_curve_fade_width": cfg.ec_curve_fade_width}
+    tracking.record_run(client, experiment_id, f"{split}-{model}-nec{n_ec}-seed{seed}",
+                        {"split": split, "model": model, "n_ec": str(n_ec), "seed": str(seed),
+                         "ran_on": outcome.ran_on}, run_params,
                         real_metrics(result), [figure], {"per_textile.csv": real_per_textile_csv(result)},
                         outcome.started_ms, outcome.ended_ms)
     payload = real_detail(result)
@@ -74,6 +91,7 @@ def run(params_path: Path, model: str, n_ec: int, seed: int, dataset: Path, metr
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--split", choices=REAL_SPLITS, required=True)
     parser.add_argument("--model", choices=REAL_MODELS, required=True)
     parser.add_argument("--n-ec", type=int, required=True)
     parser.add_argument("--seed", type=int, required=True)
@@ -84,12 +102,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results-dir", type=Path, default=Path("results/train_real"))
 
     def work(args) -> str:
-        payload = run(args.params, args.model, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
+        payload = run(args.params, args.split, args.model, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
                       args.results_dir)
         reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
         pchip = "—" if payload["pchip_reference_mse"] is None else f"{payload['pchip_reference_mse']:.2f}"
-        return (f"train_real {args.model} n_ec={args.n_ec} seed={args.seed}: force MSE {payload['force_mse']:.2f} N² "
-                f"(EC references: linear {reference}, monotone cubic {pchip}; floor {payload['floor_mse']:.2f})")
+        beyond = payload["range_scores"]["model"]
+        extent = ("no test frame beyond the training range" if beyond["beyond_mse"] is None else
+                  f"{beyond['beyond_frames']} test frames beyond the training range, MSE there {beyond['beyond_mse']:.2f}")
+        return (f"train_real {args.split} {args.model} n_ec={args.n_ec} seed={args.seed}: force MSE "
+                f"{payload['force_mse']:.2f} N² (EC references: linear {reference}, monotone cubic {pchip}; floor "
+                f"{payload['floor_mse']:.2f}); {extent}")
 
     return stage_main("train_real", parser, argv, work)
 

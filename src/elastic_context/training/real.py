@@ -35,9 +35,16 @@ class RealForecaster:
     model: str
     n_ec: int
     sigma_max: float
+    tail: str = "tangent"
+
+    @property
+    def train_range(self) -> tuple[float, float]:
+        """[min, max] of the range variable u over the training samples."""
+        low, high = self.module.train_range.tolist()
+        return float(low), float(high)
 
     def predict(self, textile: Textile, context: Trial, strain: np.ndarray) -> np.ndarray:
-        features, base = rs.model_inputs(self.model, strain, context, self.n_ec, self.sigma_max)
+        features, base = rs.model_inputs(self.model, strain, context, self.n_ec, self.sigma_max, self.tail)
         device = self.module.device
         with torch.no_grad():
             features, base = float32_tensors(features, base, device=device)
@@ -50,6 +57,7 @@ class RealRunResult:
     model: str
     n_ec: int
     seed: int
+    split: str
     train_textiles: list[str]
     test_textiles: list[str]
     force_mse: float  # mean over test textiles [N²]
@@ -61,6 +69,9 @@ class RealRunResult:
     floor_mse: float
     floor_per_textile: dict[str, float]
     same_trial_context: list[str]
+    train_range: tuple[float, float]  # of the range variable u (real_samples.relative_strain)
+    range_scores: dict[str, dict]  # model, reference, pchip_reference, floor → within/beyond MSE and frames
+    beyond_fraction: dict[str, float]  # per test textile: its frames beyond the training range
     train_loss: list[float] = field(default_factory=list)
     forecaster: RealForecaster | None = None
     predictions: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
@@ -71,7 +82,8 @@ def _tensors(samples: rs.Samples) -> tuple[torch.Tensor, ...]:
     return float32_tensors(samples.features, samples.force, samples.width, samples.base_stress)
 
 
-def build_module(model: str, n_ec: int, hidden, lr: float, sigma_max: float) -> RealForceModule:
+def build_module(model: str, n_ec: int, hidden, lr: float, sigma_max: float, beyond: str = "free",
+                 fade_width: float = 1.0) -> RealForceModule:
     n_features = rs.n_features(model, n_ec)
     network = mlp(n_features, hidden, 1)
     optimizer = partial(torch.optim.Adam, lr=lr, fused=True)  # one kernel per step, not one per tensor
@@ -80,31 +92,48 @@ def build_module(model: str, n_ec: int, hidden, lr: float, sigma_max: float) -> 
     # ec_curve starts as its no-learning reference: the correction's output layer starts at zero
     nn.init.zeros_(network[-1].weight)
     nn.init.zeros_(network[-1].bias)
-    return RealForceModule(network, n_features=n_features, optimizer=optimizer, residual_scale=sigma_max)
+    return RealForceModule(network, n_features=n_features, optimizer=optimizer, residual_scale=sigma_max,
+                           beyond=beyond, fade_width=fade_width)
+
+
+def split_for(textiles: list[Textile], split: str, seed: int, cfg: TrainRealConfig, sigma_max: float
+              ) -> tuple[list[str], list[str]]:
+    """(train ids, test ids) of one split family (`train_real.splits`) and seed."""
+    if split == "stitch":
+        return rs.split_textiles(textiles, seed, cfg.test_per_stitch)
+    if split == "stretch":
+        return rs.stretch_split(textiles, cfg.stretch_test_textiles, sigma_max)
+    raise ValueError(f"split {split!r}: allowed stitch, stretch")
 
 
 def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int,
-                       seed: int) -> RealRunResult:
-    """Split by `seed`, train `model` for cfg.epochs, evaluate it and the references on the unseen textiles."""
+                       seed: int, split: str = "stitch", train_max_relative_strain: float | None = None
+                       ) -> RealRunResult:
+    """Split by `split` and `seed`, train `model` for cfg.epochs, evaluate it and the references on the
+    unseen textiles, within and beyond the training range. `train_max_relative_strain` trains on
+    the curves truncated at that u (the protocol of benchmarks/real_extrapolation.py)."""
     quiet_lightning()
     pl.seed_everything(seed, workers=True, verbose=False)
-    train_ids, test_ids = rs.split_textiles(textiles, seed, cfg.test_per_stitch)
+    train_ids, test_ids = split_for(textiles, split, seed, cfg, sigma_max)
     by_id = {t.sample_id: t for t in textiles}
     train, test = [by_id[i] for i in train_ids], [by_id[i] for i in test_ids]
-    tensors = _tensors(rs.training_samples(train, n_ec, model, sigma_max))
+    samples = rs.training_samples(train, n_ec, model, sigma_max, cfg.ec_curve_tail)
+    if train_max_relative_strain is not None:
+        samples = samples.up_to(train_max_relative_strain)
+    tensors = _tensors(samples)
 
-    module = build_module(model, n_ec, cfg.hidden, cfg.lr, sigma_max)
-    module.fit_normalisers(*tensors[:3])
+    module = build_module(model, n_ec, cfg.hidden, cfg.lr, sigma_max, cfg.ec_curve_beyond, cfg.ec_curve_fade_width)
+    module.fit_normalisers(*tensors[:3], torch.as_tensor(samples.relative_strain))
     history = EpochHistory()
     trainer = pl.Trainer(
         max_epochs=cfg.epochs, accelerator=lightning_accelerator("train_real.accelerator", cfg.accelerator), devices=1,
         logger=False, enable_checkpointing=False,
         enable_progress_bar=False, enable_model_summary=False, deterministic=True,
-        callbacks=[history, EpochProgress(f"train_real {model} n_ec {n_ec} seed {seed}")],
+        callbacks=[history, EpochProgress(f"train_real {split} {model} n_ec {n_ec} seed {seed}")],
     )
     trainer.fit(module, train_dataloaders=batch_loader(tensors, cfg.batch_size, seed))
     module.eval()
-    forecaster = RealForecaster(module, model, n_ec, sigma_max)
+    forecaster = RealForecaster(module, model, n_ec, sigma_max, cfg.ec_curve_tail)
 
     predictions: dict[str, list] = {}
 
@@ -122,13 +151,26 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
         pchip = rs.per_textile_mse(
             test, lambda x, c, t: rs.pchip_reference_force(t.step_strain, c, x.width_m, n_ec, sigma_max))
     mean = lambda scores: None if scores is None else float(np.mean(list(scores.values())))  # noqa: E731
+    predictors = {"model": lambda x, c, t: forecaster.predict(x, c, t.step_strain),
+                  "floor": lambda x, c, t: rs.floor_force(t.step_strain, c, x.width_m)}
+    if n_ec > 0:
+        predictors["reference"] = lambda x, c, t: rs.ec_reference_force(t.step_strain, c, x.width_m, n_ec, sigma_max)
+        predictors["pchip_reference"] = lambda x, c, t: rs.pchip_reference_force(t.step_strain, c, x.width_m, n_ec,
+                                                                                 sigma_max)
+    u_max = forecaster.train_range[1]
+    scores = {}
+    for name, predict in predictors.items():
+        ids, u, errors = rs.frame_errors(test, predict, n_ec, sigma_max)
+        scores[name] = rs.range_scores(u, errors, u_max)
+    beyond_fraction = {i: float(np.mean(u[ids == i] > u_max)) for i in test_ids}
     return RealRunResult(
-        model=model, n_ec=n_ec, seed=seed, train_textiles=train_ids, test_textiles=test_ids,
+        model=model, n_ec=n_ec, seed=seed, split=split, train_textiles=train_ids, test_textiles=test_ids,
         force_mse=mean(per_textile), per_textile=per_textile,
         reference_mse=mean(reference), reference_per_textile=reference,
         pchip_reference_mse=mean(pchip), pchip_reference_per_textile=pchip,
         floor_mse=mean(floor), floor_per_textile=floor,
         same_trial_context=[t.sample_id for t in test if rs.test_pairs(t)[2]],
+        train_range=forecaster.train_range, range_scores=scores, beyond_fraction=beyond_fraction,
         train_loss=history.train_loss, forecaster=forecaster, predictions=predictions,
     )
 
@@ -137,16 +179,19 @@ def save_model(path, result: RealRunResult, cfg: TrainRealConfig) -> None:
     from elastic_context.io import save_torch_atomic
 
     forecaster = result.forecaster
-    save_torch_atomic(path, {"model": result.model, "n_ec": result.n_ec, "seed": result.seed,
+    module = forecaster.module
+    save_torch_atomic(path, {"model": result.model, "n_ec": result.n_ec, "seed": result.seed, "split": result.split,
                              "sigma_max": forecaster.sigma_max, "hidden": list(cfg.hidden), "lr": cfg.lr,
-                             "state_dict": forecaster.module.state_dict(),
+                             "tail": forecaster.tail, "beyond": module.beyond, "fade_width": module.fade_width,
+                             "train_range": list(forecaster.train_range), "state_dict": module.state_dict(),
                              "train_textiles": result.train_textiles, "test_textiles": result.test_textiles})
 
 
 def load_model(path) -> tuple[RealForecaster, dict]:
     payload = torch.load(path, map_location="cpu", weights_only=True)
     model, n_ec, sigma_max = str(payload["model"]), int(payload["n_ec"]), float(payload["sigma_max"])
-    module = build_module(model, n_ec, tuple(payload["hidden"]), float(payload["lr"]), sigma_max)
+    module = build_module(model, n_ec, tuple(payload["hidden"]), float(payload["lr"]), sigma_max,
+                          str(payload["beyond"]), float(payload["fade_width"]))
     module.load_state_dict(payload["state_dict"])
     module.eval()
-    return RealForecaster(module, model, n_ec, sigma_max), payload
+    return RealForecaster(module, model, n_ec, sigma_max, str(payload["tail"])), payload

@@ -1,0 +1,207 @@
+"""Real textiles beyond the training range: how ec_curve's extension past it was chosen, and the
+reported seeds of the chosen setting.
+
+    python benchmarks/real_extrapolation.py select [--seeds 6 7 8 9 10 11] [--cut 1.0] [--jobs 2]
+    python benchmarks/real_extrapolation.py report [--seeds 0 1 2 3 4 5] [--jobs 2]
+
+Both train through the stage's own code (`training.real.train_and_evaluate`, params.yaml's
+train_real settings unless a flag says otherwise), one thread per run, `--jobs` runs at a time.
+Finished runs are kept in the output's JSONL and skipped on a rerun, so either command resumes.
+
+`select` compares, on stitch splits that the reported tables do not use (seeds 6–11), every
+combination of
+- ec_curve's base past the last EC point (`train_real.ec_curve_tail`): `tangent` or `curvature`;
+- its correction past the training range (`train_real.ec_curve_beyond`): `free`, `hold`, `fade`
+under two protocols: `full`, the stage's training data, and `cut`, the same training curves cut at
+u = `--cut` (1.0: the last EC point, so every test frame past it is beyond the range). The
+correction past the range does not change training, so one trained model is scored with each
+`beyond`. The paper MLP is scored under both protocols too. It writes
+docs/real_extrapolation_selection.{jsonl,md}.
+
+`report` trains every split × model × n_EC × seed of the params (seeds 0–5 by default: the paper
+profile's) into results files laid out as the stage's, and writes the report module's tables from
+them to docs/real_nec_seeds0-5/.
+
+Pooled MSE: the squared force errors of all of a run's test frames on either side of its training
+range, averaged (real_samples.range_scores); across seeds, mean ± std (ddof = 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from elastic_context.config import load_params  # noqa: E402
+from elastic_context.data import real_samples as rs  # noqa: E402
+from elastic_context.data.real_dataset import read_dataset  # noqa: E402
+from elastic_context.io import write_text_atomic  # noqa: E402
+
+TAILS = ("tangent", "curvature")
+BEYOND = (("free", None), ("hold", None), ("fade", 0.1), ("fade", 0.25), ("fade", 0.5))  # (ec_curve_beyond, fade width)
+_STATE: dict = {}
+
+
+def _init(dataset: str, params: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    textiles, meta = read_dataset(dataset)
+    _STATE.update(textiles=textiles, sigma_max=float(meta["sigma_max"]), cfg=load_params(params).train_real)
+
+
+def _select_run(task: dict) -> list[dict]:
+    from elastic_context.training.real import train_and_evaluate
+
+    cfg = _STATE["cfg"].model_copy(update={"ec_curve_tail": task["tail"], "ec_curve_beyond": "free"})
+    textiles, sigma_max = _STATE["textiles"], _STATE["sigma_max"]
+    cut = task["cut"]
+    result = train_and_evaluate(textiles, sigma_max, cfg, task["model"], task["n_ec"], task["seed"], "stitch", cut)
+    test = [t for t in textiles if t.sample_id in result.test_textiles]
+    u_max = result.train_range[1]
+    reference = result.range_scores["pchip_reference"]
+    rows = []
+    for beyond, width in (BEYOND if task["model"] == "ec_curve" else (("free", None),)):
+        module = result.forecaster.module
+        module.beyond, module.fade_width = beyond, width or 1.0
+        forecasts = []
+
+        def predict(x, c, t):
+            forecasts.append(force := result.forecaster.predict(x, c, t.step_strain))
+            return force
+
+        _, u, errors = rs.frame_errors(test, predict, task["n_ec"], sigma_max)
+        rows.append({**task, "beyond": beyond if width is None else f"{beyond}{width:g}", "train_u_max": u_max,
+                     "model_scores": rs.range_scores(u, errors, u_max), "pchip_scores": reference,
+                     "softening_forecasts": sum(bool(np.any(np.diff(f) < 0)) for f in forecasts),
+                     "forecasts": len(forecasts)})
+    return rows
+
+
+def _report_run(task: dict) -> dict:
+    from elastic_context.reports.runs import real_detail
+    from elastic_context.training.real import train_and_evaluate
+
+    result = train_and_evaluate(_STATE["textiles"], _STATE["sigma_max"], _STATE["cfg"], task["model"], task["n_ec"],
+                                task["seed"], task["split"])
+    return {**task, "detail": real_detail(result)}
+
+
+def _run_all(tasks: list[dict], worker, out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
+    """Runs the tasks not yet in `out` (JSONL, one line per finished task), `jobs` at a time."""
+    done = [json.loads(line) for line in out.read_text().splitlines()] if out.is_file() else []
+    keys = {json.dumps(_key(row), sort_keys=True) for row in done}
+    todo = [t for t in tasks if json.dumps(_key(t), sort_keys=True) not in keys]
+    print(f"{len(tasks) - len(todo)} of {len(tasks)} runs already in {out}; {len(todo)} to go", flush=True)
+    start = time.monotonic()
+    with multiprocessing.get_context("spawn").Pool(jobs, _init, (dataset, params)) as pool, open(out, "a") as handle:
+        for index, rows in enumerate(pool.imap_unordered(worker, todo), start=1):
+            for row in rows if isinstance(rows, list) else [rows]:
+                handle.write(json.dumps(row) + "\n")
+            handle.flush()
+            elapsed = time.monotonic() - start
+            print(f"  {index}/{len(todo)} runs, {elapsed:.0f} s, ETA {elapsed / index * (len(todo) - index):.0f} s",
+                  flush=True)
+    return [json.loads(line) for line in out.read_text().splitlines()]
+
+
+def _key(task: dict) -> dict:
+    return {k: task[k] for k in ("protocol", "model", "tail", "n_ec", "seed", "split") if k in task}
+
+
+def _mean_std(values) -> str:
+    values = np.asarray([v for v in values if v is not None], dtype=float)
+    if values.size == 0:
+        return "—"
+    return f"{values.mean():.2f} ± {values.std(ddof=1):.2f}" if values.size > 1 else f"{values.mean():.2f}"
+
+
+def selection_markdown(rows: list[dict], seeds: list[int], cut: float) -> str:
+    lines = ["# Real textiles beyond the training range: choosing ec_curve's extension", "",
+             f"`python benchmarks/real_extrapolation.py select --seeds {' '.join(map(str, seeds))} --cut {cut:g}`: "
+             "stitch splits the reported tables do not use. Pooled force MSE [N²] of the test frames beyond the "
+             "training range (u > the largest training u) and within it, mean ± std over seeds (ddof = 1); "
+             "*ratio*: the mean over seeds of the model's beyond MSE over the monotone cubic's (the no-learning "
+             "reference, end tangent) on the same frames; *wins*: seeds on which the model's beyond MSE is the "
+             "lower; *softening*: forecasts (one per test trial) whose force falls anywhere as the strain grows. Protocol `cut`: training curves cut at u = "
+             f"{cut:g}; `full`: the stage's training data (beyond frames only where a split holds out a stretchier "
+             "textile than any it trains on).", ""]
+    for protocol in ("cut", "full"):
+        subset = [r for r in rows if r["protocol"] == protocol]
+        lines += [f"## Protocol `{protocol}`", "",
+                  "| model | tail | beyond | n_EC | beyond frames | model, beyond | cubic, beyond | ratio | wins | "
+                  "model, within | cubic, within | softening |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        combos = sorted({(r["model"], r["tail"], r["beyond"]) for r in subset}, key=lambda c: (c[0] != "ec_curve", c))
+        for model, tail, beyond in combos:
+            for n_ec in sorted({r["n_ec"] for r in subset}):
+                runs = sorted((r for r in subset if (r["model"], r["tail"], r["beyond"], r["n_ec"]) == (model, tail, beyond, n_ec)),
+                              key=lambda r: r["seed"])
+                with_beyond = [r for r in runs if r["model_scores"]["beyond_mse"] is not None]
+                m = [r["model_scores"]["beyond_mse"] for r in with_beyond]
+                c = [r["pchip_scores"]["beyond_mse"] for r in with_beyond]
+                ratio = f"{np.mean(m) / np.mean(c):.2f}" if with_beyond else "—"
+                wins = f"{sum(a < b for a, b in zip(m, c))}/{len(with_beyond)}"
+                frames = sum(r["model_scores"]["beyond_frames"] for r in runs)
+                lines.append(f"| {model} | {tail if model == 'ec_curve' else '—'} | {beyond if model == 'ec_curve' else '—'} "
+                             f"| {n_ec} | {frames} | {_mean_std(m)} | {_mean_std(c)} | {ratio} | {wins} | "
+                             f"{_mean_std(r['model_scores']['within_mse'] for r in runs)} | "
+                             f"{_mean_std(r['pchip_scores']['within_mse'] for r in runs)} | "
+                             f"{sum(r['softening_forecasts'] for r in runs)}/{sum(r['forecasts'] for r in runs)} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def select(args) -> None:
+    tasks = [{"protocol": protocol, "cut": args.cut if protocol == "cut" else None, "model": model, "tail": tail,
+              "n_ec": n_ec, "seed": seed}
+             for protocol in ("cut", "full") for model in ("ec_curve", "mlp") for tail in (TAILS if model == "ec_curve" else ("tangent",))
+             for n_ec in args.n_ec for seed in args.seeds]
+    out = ROOT / "docs" / "real_extrapolation_selection.jsonl"
+    rows = _run_all(tasks, _select_run, out, args.jobs, args.dataset, args.params)
+    text = selection_markdown(rows, args.seeds, args.cut)
+    write_text_atomic(out.with_suffix(".md"), text)
+    print(text)
+
+
+def report(args) -> None:
+    from elastic_context.io import write_json_atomic
+    from elastic_context.reports import real as real_report
+
+    cfg = load_params(args.params).train_real
+    out_dir = ROOT / "docs" / f"real_nec_seeds{args.seeds[0]}-{args.seeds[-1]}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tasks = [{"split": split, "model": model, "n_ec": n_ec, "seed": seed}
+             for split in cfg.splits for model in cfg.models for n_ec in cfg.n_ec for seed in args.seeds]
+    rows = _run_all(tasks, _report_run, out_dir / "runs.jsonl", args.jobs, args.dataset, args.params)
+    results = out_dir / "results"
+    for row in rows:
+        write_json_atomic(results / row["split"] / row["model"] / str(row["n_ec"]) / f"{row['seed']}.json", row["detail"])
+    real_report.write_report(results, out_dir, cfg.splits, cfg.models, cfg.n_ec, args.seeds)
+    print((out_dir / "real_nec.md").read_text())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    for name, default_seeds in (("select", list(range(6, 12))), ("report", list(range(0, 6)))):
+        sub = commands.add_parser(name)
+        sub.add_argument("--dataset", default="data/real/dataset.h5")
+        sub.add_argument("--params", default="params.yaml")
+        sub.add_argument("--seeds", type=int, nargs="+", default=default_seeds)
+        sub.add_argument("--jobs", type=int, default=2)
+    commands.choices["select"].add_argument("--n-ec", type=int, nargs="+", default=[1, 2, 3, 4, 5])
+    commands.choices["select"].add_argument("--cut", type=float, default=1.0)
+    args = parser.parse_args()
+    (select if args.command == "select" else report)(args)
+
+
+if __name__ == "__main__":
+    main()
