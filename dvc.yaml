@@ -183,6 +183,7 @@ stages:
       - src/elastic_context/reports/stats.py
     params:
       # which runs make up the tables (a metrics file of an earlier params set is not read)
+      - simulate.n_actions
       - train_real.splits
       - train_real.models
       - train_real.n_ec

@@ -2,6 +2,7 @@
 reported seeds of the chosen setting.
 
     python benchmarks/real_extrapolation.py select [--seeds 6 7 8 9 10 11] [--cut 1.0] [--jobs 2]
+        [--split stitch] [--protocols cut full]
     python benchmarks/real_extrapolation.py report [--seeds 0 1 2 3 4 5] [--jobs 2]
 
 Both train through the stage's own code (`training.real.train_and_evaluate`, params.yaml's
@@ -16,7 +17,9 @@ under two protocols: `full`, the stage's training data, and `cut`, the same trai
 u = `--cut` (1.0: the last EC point, so every test frame past it is beyond the range). The
 correction past the range does not change training, so one trained model is scored with each
 `beyond`. The paper MLP is scored under both protocols too. It writes
-docs/real_extrapolation_selection.{jsonl,md}.
+docs/real_extrapolation_selection.{jsonl,md}. With `--split stretch --seeds 0 1 2 3 4 5 --protocols
+full` it shows every candidate on the reported stretch split instead, for the record only
+(docs/real_extrapolation_stretch_seeds0-5.md).
 
 `report` trains every split × model × n_EC × seed of the params (seeds 0–5 by default: the paper
 profile's) into results files laid out as the stage's, and writes the report module's tables from
@@ -64,7 +67,7 @@ def _select_run(task: dict) -> list[dict]:
     cfg = _STATE["cfg"].model_copy(update={"ec_curve_tail": task["tail"], "ec_curve_beyond": "free"})
     textiles, sigma_max = _STATE["textiles"], _STATE["sigma_max"]
     cut = task["cut"]
-    result = train_and_evaluate(textiles, sigma_max, cfg, task["model"], task["n_ec"], task["seed"], "stitch", cut)
+    result = train_and_evaluate(textiles, sigma_max, cfg, task["model"], task["n_ec"], task["seed"], task["split"], cut)
     test = [t for t in textiles if t.sample_id in result.test_textiles]
     u_max = result.train_range[1]
     reference = result.range_scores["pchip_reference"]
@@ -114,7 +117,7 @@ def _run_all(tasks: list[dict], worker, out: Path, jobs: int, dataset: str, para
 
 
 def _key(task: dict) -> dict:
-    return {k: task[k] for k in ("protocol", "model", "tail", "n_ec", "seed", "split") if k in task}
+    return {k: task.get(k, "stitch" if k == "split" else None) for k in ("protocol", "model", "tail", "n_ec", "seed", "split")}
 
 
 def _mean_std(values) -> str:
@@ -124,17 +127,21 @@ def _mean_std(values) -> str:
     return f"{values.mean():.2f} ± {values.std(ddof=1):.2f}" if values.size > 1 else f"{values.mean():.2f}"
 
 
-def selection_markdown(rows: list[dict], seeds: list[int], cut: float) -> str:
-    lines = ["# Real textiles beyond the training range: choosing ec_curve's extension", "",
-             f"`python benchmarks/real_extrapolation.py select --seeds {' '.join(map(str, seeds))} --cut {cut:g}`: "
-             "stitch splits the reported tables do not use. Pooled force MSE [N²] of the test frames beyond the "
+def selection_markdown(rows: list[dict], seeds: list[int], cut: float, split: str) -> str:
+    purpose = ("stitch splits the reported tables do not use: the candidates were chosen here." if split == "stitch" else
+               f"the {split} split, seeds the reported tables use: every candidate shown for the record; "
+               "nothing was chosen here.")
+    title = "choosing ec_curve's extension" if split == "stitch" else f"every candidate on the {split} split"
+    lines = [f"# Real textiles beyond the training range: {title}", "",
+             f"`python benchmarks/real_extrapolation.py select --split {split} --seeds {' '.join(map(str, seeds))} "
+             f"--cut {cut:g}`: {purpose} Pooled force MSE [N²] of the test frames beyond the "
              "training range (u > the largest training u) and within it, mean ± std over seeds (ddof = 1); "
              "*ratio*: the mean over seeds of the model's beyond MSE over the monotone cubic's (the no-learning "
              "reference, end tangent) on the same frames; *wins*: seeds on which the model's beyond MSE is the "
              "lower; *softening*: forecasts (one per test trial) whose force falls anywhere as the strain grows. Protocol `cut`: training curves cut at u = "
              f"{cut:g}; `full`: the stage's training data (beyond frames only where a split holds out a stretchier "
              "textile than any it trains on).", ""]
-    for protocol in ("cut", "full"):
+    for protocol in sorted({r["protocol"] for r in rows}):
         subset = [r for r in rows if r["protocol"] == protocol]
         lines += [f"## Protocol `{protocol}`", "",
                   "| model | tail | beyond | n_EC | beyond frames | model, beyond | cubic, beyond | ratio | wins | "
@@ -160,13 +167,14 @@ def selection_markdown(rows: list[dict], seeds: list[int], cut: float) -> str:
 
 
 def select(args) -> None:
-    tasks = [{"protocol": protocol, "cut": args.cut if protocol == "cut" else None, "model": model, "tail": tail,
-              "n_ec": n_ec, "seed": seed}
-             for protocol in ("cut", "full") for model in ("ec_curve", "mlp") for tail in (TAILS if model == "ec_curve" else ("tangent",))
+    tasks = [{"protocol": protocol, "cut": args.cut if protocol == "cut" else None, "split": args.split, "model": model,
+              "tail": tail, "n_ec": n_ec, "seed": seed}
+             for protocol in args.protocols for model in ("ec_curve", "mlp") for tail in (TAILS if model == "ec_curve" else ("tangent",))
              for n_ec in args.n_ec for seed in args.seeds]
-    out = ROOT / "docs" / "real_extrapolation_selection.jsonl"
+    name = "selection" if args.split == "stitch" else f"{args.split}_seeds{args.seeds[0]}-{args.seeds[-1]}"
+    out = ROOT / "docs" / f"real_extrapolation_{name}.jsonl"
     rows = _run_all(tasks, _select_run, out, args.jobs, args.dataset, args.params)
-    text = selection_markdown(rows, args.seeds, args.cut)
+    text = selection_markdown(rows, args.seeds, args.cut, args.split)
     write_text_atomic(out.with_suffix(".md"), text)
     print(text)
 
@@ -199,6 +207,8 @@ def main() -> None:
         sub.add_argument("--jobs", type=int, default=2)
     commands.choices["select"].add_argument("--n-ec", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     commands.choices["select"].add_argument("--cut", type=float, default=1.0)
+    commands.choices["select"].add_argument("--split", choices=("stitch", "stretch"), default="stitch")
+    commands.choices["select"].add_argument("--protocols", nargs="+", choices=("cut", "full"), default=["cut", "full"])
     args = parser.parse_args()
     (select if args.command == "select" else report)(args)
 

@@ -58,6 +58,25 @@ def test_the_key_follows_what_the_run_reads_and_nothing_else(tmp_path, monkeypat
     assert matrix.key(item) != key
 
 
+def test_an_edit_to_the_kernel_source_changes_the_code_digest_and_so_the_run_key(tmp_path, monkeypatch):
+    import shutil
+
+    copies = []
+    for name in ("as_checked_out", "kernel_edited"):
+        copies.append(tmp_path / name / "elastic_context")
+        shutil.copytree(Path(compute.__file__).parent, copies[-1], ignore=shutil.ignore_patterns("__pycache__"))
+    kernel = copies[1] / "models" / "csrc" / "fused.cpp"
+    kernel.write_text(kernel.read_text() + "\n// an edit\n")
+    before, after = compute.code_digest(copies[0]), compute.code_digest(copies[1])
+    assert before == compute.code_digest(Path(compute.__file__).parent)  # the digest reads the sources, not the path
+    assert after != before
+    matrix, item = matrices()[1], {"variant": "ec1", "seed": 0}
+    monkeypatch.setattr(compute, "code_digest", lambda package_dir=None: before)
+    key = matrix.key(item)
+    monkeypatch.setattr(compute, "code_digest", lambda package_dir=None: after)
+    assert matrix.key(item) != key  # a cluster's cached result of the old kernel is not handed to the new
+
+
 def record_threads(data, seed):
     return {"data": data, "seed": seed, "threads": torch.get_num_threads()}
 

@@ -58,7 +58,7 @@ def test_ratio_of_means_and_its_bootstrap_interval():
 
 
 def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path):
-    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     ec1_vs_baseline = summary["comparisons"]["ec1_vs_baseline"]
     # per seed: ec1 means 0.625 and 1.0 vs baseline 2.5 and 6.5
     assert ec1_vs_baseline["per_seed"]["wins"] == 2
@@ -77,7 +77,7 @@ def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path
 
 
 def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, tmp_path):
-    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     declared = json.loads((tmp_path / "reports" / "table1.json").read_text())
     assert set(declared) == {"force_mse", "force_std", "graph_mse", "graph_std", "baseline_over_ec1"}
     assert declared["force_mse"] == {"baseline": 4.5, "ec1": 0.8125}  # means over the 4 (seed, textile) pairs
@@ -95,14 +95,14 @@ def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, t
 
 def test_report_reads_exactly_the_runs_of_the_params(metrics, tmp_path):
     write_run(metrics, "ec1", 7, (100.0, 100.0))  # left over from an earlier params set
-    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     assert summary["rows"]["ec1"]["seeds"] == [0, 1]
     with pytest.raises(DataError, match=r"ec2/0\.json: missing"):
-        sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec2"], [0])
+        sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec2"], [0], n_actions=33)
 
 
 def test_index_html_is_self_contained(metrics, tmp_path):
-    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1])
+    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     extra = tmp_path / "reports" / "figures" / "sim_forecasts.png"
     html.write_index(tmp_path / "reports" / "index.html", "Results", "intro *with* `code`",
                      [tmp_path / "reports" / "table1.md"], [("a caption", extra)])
@@ -128,3 +128,47 @@ def test_a_p_value_that_cannot_be_computed_is_null_with_its_reason_never_nan():
     for result in (single, equal, diverged):
         assert "NaN" not in json_module.dumps(result)
     assert format_p(None) == "—" and format_p(0.012345) == "0.0123"
+
+
+def _summary(ec1_over_oracle=(0.8, 0.6, 1.05), graphs=(5.0e-5, 5.2e-5, 5.1e-5), outer_over_inner=3.0,
+             baseline_over_ec1=(9.0, 6.0, 14.0)) -> dict:
+    """A Table I summary as sim.summarize writes it, with the numbers each sentence reads set by hand."""
+    def interval(values):
+        return {"ratio": values[0], "ci95_low": values[1], "ci95_high": values[2], "pairs": 20, "min_per_seed": 5.0}
+
+    test = {"wins": 20, "pairs": 20, "p_value_one_sided_t": 1e-8}
+    return {"rows": {v: {"graph_mse_mean": g} for v, g in zip(("baseline", "oracle", "ec1"), graphs)},
+            "ratio_intervals": {"baseline_over_ec1": interval(baseline_over_ec1), "ec1_over_oracle": interval(ec1_over_oracle)},
+            "comparisons": {"ec1_vs_baseline": {"per_textile": test}}, "paper_ratios": {"ec1_over_oracle": 1.30},
+            "baseline_error_by_k": {"outer_over_inner": outer_over_inner, "outer_mean": 0.9, "inner_mean": 0.3}}
+
+
+def test_each_conclusion_of_table1_follows_its_numbers():
+    supported = "\n".join(sim.reading(_summary()))
+    assert "tells the model as much as the true stiffness does" in supported
+    assert "all variants move the cloth alike; what EC changes is the force" in supported
+    assert "it forecasts one average textile" in supported
+
+    worse_than_oracle = "\n".join(sim.reading(_summary(ec1_over_oracle=(2.0, 1.6, 2.5))))
+    assert "as much as the true stiffness" not in worse_than_oracle
+    assert "2.00× that of the oracle" in worse_than_oracle and "the true stiffness tells the model more" in worse_than_oracle
+
+    graphs_apart = "\n".join(sim.reading(_summary(graphs=(5.0e-5, 9.0e-5, 5.0e-5))))
+    assert "all variants move the cloth alike" not in graphs_apart
+    assert "(1.80× apart): more than 1.25× apart, so the variants do not move the cloth alike" in graphs_apart
+
+    no_force_effect = "\n".join(sim.reading(_summary(baseline_over_ec1=(1.1, 0.8, 1.4))))
+    assert "what EC changes is the force" not in no_force_effect and "includes no difference" in no_force_effect
+
+    flat = "\n".join(sim.reading(_summary(outer_over_inner=1.2)))
+    assert "one average textile" not in flat and "1.2× its error" in flat and "not concentrated at the extremes" in flat
+
+
+def test_protocol_facts_come_from_the_params_not_from_literals(metrics, tmp_path):
+    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=11)
+    assert "over the 11 actions" in (tmp_path / "reports" / "table1.md").read_text()
+    from pathlib import Path
+
+    sources = {path.name: path.read_text() for path in (Path(sim.__file__).parent).glob("*.py")}
+    for known in ("33 actions", "one per stitch pattern", "one unseen textile per stitch", "4 unseen"):
+        assert not [name for name, text in sources.items() if known in text], known

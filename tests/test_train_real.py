@@ -173,7 +173,8 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert stretch_row["beyond_frames"] > 0 and stretch_row["ec_curve_beyond_wins"][1] == 2
     markdown = (root / "reports" / "real_nec.md").read_text()
     assert markdown.startswith("# Real textiles") and "| EC curve vs monotone-cubic reference, n_EC = 1 | " in markdown
-    assert "## The stretch split (the stretchiest textiles unseen)" in markdown and "/cubic beyond (wins)" in markdown
+    assert "## The stretch split (the 4 stretchiest textiles unseen)" in markdown
+    assert "## Stitch-stratified splits (4 unseen textiles per seed, stratified by stitch pattern)" in markdown and "/cubic beyond (wins)" in markdown
     for name in ("real_mse_vs_nec.png", "real_beyond_range.png"):
         assert (root / "reports" / "figures" / name).stat().st_size > 1000
 
@@ -260,17 +261,21 @@ def _trained_looking_correction(beyond: str) -> RealForceModule:
     return module
 
 
-def test_the_correction_is_bounded_beyond_the_training_range():
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_correction_is_bounded_beyond_the_training_range(sign):
     u = torch.tensor([[0.6], [1.2], [1.3], [2.0], [40.0]])
-    held = _trained_looking_correction("hold").correction(u)
-    free = _trained_looking_correction("free").correction(u)
-    faded = _trained_looking_correction("fade").correction(u)
+    modules = {beyond: _trained_looking_correction(beyond) for beyond in ("free", "hold", "fade")}
+    for module in modules.values():  # a correction of either sign at the edge of the range
+        module.network[-1].bias.data += sign * 0.05 - module.correction(torch.tensor([[1.2]])) / (180.0 * 1.2)
+    free, held, faded = (modules[b].correction(u) for b in ("free", "hold", "fade"))
     edge = held[1]
-    assert edge != 0.0 and torch.equal(held[:2], free[:2]) and torch.equal(faded[:2], free[:2])  # one function within
+    assert torch.sign(edge) == sign and torch.equal(held[:2], free[:2]) and torch.equal(faded[:2], free[:2])  # within
     assert torch.equal(held[2:], edge.expand(3))  # hold: the value at the edge, however far
-    assert abs(free[-1]) > 10 * abs(edge)  # free: the network extrapolates (the failure being fixed)
-    # fade: linearly from the edge's value to zero over 0.25 in u, zero from there on
-    torch.testing.assert_close(faded[2:], torch.stack([edge * (1 - 0.1 / 0.25), edge * 0, edge * 0]))
+    assert abs(free[-1] - edge) > 10 * abs(edge)  # free: the network extrapolates (the failure being fixed)
+    if sign > 0:  # fade holds a positive correction: dropping it would make the force fall
+        assert torch.equal(faded[2:], edge.expand(3))
+    else:  # and takes a negative one to zero over 0.25 in u, which only steepens the rising curve
+        torch.testing.assert_close(faded[2:], torch.stack([edge * (1 - 0.1 / 0.25), edge * 0, edge * 0]))
 
 
 def test_the_training_range_is_stored_with_the_model(tmp_path):
@@ -355,3 +360,34 @@ def test_real_evaluate_and_inspect_say_when_a_recording_lies_mostly_beyond_the_t
     assert first["beyond_training_range"]["ec_curve n_EC=1"] == per_textile[first["sample_id"]]["beyond_fraction_mean"]
     assert first["relative_strain_range"] == per_textile[first["sample_id"]]["relative_strain_range"]
     assert captured.err.count("warning: ") == len(per_textile)
+
+
+def test_the_cli_cleans_recordings_with_the_projects_params_and_says_which_values(tiny_project, capsys):
+    root, _ = tiny_project
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["real"]["exclude_conditioning"] = False  # a params edit: keep video1
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    pipeline = real.load_directory(root / "recordings", RealConfig(source_dir=str(root / "recordings"),
+                                                                    exclude_conditioning=False))
+
+    assert cli_main(["real", "inspect", str(root / "recordings")]) == 0  # params.yaml of the working directory
+    captured = capsys.readouterr()
+    kept = {t["sample_id"]: t["trials_kept"] for t in json.loads(captured.out)["textiles"]}
+    assert kept == {t.sample_id: [trial.name for trial in t.trials] for t in pipeline.textiles}
+    assert all("video1" in trials for trials in kept.values())
+    assert "real settings from params.yaml: " in captured.err and "exclude_conditioning=False" in captured.err
+
+    other = root / "other.yaml"
+    other.write_text(yaml.safe_dump({"real": {"sigma_max": 150.0}}))
+    assert cli_main(["real", "inspect", str(root / "recordings"), "--params", str(other), "--keep-conditioning"]) == 0
+    captured = capsys.readouterr()
+    assert f"real settings from {other}; from flags: exclude_conditioning: " in captured.err
+    assert "sigma_max=150.0" in captured.err
+    at_150 = real.load_directory(root / "recordings", RealConfig(source_dir=str(root / "recordings"), sigma_max=150.0,
+                                                                  exclude_conditioning=False))
+    first, expected = json.loads(captured.out)["textiles"][0], at_150.textiles[0]
+    assert first["sample_id"] == expected.sample_id and "video1" in first["trials_kept"]
+    assert first["ec_n_per_m"]["video1"]["1"] == expected.trials[0].ec[1].tolist()  # the EC read at σ_max = 150
+
+    assert cli_main(["real", "inspect", str(root / "recordings"), "--params", str(root / "missing.yaml")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {root / 'missing.yaml'}: no such params file"

@@ -132,6 +132,12 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
     assert {"per_textile.csv", "0_forecast.png", "0.pt"} <= {a.path for a in client.list_artifacts(runs["ec1-seed0"].info.run_id)}
     assert runs["ec1-seed0"].data.params["variant"] == "ec1" and "dataset_dvc_md5" in runs["ec1-seed0"].data.params
     assert runs["ec1-seed0"].data.tags["version.pybullet"] and runs["ec1-seed0"].data.tags["version.torch-geometric"]
+    # the numerics path the run took: fused kernels (with their build flags) or eager, and its threads
+    from elastic_context.models import fused
+    tags = runs["ec1-seed0"].data.tags
+    expected_path = "fused" if fused.fused_available() else "eager"
+    assert tags["numerics.path"] == expected_path and tags["numerics.threads"] == "2"
+    assert tags["numerics.cflags"] == (" ".join(fused.CFLAGS) if expected_path == "fused" else "none")
 
 
 def test_a_saved_model_rolls_out_again_through_sim_evaluate(tmp_path, episodes, monkeypatch, capsys):

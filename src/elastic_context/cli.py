@@ -58,10 +58,25 @@ def _cmd_ec(args: argparse.Namespace) -> int:
 
 
 def _real_config(args: argparse.Namespace):
-    from elastic_context.config import RealConfig
+    """The `real:` settings the pipeline cleans with (--params, default params.yaml where it exists),
+    with the command's flags over them; one line on stderr says which values were used."""
+    from elastic_context.config import DEFAULT_PARAMS, RealConfig, load_params
 
-    return RealConfig(source_dir=str(args.dir), sigma_max=args.sigma_max,
-                      exclude_conditioning=not args.keep_conditioning)
+    path = Path(args.params) if args.params else DEFAULT_PARAMS
+    if args.params or path.is_file():
+        base, origin = load_params(path).real, str(path)
+    else:
+        base, origin = RealConfig(), "the built-in defaults (no params.yaml here)"
+    overrides = {}
+    if args.sigma_max is not None:
+        overrides["sigma_max"] = args.sigma_max
+    if args.keep_conditioning:
+        overrides["exclude_conditioning"] = False
+    cfg = base.model_copy(update={"source_dir": str(args.dir), **overrides})
+    used = ", ".join(f"{key}={value}" for key, value in cfg.model_dump().items() if key != "source_dir")
+    changed = f"; from flags: {', '.join(sorted(overrides))}" if overrides else ""
+    print(f"real {args.real_command}: real settings from {origin}{changed}: {used}", file=sys.stderr)
+    return cfg
 
 
 def _load_real(directory: Path, cfg):
@@ -99,10 +114,11 @@ def _warn_beyond(beyond: dict[str, dict[str, float]], ranges: dict[str, list[flo
 def _cmd_real_inspect(args: argparse.Namespace) -> int:
     from elastic_context.data import real
 
-    result = _load_real(Path(args.dir), _real_config(args))
+    cfg = _real_config(args)
+    result = _load_real(Path(args.dir), cfg)
     summary = real.json_ready(real.summarize(result))
-    ranges = _relative_strain_ranges(result.textiles, args.sigma_max)
-    beyond = _beyond_fractions(result.textiles, args.models, args.sigma_max) if args.models else {}
+    ranges = _relative_strain_ranges(result.textiles, cfg.sigma_max)
+    beyond = _beyond_fractions(result.textiles, args.models) if args.models else {}
     for textile in summary["textiles"]:
         textile["relative_strain_range"] = ranges[textile["sample_id"]]
         if args.models:
@@ -112,23 +128,24 @@ def _cmd_real_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _beyond_fractions(textiles, models_dir: str, sigma_max: float) -> dict[str, dict[str, float]]:
+def _beyond_fractions(textiles, models_dir: str) -> dict[str, dict[str, float]]:
     """Per textile and saved (model, n_EC): the share of its test frames beyond the models' training
     range, mean over the saved seeds and splits."""
     shares: dict[str, dict[str, list[float]]] = {t.sample_id: {} for t in textiles}
     for forecaster, _meta in _load_models(models_dir):
-        for textile_id, share in _model_beyond_fraction(forecaster, textiles, sigma_max).items():
+        for textile_id, share in _model_beyond_fraction(forecaster, textiles).items():
             shares[textile_id].setdefault(f"{forecaster.model} n_EC={forecaster.n_ec}", []).append(share)
     return {t: {name: float(np.mean(values)) for name, values in sorted(f.items())} for t, f in shares.items()}
 
 
-def _model_beyond_fraction(forecaster, textiles, sigma_max: float) -> dict[str, float]:
+def _model_beyond_fraction(forecaster, textiles) -> dict[str, float]:
     from elastic_context.data import real_samples as rs
 
     fractions = {}
     for textile in textiles:
         context, targets, _ = rs.test_pairs(textile)
-        u = np.concatenate([rs.relative_strain(t.step_strain, context, forecaster.n_ec, sigma_max) for t in targets])
+        u = np.concatenate([rs.relative_strain(t.step_strain, context, forecaster.n_ec, forecaster.sigma_max)
+                            for t in targets])
         fractions[textile.sample_id] = float(np.mean(u > forecaster.train_range[1]))
     return fractions
 
@@ -180,16 +197,17 @@ def _cmd_real_evaluate(args: argparse.Namespace) -> int:
     from elastic_context.data import real_samples as rs
 
     args.dir = args.data_dir
-    result = _load_real(Path(args.data_dir), _real_config(args))
+    cfg = _real_config(args)
+    result = _load_real(Path(args.data_dir), cfg)
     runs: dict[tuple[str, int], list] = {}
     for forecaster, meta in _load_models(args.models):
         scores = rs.per_textile_mse(result.textiles, lambda x, c, t: forecaster.predict(x, c, t.step_strain))
-        beyond = _model_beyond_fraction(forecaster, result.textiles, args.sigma_max)
+        beyond = _model_beyond_fraction(forecaster, result.textiles)
         runs.setdefault((forecaster.model, forecaster.n_ec), []).append(
             ({tid: {"mse": value, "beyond_fraction": beyond[tid]} for tid, value in scores.items()},
              set(meta["train_textiles"])))
     same_trial = [t.sample_id for t in result.textiles if rs.test_pairs(t)[2]]
-    ranges = _relative_strain_ranges(result.textiles, args.sigma_max)
+    ranges = _relative_strain_ranges(result.textiles, cfg.sigma_max)
     output: dict[str, dict] = {}
     beyond_by_textile: dict[str, dict[str, float]] = {t: {} for t in ranges}
     for (model, n_ec), seeds in sorted(runs.items()):
@@ -310,9 +328,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
     evaluate.add_argument("--models", default="data/models/real", help="trained models, <split>/<model>/<n_ec>/<seed>.pt")
     for sub in (inspect, evaluate):
-        sub.add_argument("--sigma-max", type=float, default=180.0, help="σ_max [N/m] (default 180)")
+        sub.add_argument("--params", help="params file whose `real:` settings clean the recordings, as the pipeline "
+                                          "does (default: params.yaml where it exists, else the built-in defaults)")
+        sub.add_argument("--sigma-max", type=float, help="σ_max [N/m] (default: real.sigma_max of the params)")
         sub.add_argument("--keep-conditioning", action="store_true",
-                         help="keep video1 (by default excluded as the conditioning stretch)")
+                         help="keep video1 (default: real.exclude_conditioning of the params, which excludes it)")
     inspect.set_defaults(handler=_cmd_real_inspect)
     evaluate.set_defaults(handler=_cmd_real_evaluate)
 

@@ -51,11 +51,12 @@ def scheduler_address() -> str | None:
 
 @functools.cache
 def code_digest(package_dir: Path | None = None) -> str:
-    """A digest of this package's Python sources: equal on a client and a worker that run the same
-    code. Read once per process: the code a process runs does not change under it."""
+    """A digest of every source of this package that changes a result: the Python modules and the
+    C++ kernels (their build flags are in models/fused.py). Equal on a client and a worker that run
+    the same code. Read once per process: the code a process runs does not change under it."""
     root = package_dir or Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    for path in sorted([*root.rglob("*.py"), *root.rglob("*.cpp")]):
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]

@@ -147,6 +147,15 @@ def uses_kernel(x: torch.Tensor, hidden: int) -> bool:
     return True
 
 
+def numerics(device: torch.device, hidden: int) -> dict[str, str]:
+    """How this process computes a GNN `hidden` units wide on `device` (MLflow tags): through the
+    fused kernels with their build flags, or the eager path; and the torch thread count. Float32
+    results differ between the two paths and between build flags."""
+    fused = uses_kernel(torch.empty(0, device=device), hidden)
+    return {"numerics.path": "fused" if fused else "eager", "numerics.cflags": " ".join(CFLAGS) if fused else "none",
+            "numerics.threads": str(torch.get_num_threads())}
+
+
 class _MLP(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, U1, b1, ln_w, ln_b, U2, b2, eps):

@@ -73,6 +73,7 @@ class ECGraphNet(nn.Module):
     def __init__(self, n_ec: int, hidden: int = 16, steps: int = 8):
         super().__init__()
         self.n_ec = n_ec
+        self.hidden = hidden
         self.node_encoder = mlp(NODE_INPUT, (hidden,), hidden, layer_norm=True)
         self.edge_encoder = mlp(edge_input_dim(n_ec), (hidden,), hidden, layer_norm=True)
         self.blocks = nn.ModuleList(ProcessorBlock(hidden) for _ in range(steps))

@@ -27,8 +27,10 @@ class RealForceModule(pl.LightningModule):
     `train_range` stores the [min, max] of the range variable u over the training samples (fitted
     with the normalisers). Past its max, `beyond` says what the correction does where it has never
     seen data: `free` evaluates the network there; `hold` keeps c at its value at the max (bounded,
-    continuous; the base's own slope continues); `fade` takes that value to zero linearly over
-    `fade_width` in u. Within the range all three are the same function, so training is too.
+    continuous; the base's own slope continues); `fade` takes a negative edge value to zero
+    linearly over `fade_width` in u and holds a positive one, so that the forecast returns towards
+    its base curve without ever softening (the base is monotone). Within the range all three are
+    the same function, so training is too.
 
     Batches are (features (B, F), force (B,) [N], width (B,) [m], base stress (B,) [N/m]).
     """
@@ -73,7 +75,9 @@ class RealForceModule(pl.LightningModule):
             features = torch.minimum(features, self.train_range[1])  # the inputs within the range, unchanged
         correction = self.residual_scale * features[:, 0] * self.network(self.input_norm(features)).squeeze(-1)
         if self.beyond == "fade":
-            correction = correction * torch.clamp(1.0 - (u - self.train_range[1]) / self.fade_width, 0.0, 1.0)
+            fade = torch.clamp(1.0 - (u - self.train_range[1]) / self.fade_width, 0.0, 1.0)
+            # a positive correction is held: fading it would make the force fall as the strain grows
+            correction = torch.where(correction > 0, correction, correction * fade)
         return correction
 
     def model_step(self, batch) -> tuple[torch.Tensor, torch.Tensor]:

@@ -31,8 +31,8 @@ REFERENCES = (  # (key in a run's detail, label): no learning, from the EC point
 )
 
 
-SPLIT_TITLES = {"stitch": "Stitch-stratified splits (one unseen textile per stitch pattern and seed)",
-                "stretch": "The stretch split (the stretchiest textiles unseen)"}
+SPLIT_TITLES = {"stitch": "Stitch-stratified splits ({n} unseen textiles per seed, stratified by stitch pattern)",
+                "stretch": "The stretch split (the {n} stretchiest textiles unseen)"}
 # the tolerance of "no worse than the no-learning curve it corrects" beyond the training range (issue bar)
 BEYOND_TOLERANCE = 1.05
 
@@ -178,7 +178,8 @@ def markdown(summaries: dict[str, dict]) -> str:
         "loading curve.",
     ]
     for split, summary in summaries.items():
-        lines += ["", f"## {SPLIT_TITLES.get(split, split)}", "", *_split_markdown(summary)]
+        unseen = len(next(iter(summary["splits"].values())))
+        lines += ["", f"## {SPLIT_TITLES.get(split, split).format(n=unseen)}", "", *_split_markdown(summary)]
     lines += ["", "![MSE vs n_EC](figures/real_mse_vs_nec.png)", "",
               "![MSE beyond the training range](figures/real_beyond_range.png)", ""]
     return "\n".join(lines)
@@ -228,9 +229,10 @@ def range_markdown(summary: dict) -> list[str]:
     models, rows = summary["models"], summary["range_rows"]
     names = [(m, MODEL_LABELS.get(m, m).split(" (")[0]) for m in models] + [
         ("pchip_reference", "monotone cubic"), ("reference", "linear"), ("floor", "floor")]
-    u_max = sorted({round(u, 3) for row in rows for u in row["u_max_per_seed"].values()})
+    u_max = sorted({round(u, 3) for row in rows if row["n_ec"] >= 1 for u in row["u_max_per_seed"].values()})
     lines = [f"A test frame is *beyond* when its u = ε/ε(σ_max) exceeds the largest u of the run's training "
-             f"samples (here {', '.join(f'{u:g}' for u in u_max)} over the runs); MSE [N²] pooled over a run's "
+             f"samples (here {', '.join(f'{u:g}' for u in u_max) or '—'} over the runs with an EC; with n_EC = 0, "
+             "u is the strain itself); MSE [N²] pooled over a run's "
              "frames on each side, mean ± std over the seeds that have such frames (ddof = 1). *ratio*: a model's "
              "beyond MSE over the monotone cubic's on the same frames (ratio of the means over seeds).", "",
              "| n_EC | frames within / beyond | " + " | ".join(f"{label}, within" for _, label in names) + " | "

@@ -116,7 +116,8 @@ def declared_metrics(summary: dict) -> dict:
 
 def markdown(summary: dict) -> str:
     lines = ["# Table I: force-forecasting rollout on unseen simulated textiles", "",
-             "Rollout from the first graph of each test textile over the 33 actions, predictions fed back.",
+             f"Rollout from the first graph of each test textile over the {summary['n_actions']} actions, predictions "
+             "fed back.",
              "Ours: mean ± std (ddof = 1) over test textiles and seeds; force MSE [N²], graph MSE [m²] (mean squared",
              "node-position error). Paper: its Table I, whose columns are printed with the units [N] and [m].", "",
              "| model | force MSE [N²] (ours) | graph MSE [m²] (ours) | force error [N] (paper) | graph error [m] (paper) |",
@@ -162,8 +163,16 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+# What the words "alike" and "fails at the extremes" mean, stated once: graph errors within this
+# factor of each other, and a baseline error on the outer fifths of k at least this factor of its
+# error on the middle ones.
+GRAPH_ALIKE_FACTOR = 1.25
+EXTREMES_FACTOR = 2.0
+
+
 def reading(summary: dict) -> list[str]:
-    """What the headline numbers say, in words, with the numbers they rest on."""
+    """What the headline numbers say, in words, with the numbers they rest on; each conclusion is
+    chosen by the comparison it states (another sentence says what the numbers show otherwise)."""
     intervals, comparisons = summary.get("ratio_intervals", {}), summary["comparisons"]
     if "baseline_over_ec1" not in intervals or "ec1_vs_baseline" not in comparisons:
         return []
@@ -176,20 +185,37 @@ def reading(summary: dict) -> list[str]:
              f"{ratio['min_per_seed']:.1f}×."]
     if "ec1_over_oracle" in intervals:
         oracle = intervals["ec1_over_oracle"]
-        lines.append(f"- ec1's error is {oracle['ratio']:.2f}× that of the oracle, which is given the simulator's "
-                     f"true k (interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×); the paper reports "
-                     f"{summary['paper_ratios']['ec1_over_oracle']:.2f}×: one EC value, measured by stretching the "
-                     "textile, tells the model as much as the true stiffness does.")
+        numbers = (f"- ec1's error is {oracle['ratio']:.2f}× that of the oracle, which is given the simulator's "
+                   f"true k (interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×); the paper reports "
+                   f"{summary['paper_ratios']['ec1_over_oracle']:.2f}×")
+        if oracle["ci95_low"] <= 1.0:
+            lines.append(numbers + ": one EC value, measured by stretching the textile, tells the model as much as "
+                                   "the true stiffness does.")
+        else:
+            lines.append(numbers + ": the whole interval lies above 1, so the true stiffness tells the model more "
+                                   "than one EC value does.")
     graphs = [row["graph_mse_mean"] for row in summary["rows"].values()]
-    lines.append(f"- Graph errors (node positions) range {min(graphs):.2e}–{max(graphs):.2e} m² across variants "
-                 f"({max(graphs) / min(graphs):.2f}× apart): all variants move the cloth alike; what EC changes "
-                 "is the force.")
+    spread = max(graphs) / min(graphs)
+    graph_numbers = (f"- Graph errors (node positions) range {min(graphs):.2e}–{max(graphs):.2e} m² across variants "
+                     f"({spread:.2f}× apart)")
+    force_differs = ratio["ci95_low"] > 1.0
+    if spread <= GRAPH_ALIKE_FACTOR:
+        lines.append(graph_numbers + (": all variants move the cloth alike; what EC changes is the force." if force_differs
+                                      else ": all variants move the cloth alike, and the force interval above "
+                                           "includes no difference either."))
+    else:
+        lines.append(graph_numbers + f": more than {GRAPH_ALIKE_FACTOR:g}× apart, so the variants do not move the "
+                                     "cloth alike.")
     extremes = summary.get("baseline_error_by_k")
     if extremes:
-        lines.append(f"- Where the baseline fails (figure of error against k): its error on the softest and stiffest "
-                     f"fifths of the tested k is {extremes['outer_over_inner']:.1f}× its error on the middle three "
-                     f"fifths (means {extremes['outer_mean']:.3f} vs {extremes['inner_mean']:.3f} N²); it forecasts "
-                     "one average textile.")
+        numbers = (f"- Where the baseline fails (figure of error against k): its error on the softest and stiffest "
+                   f"fifths of the tested k is {extremes['outer_over_inner']:.1f}× its error on the middle three "
+                   f"fifths (means {extremes['outer_mean']:.3f} vs {extremes['inner_mean']:.3f} N²)")
+        if extremes["outer_over_inner"] >= EXTREMES_FACTOR:
+            lines.append(numbers + "; it forecasts one average textile.")
+        else:
+            lines.append(numbers + f"; less than {EXTREMES_FACTOR:g}×, so its error is not concentrated at the "
+                                   "extremes of k.")
     return lines
 
 
@@ -245,9 +271,10 @@ def plot_error_by_k(path: str | Path, runs: dict[str, dict[int, dict]]) -> None:
     plt.close(fig)
 
 
-def write_report(results_dir: str | Path, out_dir: str | Path, variants, seeds) -> dict:
+def write_report(results_dir: str | Path, out_dir: str | Path, variants, seeds, n_actions: int) -> dict:
     runs = collect(results_dir, variants, seeds)
     summary = summarize(runs)
+    summary["n_actions"] = n_actions
     shown = [v for v in ("baseline", "ec1") if v in runs] or list(variants)[:2]
     figure = Path(out_dir) / "figures" / "sim_forecasts.png"
     plot_forecasts(figure, results_dir, shown, min(seeds))

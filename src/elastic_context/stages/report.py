@@ -31,7 +31,8 @@ def run(params_path: Path, real_results: Path, sim_results: Path, out: Path) -> 
     remove_stale_temporaries(out, out / "figures")
     summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
                                 params.train_real.n_ec, params.train_real.seeds)
-    table = sim.write_report(sim_results, out, params.train_sim.variants, params.train_sim.seeds)
+    table = sim.write_report(sim_results, out, params.train_sim.variants, params.train_sim.seeds,
+                             params.simulate.n_actions)
     figures = []
     for source, name, caption in COPIED_FIGURES:
         if not Path(source).is_file():

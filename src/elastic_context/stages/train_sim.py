@@ -61,7 +61,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     finals = {f"test/{name}": value for name, value in result.aggregate().items()}
     metrics = tracking.run_metrics(result.history, {**finals, "test/one_step_force_mse": result.one_step_force_mse})
     tracking.record_run(client, experiment_id, f"{variant}-seed{seed}",
-                        {"variant": variant, "seed": str(seed), "ran_on": outcome.ran_on}, run_params, metrics,
+                        {"variant": variant, "seed": str(seed), "ran_on": outcome.ran_on, **result.numerics}, run_params, metrics,
                         [figure, checkpoint], {"per_textile.csv": sim_per_textile_csv(result)},
                         outcome.started_ms, outcome.ended_ms)
     payload = sim_detail(result)
