@@ -91,6 +91,7 @@ stages:
       - train_real.ec_curve_tail
       - train_real.ec_curve_beyond
       - train_real.ec_curve_fade_width
+      - train_real.threads
       - train_real.accelerator
     outs:
       - data/models/real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.pt

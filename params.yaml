@@ -14,6 +14,14 @@ real:
   exclude_conditioning: true
   exclude_preloaded: true
   min_frames: 50
+  # corruption guards (none fires on the 16 public files; docs/reliability.md)
+  tracking_glitch_mm: 2.0         # a clamp length this far from its rolling median is a tracking glitch
+  max_length_jump_fraction: 0.1   # of l0, between consecutive kept frames (public files: at most 1.8 %)
+  min_length_fraction: 0.9        # of l0: a stretch never brings the clamps closer than this
+  max_force_jump_fraction: 0.4    # of the trial's peak force, between consecutive frames (public files: at most 20 %)
+  collapse_fraction: 0.5          # a fall before the peak by more than this share of what was reached ...
+  collapse_min_drop_n: 8.0        # ... and by more than this [N] rejects the trial (public holds: at most 5.8 N)
+  max_after_peak_fraction: 0.25   # of the frames: a peak earlier than this before the end rejects the trial
 
 train_real:
   models: [mlp, ec_curve]     # mlp: the paper's 2×8 MLP on [strain, log EC]; ec_curve: the EC points' monotone cubic + a learned correction (docs/data.md)
@@ -29,6 +37,7 @@ train_real:
   ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen: docs/real_extrapolation_selection.md)
   ec_curve_beyond: fade       # ec_curve's correction past its training range: free, hold (its value at the edge) or fade (to zero)
   ec_curve_fade_width: 0.1    # in u, the width over which `fade` takes the correction to zero
+  threads: 1                  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
   accelerator: cpu            # or cuda (eager PyTorch on the GPU; docs/benchmarks.md: what a GPU buys at this size)
 
 simulate:
@@ -48,6 +57,30 @@ simulate:
   task_speed: 0.1             # m/s
   a_max_m: 0.12               # paper
   n_actions: 33               # paper
+  # the scene (docs/data.md says why each value)
+  n_vertices: 25              # cloth mesh: 25 x 25 vertices
+  side_m: 0.18                # cloth side l0 (paper)
+  friction: 0.5
+  collision_margin_m: 0.003
+  face_contact: 1             # PyBullet's useFaceContact
+  gripper_mass_kg: 0.2
+  kp: 400.0                   # N/m, the grippers' PD gain (critically damped)
+  grasp_count: 5              # vertices of each grasped edge held by a gripper
+  sphere_radius_m: 0.05
+  cloth_height_m: 0.08        # cloth plane above the sphere centre
+  max_node_speed: 20.0        # m/s: stability guard
+  max_force: 200.0            # N: stability guard
+  max_penetration_m: 0.01     # into the sphere: stability guard
+  # the episode
+  area_m2: 0.00018            # cross-section A0 (paper)
+  stretch_settle_s: 0.5       # the hanging cloth must be at rest before the tare
+  task_settle_s: 0.25
+  max_stretch_strain: 1.5     # a stretch that has not reached sigma_max_pa by then fails
+  n_coarse: 12                # graph resolution: 12 x 12 nodes
+  contact_rise_n: 0.05        # force rise over its running minimum that marks first contact
+  max_approach_m: 0.15        # descent without contact that fails the textile
+  smooth_window: 21           # Savitzky-Golay window of the forces (paper)
+  smooth_polyorder: 3
 
 train_sim:
   variants: [baseline, oracle, ec1]  # Table I's question; ec2 and ec5 run in the paper profile (30-min budget)

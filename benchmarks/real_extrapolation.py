@@ -22,8 +22,8 @@ full` it shows every candidate on the reported stretch split instead, for the re
 (docs/real_extrapolation_stretch_seeds0-5.md).
 
 `report` trains every split × model × n_EC × seed of the params (seeds 0–5 by default: the paper
-profile's) into results files laid out as the stage's, and writes the report module's tables from
-them to docs/real_nec_seeds0-5/.
+profile's), keeps each run's results in docs/real_nec_seeds0-5/runs.jsonl, and writes the report
+module's tables and figures from them there (reports/real.py, as the report stage does).
 
 Pooled MSE: the squared force errors of all of a run's test frames on either side of its training
 range, averaged (real_samples.range_scores); across seeds, mean ± std (ddof = 1).
@@ -35,6 +35,7 @@ import argparse
 import json
 import multiprocessing
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -189,10 +190,12 @@ def report(args) -> None:
     tasks = [{"split": split, "model": model, "n_ec": n_ec, "seed": seed}
              for split in cfg.splits for model in cfg.models for n_ec in cfg.n_ec for seed in args.seeds]
     rows = _run_all(tasks, _report_run, out_dir / "runs.jsonl", args.jobs, args.dataset, args.params)
-    results = out_dir / "results"
-    for row in rows:
-        write_json_atomic(results / row["split"] / row["model"] / str(row["n_ec"]) / f"{row['seed']}.json", row["detail"])
-    real_report.write_report(results, out_dir, cfg.splits, cfg.models, cfg.n_ec, args.seeds)
+    with tempfile.TemporaryDirectory() as scratch:  # the stage's results layout, which the report reads
+        results = Path(scratch)
+        for row in rows:
+            write_json_atomic(results / row["split"] / row["model"] / str(row["n_ec"]) / f"{row['seed']}.json",
+                              row["detail"])
+        real_report.write_report(results, out_dir, cfg.splits, cfg.models, cfg.n_ec, args.seeds)
     print((out_dir / "real_nec.md").read_text())
 
 

@@ -58,8 +58,9 @@ def _cmd_ec(args: argparse.Namespace) -> int:
 
 
 def _real_config(args: argparse.Namespace):
-    """The `real:` settings the pipeline cleans with (--params, default params.yaml where it exists),
-    with the command's flags over them; one line on stderr says which values were used."""
+    """(settings, the line that says which values they are): the `real:` settings the pipeline cleans
+    with (--params, default params.yaml where it exists), with the command's flags over them. The
+    line goes to stderr once the command has succeeded, so that an error stays one line."""
     from elastic_context.config import DEFAULT_PARAMS, RealConfig, load_params
 
     path = Path(args.params) if args.params else DEFAULT_PARAMS
@@ -75,8 +76,7 @@ def _real_config(args: argparse.Namespace):
     cfg = base.model_copy(update={"source_dir": str(args.dir), **overrides})
     used = ", ".join(f"{key}={value}" for key, value in cfg.model_dump().items() if key != "source_dir")
     changed = f"; from flags: {', '.join(sorted(overrides))}" if overrides else ""
-    print(f"real {args.real_command}: real settings from {origin}{changed}: {used}", file=sys.stderr)
-    return cfg
+    return cfg, f"real {args.real_command}: real settings from {origin}{changed}: {used}"
 
 
 def _load_real(directory: Path, cfg):
@@ -114,7 +114,7 @@ def _warn_beyond(beyond: dict[str, dict[str, float]], ranges: dict[str, list[flo
 def _cmd_real_inspect(args: argparse.Namespace) -> int:
     from elastic_context.data import real
 
-    cfg = _real_config(args)
+    cfg, settings = _real_config(args)
     result = _load_real(Path(args.dir), cfg)
     summary = real.json_ready(real.summarize(result))
     ranges = _relative_strain_ranges(result.textiles, cfg.sigma_max)
@@ -124,6 +124,7 @@ def _cmd_real_inspect(args: argparse.Namespace) -> int:
         if args.models:
             textile["beyond_training_range"] = beyond[textile["sample_id"]]
     print(json.dumps(summary, indent=2))
+    print(settings, file=sys.stderr)
     _warn_beyond({t: {k: v for k, v in f.items() if " n_EC=0" not in k} for t, f in beyond.items()}, ranges)
     return 0
 
@@ -197,7 +198,7 @@ def _cmd_real_evaluate(args: argparse.Namespace) -> int:
     from elastic_context.data import real_samples as rs
 
     args.dir = args.data_dir
-    cfg = _real_config(args)
+    cfg, settings = _real_config(args)
     result = _load_real(Path(args.data_dir), cfg)
     runs: dict[tuple[str, int], list] = {}
     for forecaster, meta in _load_models(args.models):
@@ -219,6 +220,7 @@ def _cmd_real_evaluate(args: argparse.Namespace) -> int:
                 beyond_by_textile[textile][f"{model} n_EC={n_ec}"] = values["beyond_fraction_mean"]
         output.setdefault(model, {})[str(n_ec)] = scored
     print(json.dumps(output, indent=2))
+    print(settings, file=sys.stderr)
     _warn_beyond(beyond_by_textile, ranges)
     return 0
 

@@ -81,6 +81,14 @@ class RealConfig(Section):
     exclude_conditioning: Flag = True  # drop video1, the systematically stiffer first stretch
     exclude_preloaded: Flag = True  # drop trials whose first frames are missing
     min_frames: Annotated[int, Strict(), Field(ge=3)] = 50
+    # corruption guards (data/real.py; none fires on the 16 public files: docs/reliability.md)
+    tracking_glitch_mm: Positive = 2.0  # a clamp length this far from its rolling median is a tracking glitch
+    max_length_jump_fraction: Positive = 0.1  # of l0, between consecutive kept frames (public files: ≤ 1.8 %)
+    min_length_fraction: Positive = 0.9  # of l0: a stretch never brings the clamps closer than this
+    max_force_jump_fraction: Positive = 0.4  # of the trial's peak force, between consecutive frames (public: ≤ 20 %)
+    collapse_fraction: Positive = 0.5  # a fall before the peak by more than this share of what was reached …
+    collapse_min_drop_n: Positive = 8.0  # … and more than this [N] rejects the trial (public holds: ≤ 5.8 N)
+    max_after_peak_fraction: Positive = 0.25  # of the frames: a peak earlier than this before the end rejects it
 
 
 class TrainRealConfig(Section):
@@ -99,6 +107,7 @@ class TrainRealConfig(Section):
     ec_curve_tail: Literal["tangent", "curvature"] = "curvature"  # ec_curve's base past the last EC point
     ec_curve_beyond: Literal["free", "hold", "fade"] = "fade"  # its correction past the training range
     ec_curve_fade_width: Positive = 0.1  # in u, for ec_curve_beyond: fade
+    threads: Count = 1  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
     accelerator: Accelerator = "cpu"
 
 
@@ -120,6 +129,30 @@ class SimulateConfig(Section):
     task_speed: Positive = 0.1
     a_max_m: Positive = 0.12
     n_actions: Count = 33
+    # the scene (sim/records.py SceneConfig; docs/data.md says why each value)
+    n_vertices: Annotated[int, Strict(), Field(ge=3)] = 25  # cloth mesh: n × n vertices
+    side_m: Positive = 0.18  # cloth side l0
+    friction: NonNegative = 0.5
+    collision_margin_m: Positive = 0.003
+    face_contact: Annotated[int, Strict(), Field(ge=0, le=1)] = 1  # PyBullet's useFaceContact
+    gripper_mass_kg: Positive = 0.2
+    kp: Positive = 400.0  # N/m, the grippers' PD gain (critically damped)
+    grasp_count: Count = 5  # vertices of each grasped edge held by a gripper
+    sphere_radius_m: Positive = 0.05
+    cloth_height_m: Positive = 0.08  # cloth plane above the sphere centre
+    max_node_speed: Positive = 20.0  # m/s: the stability guard
+    max_force: Positive = 200.0  # N: the stability guard
+    max_penetration_m: Positive = 0.01  # into the sphere: the stability guard
+    # the episode (sim/records.py EpisodeConfig)
+    area_m2: Positive = 0.18e-3  # cross-section A0 (paper)
+    stretch_settle_s: Positive = 0.5  # the hanging cloth must be at rest before the tare
+    task_settle_s: Positive = 0.25
+    max_stretch_strain: Positive = 1.5  # a stretch that has not reached sigma_max_pa by then fails
+    n_coarse: Annotated[int, Strict(), Field(ge=2)] = 12  # graph resolution: n × n nodes
+    contact_rise_n: Positive = 0.05  # force rise over its running minimum that marks first contact
+    max_approach_m: Positive = 0.15  # descent without contact that fails the textile
+    smooth_window: Annotated[int, Strict(), Field(ge=3)] = 21  # Savitzky–Golay window of the forces (paper)
+    smooth_polyorder: Count = 3
 
     def k_values(self) -> list[int]:
         return list(range(self.k_start, self.k_stop + 1, self.k_step))

@@ -10,17 +10,19 @@ Per trial (documented choices):
   `outlier_window` frames by more than `outlier_threshold_n`, or from the rolling median of
   4·`outlier_window` + 1 frames by more than 3·`outlier_threshold_n` (runs of misreads); such
   frames are dropped.
-- Single ramp: a trial whose force falls before its peak by more than max(8 N, half of what it
-  already reached), or whose peak comes before its last quarter of frames, is rejected (in the
-  public files relaxation drops at most 5.8 N and the peak lies in the last 8.4 % of frames).
-  Nor may the force rise between two frames by more than MAX_FORCE_JUMP_FRACTION of the trial's
-  peak (the public files: at most 20 %): a long run of zeroed or missing forces ends in such a jump.
+- Single ramp: a trial whose force falls before its peak by more than max(`collapse_min_drop_n`,
+  `collapse_fraction` of what it already reached), or whose peak comes before its last
+  `max_after_peak_fraction` of frames, is rejected (in the public files relaxation drops at most
+  5.8 N and the peak lies in the last 8.4 % of frames). Nor may the force rise between two frames
+  by more than `max_force_jump_fraction` of the trial's peak (the public files: at most 20 %): a
+  long run of zeroed or missing forces ends in such a jump.
 - Tracking glitches: a frame whose clamp-to-clamp length differs from the rolling median of
-  `outlier_window` frames by more than TRACKING_GLITCH_MM is dropped (none in the 16 public
+  `outlier_window` frames by more than `tracking_glitch_mm` is dropped (none in the 16 public
   files; it guards against corrupted or mistracked positions silently bending the curve). A run
   of bad frames longer than that window is its own median, so a trial whose clamp distance then
-  still jumps between consecutive frames by more than MAX_LENGTH_JUMP_FRACTION of l0 is rejected
-  (the public files move at most 1.8 % of l0 per frame).
+  still jumps between consecutive frames by more than `max_length_jump_fraction` of l0, or falls
+  below `min_length_fraction` of l0, is rejected (the public files move at most 1.8 % of l0 per
+  frame). All of these are `real.*` params.
 - Length L = clamp-to-clamp distance (Euclidean, mm/px scaled); l0 = L at the first frame;
   strain = (L − l0)/l0; line stress = F / width [N/m].
 - Loading curve: the monotone envelope of ec.loading_envelope (isotonic regression up to the peak).
@@ -48,9 +50,6 @@ from elastic_context.data.real_records import Textile, Trial
 from elastic_context.errors import DataError
 
 FILE_PREFIX = "outputData_"
-TRACKING_GLITCH_MM = 2.0
-MAX_LENGTH_JUMP_FRACTION = 0.1  # of l0, between consecutive kept frames
-MAX_FORCE_JUMP_FRACTION = 0.4  # of the trial's peak force, between consecutive kept frames
 _VIDEO = re.compile(r"^video(\d+)$")
 CONDITIONING_REASON = "conditioning first stretch (real.exclude_conditioning)"
 # A file whose only trial is video1 is excluded rather than used: the first stretch is systematically
@@ -165,27 +164,23 @@ def clean_outliers(forces: np.ndarray, window: int, threshold: float) -> np.ndar
     return (np.abs(forces - short) <= threshold) & (np.abs(forces - wide) <= 3 * threshold)
 
 
-COLLAPSE_FRACTION = 0.5
-COLLAPSE_MIN_DROP_N = 8.0  # relaxation in the holds of the 16 public files drops at most 5.8 N (21 %)
-MAX_AFTER_PEAK_FRACTION = 0.25  # the public files peak in their last 8.4 % of frames at most
-
-
-def _check_single_ramp(forces: np.ndarray) -> None:
+def _check_single_ramp(forces: np.ndarray, cfg: RealConfig) -> None:
     """Each trial is one loading ramp. Reject a trial whose force falls, before its peak, by more than
-    max(8 N, half of what it already reached), or whose peak lies before the last quarter of its
-    frames: runs of misreads or missing frames that no filter can repair."""
+    max(real.collapse_min_drop_n, real.collapse_fraction of what it already reached), or whose peak
+    lies before the last real.max_after_peak_fraction of its frames: runs of misreads or missing
+    frames that no filter can repair (the public files peak in their last 8.4 % of frames)."""
     peak = int(np.argmax(forces))
-    if forces.size - 1 - peak > MAX_AFTER_PEAK_FRACTION * forces.size:
+    if forces.size - 1 - peak > cfg.max_after_peak_fraction * forces.size:
         raise DataError(f"the force peaks at frame {peak} of {forces.size}, long before the end: "
                         "not a single loading ramp (misread plateau or unloading)")
     rises = np.diff(forces)
-    if rises.size and float(rises.max()) > MAX_FORCE_JUMP_FRACTION * float(forces[peak]):
+    if rises.size and float(rises.max()) > cfg.max_force_jump_fraction * float(forces[peak]):
         frame = int(np.argmax(rises))
         raise DataError(f"force jumps by {rises[frame]:.2f} N ({rises[frame] / forces[peak]:.0%} of its peak) after "
                         f"frame {frame}: misread or missing frames")
     branch = forces[: peak + 1]
     reached = np.maximum.accumulate(branch)
-    collapsed = reached - branch > np.maximum(COLLAPSE_MIN_DROP_N, COLLAPSE_FRACTION * reached)
+    collapsed = reached - branch > np.maximum(cfg.collapse_min_drop_n, cfg.collapse_fraction * reached)
     if np.any(collapsed):
         frame = int(np.argmax(collapsed))
         raise DataError(f"force collapses from {reached[frame]:.2f} N to {branch[frame]:.2f} N before the peak "
@@ -203,12 +198,12 @@ def process_trial(raw: RawTrial, mm_per_px: float, width_m: float, cfg: RealConf
     forces, clamps = forces[keep], clamps[:, :, keep]
     if forces.size < cfg.min_frames:
         raise DataError(f"only {forces.size} frames left after outlier removal (need {cfg.min_frames})")
-    _check_single_ramp(forces)
+    _check_single_ramp(forces, cfg)
     with np.errstate(over="ignore", invalid="ignore"):
         length_mm = np.linalg.norm(clamps[1] - clamps[0], axis=0) * mm_per_px
     if not np.all(np.isfinite(length_mm)):
         raise DataError("clamp positions overflow to a non-finite length")
-    steady = np.abs(length_mm - median_filter(length_mm, size=cfg.outlier_window, mode="nearest")) <= TRACKING_GLITCH_MM
+    steady = np.abs(length_mm - median_filter(length_mm, size=cfg.outlier_window, mode="nearest")) <= cfg.tracking_glitch_mm
     forces, length_mm = forces[steady], length_mm[steady]
     if forces.size < cfg.min_frames:
         raise DataError(f"only {forces.size} frames left after removing tracking glitches (need {cfg.min_frames})")
@@ -217,12 +212,13 @@ def process_trial(raw: RawTrial, mm_per_px: float, width_m: float, cfg: RealConf
     if l0 <= 0:
         raise DataError("clamps coincide at the first frame (l0 = 0)")
     jumps = np.abs(np.diff(length_m))
-    if jumps.size and float(jumps.max()) > MAX_LENGTH_JUMP_FRACTION * l0:
+    if jumps.size and float(jumps.max()) > cfg.max_length_jump_fraction * l0:
         frame = int(np.argmax(jumps))
         raise DataError(f"clamp distance jumps by {jumps[frame] * 1000:.1f} mm ({jumps[frame] / l0:.0%} of l0) after "
                         f"frame {frame}: mistracked or corrupted positions")
-    if float(length_m.min()) < 0.9 * l0:  # a stretch never brings the clamps 10 % closer than at rest
-        raise DataError(f"clamp distance falls to {length_m.min() * 1000:.1f} mm, below 90 % of l0 = {l0 * 1000:.1f} mm "
+    if float(length_m.min()) < cfg.min_length_fraction * l0:  # a stretch never brings the clamps closer than at rest
+        raise DataError(f"clamp distance falls to {length_m.min() * 1000:.1f} mm, below "
+                        f"{cfg.min_length_fraction:.0%} of l0 = {l0 * 1000:.1f} mm "
                         "(mistracked or corrupted positions)")
     try:
         strain, stress = ec.stress_strain(forces, length_m - l0, l0, width_m)

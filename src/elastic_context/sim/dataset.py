@@ -27,11 +27,16 @@ from elastic_context.sim.episode import simulate_textile
 from elastic_context.sim.records import Episode, EpisodeConfig, SceneConfig
 
 
+def _fields_from(record, cfg: SimulateConfig, **given):
+    """`record` (a config dataclass) with every field not `given` read from the params of the same
+    name, as the field's own type: so the config hash of an episode depends on the values only."""
+    cast = {"float": float, "int": int}
+    values = {f.name: cast[f.type](getattr(cfg, f.name)) for f in dataclasses.fields(record) if f.name not in given}
+    return record(**values, **given)
+
+
 def episode_config(cfg: SimulateConfig) -> EpisodeConfig:
-    scene = SceneConfig(cloth_mass_kg=cfg.cloth_mass_kg, bending=cfg.bending, damping=cfg.damping)
-    return EpisodeConfig(scene=scene, sigma_max_pa=cfg.sigma_max_pa, n_ec=tuple(cfg.n_ec),
-                         stretch_dt=cfg.stretch_dt, task_dt=cfg.task_dt, stretch_speed=cfg.stretch_speed,
-                         task_speed=cfg.task_speed, a_max_m=cfg.a_max_m, n_actions=cfg.n_actions)
+    return _fields_from(EpisodeConfig, cfg, scene=_fields_from(SceneConfig, cfg), n_ec=tuple(cfg.n_ec))
 
 
 def config_hash(cfg: EpisodeConfig) -> str:

@@ -12,29 +12,29 @@ import numpy as np
 
 @dataclass(frozen=True, kw_only=True)
 class SceneConfig:
-    """The scene. The keys without a default are params (simulate.*, config.py: their one default)."""
+    """The scene: every field is a simulate.* param (config.py: their meaning, range and one default)."""
 
     cloth_mass_kg: float
     bending: float
     damping: float
-    n_vertices: int = 25
-    side_m: float = 0.18
-    friction: float = 0.5
-    collision_margin_m: float = 0.003
-    face_contact: int = 1
-    gripper_mass_kg: float = 0.2
-    kp: float = 400.0  # N/m
-    grasp_count: int = 5
-    sphere_radius_m: float = 0.05
-    cloth_height_m: float = 0.08  # cloth plane above the sphere centre
-    max_node_speed: float = 20.0  # m/s
-    max_force: float = 200.0  # N
-    max_penetration_m: float = 0.01
+    n_vertices: int
+    side_m: float
+    friction: float
+    collision_margin_m: float
+    face_contact: int
+    gripper_mass_kg: float
+    kp: float  # N/m
+    grasp_count: int
+    sphere_radius_m: float
+    cloth_height_m: float  # cloth plane above the sphere centre
+    max_node_speed: float  # m/s
+    max_force: float  # N
+    max_penetration_m: float
 
 
 @dataclass(frozen=True, kw_only=True)
 class EpisodeConfig:
-    """One textile's episode. The keys without a default are params (simulate.*; sim/dataset.py's
+    """One textile's episode: every field but `scene` is a simulate.* param (sim/dataset.py's
     `episode_config` fills them from config.py's SimulateConfig, their one default)."""
 
     scene: SceneConfig
@@ -46,15 +46,15 @@ class EpisodeConfig:
     task_speed: float  # m/s
     a_max_m: float
     n_actions: int
-    area_m2: float = 0.18e-3  # A0 (paper)
-    stretch_settle_s: float = 0.5  # the hanging cloth must be at rest before the tare
-    task_settle_s: float = 0.25
-    max_stretch_strain: float = 1.5
-    n_coarse: int = 12
-    contact_rise_n: float = 0.05  # force rise over its running minimum that marks first contact
-    max_approach_m: float = 0.15
-    smooth_window: int = 21
-    smooth_polyorder: int = 3
+    area_m2: float  # A0 (paper)
+    stretch_settle_s: float  # the hanging cloth must be at rest before the tare
+    task_settle_s: float
+    max_stretch_strain: float
+    n_coarse: int
+    contact_rise_n: float  # force rise over its running minimum that marks first contact
+    max_approach_m: float
+    smooth_window: int
+    smooth_polyorder: int
 
 
 @dataclass

@@ -65,9 +65,8 @@ def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset
     textiles, meta = read_dataset(dataset)
     matrix = Matrix.of("train_real", cfg, MATRIX_AXES, dataset)
     task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
-    # one thread: for an 8-unit MLP thread start-up costs more than it saves
     outcome = outcome_for(matrix, {"split": split, "model": model, "n_ec": n_ec, "seed": seed}, task, textiles,
-                          threads=1)
+                          threads=cfg.threads)
     result = outcome.result
 
     figure = model_dir / run_dir / f"{seed}_forecast.png"
