@@ -71,6 +71,8 @@ stages:
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/models/csrc/fused.cpp
+      - src/elastic_context/models/fused.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/real_module.py
       - src/elastic_context/plots/forecast.py

@@ -172,3 +172,17 @@ def test_protocol_facts_come_from_the_params_not_from_literals(metrics, tmp_path
     sources = {path.name: path.read_text() for path in (Path(sim.__file__).parent).glob("*.py")}
     for known in ("33 actions", "one per stitch pattern", "one unseen textile per stitch", "4 unseen"):
         assert not [name for name, text in sources.items() if known in text], known
+
+
+def test_the_beyond_range_sentence_of_the_real_report_follows_its_ratios():
+    from elastic_context.reports.real import beyond_sentence
+
+    def rows(*ratios):
+        return [{"n_ec": n, "ec_curve_beyond_ratio": r} for n, r in enumerate(ratios)]
+
+    held = beyond_sentence("ec_curve", rows(None, 1.02, 0.8, 0.5))
+    assert held == ("EC curve beyond its training range stays within 1.05× of the monotone cubic at every n_EC ≥ 1 "
+                    "with such frames (0.50–1.02×).")
+    broken = beyond_sentence("ec_curve", rows(None, 1.02, 1.30, 0.5))
+    assert "stays within" not in broken and broken.endswith("by more than 1.05× at n_EC = 2: 1.30×.")
+    assert "nothing is said about it there" in beyond_sentence("ec_curve", rows(None, None, None))

@@ -138,6 +138,8 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     run = next(r for r in runs if r.info.run_name == "stitch-mlp-nec1-seed0")
     assert {"test/force_mse", "test/floor_mse", "test/reference_mse", "test/pchip_reference_mse", "train/loss",
             "test/force_mse_within", "test/beyond_frames", "train/u_max"} <= set(run.data.metrics)
+    assert {k: run.data.tags[k] for k in ("numerics.path", "numerics.cflags", "numerics.threads")} == {
+        "numerics.path": "eager", "numerics.cflags": "none", "numerics.threads": "1"}  # train_real.threads
     stretched = next(r for r in runs if r.info.run_name == "stretch-ec_curve-nec1-seed0")
     assert {"test/force_mse_beyond", "test/pchip_reference_mse_beyond"} <= set(stretched.data.metrics)
     assert len(client.get_metric_history(run.info.run_id, "train/loss")) == 3
@@ -391,3 +393,27 @@ def test_the_cli_cleans_recordings_with_the_projects_params_and_says_which_value
 
     assert cli_main(["real", "inspect", str(root / "recordings"), "--params", str(root / "missing.yaml")]) == 2
     assert capsys.readouterr().err.strip() == f"error: {root / 'missing.yaml'}: no such params file"
+
+
+def test_real_evaluate_after_a_params_edit_scores_what_the_pipeline_would_clean(tiny_project, capsys):
+    from elastic_context.config import TrainRealConfig, load_params
+    from elastic_context.data.real_dataset import read_dataset
+    from elastic_context.training.real import save_model, train_and_evaluate
+
+    root, _ = tiny_project
+    textiles, meta = read_dataset(root / "dataset.h5")
+    cfg = TrainRealConfig(epochs=2, batch_size=4096)
+    save_model(root / "few" / "stitch" / "mlp" / "1" / "0.pt",
+               train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, "mlp", 1, 0), cfg)
+    write_textile(root / "recordings", "Yarn Solo Garter X", modulus=400.0, n_trials=1)  # only video1
+    evaluate = ["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "few")]
+
+    assert cli_main(evaluate) == 0  # params.yaml as it is: video1 excluded, so the one-trial file is too
+    assert "Yarn Solo Garter X" not in json.loads(capsys.readouterr().out)["mlp"]["1"]["per_textile"]
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["real"]["exclude_conditioning"] = False
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    assert cli_main(evaluate) == 0
+    scored = json.loads(capsys.readouterr().out)["mlp"]["1"]["per_textile"]
+    pipeline = real.load_directory(root / "recordings", load_params(root / "params.yaml").real)
+    assert set(scored) == {t.sample_id for t in pipeline.textiles} and "Yarn Solo Garter X" in scored

@@ -147,11 +147,10 @@ def uses_kernel(x: torch.Tensor, hidden: int) -> bool:
     return True
 
 
-def numerics(device: torch.device, hidden: int) -> dict[str, str]:
-    """How this process computes a GNN `hidden` units wide on `device` (MLflow tags): through the
-    fused kernels with their build flags, or the eager path; and the torch thread count. Float32
-    results differ between the two paths and between build flags."""
-    fused = uses_kernel(torch.empty(0, device=device), hidden)
+def numerics(fused: bool) -> dict[str, str]:
+    """The arithmetic a run's float32 numbers come from (MLflow tags): the fused kernels with their
+    build flags, or eager PyTorch; and the torch thread count. Results differ between the two
+    paths, between build flags and between thread counts."""
     return {"numerics.path": "fused" if fused else "eager", "numerics.cflags": " ".join(CFLAGS) if fused else "none",
             "numerics.threads": str(torch.get_num_threads())}
 

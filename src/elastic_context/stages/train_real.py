@@ -78,7 +78,7 @@ def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset
                   "ec_curve_beyond": cfg.ec_curve_beyond, "ec_curve_fade_width": cfg.ec_curve_fade_width}
     tracking.record_run(client, experiment_id, f"{split}-{model}-nec{n_ec}-seed{seed}",
                         {"split": split, "model": model, "n_ec": str(n_ec), "seed": str(seed),
-                         "ran_on": outcome.ran_on}, run_params,
+                         "ran_on": outcome.ran_on, **result.numerics}, run_params,
                         real_metrics(result), [figure], {"per_textile.csv": real_per_textile_csv(result)},
                         outcome.started_ms, outcome.ended_ms)
     payload = real_detail(result)

@@ -13,6 +13,7 @@ from torch import nn
 from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
 from elastic_context.data.real_records import Textile, Trial
+from elastic_context.models.fused import numerics
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.training.batches import batch_loader, float32_tensors, lightning_accelerator, quiet_lightning
@@ -72,6 +73,7 @@ class RealRunResult:
     train_range: tuple[float, float]  # of the range variable u (real_samples.relative_strain)
     range_scores: dict[str, dict]  # model, reference, pchip_reference, floor → within/beyond MSE and frames
     beyond_fraction: dict[str, float]  # per test textile: its frames beyond the training range
+    numerics: dict[str, str]  # the arithmetic it ran on (models/fused.numerics: these MLPs run eager)
     train_loss: list[float] = field(default_factory=list)
     forecaster: RealForecaster | None = None
     predictions: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
@@ -170,7 +172,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
         pchip_reference_mse=mean(pchip), pchip_reference_per_textile=pchip,
         floor_mse=mean(floor), floor_per_textile=floor,
         same_trial_context=[t.sample_id for t in test if rs.test_pairs(t)[2]],
-        train_range=forecaster.train_range, range_scores=scores, beyond_fraction=beyond_fraction,
+        train_range=forecaster.train_range, range_scores=scores, beyond_fraction=beyond_fraction, numerics=numerics(False),
         train_loss=history.train_loss, forecaster=forecaster, predictions=predictions,
     )
 

@@ -24,7 +24,7 @@ import torch
 from elastic_context.config import TrainSimConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
 from elastic_context.io import save_torch_atomic
-from elastic_context.models.fused import numerics
+from elastic_context.models.fused import numerics, uses_kernel
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.reports.stats import sample_std
@@ -82,7 +82,7 @@ class SimRunResult:
     history: list[dict[str, float]] = field(default_factory=list)
     forecasts: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # k → (true, predicted)
     module: SimForceModule | None = None
-    numerics: dict[str, str] = field(default_factory=dict)  # the path the training took (models/fused.numerics)
+    numerics: dict[str, str] = field(default_factory=dict)  # the arithmetic it ran on (models/fused.numerics)
 
     def aggregate(self) -> dict[str, float]:
         force, graph = np.array(list(self.force_mse.values())), np.array(list(self.graph_mse.values()))
@@ -186,7 +186,7 @@ def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
         force_mse=force_mse, graph_mse=graph_mse,
         one_step_force_mse=float(torch.mean((one_step_force - test[3]) ** 2)),
         best_epoch=fitted.best.best_epoch, history=fitted.best.history, forecasts=forecasts, module=module,
-        numerics=numerics(module.device, module.network.hidden))
+        numerics=numerics(uses_kernel(torch.empty(0, device=module.device), module.network.hidden)))
 
 
 def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int) -> SimRunResult:
