@@ -49,6 +49,7 @@ install-test: $(TEST_STAMP)
 
 repro: $(STAMP)
 	$(DVC) repro
+	@$(BIN)/elastic-context prune-lock
 	@echo
 	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run scalars), results/ (per-run detail)."
 	@echo "MLflow runs: $(MLFLOW_TRACKING_URI)  (browse them with: make ui)"

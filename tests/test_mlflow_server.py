@@ -44,7 +44,7 @@ def test_runs_and_artifacts_go_to_a_shared_tracking_server(tiny_project, mlflow_
     experiment = client.get_experiment_by_name(stage.EXPERIMENT)
     assert experiment.artifact_location.startswith("mlflow-artifacts:")  # the server's store, not this machine's
     (run,) = client.search_runs([experiment.experiment_id])
-    assert run.info.run_name == "ec_curve-nec1-seed0" and run.info.status == "FINISHED"
+    assert run.info.run_name == "stitch-ec_curve-nec1-seed0" and run.info.status == "FINISHED"
     assert run.data.metrics["test/force_mse"] == pytest.approx(payload["force_mse"])
     downloaded = Path(client.download_artifacts(run.info.run_id, "per_textile.csv", str(tmp_path)))
     assert downloaded.read_text().splitlines()[0].startswith("textile,force_mse_n2")

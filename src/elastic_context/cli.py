@@ -300,6 +300,34 @@ def _cmd_ui_urls(args: argparse.Namespace) -> int:
     return 0
 
 
+def stale_lock_entries(repo_dir: Path) -> list[str]:
+    """The dvc.lock entries of stages that dvc.yaml no longer defines (matrix items of earlier
+    params). DVC keeps them on purpose, so that a checkout of another branch finds its entries
+    (treeverse/dvc#5293); on the branch that dropped them they only make dvc.lock longer."""
+    from dvc.repo import Repo
+    from dvc.utils.serialize import load_yaml
+
+    lock = repo_dir / "dvc.lock"
+    if not lock.is_file():
+        return []
+    with Repo(str(repo_dir)) as repo:
+        defined = {stage.name for stage in repo.index.stages}
+    return [name for name in load_yaml(str(lock)).get("stages", {}) if name not in defined]
+
+
+def _cmd_prune_lock(args: argparse.Namespace) -> int:
+    from dvc.utils.serialize import modify_yaml
+
+    repo_dir = Path(args.repo)
+    stale = stale_lock_entries(repo_dir)
+    if stale:
+        with modify_yaml(str(repo_dir / "dvc.lock")) as data:  # DVC's own round-trip writer
+            for name in stale:
+                del data["stages"][name]
+    print(f"dvc.lock: {len(stale)} entries of stages dvc.yaml no longer defines removed")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elastic-context", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -360,6 +388,11 @@ def build_parser() -> argparse.ArgumentParser:
     ui_urls.add_argument("--base-url", default="http://127.0.0.1:5000", help="where the UI is served")
     ui_urls.add_argument("--store", help="tracking URI (default: MLFLOW_TRACKING_URI or the repository's mlflow.db)")
     ui_urls.set_defaults(handler=_cmd_ui_urls)
+
+    prune = commands.add_parser("prune-lock", help="remove dvc.lock entries of stages that dvc.yaml no longer "
+                                                   "defines (e.g. matrix items of earlier params)")
+    prune.add_argument("--repo", default=".", help="the repository (default: here)")
+    prune.set_defaults(handler=_cmd_prune_lock)
     return parser
 
 

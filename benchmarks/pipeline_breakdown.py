@@ -1,0 +1,72 @@
+"""Where a `make repro` spends its time: training, per-run overhead, and the rest, from the MLflow store.
+
+    python benchmarks/pipeline_breakdown.py [--store sqlite:///mlflow.db] [--since EPOCH_S] [--until EPOCH_S]
+
+Each training run is recorded with its training's own start and end (tracking.record_run), and DVC
+starts a matrix's items one after another. So, per matrix (experiment), over the current runs
+(`superseded = false`) that started within [--since, --until]:
+- *training*: the sum of the runs' end − start;
+- *between runs*: the gaps from one run's end to the next run's start, which hold everything else
+  an item does (process start, imports, DVC's bookkeeping, reading data, rollouts and plots after
+  training, logging); the median gap is the overhead per run;
+- *span*: first start to last end.
+With --since and --until (e.g. `date +%s` before and after `make repro`), the rest of the wall
+time (simulate, load_real, report, install) is printed as *outside the matrices*.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+EXPERIMENTS = {"sim-force-forecasting": "train_sim", "real-force-forecasting": "train_real"}
+
+
+def matrix_times(runs: list[tuple[int, int]]) -> dict:
+    """{runs, training_s, between_s, median_gap_s, span_s} of (start_ms, end_ms) runs in start order."""
+    runs = sorted(runs)
+    gaps = [(b_start - a_end) / 1000 for (_, a_end), (b_start, _) in zip(runs, runs[1:])]
+    return {"runs": len(runs), "training_s": sum(end - start for start, end in runs) / 1000,
+            "between_s": sum(gaps), "median_gap_s": statistics.median(gaps) if gaps else 0.0,
+            "span_s": (runs[-1][1] - runs[0][0]) / 1000 if runs else 0.0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--store", default=f"sqlite:///{Path.cwd() / 'mlflow.db'}")
+    parser.add_argument("--since", type=float, default=0.0, help="epoch seconds: runs that started before are left out")
+    parser.add_argument("--until", type=float, default=None, help="epoch seconds: the end of the timed command")
+    args = parser.parse_args()
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=args.store)
+    print("| matrix | runs | training, sum [s] | between runs, sum [s] | median gap per run [s] | span [s] |")
+    print("|---|---:|---:|---:|---:|---:|")
+    spans = 0.0
+    for name, stage in EXPERIMENTS.items():
+        experiment = client.get_experiment_by_name(name)
+        if experiment is None:
+            continue
+        found = client.search_runs([experiment.experiment_id], filter_string="tags.superseded = 'false'",
+                                   max_results=50_000)
+        runs = [(r.info.start_time, r.info.end_time) for r in found
+                if r.info.end_time and r.info.start_time >= args.since * 1000
+                and (args.until is None or r.info.end_time <= args.until * 1000)]
+        if not runs:
+            continue
+        times = matrix_times(runs)
+        spans += times["span_s"]
+        print(f"| {stage} | {times['runs']} | {times['training_s']:.0f} | {times['between_s']:.0f} | "
+              f"{times['median_gap_s']:.1f} | {times['span_s']:.0f} |")
+    if args.until is not None and args.since:
+        wall = args.until - args.since
+        print(f"\nwall {wall:.0f} s; outside the matrices (simulate, load_real, report, install, and the "
+              f"first item's start of each matrix) {wall - spans:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

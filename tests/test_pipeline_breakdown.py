@@ -1,0 +1,16 @@
+"""benchmarks/pipeline_breakdown.py: training, the gaps between runs, and the span, by hand."""
+
+import importlib.util
+from pathlib import Path
+
+SPEC = importlib.util.spec_from_file_location(
+    "pipeline_breakdown", Path(__file__).resolve().parents[1] / "benchmarks" / "pipeline_breakdown.py")
+breakdown = importlib.util.module_from_spec(SPEC)
+SPEC.loader.exec_module(breakdown)
+
+
+def test_training_gaps_and_span_of_runs_given_out_of_order():
+    runs = [(10_000, 13_000), (0, 2_000), (4_000, 5_000)]  # ms: trained 2 s, 1 s, 3 s; gaps 2 s and 5 s
+    assert breakdown.matrix_times(runs) == {"runs": 3, "training_s": 6.0, "between_s": 7.0, "median_gap_s": 3.5,
+                                            "span_s": 13.0}
+    assert breakdown.matrix_times([(0, 1_500)])["median_gap_s"] == 0.0  # one run: no gap
