@@ -19,7 +19,8 @@ correction past the range does not change training, so one trained model is scor
 `beyond`. The paper MLP is scored under both protocols too. It writes
 docs/real_extrapolation_selection.{jsonl,md}. With `--split stretch --seeds 0 1 2 3 4 5 --protocols
 full` it shows every candidate on the reported stretch split instead, for the record only
-(docs/real_extrapolation_stretch_seeds0-5.md).
+(docs/real_extrapolation_stretch_seeds0-5.md). `--split inner_stretch` runs the stretch protocol
+on the 12 textiles the reported stretch split trains on (their 4 stretchiest held out).
 
 `report` trains every split × model × n_EC × seed of the params (seeds 0–5 by default: the paper
 profile's), keeps each run's results in docs/real_nec_seeds0-5/runs.jsonl, and writes the report
@@ -67,8 +68,11 @@ def _select_run(task: dict) -> list[dict]:
 
     cfg = _STATE["cfg"].model_copy(update={"ec_curve_tail": task["tail"], "ec_curve_beyond": "free"})
     textiles, sigma_max = _STATE["textiles"], _STATE["sigma_max"]
-    cut = task["cut"]
-    result = train_and_evaluate(textiles, sigma_max, cfg, task["model"], task["n_ec"], task["seed"], task["split"], cut)
+    cut, split = task["cut"], task["split"]
+    if split == "inner_stretch":  # the stretch protocol on the textiles the reported stretch split trains on
+        reported_test = set(rs.stretch_split(textiles, cfg.stretch_test_textiles, sigma_max)[1])
+        textiles, split = [t for t in textiles if t.sample_id not in reported_test], "stretch"
+    result = train_and_evaluate(textiles, sigma_max, cfg, task["model"], task["n_ec"], task["seed"], split, cut)
     test = [t for t in textiles if t.sample_id in result.test_textiles]
     u_max = result.train_range[1]
     reference = result.range_scores["pchip_reference"]
@@ -129,9 +133,12 @@ def _mean_std(values) -> str:
 
 
 def selection_markdown(rows: list[dict], seeds: list[int], cut: float, split: str) -> str:
-    purpose = ("stitch splits the reported tables do not use: the candidates were chosen here." if split == "stitch" else
-               f"the {split} split, seeds the reported tables use: every candidate shown for the record; "
-               "nothing was chosen here.")
+    purposes = {"stitch": "stitch splits the reported tables do not use: the candidates were chosen here.",
+                "inner_stretch": "the stretch protocol on the 12 textiles the reported stretch split trains on (its 4 "
+                                 "stretchiest held out, the reported 4 never used): a diagnostic of selection data, "
+                                 "after the choice; nothing was chosen here."}
+    purpose = purposes.get(split, f"the {split} split, seeds the reported tables use: every candidate shown for the "
+                                  "record; nothing was chosen here.")
     title = "choosing ec_curve's extension" if split == "stitch" else f"every candidate on the {split} split"
     lines = [f"# Real textiles beyond the training range: {title}", "",
              f"`python benchmarks/real_extrapolation.py select --split {split} --seeds {' '.join(map(str, seeds))} "
@@ -210,7 +217,7 @@ def main() -> None:
         sub.add_argument("--jobs", type=int, default=2)
     commands.choices["select"].add_argument("--n-ec", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     commands.choices["select"].add_argument("--cut", type=float, default=1.0)
-    commands.choices["select"].add_argument("--split", choices=("stitch", "stretch"), default="stitch")
+    commands.choices["select"].add_argument("--split", choices=("stitch", "stretch", "inner_stretch"), default="stitch")
     commands.choices["select"].add_argument("--protocols", nargs="+", choices=("cut", "full"), default=["cut", "full"])
     args = parser.parse_args()
     (select if args.command == "select" else report)(args)

@@ -89,3 +89,15 @@ def test_the_simulation_and_cleaning_settings_are_params_with_their_defaults():
                           "train_real": ("threads",)}.items():
         for key in keys:
             assert params[section][key] == getattr(getattr(defaults, section), key), f"{section}.{key}"
+
+
+def test_the_default_episode_config_hash_is_the_one_of_the_committed_episodes():
+    """Moving the scene and episode defaults into params.yaml must not re-simulate anything: the
+    default profile's episodes (dvc.lock's data/sim/episodes) carry this config hash."""
+    from elastic_context.config import load_params
+    from elastic_context.sim.dataset import config_hash, episode_config
+
+    params = load_params(PACKAGE.parents[1] / "params.yaml")
+    assert config_hash(episode_config(params.simulate)) == "d01cab773f2f53d7"
+    moved = params.simulate.model_copy(update={"sphere_radius_m": 0.06})
+    assert config_hash(episode_config(moved)) != "d01cab773f2f53d7"  # and a changed value does change it

@@ -120,14 +120,9 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert stretch[0]["range_scores"]["model"]["beyond_frames"] > 0
     # the declared metrics: the scalars (no references without an EC), no per-textile keys
     declared = {n: json.loads((root / "metrics" / "stitch" / "mlp" / n / "0.json").read_text()) for n in ("0", "1")}
-    scores = saved["range_scores"]
-    expected = {"force_mse": saved["force_mse"], "reference_mse": saved["reference_mse"],
-                "pchip_reference_mse": saved["pchip_reference_mse"], "floor_mse": saved["floor_mse"],
-                "beyond_frames": scores["model"]["beyond_frames"]}
-    if scores["model"]["beyond_mse"] is not None:
-        expected |= {"beyond_mse": scores["model"]["beyond_mse"], "pchip_beyond_mse": scores["pchip_reference"]["beyond_mse"]}
-    assert declared["1"] == expected
-    assert set(declared["0"]) <= {"force_mse", "floor_mse", "beyond_mse", "beyond_frames"}  # no references without an EC
+    assert declared["1"] == {"force_mse": saved["force_mse"], "reference_mse": saved["reference_mse"],
+                             "pchip_reference_mse": saved["pchip_reference_mse"], "floor_mse": saved["floor_mse"]}
+    assert set(declared["0"]) == {"force_mse", "floor_mse"}  # no references without an EC
 
     client = MlflowClient(tracking_uri=uri)
     experiment = client.get_experiment_by_name(stage.EXPERIMENT)
@@ -164,8 +159,8 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert comparisons["ec_curve/nec0_vs_nec1"]["per_textile"]["pairs"] == 8  # 2 seeds × 4 test textiles
     assert comparisons["ec_curve/nec1_vs_pchip_reference"]["per_seed"]["pairs"] == 2
     reports = json.loads((root / "reports" / "real_nec.json").read_text())
-    assert set(reports) == {"stitch", "stretch"}
-    declared = reports["stitch"]
+    declared = reports  # the first split family at the top, the others under their name
+    assert "stitch" not in reports and set(reports["stretch"]) >= {"mlp_mse", "ec_curve_beyond_mse"}
     assert declared["mlp_mse"] == {"nec0": summary["rows"][0]["mlp_mse_mean"], "nec1": summary["rows"][1]["mlp_mse_mean"]}
     assert {"mlp_mse", "mlp_std", "ec_curve_mse", "ec_curve_std", "reference_mse", "pchip_reference_mse",
             "floor_mse"} <= set(declared)
@@ -417,3 +412,14 @@ def test_real_evaluate_after_a_params_edit_scores_what_the_pipeline_would_clean(
     scored = json.loads(capsys.readouterr().out)["mlp"]["1"]["per_textile"]
     pipeline = real.load_directory(root / "recordings", load_params(root / "params.yaml").real)
     assert set(scored) == {t.sample_id for t in pipeline.textiles} and "Yarn Solo Garter X" in scored
+
+
+def test_a_stretch_split_that_leaves_nothing_to_train_on_fails_naming_the_key(tiny_project):
+    root, _ = tiny_project
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"]["stretch_test_textiles"] = 8  # every textile of the tiny dataset
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    with pytest.raises(ConfigError, match=r"^train_real\.stretch_test_textiles: 8 is not allowed; allowed: fewer than "
+                                          r"the dataset's 8 textiles"):
+        run_stage(root, "ec_curve", 1, 0, "stretch")
+    assert not (root / "metrics").exists() and not (root / "results").exists()

@@ -324,6 +324,8 @@ def write_report(results_dir: str | Path, out_dir: str | Path, splits, models, n
     write_text_atomic(out_dir / "real_nec.md", markdown(summaries))
     write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(first))
     write_text_atomic(out_dir / "real_nec_detail.json", json.dumps(summaries, indent=2) + "\n")
-    declared = {split: declared_metrics(summary) for split, summary in summaries.items()}
+    # the first split family's table at the top (the keys `dvc exp show` had before split families),
+    # every other one under its name
+    declared = {**declared_metrics(first), **{split: declared_metrics(summaries[split]) for split in splits[1:]}}
     write_text_atomic(out_dir / "real_nec.json", json.dumps(declared, indent=2) + "\n")
     return summaries

@@ -84,14 +84,10 @@ def sim_scalars(detail: dict) -> dict:
 def real_scalars(detail: dict) -> dict:
     """Per (split, model, n_ec, seed): force MSE [N²] of the model, of the two no-learning EC
     references (piecewise-linear and monotone cubic; absent for n_ec = 0) and of the floor, each the
-    mean over the test textiles; the model's and the monotone cubic's MSE pooled over the test
-    frames beyond the training range (absent when there is none) and the count of those frames."""
-    scores = detail["range_scores"]
+    mean over the test textiles. Within/beyond the training range are in the run's results and
+    MLflow, and per split in reports/real_nec.json: four columns keep `dvc metrics show` readable."""
     scalars = {"force_mse": detail["force_mse"], "reference_mse": detail["reference_mse"],
-               "pchip_reference_mse": detail["pchip_reference_mse"], "floor_mse": detail["floor_mse"],
-               "beyond_mse": scores["model"]["beyond_mse"],
-               "pchip_beyond_mse": scores.get("pchip_reference", {}).get("beyond_mse"),
-               "beyond_frames": scores["model"]["beyond_frames"]}
+               "pchip_reference_mse": detail["pchip_reference_mse"], "floor_mse": detail["floor_mse"]}
     return {key: value for key, value in scalars.items() if value is not None}
 
 

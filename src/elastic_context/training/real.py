@@ -13,6 +13,7 @@ from torch import nn
 from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
 from elastic_context.data.real_records import Textile, Trial
+from elastic_context.errors import ConfigError
 from elastic_context.models.fused import numerics
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
@@ -104,6 +105,9 @@ def split_for(textiles: list[Textile], split: str, seed: int, cfg: TrainRealConf
     if split == "stitch":
         return rs.split_textiles(textiles, seed, cfg.test_per_stitch)
     if split == "stretch":
+        if cfg.stretch_test_textiles >= len(textiles):
+            raise ConfigError(f"train_real.stretch_test_textiles: {cfg.stretch_test_textiles} is not allowed; allowed: "
+                              f"fewer than the dataset's {len(textiles)} textiles, so that some are left to train on")
         return rs.stretch_split(textiles, cfg.stretch_test_textiles, sigma_max)
     raise ValueError(f"split {split!r}: allowed stitch, stretch")
 
@@ -185,7 +189,7 @@ def save_model(path, result: RealRunResult, cfg: TrainRealConfig) -> None:
     save_torch_atomic(path, {"model": result.model, "n_ec": result.n_ec, "seed": result.seed, "split": result.split,
                              "sigma_max": forecaster.sigma_max, "hidden": list(cfg.hidden), "lr": cfg.lr,
                              "tail": forecaster.tail, "beyond": module.beyond, "fade_width": module.fade_width,
-                             "train_range": list(forecaster.train_range), "state_dict": module.state_dict(),
+                             "relative_strain_range": list(forecaster.train_range), "state_dict": module.state_dict(),
                              "train_textiles": result.train_textiles, "test_textiles": result.test_textiles})
 
 
