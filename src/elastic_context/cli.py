@@ -88,14 +88,19 @@ def _load_real(directory: Path, cfg):
 MOST = 0.5  # "most of a recording": the share of its frames beyond a model's training range that warns
 
 
-def _relative_strain_ranges(textiles, sigma_max: float) -> dict[str, list[float]]:
-    """Per textile: [min, max] of u = ε/ε(σ_max) over its test frames (context: its first trial)."""
+def _frame_u(textile, n_ec: int, sigma_max: float) -> np.ndarray:
+    """u of every test frame of a textile (context: its first trial), as the models are scored."""
     from elastic_context.data import real_samples as rs
 
+    context, targets, _ = rs.test_pairs(textile)
+    return np.concatenate([rs.relative_strain(t.step_strain, context, n_ec, sigma_max) for t in targets])
+
+
+def _relative_strain_ranges(textiles, sigma_max: float) -> dict[str, list[float]]:
+    """Per textile: [min, max] of u = ε/ε(σ_max) over its test frames (the same for every n_EC ≥ 1)."""
     ranges = {}
     for textile in textiles:
-        context, targets, _ = rs.test_pairs(textile)
-        u = np.concatenate([rs.relative_strain(t.step_strain, context, 1, sigma_max) for t in targets])
+        u = _frame_u(textile, 1, sigma_max)
         ranges[textile.sample_id] = [float(u.min()), float(u.max())]
     return ranges
 
@@ -140,15 +145,9 @@ def _beyond_fractions(textiles, models_dir: str) -> dict[str, dict[str, float]]:
 
 
 def _model_beyond_fraction(forecaster, textiles) -> dict[str, float]:
-    from elastic_context.data import real_samples as rs
-
-    fractions = {}
-    for textile in textiles:
-        context, targets, _ = rs.test_pairs(textile)
-        u = np.concatenate([rs.relative_strain(t.step_strain, context, forecaster.n_ec, forecaster.sigma_max)
-                            for t in targets])
-        fractions[textile.sample_id] = float(np.mean(u > forecaster.train_range[1]))
-    return fractions
+    """Per textile: the share of its test frames beyond the forecaster's training range."""
+    u_max = forecaster.train_range[1]
+    return {t.sample_id: float(np.mean(_frame_u(t, forecaster.n_ec, forecaster.sigma_max) > u_max)) for t in textiles}
 
 
 def _load_models(models_dir: str):
