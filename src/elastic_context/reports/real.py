@@ -304,10 +304,15 @@ def plot_beyond(path: str | Path, summaries: dict[str, dict]) -> None:
             label = MODEL_LABELS.get(name, "monotone-cubic EC reference (no learning)")
             axis.plot([r["n_ec"] for r in with_values], [r[f"{name}_beyond_mse"] for r in with_values], style, label=label)
         frames = sum(r["beyond_frames"] for r in rows)
-        axis.set(yscale="log", xlabel="n_EC", ylabel="force MSE beyond the training range [N²]",
+        axis.set(xlabel="n_EC", ylabel="force MSE beyond the training range [N²]", xticks=[r["n_ec"] for r in rows],
                  title=f"{split} split ({frames} frames beyond, all n_EC ≥ 1)")
         if frames:
+            axis.set_yscale("log")
             axis.legend(fontsize=7)
+        else:
+            axis.set_yticks([])
+            axis.text(0.5, 0.5, "no test frame lies beyond\nthe training range", transform=axis.transAxes,
+                      ha="center", va="center", color="grey")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
