@@ -107,8 +107,10 @@ def _relative_strain_ranges(textiles, sigma_max: float) -> dict[str, list[float]
 
 def _warn_beyond(beyond: dict[str, dict[str, float]], ranges: dict[str, list[float]]) -> None:
     """One line on stderr per textile most of whose frames lie beyond the training range of the
-    models that read an EC (`beyond`: textile → {"<model> n_EC=<n>": fraction, mean over seeds})."""
-    for textile, fractions in beyond.items():
+    models that read an EC (`beyond`: textile → {"<model> n_EC=<n>": fraction, mean over seeds};
+    n_EC = 0 models, whose range is in strain, do not warn)."""
+    for textile, all_fractions in beyond.items():
+        fractions = {name: share for name, share in all_fractions.items() if not name.endswith(" n_EC=0")}
         worst = max(fractions, key=fractions.get, default=None)
         if worst is not None and fractions[worst] > MOST:
             print(f"warning: {textile}: {fractions[worst]:.0%} of its frames lie beyond the training range of the "
@@ -130,7 +132,7 @@ def _cmd_real_inspect(args: argparse.Namespace) -> int:
             textile["beyond_training_range"] = beyond[textile["sample_id"]]
     print(json.dumps(summary, indent=2))
     print(settings, file=sys.stderr)
-    _warn_beyond({t: {k: v for k, v in f.items() if " n_EC=0" not in k} for t, f in beyond.items()}, ranges)
+    _warn_beyond(beyond, ranges)
     return 0
 
 
@@ -215,8 +217,7 @@ def _cmd_real_evaluate(args: argparse.Namespace) -> int:
         for textile, values in scored["per_textile"].items():
             values["relative_strain_range"] = ranges[textile]
             values["mostly_beyond_training_range"] = values["beyond_fraction_mean"] > MOST
-            if n_ec > 0:
-                beyond_by_textile[textile][f"{model} n_EC={n_ec}"] = values["beyond_fraction_mean"]
+            beyond_by_textile[textile][f"{model} n_EC={n_ec}"] = values["beyond_fraction_mean"]
         output.setdefault(model, {})[str(n_ec)] = scored
     print(json.dumps(output, indent=2))
     print(settings, file=sys.stderr)
