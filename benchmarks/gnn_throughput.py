@@ -7,9 +7,9 @@ Both paths do the same training work per batch of 32 graphs (paper scale: 12×12
 T = 8): forward, MSE of displacement and force, backward, Adam step (fused, both paths; the fast
 path runs it once over one buffer holding all parameters, the same arithmetic per element).
 - reference: a list of `torch_geometric.data.Data` graphs (edge features = EC repeated on every
-  edge) through `torch_geometric.loader.DataLoader`, `ECGraphNet.forward` (MessagePassing);
+  edge) through `torch_geometric.loader.DataLoader`, `ECGraphNet.reference` (MessagePassing);
 - fast: resident (B, V, F) tensors indexed a batch at a time (`batch_loader`) and
-  `ECGraphNet.forward_shared` (feature-major tensors, fused C++ kernels for the per-edge part of
+  `ECGraphNet.forward` (feature-major tensors, fused C++ kernels for the per-edge part of
   Ψ and for ReLU → LayerNorm, W_c·c per graph, one shared edge_index).
 
 Before timing, one batch is run through both paths from the same weights and their outputs and
@@ -63,7 +63,7 @@ def loss_of(displacement, force, target_displacement, target_force):
 
 def reference_epoch(model, optimizer, loader) -> None:
     for batch in loader:
-        displacement, force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
+        displacement, force = model.reference(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
         loss = loss_of(displacement, force, batch.displacement, batch.force)
         optimizer.zero_grad()
         loss.backward()
@@ -72,7 +72,7 @@ def reference_epoch(model, optimizer, loader) -> None:
 
 def fast_epoch(model, optimizer, loader, edge_index) -> None:
     for x, context, target_displacement, target_force in loader:
-        displacement, force = model.forward_shared(x, edge_index, context)
+        displacement, force = model(x, edge_index, context)
         loss = loss_of(displacement, force, target_displacement, target_force)
         optimizer.zero_grad()
         loss.backward()
@@ -87,10 +87,10 @@ def outputs_and_gradients(model, edge_index, tensors, path: str, dtype: torch.dt
         data = [Data(x=x[g], edge_index=edge_index, edge_attr=context[g].expand(edge_index.shape[1], -1))
                 for g in range(BATCH)]
         batch = next(iter(DataLoader(data, batch_size=BATCH)))
-        out_disp, out_force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
+        out_disp, out_force = model.reference(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
         out_disp = out_disp.reshape(BATCH, -1, 3)
     else:
-        out_disp, out_force = model.forward_shared(x, edge_index, context)
+        out_disp, out_force = model(x, edge_index, context)
     loss_of(out_disp, out_force, displacement, force).backward()
     return [out_disp.detach().double(), out_force.detach().double()] + [p.grad.double() for p in model.parameters()]
 
@@ -140,7 +140,7 @@ def main() -> None:
     torch.manual_seed(0)
     edge_index = torch.as_tensor(grid_edges(GRID))
     tensors = synthetic_graphs(args.graphs, args.n_ec, seed=0)
-    initial = ECGraphNet(n_ec=args.n_ec, hidden=16, steps=8)
+    initial = ECGraphNet(max(args.n_ec, 1), hidden=16, steps=8)
     differences = check_same_numbers(initial, edge_index, tensors)
     if differences["float64_fast_vs_reference"] > 1e-10:
         raise SystemExit(f"in float64 the two paths disagree by {differences['float64_fast_vs_reference']:.2e} "

@@ -26,7 +26,7 @@ def train_steps(model, optimizer, steps: int = 3):
     x, context, _, _ = synthetic(5 * steps)
     for step in range(steps):
         optimizer.zero_grad()
-        displacement, force = model.forward_shared(x[5 * step:5 * step + 5], EDGES, context[5 * step:5 * step + 5])
+        displacement, force = model(x[5 * step:5 * step + 5], EDGES, context[5 * step:5 * step + 5])
         (displacement.square().mean() + force.square().mean()).backward()
         optimizer.step()
 
@@ -39,7 +39,7 @@ def assert_same_parameters(a: torch.nn.Module, b: torch.nn.Module):
 def trained_pair(zero_grad_by_module: bool):
     """(per-tensor Adam model, FlatAdam model) after the same steps from the same weights."""
     torch.manual_seed(0)
-    per_tensor = ECGraphNet(n_ec=2)
+    per_tensor = ECGraphNet(2)
     flat = copy.deepcopy(per_tensor)
     train_steps(per_tensor, torch.optim.Adam(per_tensor.parameters(), lr=3e-3, fused=True))
     optimizer = FlatAdam(flat.parameters(), lr=3e-3)
@@ -68,7 +68,7 @@ def test_flat_adam_through_lightning_equals_per_tensor_adam_exactly():
     modules = []
     for optimizer in (partial(FlatAdam, lr=3e-3), partial(torch.optim.Adam, lr=3e-3, fused=True)):
         pl.seed_everything(0, verbose=False)
-        module = SimForceModule(ECGraphNet(n_ec=2), EDGES, context_dim=2, optimizer=optimizer)
+        module = SimForceModule(ECGraphNet(2), EDGES, context_dim=2, optimizer=optimizer)
         module.fit_normalisers(*tensors)
         before = copy.deepcopy(module.network.state_dict())
         trainer = pl.Trainer(max_epochs=2, accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,

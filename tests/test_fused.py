@@ -20,7 +20,7 @@ def batch(graphs: int, dtype=torch.float64):
 
 def outputs_and_gradients(model, x, context):
     model.zero_grad()
-    displacement, force = model.forward_shared(x, EDGES, context)
+    displacement, force = model(x, EDGES, context)
     (displacement.square().mean() + force.square().mean()).backward()
     return [displacement.detach(), force.detach()] + [p.grad.clone() for p in model.parameters()]
 
@@ -33,7 +33,7 @@ def test_the_kernels_are_built_on_this_machine():
 def test_the_eager_fallback_gives_the_same_numbers(monkeypatch):
     assert fused.fused_available(), "no kernels: this would compare the eager path with itself"
     torch.manual_seed(0)
-    model = ECGraphNet(n_ec=3).double()
+    model = ECGraphNet(3).double()
     x, context = batch(20)
     with_kernels = outputs_and_gradients(model, x, context)
     monkeypatch.setattr(fused, "compiled_kernel", lambda: None)
@@ -44,7 +44,7 @@ def test_the_eager_fallback_gives_the_same_numbers(monkeypatch):
 
 def test_results_do_not_depend_on_the_thread_count():
     torch.manual_seed(0)
-    model = ECGraphNet(n_ec=3)
+    model = ECGraphNet(3)
     x, context = batch(33, torch.float32)
     threads = torch.get_num_threads()
     try:
@@ -60,12 +60,13 @@ def test_results_do_not_depend_on_the_thread_count():
 
 def test_an_edge_index_outside_the_graph_is_refused():
     torch.manual_seed(0)
-    block = ECGraphNet(n_ec=1).blocks[0]
+    block = ECGraphNet(1).blocks[0]
     h, c = torch.randn(16, 16, 4), torch.randn(16, 4)
     source, target = EDGES.clone()
     source[3] = 16  # one past the last node
     with pytest.raises(RuntimeError, match="edge 3 has a node index outside"):
-        fused.message_block(h, c, block.first_i, block.first_s, block.first_c, block.message_rest[1], source, target)
+        fused.message_block(h, c, block.first_i, block.first_s, block.first_c, block.message_rest[1], source, target,
+                            kernel=True)
 
 
 def test_a_build_that_fails_half_way_leaves_nothing_a_later_run_would_trust(tmp_path, monkeypatch):
@@ -93,13 +94,15 @@ def test_the_library_cache_key_changes_with_the_source_and_the_cpu(monkeypatch, 
 def test_only_cpu_tensors_take_the_kernels_other_devices_the_eager_path():
     assert fused.uses_kernel(torch.zeros(16, 4, 2), 16) == fused.fused_available()
     assert not fused.uses_kernel(torch.zeros(16, 4, 2, device="meta"), 16)  # any non-CPU device: eager, never built
-    model = ECGraphNet(n_ec=1, hidden=16, steps=1).to("meta")  # shapes only: runs no kernel
-    h = fused.feature_major_mlp(model.node_encoder, torch.zeros(7, 16, 3, device="meta"))
+    model = ECGraphNet(1, hidden=16, steps=1).to("meta")  # shapes only: runs no kernel
+    x = torch.zeros(3, 16, 7, device="meta")
+    assert not model.uses_kernel(x)
+    h = fused.feature_major_mlp(model.node_encoder, x.permute(2, 1, 0), kernel=False)
     block = model.blocks[0]
     _, norm, _ = block.message_rest
     source, target = torch.as_tensor(grid_edges(4)).to("meta")
     summed = fused.message_block(h, torch.zeros(16, 3, device="meta"), block.first_i, block.first_s, block.first_c,
-                                 norm, source, target)
+                                 norm, source, target, kernel=False)
     assert h.shape == summed.shape == (16, 16, 3) and summed.device.type == "meta"
 
 
@@ -112,7 +115,7 @@ def test_the_width_limit_is_the_kernels_own():
 def test_a_width_other_than_16_runs_through_the_path_that_serves_it(hidden, recwarn):
     assert fused.fused_available()
     torch.manual_seed(0)
-    model = ECGraphNet(n_ec=3, hidden=hidden, steps=2).double()
+    model = ECGraphNet(3, hidden=hidden, steps=2).double()
     x, context = batch(20)
     served = outputs_and_gradients(model, x, context)
     too_wide = [w for w in recwarn.list if "runs the eager path" in str(w.message)]
@@ -123,7 +126,7 @@ def test_a_width_other_than_16_runs_through_the_path_that_serves_it(hidden, recw
     graphs = [Data(x=x[g], edge_index=EDGES, edge_attr=context[g].expand(EDGES.shape[1], -1)) for g in range(20)]
     reference = Batch.from_data_list(graphs)
     model.zero_grad()
-    displacement, force = model(reference.x, reference.edge_index, reference.edge_attr, reference.batch)
+    displacement, force = model.reference(reference.x, reference.edge_index, reference.edge_attr, reference.batch)
     (displacement.square().mean() + force.square().mean()).backward()
     expected = [displacement.detach().reshape(20, 16, 3), force.detach()] + [p.grad.clone() for p in model.parameters()]
     for a, b in zip(served, expected):

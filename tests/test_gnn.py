@@ -22,19 +22,19 @@ def make_batch(graphs: int, n_ec: int, seed: int = 0):
 
 def test_output_shapes():
     torch.manual_seed(0)
-    model = ECGraphNet(n_ec=2)
+    model = ECGraphNet(2)
     _, _, batch = make_batch(3, 2)
-    displacement, force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
+    displacement, force = model.reference(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
     assert displacement.shape == (48, 3) and force.shape == (3,)
 
 
 def outputs_and_gradients(model, x, context, batch, shared: bool):
     model.zero_grad()
     if shared:
-        displacement, force = model.forward_shared(x, EDGES, context)
+        displacement, force = model(x, EDGES, context)
         displacement = displacement.reshape(-1, 3)
     else:
-        displacement, force = model(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
+        displacement, force = model.reference(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
     (displacement.square().mean() + force.square().mean()).backward()
     return displacement.detach(), force.detach(), [p.grad.clone() for p in model.parameters()]
 
@@ -59,7 +59,7 @@ def assert_same(fast, ref, tolerance):
 def test_shared_topology_path_equals_reference_in_float64(graphs):
     """Same weights, same numbers: in float64 the two paths agree to rounding (the algebra is exact)."""
     torch.manual_seed(0)
-    model, x, context, batch = in_dtype(ECGraphNet(n_ec=5), *make_batch(graphs, 5), torch.float64)
+    model, x, context, batch = in_dtype(ECGraphNet(5), *make_batch(graphs, 5), torch.float64)
     assert_same(outputs_and_gradients(model, x, context, batch, shared=True),
                 outputs_and_gradients(model, x, context, batch, shared=False), 1e-12)
 
@@ -68,7 +68,7 @@ def test_shared_topology_path_equals_reference_in_float32():
     """In float32 the sums run in another order, so gradients are compared relative to each
     tensor's largest entry."""
     torch.manual_seed(0)
-    model, x, context, batch = in_dtype(ECGraphNet(n_ec=5), *make_batch(4, 5), torch.float32)
+    model, x, context, batch = in_dtype(ECGraphNet(5), *make_batch(4, 5), torch.float32)
     assert_same(outputs_and_gradients(model, x, context, batch, shared=True),
                 outputs_and_gradients(model, x, context, batch, shared=False), 1e-5)
 
@@ -90,7 +90,7 @@ def test_float32_error_of_the_fast_path_is_that_of_float32_rounding(graphs):
     too, about every second perturbation): no reimplementation can promise 1e-5 there, so the
     yardstick is the reference's largest error over 16 fixed 1-ulp perturbations of its input."""
     torch.manual_seed(0)
-    network = ECGraphNet(n_ec=5)
+    network = ECGraphNet(5)
     x, context, batch = make_batch(graphs, 5)
     truth = outputs_and_gradients(*in_dtype(copy.deepcopy(network), x, context, batch, torch.float64), shared=False)
     model, x32, context32, batch32 = in_dtype(network, x, context, batch, torch.float32)
@@ -107,23 +107,23 @@ def test_float32_error_of_the_fast_path_is_that_of_float32_rounding(graphs):
 
 def test_relabelling_nodes_permutes_the_outputs():
     torch.manual_seed(0)
-    model = ECGraphNet(n_ec=1)
+    model = ECGraphNet(1)
     x, context, _ = make_batch(1, 1)
     permutation = torch.randperm(16, generator=torch.Generator().manual_seed(1))
     inverse = torch.argsort(permutation)
     relabelled_edges = inverse[EDGES]  # node old → new label
-    disp, force = model.forward_shared(x, EDGES, context)
-    disp_p, force_p = model.forward_shared(x[:, permutation], relabelled_edges, context)
+    disp, force = model(x, EDGES, context)
+    disp_p, force_p = model(x[:, permutation], relabelled_edges, context)
     torch.testing.assert_close(disp_p, disp[:, permutation], atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(force_p, force, atol=1e-5, rtol=1e-5)
 
 
 def test_the_context_reaches_the_force_prediction():
     torch.manual_seed(0)
-    model = ECGraphNet(n_ec=2)
+    model = ECGraphNet(2)
     x, context, _ = make_batch(1, 2)
-    _, force = model.forward_shared(x, EDGES, context)
-    _, other = model.forward_shared(x, EDGES, context + 1.0)
+    _, force = model(x, EDGES, context)
+    _, other = model(x, EDGES, context + 1.0)
     assert not torch.allclose(force, other)
 
 
@@ -135,11 +135,11 @@ def test_the_layer_order_the_kernels_read_is_what_mlp_builds():
     from elastic_context.models.mlp import ONE_HIDDEN_LAYER_NORMED, mlp
 
     assert tuple(type(layer) for layer in mlp(7, (16,), 3, layer_norm=True)) == ONE_HIDDEN_LAYER_NORMED
-    block = ECGraphNet(n_ec=1).blocks[0]
+    block = ECGraphNet(1).blocks[0]
     assert tuple(type(layer) for layer in block.message_rest) == MESSAGE_REST
     reordered = nn.Sequential(nn.Linear(7, 16), nn.LayerNorm(16), nn.ReLU(), nn.Linear(16, 3))
     with pytest.raises(TypeError, match="expected layers Linear → ReLU → LayerNorm → Linear, got Linear → LayerNorm"):
-        feature_major_mlp(reordered, torch.zeros(7, 16, 2))
+        feature_major_mlp(reordered, torch.zeros(7, 16, 2), kernel=False)
     block.message_rest = nn.Sequential(nn.LayerNorm(16), nn.ReLU(), nn.Linear(16, 16))
     with pytest.raises(TypeError, match="expected layers ReLU → LayerNorm → Linear"):
-        block.forward_shared(torch.zeros(16, 16, 2), *EDGES, torch.zeros(16, 2), torch.ones(16))
+        block(torch.zeros(16, 16, 2), *EDGES, torch.zeros(16, 2), torch.ones(16), False)

@@ -196,7 +196,7 @@ def test_training_noise_perturbs_positions_and_its_target_undoes_it():
     displacement, force, context = torch.rand(4, GRID * GRID, 3), torch.rand(4), torch.ones(4, 1)
 
     def noisy(seed):
-        module = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, ADAM, position_noise_m=0.01, noise_seed=seed)
+        module = SimForceModule(ECGraphNet(1, hidden=4, steps=1), edges, 1, ADAM, position_noise_m=0.01, noise_seed=seed)
         return module.with_position_noise((inputs, context, displacement, force))
 
     moved, same_context, target, same_force = noisy(3)
@@ -205,7 +205,7 @@ def test_training_noise_perturbs_positions_and_its_target_undoes_it():
     assert torch.equal(moved[..., 3:], inputs[..., 3:])  # actions and flags are not perturbed
     assert abs(float((moved[..., :3] - inputs[..., :3]).std()) - 0.01) < 0.001
     assert torch.equal(noisy(3)[0], moved) and not torch.equal(noisy(4)[0], moved)  # seeded, not global state
-    clean = SimForceModule(ECGraphNet(0, hidden=4, steps=1), edges, 1, ADAM)
+    clean = SimForceModule(ECGraphNet(1, hidden=4, steps=1), edges, 1, ADAM)
     assert clean.with_position_noise((inputs, context, displacement, force))[0] is inputs
 
 
@@ -223,3 +223,41 @@ def test_the_kept_weights_are_those_of_the_best_epoch_by_the_selection_criterion
     assert {"val/loss", "val/rollout_graph_mse"} <= set(history[1]) and "val/loss" in history[0]
     candidates = rolled_out if selection == "rollout" else range(5)
     assert fitted.best.best_epoch == min(candidates, key=lambda epoch: history[epoch][key])
+
+
+def test_training_and_rollouts_run_through_the_network_forward_which_equals_the_reference(episodes, monkeypatch):
+    """`ECGraphNet.forward` is the path training and rollouts take (the reader's first stop), and
+    in float64 it is the PyG reference to 1e-12."""
+    from torch_geometric.data import Batch, Data
+
+    from elastic_context.config import TrainSimConfig
+    from elastic_context.models.gnn import ECGraphNet
+    from elastic_context.training.sim import fit
+
+    calls = {"forward": 0, "reference": 0}
+    forward, reference = ECGraphNet.forward, ECGraphNet.reference
+
+    def counted(name, method):
+        def wrapper(self, *args):
+            calls[name] += 1
+            return method(self, *args)
+        return wrapper
+
+    monkeypatch.setattr(ECGraphNet, "forward", counted("forward", forward))
+    monkeypatch.setattr(ECGraphNet, "reference", counted("reference", reference))
+    cfg = TrainSimConfig(epochs=1, batch_size=16, folds=3, val_textiles=1, threads=1)
+    fitted = fit(sg.load_textiles(episodes), cfg, "ec1", seed=0)
+    assert calls["forward"] > 0 and calls["reference"] == 0
+
+    network = fitted.module.network.double()
+    textile = fitted.by_k[fitted.test_ks[0]]
+    x = torch.as_tensor(np.stack([sg.node_inputs(textile.positions[s], textile.actions[s], textile.grasped)
+                                  for s in range(3)]))  # (3, V, 7)
+    context = torch.as_tensor(np.stack([sg.context(textile, "ec1")] * 3))  # (3, 1)
+    edges = torch.as_tensor(textile.edges)
+    displacement, force = network(x, edges, context)
+    batch = Batch.from_data_list([Data(x=x[g], edge_index=edges, edge_attr=context[g].expand(edges.shape[1], -1))
+                                  for g in range(3)])
+    ref_displacement, ref_force = network.reference(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
+    torch.testing.assert_close(displacement.reshape(-1, 3), ref_displacement, atol=1e-12, rtol=1e-12)
+    torch.testing.assert_close(force, ref_force, atol=1e-12, rtol=1e-12)

@@ -85,7 +85,14 @@ def split_textiles(ks: list[float], seed: int, folds: int, val_textiles: int):
     return train, val, test
 
 
+def context_width(variant: str) -> int:
+    """How many values `context` gives a textile of `variant`: its network's edge-input width."""
+    n_ec = variant_n_ec(variant)
+    return 1 if n_ec is None else n_ec  # baseline: a constant 1; oracle: the stiffness k
+
+
 def context(textile: SimTextile, variant: str) -> np.ndarray:
+    """The per-graph context the network sees: log EC (ec<n>), k (oracle) or a constant 1 (baseline)."""
     n_ec = variant_n_ec(variant)
     if variant == "baseline":
         return np.ones(1)

@@ -25,8 +25,9 @@ Each build runs in its own temporary folder and the finished library is moved in
 rename, so a build killed half-way, or two processes building at once, never leave a library that
 a later run would trust (torch's own build cache waits forever on the lock of a killed build).
 
-Set ELASTIC_CONTEXT_FUSED=0 to use the eager path instead; if the kernel cannot be built (no
-compiler), the eager path is used with one warning. Both give the same numbers to float rounding
+Which path runs is decided once per call, in `ECGraphNet.forward` (models/gnn.py), by
+`uses_kernel`. Set ELASTIC_CONTEXT_FUSED=0 to use the eager path instead; if the kernel cannot be
+built (no compiler), the eager path is used with one warning. Both give the same numbers to float rounding
 (tests/test_gnn.py).
 """
 
@@ -212,11 +213,11 @@ def eager_relu_layer_norm(x: torch.Tensor, norm: nn.LayerNorm) -> torch.Tensor:
 
 
 def message_block(h: torch.Tensor, c: torch.Tensor, first_i: nn.Linear, first_s: nn.Linear, first_c: nn.Linear,
-                  norm: nn.LayerNorm, source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+                  norm: nn.LayerNorm, source: torch.Tensor, target: torch.Tensor, kernel: bool) -> torch.Tensor:
     """Σ over incoming edges of norm(ReLU(W_i·h_i + b_i + W_c·c + W_s·h_s)), (H, V, B): Ψ up to its
     last (linear) layer. h: (H, V, B); c: (H, B), the encoded context of each graph;
-    source, target: (E,) int64, shared by all B graphs."""
-    if uses_kernel(h, h.shape[0]):
+    source, target: (E,) int64, shared by all B graphs; kernel: the fused kernel, else eager."""
+    if kernel:
         return _MessageBlock.apply(h, first_i.weight, first_s.weight, first_i.bias, first_c.weight, c, norm.weight,
                                    norm.bias, source, target, norm.eps)
     receiver = matmul(first_i.weight, h) + torch.addmm(first_i.bias.unsqueeze(1), first_c.weight, c).unsqueeze(1)
@@ -225,12 +226,12 @@ def message_block(h: torch.Tensor, c: torch.Tensor, first_i: nn.Linear, first_s:
 
 
 def update_block(h: torch.Tensor, summed: torch.Tensor, last: nn.Linear, first: nn.Linear, norm: nn.LayerNorm,
-                 second: nn.Linear, degree: torch.Tensor) -> torch.Tensor:
+                 second: nn.Linear, degree: torch.Tensor, kernel: bool) -> torch.Tensor:
     """h + Φ(last applied to each of the deg_i summed messages): the residual update, (H, V, B).
 
     Φ's first layer after Ψ's last: U1 (W Σ_s z + deg·b) + u1 = (U1 W) Σ_s z + (deg·U1 b + u1).
-    summed: (H, V, B); degree: (V,)."""
-    if uses_kernel(h, h.shape[0]):
+    summed: (H, V, B); degree: (V,); kernel: the fused kernel, else eager."""
+    if kernel:
         return _UpdateBlock.apply(h, summed, first.weight, last.weight, last.bias, first.bias, degree, second.weight,
                                   second.bias, norm.weight, norm.bias, norm.eps)
     shift = torch.outer(first.weight @ last.bias, degree) + first.bias.unsqueeze(1)  # (H, V)
@@ -238,12 +239,13 @@ def update_block(h: torch.Tensor, summed: torch.Tensor, last: nn.Linear, first: 
     return h + (matmul(second.weight, hidden) + second.bias.view(-1, 1, 1))
 
 
-def feature_major_mlp(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+def feature_major_mlp(layers: nn.Sequential, x: torch.Tensor, kernel: bool) -> torch.Tensor:
     """An `mlp(hidden=(H,), layer_norm=True)` (Linear → ReLU → LayerNorm → Linear, mlp.py's
-    layer order) on a feature-major x (I, V, B) or (I, B); same parameters, one fused autograd node."""
+    layer order) on a feature-major x (I, V, B) or (I, B); same parameters; with `kernel`, one
+    fused autograd node, else eager."""
     first, relu, norm, second = check_layer_order(layers, ONE_HIDDEN_LAYER_NORMED)
     nodes = x if x.dim() == 3 else x.unsqueeze(1)  # (I, V, B)
-    if uses_kernel(nodes, max(first.out_features, nodes.shape[0])):
+    if kernel:
         out = _MLP.apply(nodes, first.weight, first.bias, norm.weight, norm.bias, second.weight, second.bias, norm.eps)
     else:
         hidden = eager_relu_layer_norm(matmul(first.weight, nodes) + first.bias.view(-1, 1, 1), norm)

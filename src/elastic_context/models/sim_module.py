@@ -47,7 +47,7 @@ class SimForceModule(pl.LightningModule):
         self.force_norm.fit(force.unsqueeze(-1))
 
     def normalised_outputs(self, inputs, context):
-        return self.network.forward_shared(self.input_norm(inputs), self.edge_index, self.context_norm(context))
+        return self.network(self.input_norm(inputs), self.edge_index, self.context_norm(context))
 
     def predict(self, inputs: torch.Tensor, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Physical units: inputs (B, V, 7) [m], context (B, C) → displacement (B, V, 3) [m], force (B,) [N]."""

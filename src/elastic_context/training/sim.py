@@ -24,7 +24,7 @@ import torch
 from elastic_context.config import TrainSimConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
 from elastic_context.io import save_torch_atomic
-from elastic_context.models.fused import numerics, uses_kernel
+from elastic_context.models.fused import numerics
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.reports.stats import sample_std
@@ -148,8 +148,7 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     train = float32_tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
     val = float32_tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
 
-    n_ec = variant_n_ec(variant) or 0
-    network = ECGraphNet(n_ec=n_ec, hidden=cfg.hidden, steps=cfg.message_steps)
+    network = ECGraphNet(sg.context_width(variant), hidden=cfg.hidden, steps=cfg.message_steps)
     edge_index = torch.as_tensor(textiles[0].edges)
     # FlatAdam: one buffer and one kernel per step, the same numbers as Adam
     module = SimForceModule(network, edge_index, context_dim=train[1].shape[1], optimizer=partial(FlatAdam, lr=cfg.lr),
@@ -186,7 +185,7 @@ def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
         force_mse=force_mse, graph_mse=graph_mse,
         one_step_force_mse=float(torch.mean((one_step_force - test[3]) ** 2)),
         best_epoch=fitted.best.best_epoch, history=fitted.best.history, forecasts=forecasts, module=module,
-        numerics=numerics(uses_kernel(torch.empty(0, device=module.device), module.network.hidden)))
+        numerics=numerics(module.network.uses_kernel(torch.empty(0, device=module.device))))
 
 
 def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int) -> SimRunResult:
@@ -205,7 +204,8 @@ def load_model(path) -> tuple[SimForceModule, dict]:
     """A saved train_sim model, ready to predict, and its checkpoint's metadata."""
     payload = torch.load(path, map_location="cpu", weights_only=True)
     state = payload["state_dict"]
-    network = ECGraphNet(n_ec=int(payload["n_ec"] or 0), hidden=int(payload["hidden"]), steps=int(payload["message_steps"]))
+    network = ECGraphNet(sg.context_width(payload["variant"]), hidden=int(payload["hidden"]),
+                         steps=int(payload["message_steps"]))
     module = SimForceModule(network, state["edge_index"], context_dim=state["context_norm.mean"].numel())
     module.load_state_dict(state)
     module.eval()
