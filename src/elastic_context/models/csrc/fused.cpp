@@ -5,14 +5,16 @@
 // so the compiler vectorises it across graphs, and LayerNorm's sums over the H features are plain
 // vertical adds (no horizontal reductions, no per-row latency chains).
 //
-// Building blocks: the tile operations (normalise_tile: ReLU → LayerNorm statistics; its
-// backward; small products), then
-//   relu_layer_norm  LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B);
-//   node_update      h + U2 · LayerNorm(ReLU(M · s + shift)) + u2 (Φ with its residual);
-//   edge_block       Σ_{e: target[e] = i} LayerNorm(ReLU(W_i h_i + c + W_s h_source[e])) (Ψ before
-//                    its last layer), edges visited grouped by target;
-// and the entry points Python calls, one autograd node each (section 5 and 6): message_block,
-// update_block, mlp.
+// Contents (each section starts with a "// §n" line):
+//   §1 tile operations: normalise_tile (ReLU → LayerNorm statistics), its backward, the tile loops,
+//      edge grouping and fixed-order reductions;
+//   §2 relu_layer_norm  LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B);
+//   §3 node_update      h + U2 · LayerNorm(ReLU(M · s + shift)) + u2 (Φ with its residual);
+//   §4 edge_block       Σ_{e: target[e] = i} LayerNorm(ReLU(W_i h_i + c + W_s h_source[e])) (Ψ before
+//                       its last layer), edges visited grouped by target;
+//   §5 entry points message_block and update_block: one autograd node per half of a processor block;
+//   §6 entry point mlp: the encoders and heads, one autograd node each;
+//   §7 the Python bindings.
 //
 // Determinism: each tile of graphs is handled by one thread, which visits nodes and edges in a
 // fixed order; weight gradients are reduced over per-tile (or per node-chunk) partial sums in a
@@ -27,6 +29,7 @@
 #include <type_traits>
 #include <vector>
 
+// §1 Tile operations.
 namespace {
 
 constexpr int64_t kLanes = 16;      // graphs per tile
@@ -119,8 +122,6 @@ inline void affine_tile(scalar_t (*xhat)[kLanes], const scalar_t* weight, const 
   }
 }
 
-// d pre[k][j] of one tile from d out (grad, per feature stride_grad); adds the tile's share of
-// d weight, d bias to d_weight[k][j], d_bias[k][j] (per lane, reduced later in a fixed order).
 // The LayerNorm + ReLU backward of one tile from its forward state (xhat, active, rstd): d pre
 // from d out (grad, per feature stride_grad); adds the tile's share of d weight, d bias to
 // d_weight[k][j], d_bias[k][j] (per lane, reduced later in a fixed order).
@@ -277,6 +278,7 @@ void check_norm(const at::Tensor& weight, const at::Tensor& bias, int64_t H) {
 
 }  // namespace
 
+// §2 relu_layer_norm: LayerNorm(ReLU(x + node_shift)) over the features of x (H, V, B).
 namespace {
 
 void check_node_input(const at::Tensor& x, const at::Tensor& shift) {
@@ -374,7 +376,7 @@ std::vector<at::Tensor> relu_layer_norm_backward(const at::Tensor& grad_out, con
   return {d_x, d_shift, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
 }
 
-// node_update: Φ with its residual, for every node of every graph:
+// §3 node_update: Φ with its residual, for every node of every graph:
 //      out = h + U2 · LayerNorm(ReLU(M · s + shift)) + u2
 //    with s (H, V, B) the summed messages, M = U1·W (Φ's first layer after Ψ's last), shift (H, V)
 //    the folded biases. Replaces two products, the fused ReLU → LayerNorm and two adds, forward
@@ -693,7 +695,7 @@ std::vector<at::Tensor> node_update_backward(const at::Tensor& grad_out, const a
   return {d_s, d_shift, sum_leading(d_M), sum_leading(d_U2), vectors[0], vectors[1], vectors[2]};
 }
 
-// edge_block: the message sum with the node projection folded in. From h (H, V, B) and
+// §4 edge_block: the message sum with the node projection folded in. From h (H, V, B) and
 //      W = [W_i ; W_s] (2H, H), c (H, B):  out[:, i] = Σ_{e: target[e] = i} LayerNorm(ReLU(W_i h_i + c + W_s h_source[e]))
 //    The projections are computed per tile into a scratch buffer (V × H × kLanes, cache-resident)
 //    instead of as a (2H, V, B) tensor written and read back, and the backward returns d h and
@@ -717,13 +719,41 @@ inline void project_receiver(const scalar_t (*h_tile)[kLanes], const scalar_t* W
   add_rows<scalar_t, kH, kL>(c, B, H, lanes, receiver);
 }
 
+// What the forward and the backward of one block read: h (H, V, B), W = [W_i ; W_s] (2H, H),
+// c (H, B), LayerNorm's weight and bias (H), the edges grouped by target and their sources.
+template <typename scalar_t>
+struct EdgeBlockInputs {
+  const scalar_t* h;
+  const scalar_t* W;
+  const scalar_t* c;
+  const scalar_t* weight;
+  const scalar_t* bias;
+  const IncomingEdges& incoming;
+  const int64_t* src;
+  int64_t H, V, B;
+  double eps;
+};
+
+// Where the backward of one tile writes: d h and d c in place, and the tile's partial d W,
+// d weight, d bias (reduced over tiles in a fixed order by the caller).
+template <typename scalar_t>
+struct EdgeBlockGradients {
+  scalar_t* d_h;
+  scalar_t* d_c;
+  scalar_t* d_W_tile;
+  scalar_t* d_weight_tile;
+  scalar_t* d_bias_tile;
+};
+
 template <typename scalar_t, int64_t kH, int64_t kL>
-void edge_block_forward_tile(const scalar_t* hp, const scalar_t* W, const scalar_t* c, const scalar_t* w,
-                             const scalar_t* beta, const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H,
-                             int64_t V, int64_t B, int64_t start, int64_t lanes, double eps, scalar_t* out) {
-  const int64_t H = kH > 0 ? kH : dynamic_H;
-  const int64_t L = kL > 0 ? kL : lanes;
+void edge_block_forward_tile(const EdgeBlockInputs<scalar_t>& in, int64_t start, int64_t lanes, scalar_t* out) {
+  const int64_t H = kH > 0 ? kH : in.H;
+  const int64_t V = in.V, B = in.B;
   const int64_t plane = V * B;
+  const scalar_t *hp = in.h, *W = in.W, *c = in.c, *w = in.weight, *beta = in.bias;
+  const IncomingEdges& incoming = in.incoming;
+  const int64_t* src = in.src;
+  const double eps = in.eps;
   std::vector<scalar_t> senders(V * H * kLanes);
   scalar_t h_tile[kMaxHidden][kLanes], receiver[kMaxHidden][kLanes], xhat[kMaxHidden][kLanes];
   scalar_t active[kMaxHidden][kLanes], rstd[kLanes], xhat_sum[kMaxHidden][kLanes];
@@ -744,17 +774,20 @@ void edge_block_forward_tile(const scalar_t* hp, const scalar_t* W, const scalar
     const scalar_t degree = scalar_t(incoming.offsets[v + 1] - incoming.offsets[v]);
     scale_shift_store<scalar_t, kH, kL>(xhat_sum, w, beta, degree, H, lanes, out + v * B + start, plane);
   }
-  (void)L;
 }
 
 template <typename scalar_t, int64_t kH, int64_t kL>
-void edge_block_backward_tile(const scalar_t* g, const scalar_t* hp, const scalar_t* W, const scalar_t* c,
-                              const scalar_t* w, const IncomingEdges& incoming, const int64_t* src, int64_t dynamic_H,
-                              int64_t V, int64_t B, int64_t start, int64_t lanes, double eps, scalar_t* d_h,
-                              scalar_t* d_c, scalar_t* d_W_tile, scalar_t* d_w_tile, scalar_t* d_b_tile) {
-  const int64_t H = kH > 0 ? kH : dynamic_H;
-  const int64_t L = kL > 0 ? kL : lanes;
+void edge_block_backward_tile(const scalar_t* g, const EdgeBlockInputs<scalar_t>& in, int64_t start, int64_t lanes,
+                              const EdgeBlockGradients<scalar_t>& out) {
+  const int64_t H = kH > 0 ? kH : in.H;
+  const int64_t V = in.V, B = in.B;
   const int64_t plane = V * B;
+  const scalar_t *hp = in.h, *W = in.W, *c = in.c, *w = in.weight;
+  const IncomingEdges& incoming = in.incoming;
+  const int64_t* src = in.src;
+  const double eps = in.eps;
+  scalar_t *d_h = out.d_h, *d_c = out.d_c, *d_W_tile = out.d_W_tile, *d_w_tile = out.d_weight_tile;
+  scalar_t* d_b_tile = out.d_bias_tile;
   std::vector<scalar_t> senders(V * H * kLanes), d_senders(V * H * kLanes, 0), d_receivers(V * H * kLanes);
   std::vector<scalar_t> acc_W(2 * H * H * kLanes, 0);  // per-lane d W, rows [W_i ; W_s]
   scalar_t h_tile[kMaxHidden][kLanes], receiver[kMaxHidden][kLanes], xhat[kMaxHidden][kLanes];
@@ -802,7 +835,6 @@ void edge_block_backward_tile(const scalar_t* g, const scalar_t* hp, const scala
   store_tile<scalar_t, kH, kL>(d_context, H, lanes, d_c + start, B);
   store_tile<scalar_t, 0, kLanes>(d_weight, H, kLanes, d_w_tile, kLanes);
   store_tile<scalar_t, 0, kLanes>(d_bias, H, kLanes, d_b_tile, kLanes);
-  (void)L;
 }
 
 void check_block(const at::Tensor& h, const at::Tensor& W, const at::Tensor& c, const at::Tensor& source,
@@ -836,16 +868,12 @@ at::Tensor edge_block_forward(const at::Tensor& h, const at::Tensor& W, const at
   const IncomingEdges incoming = group_by_target(target.data_ptr<int64_t>(), E, V);
   const int64_t* src = source.data_ptr<int64_t>();
   AT_DISPATCH_FLOATING_TYPES(h.scalar_type(), "edge_block_forward", [&] {
-    const scalar_t* hp = h.data_ptr<scalar_t>();
-    const scalar_t* Wp = W.data_ptr<scalar_t>();
-    const scalar_t* cp = c.data_ptr<scalar_t>();
-    const scalar_t* wp = weight.data_ptr<scalar_t>();
-    const scalar_t* bp = bias.data_ptr<scalar_t>();
+    const EdgeBlockInputs<scalar_t> in{h.data_ptr<scalar_t>(), W.data_ptr<scalar_t>(), c.data_ptr<scalar_t>(),
+                                       weight.data_ptr<scalar_t>(), bias.data_ptr<scalar_t>(), incoming, src, H, V, B,
+                                       eps};
     scalar_t* o = out.data_ptr<scalar_t>();
     for_each_tile(B, [&](int64_t, int64_t start, int64_t lanes) {
-      with_shape(H, lanes, [&](auto kH, auto kL) {
-        edge_block_forward_tile<scalar_t, kH(), kL()>(hp, Wp, cp, wp, bp, incoming, src, H, V, B, start, lanes, eps, o);
-      });
+      with_shape(H, lanes, [&](auto kH, auto kL) { edge_block_forward_tile<scalar_t, kH(), kL()>(in, start, lanes, o); });
     });
   });
   return out;
@@ -869,30 +897,26 @@ std::vector<at::Tensor> edge_block_backward(const at::Tensor& grad_out, const at
   const int64_t* src = source.data_ptr<int64_t>();
   AT_DISPATCH_FLOATING_TYPES(h.scalar_type(), "edge_block_backward", [&] {
     const scalar_t* g = grad.data_ptr<scalar_t>();
-    const scalar_t* hp = h.data_ptr<scalar_t>();
-    const scalar_t* Wp = W.data_ptr<scalar_t>();
-    const scalar_t* cp = c.data_ptr<scalar_t>();
-    const scalar_t* wp = weight.data_ptr<scalar_t>();
-    scalar_t* dhp = d_h.data_ptr<scalar_t>();
-    scalar_t* dcp = d_c.data_ptr<scalar_t>();
+    const EdgeBlockInputs<scalar_t> in{h.data_ptr<scalar_t>(), W.data_ptr<scalar_t>(), c.data_ptr<scalar_t>(),
+                                       weight.data_ptr<scalar_t>(), bias.data_ptr<scalar_t>(), incoming, src, H, V, B,
+                                       eps};
     scalar_t* dWp = d_W_partial.data_ptr<scalar_t>();
     scalar_t* dwp = d_weight_partial.data_ptr<scalar_t>();
     scalar_t* dbp = d_bias_partial.data_ptr<scalar_t>();
     for_each_tile(B, [&](int64_t tile, int64_t start, int64_t lanes) {
-      with_shape(H, lanes, [&](auto kH, auto kL) {
-        edge_block_backward_tile<scalar_t, kH(), kL()>(g, hp, Wp, cp, wp, incoming, src, H, V, B, start, lanes, eps,
-                                                       dhp, dcp, dWp + tile * 2 * H * H, dwp + tile * H * kLanes,
-                                                       dbp + tile * H * kLanes);
-      });
+      const EdgeBlockGradients<scalar_t> out{d_h.data_ptr<scalar_t>(), d_c.data_ptr<scalar_t>(),
+                                             dWp + tile * 2 * H * H, dwp + tile * H * kLanes, dbp + tile * H * kLanes};
+      with_shape(H, lanes, [&](auto kH, auto kL) { edge_block_backward_tile<scalar_t, kH(), kL()>(g, in, start, lanes, out); });
     });
   });
   auto d_W = sum_leading(d_W_partial);
   return {d_h, d_W, d_c, reduce_partials(d_weight_partial), reduce_partials(d_bias_partial)};
 }
 
-// Entry points (5): whole blocks: the small per-block products that feed the kernels (W_c·c + b_i,
-//    [W_i ; W_s], U1·W, deg·U1·b + u1) are formed here, and their gradients returned per parameter,
-//    so one autograd node per block half replaces a dozen small PyTorch ops. These products are
+// §5 Entry points message_block and update_block, whole blocks: the small per-block products
+//    that feed the kernels (W_c·c + b_i, [W_i ; W_s], U1·W, deg·U1·b + u1) are formed here, and
+//    their gradients returned per parameter, so one autograd node per block half replaces a dozen
+//    small PyTorch ops. These products are
 //    16 × 16 × 32 at most: plain loops beat a BLAS call's overhead, and their order is fixed.
 namespace {
 
@@ -990,7 +1014,7 @@ std::vector<at::Tensor> update_block_backward(const at::Tensor& grad_out, const 
           grads[6]};
 }
 
-// Entry point (6): mlp, second(LayerNorm(ReLU(first(x)))) for the encoders and heads, x (I, V, B) → (O, V, B);
+// §6 Entry point mlp: second(LayerNorm(ReLU(first(x)))) for the encoders and heads, x (I, V, B) → (O, V, B);
 //    the products are BLAS calls, the ReLU → LayerNorm the fused kernel. One autograd node per MLP.
 // Returns (out, pre, y): pre = first(x) and y = LayerNorm(ReLU(pre)) are kept for the backward.
 std::vector<at::Tensor> mlp_forward(const at::Tensor& x, const at::Tensor& U1, const at::Tensor& b1,
@@ -1023,6 +1047,7 @@ std::vector<at::Tensor> mlp_backward(const at::Tensor& grad_out, const at::Tenso
           sum_leading(d_out.t().contiguous())};
 }
 
+// §7 The Python bindings (models/fused.py calls them).
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("message_block_forward", &message_block_forward, "Ψ summed over incoming edges, from the block's parameters");
   m.def("message_block_backward", &message_block_backward, "its backward, per parameter");
