@@ -6,11 +6,13 @@ stages:
     cmd: PYTHONPATH=src python -m elastic_context.stages.simulate
     deps:
       - src/elastic_context/stages/simulate.py
+      - src/elastic_context/stages/entry.py
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/sim.py
       - src/elastic_context/sim/dataset.py
       - src/elastic_context/sim/episode.py
@@ -42,6 +44,7 @@ stages:
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/real.py
     params:
       - real
@@ -75,6 +78,7 @@ stages:
       - src/elastic_context/models/fused.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/real_module.py
+      - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/forecast.py
       - src/elastic_context/reports/runs.py
       - src/elastic_context/tracking.py
@@ -124,6 +128,7 @@ stages:
       - src/elastic_context/models/gnn.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/sim_module.py
+      - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/forecast.py
       - src/elastic_context/reports/runs.py
       - src/elastic_context/reports/stats.py
@@ -179,6 +184,9 @@ stages:
       - src/elastic_context/config.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
+      - src/elastic_context/plots/figure.py
+      - src/elastic_context/plots/real_nec.py
+      - src/elastic_context/plots/table1.py
       - src/elastic_context/reports/html.py
       - src/elastic_context/reports/real.py
       - src/elastic_context/reports/runs.py

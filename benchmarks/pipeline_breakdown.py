@@ -23,7 +23,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-EXPERIMENTS = {"sim-force-forecasting": "train_sim", "real-force-forecasting": "train_real"}
+from elastic_context import tracking  # noqa: E402
+
+EXPERIMENTS = {name: stage for stage, name in tracking.STAGE_EXPERIMENTS.items()}
 
 
 def matrix_times(runs: list[tuple[int, int]]) -> dict:

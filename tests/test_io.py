@@ -30,3 +30,39 @@ def test_saved_checkpoints_are_byte_identical_for_identical_weights(tmp_path):
     save_torch_atomic(tmp_path / "b.pt", weights)
     assert (tmp_path / "a.pt").read_bytes() == (tmp_path / "b.pt").read_bytes()
     assert torch.equal(torch.load(tmp_path / "a.pt")["w"], weights["w"])
+
+
+def test_a_file_that_is_not_a_model_of_this_version_is_one_data_error_naming_it(tmp_path):
+    import pytest
+    import torch
+
+    from elastic_context.errors import DataError
+    from elastic_context.io import load_state_dict_or_fail, load_torch_payload, save_torch_atomic
+
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a torch archive")
+    with pytest.raises(DataError, match=r"garbage\.pt: not a readable model file .*; rerun it"):
+        load_torch_payload(garbage, ("state_dict",), "rerun it")
+    old = tmp_path / "old.pt"
+    save_torch_atomic(old, {"state_dict": {}})
+    with pytest.raises(DataError, match=r"old\.pt: not a model of this version \(no variant, hidden\); rerun it"):
+        load_torch_payload(old, ("variant", "state_dict", "hidden"), "rerun it")
+    assert load_torch_payload(old, ("state_dict",), "rerun it") == {"state_dict": {}}
+    narrow = torch.nn.Linear(2, 3)
+    with pytest.raises(DataError, match=r"old\.pt: its weights do not fit this version's network \(.*size mismatch"):
+        load_state_dict_or_fail(narrow, torch.nn.Linear(2, 4).state_dict(), old, "rerun it")
+
+
+def test_an_error_of_the_network_itself_is_not_called_a_bad_file(tmp_path):
+    """Only what loading raises becomes a DataError: a bug in a module's own code stays a traceback."""
+    import pytest
+    import torch
+
+    from elastic_context.io import load_state_dict_or_fail
+
+    class Broken(torch.nn.Linear):
+        def load_state_dict(self, state, strict=True):
+            raise ZeroDivisionError("a bug")
+
+    with pytest.raises(ZeroDivisionError):
+        load_state_dict_or_fail(Broken(2, 3), {}, tmp_path / "x.pt", "rerun it")

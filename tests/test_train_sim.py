@@ -12,6 +12,7 @@ from mlflow.tracking import MlflowClient
 
 from elastic_context.cli import main as cli_main
 from elastic_context.config import SimulateConfig, variant_n_ec
+from elastic_context.errors import ConfigError
 from elastic_context.data import sim_graphs as sg
 from elastic_context.sim import mesh, storage
 from elastic_context.sim.dataset import episode_config
@@ -85,7 +86,7 @@ def test_variant_contexts(episodes):
     assert sg.context(textile, "baseline").tolist() == [1.0]
     assert sg.context(textile, "oracle").tolist() == [20.0]
     np.testing.assert_allclose(sg.context(textile, "ec2"), np.log([6000.0, 6000.0]))
-    with pytest.raises(ValueError, match="unknown variant"):
+    with pytest.raises(ConfigError, match="variant 'ec0' is not allowed"):
         variant_n_ec("ec0")
 
 

@@ -157,10 +157,7 @@ def _load_models(models_dir: str):
     from elastic_context.training.real import load_model
 
     for path in _saved_models(models_dir, "*/*/*/*.pt", "train_real"):
-        try:
-            yield load_model(path)
-        except (KeyError, RuntimeError, ValueError) as error:
-            raise DataError(f"{path}: not a train_real model of this version ({error}); rerun `dvc repro train_real`") from None
+        yield load_model(path)  # a file that is not a model of this version: DataError naming it
 
 
 def _seen_and_unseen(runs: list[tuple[dict[str, dict[str, float]], set[str]]], **extra) -> dict:
@@ -233,12 +230,11 @@ def _cmd_sim_evaluate(args: argparse.Namespace) -> int:
     textiles = load_textiles(args.episodes)
     runs: dict[str, list] = {}
     for path in _saved_models(args.models, "*/*.pt", "train_sim"):
-        try:
-            module, meta = load_model(path)
-            force, graph, _ = rollout_errors(module, textiles, meta["variant"])
-        except (KeyError, RuntimeError, ValueError) as error:
-            raise DataError(f"{path}: not a train_sim model of this version for these episodes ({error}); "
-                            "rerun `dvc repro train_sim`") from None
+        module, meta = load_model(path)  # a file that is not a model of this version: DataError naming it
+        if not np.array_equal(module.edge_index.numpy(), textiles[0].edges):
+            raise DataError(f"{path}: trained on another mesh than the episodes in {args.episodes} "
+                            "(simulate.n_coarse); simulate these episodes with the model's params")
+        force, graph, _ = rollout_errors(module, textiles, meta["variant"])
         scores = {f"{t.k:g}": {"force_mse": float(f), "graph_mse": float(g)} for t, f, g in zip(textiles, force, graph)}
         runs.setdefault(meta["variant"], []).append((scores, {f"{k:g}" for k in meta["train_ks"]}))
     output = {variant: _seen_and_unseen(seeds, units={"force_mse": "N^2", "graph_mse": "m^2"})
@@ -278,7 +274,6 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     return 0
 
 
-PROJECT_EXPERIMENTS = ("sim-force-forecasting", "real-force-forecasting")
 
 
 def training_view_url(base_url: str, experiment_id: str) -> str:
@@ -290,10 +285,10 @@ def training_view_url(base_url: str, experiment_id: str) -> str:
 def _cmd_ui_urls(args: argparse.Namespace) -> int:
     from mlflow.tracking import MlflowClient
 
-    from elastic_context.tracking import tracking_uri
+    from elastic_context.tracking import STAGE_EXPERIMENTS, tracking_uri
 
     client = MlflowClient(tracking_uri=args.store or tracking_uri())
-    for name in PROJECT_EXPERIMENTS:
+    for name in STAGE_EXPERIMENTS.values():
         experiment = client.get_experiment_by_name(name)
         if experiment is not None:
             print(f"{name}: {training_view_url(args.base_url, experiment.experiment_id)}")

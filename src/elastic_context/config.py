@@ -54,12 +54,12 @@ def _non_empty_list(default: tuple):
 
 
 def variant_n_ec(variant: str) -> int | None:
-    """n_ec of an `ec<n>` variant; None for baseline/oracle; ValueError for an unknown name."""
+    """n_ec of an `ec<n>` variant; None for baseline/oracle; ConfigError for an unknown name."""
     if variant in FIXED_VARIANTS:
         return None
     match = _EC_VARIANT.match(variant)
     if not match or int(match.group(1)) < 1:
-        raise ValueError(f"unknown variant {variant!r}; allowed: baseline, oracle, ec<n> with n >= 1")
+        raise ConfigError(f"variant {variant!r} is not allowed; allowed: baseline, oracle, ec<n> with n >= 1")
     return int(match.group(1))
 
 
@@ -247,8 +247,9 @@ def _check_across_keys(params: Params) -> Params:
     for variant in params.train_sim.variants:
         try:
             n = variant_n_ec(variant)
-        except ValueError:
-            n = 0
+        except ConfigError:
+            raise ConfigError(f"train_sim.variants: {variant!r} is not allowed; allowed: baseline, oracle, "
+                              f"ec<n> for n in simulate.n_ec {list(sim.n_ec)}") from None
         if n is not None and n not in sim.n_ec:
             raise ConfigError(f"train_sim.variants: {variant!r} is not allowed; allowed: baseline, oracle, "
                               f"ec<n> for n in simulate.n_ec {list(sim.n_ec)}")

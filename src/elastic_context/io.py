@@ -16,6 +16,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
+from elastic_context.errors import DataError
+
 
 def _current_umask() -> int:
     mask = os.umask(0)
@@ -91,3 +93,31 @@ def save_torch_atomic(destination: str | os.PathLike, payload: Any) -> None:
     torch.save(payload, buffer)
     with atomic_path(destination) as tmp:
         tmp.write_bytes(buffer.getvalue())
+
+
+def load_torch_payload(path: str | os.PathLike, required: tuple[str, ...], rerun: str) -> dict:
+    """A checkpoint saved by `save_torch_atomic`, tensors only (weights_only): a DataError naming the
+    file when it is not a torch archive or lacks a key this version needs (`rerun`: what rebuilds it)."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, RuntimeError) as error:
+        # RuntimeError: torch's own "PytorchStreamReader failed reading zip archive" for a damaged file
+        raise DataError(f"{path}: not a readable model file ({type(error).__name__}: {str(error)[:120]}); {rerun}") from None
+    missing = [key for key in required if not isinstance(payload, dict) or key not in payload]
+    if missing:
+        raise DataError(f"{path}: not a model of this version (no {', '.join(missing)}); {rerun}")
+    return payload
+
+
+def load_state_dict_or_fail(module, state: dict, path: str | os.PathLike, rerun: str) -> None:
+    """module.load_state_dict(state), with a mismatch (other widths, missing tensors) a DataError naming the file."""
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as error:  # what load_state_dict raises for missing, unexpected or misshapen tensors
+        first = str(error).splitlines()[1:2] or [str(error)]
+        raise DataError(f"{path}: its weights do not fit this version's network ({first[0].strip()[:160]}); {rerun}") from None

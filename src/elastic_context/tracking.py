@@ -90,6 +90,10 @@ def provenance_tags() -> dict[str, str]:
     return tags
 
 
+# The MLflow experiment of each training stage: one name per stage, read by the stages, the CLI
+# (`elastic-context runs`) and the benchmarks.
+STAGE_EXPERIMENTS = {"train_sim": "sim-force-forecasting", "train_real": "real-force-forecasting"}
+
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
 EXPERIMENT_KIND = "custom_model_development"  # MLflow 3's UI: the model-training view, not GenAI traces
 

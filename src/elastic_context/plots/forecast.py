@@ -4,12 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from elastic_context.io import atomic_path  # noqa: E402
+from elastic_context.plots.figure import plt, save_figure
 
 
 def plot_real_forecasts(path: str | Path, result) -> None:
@@ -25,10 +20,7 @@ def plot_real_forecasts(path: str | Path, result) -> None:
     axes[0][0].set_ylabel("force [N]")
     axes[0][0].legend(fontsize=8)
     fig.suptitle(f"Real textiles, {result.model}, n_EC = {result.n_ec}, seed {result.seed}", fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def plot_sim_forecasts(path: str | Path, result, a_max_m: float) -> None:
@@ -45,7 +37,4 @@ def plot_sim_forecasts(path: str | Path, result, a_max_m: float) -> None:
     axis.set(xlabel="gripper displacement since contact [cm]", ylabel="force [N]",
              title=f"{result.variant}, seed {result.seed}: rollout (lines) vs simulation (dots)")
     axis.legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)

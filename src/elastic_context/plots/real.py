@@ -4,15 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from elastic_context import ec  # noqa: E402
-from elastic_context.data.real_records import Textile  # noqa: E402
-from elastic_context.io import atomic_path  # noqa: E402
+from elastic_context import ec
+from elastic_context.data.real_records import Textile
+from elastic_context.plots.figure import plt, save_figure
 
 
 def nonlinearity(textile: Textile) -> float:
@@ -47,7 +43,4 @@ def plot_curves(path: str | Path, textiles: list[Textile], sigma_max: float, n_e
     axes[0].legend(fontsize=8)
     axes[1].set(xlabel="strain [-]", ylabel="force [N]", title="Forecasting steps (force profile)")
     axes[1].legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

@@ -4,14 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from elastic_context import ec  # noqa: E402
-from elastic_context.io import atomic_path  # noqa: E402
+from elastic_context import ec
+from elastic_context.plots.figure import plt, save_figure
 
 
 def plot_stress_strain(path: str | Path, episodes: dict, sigma_max_pa: float, a_max_m: float, count: int = 5) -> None:
@@ -32,7 +28,4 @@ def plot_stress_strain(path: str | Path, episodes: dict, sigma_max_pa: float, a_
     axes[1].set(xlabel="gripper displacement since contact [cm]", ylabel="force [N]", title="Dressing task force")
     axes[0].legend(fontsize=8)
     axes[1].legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

@@ -14,21 +14,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from elastic_context.io import write_text_atomic
+from elastic_context.plots.real_nec import MODEL_LABELS, REFERENCES, plot_beyond, plot_mse_vs_nec
+from elastic_context.reports.runs import read_run_detail
+from elastic_context.reports.stats import format_p, paired, sample_std
 
-from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
-from elastic_context.reports.runs import read_run_detail  # noqa: E402
-from elastic_context.reports.stats import format_p, paired, sample_std  # noqa: E402
-
-MODEL_LABELS = {"mlp": "paper MLP (2×8)", "ec_curve": "EC curve (learned correction)"}
-REFERENCES = (  # (key in a run's detail, label): no learning, from the EC points
-    ("reference", "linear EC reference"),
-    ("pchip_reference", "monotone-cubic EC reference"),
-)
 
 
 SPLIT_TITLES = {"stitch": "Stitch-stratified splits ({n} unseen textiles per seed, stratified by stitch pattern)",
@@ -268,25 +260,6 @@ def beyond_sentence(model: str, rows: list[dict]) -> str:
     return f"{label} beyond its training range is worse than the monotone cubic by more than {BEYOND_TOLERANCE:g}× at {listed}."
 
 
-def plot(path: str | Path, summary: dict) -> None:
-    rows = summary["rows"]
-    fig, axis = plt.subplots(figsize=(6.5, 4.2))
-    for model, style in zip(summary["models"], ("o-", "D-", "^-")):
-        n = [r["n_ec"] for r in rows]
-        axis.errorbar(n, [r[f"{model}_mse_mean"] for r in rows], yerr=[r[f"{model}_mse_std"] for r in rows],
-                      fmt=style, capsize=3, label=f"{MODEL_LABELS.get(model, model)}, mean ± std over seeds")
-    for (key, label), style in zip(REFERENCES, ("s:", "v:")):
-        with_ref = [r for r in rows if r[f"{key}_mse_mean"] is not None]
-        axis.plot([r["n_ec"] for r in with_ref], [r[f"{key}_mse_mean"] for r in with_ref], style, label=f"{label} (no learning)")
-    axis.plot([r["n_ec"] for r in rows], [r["floor_mse_mean"] for r in rows], "-", color="grey", label="floor (own curve)")
-    axis.set(yscale="log", xlabel="n_EC", ylabel="force MSE [N²]", title="Unseen real textiles")
-    axis.legend(fontsize=7)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
 def plot_csv(summary: dict) -> str:
     columns = [f"{m}_mse_mean" for m in summary["models"]] + [f"{k}_mse_mean" for k, _l in REFERENCES] + ["floor_mse_mean"]
     lines = [",".join(["n_ec", *columns])]
@@ -294,37 +267,12 @@ def plot_csv(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_beyond(path: str | Path, summaries: dict[str, dict]) -> None:
-    """Force MSE beyond the training range against n_EC, one panel per split family."""
-    fig, axes = plt.subplots(1, len(summaries), figsize=(5.2 * len(summaries), 3.8), squeeze=False)
-    for axis, (split, summary) in zip(axes[0], summaries.items()):
-        rows = [r for r in summary["range_rows"] if r["n_ec"] >= 1]
-        for name, style in [*zip(summary["models"], ("o-", "D-")), ("pchip_reference", "v:")]:
-            with_values = [r for r in rows if r[f"{name}_beyond_mse"] is not None]
-            label = MODEL_LABELS.get(name, "monotone-cubic EC reference (no learning)")
-            axis.plot([r["n_ec"] for r in with_values], [r[f"{name}_beyond_mse"] for r in with_values], style, label=label)
-        frames = sum(r["beyond_frames"] for r in rows)
-        axis.set(xlabel="n_EC", ylabel="force MSE beyond the training range [N²]", xticks=[r["n_ec"] for r in rows],
-                 title=f"{split} split ({frames} frames beyond, all n_EC ≥ 1)")
-        if frames:
-            axis.set_yscale("log")
-            axis.legend(fontsize=7)
-        else:
-            axis.set_yticks([])
-            axis.text(0.5, 0.5, "no test frame lies beyond\nthe training range", transform=axis.transAxes,
-                      ha="center", va="center", color="grey")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-
-
 def write_report(results_dir: str | Path, out_dir: str | Path, splits, models, n_ecs, seeds) -> dict[str, dict]:
     """Every split family's summary; the n_EC figure and plot data are the first split's."""
     out_dir = Path(out_dir)
     summaries = {split: summarize(collect(results_dir, split, models, n_ecs, seeds)) for split in splits}
     first = summaries[splits[0]]
-    plot(out_dir / "figures" / "real_mse_vs_nec.png", first)
+    plot_mse_vs_nec(out_dir / "figures" / "real_mse_vs_nec.png", first)
     plot_beyond(out_dir / "figures" / "real_beyond_range.png", summaries)
     write_text_atomic(out_dir / "real_nec.md", markdown(summaries))
     write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(first))

@@ -9,16 +9,13 @@ import csv
 import json
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from elastic_context.errors import DataError  # noqa: E402
-from elastic_context.io import atomic_path, write_text_atomic  # noqa: E402
-from elastic_context.reports.runs import MM2_PER_M2, read_run_detail  # noqa: E402
-from elastic_context.reports.stats import format_p, paired, ratio_of_means, sample_std  # noqa: E402
+from elastic_context.errors import DataError
+from elastic_context.io import write_text_atomic
+from elastic_context.plots.table1 import plot_error_by_k, plot_forecasts
+from elastic_context.reports.runs import MM2_PER_M2, read_run_detail
+from elastic_context.reports.stats import format_p, paired, ratio_of_means, sample_std
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
     "oracle": ((0.207, 0.239), (0.885, 0.301)),
@@ -231,53 +228,14 @@ def read_forecast(path: Path) -> dict[float, np.ndarray]:
     return {k: np.asarray(values) for k, values in rows.items()}
 
 
-def plot_forecasts(path: str | Path, results_dir: str | Path, variants, seed: int) -> None:
-    """Paper Fig. 5: per variant, the rollout (lines) vs the simulation (dots) on the test textiles."""
-    fig, axes = plt.subplots(1, len(variants), figsize=(5 * len(variants), 3.8), squeeze=False, sharey=True)
-    for axis, variant in zip(axes[0], variants):
-        forecasts = read_forecast(Path(results_dir) / variant / f"{seed}_forecast.csv")
-        colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(forecasts), 1)))
-        for (k, values), color in zip(sorted(forecasts.items()), colors):
-            axis.plot(values[:, 0] * 100, values[:, 1], "o", ms=2.5, color=color)
-            axis.plot(values[:, 0] * 100, values[:, 2], "-", color=color, label=f"k = {k:g}")
-        axis.set(title=f"{variant} (seed {seed})", xlabel="gripper displacement since contact [cm]")
-        axis.legend(fontsize=8)
-    axes[0][0].set_ylabel("force [N]")
-    fig.suptitle("Unseen simulated textiles: rollout (lines) vs simulation (dots)", fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
-
-
-def plot_error_by_k(path: str | Path, runs: dict[str, dict[int, dict]]) -> None:
-    """Rollout force MSE of every (seed, test textile) against k, per variant (log scale)."""
-    fig, axis = plt.subplots(figsize=(6.5, 4))
-    markers = {"baseline": "s", "oracle": "^", "ec1": "o"}
-    for variant in [v for v in ("baseline", "oracle", "ec1") if v in runs] or list(runs):
-        points = sorted((float(k), value["force_mse"]) for run in runs[variant].values()
-                        for k, value in run["per_textile"].items())
-        ks, errors = np.array(points).T
-        axis.plot(ks, errors, markers.get(variant, "."), ms=4, alpha=0.6, label=variant)
-        unique = np.unique(ks)
-        axis.plot(unique, [np.exp(np.mean(np.log(errors[ks == k]))) for k in unique], "-", lw=1,
-                  color=axis.lines[-1].get_color())
-    axis.set(yscale="log", xlabel="spring stiffness k of the unseen textile", ylabel="rollout force MSE [N²]",
-             title="Unseen textiles: every (seed, textile); line: geometric mean per k")
-    axis.legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
-
-
 def write_report(results_dir: str | Path, out_dir: str | Path, variants, seeds, n_actions: int) -> dict:
     runs = collect(results_dir, variants, seeds)
     summary = summarize(runs)
     summary["n_actions"] = n_actions
     shown = [v for v in ("baseline", "ec1") if v in runs] or list(variants)[:2]
     figure = Path(out_dir) / "figures" / "sim_forecasts.png"
-    plot_forecasts(figure, results_dir, shown, min(seeds))
+    plot_forecasts(figure, {v: read_forecast(Path(results_dir) / v / f"{min(seeds)}_forecast.csv") for v in shown},
+                   min(seeds))
     summary["forecast_figure"] = str(figure.relative_to(out_dir))
     by_k = Path(out_dir) / "figures" / "sim_error_by_k.png"
     plot_error_by_k(by_k, runs)

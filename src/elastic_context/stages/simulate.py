@@ -10,10 +10,11 @@ import sys
 from pathlib import Path
 
 from elastic_context.config import load_params
-from elastic_context.errors import ElasticContextError
+from elastic_context.errors import SimulationError
 from elastic_context.io import write_json_atomic
 from elastic_context.plots.sim import plot_stress_strain
 from elastic_context.sim.dataset import episode_config, simulate_all, summarize
+from elastic_context.stages.entry import stage_main
 
 
 def run(params_path: Path, out_dir: Path) -> dict:
@@ -31,20 +32,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--out", type=Path, default=Path("data/sim"))
-    args = parser.parse_args(argv)
-    try:
+
+    def work(args) -> str:
         summary = run(args.params, args.out)
-    except ElasticContextError as error:
-        print(f"simulate: error: {error}", file=sys.stderr)
-        return 1
-    print(f"simulate: {summary['n_textiles']} textiles ({len(summary['reused'])} reused), "
-          f"Spearman ρ(k, F(a_max)) = {summary.get('spearman_k_force_at_amax', float('nan')):.3f}, "
-          f"ρ(k, EC_1) = {summary.get('spearman_k_ec1', float('nan')):.3f}")
-    if summary["failures"]:
-        for failure in summary["failures"]:
-            print(f"simulate: error: {failure['reason']}", file=sys.stderr)
-        return 1
-    return 0
+        if summary["failures"]:  # the good episodes are kept; the stage fails, naming every textile that did not
+            raise SimulationError("; ".join(failure["reason"] for failure in summary["failures"]))
+        return (f"simulate: {summary['n_textiles']} textiles ({len(summary['reused'])} reused), "
+                f"Spearman ρ(k, F(a_max)) = {summary.get('spearman_k_force_at_amax', float('nan')):.3f}, "
+                f"ρ(k, EC_1) = {summary.get('spearman_k_ec1', float('nan')):.3f}")
+
+    return stage_main("simulate", parser, argv, work)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
-EXPERIMENT = "real-force-forecasting"
+EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_real"]
 MATRIX_AXES = {"split": "splits", "model": "models", "n_ec": "n_ec", "seed": "seeds"}  # dvc.yaml's matrix order
 
 

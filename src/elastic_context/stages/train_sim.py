@@ -26,7 +26,7 @@ from elastic_context.training.matrix_runs import Matrix, outcome_for
 from elastic_context.training.progress import announce
 from elastic_context.training.sim import save_model, train_and_evaluate
 
-EXPERIMENT = "sim-force-forecasting"
+EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_sim"]
 EPISODES = "data/sim/episodes"
 
 

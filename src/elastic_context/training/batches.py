@@ -1,4 +1,5 @@
-"""Training batches from resident tensors, shared by both training loops, the accelerator, and a quiet Lightning."""
+"""What both training loops share: batches from resident tensors, the accelerator, a quiet Lightning and
+the one Trainer they train with."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import logging
 import warnings
 
 import numpy as np
+import pytorch_lightning as pl
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
@@ -67,3 +69,11 @@ def lightning_accelerator(key: str, accelerator: str) -> str:
         raise ConfigError(f"{key}: 'cuda' is not available on this machine (torch.cuda.is_available() is False); "
                           "allowed here: cpu")
     return "gpu"
+
+
+def make_trainer(max_epochs: int, accelerator_key: str, accelerator: str, callbacks: list[pl.Callback]) -> pl.Trainer:
+    """The Trainer of every run: deterministic, silent (progress comes from the callbacks), no
+    Lightning logger or checkpoints (runs are tracked and saved by the stages), no sanity check."""
+    return pl.Trainer(max_epochs=max_epochs, accelerator=lightning_accelerator(accelerator_key, accelerator), devices=1,
+                      logger=False, enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+                      deterministic=True, callbacks=callbacks, num_sanity_val_steps=0)

@@ -14,10 +14,11 @@ from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
 from elastic_context.data.real_records import Textile, Trial
 from elastic_context.errors import ConfigError
+from elastic_context.io import load_state_dict_or_fail, load_torch_payload, save_torch_atomic
 from elastic_context.models.fused import numerics
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
-from elastic_context.training.batches import batch_loader, float32_tensors, lightning_accelerator, quiet_lightning
+from elastic_context.training.batches import batch_loader, float32_tensors, make_trainer, quiet_lightning
 from elastic_context.training.progress import EpochProgress
 
 
@@ -131,12 +132,8 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
     module = build_module(model, n_ec, cfg.hidden, cfg.lr, sigma_max, cfg.ec_curve_beyond, cfg.ec_curve_fade_width)
     module.fit_normalisers(*tensors[:3], torch.as_tensor(samples.relative_strain))
     history = EpochHistory()
-    trainer = pl.Trainer(
-        max_epochs=cfg.epochs, accelerator=lightning_accelerator("train_real.accelerator", cfg.accelerator), devices=1,
-        logger=False, enable_checkpointing=False,
-        enable_progress_bar=False, enable_model_summary=False, deterministic=True,
-        callbacks=[history, EpochProgress(f"train_real {split} {model} n_ec {n_ec} seed {seed}")],
-    )
+    trainer = make_trainer(cfg.epochs, "train_real.accelerator", cfg.accelerator,
+                           [history, EpochProgress(f"train_real {split} {model} n_ec {n_ec} seed {seed}")])
     trainer.fit(module, train_dataloaders=batch_loader(tensors, cfg.batch_size, seed))
     module.eval()
     forecaster = RealForecaster(module, model, n_ec, sigma_max, cfg.ec_curve_tail)
@@ -182,7 +179,6 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
 
 
 def save_model(path, result: RealRunResult, cfg: TrainRealConfig) -> None:
-    from elastic_context.io import save_torch_atomic
 
     forecaster = result.forecaster
     module = forecaster.module
@@ -193,11 +189,17 @@ def save_model(path, result: RealRunResult, cfg: TrainRealConfig) -> None:
                              "train_textiles": result.train_textiles, "test_textiles": result.test_textiles})
 
 
+MODEL_KEYS = ("model", "n_ec", "sigma_max", "hidden", "lr", "beyond", "fade_width", "tail", "state_dict")
+RERUN = "rerun `dvc repro train_real`"
+
+
 def load_model(path) -> tuple[RealForecaster, dict]:
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    """A saved train_real model, ready to predict, and its checkpoint's metadata; DataError naming
+    the file when it is not one of this version."""
+    payload = load_torch_payload(path, MODEL_KEYS, RERUN)
     model, n_ec, sigma_max = str(payload["model"]), int(payload["n_ec"]), float(payload["sigma_max"])
     module = build_module(model, n_ec, tuple(payload["hidden"]), float(payload["lr"]), sigma_max,
                           str(payload["beyond"]), float(payload["fade_width"]))
-    module.load_state_dict(payload["state_dict"])
+    load_state_dict_or_fail(module, payload["state_dict"], path, RERUN)
     module.eval()
     return RealForecaster(module, model, n_ec, sigma_max, str(payload["tail"])), payload

@@ -23,12 +23,13 @@ import torch
 
 from elastic_context.config import TrainSimConfig, variant_n_ec
 from elastic_context.data import sim_graphs as sg
-from elastic_context.io import save_torch_atomic
+from elastic_context.errors import DataError
+from elastic_context.io import load_state_dict_or_fail, load_torch_payload, save_torch_atomic
 from elastic_context.models.fused import numerics
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.reports.stats import sample_std
-from elastic_context.training.batches import batch_loader, float32_tensors, lightning_accelerator, quiet_lightning
+from elastic_context.training.batches import batch_loader, float32_tensors, make_trainer, quiet_lightning
 from elastic_context.training.flat_parameters import FlatAdam
 from elastic_context.training.progress import EpochProgress
 
@@ -157,11 +158,8 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     module.fit_normalisers(*train)
     best = BestValidation(SELECTION_METRIC[cfg.selection], [by_k[k] for k in val_ks], variant, milestones,
                           cfg.val_rollout_every)
-    trainer = pl.Trainer(max_epochs=cfg.epochs, accelerator=lightning_accelerator("train_sim.accelerator", cfg.accelerator),
-                         devices=1, logger=False,
-                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-                         deterministic=True, callbacks=[best, EpochProgress(f"train_sim {variant} seed {seed}")],
-                         num_sanity_val_steps=0)
+    trainer = make_trainer(cfg.epochs, "train_sim.accelerator", cfg.accelerator,
+                           [best, EpochProgress(f"train_sim {variant} seed {seed}")])
     trainer.fit(module, train_dataloaders=batch_loader(train, cfg.batch_size, seed),
                 val_dataloaders=batch_loader(val, max(len(val[0]), 1), seed))
     module.load_state_dict(best.best_state)
@@ -200,13 +198,20 @@ def save_model(path, result: SimRunResult, cfg: TrainSimConfig) -> None:
                              "val_ks": result.val_ks, "test_ks": result.test_ks})
 
 
+MODEL_KEYS = ("variant", "seed", "hidden", "message_steps", "state_dict", "train_ks")
+RERUN = "rerun `dvc repro train_sim`"
+
+
 def load_model(path) -> tuple[SimForceModule, dict]:
-    """A saved train_sim model, ready to predict, and its checkpoint's metadata."""
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    """A saved train_sim model, ready to predict, and its checkpoint's metadata; DataError naming
+    the file when it is not one of this version."""
+    payload = load_torch_payload(path, MODEL_KEYS, RERUN)
     state = payload["state_dict"]
+    if "edge_index" not in state or "context_norm.mean" not in state:
+        raise DataError(f"{path}: not a model of this version (its weights lack the mesh or the context normaliser); {RERUN}")
     network = ECGraphNet(sg.context_width(payload["variant"]), hidden=int(payload["hidden"]),
                          steps=int(payload["message_steps"]))
     module = SimForceModule(network, state["edge_index"], context_dim=state["context_norm.mean"].numel())
-    module.load_state_dict(state)
+    load_state_dict_or_fail(module, state, path, RERUN)
     module.eval()
     return module, payload
