@@ -167,7 +167,7 @@ def test_inspect_cli_missing_directory_exits_2(tmp_path, capsys):
 
 
 def test_facts_of_the_shared_stitch_by_stitch_files():
-    """The facts the data issue measured on the 16 public files (CI has shared/ beside the clone)."""
+    """Facts of the 16 public files (docs/data.md) (CI has shared/ beside the clone)."""
     files = sorted(REAL_DIR.glob("*.h5"))
     assert len(files) == 16, f"expected the 16 shared recordings in {REAL_DIR} (shared/ beside the clone, as in CI)"
     points = {}

@@ -268,7 +268,7 @@ def test_the_correction_is_bounded_beyond_the_training_range(sign):
     edge = held[1]
     assert torch.sign(edge) == sign and torch.equal(held[:2], free[:2]) and torch.equal(faded[:2], free[:2])  # within
     assert torch.equal(held[2:], edge.expand(3))  # hold: the value at the edge, however far
-    assert abs(free[-1] - edge) > 10 * abs(edge)  # free: the network extrapolates (the failure being fixed)
+    assert abs(free[-1] - edge) > 10 * abs(edge)  # free: the network extrapolates unbounded
     if sign > 0:  # fade holds a positive correction: dropping it would make the force fall
         assert torch.equal(faded[2:], edge.expand(3))
     else:  # and takes a negative one to zero over 0.25 in u, which only steepens the rising curve

@@ -25,7 +25,7 @@ from elastic_context.reports.stats import format_p, paired, sample_std
 
 SPLIT_TITLES = {"stitch": "Stitch-stratified splits ({n} unseen textiles per seed, stratified by stitch pattern)",
                 "stretch": "The stretch split (the {n} stretchiest textiles unseen)"}
-# the tolerance of "no worse than the no-learning curve it corrects" beyond the training range (issue bar)
+# the tolerance of "no worse than the no-learning curve it corrects" beyond the training range
 BEYOND_TOLERANCE = 1.05
 
 
@@ -277,8 +277,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path, splits, models, n
     write_text_atomic(out_dir / "real_nec.md", markdown(summaries))
     write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(first))
     write_text_atomic(out_dir / "real_nec_detail.json", json.dumps(summaries, indent=2) + "\n")
-    # the first split family's table at the top (the keys `dvc exp show` had before split families),
-    # every other one under its name
+    # the first split family's table at the top (stable `dvc exp show` columns), every other one under its name
     declared = {**declared_metrics(first), **{split: declared_metrics(summaries[split]) for split in splits[1:]}}
     write_text_atomic(out_dir / "real_nec.json", json.dumps(declared, indent=2) + "\n")
     return summaries

@@ -33,15 +33,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--out", type=Path, default=Path("data/sim"))
 
-    def work(args) -> str:
-        summary = run(args.params, args.out)
-        if summary["failures"]:  # the good episodes are kept; the stage fails, naming every textile that did not
-            raise SimulationError("; ".join(failure["reason"] for failure in summary["failures"]))
-        return (f"simulate: {summary['n_textiles']} textiles ({len(summary['reused'])} reused), "
-                f"Spearman ρ(k, F(a_max)) = {summary.get('spearman_k_force_at_amax', float('nan')):.3f}, "
-                f"ρ(k, EC_1) = {summary.get('spearman_k_ec1', float('nan')):.3f}")
+    return stage_main("simulate", parser, argv, lambda args: summary_line(run(args.params, args.out)))
 
-    return stage_main("simulate", parser, argv, work)
+
+def summary_line(summary: dict) -> str:
+    """The stage's one line; a SimulationError naming every failed textile (the good episodes are kept)."""
+    if summary["failures"]:
+        raise SimulationError("; ".join(failure["reason"] for failure in summary["failures"]))
+    rho_force = summary.get("spearman_k_force_at_amax", float("nan"))
+    rho_ec = summary.get("spearman_k_ec1", float("nan"))
+    return f"simulate: {summary['n_textiles']} textiles ({len(summary['reused'])} reused), " \
+           f"Spearman ρ(k, F(a_max)) = {rho_force:.3f}, ρ(k, EC_1) = {rho_ec:.3f}"
 
 
 if __name__ == "__main__":

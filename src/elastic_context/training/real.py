@@ -179,7 +179,8 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
 
 
 def save_model(path, result: RealRunResult, cfg: TrainRealConfig) -> None:
-
+    """The run's weights with what rebuilds them (`load_model`). A plain dict of tensors and values,
+    not a Lightning checkpoint: it loads with weights_only=True and is byte-identical run to run."""
     forecaster = result.forecaster
     module = forecaster.module
     save_torch_atomic(path, {"model": result.model, "n_ec": result.n_ec, "seed": result.seed, "split": result.split,

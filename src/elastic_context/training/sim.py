@@ -40,6 +40,10 @@ SELECTION_METRIC = {"rollout": "val/rollout_force_mse", "one_step": "val/loss"}
 class BestValidation(pl.Callback):
     """Keeps the weights of the best validation epoch (in memory) and the per-epoch history.
 
+    Not Lightning's ModelCheckpoint: selection is by a validation *rollout*, computed here after
+    the epochs that need it, and the best weights (plus the schedule's milestones) stay in memory
+    instead of a checkpoint file per improvement; the stage saves the kept weights once.
+
     `rollout_textiles`: validation textiles rolled out after every `rollout_every`-th epoch and
     the last (their force and graph MSE join that epoch's history as val/rollout_force_mse and
     val/rollout_graph_mse). `criterion`: the history key whose minimum selects the weights, among
@@ -191,7 +195,9 @@ def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, varia
 
 
 def save_model(path, result: SimRunResult, cfg: TrainSimConfig) -> None:
-    """The run's kept weights with what rebuilds them and which textiles it saw (`load_model`)."""
+    """The run's kept weights with what rebuilds them and which textiles it saw (`load_model`). A
+    plain dict of tensors and values, not a Lightning checkpoint: it loads with weights_only=True
+    and is byte-identical run to run."""
     save_torch_atomic(path, {"variant": result.variant, "seed": result.seed, "n_ec": variant_n_ec(result.variant),
                              "hidden": cfg.hidden, "message_steps": cfg.message_steps,
                              "state_dict": result.module.state_dict(), "train_ks": result.train_ks,
