@@ -1,4 +1,4 @@
-"""The package's layers point one way (README, Development): no module imports from a layer above
+"""The package's layers point one way (docs/architecture.md): no module imports from a layer above
 its own, and nothing that reads data or trains imports the simulator."""
 
 from pathlib import Path

@@ -1,5 +1,5 @@
 """Team tracking: a training stage against a real `mlflow server` on 127.0.0.1 (SQLite backend,
-artifacts served by the server), as a lab shares one server (README, "Running on a cluster")."""
+artifacts served by the server), as a lab shares one server (docs/cluster.md)."""
 
 from __future__ import annotations
 

@@ -250,8 +250,8 @@ def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(p
 
 
 def documented_comparison_commands() -> list[str]:
-    readme = (ROOT / "README.md").read_text()
-    block = readme.split("<!-- comparison commands:", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    guide = (ROOT / "docs/experiments.md").read_text()
+    block = guide.split("<!-- comparison commands:", 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
     return [line.split("  #")[0].strip() for line in block.splitlines() if line.startswith("dvc ")]
 
 
@@ -262,7 +262,7 @@ def flat_keys(tree: dict, prefix: str = "") -> set[str]:
     return keys
 
 
-def test_readme_comparison_commands_print_readable_tables_at_120_columns(pipeline, sweep):
+def test_documented_comparison_commands_print_readable_tables_at_120_columns(pipeline, sweep):
     repo, _, _ = pipeline
     commands = documented_comparison_commands()
     assert len(commands) >= 5 and any("metrics diff" in c for c in commands)
@@ -291,20 +291,20 @@ def test_readme_comparison_commands_print_readable_tables_at_120_columns(pipelin
 
 
 def documented_cluster_steps() -> list[str]:
-    """The commands of README's "Running on a cluster" block, without their comments."""
-    section = (ROOT / "README.md").read_text().split("## Running on a cluster", 1)[1]
+    """The commands of docs/cluster.md's first block (its step-by-step guide), without their comments."""
+    section = (ROOT / "docs/cluster.md").read_text().split("# Running on a cluster", 1)[1]
     block = section.split("```bash\n", 1)[1].split("```", 1)[0]
     return [line.split("  #")[0].strip() for line in block.splitlines() if line.strip() and not line.startswith("#")]
 
 
 def on_this_machine(step: str, port: int) -> str:
-    """A README step for a one-machine cluster: the head node is 127.0.0.1, 2 workers."""
+    """A docs/cluster.md step for a one-machine cluster: the head node is 127.0.0.1, 2 workers."""
     step = step.replace("--host 0.0.0.0", "--host 127.0.0.1").replace("tcp://head:", "tcp://127.0.0.1:")
     return re.sub(r"--nworkers \d+", "--nworkers 2", step.replace("8786", str(port)))
 
 
-def test_readme_cluster_steps_simulate_and_train_on_two_workers_bit_identically(pipeline, tmp_path):
-    """README's cluster section, step by step, in a copy of the tiny project without its episodes
+def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identically(pipeline, tmp_path):
+    """docs/cluster.md's guide, step by step, in a copy of the tiny project without its episodes
     and training outputs: the textiles simulate and the runs train on the workers, in parallel, and
     give the local pipeline's files exactly."""
     repo, _, _ = pipeline

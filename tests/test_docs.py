@@ -1,0 +1,41 @@
+"""README is the front door: one screen of what to type and where to look, links that resolve, and
+no result numbers that the next run would make stale (they live in reports/ and docs/)."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
+
+
+def test_readme_fits_in_150_lines_and_its_first_screen_says_what_to_type_and_where_to_look():
+    lines = README.splitlines()
+    assert len(lines) <= 150
+    first_screen = "\n".join(lines[:40])
+    for needed in ("make repro", "make test", "reports/index.html", "make ui", "http://127.0.0.1:5000"):
+        assert needed in first_screen, needed
+
+
+def test_readme_states_no_number_a_run_produces():
+    """Result-like numbers (an MSE, a ratio, a p-value, a measured duration) belong to reports/ and docs/."""
+    result_like = re.compile(r"\d+\.\d+ ?(×|N²|N\^2|m²|s\b|min\b|%)|\d+(\.\d+)?× |p = \d|\d+(\.\d+)? ?(s|min) (on|for)")
+    assert [m.group(0) for m in result_like.finditer(README)] == []
+
+
+@pytest.mark.parametrize("document", [ROOT / "README.md", *DOCS], ids=lambda p: p.name)
+def test_every_relative_link_resolves(document):
+    text = document.read_text(encoding="utf-8")
+    targets = [t for t in LINK.findall(text) if not t.startswith(("http://", "https://", "mailto:"))]
+    missing = [t for t in targets if not (document.parent / t).exists()]
+    assert missing == [], f"{document.name}: links to missing files {missing}"
+
+
+def test_the_moved_guides_exist_and_readme_links_each():
+    for guide in ("results", "experiments", "cluster", "development", "architecture", "data", "benchmarks",
+                  "reliability"):
+        assert (ROOT / "docs" / f"{guide}.md").is_file()
+        assert f"](docs/{guide}.md)" in README, guide
