@@ -38,6 +38,7 @@ train_real:
   ec_curve_beyond: fade       # ec_curve's correction past its training range: free, hold (its value at the edge) or fade (to zero)
   ec_curve_fade_width: 0.1    # in u, the width over which `fade` takes the correction to zero
   threads: 1                  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
+  workers: 2                  # local processes that train the stale runs together; no result depends on it
   accelerator: cpu            # or cuda (eager PyTorch on the GPU; docs/benchmarks.md: what a GPU buys at this size)
 
 simulate:
@@ -98,4 +99,5 @@ train_sim:
   selection: rollout          # keep the epoch with the lowest validation rollout force MSE (what Table I scores)
   val_rollout_every: 5        # a validation rollout every 5 epochs and at the last: a third of a run's time when every epoch
   threads: 2                  # fixed (not all cores): the numbers depend on the thread count
+  workers: 1                  # local processes that train the stale runs together (each uses `threads` cores)
   accelerator: cpu            # or cuda (eager PyTorch on the GPU; the fused kernels are CPU code)

@@ -6,9 +6,11 @@ Each training run is recorded with its training's own start and end (tracking.re
 starts a matrix's items one after another. So, per matrix (experiment), over the current runs
 (`superseded = false`) that started within [--since, --until]:
 - *training*: the sum of the runs' end − start;
-- *between runs*: the gaps from one run's end to the next run's start, which hold everything else
-  an item does (process start, imports, DVC's bookkeeping, reading data, rollouts and plots after
-  training, logging); the median gap is the overhead per run;
+- *between runs*: the gaps in which no run was training, from the end of the runs started so far
+  to the next run's start (for runs one after another: one's end to the next one's start); they
+  hold what an item does besides training (process start, imports, DVC's bookkeeping, reading
+  data, rollouts and plots after training, logging) where that delays the next training; the
+  median gap is the overhead per run;
 - *span*: first start to last end.
 With --since and --until (e.g. `date +%s` before and after `make repro`), the rest of the wall
 time (simulate, load_real, report, install) is printed as *outside the matrices*.
@@ -29,12 +31,19 @@ EXPERIMENTS = {name: stage for stage, name in tracking.STAGE_EXPERIMENTS.items()
 
 
 def matrix_times(runs: list[tuple[int, int]]) -> dict:
-    """{runs, training_s, between_s, median_gap_s, span_s} of (start_ms, end_ms) runs in start order."""
+    """{runs, training_s, between_s, median_gap_s, span_s} of (start_ms, end_ms) runs.
+
+    Runs may overlap (trained ahead in several processes). A gap is the time no run was training
+    between one run's start and the end of every run that started before it (clipped at 0): for
+    runs one after another, the time from one's end to the next one's start."""
     runs = sorted(runs)
-    gaps = [(b_start - a_end) / 1000 for (_, a_end), (b_start, _) in zip(runs, runs[1:])]
+    gaps, latest_end = [], runs[0][1] if runs else 0
+    for start, end in runs[1:]:
+        gaps.append(max(0, start - latest_end) / 1000)
+        latest_end = max(latest_end, end)
     return {"runs": len(runs), "training_s": sum(end - start for start, end in runs) / 1000,
             "between_s": sum(gaps), "median_gap_s": statistics.median(gaps) if gaps else 0.0,
-            "span_s": (runs[-1][1] - runs[0][0]) / 1000 if runs else 0.0}
+            "span_s": (max(end for _, end in runs) - runs[0][0]) / 1000 if runs else 0.0}
 
 
 def main() -> None:

@@ -1,5 +1,6 @@
-"""Runs of a DVC matrix stage: DVC's item names, run keys, the run cache, and the cluster hand-over
-(with an in-process executor; tests/test_pipeline.py runs the real thing on 2 Dask workers)."""
+"""Runs of a DVC matrix stage: DVC's item names, run keys, the run cache, and training ahead (in
+local processes here, and with an in-process executor for the cluster hand-over;
+tests/test_pipeline.py runs the real thing on 2 Dask workers)."""
 
 from __future__ import annotations
 
@@ -81,17 +82,56 @@ def record_threads(data, seed):
     return {"data": data, "seed": seed, "threads": torch.get_num_threads()}
 
 
-def test_without_a_cluster_a_run_trains_here_at_its_thread_count_and_caches_nothing(tmp_path, monkeypatch):
+def test_a_run_with_no_stale_sibling_trains_here_at_its_thread_count_and_caches_nothing(tmp_path, monkeypatch):
     monkeypatch.delenv(compute.SCHEDULER_ENV, raising=False)
+    monkeypatch.setattr(matrix_runs, "stale_items", lambda m, current: [])
     matrix = Matrix("stage", ({"seed": 0}, {"seed": 1}), {})
     threads = torch.get_num_threads()
     try:
-        outcome = outcome_for(matrix, {"seed": 1}, record_threads, "the data", threads=1, cache_root=tmp_path)
+        outcome = outcome_for(matrix, {"seed": 1}, record_threads, "the data", threads=1, workers=2,
+                              cache_root=tmp_path)
     finally:
         torch.set_num_threads(threads)
     assert outcome.result == {"data": "the data", "seed": 1, "threads": 1}
     assert outcome.ran_on == "local process" and outcome.started_ms <= outcome.ended_ms
     assert list(tmp_path.iterdir()) == []
+
+
+def seeded_training(data, seed):
+    """A stand-in run with float arithmetic whose bits depend on the thread count and the seed."""
+    torch.manual_seed(seed)
+    weights = torch.randn(256, 256)
+    for _ in range(20):
+        weights = torch.tanh(weights @ weights.t() / 16.0)
+    return {"data": data, "seed": seed, "weights": weights, "threads": torch.get_num_threads()}
+
+
+def test_without_a_cluster_the_first_item_trains_its_stale_siblings_in_local_processes_bit_identically(
+        tmp_path, monkeypatch):
+    monkeypatch.delenv(compute.SCHEDULER_ENV, raising=False)
+    items = tuple({"seed": seed} for seed in range(3))
+    matrix = Matrix("stage", items, {"config": {"lr": 0.01}})
+    monkeypatch.setattr(matrix_runs, "stale_items", lambda m, current: [i for i in m.items if i != current])
+    first = outcome_for(matrix, {"seed": 0}, seeded_training, "d", threads=1, workers=2, cache_root=tmp_path)
+    assert first.ran_on == "local process" and len(list((tmp_path / "stage").glob("*.pt"))) == 2
+    threads = torch.get_num_threads()
+    try:
+        for seed in (0, 1, 2):
+            taken = first if seed == 0 else outcome_for(matrix, {"seed": seed}, seeded_training, "d", 1, 2, tmp_path)
+            here = matrix_runs.run_pinned(1, seeded_training, "d", {"seed": seed}).result
+            assert taken.result["threads"] == 1 and taken.result["seed"] == seed
+            assert torch.equal(taken.result["weights"], here["weights"])  # bit for bit
+    finally:
+        torch.set_num_threads(threads)
+    assert list((tmp_path / "stage").glob("*.pt")) == []
+
+
+def test_how_many_processes_train_is_not_part_of_a_run_key():
+    cfg = load_params(ROOT / "params.yaml").train_real
+    one, two = (Matrix.of("train_real", cfg.model_copy(update={"workers": w}), train_real_stage.MATRIX_AXES, None)
+                for w in (1, 2))
+    item = one.items[0]
+    assert one.key(item) == two.key(item)
 
 
 def test_the_run_cache_hands_a_result_to_its_item_once_and_drops_what_no_item_can_take(tmp_path):
@@ -128,11 +168,12 @@ def test_with_a_cluster_the_first_item_trains_every_stale_run_and_the_next_ones_
         trained.append(seed)
         return {"seed": seed, "data": data}
 
-    first = outcome_for(matrix, {"seed": 0}, task, "d", threads=torch.get_num_threads(), cache_root=tmp_path)
+    first = outcome_for(matrix, {"seed": 0}, task, "d", threads=torch.get_num_threads(), workers=2,
+                        cache_root=tmp_path)
     assert first.result == {"seed": 0, "data": "d"} and sorted(trained) == [0, 1, 2]
     assert len(list((tmp_path / "stage").glob("*.pt"))) == 2
     for seed in (1, 2):  # DVC's next items: their results wait in the cache, nothing trains
-        assert outcome_for(matrix, {"seed": seed}, task, "d", 1, tmp_path).result == {"seed": seed, "data": "d"}
+        assert outcome_for(matrix, {"seed": seed}, task, "d", 1, 2, tmp_path).result == {"seed": seed, "data": "d"}
     assert sorted(trained) == [0, 1, 2] and asked == [{"seed": 0}]
     assert list((tmp_path / "stage").glob("*.pt")) == []
 
@@ -148,10 +189,10 @@ def test_with_a_cluster_another_runs_failure_is_left_to_its_own_stage(tmp_path, 
             raise ValueError("diverged")
         return seed
 
-    assert outcome_for(matrix, {"seed": 0}, task, None, torch.get_num_threads(), tmp_path).result == 0
-    assert "stage@1 failed on the cluster (diverged); DVC reruns it as its own stage" in capsys.readouterr().out
+    assert outcome_for(matrix, {"seed": 0}, task, None, torch.get_num_threads(), 2, tmp_path).result == 0
+    assert "stage@1 failed while trained ahead (diverged); DVC reruns it as its own stage" in capsys.readouterr().out
     with pytest.raises(ValueError, match="diverged"):  # its own stage trains it again and fails loudly
-        outcome_for(matrix, {"seed": 1}, task, None, torch.get_num_threads(), tmp_path)
+        outcome_for(matrix, {"seed": 1}, task, None, torch.get_num_threads(), 2, tmp_path)
 
 
 def test_dvc_says_which_other_items_are_stale(tmp_path, monkeypatch):

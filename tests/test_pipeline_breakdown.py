@@ -14,3 +14,11 @@ def test_training_gaps_and_span_of_runs_given_out_of_order():
     assert breakdown.matrix_times(runs) == {"runs": 3, "training_s": 6.0, "between_s": 7.0, "median_gap_s": 3.5,
                                             "span_s": 13.0}
     assert breakdown.matrix_times([(0, 1_500)])["median_gap_s"] == 0.0  # one run: no gap
+
+
+def test_overlapping_runs_leave_a_gap_only_where_no_run_was_training():
+    # two processes: runs [0, 4] and [1, 2] overlap, [5, 6] starts 1 s after the latest end (4 s)
+    runs = [(0, 4_000), (1_000, 2_000), (5_000, 6_000)]
+    times = breakdown.matrix_times(runs)
+    assert times["between_s"] == 1.0 and times["median_gap_s"] == 0.5 and times["span_s"] == 6.0
+    assert times["training_s"] == 6.0

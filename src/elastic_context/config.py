@@ -108,6 +108,7 @@ class TrainRealConfig(Section):
     ec_curve_beyond: Literal["free", "hold", "fade"] = "fade"  # its correction past the training range
     ec_curve_fade_width: Positive = 0.1  # in u, for ec_curve_beyond: fade
     threads: Count = 1  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
+    workers: Count = 2  # local processes that train the stale runs together; no result depends on it
     accelerator: Accelerator = "cpu"
 
 
@@ -176,6 +177,7 @@ class TrainSimConfig(Section):
     selection: Literal["rollout", "one_step"] = "rollout"  # validation rollout force MSE, or one-step validation loss
     val_rollout_every: Count = 5  # epochs between validation rollouts (and so between candidate weights)
     threads: Count = 2  # fixed, not "all cores": float sums, hence the numbers, depend on the thread count
+    workers: Count = 1  # local processes that train the stale runs together (each uses `threads` cores)
     accelerator: Accelerator = "cpu"
 
 

@@ -66,7 +66,7 @@ def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset
     matrix = Matrix.of("train_real", cfg, MATRIX_AXES, dataset)
     task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
     outcome = outcome_for(matrix, {"split": split, "model": model, "n_ec": n_ec, "seed": seed}, task, textiles,
-                          threads=cfg.threads)
+                          threads=cfg.threads, workers=cfg.workers)
     result = outcome.result
 
     figure = model_dir / run_dir / f"{seed}_forecast.png"

@@ -17,7 +17,7 @@ from pathlib import Path
 from elastic_context import tracking
 from elastic_context.config import load_params, variant_n_ec
 from elastic_context.data.sim_graphs import load_textiles
-from elastic_context.errors import ElasticContextError
+from elastic_context.errors import ConfigError
 from elastic_context.io import remove_stale_temporaries, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.reports.runs import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
@@ -36,15 +36,15 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     cfg = params.train_sim
     try:
         n_ec = variant_n_ec(variant)
-    except ValueError as error:
-        raise ElasticContextError(f"--variant: {error}") from None
+    except ConfigError as error:
+        raise ConfigError(f"--variant: {error}") from None
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
     remove_stale_temporaries(metrics_dir / variant, model_dir / variant, results_dir / variant)
     announce("train_sim", (variant, seed), cfg.variants, cfg.seeds)  # a progress line only: no output reads the lists
     textiles = load_textiles(episodes)
     matrix = Matrix.of("train_sim", cfg, {"variant": "variants", "seed": "seeds"}, episodes)
     outcome = outcome_for(matrix, {"variant": variant, "seed": seed}, partial(train_and_evaluate, cfg=cfg), textiles,
-                          cfg.threads)
+                          cfg.threads, cfg.workers)
     result = outcome.result
 
     out = model_dir / variant

@@ -1,14 +1,17 @@
-"""The runs of a DVC matrix stage: trained in the stage's own process, or together on a Dask cluster.
+"""The runs of a DVC matrix stage, trained ahead together: in local processes or on a Dask cluster.
 
-DVC starts a matrix stage's items one after another, each in a process of its own. Without a
-cluster (`compute.SCHEDULER_ENV` unset) each item trains its run there, as it always has.
+DVC starts a matrix stage's items one after another, each in a process of its own, and each such
+process costs more to start (Python, torch, Lightning, MLflow, DVC's bookkeeping) than a run of
+this project takes to train. So the first item DVC starts asks DVC which other items of the same
+matrix are stale (`dvc status`: the same answer `dvc repro` acts on, so up-to-date items are never
+retrained), trains its own run and theirs at once, and keeps the others' results in the run cache.
+The items DVC starts next find their result there, write their outputs and log their MLflow runs
+without training. DVC keeps its per-item caching, locks and `dvc exp show`.
 
-With a cluster, the first item DVC starts asks DVC which other items of the same matrix are stale
-(`dvc status`: the same answer `dvc repro` acts on, so up-to-date items are never retrained),
-submits its own run and theirs to the workers at once, waits for all of them, and keeps the
-others' results in the run cache. The items DVC starts next find their result there, write their
-outputs and log their MLflow runs without training. DVC keeps its per-item caching, locks and
-`dvc exp show`; the training itself runs in parallel, one run per worker thread.
+Where the runs train (`compute.executor`): without a cluster (`compute.SCHEDULER_ENV` unset), in
+the stage's `workers` local processes, several runs at a time; with one, on the Dask workers, one
+run per worker thread. An item with no stale sibling (DVC asked for one run, or the stage runs
+outside DVC) trains in its own process, with no pool to start.
 
 The run cache (`RUN_CACHE/<stage>/<key>.pt`, untracked) holds a result until its item takes it. Its
 key digests everything the run reads: the stage, the item, the params and data it reads, and the
@@ -40,6 +43,7 @@ from elastic_context import compute, tracking
 from elastic_context.io import remove_stale_temporaries, save_torch_atomic
 
 RUN_CACHE = Path(".elastic-context/runs")
+NOT_READ_BY_A_RUN = {"workers"}  # how many runs train at once: no run's result depends on it
 
 
 @dataclass(frozen=True)
@@ -58,7 +62,8 @@ class Matrix:
         """The matrix of `stage` over `axes` (item key → the config field listing its values), in
         dvc.yaml's order; its runs read the rest of `config` and the file or directory `data`."""
         items = tuple(dict(zip(axes, values)) for values in product(*(getattr(config, field) for field in axes.values())))
-        settings = {name: value for name, value in config.model_dump().items() if name not in axes.values()}
+        settings = {name: value for name, value in config.model_dump().items()
+                    if name not in axes.values() and name not in NOT_READ_BY_A_RUN}
         return cls(stage, items, {"config": settings}, data)
 
     def dvc_name(self, item: dict[str, Any]) -> str:
@@ -164,22 +169,23 @@ class RunCache:
                 path.unlink(missing_ok=True)
 
 
-def outcome_for(matrix: Matrix, item: dict[str, Any], task: Callable, data: Any, threads: int,
+def outcome_for(matrix: Matrix, item: dict[str, Any], task: Callable, data: Any, threads: int, workers: int,
                 cache_root: Path = RUN_CACHE) -> Outcome:
-    """The outcome of `item`'s run: `task(data, **item)` here, or on the cluster with the matrix's
-    other stale runs (module docstring)."""
-    if compute.scheduler_address() is None:
-        return run_pinned(threads, task, data, item)
+    """The outcome of `item`'s run, `task(data, **item)`: taken from the run cache, or trained now
+    with the matrix's other stale runs in `workers` local processes or on the cluster (module
+    docstring)."""
     cache = RunCache(cache_root / matrix.stage)
     waiting = cache.take(matrix.key(item))
     if waiting is not None:
-        tqdm.write(f"{matrix.stage}: {matrix.dvc_name(item)} trained earlier with the matrix, on {waiting.ran_on}")
+        tqdm.write(f"{matrix.stage}: {matrix.dvc_name(item)} trained ahead with the matrix, on {waiting.ran_on}")
         return waiting
     cache.keep_only({matrix.key(other) for other in matrix.items})
     todo = [item] + [other for other in stale_items(matrix, item) if not cache.path(matrix.key(other)).exists()]
+    if len(todo) == 1 and compute.scheduler_address() is None:
+        return run_pinned(threads, task, data, item)
     mine: Outcome | None = None
     failure: BaseException | None = None
-    with compute.executor(len(todo)) as pool:
+    with compute.executor(min(workers, len(todo))) as pool:
         tqdm.write(f"{matrix.stage}: {len(todo)} run(s) on {pool.where}")
         shared = pool.scatter(data)
         futures = {pool.submit(run_on_worker, threads, task, shared, run): run for run in todo}
@@ -191,7 +197,7 @@ def outcome_for(matrix: Matrix, item: dict[str, Any], task: Callable, data: Any,
                 if run == item:
                     failure = error
                 else:
-                    tqdm.write(f"{matrix.stage}: {matrix.dvc_name(run)} failed on the cluster ({error}); "
+                    tqdm.write(f"{matrix.stage}: {matrix.dvc_name(run)} failed while trained ahead ({error}); "
                                "DVC reruns it as its own stage")
                 continue
             outcome = from_worker(outcome)
