@@ -24,7 +24,7 @@ from mlflow.tracking import MlflowClient
 from elastic_context import compute
 from elastic_context.config import profile_params
 from elastic_context.sim import storage
-from servers import free_port, start, stop
+from servers import free_port, start, stop, wait_until_healthy
 
 pytestmark = pytest.mark.slow
 
@@ -184,6 +184,31 @@ def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pi
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
+def test_a_params_edit_makes_stale_exactly_the_runs_that_read_it(pipeline):
+    """A new seed: only its runs (and the report); a run's lr: every run of that matrix and nothing
+    of the other; how many processes train at once: nothing (no result depends on it)."""
+    repo, _, _ = pipeline
+    original = (repo / "params.yaml").read_text()
+
+    def stale_after(edit) -> set[str]:
+        params = yaml.safe_load(original)
+        edit(params)
+        (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+        try:
+            return set(json.loads(sh(repo, "dvc", "status", "--json", stdout_only=True) or "{}"))
+        finally:
+            (repo / "params.yaml").write_text(original)
+
+    seeds = yaml.safe_load(original)["train_sim"]["seeds"]
+    new_seed = max(seeds) + 1
+    added = stale_after(lambda p: p["train_sim"].update(seeds=[*seeds, new_seed]))
+    assert added == {f"train_sim@{v}-{new_seed}" for v in ("baseline", "ec1")} | {"report"}
+    faster = stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2))
+    assert faster and all(name.startswith("train_real@") for name in faster - {"report"})
+    assert stale_after(lambda p: p["train_real"].update(workers=1)) == set()
+    assert UP_TO_DATE in sh(repo, "dvc", "status")
+
+
 def md5(path: Path) -> str:
     return hashlib.md5(path.read_bytes()).hexdigest()
 
@@ -201,6 +226,107 @@ def test_team_mate_gets_the_exact_data_and_results_through_the_remote(pipeline):
         assert md5(clone / relative) == md5(repo / relative), relative
     with h5py.File(clone / "data/sim/episodes/k20.h5", "r") as handle:
         assert handle.attrs["config_hash"]
+
+
+S3_ENV = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing", "AWS_DEFAULT_REGION": "us-east-1"}
+OBJECT_TRANSFER = rb"(PUT|GET) /[^ ]*/files/md5/[^ ]* HTTP/1\.1"  # one cache object uploaded or downloaded
+
+
+@pytest.fixture(scope="module")
+def s3_server(tmp_path_factory):
+    """moto's S3 server on 127.0.0.1 (a real HTTP S3 API, in memory); its endpoint URL."""
+    import boto3
+
+    log = tmp_path_factory.mktemp("moto") / "moto.log"
+    port = free_port()
+    process = start([sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(port)], log,
+                    env={**os.environ, **S3_ENV})
+    endpoint = f"http://127.0.0.1:{port}"
+    try:
+        wait_until_healthy(f"{endpoint}/moto-api/", process, log)
+        client = boto3.client("s3", endpoint_url=endpoint, **{k.lower(): v for k, v in S3_ENV.items()
+                                                            if k != "AWS_DEFAULT_REGION"}, region_name="us-east-1")
+        for bucket in ("team", "interrupted"):
+            client.create_bucket(Bucket=bucket)
+        yield endpoint, client, port
+    finally:
+        stop(process)
+
+
+def add_s3_remote(repo: Path, name: str, bucket: str, endpoint: str) -> None:
+    """README's "Working as a team" commands, with the test server in place of a real bucket."""
+    sh(repo, "dvc", "remote", "add", "-f", name, f"s3://{bucket}/elastic-context")
+    sh(repo, "dvc", "remote", "modify", name, "endpointurl", endpoint)
+    sh(repo, "dvc", "remote", "modify", "--local", name, "access_key_id", S3_ENV["AWS_ACCESS_KEY_ID"])
+    sh(repo, "dvc", "remote", "modify", "--local", name, "secret_access_key", S3_ENV["AWS_SECRET_ACCESS_KEY"])
+
+
+def cached_objects(client, bucket: str) -> set[str]:
+    listed = client.get_paginator("list_objects_v2").paginate(Bucket=bucket)
+    return {item["Key"] for page in listed for item in page.get("Contents", [])}
+
+
+def killed_at(repo: Path, proxy, command: list[str], after: int) -> int:
+    """Run `command` with the proxy set to kill it (-9, its whole process group) at the `after`-th
+    object transfer; its exit status."""
+    process = subprocess.Popen(command, cwd=repo, env=environment(repo), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, start_new_session=True)
+    proxy.seen, proxy.after = 0, after
+    proxy.interrupt = lambda: os.killpg(process.pid, signal.SIGKILL)
+    try:
+        return process.wait(timeout=300)
+    finally:
+        proxy.after = None
+
+
+def test_team_mate_gets_the_exact_data_through_an_s3_server_and_has_nothing_to_rerun(pipeline, s3_server):
+    repo, directory, _ = pipeline
+    endpoint, client, _ = s3_server
+    add_s3_remote(repo, "s3team", "team", endpoint)
+    commit(repo, "an S3 remote")
+    sh(repo, "dvc", "push", "-r", "s3team")
+    assert len(cached_objects(client, "team")) >= 10
+    clone = directory / "s3-team-mate"
+    sh(directory, "git", "clone", "-q", str(repo), str(clone))
+    add_s3_remote(clone, "s3team", "team", endpoint)  # credentials stay out of git: each clone sets its own
+    sh(clone, "dvc", "pull", "-r", "s3team")
+    assert UP_TO_DATE in sh(clone, "dvc", "status")
+    assert UP_TO_DATE in sh(clone, "dvc", "repro")
+    for relative in ("data/real/dataset.h5", "data/models/sim/ec1/0.pt", "data/sim/episodes/k20.h5"):
+        assert md5(clone / relative) == md5(repo / relative), relative
+
+
+def test_a_push_or_pull_killed_mid_transfer_loses_nothing_when_rerun(pipeline, s3_server):
+    """kill -9 at the 3rd object of a push, and of a pull into a fresh clone: the rerun completes,
+    the remote holds every object once, and the clone's data equals the original, byte for byte."""
+    from servers import InterruptingProxy
+
+    repo, directory, _ = pipeline
+    endpoint, client, port = s3_server
+    proxy = InterruptingProxy(port, OBJECT_TRANSFER)
+    try:
+        via_proxy = f"http://127.0.0.1:{proxy.port}"
+        add_s3_remote(repo, "interrupted", "interrupted", via_proxy)
+        commit(repo, "a remote behind an interrupting proxy")
+        assert killed_at(repo, proxy, ["dvc", "push", "-r", "interrupted", "-j", "1"], after=3) == -signal.SIGKILL
+        partial = cached_objects(client, "interrupted")
+        sh(repo, "dvc", "push", "-r", "interrupted")
+        complete = cached_objects(client, "interrupted")
+        assert len(partial) < len(complete) and partial <= complete
+        assert complete == cached_objects(client, "team")  # the same objects as an uninterrupted push
+        assert "in sync" in sh(repo, "dvc", "status", "--cloud", "-r", "interrupted")
+
+        clone = directory / "interrupted-team-mate"
+        sh(directory, "git", "clone", "-q", str(repo), str(clone))
+        add_s3_remote(clone, "interrupted", "interrupted", via_proxy)
+        assert killed_at(clone, proxy, ["dvc", "pull", "-r", "interrupted", "-j", "1"], after=3) == -signal.SIGKILL
+        sh(clone, "dvc", "pull", "-r", "interrupted")
+        assert UP_TO_DATE in sh(clone, "dvc", "status")
+        for relative in ("data/real/dataset.h5", "data/models/sim/ec1/0.pt", "data/sim/episodes/k20.h5",
+                         "data/models/real/stitch/mlp/1/0.pt"):
+            assert md5(clone / relative) == md5(repo / relative), relative
+    finally:
+        proxy.close()
 
 
 @pytest.fixture(scope="module")
