@@ -14,6 +14,11 @@ starts a matrix's items one after another. So, per matrix (experiment), over the
 - *span*: first start to last end.
 With --since and --until (e.g. `date +%s` before and after `make repro`), the rest of the wall
 time (simulate, load_real, report, install) is printed as *outside the matrices*.
+
+MLflow's times are those of training. What DVC's items cost from start to end, training ahead
+included, comes from their outputs: with --metrics metrics/, each matrix's per-run metrics files
+are ordered by modification time, and the time from one to the next is an item's wall time
+(*item wall*, median over the items after the first of each matrix).
 """
 
 from __future__ import annotations
@@ -46,11 +51,18 @@ def matrix_times(runs: list[tuple[int, int]]) -> dict:
             "span_s": (max(end for _, end in runs) - runs[0][0]) / 1000 if runs else 0.0}
 
 
+def item_walls(files: list[Path]) -> list[float]:
+    """Seconds between consecutive modification times of `files`: each item's wall time after the first."""
+    times = sorted(f.stat().st_mtime for f in files)
+    return [b - a for a, b in zip(times, times[1:])]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--store", default=f"sqlite:///{Path.cwd() / 'mlflow.db'}")
     parser.add_argument("--since", type=float, default=0.0, help="epoch seconds: runs that started before are left out")
     parser.add_argument("--until", type=float, default=None, help="epoch seconds: the end of the timed command")
+    parser.add_argument("--metrics", type=Path, default=None, help="the per-run metrics folder (metrics/): item walls")
     args = parser.parse_args()
     from mlflow.tracking import MlflowClient
 
@@ -73,6 +85,14 @@ def main() -> None:
         spans += times["span_s"]
         print(f"| {stage} | {times['runs']} | {times['training_s']:.0f} | {times['between_s']:.0f} | "
               f"{times['median_gap_s']:.1f} | {times['span_s']:.0f} |")
+    if args.metrics is not None:
+        print("\n| matrix | items | item wall, median [s] | item wall after the first, sum [s] |")
+        print("|---|---:|---:|---:|")
+        for stage in EXPERIMENTS.values():
+            files = [f for f in (args.metrics / stage).rglob("*.json") if f.stat().st_mtime >= args.since]
+            walls = item_walls(files)
+            if walls:
+                print(f"| {stage} | {len(files)} | {statistics.median(walls):.1f} | {sum(walls):.0f} |")
     if args.until is not None and args.since:
         wall = args.until - args.since
         print(f"\nwall {wall:.0f} s; outside the matrices (simulate, load_real, report, install, and the "

@@ -46,3 +46,68 @@ def stop(process: subprocess.Popen, timeout_s: float = 20) -> None:
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, signal.SIGKILL)
         process.wait()
+
+
+class InterruptingProxy:
+    """A TCP proxy on 127.0.0.1 in front of `target_port` that calls `interrupt()` when the client
+    sends the `after`-th request line matching `pattern`, and drops that request: a deterministic
+    place to kill a client mid-transfer. `after = None` forwards everything."""
+
+    def __init__(self, target_port: int, pattern: bytes, after: int | None = None):
+        import re
+        import threading
+
+        self.target_port, self.pattern, self.after = target_port, re.compile(pattern), after
+        self.seen, self.interrupt = 0, lambda: None
+        self.lock = threading.Lock()
+        self.server = socket.socket()
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind(("127.0.0.1", 0))
+        self.server.listen(64)
+        self.port = self.server.getsockname()[1]
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        import threading
+
+        while True:
+            try:
+                client, _ = self.server.accept()
+            except OSError:
+                return
+            upstream = socket.create_connection(("127.0.0.1", self.target_port))
+            threading.Thread(target=self._pump, args=(client, upstream, True), daemon=True).start()
+            threading.Thread(target=self._pump, args=(upstream, client, False), daemon=True).start()
+
+    def _pump(self, source: socket.socket, sink: socket.socket, from_client: bool) -> None:
+        tail = b""
+        try:
+            while chunk := source.recv(65536):
+                if from_client and self._counts(tail + chunk, len(tail)):
+                    self.interrupt()
+                    return
+                tail = chunk[-256:]
+                sink.sendall(chunk)
+        except OSError:
+            pass
+        finally:
+            for end in (source, sink):
+                try:
+                    end.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+                end.close()
+
+    def _counts(self, data: bytes, already_seen: int) -> bool:
+        """Counts the new matches in `data` (beyond its first `already_seen` bytes); True when the
+        `after`-th has arrived."""
+        matches = [m for m in self.pattern.finditer(data) if m.end() > already_seen]
+        with self.lock:
+            for _ in matches:
+                self.seen += 1
+                if self.after is not None and self.seen >= self.after:
+                    return True
+        return False
+
+    def close(self) -> None:
+        self.server.close()

@@ -22,3 +22,14 @@ def test_overlapping_runs_leave_a_gap_only_where_no_run_was_training():
     times = breakdown.matrix_times(runs)
     assert times["between_s"] == 1.0 and times["median_gap_s"] == 0.5 and times["span_s"] == 6.0
     assert times["training_s"] == 6.0
+
+
+def test_item_walls_are_the_times_between_consecutive_outputs(tmp_path):
+    import os
+
+    files = []
+    for name, mtime in (("b.json", 110.0), ("a.json", 100.0), ("c.json", 113.5)):
+        files.append(tmp_path / name)
+        files[-1].write_text("{}")
+        os.utime(files[-1], (mtime, mtime))
+    assert breakdown.item_walls(files) == [10.0, 3.5]
