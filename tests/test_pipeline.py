@@ -143,6 +143,9 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
     assert changed and undeclared == []
 
 
+DATASET_OF = {"sim-force-forecasting": ("data/sim/episodes",), "real-force-forecasting": ("data/real/dataset.h5",)}
+
+
 def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     repo, _, _ = pipeline
     table = json.loads((repo / "reports/table1_detail.json").read_text())
@@ -161,6 +164,8 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
         assert (repo / "reports" / name).stat().st_size > 500, name
     assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 6
 
+    lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
+    lock_md5 = {out["path"]: out["md5"] for stage in lock.values() for out in stage.get("outs", [])}
     client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
     for experiment, names in (("sim-force-forecasting", {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}),
                               ("real-force-forecasting", {f"stitch-{m}-nec{n}-seed{s}" for m in ("mlp", "ec_curve")
@@ -171,6 +176,9 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
         for run in runs:
             assert run.info.status == "FINISHED" and run.data.tags["git_commit"]
             assert all(math.isfinite(v) for v in run.data.metrics.values())
+            # each run names the data version it read: dvc.lock's md5 of that output
+            assert {(d.dataset.name, d.dataset.digest) for d in run.inputs.dataset_inputs} == \
+                   {(path, lock_md5[path]) for path in DATASET_OF[experiment]}
 
 
 def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pipeline):
@@ -373,6 +381,10 @@ def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(p
     real_id = client.get_experiment_by_name("real-force-forecasting").experiment_id
     assert client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'epochs2'") == []  # dataset unchanged
     assert not list((repo / ".dvc/tmp/exps").glob("tmp*/mlflow.db"))  # no store left in a temporary copy
+    # README: from a `dvc exp show` row to its MLflow runs
+    listed = sh(repo, sys.executable, "-m", "elastic_context", "runs", "--exp", "epochs2", stdout_only=True)
+    assert {line.split("\t")[1] for line in listed.splitlines()} == {"baseline-seed0", "baseline-seed1", "ec1-seed0",
+                                                                      "ec1-seed1"}
 
 
 def documented_comparison_commands() -> list[str]:

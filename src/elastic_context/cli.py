@@ -295,6 +295,32 @@ def _cmd_ui_urls(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_runs(args: argparse.Namespace) -> int:
+    """The current MLflow runs of one DVC experiment (a `dvc exp show` row), one line each."""
+    from mlflow.tracking import MlflowClient
+
+    from elastic_context.tracking import STAGE_EXPERIMENTS, tracking_uri
+
+    client = MlflowClient(tracking_uri=args.store or tracking_uri())
+    found = 0
+    for name in STAGE_EXPERIMENTS.values():
+        experiment = client.get_experiment_by_name(name)
+        if experiment is None:
+            continue
+        runs = client.search_runs([experiment.experiment_id], filter_string="tags.superseded = 'false'",
+                                  max_results=50_000, order_by=["attributes.run_name ASC"])
+        for run in runs:
+            if run.data.tags.get("dvc_exp_name", "") != (args.exp or ""):
+                continue
+            found += 1
+            url = f"{args.base_url.rstrip('/')}/#/experiments/{experiment.experiment_id}/runs/{run.info.run_id}"
+            print(f"{name}\t{run.info.run_name}\t{run.info.status}\t{url}")
+    if not found:
+        which = f"dvc_exp_name = {args.exp!r}" if args.exp else "no dvc_exp_name (the workspace's `dvc repro`)"
+        raise DataError(f"no current MLflow run with {which} in {args.store or tracking_uri()}")
+    return 0
+
+
 def stale_lock_entries(repo_dir: Path) -> list[str]:
     """The dvc.lock entries of stages that dvc.yaml no longer defines (matrix items of earlier
     params). DVC keeps them on purpose, so that a checkout of another branch finds its entries
@@ -383,6 +409,14 @@ def build_parser() -> argparse.ArgumentParser:
     ui_urls.add_argument("--base-url", default="http://127.0.0.1:5000", help="where the UI is served")
     ui_urls.add_argument("--store", help="tracking URI (default: MLFLOW_TRACKING_URI or the repository's mlflow.db)")
     ui_urls.set_defaults(handler=_cmd_ui_urls)
+
+    runs = commands.add_parser("runs", help="the MLflow runs of one DVC experiment (a `dvc exp show` row)")
+    which = runs.add_mutually_exclusive_group(required=True)
+    which.add_argument("--exp", help="the experiment's name, as `dvc exp show` lists it")
+    which.add_argument("--workspace", action="store_true", help="the runs of the workspace's own `dvc repro`")
+    runs.add_argument("--store", help="tracking URI (default: MLFLOW_TRACKING_URI or the repository's mlflow.db)")
+    runs.add_argument("--base-url", default="http://127.0.0.1:5000", help="where the MLflow UI is served")
+    runs.set_defaults(handler=_cmd_runs)
 
     prune = commands.add_parser("prune-lock", help="remove dvc.lock entries of stages that dvc.yaml no longer "
                                                    "defines (e.g. matrix items of earlier params)")

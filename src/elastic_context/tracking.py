@@ -20,6 +20,7 @@ run is recorded after training with the training's own start and end times (its 
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import tempfile
@@ -140,16 +141,30 @@ def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str], s
     return run
 
 
+def dataset_inputs(paths: list[str], lock_file: Path | None = None) -> list:
+    """MLflow dataset inputs for DVC-tracked data: named by their path, with dvc.lock's md5 of that
+    output as the digest (the data version a run read, shown in the UI's Datasets column)."""
+    from mlflow.entities import Dataset, DatasetInput, InputTag
+
+    return [DatasetInput(Dataset(name=path, digest=dvc_out_hash(path, lock_file), source_type="dvc",
+                                 source=json.dumps({"path": path, "lock": "dvc.lock"})),
+                         tags=[InputTag("mlflow.data.context", "training")]) for path in paths]
+
+
 def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], params: dict, metrics: list,
-               artifacts: list[Path], texts: dict[str, str], started_ms: int, ended_ms: int | None = None) -> str:
+               artifacts: list[Path], texts: dict[str, str], started_ms: int, ended_ms: int | None = None,
+               datasets: tuple[str, ...] = ()) -> str:
     """One finished training run: provenance and `tags`, `params` (stringified), `metrics` (MLflow
-    Metric entities), artifact files and in-memory text files (name → content), timed from
-    `started_ms` (when training began) to `ended_ms` (when it ended; now if None). Returns the run id."""
+    Metric entities), the DVC-tracked `datasets` it read (paths; `dataset_inputs`), artifact files
+    and in-memory text files (name → content), timed from `started_ms` (when training began) to
+    `ended_ms` (when it ended; now if None). Returns the run id."""
     from mlflow.entities import Param
 
     run = start_run(client, experiment_id, run_name, {**provenance_tags(), **tags}, start_time_ms=started_ms)
     run_id = run.info.run_id
     client.log_batch(run_id, params=[Param(key, str(value)) for key, value in params.items()])
+    if datasets:
+        client.log_inputs(run_id, datasets=dataset_inputs(list(datasets)))
     log_metrics(client, run_id, metrics)
     with tempfile.TemporaryDirectory() as scratch:
         for name, content in texts.items():
@@ -161,12 +176,15 @@ def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], 
     return run_id
 
 
-def run_metrics(history: list[dict[str, float]], finals: dict[str, float]) -> list:
-    """MLflow Metric entities: each epoch's row of `history` at its epoch as step, then `finals`."""
+def run_metrics(history: list[dict[str, float]], finals: dict[str, float], epoch_end_ms: list[int],
+                finished_ms: int) -> list:
+    """MLflow Metric entities: each epoch's row of `history` at its epoch as step, stamped with
+    when that epoch ended (`epoch_end_ms`), then `finals`, stamped `finished_ms`."""
     from mlflow.entities import Metric
 
-    return ([Metric(name, value, 0, epoch) for epoch, row in enumerate(history) for name, value in row.items()]
-            + [Metric(name, value, 0, 0) for name, value in finals.items()])
+    return ([Metric(name, value, stamp, epoch) for epoch, (row, stamp) in enumerate(zip(history, epoch_end_ms, strict=True))
+             for name, value in row.items()]
+            + [Metric(name, value, finished_ms, 0) for name, value in finals.items()])
 
 
 def log_metrics(client, run_id: str, metrics: list) -> None:

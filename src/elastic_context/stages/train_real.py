@@ -26,6 +26,7 @@ from elastic_context.training.progress import announce
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
 EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_real"]
+DATASET = "data/real/dataset.h5"
 MATRIX_AXES = {"split": "splits", "model": "models", "n_ec": "n_ec", "seed": "seeds"}  # dvc.yaml's matrix order
 
 
@@ -44,7 +45,8 @@ def real_metrics(result: RealRunResult) -> list:
                 finals[f"test/{label}_mse_{side}"] = value
     finals["test/beyond_frames"] = result.range_scores["model"]["beyond_frames"]
     finals["train/u_max"] = result.train_range[1]
-    return tracking.run_metrics([{"train/loss": loss} for loss in result.train_loss], finals)
+    return tracking.run_metrics([{"train/loss": loss} for loss in result.train_loss], finals, result.epoch_end_ms,
+                                result.epoch_end_ms[-1] if result.epoch_end_ms else tracking.now_ms())
 
 
 def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path,
@@ -80,7 +82,7 @@ def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset
                         {"split": split, "model": model, "n_ec": str(n_ec), "seed": str(seed),
                          "ran_on": outcome.ran_on, **result.numerics}, run_params,
                         real_metrics(result), [figure], {"per_textile.csv": real_per_textile_csv(result)},
-                        outcome.started_ms, outcome.ended_ms)
+                        outcome.started_ms, outcome.ended_ms, datasets=(DATASET,))
     payload = real_detail(result)
     save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
     write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",
@@ -95,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-ec", type=int, required=True)
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
+    parser.add_argument("--dataset", type=Path, default=Path(DATASET))
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
     parser.add_argument("--model-dir", type=Path, default=Path("data/models/real"))
     parser.add_argument("--results-dir", type=Path, default=Path("results/train_real"))

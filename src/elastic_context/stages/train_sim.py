@@ -59,11 +59,12 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
                   "val_ks": ";".join(f"{k:g}" for k in result.val_ks),
                   "best_epoch": result.best_epoch}
     finals = {f"test/{name}": value for name, value in result.aggregate().items()}
-    metrics = tracking.run_metrics(result.history, {**finals, "test/one_step_force_mse": result.one_step_force_mse})
+    metrics = tracking.run_metrics(result.history, {**finals, "test/one_step_force_mse": result.one_step_force_mse},
+                                   result.epoch_end_ms, outcome.ended_ms)
     tracking.record_run(client, experiment_id, f"{variant}-seed{seed}",
                         {"variant": variant, "seed": str(seed), "ran_on": outcome.ran_on, **result.numerics}, run_params, metrics,
                         [figure, checkpoint], {"per_textile.csv": sim_per_textile_csv(result)},
-                        outcome.started_ms, outcome.ended_ms)
+                        outcome.started_ms, outcome.ended_ms, datasets=(EPISODES,))
     payload = sim_detail(result)
     write_text_atomic(results_dir / variant / f"{seed}_forecast.csv", sim_forecast_csv(result, params.simulate.a_max_m))
     write_run(metrics_dir / variant / f"{seed}.json", sim_scalars(payload), results_dir / variant / f"{seed}.json", payload)

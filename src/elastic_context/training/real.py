@@ -18,16 +18,21 @@ from elastic_context.io import load_state_dict_or_fail, load_torch_payload, save
 from elastic_context.models.fused import numerics
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
+from elastic_context.tracking import now_ms
 from elastic_context.training.batches import batch_loader, float32_tensors, make_trainer, quiet_lightning
 from elastic_context.training.progress import EpochProgress
 
 
 class EpochHistory(pl.Callback):
+    """Each epoch's training loss and the wall-clock time it ended (epoch ms, for MLflow's time axes)."""
+
     def __init__(self):
         self.train_loss: list[float] = []
+        self.epoch_end_ms: list[int] = []
 
     def on_train_epoch_end(self, trainer, pl_module):
         self.train_loss.append(float(trainer.callback_metrics["train/loss"]))
+        self.epoch_end_ms.append(now_ms())
 
 
 @dataclass
@@ -77,6 +82,7 @@ class RealRunResult:
     beyond_fraction: dict[str, float]  # per test textile: its frames beyond the training range
     numerics: dict[str, str]  # the arithmetic it ran on (models/fused.numerics: these MLPs run eager)
     train_loss: list[float] = field(default_factory=list)
+    epoch_end_ms: list[int] = field(default_factory=list)  # when each epoch ended (MLflow timestamps only)
     forecaster: RealForecaster | None = None
     predictions: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
 
@@ -174,7 +180,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
         floor_mse=mean(floor), floor_per_textile=floor,
         same_trial_context=[t.sample_id for t in test if rs.test_pairs(t)[2]],
         train_range=forecaster.train_range, range_scores=scores, beyond_fraction=beyond_fraction, numerics=numerics(False),
-        train_loss=history.train_loss, forecaster=forecaster, predictions=predictions,
+        train_loss=history.train_loss, epoch_end_ms=history.epoch_end_ms, forecaster=forecaster, predictions=predictions,
     )
 
 

@@ -29,6 +29,7 @@ from elastic_context.models.fused import numerics
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.reports.stats import sample_std
+from elastic_context.tracking import now_ms
 from elastic_context.training.batches import batch_loader, float32_tensors, make_trainer, quiet_lightning
 from elastic_context.training.flat_parameters import FlatAdam
 from elastic_context.training.progress import EpochProgress
@@ -57,6 +58,7 @@ class BestValidation(pl.Callback):
         self.rollout_every = rollout_every
         self.best_loss, self.best_state, self.best_epoch = float("inf"), None, -1
         self.history: list[dict[str, float]] = []
+        self.epoch_end_ms: list[int] = []  # when each epoch (its validation included) ended: MLflow timestamps
         self.milestones = set(milestones)
         self.at_milestone: dict[int, tuple[int, dict]] = {}  # epochs → (best epoch, weights)
 
@@ -66,6 +68,7 @@ class BestValidation(pl.Callback):
         if self.rollout_textiles and (epochs_done % self.rollout_every == 0 or epochs_done == trainer.max_epochs):
             metrics.update(rollout_scores(pl_module, self.rollout_textiles, self.variant, prefix="val/rollout_"))
         self.history.append(metrics)
+        self.epoch_end_ms.append(now_ms())
         if self.criterion in metrics and metrics[self.criterion] < self.best_loss:
             self.best_loss, self.best_epoch = metrics[self.criterion], trainer.current_epoch
             self.best_state = copy.deepcopy(pl_module.state_dict())
@@ -85,6 +88,7 @@ class SimRunResult:
     one_step_force_mse: float
     best_epoch: int
     history: list[dict[str, float]] = field(default_factory=list)
+    epoch_end_ms: list[int] = field(default_factory=list)  # when each epoch of `history` ended (MLflow only)
     forecasts: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # k → (true, predicted)
     module: SimForceModule | None = None
     numerics: dict[str, str] = field(default_factory=dict)  # the arithmetic it ran on (models/fused.numerics)
@@ -186,7 +190,8 @@ def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
         variant=variant, seed=seed, train_ks=fitted.train_ks, val_ks=fitted.val_ks, test_ks=test_ks,
         force_mse=force_mse, graph_mse=graph_mse,
         one_step_force_mse=float(torch.mean((one_step_force - test[3]) ** 2)),
-        best_epoch=fitted.best.best_epoch, history=fitted.best.history, forecasts=forecasts, module=module,
+        best_epoch=fitted.best.best_epoch, history=fitted.best.history,
+        epoch_end_ms=fitted.best.epoch_end_ms, forecasts=forecasts, module=module,
         numerics=numerics(module.network.uses_kernel(torch.empty(0, device=module.device))))
 
 
