@@ -141,21 +141,21 @@ def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str], s
     return run
 
 
-def dataset_inputs(paths: list[str], lock_file: Path | None = None) -> list:
-    """MLflow dataset inputs for DVC-tracked data: named by their path, with dvc.lock's md5 of that
-    output as the digest (the data version a run read, shown in the UI's Datasets column)."""
+def dataset_inputs(datasets: dict[str, str]) -> list:
+    """MLflow dataset inputs for DVC-tracked data (path → dvc.lock's md5 of that output): named by
+    their path, the md5 as the digest (the data version a run read, the UI's Datasets column)."""
     from mlflow.entities import Dataset, DatasetInput, InputTag
 
-    return [DatasetInput(Dataset(name=path, digest=dvc_out_hash(path, lock_file), source_type="dvc",
+    return [DatasetInput(Dataset(name=path, digest=digest, source_type="dvc",
                                  source=json.dumps({"path": path, "lock": "dvc.lock"})),
-                         tags=[InputTag("mlflow.data.context", "training")]) for path in paths]
+                         tags=[InputTag("mlflow.data.context", "training")]) for path, digest in datasets.items()]
 
 
 def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], params: dict, metrics: list,
                artifacts: list[Path], texts: dict[str, str], started_ms: int, ended_ms: int | None = None,
-               datasets: tuple[str, ...] = ()) -> str:
+               datasets: dict[str, str] | None = None) -> str:
     """One finished training run: provenance and `tags`, `params` (stringified), `metrics` (MLflow
-    Metric entities), the DVC-tracked `datasets` it read (paths; `dataset_inputs`), artifact files
+    Metric entities), the DVC-tracked `datasets` it read (path → md5; `dataset_inputs`), artifact files
     and in-memory text files (name → content), timed from `started_ms` (when training began) to
     `ended_ms` (when it ended; now if None). Returns the run id."""
     from mlflow.entities import Param
@@ -164,7 +164,7 @@ def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], 
     run_id = run.info.run_id
     client.log_batch(run_id, params=[Param(key, str(value)) for key, value in params.items()])
     if datasets:
-        client.log_inputs(run_id, datasets=dataset_inputs(list(datasets)))
+        client.log_inputs(run_id, datasets=dataset_inputs(datasets))
     log_metrics(client, run_id, metrics)
     with tempfile.TemporaryDirectory() as scratch:
         for name, content in texts.items():
@@ -199,7 +199,9 @@ def dvc_out_hash(path: str, lock_file: Path | None = None) -> str:
 
     lock_file = lock_file or repo_root() / "dvc.lock"
     try:
-        stages = yaml.safe_load(lock_file.read_text()).get("stages", {})
+        # libyaml's loader where PyYAML has it: dvc.lock runs to thousands of lines, read once per run
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+        stages = yaml.load(lock_file.read_text(), Loader=loader).get("stages", {})
     except (OSError, AttributeError, yaml.YAMLError):
         return "unknown"
     for stage in stages.values():

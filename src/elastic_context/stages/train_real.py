@@ -82,7 +82,8 @@ def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset
                         {"split": split, "model": model, "n_ec": str(n_ec), "seed": str(seed),
                          "ran_on": outcome.ran_on, **result.numerics}, run_params,
                         real_metrics(result), [figure], {"per_textile.csv": real_per_textile_csv(result)},
-                        outcome.started_ms, outcome.ended_ms, datasets=(DATASET,))
+                        outcome.started_ms, outcome.ended_ms,
+                        datasets={DATASET: tracking.dvc_out_hash(DATASET)})
     payload = real_detail(result)
     save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
     write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",

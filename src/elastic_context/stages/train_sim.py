@@ -51,11 +51,12 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     checkpoint, figure = out / f"{seed}.pt", out / f"{seed}_forecast.png"
     plot_sim_forecasts(figure, result, params.simulate.a_max_m)
     save_model(checkpoint, result, cfg)
+    episodes_md5 = tracking.dvc_out_hash(EPISODES)  # parses dvc.lock: once per run
     run_params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps",
                                                   "folds", "val_textiles", "position_weight", "force_weight", "position_noise_m",
                                                   "selection", "val_rollout_every", "threads", "accelerator")},
                   "variant": variant, "n_ec": n_ec if n_ec is not None else 0, "seed": seed,
-                  "dataset_dvc_md5": tracking.dvc_out_hash(EPISODES), "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
+                  "dataset_dvc_md5": episodes_md5, "test_ks": ";".join(f"{k:g}" for k in result.test_ks),
                   "val_ks": ";".join(f"{k:g}" for k in result.val_ks),
                   "best_epoch": result.best_epoch}
     finals = {f"test/{name}": value for name, value in result.aggregate().items()}
@@ -64,7 +65,7 @@ def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir:
     tracking.record_run(client, experiment_id, f"{variant}-seed{seed}",
                         {"variant": variant, "seed": str(seed), "ran_on": outcome.ran_on, **result.numerics}, run_params, metrics,
                         [figure, checkpoint], {"per_textile.csv": sim_per_textile_csv(result)},
-                        outcome.started_ms, outcome.ended_ms, datasets=(EPISODES,))
+                        outcome.started_ms, outcome.ended_ms, datasets={EPISODES: episodes_md5})
     payload = sim_detail(result)
     write_text_atomic(results_dir / variant / f"{seed}_forecast.csv", sim_forecast_csv(result, params.simulate.a_max_m))
     write_run(metrics_dir / variant / f"{seed}.json", sim_scalars(payload), results_dir / variant / f"{seed}.json", payload)
