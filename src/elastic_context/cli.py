@@ -274,39 +274,36 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     return 0
 
 
-
-
 def training_view_url(base_url: str, experiment_id: str) -> str:
     """An experiment's page in MLflow 3's model-training view: its runs with their metric charts.
     The UI's own default is the GenAI view (traces), kept per browser; the query selects the other."""
     return f"{base_url.rstrip('/')}/#/experiments/{experiment_id}/runs?workflowType=machine_learning&compareRunsMode=CHART"
 
 
-def _cmd_ui_urls(args: argparse.Namespace) -> int:
+def _project_experiments(store: str | None):
+    """(MLflow client, [(name, experiment)] of the training stages' experiments that exist, the store's URI)."""
     from mlflow.tracking import MlflowClient
 
     from elastic_context.tracking import STAGE_EXPERIMENTS, tracking_uri
 
-    client = MlflowClient(tracking_uri=args.store or tracking_uri())
-    for name in STAGE_EXPERIMENTS.values():
-        experiment = client.get_experiment_by_name(name)
-        if experiment is not None:
-            print(f"{name}: {training_view_url(args.base_url, experiment.experiment_id)}")
+    uri = store or tracking_uri()
+    client = MlflowClient(tracking_uri=uri)
+    found = [(name, client.get_experiment_by_name(name)) for name in STAGE_EXPERIMENTS.values()]
+    return client, [(name, experiment) for name, experiment in found if experiment is not None], uri
+
+
+def _cmd_ui_urls(args: argparse.Namespace) -> int:
+    _, experiments, _ = _project_experiments(args.store)
+    for name, experiment in experiments:
+        print(f"{name}: {training_view_url(args.base_url, experiment.experiment_id)}")
     return 0
 
 
 def _cmd_runs(args: argparse.Namespace) -> int:
     """The current MLflow runs of one DVC experiment (a `dvc exp show` row), one line each."""
-    from mlflow.tracking import MlflowClient
-
-    from elastic_context.tracking import STAGE_EXPERIMENTS, tracking_uri
-
-    client = MlflowClient(tracking_uri=args.store or tracking_uri())
+    client, experiments, uri = _project_experiments(args.store)
     found = 0
-    for name in STAGE_EXPERIMENTS.values():
-        experiment = client.get_experiment_by_name(name)
-        if experiment is None:
-            continue
+    for name, experiment in experiments:
         runs = client.search_runs([experiment.experiment_id], filter_string="tags.superseded = 'false'",
                                   max_results=50_000, order_by=["attributes.run_name ASC"])
         for run in runs:
@@ -317,7 +314,7 @@ def _cmd_runs(args: argparse.Namespace) -> int:
             print(f"{name}\t{run.info.run_name}\t{run.info.status}\t{url}")
     if not found:
         which = f"dvc_exp_name = {args.exp!r}" if args.exp else "no dvc_exp_name (the workspace's `dvc repro`)"
-        raise DataError(f"no current MLflow run with {which} in {args.store or tracking_uri()}")
+        raise DataError(f"no current MLflow run with {which} in {uri}")
     return 0
 
 
