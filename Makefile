@@ -16,7 +16,7 @@ JOBS ?= 2
 # DVC runs stage commands through the shell: the venv's python must come first on PATH.
 DVC := PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc
 
-.PHONY: install install-test lock repro exp queue-start test test-fast ui clean-venv
+.PHONY: install install-test lock recordings repro exp queue-start test test-fast ui clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -47,7 +47,13 @@ install: $(STAMP)
 
 install-test: $(TEST_STAMP)
 
-repro: $(STAMP)
+# The real recordings are a DVC import (docs/data.md): re-imported from their source when it
+# changed (the .dvc file then holds the new version), pulled from the remote where the source is absent.
+RECORDINGS := data/raw/stitch-by-stitch.dvc
+recordings: $(STAMP)
+	@$(DVC) update --quiet $(RECORDINGS) || $(DVC) pull --quiet $(RECORDINGS)
+
+repro: recordings
 	$(DVC) repro
 	@$(BIN)/elastic-context prune-lock
 	@echo
@@ -58,7 +64,7 @@ repro: $(STAMP)
 # and any further values in SET:
 #   make exp PROFILE=paper                          run it now
 #   make exp SET="train_sim.lr=1e-3" QUEUE=1        queue one point of a sweep; `make queue-start` runs them
-exp: $(STAMP)
+exp: recordings
 	@set -f; args=$$($(BIN)/elastic-context profile $(PROFILE)) || exit 2; \
 	args="$$args $(foreach value,$(SET),-S $(value))"; \
 	echo "dvc exp run $(if $(QUEUE),--queue )$$(echo $$args) $(EXP_ARGS)"; \

@@ -3,7 +3,7 @@
 # Parsed and validated in one place: src/elastic_context/config.py.
 
 real:
-  source_dir: ../shared/data/stitch-by-stitch  # directory of stitch-by-stitch *.h5 recordings
+  source_dir: data/raw/stitch-by-stitch  # the *.h5 recordings; a DVC import (data/raw/stitch-by-stitch.dvc, docs/data.md)
   sigma_max: 180.0            # N/m; every usable trial reaches it
   n_ec_max: 5
   n_steps: 33

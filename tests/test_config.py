@@ -101,9 +101,8 @@ def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):
 def test_profile_cli_prints_dvc_set_arguments_and_writes_params(tmp_path, capsys):
     paths = ["--params", str(ROOT / "params.yaml"), "--profiles-dir", str(PROFILES)]
     assert cli_main(["profile", "paper", *paths]) == 0
-    source = (ROOT / yaml.safe_load((ROOT / "params.yaml").read_text())["real"]["source_dir"]).resolve()
-    assert capsys.readouterr().out.split("\n")[:5] == [  # an absolute path: experiments run in copies elsewhere
-        f"-S real.source_dir={source}", "-S simulate.k_step=1", "-S train_sim.variants=[baseline,oracle,ec1,ec2,ec5]",
+    assert capsys.readouterr().out.split("\n")[:4] == [
+        "-S simulate.k_step=1", "-S train_sim.variants=[baseline,oracle,ec1,ec2,ec5]",
         "-S train_sim.seeds=[0,1,2]", "-S train_sim.epochs=50"]
     assert cli_main(["profile", "tiny", *paths, "--write", str(tmp_path / "params.yaml")]) == 0
     assert load_params(tmp_path / "params.yaml") == profile_params("tiny", ROOT / "params.yaml", PROFILES)[1]

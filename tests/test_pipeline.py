@@ -31,6 +31,7 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 UP_TO_DATE = "Data and pipelines are up to date."
 GENERATED = ("metrics", "results", "reports", "dvc.lock")  # outputs of the repo's own runs: the copy makes its own
+RECORDINGS_IMPORT = "data/raw/stitch-by-stitch.dvc"
 
 
 def project_files() -> list[Path]:
@@ -82,9 +83,13 @@ def new_project(directory: Path) -> Path:
         (repo / relative).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / relative, repo / relative)
     merged, _ = profile_params("tiny", ROOT / "params.yaml", ROOT / "profiles")
-    # relative, as in params.yaml: the queued experiments below must cope with that
-    merged["real"]["source_dir"] = os.path.relpath((ROOT / merged["real"]["source_dir"]).resolve(), repo)
     (repo / "params.yaml").write_text(yaml.safe_dump(merged, sort_keys=False))
+    # the recordings as the project imports them (data/raw/stitch-by-stitch.dvc), from a path relative
+    # to data/raw/ as there: the queued experiments below run with the default real.source_dir
+    (repo / RECORDINGS_IMPORT).unlink()
+    source = yaml.safe_load((ROOT / RECORDINGS_IMPORT).read_text())["deps"][0]["path"]
+    source = os.path.relpath((ROOT / "data/raw" / source).resolve(), repo / "data/raw")
+    sh(repo, "dvc", "import-url", "-q", source, "data/raw/stitch-by-stitch")
     sh(repo, "git", "init", "-q", "-b", "main")
     sh(repo, "git", "-c", "user.name=test", "-c", "user.email=test@example.com", "commit", "-q", "--allow-empty", "-m", "x")
     sh(repo, "dvc", "remote", "add", "-d", "-f", "team", str(directory / "remote"))
@@ -337,54 +342,63 @@ def test_a_push_or_pull_killed_mid_transfer_loses_nothing_when_rerun(pipeline, s
         proxy.close()
 
 
+SWEEP = {"epochs2": "train_sim.epochs=2", "real-epochs500": "train_real.epochs=500"}
+
+
 @pytest.fixture(scope="module")
 def sweep(pipeline):
-    """Two queued experiments (train_sim.epochs 2 and 4) run two at a time; their DVC results."""
+    """Two experiments queued with plain `dvc exp run --queue -S …` on the project's own params (the
+    recordings' default path included), run two at a time against the default SQLite store."""
     repo, _, _ = pipeline
-    # what `make exp SET=train_sim.epochs=<n> QUEUE=1` runs: the profile's arguments (here the default
-    # profile's: only real.source_dir made absolute, since the copies live in .dvc/tmp/exps/) + SET
-    profile_args = sh(repo, sys.executable, "-m", "elastic_context", "profile", "default", stdout_only=True).split()
-    assert profile_args[:1] == ["-S"] and profile_args[1].startswith("real.source_dir=/")
-    for epochs in (2, 4):
-        sh(repo, "dvc", "exp", "run", "--queue", "-n", f"epochs{epochs}", *profile_args, "-S", f"train_sim.epochs={epochs}")
-    sh(repo, "dvc", "queue", "start", "-j", "2", tracking_uri=False)
+    for name, value in SWEEP.items():
+        sh(repo, "dvc", "exp", "run", "--queue", "-n", name, "-S", value)
+    started = sh(repo, "dvc", "queue", "start", "-j", "2", tracking_uri=False)
     deadline = time.monotonic() + 500
     status = sh(repo, "dvc", "queue", "status")
     while "Running" in status or "Queued" in status:
         assert time.monotonic() < deadline, status
         time.sleep(5)
         status = sh(repo, "dvc", "queue", "status")
-    assert status.count("Success") == 2, status
+    logs = started + "".join(sh(repo, "dvc", "queue", "logs", name) for name in SWEEP)
+    assert status.count("Success") == 2, status + logs[-4000:]
+    assert "database is locked" not in logs
 
     results = {}
     for baseline in json.loads(sh(repo, "dvc", "exp", "show", "--json", stdout_only=True)):
         for experiment in baseline.get("experiments") or []:
             for rev in experiment["revs"]:
                 data = rev["data"]
-                results[rev["name"]] = (data["params"]["params.yaml"]["data"]["train_sim"]["epochs"],
-                                        data["metrics"]["reports/table1.json"]["data"]["force_mse"]["ec1"])
+                params = data["params"]["params.yaml"]["data"]
+                results[rev["name"]] = {"sim_epochs": params["train_sim"]["epochs"],
+                                        "real_epochs": params["train_real"]["epochs"],
+                                        "ec1": data["metrics"]["reports/table1.json"]["data"]["force_mse"]["ec1"]}
     return results
 
 
-def test_queued_sweep_runs_two_at_a_time_and_its_runs_reach_the_projects_store(pipeline, sweep):
+def test_queued_experiments_run_two_at_a_time_and_their_runs_reach_the_projects_store(pipeline, sweep):
     repo, _, _ = pipeline
     results = sweep
-    assert {name: epochs for name, (epochs, _) in results.items()} == {"epochs2": 2, "epochs4": 4}
-    assert all(math.isfinite(mse) and mse > 0 for _, mse in results.values())
+    assert {name: (r["sim_epochs"], r["real_epochs"]) for name, r in results.items()} == {
+        "epochs2": (2, 100), "real-epochs500": (3, 500)}
+    assert all(math.isfinite(r["ec1"]) and r["ec1"] > 0 for r in results.values())
 
     client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
-    experiment_id = client.get_experiment_by_name("sim-force-forecasting").experiment_id
-    for name, (epochs, _) in results.items():
-        runs = client.search_runs([experiment_id], filter_string=f"tags.dvc_exp_name = '{name}'")
-        assert {r.info.run_name for r in runs} == {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}
-        assert all(r.data.params["epochs"] == str(epochs) and r.data.tags["superseded"] == "false" for r in runs)
+    sim_id = client.get_experiment_by_name("sim-force-forecasting").experiment_id
     real_id = client.get_experiment_by_name("real-force-forecasting").experiment_id
-    assert client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'epochs2'") == []  # dataset unchanged
+    sim_runs = client.search_runs([sim_id], filter_string="tags.dvc_exp_name = 'epochs2'")
+    assert sorted(r.info.run_name for r in sim_runs) == ["baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"]
+    assert all(r.data.params["epochs"] == "2" and r.data.tags["superseded"] == "false" for r in sim_runs)
+    real_runs = client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'real-epochs500'")
+    assert len(real_runs) == 8 == len({r.info.run_name for r in real_runs})  # every run landed once
+    assert all(r.data.params["epochs"] == "500" and r.info.status == "FINISHED" for r in real_runs)
+    # each experiment trained only what its change made stale
+    assert client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'epochs2'") == []
+    assert client.search_runs([sim_id], filter_string="tags.dvc_exp_name = 'real-epochs500'") == []
     assert not list((repo / ".dvc/tmp/exps").glob("tmp*/mlflow.db"))  # no store left in a temporary copy
     # README: from a `dvc exp show` row to its MLflow runs
     listed = sh(repo, sys.executable, "-m", "elastic_context", "runs", "--exp", "epochs2", stdout_only=True)
     assert {line.split("\t")[1] for line in listed.splitlines()} == {"baseline-seed0", "baseline-seed1", "ec1-seed0",
-                                                                      "ec1-seed1"}
+                                                                       "ec1-seed1"}
 
 
 def documented_comparison_commands() -> list[str]:
@@ -405,7 +419,7 @@ def test_documented_comparison_commands_print_readable_tables_at_120_columns(pip
     commands = documented_comparison_commands()
     assert len(commands) >= 5 and any("metrics diff" in c for c in commands)
     for command in commands:
-        command = command.replace("<rev-a>", "epochs2").replace("<rev-b>", "epochs4")
+        command = command.replace("<rev-a>", "epochs2").replace("<rev-b>", "real-epochs500")
         completed = subprocess.run(["bash", "-c", command], cwd=repo, env={**environment(repo), "COLUMNS": "120"},
                                    capture_output=True, text=True, timeout=120)
         assert completed.returncode == 0, f"{command}: {completed.stderr[-2000:]}"
@@ -416,16 +430,18 @@ def test_documented_comparison_commands_print_readable_tables_at_120_columns(pip
             header = next(line for line in lines if "Experiment" in line).split()
             keep = command.split("--keep '")[1].split("'")[0].removeprefix("Experiment|")
             assert header[0] == "Experiment" and header[1:] and all(re.search(keep, name) for name in header[1:]), command
-            assert "epochs2" in completed.stdout and "epochs4" in completed.stdout
+            assert "epochs2" in completed.stdout and "real-epochs500" in completed.stdout
         elif command.startswith("dvc metrics show"):
             files = list((repo / command.split()[3]).rglob("*.json"))
             declared = set().union(*(flat_keys(json.loads(p.read_text())) for p in files))
             assert set(lines[0].split()) == {"Path"} | declared and len(lines) == 1 + len(files), command
         else:  # metrics diff: one row per changed metric, named as in the declared files
-            assert lines[0].split() == ["Path", "Metric", "epochs2", "epochs4", "Change"], command
+            assert lines[0].split() == ["Path", "Metric", "epochs2", "real-epochs500", "Change"], command
             names = {line.split()[1] for line in lines[1:]}
-            assert names and names <= flat_keys(json.loads((repo / "reports/table1.json").read_text())), names
-            assert "force_mse.ec1" in names
+            reported = set().union(*(flat_keys(json.loads((repo / f"reports/{name}.json").read_text()))
+                                     for name in ("table1", "real_nec")))
+            assert names and names <= reported, names
+            assert "force_mse.ec1" in names and any(name.startswith("ec_curve_mse") for name in names), names
 
 
 def documented_cluster_steps() -> list[str]:

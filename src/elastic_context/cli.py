@@ -264,11 +264,6 @@ def _cmd_profile(args: argparse.Namespace) -> int:
         header = f"# params.yaml with profile {args.name!r} applied (elastic-context profile {args.name} --write)\n"
         write_text_atomic(Path(args.write), header + yaml.safe_dump(merged, sort_keys=False))
         return 0
-    source = Path(merged["real"]["source_dir"])
-    if not source.is_absolute() and "real.source_dir" not in overrides:
-        # Queued and --temp experiments run in <repo>/.dvc/tmp/exps/<copy>/, where a path relative to
-        # the repository points elsewhere: hand them the recordings' absolute path.
-        overrides = {"real.source_dir": str((Path(args.params).resolve().parent / source).resolve()), **overrides}
     for dotted, value in overrides.items():
         print(f"-S {_override_argument(dotted, value)}")
     return 0
@@ -394,8 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim_evaluate.set_defaults(handler=_cmd_sim_evaluate)
 
     profile = commands.add_parser(
-        "profile", help="a params profile (default, paper, tiny, ...): print its `dvc exp run -S` arguments "
-                        "(with real.source_dir made absolute, for experiments run in temporary copies)")
+        "profile", help="a params profile (default, paper, tiny, ...): print its `dvc exp run -S` arguments")
     profile.add_argument("name", help="profile name: default (params.yaml itself) or profiles/<name>.yaml")
     profile.add_argument("--params", default="params.yaml", help="the base params file (default params.yaml)")
     profile.add_argument("--profiles-dir", default="profiles", help="directory of profile overlays")

@@ -70,7 +70,7 @@ class Section(BaseModel):
 class RealConfig(Section):
     """`real:` — loading the knitted-textile recordings (stage load_real)."""
 
-    source_dir: Text = "../shared/data/stitch-by-stitch"
+    source_dir: Text = "data/raw/stitch-by-stitch"
     sigma_max: Positive = 180.0  # N/m (line stress: thickness is unknown)
     n_ec_max: Count = 5  # EC vectors for every n in 1..n_ec_max are stored
     n_steps: Annotated[int, Strict(), Field(ge=3)] = 33  # forecasting displacement steps from 0 to a trial's end
