@@ -89,8 +89,8 @@ def new_project(directory: Path) -> Path:
     (repo / RECORDINGS_IMPORT).unlink()
     source = yaml.safe_load((ROOT / RECORDINGS_IMPORT).read_text())["deps"][0]["path"]
     source = os.path.relpath((ROOT / "data/raw" / source).resolve(), repo / "data/raw")
-    sh(repo, "dvc", "import-url", "-q", source, "data/raw/stitch-by-stitch")
     sh(repo, "git", "init", "-q", "-b", "main")
+    sh(repo, "dvc", "import-url", source, "data/raw/stitch-by-stitch")
     sh(repo, "git", "-c", "user.name=test", "-c", "user.email=test@example.com", "commit", "-q", "--allow-empty", "-m", "x")
     sh(repo, "dvc", "remote", "add", "-d", "-f", "team", str(directory / "remote"))
     commit(repo, "the tiny profile")

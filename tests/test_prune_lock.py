@@ -22,6 +22,8 @@ def test_prune_lock_removes_only_the_entries_dvc_yaml_no_longer_defines(tmp_path
         "matrix": {"name": "${names}"}, "cmd": "echo ${item.name} > out_${item.name}.txt",
         "outs": ["out_${item.name}.txt"]}}}))
     (tmp_path / "params.yaml").write_text("names: [a, b]\n")
+    (tmp_path / "recordings.txt").write_text("raw\n")
+    sh(tmp_path, DVC, "add", "-q", "recordings.txt")  # a .dvc file's stage (as the recordings' import): no lock entry
     sh(tmp_path, DVC, "repro", "-q")
     (tmp_path / "params.yaml").write_text("names: [b]\n")  # item a leaves the matrix; its lock entry stays
     assert set(yaml.safe_load((tmp_path / "dvc.lock").read_text())["stages"]) == {"make@a", "make@b"}

@@ -324,7 +324,8 @@ def stale_lock_entries(repo_dir: Path) -> list[str]:
     if not lock.is_file():
         return []
     with Repo(str(repo_dir)) as repo:
-        defined = {stage.name for stage in repo.index.stages}
+        # dvc.yaml's stages; a .dvc file's stage (the recordings' import) has no name and no lock entry
+        defined = {stage.name for stage in repo.index.stages if hasattr(stage, "name")}
     return [name for name in load_yaml(str(lock)).get("stages", {}) if name not in defined]
 
 
