@@ -105,6 +105,9 @@ stages:
       # per test textile and the split: read by the report, kept out of `metrics:` (README)
       - results/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
           cache: false
+      # the run's MLflow id, experiment and name (lineage from DVC to MLflow; new with every training)
+      - results/mlflow_runs/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
+          cache: false
     metrics:
       - metrics/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
           cache: false
@@ -161,6 +164,8 @@ stages:
       - data/models/sim/${item.variant}/${item.seed}.pt
       - data/models/sim/${item.variant}/${item.seed}_forecast.png
       - results/train_sim/${item.variant}/${item.seed}.json:
+          cache: false
+      - results/mlflow_runs/train_sim/${item.variant}/${item.seed}.json:
           cache: false
     metrics:
       - metrics/train_sim/${item.variant}/${item.seed}.json:

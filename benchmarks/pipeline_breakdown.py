@@ -2,7 +2,7 @@
 
     python benchmarks/pipeline_breakdown.py [--store sqlite:///mlflow.db] [--since EPOCH_S] [--until EPOCH_S]
 
-Each training run is recorded with its training's own start and end (tracking.record_run), and DVC
+Each training run's MLflow record spans its training and evaluation (tracking.LiveRun), and DVC
 starts a matrix's items one after another. So, per matrix (experiment), over the current runs
 (`superseded = false`) that started within [--since, --until]:
 - *training*: the sum of the runs' end − start;

@@ -9,7 +9,9 @@ from elastic_context.cli import main
 
 def record(client, experiment_id: str, name: str, dvc_exp: str | None) -> str:
     tags = {"dvc_exp_name": dvc_exp} if dvc_exp else {}
-    return tracking.record_run(client, experiment_id, name, tags, {"lr": 0.1}, [], [], {}, tracking.now_ms())
+    run_id = tracking.start_run(client, experiment_id, name, tags).info.run_id
+    client.set_terminated(run_id, "FINISHED")
+    return run_id
 
 
 def test_runs_lists_the_current_runs_of_one_dvc_experiment_with_their_ui_links(tmp_path, capsys, monkeypatch):

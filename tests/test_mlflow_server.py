@@ -3,10 +3,17 @@ artifacts served by the server), as a lab shares one server (docs/cluster.md).""
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
 import sys
+import time
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 import pytest
+import yaml
 from mlflow.tracking import MlflowClient
 
 from elastic_context.stages import train_real as stage
@@ -51,3 +58,61 @@ def test_runs_and_artifacts_go_to_a_shared_tracking_server(tiny_project, mlflow_
     stored = list((server_dir / "artifacts").rglob("per_textile.csv"))
     assert len(stored) == 1 and stored[0].read_bytes() == downloaded.read_bytes()  # held by the server
     assert not (root / "mlartifacts").exists() and not (server_dir / "mlruns").exists()
+
+
+
+def rest(url: str, path: str, body: dict | None = None) -> dict:
+    request = urllib.request.Request(f"{url}/api/2.0/mlflow/{path}", data=None if body is None else json.dumps(body).encode(),
+                                     headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=10) as response:
+        return json.loads(response.read())
+
+
+def experiment_id_of(url: str, name: str) -> str | None:
+    try:
+        return rest(url, f"experiments/get-by-name?experiment_name={name}")["experiment"]["experiment_id"]
+    except urllib.error.HTTPError as error:
+        if error.code == 404:  # not yet created by the stage
+            return None
+        raise
+
+
+def epochs_logged_while_running(url: str, experiment_id: str) -> list[int]:
+    """For each RUNNING run, how many train/loss epochs the server holds for it now."""
+    runs = rest(url, "runs/search", {"experiment_ids": [experiment_id], "filter": "attributes.status = 'RUNNING'"})
+    return [len(rest(url, f"metrics/get-history?run_id={run['info']['run_id']}&metric_key=train/loss").get("metrics", []))
+            for run in runs.get("runs", [])]
+
+
+def test_while_a_run_trains_the_server_lists_it_running_with_its_epochs_so_far(tiny_project, mlflow_server):  # noqa: F811
+    root, _sqlite = tiny_project
+    url, _ = mlflow_server
+    epochs = 400
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"]["epochs"] = epochs
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    command = [sys.executable, "-m", "elastic_context.stages.train_real", "--split", "stitch", "--model", "mlp",
+               "--n-ec", "1", "--seed", "0", "--dataset", "dataset.h5", "--metrics-dir", "metrics",
+               "--model-dir", "models", "--results-dir", "results"]  # the stage's command, as DVC runs it
+    env = {**os.environ, "MLFLOW_TRACKING_URI": url, "PYTHONPATH": str(Path(stage.__file__).parents[2])}
+    process = subprocess.Popen(command, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen = []
+    try:
+        deadline = time.monotonic() + 300
+        while process.poll() is None and time.monotonic() < deadline:
+            experiment_id = experiment_id_of(url, stage.EXPERIMENT)
+            if experiment_id is not None:
+                seen += epochs_logged_while_running(url, experiment_id)
+            time.sleep(0.3)
+    finally:
+        output = process.communicate(timeout=300)[0]
+    assert process.returncode == 0, output[-3000:]
+    assert any(0 < n < epochs for n in seen), seen  # RUNNING, with some epochs and not yet all
+
+    (run,) = rest(url, "runs/search", {"experiment_ids": [experiment_id_of(url, stage.EXPERIMENT)]})["runs"]
+    assert run["info"]["status"] == "FINISHED"
+    history = rest(url, f"metrics/get-history?run_id={run['info']['run_id']}&metric_key=train/loss")["metrics"]
+    assert sorted(int(m["step"]) for m in history) == list(range(epochs))
+    stamps = [int(m["timestamp"]) for m in sorted(history, key=lambda m: int(m["step"]))]
+    assert stamps == sorted(stamps)  # each epoch stamped when it ended, within the run's span
+    assert int(run["info"]["start_time"]) <= stamps[0] <= stamps[-1] <= int(run["info"]["end_time"])

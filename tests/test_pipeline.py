@@ -184,6 +184,11 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
             # each run names the data version it read: dvc.lock's md5 of that output
             assert {(d.dataset.name, d.dataset.digest) for d in run.inputs.dataset_inputs} == \
                    {(path, lock_md5[path]) for path in DATASET_OF[experiment]}
+            # and the other way: the run's record under results/ names its MLflow id
+            tags = run.data.tags
+            record = (f"train_sim/{tags['variant']}/{tags['seed']}" if experiment.startswith("sim")
+                      else f"train_real/{tags['split']}/{tags['model']}/{tags['n_ec']}/{tags['seed']}")
+            assert json.loads((repo / f"results/mlflow_runs/{record}.json").read_text())["run_id"] == run.info.run_id
 
 
 def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pipeline):
@@ -510,9 +515,11 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
         for field in ("positions", "actions", "force_vectors", "force", "stretch_strain", "stretch_stress"):
             assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
-                if p.is_file() and p.suffix in (".json", ".csv", ".pt")]
+                if p.is_file() and p.suffix in (".json", ".csv", ".pt") and "mlflow_runs" not in p.parts]
     assert len(produced) == 12 + 12 + 4 + 12  # 12 runs' metrics and results, 4 rollout CSVs, 12 models
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
+    records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
+    assert len(records) == 12  # each run's MLflow id (new with every training, so not compared)
     for report in ("reports/table1.json", "reports/real_nec.json"):
         assert md5(copy / report) == md5(repo / report)
 
@@ -524,4 +531,5 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     workers = {run.data.tags["ran_on"] for run in runs}
     assert len(runs) == 12 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tcp://127.0.0.1:") for w in workers)
     assert all(0 < run.info.end_time - run.info.start_time for run in runs)
+    assert {record["run_id"] for record in records} == {run.info.run_id for run in runs}  # opened on the workers
     assert not list((copy / ".elastic-context/runs").rglob("*.pt"))  # every result was taken by its stage

@@ -146,9 +146,16 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     artifacts = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"per_textile.csv", "0_forecast.png"} <= artifacts
 
+    # lineage from DVC to MLflow: the run's record beside the results (results/mlflow_runs/ in the pipeline)
+    record = root / "mlflow_runs" / "results" / "stitch" / "mlp" / "1" / "0.json"
+    assert json.loads(record.read_text()) == {"run_id": run.info.run_id, "experiment": stage.EXPERIMENT,
+                                              "run_name": "stitch-mlp-nec1-seed0"}
+
     run_stage(root, "mlp", 1, 0)  # a rerun: the older run is tagged, not duplicated silently
     again = client.search_runs([experiment.experiment_id], filter_string="tags.`mlflow.runName` = 'stitch-mlp-nec1-seed0'")
     assert sorted(r.data.tags["superseded"] for r in again) == ["false", "true"]
+    current = next(r for r in again if r.data.tags["superseded"] == "false")
+    assert json.loads(record.read_text())["run_id"] == current.info.run_id != run.info.run_id
 
     summaries = write_report(root / "results", root / "reports", splits=("stitch", "stretch"), models=("mlp", "ec_curve"),
                              n_ecs=(0, 1), seeds=(0, 1))

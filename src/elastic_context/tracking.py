@@ -13,19 +13,29 @@ Unreachable store: the stage fails *before* training with one line (`TrackingErr
 compute is spent on results that could not be recorded; DVC metrics are only written by a run
 that was also tracked.
 
+Live runs (`LiveRun`): a run is created by the process that trains it, when training starts
+(RUNNING, with its params, tags and datasets), and logs its epochs' metrics as they are computed,
+each stamped with when its epoch ended: the newest epoch at most once a second while training (so
+that logging stays off the training loop), every epoch by the end. It ends FINISHED with its final
+metrics, or FAILED with the error (KILLED on an interrupt). A run whose process was killed
+outright cannot end itself: the next run of the same name marks it KILLED, where its process is
+provably gone (same host, pid no longer alive).
+
 The UI: experiments carry `mlflow.experimentKind = custom_model_development`, so MLflow 3 opens
-them on the runs table and metric charts of model training (not on its GenAI trace pages), and a
-run is recorded after training with the training's own start and end times (its Duration).
+them on the runs table and metric charts of model training (not on its GenAI trace pages).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 from elastic_context.errors import TrackingError
 
@@ -126,16 +136,33 @@ def open_experiment(name: str, uri: str | None = None):
     return client, experiment_id
 
 
-def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str], start_time_ms: int | None = None):
-    """A new run; older runs with the same name *and the same DVC experiment* (or none: plain
-    `dvc repro`) get `superseded=true`. Runs of other DVC experiments are other results, not
-    replaced ones, even when queued experiments run side by side."""
+def process_alive(tags: dict[str, str]) -> bool:
+    """Whether the process a RUNNING run's `host`/`pid` tags name could still be running: False only
+    where that is certain (this host, and no such pid)."""
+    if tags.get("host") != socket.gethostname() or not tags.get("pid", "").isdigit():
+        return True
+    try:
+        os.kill(int(tags["pid"]), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str]):
+    """A new RUNNING run, tagged with the host and pid that run it; older runs with the same name *and
+    the same DVC experiment* (or none: plain `dvc repro`) get `superseded=true`, and those still
+    RUNNING whose process is gone are marked KILLED. Runs of other DVC experiments are other
+    results, not replaced ones, even when queued experiments run side by side."""
     same_name = client.search_runs(
         [experiment_id], filter_string=f"tags.`mlflow.runName` = '{run_name}'", max_results=1000)
     previous = [r for r in same_name if r.data.tags.get("dvc_exp_name") == tags.get("dvc_exp_name")]
-    run = client.create_run(experiment_id, run_name=run_name, tags={**tags, "superseded": "false"},
-                            start_time=start_time_ms)
+    run = client.create_run(experiment_id, run_name=run_name, start_time=now_ms(),
+                            tags={**tags, "superseded": "false", "host": socket.gethostname(), "pid": str(os.getpid())})
     for old in previous:
+        if old.info.status == "RUNNING" and not process_alive(old.data.tags):
+            client.set_terminated(old.info.run_id, "KILLED")
         client.set_tag(old.info.run_id, "superseded", "true")
         client.set_tag(old.info.run_id, "superseded_by", run.info.run_id)
     return run
@@ -151,40 +178,123 @@ def dataset_inputs(datasets: dict[str, str]) -> list:
                          tags=[InputTag("mlflow.data.context", "training")]) for path, digest in datasets.items()]
 
 
-def record_run(client, experiment_id: str, run_name: str, tags: dict[str, str], params: dict, metrics: list,
-               artifacts: list[Path], texts: dict[str, str], started_ms: int, ended_ms: int | None = None,
-               datasets: dict[str, str] | None = None) -> str:
-    """One finished training run: provenance and `tags`, `params` (stringified), `metrics` (MLflow
-    Metric entities), the DVC-tracked `datasets` it read (path → md5; `dataset_inputs`), artifact files
-    and in-memory text files (name → content), timed from `started_ms` (when training began) to
-    `ended_ms` (when it ended; now if None). Returns the run id."""
-    from mlflow.entities import Param
+@dataclass(frozen=True)
+class RunSpec:
+    """A run for the process that trains it to create: where (`uri`, `experiment_id`), its name, tags,
+    params and the DVC data it reads (path → md5; `dataset_inputs`), and `summary`, which turns the
+    training's result into what is logged when it has ended: (final metrics, params, tags). Plain
+    data and a module-level function, so that it travels to worker processes."""
 
-    run = start_run(client, experiment_id, run_name, {**provenance_tags(), **tags}, start_time_ms=started_ms)
-    run_id = run.info.run_id
-    client.log_batch(run_id, params=[Param(key, str(value)) for key, value in params.items()])
-    if datasets:
-        client.log_inputs(run_id, datasets=dataset_inputs(datasets))
-    log_metrics(client, run_id, metrics)
+    uri: str
+    experiment_id: str
+    name: str
+    tags: dict[str, str]
+    params: dict[str, Any]
+    datasets: dict[str, str]
+    summary: Callable[[Any], tuple[dict[str, float], dict[str, Any], dict[str, str]]]
+
+
+@dataclass(frozen=True)
+class RunTarget:
+    """Where a stage's runs go, and what they all share: the store, the experiment, the provenance
+    tags and the DVC data they read (path → md5)."""
+
+    uri: str
+    experiment_id: str
+    tags: dict[str, str]
+    datasets: dict[str, str]
+
+    @classmethod
+    def of(cls, experiment_id: str, datasets: dict[str, str]) -> "RunTarget":
+        return cls(tracking_uri(), experiment_id, provenance_tags(), datasets)
+
+    def spec(self, name: str, tags: dict[str, str], params: dict[str, Any], summary: Callable) -> RunSpec:
+        return RunSpec(self.uri, self.experiment_id, name, {**self.tags, **tags}, params, self.datasets, summary)
+
+
+class LiveRun:
+    """An MLflow run that is RUNNING while its training runs (module docstring).
+
+    While training, at most once every `FLUSH_SECONDS` the store gets the newest epoch's metrics:
+    the UI's live view of the run, at a cost that does not grow with the epoch rate (MLflow's
+    SQLite store spends ≈ 0.3 ms per metric row, and a train_real epoch takes ≈ 2 ms). The other
+    epochs follow when the run ends, so its history is complete then; a run killed mid-training
+    keeps the epochs written so far."""
+
+    FLUSH_SECONDS = 1.0
+
+    def __init__(self, client, run_id: str, clock: Callable[[], float] = time.monotonic):
+        self.client, self.run_id, self.clock = client, run_id, clock
+        self.deferred: list[list] = []  # epochs not yet written, one list of Metric entities each
+        self.last_flush = clock()
+
+    @classmethod
+    def begin(cls, spec: RunSpec) -> "LiveRun":
+        """Create the run (RUNNING) with its provenance, tags, params and datasets; TrackingError
+        naming the store where it cannot be written."""
+        from mlflow.entities import Param
+        from mlflow.tracking import MlflowClient
+
+        try:
+            client = MlflowClient(tracking_uri=spec.uri)
+            run = start_run(client, spec.experiment_id, spec.name, spec.tags)
+            client.log_batch(run.info.run_id, params=[Param(key, str(value)) for key, value in spec.params.items()])
+            if spec.datasets:
+                client.log_inputs(run.info.run_id, datasets=dataset_inputs(spec.datasets))
+        except Exception as error:  # MLflow raises many types (REST, SQLAlchemy, OSError)
+            raise TrackingError(f"MLflow tracking store {spec.uri}: cannot start run {spec.name}: "
+                                f"{str(error).splitlines()[0][:200]}") from None
+        return cls(client, run.info.run_id)
+
+    def log_epoch(self, epoch: int, metrics: dict[str, float], ended_ms: int) -> None:
+        """One epoch's metrics (step = epoch), stamped with when it ended: written now if a flush is
+        due (the newest epoch only), else kept for later."""
+        from mlflow.entities import Metric
+
+        rows = [Metric(name, value, ended_ms, epoch) for name, value in metrics.items()]
+        if self.clock() - self.last_flush >= self.FLUSH_SECONDS:
+            log_metrics(self.client, self.run_id, rows)
+            self.last_flush = self.clock()
+        else:
+            self.deferred.append(rows)
+
+    def flush(self) -> None:
+        """Every epoch logged so far is in the store."""
+        log_metrics(self.client, self.run_id, [row for rows in self.deferred for row in rows])
+        self.deferred, self.last_flush = [], self.clock()
+
+    def finish(self, metrics: dict[str, float], params: dict[str, Any], tags: dict[str, str], ended_ms: int) -> None:
+        """The epochs still pending, the final `metrics` (stamped `ended_ms`), `params` and `tags`
+        known only after training; then FINISHED at `ended_ms`."""
+        from mlflow.entities import Metric, Param, RunTag
+
+        self.flush()
+        self.client.log_batch(self.run_id, metrics=[Metric(name, value, ended_ms, 0) for name, value in metrics.items()],
+                              params=[Param(key, str(value)) for key, value in params.items()],
+                              tags=[RunTag(key, value) for key, value in tags.items()])
+        self.client.set_terminated(self.run_id, "FINISHED", end_time=ended_ms)
+
+    def fail(self, error: BaseException) -> None:
+        """FAILED with the error's first line as tag `error` (KILLED for an interrupt), after the
+        epochs it did log. Best effort: the training's own error is what the caller raises."""
+        status = "KILLED" if isinstance(error, KeyboardInterrupt) else "FAILED"
+        try:
+            self.flush()
+            self.client.set_tag(self.run_id, "error", f"{type(error).__name__}: {str(error).splitlines()[0][:480]}"
+                                if str(error) else type(error).__name__)
+            self.client.set_terminated(self.run_id, status)
+        except Exception:  # noqa: BLE001 — the store may be what failed
+            pass
+
+
+def log_artifacts(client, run_id: str, artifacts: list[Path], texts: dict[str, str]) -> None:
+    """Artifact files and in-memory text files (name → content) into run `run_id`."""
     with tempfile.TemporaryDirectory() as scratch:
         for name, content in texts.items():
             (Path(scratch) / name).write_text(content, encoding="utf-8")
             client.log_artifact(run_id, str(Path(scratch) / name))
     for artifact in artifacts:
         client.log_artifact(run_id, str(artifact))
-    client.set_terminated(run_id, "FINISHED", end_time=ended_ms if ended_ms is not None else now_ms())
-    return run_id
-
-
-def run_metrics(history: list[dict[str, float]], finals: dict[str, float], epoch_end_ms: list[int],
-                finished_ms: int) -> list:
-    """MLflow Metric entities: each epoch's row of `history` at its epoch as step, stamped with
-    when that epoch ended (`epoch_end_ms`), then `finals`, stamped `finished_ms`."""
-    from mlflow.entities import Metric
-
-    return ([Metric(name, value, stamp, epoch) for epoch, (row, stamp) in enumerate(zip(history, epoch_end_ms, strict=True))
-             for name, value in row.items()]
-            + [Metric(name, value, finished_ms, 0) for name, value in finals.items()])
 
 
 def log_metrics(client, run_id: str, metrics: list) -> None:

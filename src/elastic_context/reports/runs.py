@@ -22,9 +22,15 @@ from elastic_context.io import csv_text, write_json_atomic
 MM2_PER_M2 = 1e6
 
 
-def write_run(metrics_path: Path, scalars: dict, detail_path: Path, detail: dict) -> None:
-    """The detail first: a run whose metrics file exists has its detail too."""
+def write_run(metrics_path: Path, scalars: dict, detail_path: Path, detail: dict, record_path: Path,
+              mlflow_run: dict) -> None:
+    """The detail and the run's MLflow record (`mlflow_run`: its id, experiment and name, at
+    `record_path`) first: a run whose metrics file exists has both. The record is a file of its own,
+    under results/mlflow_runs/, so that the detail stays byte-identical between reruns, clones and
+    executors (a run id is new every time), and the report, which reads the details, does not
+    depend on it."""
     write_json_atomic(detail_path, detail)
+    write_json_atomic(record_path, mlflow_run)
     write_json_atomic(metrics_path, scalars)
 
 

@@ -3,7 +3,8 @@
 Writes metrics/train_real/<split>/<model>/<n_ec>/<seed>.json (the declared scalars),
 results/train_real/<split>/<model>/<n_ec>/<seed>.json (per test textile, splits, within and beyond
 the training range), data/models/real/<split>/<model>/<n_ec>/<seed>.pt, and one MLflow run
-`<split>-<model>-nec<n>-seed<s>` in experiment `real-force-forecasting`.
+`<split>-<model>-nec<n>-seed<s>` in experiment `real-force-forecasting`, live while it trains,
+whose id results/mlflow_runs/train_real/<split>/<model>/<n_ec>/<seed>.json records.
 """
 
 from __future__ import annotations
@@ -33,7 +34,9 @@ MATRIX_AXES = {"split": "splits", "model": "models", "n_ec": "n_ec", "seed": "se
 SCORED = {"model": "force", "reference": "reference", "pchip_reference": "pchip_reference", "floor": "floor"}
 
 
-def real_metrics(result: RealRunResult) -> list:
+def run_summary(result: RealRunResult) -> tuple[dict[str, float], dict[str, str], dict[str, str]]:
+    """What a run logs once trained (`tracking.RunSpec.summary`): its test scores, within and beyond
+    the training range, its test textiles and the arithmetic it ran on."""
     finals = {"test/force_mse": result.force_mse, "test/floor_mse": result.floor_mse}
     if result.reference_mse is not None:
         finals["test/reference_mse"] = result.reference_mse
@@ -45,12 +48,27 @@ def real_metrics(result: RealRunResult) -> list:
                 finals[f"test/{label}_mse_{side}"] = value
     finals["test/beyond_frames"] = result.range_scores["model"]["beyond_frames"]
     finals["train/u_max"] = result.train_range[1]
-    return tracking.run_metrics([{"train/loss": loss} for loss in result.train_loss], finals, result.epoch_end_ms,
-                                result.epoch_end_ms[-1] if result.epoch_end_ms else tracking.now_ms())
+    return finals, {"test_textiles": ";".join(result.test_textiles)}, dict(result.numerics)
+
+
+def run_name(split: str, model: str, n_ec: int, seed: int) -> str:
+    return f"{split}-{model}-nec{n_ec}-seed{seed}"
+
+
+def run_spec(item: dict, cfg, sigma_max: float, target: tracking.RunTarget) -> tracking.RunSpec:
+    """The MLflow run of one matrix item, created where it trains."""
+    tags = {"split": item["split"], "model": item["model"], "n_ec": str(item["n_ec"]), "seed": str(item["seed"])}
+    params = {**item, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr, "batch_size": cfg.batch_size,
+              "test_per_stitch": cfg.test_per_stitch, "accelerator": cfg.accelerator, "sigma_max": sigma_max,
+              "stretch_test_textiles": cfg.stretch_test_textiles, "ec_curve_tail": cfg.ec_curve_tail,
+              "ec_curve_beyond": cfg.ec_curve_beyond, "ec_curve_fade_width": cfg.ec_curve_fade_width}
+    return target.spec(run_name(**item), tags, params, run_summary)
 
 
 def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path,
-        model_dir: Path, results_dir: Path) -> dict:
+        model_dir: Path, results_dir: Path, runs_dir: Path | None = None) -> dict:
+    # the runs' MLflow records: results/mlflow_runs/<stage>/... beside results/<stage>/...
+    runs_dir = runs_dir or results_dir.parent / "mlflow_runs" / results_dir.name
     params = load_params(params_path)
     cfg = params.train_real
     if model not in REAL_MODELS:
@@ -61,33 +79,26 @@ def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset
         raise ElasticContextError(f"--n-ec {n_ec}: allowed 0..{params.real.n_ec_max} (real.n_ec_max)")
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
     run_dir = Path(split) / model / str(n_ec)
-    remove_stale_temporaries(metrics_dir / run_dir, model_dir / run_dir, results_dir / run_dir)
+    remove_stale_temporaries(metrics_dir / run_dir, model_dir / run_dir, results_dir / run_dir, runs_dir / run_dir)
     # a progress line only: no output reads the lists
     announce("train_real", (split, model, n_ec, seed), cfg.splits, cfg.models, cfg.n_ec, cfg.seeds)
     textiles, meta = read_dataset(dataset)
     matrix = Matrix.of("train_real", cfg, MATRIX_AXES, dataset)
+    target = tracking.RunTarget.of(experiment_id, {DATASET: tracking.dvc_out_hash(DATASET)})
     task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
     outcome = outcome_for(matrix, {"split": split, "model": model, "n_ec": n_ec, "seed": seed}, task, textiles,
-                          threads=cfg.threads, workers=cfg.workers)
+                          threads=cfg.threads, workers=cfg.workers,
+                          spec_for=partial(run_spec, cfg=cfg, sigma_max=meta["sigma_max"], target=target))
     result = outcome.result
 
     figure = model_dir / run_dir / f"{seed}_forecast.png"
     plot_real_forecasts(figure, result)
-    run_params = {"split": split, "model": model, "n_ec": n_ec, "seed": seed, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr,
-                  "batch_size": cfg.batch_size, "test_per_stitch": cfg.test_per_stitch, "accelerator": cfg.accelerator,
-                  "sigma_max": meta["sigma_max"], "test_textiles": ";".join(result.test_textiles),
-                  "stretch_test_textiles": cfg.stretch_test_textiles, "ec_curve_tail": cfg.ec_curve_tail,
-                  "ec_curve_beyond": cfg.ec_curve_beyond, "ec_curve_fade_width": cfg.ec_curve_fade_width}
-    tracking.record_run(client, experiment_id, f"{split}-{model}-nec{n_ec}-seed{seed}",
-                        {"split": split, "model": model, "n_ec": str(n_ec), "seed": str(seed),
-                         "ran_on": outcome.ran_on, **result.numerics}, run_params,
-                        real_metrics(result), [figure], {"per_textile.csv": real_per_textile_csv(result)},
-                        outcome.started_ms, outcome.ended_ms,
-                        datasets={DATASET: tracking.dvc_out_hash(DATASET)})
+    tracking.log_artifacts(client, outcome.run_id, [figure], {"per_textile.csv": real_per_textile_csv(result)})
     payload = real_detail(result)
     save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
     write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",
-              payload)
+              payload, runs_dir / run_dir / f"{seed}.json",
+              {"run_id": outcome.run_id, "experiment": EXPERIMENT, "run_name": run_name(split, model, n_ec, seed)})
     return payload
 
 
@@ -102,10 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
     parser.add_argument("--model-dir", type=Path, default=Path("data/models/real"))
     parser.add_argument("--results-dir", type=Path, default=Path("results/train_real"))
+    parser.add_argument("--runs-dir", type=Path, default=Path("results/mlflow_runs/train_real"))
 
     def work(args) -> str:
         payload = run(args.params, args.split, args.model, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
-                      args.results_dir)
+                      args.results_dir, args.runs_dir)
         reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
         pchip = "—" if payload["pchip_reference_mse"] is None else f"{payload['pchip_reference_mse']:.2f}"
         beyond = payload["range_scores"]["model"]

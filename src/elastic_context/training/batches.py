@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import warnings
+from typing import Callable
 
 import numpy as np
 import pytorch_lightning as pl
@@ -12,6 +13,9 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from elastic_context.errors import ConfigError
+
+# Receives each epoch's metrics as the epoch ends: (epoch, name → value, when it ended in epoch ms).
+EpochSink = Callable[[int, dict[str, float], int], None]
 
 
 class ResidentBatches(Dataset):

@@ -13,6 +13,10 @@ the stage's `workers` local processes, several runs at a time; with one, on the 
 run per worker thread. An item with no stale sibling (DVC asked for one run, or the stage runs
 outside DVC) trains in its own process, with no pool to start.
 
+Each run is tracked where it trains: given a `tracking.RunSpec` per item, the training process
+opens the run's MLflow record when training starts and logs its epochs as they end
+(`tracking.LiveRun`); the outcome carries the run's id, and its item adds the files it writes.
+
 The run cache (`RUN_CACHE/<stage>/<key>.pt`, untracked) holds a result until its item takes it. Its
 key digests everything the run reads: the stage, the item, the params and data it reads, and the
 package's code. So a result is only ever handed to the run it was computed for, and results of an
@@ -82,12 +86,14 @@ class Matrix:
 
 @dataclass
 class Outcome:
-    """A run's result, when its training started and ended (epoch ms) and where it ran."""
+    """A run's result, when its training started and ended (epoch ms), where it ran and its MLflow
+    run (None where it was not tracked)."""
 
     result: Any
     started_ms: int
     ended_ms: int
     ran_on: str
+    run_id: str | None = None
 
 
 def files_digest(path: Path) -> str:
@@ -99,19 +105,32 @@ def files_digest(path: Path) -> str:
     return digest.hexdigest()[:24]
 
 
-def run_pinned(threads: int, task: Callable, data: Any, item: dict[str, Any]) -> Outcome:
-    """`task(data, **item)` at `threads` torch threads (a module-level function: workers import it)."""
+def run_pinned(threads: int, task: Callable, data: Any, item: dict[str, Any],
+               spec: tracking.RunSpec | None = None) -> Outcome:
+    """`task(data, **item)` at `threads` torch threads (a module-level function: workers import it);
+    with a `spec`, as the live MLflow run it describes (`task` then also gets `on_epoch`)."""
     torch.set_num_threads(threads)
+    live = None if spec is None else tracking.LiveRun.begin(spec)
     started_ms = tracking.now_ms()
-    result = task(data, **item)
-    return Outcome(result, started_ms, math.ceil(time.time() * 1000), compute.where_this_runs())
+    try:
+        result = task(data, **item) if live is None else task(data, **item, on_epoch=live.log_epoch)
+    except BaseException as error:
+        if live is not None:
+            live.fail(error)
+        raise
+    ended_ms, ran_on = math.ceil(time.time() * 1000), compute.where_this_runs()
+    if live is not None:
+        metrics, params, tags = spec.summary(result)
+        live.finish(metrics, params, {**tags, "ran_on": ran_on}, ended_ms)
+    return Outcome(result, started_ms, ended_ms, ran_on, None if live is None else live.run_id)
 
 
-def run_on_worker(threads: int, task: Callable, data: Any, item: dict[str, Any]) -> Outcome:
+def run_on_worker(threads: int, task: Callable, data: Any, item: dict[str, Any],
+                  spec: tracking.RunSpec | None = None) -> Outcome:
     """`run_pinned` with the result as `torch.save` bytes: torch keeps tensors that share one
     storage (the EC-GNN's flat parameters) sharing it, which Dask's own tensor serialisation does
     not, and a checkpoint written from the result would then differ in its bytes."""
-    outcome = run_pinned(threads, task, data, item)
+    outcome = run_pinned(threads, task, data, item, spec)
     buffer = io.BytesIO()
     torch.save(outcome.result, buffer)
     outcome.result = buffer.getvalue()
@@ -170,10 +189,12 @@ class RunCache:
 
 
 def outcome_for(matrix: Matrix, item: dict[str, Any], task: Callable, data: Any, threads: int, workers: int,
-                cache_root: Path = RUN_CACHE) -> Outcome:
+                cache_root: Path = RUN_CACHE, spec_for: Callable[[dict[str, Any]], tracking.RunSpec] | None = None
+                ) -> Outcome:
     """The outcome of `item`'s run, `task(data, **item)`: taken from the run cache, or trained now
     with the matrix's other stale runs in `workers` local processes or on the cluster (module
-    docstring)."""
+    docstring); each tracked as `spec_for(its item)` where that is given."""
+    spec = (lambda run: None) if spec_for is None else spec_for
     cache = RunCache(cache_root / matrix.stage)
     waiting = cache.take(matrix.key(item))
     if waiting is not None:
@@ -182,13 +203,13 @@ def outcome_for(matrix: Matrix, item: dict[str, Any], task: Callable, data: Any,
     cache.keep_only({matrix.key(other) for other in matrix.items})
     todo = [item] + [other for other in stale_items(matrix, item) if not cache.path(matrix.key(other)).exists()]
     if len(todo) == 1 and compute.scheduler_address() is None:
-        return run_pinned(threads, task, data, item)
+        return run_pinned(threads, task, data, item, spec(item))
     mine: Outcome | None = None
     failure: BaseException | None = None
     with compute.executor(min(workers, len(todo))) as pool:
         tqdm.write(f"{matrix.stage}: {len(todo)} run(s) on {pool.where}")
         shared = pool.scatter(data)
-        futures = {pool.submit(run_on_worker, threads, task, shared, run): run for run in todo}
+        futures = {pool.submit(run_on_worker, threads, task, shared, run, spec(run)): run for run in todo}
         for future in tqdm(pool.as_completed(futures), total=len(futures), desc=f"{matrix.stage} runs", unit="run"):
             run = futures[future]
             try:

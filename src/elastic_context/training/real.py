@@ -19,20 +19,22 @@ from elastic_context.models.fused import numerics
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.tracking import now_ms
-from elastic_context.training.batches import batch_loader, float32_tensors, make_trainer, quiet_lightning
+from elastic_context.training.batches import EpochSink, batch_loader, float32_tensors, make_trainer, quiet_lightning
 from elastic_context.training.progress import EpochProgress
 
 
 class EpochHistory(pl.Callback):
-    """Each epoch's training loss and the wall-clock time it ended (epoch ms, for MLflow's time axes)."""
+    """Each epoch's training loss, handed as the epoch ends to `on_epoch(epoch, metrics, ended_ms)`
+    (a live MLflow run's `log_epoch`) where one is given."""
 
-    def __init__(self):
+    def __init__(self, on_epoch: EpochSink | None = None):
         self.train_loss: list[float] = []
-        self.epoch_end_ms: list[int] = []
+        self.on_epoch = on_epoch
 
     def on_train_epoch_end(self, trainer, pl_module):
         self.train_loss.append(float(trainer.callback_metrics["train/loss"]))
-        self.epoch_end_ms.append(now_ms())
+        if self.on_epoch is not None:
+            self.on_epoch(trainer.current_epoch, {"train/loss": self.train_loss[-1]}, now_ms())
 
 
 @dataclass
@@ -82,7 +84,6 @@ class RealRunResult:
     beyond_fraction: dict[str, float]  # per test textile: its frames beyond the training range
     numerics: dict[str, str]  # the arithmetic it ran on (models/fused.numerics: these MLPs run eager)
     train_loss: list[float] = field(default_factory=list)
-    epoch_end_ms: list[int] = field(default_factory=list)  # when each epoch ended (MLflow timestamps only)
     forecaster: RealForecaster | None = None
     predictions: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
 
@@ -120,11 +121,12 @@ def split_for(textiles: list[Textile], split: str, seed: int, cfg: TrainRealConf
 
 
 def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int,
-                       seed: int, split: str = "stitch", train_max_relative_strain: float | None = None
-                       ) -> RealRunResult:
+                       seed: int, split: str = "stitch", train_max_relative_strain: float | None = None,
+                       on_epoch: EpochSink | None = None) -> RealRunResult:
     """Split by `split` and `seed`, train `model` for cfg.epochs, evaluate it and the references on the
     unseen textiles, within and beyond the training range. `train_max_relative_strain` trains on
-    the curves truncated at that u (the protocol of benchmarks/real_extrapolation.py)."""
+    the curves truncated at that u (the protocol of benchmarks/real_extrapolation.py). `on_epoch`
+    receives each epoch's metrics as it ends (`EpochHistory`)."""
     quiet_lightning()
     pl.seed_everything(seed, workers=True, verbose=False)
     train_ids, test_ids = split_for(textiles, split, seed, cfg, sigma_max)
@@ -137,7 +139,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
 
     module = build_module(model, n_ec, cfg.hidden, cfg.lr, sigma_max, cfg.ec_curve_beyond, cfg.ec_curve_fade_width)
     module.fit_normalisers(*tensors[:3], torch.as_tensor(samples.relative_strain))
-    history = EpochHistory()
+    history = EpochHistory(on_epoch)
     trainer = make_trainer(cfg.epochs, "train_real.accelerator", cfg.accelerator,
                            [history, EpochProgress(f"train_real {split} {model} n_ec {n_ec} seed {seed}")])
     trainer.fit(module, train_dataloaders=batch_loader(tensors, cfg.batch_size, seed))
@@ -180,7 +182,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
         floor_mse=mean(floor), floor_per_textile=floor,
         same_trial_context=[t.sample_id for t in test if rs.test_pairs(t)[2]],
         train_range=forecaster.train_range, range_scores=scores, beyond_fraction=beyond_fraction, numerics=numerics(False),
-        train_loss=history.train_loss, epoch_end_ms=history.epoch_end_ms, forecaster=forecaster, predictions=predictions,
+        train_loss=history.train_loss, forecaster=forecaster, predictions=predictions,
     )
 
 

@@ -30,7 +30,7 @@ from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.reports.stats import sample_std
 from elastic_context.tracking import now_ms
-from elastic_context.training.batches import batch_loader, float32_tensors, make_trainer, quiet_lightning
+from elastic_context.training.batches import EpochSink, batch_loader, float32_tensors, make_trainer, quiet_lightning
 from elastic_context.training.flat_parameters import FlatAdam
 from elastic_context.training.progress import EpochProgress
 
@@ -50,15 +50,17 @@ class BestValidation(pl.Callback):
     val/rollout_graph_mse). `criterion`: the history key whose minimum selects the weights, among
     the epochs that have it. `milestones`: epoch counts at which to keep a
     copy of the best-so-far weights as well, i.e. what a run with `max_epochs = milestone` would
-    have kept (used to measure the schedule)."""
+    have kept (used to measure the schedule). `on_epoch(epoch, metrics, ended_ms)` receives each
+    epoch's row of the history as it ends (a live MLflow run's `log_epoch`)."""
 
     def __init__(self, criterion: str = "val/loss", rollout_textiles: list[sg.SimTextile] = (), variant: str = "",
-                 milestones: tuple[int, ...] = (), rollout_every: int = 1):
+                 milestones: tuple[int, ...] = (), rollout_every: int = 1,
+                 on_epoch: EpochSink | None = None):
         self.criterion, self.rollout_textiles, self.variant = criterion, list(rollout_textiles), variant
         self.rollout_every = rollout_every
         self.best_loss, self.best_state, self.best_epoch = float("inf"), None, -1
         self.history: list[dict[str, float]] = []
-        self.epoch_end_ms: list[int] = []  # when each epoch (its validation included) ended: MLflow timestamps
+        self.on_epoch = on_epoch
         self.milestones = set(milestones)
         self.at_milestone: dict[int, tuple[int, dict]] = {}  # epochs → (best epoch, weights)
 
@@ -68,7 +70,8 @@ class BestValidation(pl.Callback):
         if self.rollout_textiles and (epochs_done % self.rollout_every == 0 or epochs_done == trainer.max_epochs):
             metrics.update(rollout_scores(pl_module, self.rollout_textiles, self.variant, prefix="val/rollout_"))
         self.history.append(metrics)
-        self.epoch_end_ms.append(now_ms())
+        if self.on_epoch is not None:
+            self.on_epoch(trainer.current_epoch, metrics, now_ms())
         if self.criterion in metrics and metrics[self.criterion] < self.best_loss:
             self.best_loss, self.best_epoch = metrics[self.criterion], trainer.current_epoch
             self.best_state = copy.deepcopy(pl_module.state_dict())
@@ -88,7 +91,6 @@ class SimRunResult:
     one_step_force_mse: float
     best_epoch: int
     history: list[dict[str, float]] = field(default_factory=list)
-    epoch_end_ms: list[int] = field(default_factory=list)  # when each epoch of `history` ended (MLflow only)
     forecasts: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # k → (true, predicted)
     module: SimForceModule | None = None
     numerics: dict[str, str] = field(default_factory=dict)  # the arithmetic it ran on (models/fused.numerics)
@@ -148,8 +150,10 @@ class FittedModel:
 
 
 def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int,
-        milestones: tuple[int, ...] = ()) -> FittedModel:
-    """Train on the seed's training textiles; the module ends with the best validation weights."""
+        milestones: tuple[int, ...] = (), on_epoch: EpochSink | None = None
+        ) -> FittedModel:
+    """Train on the seed's training textiles; the module ends with the best validation weights.
+    `on_epoch` receives each epoch's metrics as it ends (`BestValidation`)."""
     quiet_lightning()
     pl.seed_everything(seed, workers=True, verbose=False)
     by_k = {t.k: t for t in textiles}
@@ -165,7 +169,7 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
                             position_noise_m=cfg.position_noise_m, noise_seed=seed)
     module.fit_normalisers(*train)
     best = BestValidation(SELECTION_METRIC[cfg.selection], [by_k[k] for k in val_ks], variant, milestones,
-                          cfg.val_rollout_every)
+                          cfg.val_rollout_every, on_epoch)
     trainer = make_trainer(cfg.epochs, "train_sim.accelerator", cfg.accelerator,
                            [best, EpochProgress(f"train_sim {variant} seed {seed}")])
     trainer.fit(module, train_dataloaders=batch_loader(train, cfg.batch_size, seed),
@@ -190,13 +194,13 @@ def evaluate(fitted: FittedModel, variant: str, seed: int) -> SimRunResult:
         variant=variant, seed=seed, train_ks=fitted.train_ks, val_ks=fitted.val_ks, test_ks=test_ks,
         force_mse=force_mse, graph_mse=graph_mse,
         one_step_force_mse=float(torch.mean((one_step_force - test[3]) ** 2)),
-        best_epoch=fitted.best.best_epoch, history=fitted.best.history,
-        epoch_end_ms=fitted.best.epoch_end_ms, forecasts=forecasts, module=module,
+        best_epoch=fitted.best.best_epoch, history=fitted.best.history, forecasts=forecasts, module=module,
         numerics=numerics(module.network.uses_kernel(torch.empty(0, device=module.device))))
 
 
-def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int) -> SimRunResult:
-    return evaluate(fit(textiles, cfg, variant, seed), variant, seed)
+def train_and_evaluate(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int,
+                       on_epoch: EpochSink | None = None) -> SimRunResult:
+    return evaluate(fit(textiles, cfg, variant, seed, on_epoch=on_epoch), variant, seed)
 
 
 def save_model(path, result: SimRunResult, cfg: TrainSimConfig) -> None:
