@@ -142,3 +142,21 @@ def test_a_run_whose_process_was_killed_is_marked_killed_by_the_next_run_of_its_
     newest = tracking.start_run(client, run_target.experiment_id, "ec1-seed0", {})
     assert client.get_run(alive.info.run_id).info.status == "RUNNING"  # its process (this one) still runs
     assert client.get_run(alive.info.run_id).data.tags["superseded_by"] == newest.info.run_id
+
+
+OPEN_STORE = textwrap.dedent("""
+    import sys
+    from elastic_context import tracking
+    print(tracking.open_experiment("sim-force-forecasting", sys.argv[1])[1])
+""")
+
+
+def test_processes_that_open_a_new_store_together_all_succeed(tmp_path):
+    """What queued experiments and train-ahead workers do on a fresh SQLite store: without the store
+    lock, MLflow's migrations race and all but one fail ("table latest_metrics already exists")."""
+    uri = f"sqlite:///{tmp_path / 'new' / 'mlflow.db'}"
+    processes = [subprocess.Popen([sys.executable, "-c", OPEN_STORE, uri], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  text=True) for _ in range(4)]
+    outputs = [process.communicate(timeout=180) for process in processes]
+    assert [process.returncode for process in processes] == [0] * 4, [err[-500:] for _, err in outputs]
+    assert {out.strip() for out, _ in outputs} == {"1"}  # one experiment, created once

@@ -27,6 +27,7 @@ them on the runs table and metric charts of model training (not on its GenAI tra
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -119,21 +120,39 @@ def open_experiment(name: str, uri: str | None = None):
 
     uri = uri or tracking_uri()
     artifacts = None  # a tracking server stores artifacts where it is configured to (a shared server's own)
+    lock = contextlib.nullcontext()
     if uri.startswith("sqlite:///"):
-        store_dir = Path(uri.removeprefix("sqlite:///")).parent
-        store_dir.mkdir(parents=True, exist_ok=True)
+        store = Path(uri.removeprefix("sqlite:///"))
+        store.parent.mkdir(parents=True, exist_ok=True)
         # An absolute artifact root beside the store: MLflow's default (./mlruns) is relative to the cwd.
-        artifacts = (store_dir / "mlartifacts" / name).resolve().as_uri()
+        artifacts = (store.parent / "mlartifacts" / name).resolve().as_uri()
+        lock = store_lock(store)
     try:
-        client = MlflowClient(tracking_uri=uri)
-        experiment = client.get_experiment_by_name(name)
-        experiment_id = (experiment.experiment_id if experiment
-                         else client.create_experiment(name, artifact_location=artifacts))
-        if experiment is None or experiment.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
-            client.set_experiment_tag(experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
+        with lock:
+            client = MlflowClient(tracking_uri=uri)
+            experiment = client.get_experiment_by_name(name)
+            experiment_id = (experiment.experiment_id if experiment
+                             else client.create_experiment(name, artifact_location=artifacts))
+            if experiment is None or experiment.tags.get(EXPERIMENT_KIND_TAG) != EXPERIMENT_KIND:
+                client.set_experiment_tag(experiment_id, EXPERIMENT_KIND_TAG, EXPERIMENT_KIND)
     except Exception as error:  # MLflow raises many types (REST, SQLAlchemy, OSError)
         raise TrackingError(f"MLflow tracking store {uri} is unreachable: {str(error).splitlines()[0][:200]}") from None
     return client, experiment_id
+
+
+@contextlib.contextmanager
+def store_lock(store: Path):
+    """An exclusive lock (flock on `<store>.lock`) for creating and migrating a SQLite store and its
+    experiments: MLflow does both on first use without a lock, and processes that start together on a
+    new store (queued experiments, train-ahead workers) otherwise fail with "table … already exists"."""
+    import fcntl
+
+    with open(store.with_name(store.name + ".lock"), "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def process_alive(tags: dict[str, str]) -> bool:
