@@ -1,4 +1,5 @@
-# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (split × model × n_ec × seed); both → report
+# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (split × model × n_ec × seed);
+# both → pull (force-limited pulling on the forecasts) → report
 # Every stage lists the modules it imports, the params keys it reads and its data. PYTHONPATH=src:
 # a stage runs the code of its own workspace (a queued experiment's copy too), not the installed one.
 stages:
@@ -177,11 +178,73 @@ stages:
           y: predicted_force_n
           title: Rollout force [N] vs gripper displacement [m] (test textiles one after another)
 
+  pull:
+    cmd: PYTHONPATH=src python -m elastic_context.stages.pull
+    deps:
+      - data/sim/episodes
+      - data/models/sim
+      - data/real/dataset.h5
+      - data/models/real
+      - results/train_real  # each real run's split (its training and test textiles)
+      - src/elastic_context/config.py
+      - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/data/real_records.py
+      - src/elastic_context/data/real_samples.py
+      - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/errors.py
+      - src/elastic_context/io.py
+      - src/elastic_context/models/csrc/fused.cpp
+      - src/elastic_context/models/fused.py
+      - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/mlp.py
+      - src/elastic_context/models/real_module.py
+      - src/elastic_context/models/sim_module.py
+      - src/elastic_context/planning.py
+      - src/elastic_context/plots/figure.py
+      - src/elastic_context/plots/pulling.py
+      - src/elastic_context/reports/pulling.py
+      - src/elastic_context/reports/runs.py
+      - src/elastic_context/reports/stats.py
+      - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/records.py
+      - src/elastic_context/sim/storage.py
+      - src/elastic_context/stages/entry.py
+      - src/elastic_context/stages/pull.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/training/batches.py
+      - src/elastic_context/training/flat_parameters.py
+      - src/elastic_context/training/progress.py
+      - src/elastic_context/training/real.py
+      - src/elastic_context/training/sim.py
+    params:
+      - simulate.a_max_m
+      - train_sim.variants
+      - train_sim.seeds
+      - train_sim.folds
+      - train_sim.val_textiles
+      - train_real.models
+      - train_real.n_ec
+      - train_real.seeds
+      - pull
+    outs:
+      - reports/pull.md:
+          cache: false
+      - reports/pull_detail.json:
+          cache: false
+      - reports/figures/pull_violation_efficiency.png:
+          cache: false
+    metrics:
+      - reports/pull.json:
+          cache: false
+
   report:
     cmd: PYTHONPATH=src python -m elastic_context.stages.report
     deps:
       - results/train_real
       - results/train_sim
+      - reports/pull.md
+      - reports/figures/pull_violation_efficiency.png
       - data/sim/stress_strain.png
       - data/real/curves.png
       - src/elastic_context/stages/report.py

@@ -101,3 +101,11 @@ train_sim:
   threads: 2                  # fixed (not all cores): the numbers depend on the thread count
   workers: 1                  # local processes that train the stale runs together (each uses `threads` cores)
   accelerator: cpu            # or cuda (eager PyTorch on the GPU; the fused kernels are CPU code)
+
+pull:
+  alphas: [0.05, 0.1]         # target violation rates of the calibrated margin (split conformal)
+  limit_percentiles: [25.0, 50.0, 75.0]  # force limits: percentiles of each seed's training textiles' force at the pull's end
+  sim_limits_n: [2.0, 4.0]    # and fixed limits [N] for the simulated textiles
+  real_n_ec_shown: [1, 5]     # n_EC values of the real-textile table
+  target_violation_rate: 0.05 # the bar the report's sentences hold the calibrated plans to ...
+  target_efficiency: 0.9      # ... at this median efficiency a*/a_opt

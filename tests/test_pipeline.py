@@ -167,7 +167,11 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
                  "figures/sim_error_by_k.png", "figures/real_beyond_range.png",
                  "figures/fig3_sim_stress_strain.png", "figures/fig6a_real_force_profiles.png"):
         assert (repo / "reports" / name).stat().st_size > 500, name
-    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 6
+    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 7
+    pull = json.loads((repo / "reports/pull.json").read_text())
+    assert set(pull["sim"]) == {"baseline", "ec1"} and all(0 <= plans["uncalibrated"]["violation_rate"] <= 1
+                                                           for plans in pull["sim"].values())
+    assert "Force-limited pulling</h2>" in (repo / "reports/index.html").read_text()
 
     lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
     lock_md5 = {out["path"]: out["md5"] for stage in lock.values() for out in stage.get("outs", [])}
@@ -203,7 +207,7 @@ def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pi
 
 
 def test_a_params_edit_makes_stale_exactly_the_runs_that_read_it(pipeline):
-    """A new seed: only its runs (and the report); a run's lr: every run of that matrix and nothing
+    """A new seed: only its runs (and the pull and report stages); a run's lr: every run of that matrix and nothing
     of the other; how many processes train at once: nothing (no result depends on it)."""
     repo, _, _ = pipeline
     original = (repo / "params.yaml").read_text()
@@ -220,9 +224,9 @@ def test_a_params_edit_makes_stale_exactly_the_runs_that_read_it(pipeline):
     seeds = yaml.safe_load(original)["train_sim"]["seeds"]
     new_seed = max(seeds) + 1
     added = stale_after(lambda p: p["train_sim"].update(seeds=[*seeds, new_seed]))
-    assert added == {f"train_sim@{v}-{new_seed}" for v in ("baseline", "ec1")} | {"report"}
+    assert added == {f"train_sim@{v}-{new_seed}" for v in ("baseline", "ec1")} | {"pull", "report"}
     faster = stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2))
-    assert faster and all(name.startswith("train_real@") for name in faster - {"report"})
+    assert faster and all(name.startswith("train_real@") for name in faster - {"pull", "report"})
     assert stale_after(lambda p: p["train_real"].update(workers=1)) == set()
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 

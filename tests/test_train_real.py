@@ -430,3 +430,31 @@ def test_a_stretch_split_that_leaves_nothing_to_train_on_fails_naming_the_key(ti
                                           r"the dataset's 8 textiles"):
         run_stage(root, "ec_curve", 1, 0, "stretch")
     assert not (root / "metrics").exists() and not (root / "results").exists()
+
+
+def test_real_plan_gives_each_recording_its_stop_strain_judged_by_the_recorded_force(tiny_project, capsys):
+    from elastic_context import planning
+    from elastic_context.data import real_samples as rs
+    from elastic_context.training.real import load_model
+
+    root, _ = tiny_project
+    run_stage(root, "ec_curve", 1, 0)
+    command = ["real", "plan", "--models", str(root / "models"), "--data-dir", str(root / "recordings"),
+               "--force-limit", "1.5", "--model", "ec_curve", "--n-ec", "1", "--seed", "0", "--params", str(root / "params.yaml")]
+    assert cli_main([*command, "--margin", "0.2"]) == 0
+    output = json.loads(capsys.readouterr().out)
+    forecaster, _ = load_model(root / "models/stitch/ec_curve/1/0.pt")
+    textiles = real.load_directory(root / "recordings", RealConfig(source_dir=str(root / "recordings"))).textiles
+    expected = {}
+    for textile in textiles:
+        context, targets, _ = rs.test_pairs(textile)
+        for target in targets:
+            forecast = forecaster.predict(textile, context, target.step_strain)
+            expected[f"{textile.sample_id} / {target.name}"] = planning.judge(forecast, target.step_force, target.step_strain,
+                                                                             1.5, 0.2)
+    assert set(output["plans"]) == set(expected) and output["margin_n"] == 0.2
+    for name, plan in output["plans"].items():
+        assert plan["stop_actions"] == expected[name].stop
+        assert plan["judged_by_the_recorded_force"]["violation"] == expected[name].violation
+    assert cli_main([*command[:3], str(root / "nothing"), *command[4:]]) == 2
+    assert "no such model" in capsys.readouterr().err

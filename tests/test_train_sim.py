@@ -271,3 +271,36 @@ def test_training_and_rollouts_run_through_the_network_forward_which_equals_the_
     ref_displacement, ref_force = network.reference(batch.x, batch.edge_index, batch.edge_attr, batch.batch)
     torch.testing.assert_close(displacement.reshape(-1, 3), ref_displacement, atol=1e-12, rtol=1e-12)
     torch.testing.assert_close(force, ref_force, atol=1e-12, rtol=1e-12)
+
+
+def test_sim_plan_prints_the_stop_its_margin_and_the_forecast_for_one_episode(tmp_path, episodes, monkeypatch, capsys):
+    from elastic_context import planning
+    from elastic_context.training.sim import load_model
+
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3,
+                                                                        "val_textiles": 1}}))
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    monkeypatch.chdir(tmp_path)
+    stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models", tmp_path / "results")
+    episode = storage.episode_path(episodes, 60.0)
+    textile = sg.load_textile(episode)
+    limit = float(np.median(textile.force))
+    command = ["sim", "plan", "--models", str(tmp_path / "models"), "--episode", str(episode), "--force-limit", str(limit)]
+    assert cli_main([*command, "--margin", "0.05"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    forecast = rollout(load_model(tmp_path / "models/ec1/0.pt")[0], textile, "ec1")[1]
+    assert plan["forecast_n"] == pytest.approx(forecast.tolist(), abs=1e-4) and plan["margin_n"] == 0.05
+    assert plan["stop_actions"] == planning.planned_stop(forecast, limit, 0.05)
+    assert plan["judged_by_the_recorded_force"]["violation"] == (plan["stop_actions"] > planning.best_stop(textile.force[1:], limit))
+    step = np.linalg.norm(textile.actions[0])
+    assert plan["stop_displacement_m"] == pytest.approx(plan["stop_actions"] * step)
+
+    # the calibrated margin comes from the pull stage's calibration pulls
+    calibration = {"calibration": {"ec1": [{"forecast_n": [0.0, 1.0], "true_n": [0.5, 3.0]}] * 19}}
+    (tmp_path / "pull_detail.json").write_text(json.dumps(calibration))  # each needs 2.0 − max(0, 1) = 1.0 at 2 N
+    command = [*command[:-1], "2.0", "--calibration", str(tmp_path / "pull_detail.json"), "--alpha", "0.05"]
+    assert cli_main(command) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["margin_n"] == pytest.approx(1.0) and plan["calibration_pulls"] == 19 and plan["alpha"] == 0.05
+    assert cli_main([*command[:-4], "--calibration", str(tmp_path / "none.json")]) == 2
+    assert "none.json: missing (the pull stage writes it" in capsys.readouterr().err

@@ -243,6 +243,81 @@ def _cmd_sim_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibration_margin(path: Path, variant: str, limit: float, alpha: float) -> tuple[float, int]:
+    """(δ, pulls) at `limit` and `alpha` from the calibration pulls the pull stage stored (reports/pull_detail.json)."""
+    from elastic_context import planning
+
+    if not path.is_file():
+        raise DataError(f"{path}: missing (the pull stage writes it: dvc repro pull); or plan with --margin")
+    pulls = json.loads(path.read_text(encoding="utf-8")).get("calibration", {}).get(variant)
+    if not pulls:
+        raise DataError(f"{path}: no calibration pulls of variant {variant!r}")
+    scores = [planning.margin_score(np.array(p["forecast_n"]), np.array(p["true_n"]), limit) for p in pulls]
+    return planning.calibrated_margin(scores, alpha), len(pulls)
+
+
+def _plan_output(forecast, truth, actions, limit: float, margin: float, unit: str) -> dict:
+    from elastic_context import planning
+
+    outcome = planning.judge(forecast, truth, actions, limit, margin)
+    stop = outcome.stop
+    return {"stop_actions": stop, f"stop_{unit}": float(actions[stop - 1]) if stop else 0.0,
+            "forecast_n": [round(float(f), 4) for f in forecast],
+            "judged_by_the_recorded_force": {"violation": outcome.violation, "efficiency": outcome.efficiency,
+                                             f"furthest_safe_{unit}": float(actions[outcome.best - 1]) if outcome.best else 0.0}}
+
+
+def _cmd_sim_plan(args: argparse.Namespace) -> int:
+    """The planned stop of one saved EC-GNN on one episode under a force limit, with its margin."""
+    from elastic_context.data.sim_graphs import load_textile
+    from elastic_context.training.sim import load_model, rollout_many
+
+    path = Path(args.models) / args.variant / f"{args.seed}.pt"
+    if not path.is_file():
+        raise DataError(f"{path}: no such model (--models DIR holds <variant>/<seed>.pt)")
+    if not Path(args.episode).is_file():
+        raise DataError(f"{args.episode}: no such episode file")
+    module, meta = load_model(path)
+    textile = load_textile(args.episode)
+    if not np.array_equal(module.edge_index.numpy(), textile.edges):
+        raise DataError(f"{path}: trained on another mesh than {args.episode} (simulate.n_coarse)")
+    margin, pulls = ((args.margin, 0) if args.margin is not None
+                     else _calibration_margin(Path(args.calibration), args.variant, args.force_limit, args.alpha))
+    _, forces = rollout_many(module, [textile], args.variant)
+    displacement = np.cumsum(np.linalg.norm(textile.actions, axis=1))
+    output = {"variant": args.variant, "seed": args.seed, "k": textile.k, "force_limit_n": args.force_limit,
+              "margin_n": margin, "alpha": None if args.margin is not None else args.alpha, "calibration_pulls": pulls,
+              **_plan_output(forces[0], textile.force[1:], displacement, args.force_limit, margin, "displacement_m")}
+    print(json.dumps(output, indent=2))
+    return 0
+
+
+def _cmd_real_plan(args: argparse.Namespace) -> int:
+    """The planned stop strain of one saved real-world model on every recording in DIR (its context trial
+    forecasting each other trial) under a force limit, uncalibrated unless --margin is given."""
+    from elastic_context.data import real_samples as rs
+    from elastic_context.training.real import load_model
+
+    path = Path(args.models) / args.split / args.model / str(args.n_ec) / f"{args.seed}.pt"
+    if not path.is_file():
+        raise DataError(f"{path}: no such model (--models DIR holds <split>/<model>/<n_ec>/<seed>.pt)")
+    args.dir = args.data_dir
+    cfg, settings = _real_config(args)
+    result = _load_real(Path(args.data_dir), cfg)
+    forecaster, _ = load_model(path)
+    plans = {}
+    for textile in result.textiles:
+        context, targets, _ = rs.test_pairs(textile)
+        for target in targets:
+            forecast = forecaster.predict(textile, context, target.step_strain)
+            plans[f"{textile.sample_id} / {target.name}"] = _plan_output(
+                forecast, target.step_force, target.step_strain, args.force_limit, args.margin, "strain")
+    print(json.dumps({"model": args.model, "n_ec": args.n_ec, "seed": args.seed, "force_limit_n": args.force_limit,
+                      "margin_n": args.margin, "plans": plans}, indent=2))
+    print(settings, file=sys.stderr)
+    return 0
+
+
 def _override_argument(dotted: str, value) -> str:
     """One `dvc exp run -S` value in Hydra's override syntax, without spaces (safe to word-split)."""
     if isinstance(value, list):
@@ -379,6 +454,21 @@ def build_parser() -> argparse.ArgumentParser:
                          help="keep video1 (default: real.exclude_conditioning of the params, which excludes it)")
     inspect.set_defaults(handler=_cmd_real_inspect)
     evaluate.set_defaults(handler=_cmd_real_evaluate)
+    real_plan = real_commands.add_parser(
+        "plan", help="how far to stretch each recording in DIR so that one trained model's forecast force stays under "
+                     "a limit (its context trial forecasting each other trial), judged by the recorded force")
+    real_plan.add_argument("--models", default="data/models/real", help="trained models, <split>/<model>/<n_ec>/<seed>.pt")
+    real_plan.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
+    real_plan.add_argument("--force-limit", type=float, required=True, help="F_lim [N]")
+    real_plan.add_argument("--model", default="ec_curve", help="model (default ec_curve)")
+    real_plan.add_argument("--n-ec", type=int, default=5, help="n_EC of the model (default 5)")
+    real_plan.add_argument("--seed", type=int, default=0, help="seed of the model (default 0)")
+    real_plan.add_argument("--split", default="stitch", help="split family of the model (default stitch)")
+    real_plan.add_argument("--margin", type=float, default=0.0, help="safety margin δ [N] (default 0: uncalibrated)")
+    real_plan.add_argument("--params", help="params file whose `real:` settings clean the recordings")
+    real_plan.add_argument("--sigma-max", type=float, help="σ_max [N/m] (default: real.sigma_max of the params)")
+    real_plan.add_argument("--keep-conditioning", action="store_true", help="keep video1")
+    real_plan.set_defaults(handler=_cmd_real_plan)
 
     sim_parser = commands.add_parser("sim", help="simulated textiles (episodes written by the simulate stage)")
     sim_commands = sim_parser.add_subparsers(dest="sim_command", required=True)
@@ -388,6 +478,19 @@ def build_parser() -> argparse.ArgumentParser:
     sim_evaluate.add_argument("--episodes", default="data/sim/episodes", help="directory of k<k>.h5 episodes")
     sim_evaluate.add_argument("--models", default="data/models/sim", help="trained models, <variant>/<seed>.pt")
     sim_evaluate.set_defaults(handler=_cmd_sim_evaluate)
+    sim_plan = sim_commands.add_parser(
+        "plan", help="how far to pull one episode's textile so that a trained EC-GNN's forecast force stays under a "
+                     "limit, with the margin calibrated on the validation textiles (reports/pull_detail.json)")
+    sim_plan.add_argument("--models", default="data/models/sim", help="trained models, <variant>/<seed>.pt")
+    sim_plan.add_argument("--episode", required=True, help="an episode file, k<k>.h5")
+    sim_plan.add_argument("--force-limit", type=float, required=True, help="F_lim [N]")
+    sim_plan.add_argument("--variant", default="ec1", help="variant (default ec1)")
+    sim_plan.add_argument("--seed", type=int, default=0, help="seed of the model (default 0)")
+    sim_plan.add_argument("--alpha", type=float, default=0.1, help="target violation rate of the margin (default 0.1)")
+    sim_plan.add_argument("--calibration", default="reports/pull_detail.json",
+                          help="the pull stage's calibration pulls (default reports/pull_detail.json)")
+    sim_plan.add_argument("--margin", type=float, help="a margin δ [N] of your own instead of the calibrated one")
+    sim_plan.set_defaults(handler=_cmd_sim_plan)
 
     profile = commands.add_parser(
         "profile", help="a params profile (default, paper, tiny, ...): print its `dvc exp run -S` arguments")

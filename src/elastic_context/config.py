@@ -47,6 +47,8 @@ Positive = Annotated[float, Strict(), Field(gt=0.0)]
 NonNegative = Annotated[float, Strict(), Field(ge=0.0)]
 Flag = Annotated[bool, Strict()]
 Text = Annotated[str, Strict(), Field(min_length=1)]
+Rate = Annotated[float, Strict(), Field(gt=0.0, lt=1.0)]
+Percentile = Annotated[float, Strict(), Field(gt=0.0, lt=100.0)]
 
 
 def _non_empty_list(default: tuple):
@@ -181,13 +183,25 @@ class TrainSimConfig(Section):
     accelerator: Accelerator = "cpu"
 
 
+class PullConfig(Section):
+    """`pull:` — force-limited pulling planned on the forecasts (stage pull, docs/pulling.md)."""
+
+    alphas: tuple[Rate, ...] = _non_empty_list((0.05, 0.10))  # target violation rates of the calibrated margin
+    limit_percentiles: tuple[Percentile, ...] = _non_empty_list((25.0, 50.0, 75.0))  # of the training textiles' force
+    sim_limits_n: tuple[Positive, ...] = (2.0, 4.0)  # fixed limits [N] for the simulated textiles
+    real_n_ec_shown: tuple[Seed, ...] = _non_empty_list((1, 5))  # n_EC values of the real-textile table
+    target_violation_rate: Rate = 0.05  # the bar the report's sentences hold the calibrated plans to ...
+    target_efficiency: Rate = 0.9       # ... at this median efficiency a*/a_opt
+
+
 class Params(Section):
     real: RealConfig = Field(default_factory=RealConfig)
     train_real: TrainRealConfig = Field(default_factory=TrainRealConfig)
     simulate: SimulateConfig = Field(default_factory=SimulateConfig)
     train_sim: TrainSimConfig = Field(default_factory=TrainSimConfig)
+    pull: PullConfig = Field(default_factory=PullConfig)
 
-    @field_validator("real", "train_real", "simulate", "train_sim", mode="before")
+    @field_validator("real", "train_real", "simulate", "train_sim", "pull", mode="before")
     @classmethod
     def _empty_section(cls, value):
         return {} if value is None else value  # `real:` with nothing under it

@@ -36,14 +36,15 @@ def load_textiles(episode_dir: str | Path) -> list[SimTextile]:
     paths = sorted(Path(episode_dir).glob("k*.h5"), key=lambda p: float(p.stem[1:]))
     if not paths:
         raise DataError(f"{episode_dir}: no simulated episodes (run the simulate stage first)")
-    textiles = []
-    for path in paths:
-        episode = storage.read_episode(path)
-        with h5py.File(path, "r") as handle:
-            grasped, edges = handle["grasped"][()], handle["edges"][()]
-        textiles.append(SimTextile(episode.k, episode.positions, episode.actions, episode.force, episode.ec,
-                                   grasped, edges))
-    return textiles
+    return [load_textile(path) for path in paths]
+
+
+def load_textile(path: str | Path) -> SimTextile:
+    """One episode file (`storage.read_episode`) with its mesh: what the GNN rolls out on."""
+    episode = storage.read_episode(Path(path))
+    with h5py.File(path, "r") as handle:
+        grasped, edges = handle["grasped"][()], handle["edges"][()]
+    return SimTextile(episode.k, episode.positions, episode.actions, episode.force, episode.ec, grasped, edges)
 
 
 def fold_of(ks: list[float], repetition: int, folds: int) -> dict[float, int]:

@@ -1,4 +1,5 @@
-"""Stage report: the runs of the params → reports/ (Table I, real n_EC table, figures, index.html).
+"""Stage report: the runs of the params → reports/ (Table I, real n_EC table, figures, index.html with
+the pull stage's force-limited pulling section).
 
 Reads exactly the runs that params.yaml lists (train_real.n_ec × seeds, train_sim.variants ×
 seeds): a metrics file left over from an earlier params set is not mixed in, and a missing one
@@ -42,7 +43,7 @@ def run(params_path: Path, real_results: Path, sim_results: Path, out: Path) -> 
         figures.append((caption, out / "figures" / name))
     html.write_index(out / "index.html", "Elastic Context: results",
                      "Every table and figure of this pipeline run, produced by `dvc repro` (see README.md).",
-                     [out / "table1.md", out / "real_nec.md"], figures)
+                     [out / "table1.md", out / "real_nec.md", out / "pull.md"], figures)
     return summary, table
 
 

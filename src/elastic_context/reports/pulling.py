@@ -1,0 +1,296 @@
+"""Force-limited pulling on the forecasts (planning.py): per model, limit and target rate α, the
+calibrated margin and how the plans fare on the unseen textiles; tables, paired comparisons.
+
+A *pull* is one model's forecast of one textile with that textile's true force. Calibration pulls
+(validation textiles, pooled over the seeds of the repetition) set the margin; test pulls (the
+unseen test textiles) are judged with it. Pooling is valid for split conformal prediction when the
+pooled scores and a test pull's score are exchangeable: every one of them is a forecast of a textile
+its model never trained on, by a model of the same variant trained on as many textiles. A test
+pull's data never enters a margin: the margins are computed from the calibration pulls alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from elastic_context import planning
+from elastic_context.data import real_samples as rs
+from elastic_context.data.sim_graphs import split_textiles
+from elastic_context.training.sim import load_model, rollout_many
+
+
+@dataclass(frozen=True)
+class Pull:
+    seed: int
+    textile: str
+    actions: np.ndarray   # a_1 … a_T: gripper displacement [m] (simulated) or strain (real)
+    forecast: np.ndarray  # force at each action [N]
+    truth: np.ndarray
+
+
+def alpha_key(alpha: float) -> str:
+    return f"alpha{alpha:g}"
+
+
+def plan_rows(test: list[Pull], limit_of, margin: float) -> list[dict]:
+    """Each test pull planned with `margin` under its seed's limit (`limit_of(seed)`), judged."""
+    rows = []
+    for pull in test:
+        outcome = planning.judge(pull.forecast, pull.truth, pull.actions, limit_of(pull.seed), margin)
+        rows.append({"seed": pull.seed, "textile": pull.textile, "limit_n": limit_of(pull.seed),
+                     "stop": outcome.stop, "best": outcome.best, "violation": outcome.violation,
+                     "efficiency": outcome.efficiency})
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    violations = sum(row["violation"] for row in rows)
+    return {"pairs": len(rows), "violations": violations, "violation_rate": violations / len(rows),
+            "median_efficiency": float(np.median([row["efficiency"] for row in rows]))}
+
+
+def evaluate_model(calibration: list[Pull], test: list[Pull], limits: dict[str, dict[int, float]],
+                   alphas: list[float]) -> dict:
+    """{limit name: {"uncalibrated" | alpha key | "alpha_min": {margin_n, rows, summary…}}} for one model.
+
+    `alpha_min` is the smallest rate the calibration pulls can certify, 1 / (n + 1), where that is
+    above the smallest α asked for (n pulls certify no α below it: their margin is infinite)."""
+    n = len(calibration)
+    levels = {alpha_key(alpha): alpha for alpha in alphas}
+    if alphas and 1 / (n + 1) > min(alphas):
+        levels["alpha_min"] = 1 / (n + 1)
+    out = {}
+    for name, by_seed in limits.items():
+        scores = [planning.margin_score(p.forecast, p.truth, by_seed[p.seed]) for p in calibration]
+        plans = {"uncalibrated": (0.0, None)} | {key: (planning.calibrated_margin(scores, alpha), alpha)
+                                                 for key, alpha in levels.items()}
+        out[name] = {}
+        for key, (margin, alpha) in plans.items():
+            rows = plan_rows(test, by_seed.__getitem__, margin)
+            out[name][key] = {"alpha": alpha, "margin_n": margin, "calibration_pulls": n, **summarise(rows), "rows": rows}
+    return out
+
+
+def paired_efficiency(a_rows: list[dict], b_rows: list[dict]) -> dict:
+    """Efficiency of model a against model b over the same (seed, textile) pulls: mean difference and a
+    two-sided Wilcoxon signed-rank p (zero differences dropped; None where every pair is equal)."""
+    key = lambda row: (row["seed"], row["textile"])  # noqa: E731
+    b_by = {key(row): row["efficiency"] for row in b_rows}
+    differences = np.array([row["efficiency"] - b_by[key(row)] for row in a_rows])
+    result = {"pairs": int(differences.size), "mean_difference": float(differences.mean()),
+              "a_better": int(np.sum(differences > 0)), "b_better": int(np.sum(differences < 0)), "p_value_wilcoxon": None}
+    if np.any(differences != 0):
+        result["p_value_wilcoxon"] = float(stats.wilcoxon(differences, alternative="two-sided").pvalue)
+    return result
+
+
+def declared(results: dict[str, dict]) -> dict:
+    """The scalars DVC tracks: per model and α, the violation rate and the median efficiency over
+    every (limit, test pull) plan."""
+    out = {}
+    for model, by_limit in results.items():
+        out[model] = {}
+        for key in next(iter(by_limit.values())):
+            rows = [row for plans in by_limit.values() for row in plans[key]["rows"]]
+            summary = summarise(rows)
+            out[model][key] = {"violation_rate": summary["violation_rate"], "efficiency": summary["median_efficiency"]}
+    return out
+
+
+def fmt_margin(margin: float) -> str:
+    return "∞ (never pulls)" if math.isinf(margin) else f"{margin:.3f}"
+
+
+def sim_pulls(textiles, models_dir, variant: str, seeds, folds: int, val_textiles: int, a_max_m: float
+              ) -> tuple[list[Pull], list[Pull]]:
+    """(calibration, test) pulls of one variant: each seed's saved model rolled out on its validation
+    and on its test textiles (the splits training used), forecasts against the simulated force."""
+    by_k = {t.k: t for t in textiles}
+    steps = textiles[0].actions.shape[0]
+    actions = np.arange(1, steps + 1) * a_max_m / steps  # the gripper's displacement after each action
+    calibration, test = [], []
+    for seed in seeds:
+        module, _ = load_model(Path(models_dir) / variant / f"{seed}.pt")
+        _, val_ks, test_ks = split_textiles(sorted(by_k), seed, folds, val_textiles)
+        ks = list(val_ks) + list(test_ks)
+        _, forces = rollout_many(module, [by_k[k] for k in ks], variant)
+        for k, forecast in zip(ks, forces):
+            pull = Pull(seed, f"k{k:g}", actions, forecast, by_k[k].force[1:])
+            (calibration if k in val_ks else test).append(pull)
+    return calibration, test
+
+
+def sim_limits(textiles, seeds, folds: int, val_textiles: int, percentiles, fixed_n) -> dict[str, dict[int, float]]:
+    """Limits per seed: percentiles of the force at the end of the pull over that seed's training
+    textiles, and fixed values [N]."""
+    by_k = {t.k: t for t in textiles}
+    limits = {}
+    for q in percentiles:
+        limits[f"p{q:g} of training F(a_max)"] = {
+            seed: float(np.percentile([by_k[k].force[-1] for k in split_textiles(sorted(by_k), seed, folds, val_textiles)[0]], q))
+            for seed in seeds}
+    for value in fixed_n:
+        limits[f"{value:g} N"] = dict.fromkeys(seeds, float(value))
+    return limits
+
+
+def real_pulls(predict, textiles, test_ids, seed: int) -> list[Pull]:
+    """One pull per target trial of each test textile: `predict(textile, context, strain)` forecasts
+    the force at the trial's 33 strains from the textile's context trial (the pairs the n_EC table
+    scores), against the recorded force. The actions are the strains."""
+    by_id = {t.sample_id: t for t in textiles}
+    pulls = []
+    for sample_id in test_ids:
+        textile = by_id[sample_id]
+        context, targets, _ = rs.test_pairs(textile)
+        for target in targets:
+            pulls.append(Pull(seed, f"{sample_id} / {target.name}", target.step_strain,
+                              np.asarray(predict(textile, context, target.step_strain), dtype=float), target.step_force))
+    return pulls
+
+
+def cubic_predictor(n_ec: int, sigma_max: float):
+    """The monotone cubic through the context's EC points (no learning), as a predictor."""
+    return lambda textile, context, strain: rs.pchip_reference_force(strain, context, textile.width_m, n_ec, sigma_max)
+
+
+def real_limits(textiles, train_ids_by_seed: dict[int, list[str]], percentiles) -> dict[str, dict[int, float]]:
+    """Per seed, percentiles of the largest recorded force of the training textiles' trials [N]."""
+    by_id = {t.sample_id: t for t in textiles}
+    return {f"p{q:g} of training peak force": {
+        seed: float(np.percentile([float(trial.step_force.max()) for i in ids for trial in by_id[i].trials], q))
+        for seed, ids in train_ids_by_seed.items()} for q in percentiles}
+
+
+def headline_plan(plans_of_a_limit: dict, alphas) -> str:
+    """The plan a table leads with: the smallest α asked for where its margin is finite, else the
+    smallest rate the calibration pulls certify."""
+    first = alpha_key(min(alphas))
+    if not math.isinf(plans_of_a_limit[first]["margin_n"]) or "alpha_min" not in plans_of_a_limit:
+        return first
+    return "alpha_min"
+
+
+def plan_label(key: str, plans_of_a_limit: dict) -> str:
+    if key == "uncalibrated":
+        return "δ = 0 (uncalibrated)"
+    alpha = plans_of_a_limit[key]["alpha"]
+    return f"α = {100 * alpha:.3g} %" + (" (the smallest certifiable)" if key == "alpha_min" else "")
+
+
+def pct(value: float) -> str:
+    return f"{100 * value:.0f} %"
+
+
+def per_pair_efficiency(by_limit: dict, key: str) -> list[dict]:
+    """Each (seed, textile) pull's efficiency averaged over the limits, as rows for `paired_efficiency`."""
+    pairs: dict[tuple, list[float]] = {}
+    for plans in by_limit.values():
+        for row in plans[key]["rows"]:
+            pairs.setdefault((row["seed"], row["textile"]), []).append(row["efficiency"])
+    return [{"seed": seed, "textile": textile, "efficiency": float(np.mean(values))}
+            for (seed, textile), values in pairs.items()]
+
+
+def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficiency: float,
+                 compare: tuple[str, str] = ("ec1", "baseline")) -> list[str]:
+    """The simulated-textile section: every model and plan, the two compared per limit, their paired
+    comparison, and sentences chosen by the numbers."""
+    first_model = next(iter(results.values()))
+    limits = list(first_model)
+    plans = list(first_model[limits[0]])
+    n = first_model[limits[0]]["uncalibrated"]["calibration_pulls"]
+    pairs = first_model[limits[0]]["uncalibrated"]["pairs"]
+    lines = ["### Simulated textiles", "",
+             f"Each variant's margin δ is calibrated on its validation textiles pooled over the seeds ({n} pulls), "
+             f"per limit, and its plans are judged on the {pairs} (seed, unseen test textile) pairs at each of these "
+             f"limits: {', '.join(limits)}. Efficiency a*/a_opt is 0 for a plan that violates.", "",
+             "| variant | plan | δ per limit [N] | violations | violation rate | median efficiency |",
+             "|---|---|---|---:|---:|---:|"]
+    summary = declared(results)
+    for model, by_limit in results.items():
+        for key in plans:
+            margins = " / ".join(fmt_margin(by_limit[name][key]["margin_n"]) for name in limits)
+            violations = sum(by_limit[name][key]["violations"] for name in limits)
+            lines.append(f"| {model} | {plan_label(key, by_limit[limits[0]])} | {margins} | {violations} / "
+                         f"{pairs * len(limits)} | {pct(summary[model][key]['violation_rate'])} | "
+                         f"{pct(summary[model][key]['efficiency'])} |")
+    a, b = compare
+    if a not in results or b not in results:
+        return lines
+    key = headline_plan(results[a][limits[0]], alphas)
+    label = plan_label(key, results[a][limits[0]])
+    lines += ["", f"{a} against {b} at {label}, per limit (paired over the same pairs; Wilcoxon signed-rank, two-sided, "
+              "zero differences dropped):", "",
+              f"| limit | δ {a} / {b} [N] | violations {a} / {b} | median efficiency {a} / {b} | {a} more / less efficient | p |",
+              "|---|---|---|---|---|---:|"]
+    for name in limits:
+        pa, pb = results[a][name][key], results[b][name][key]
+        test = paired_efficiency(pa["rows"], pb["rows"])
+        p = "—" if test["p_value_wilcoxon"] is None else f"{test['p_value_wilcoxon']:.3g}"
+        lines.append(f"| {name} | {fmt_margin(pa['margin_n'])} / {fmt_margin(pb['margin_n'])} | {pa['violations']} / "
+                     f"{pb['violations']} | {pct(pa['median_efficiency'])} / {pct(pb['median_efficiency'])} | "
+                     f"{test['a_better']} / {test['b_better']} | {p} |")
+    pooled = paired_efficiency(per_pair_efficiency(results[a], key), per_pair_efficiency(results[b], key))
+    lines += ["", *conclusions(results, a, b, key, alphas, n, pooled, bar_rate, bar_efficiency)]
+    return lines
+
+
+def conclusions(results, a, b, key, alphas, n, pooled, bar_rate, bar_efficiency) -> list[str]:
+    limits = list(results[a])
+    target = min(alphas)
+    rank = math.ceil((n + 1) * (1 - target))
+    out = []
+    if rank > n:
+        out.append(f"- **α = {100 * target:g} % cannot be certified** by {n} calibration pulls: its margin is the "
+                   f"score of rank {rank} among {n}, which does not exist, so that plan never pulls. The smallest "
+                   f"rate {n} pulls certify is 1/{n + 1} = {100 / (n + 1):.2g} % (the largest score); the sentences "
+                   "below are at that rate.")
+    summary = declared(results)
+    rate, efficiency = summary[a][key]["violation_rate"], summary[a][key]["efficiency"]
+    misses = ([f"violations above {pct(bar_rate)}"] if rate > bar_rate else []) + (
+        [f"efficiency below {pct(bar_efficiency)}"] if efficiency < bar_efficiency else [])
+    verdict = "within the bar" if not misses else "outside the bar (" + " and ".join(misses) + ")"
+    held = [name for name in limits if results[a][name][key]["violation_rate"] <= bar_rate
+            and results[a][name][key]["median_efficiency"] >= bar_efficiency]
+    out.append(f"- {a}'s calibrated plan violates {pct(rate)} of its plans at a median efficiency of {pct(efficiency)}: "
+               f"{verdict} of ≤ {pct(bar_rate)} at ≥ {pct(bar_efficiency)}. Limit by limit it holds at {len(held)} of "
+               f"{len(limits)}" + (f" ({', '.join(held)})." if held and len(held) < len(limits) else "."))
+    wider = sum(results[b][name][key]["margin_n"] > results[a][name][key]["margin_n"] for name in limits)
+    out.append(f"- {b}'s margin is wider than {a}'s at {wider} of {len(limits)} limits; it violates "
+               f"{pct(summary[b][key]['violation_rate'])} at a median efficiency of {pct(summary[b][key]['efficiency'])}.")
+    p = pooled["p_value_wilcoxon"]
+    out.append(f"- Averaged over the limits, {a} is more efficient than {b} on {pooled['a_better']} of {pooled['pairs']} "
+               f"pairs and less on {pooled['b_better']} (mean difference {100 * pooled['mean_difference']:+.0f} points; "
+               + ("every pair equal)." if p is None else f"Wilcoxon two-sided p = {p:.2g})."))
+    failures = [f"{row['textile']} (seed {row['seed']}, {name})" for name in limits
+                for row in results[a][name][key]["rows"] if row["violation"]]
+    out.append(f"- Where {a}'s plan fails: " + ("nowhere." if not failures else "; ".join(failures) + "."))
+    return out
+
+
+def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown) -> list[str]:
+    """The real-textile section: uncalibrated plans of each model at the n_EC values shown."""
+    lines = ["### Real textiles", ""]
+    any_model = next(iter(results.values()))
+    n_ecs = [n for n in n_ecs_shown if n in any_model]
+    if not n_ecs:
+        return lines + ["No run with n_EC in " + ", ".join(map(str, n_ecs_shown)) + "."]
+    first = any_model[n_ecs[0]]
+    limits = list(first)
+    pulls = first[limits[0]]["uncalibrated"]["pairs"]
+    lines += [f"Uncalibrated plans (δ = 0: train_real holds no validation textiles to calibrate on) on {pulls} pulls "
+              f"(unseen test textiles × their target trials, over the seeds), at the limits {', '.join(limits)}; the "
+              "actions are the trial's strains.", "",
+              "| n_EC | model | violations | violation rate | median efficiency |", "|---:|---|---:|---:|---:|"]
+    for n_ec in n_ecs:
+        for model, by_nec in results.items():
+            summary = summarise([row for plans in by_nec[n_ec].values() for row in plans["uncalibrated"]["rows"]])
+            lines.append(f"| {n_ec} | {model} | {summary['violations']} / {summary['pairs']} | "
+                         f"{pct(summary['violation_rate'])} | {pct(summary['median_efficiency'])} |")
+    return lines

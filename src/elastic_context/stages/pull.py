@@ -1,0 +1,119 @@
+"""Stage pull: force-limited pulling planned on the trained models' forecasts → reports/pull.md,
+pull.json (declared metrics), pull_detail.json, figures/pull_violation_efficiency.png.
+
+Simulated textiles: every train_sim variant and seed, its margin calibrated on the validation
+textiles pooled over the seeds, judged on the unseen test textiles. Real textiles: the stitch
+split's train_real models and the monotone cubic, uncalibrated (train_real holds no validation
+textiles). planning.py and reports/pulling.py hold the rules.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from elastic_context.config import load_params
+from elastic_context.data.real_dataset import read_dataset
+from elastic_context.data.sim_graphs import load_textiles
+from elastic_context.io import remove_stale_temporaries, write_json_atomic, write_text_atomic
+from elastic_context.plots.pulling import plot_violation_efficiency
+from elastic_context.reports import pulling
+from elastic_context.reports.runs import read_run_detail
+from elastic_context.stages.entry import stage_main
+from elastic_context.training.real import load_model as load_real_model
+
+REAL_SPLIT = "stitch"  # the split family of the n_EC table
+FIGURE = "figures/pull_violation_efficiency.png"
+
+
+def sim_results(params, episodes: Path, models: Path) -> tuple[dict, dict]:
+    cfg, pull = params.train_sim, params.pull
+    textiles = load_textiles(episodes)
+    limits = pulling.sim_limits(textiles, cfg.seeds, cfg.folds, cfg.val_textiles, pull.limit_percentiles, pull.sim_limits_n)
+    results, calibration = {}, {}
+    for variant in cfg.variants:
+        cal, test = pulling.sim_pulls(textiles, models, variant, cfg.seeds, cfg.folds, cfg.val_textiles,
+                                      params.simulate.a_max_m)
+        results[variant] = pulling.evaluate_model(cal, test, limits, list(pull.alphas))
+        calibration[variant] = [{"seed": p.seed, "textile": p.textile, "forecast_n": p.forecast.tolist(),
+                                 "true_n": p.truth.tolist()} for p in cal]
+    return results, {"limits_n": limits, "calibration": calibration}
+
+
+def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
+    cfg = params.train_real
+    textiles, meta = read_dataset(dataset)
+    sigma_max = float(meta["sigma_max"])
+    details = {(model, n_ec, seed): read_run_detail(runs / REAL_SPLIT / model / str(n_ec) / f"{seed}.json")
+               for model in cfg.models for n_ec in cfg.n_ec for seed in cfg.seeds}
+    first = cfg.models[0]
+    limits = pulling.real_limits(textiles, {seed: details[first, cfg.n_ec[0], seed]["train_textiles"] for seed in cfg.seeds},
+                                 params.pull.limit_percentiles)
+    results: dict[str, dict[int, dict]] = {}
+    for n_ec in cfg.n_ec:
+        predictors = {model: {seed: load_real_model(models / REAL_SPLIT / model / str(n_ec) / f"{seed}.pt")[0].predict
+                              for seed in cfg.seeds} for model in cfg.models}
+        if n_ec > 0:
+            predictors["monotone cubic"] = dict.fromkeys(cfg.seeds, pulling.cubic_predictor(n_ec, sigma_max))
+        for name, by_seed in predictors.items():
+            test = [p for seed, predict in by_seed.items()
+                    for p in pulling.real_pulls(predict, textiles, details[first, n_ec, seed]["test_textiles"], seed)]
+            results.setdefault(name, {})[n_ec] = pulling.evaluate_model([], test, limits, [])
+    return results
+
+
+def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real_models: Path, real_runs: Path,
+        out: Path) -> dict:
+    params = load_params(params_path)
+    remove_stale_temporaries(out, out / "figures")
+    sim, sim_extra = sim_results(params, episodes, sim_models)
+    real = real_results(params, dataset, real_models, real_runs)
+    pull = params.pull
+    declared_sim = pulling.declared(sim)
+    declared_real = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model]["uncalibrated"] for n in by_nec}
+                     for model, by_nec in real.items()}
+    lines = ["## Force-limited pulling", "",
+             "How far may a robot pull an unseen textile so that the force stays under a limit F_lim? The plan stops "
+             "at the last action whose forecast force, and every one before it, stays ≤ F_lim − δ; the truth "
+             "decides: a *violation* when a true force at or before the stop exceeds F_lim, else the *efficiency* "
+             "a*/a_opt against the furthest safe stop. δ is a split-conformal margin (docs/pulling.md).", "",
+             *pulling.sim_markdown(sim, pull.alphas, pull.target_violation_rate, pull.target_efficiency), "",
+             f"![violation rate against median efficiency]({FIGURE})", "",
+             *pulling.real_markdown(real, pull.real_n_ec_shown), ""]
+    write_text_atomic(out / "pull.md", "\n".join(lines))
+    infinite = {"simulated": {model: [key for key in plans if any(math.isinf(by_limit[key]["margin_n"])
+                                                                   for by_limit in sim[model].values())]
+                              for model, plans in declared_sim.items()}}
+    real_panel = {f"{model}, n_EC {n}": {"uncalibrated": values} for model, by_nec in declared_real.items()
+                  for n, values in ((int(k[3:]), v) for k, v in by_nec.items()) if n in pull.real_n_ec_shown}
+    plot_violation_efficiency(out / FIGURE, {"simulated textiles, calibrated": declared_sim,
+                                             "real textiles, δ = 0": {name: {"δ=0": v["uncalibrated"]}
+                                                                      for name, v in real_panel.items()}}, infinite)
+    write_json_atomic(out / "pull_detail.json", {"sim": sim, **sim_extra, "real": real})
+    metrics = {"sim": declared_sim, "real": declared_real}
+    write_json_atomic(out / "pull.json", metrics)
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
+    parser.add_argument("--episodes", type=Path, default=Path("data/sim/episodes"))
+    parser.add_argument("--sim-models", type=Path, default=Path("data/models/sim"))
+    parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
+    parser.add_argument("--real-models", type=Path, default=Path("data/models/real"))
+    parser.add_argument("--real-results", type=Path, default=Path("results/train_real"))
+    parser.add_argument("--out", type=Path, default=Path("reports"))
+
+    def work(args) -> str:
+        metrics = run(args.params, args.episodes, args.sim_models, args.dataset, args.real_models, args.real_results,
+                      args.out)
+        return f"pull: {len(metrics['sim'])} GNN variants, {len(metrics['real'])} real models → {args.out}/pull.md"
+
+    return stage_main("pull", parser, argv, work)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""The force-limited pulling planner (planning.py): hand-computed pulls, the conformal margin's
+ranks, monotonicity in the limit, and coverage on exchangeable pulls."""
+
+import math
+
+import numpy as np
+import pytest
+
+from elastic_context import planning
+
+ACTIONS = np.array([1.0, 2.0, 3.0, 4.0, 5.0])  # mm
+FORECAST = np.array([1.0, 2.0, 3.0, 4.0, 5.0])  # N
+TRUTH = np.array([1.0, 2.0, 4.0, 5.0, 6.0])  # N: the forecast falls 1 N short from the third action on
+
+
+def test_a_hand_made_pull_its_stop_its_best_stop_and_its_violation():
+    # limit 3.5 N: the forecast allows 3 actions (3 ≤ 3.5 < 4), the truth 2 (4 > 3.5 at the third)
+    assert planning.planned_stop(FORECAST, 3.5) == 3 and planning.best_stop(TRUTH, 3.5) == 2
+    assert planning.judge(FORECAST, TRUTH, ACTIONS, 3.5) == planning.PullOutcome(3, 2, True, 0.0)
+    # a 1 N margin plans on 2.5 N: 2 actions, exactly a_opt
+    assert planning.judge(FORECAST, TRUTH, ACTIONS, 3.5, margin=1.0) == planning.PullOutcome(2, 2, False, 1.0)
+    # a 1.6 N margin plans on 1.9 N: 1 action, half of a_opt
+    assert planning.judge(FORECAST, TRUTH, ACTIONS, 3.5, margin=1.6) == planning.PullOutcome(1, 2, False, 0.5)
+    # the margin this pull needs: 3.5 − max(1, 2, 3) = 0.5; only a margin above it avoids the violation
+    assert planning.margin_score(FORECAST, TRUTH, 3.5) == 0.5
+    assert planning.judge(FORECAST, TRUTH, ACTIONS, 3.5, margin=0.5).violation
+    assert not planning.judge(FORECAST, TRUTH, ACTIONS, 3.5, margin=0.51).violation
+
+
+def test_edge_pulls_never_exceeding_and_exceeding_at_once():
+    assert planning.margin_score(FORECAST, TRUTH, 10.0) == -math.inf  # no margin needed
+    assert planning.judge(FORECAST, TRUTH, ACTIONS, 10.0) == planning.PullOutcome(5, 5, False, 1.0)
+    # the first true force already exceeds 0.5 N: not pulling is right (efficiency 1), pulling is not
+    assert planning.judge(FORECAST + 1, TRUTH, ACTIONS, 0.5) == planning.PullOutcome(0, 0, False, 1.0)
+    assert planning.judge(FORECAST * 0, TRUTH, ACTIONS, 0.5).violation
+
+
+def test_the_calibrated_margin_is_the_conformal_rank_and_infinite_where_n_cannot_certify_alpha():
+    scores = np.arange(1, 20) / 10  # 0.1 … 1.9, n = 19
+    assert planning.calibrated_margin(scores, 0.05) == pytest.approx(1.9) and planning.calibrated_margin(scores, 0.05) > 1.9
+    assert planning.calibrated_margin(scores, 0.10) == pytest.approx(1.8)  # rank ⌈20 · 0.9⌉ = 18
+    assert planning.calibrated_margin(scores[::-1], 0.10) == planning.calibrated_margin(scores, 0.10)  # order-free
+    assert planning.calibrated_margin(scores[:15], 0.05) == math.inf  # ⌈16 · 0.95⌉ = 16 > 15
+    assert planning.calibrated_margin(scores[:15], 0.10) == pytest.approx(1.5)  # ⌈16 · 0.9⌉ = 15: the largest
+    assert planning.calibrated_margin([-2.0, -1.0, -math.inf] * 7, 0.05) == 0.0  # never below 0
+
+
+def test_a_higher_limit_never_gives_an_earlier_stop():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        forecast = np.cumsum(rng.normal(0.2, 0.5, size=33))  # not even monotone
+        limits = np.sort(rng.uniform(-2, 8, size=12))
+        for margin in (0.0, 0.3):
+            stops = [planning.planned_stop(forecast, limit, margin) for limit in limits]
+            assert stops == sorted(stops)
+
+
+def test_on_exchangeable_pulls_the_calibrated_plan_violates_at_most_alpha_of_the_time():
+    rng = np.random.default_rng(1)
+    actions = np.arange(1, 34) / 33
+    alpha, n, trials, violations = 0.1, 19, 4000, 0
+
+    def pull():
+        truth = 4 * actions ** 2 * rng.uniform(0.8, 1.2)
+        return truth * rng.uniform(0.85, 1.15) + rng.normal(0, 0.05, actions.size), truth
+
+    for _ in range(trials):
+        margin = planning.calibrated_margin([planning.margin_score(*pull(), 2.0) for _ in range(n)], alpha)
+        forecast, truth = pull()
+        violations += planning.judge(forecast, truth, actions, 2.0, margin).violation
+    # split conformal: P(violation) ≤ α (here at most 0.1, exactly 1 − 18/20 = 0.1 for continuous scores)
+    assert violations / trials <= alpha + 3 * math.sqrt(alpha * (1 - alpha) / trials)
+    assert violations > 0  # and not trivially: the margin is not simply huge

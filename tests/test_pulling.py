@@ -1,0 +1,59 @@
+"""Force-limited pulling over models and limits (reports/pulling.py): the margin comes from the
+calibration pulls alone, the tables and sentences follow the numbers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from elastic_context.reports import pulling
+
+ACTIONS = np.arange(1, 6) / 5.0
+
+
+def pull(seed: int, name: str, shortfall: float, scale: float = 1.0) -> pulling.Pull:
+    truth = scale * np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    return pulling.Pull(seed, name, ACTIONS, truth - shortfall, truth)
+
+
+def calibration(n: int) -> list[pulling.Pull]:
+    return [pull(i % 3, f"val{i}", shortfall=0.1 * (i + 1)) for i in range(n)]  # shortfalls 0.1 … 0.1·n N
+
+
+LIMITS = {"3.5 N": {0: 3.5, 1: 3.5, 2: 3.5}}
+
+
+def test_the_margin_is_set_by_the_calibration_pulls_and_no_test_pull_moves_it():
+    test = [pull(0, "t0", 0.5), pull(1, "t1", 0.0)]
+    results = pulling.evaluate_model(calibration(19), test, LIMITS, [0.05, 0.1])["3.5 N"]
+    # scores 3.5 − max(forecast up to the first true force above 3.5, i.e. the 4th): 3.5 − (4 − s) = s − 0.5
+    assert results["alpha0.05"]["margin_n"] == pytest.approx(1.9 - 0.5)  # the 19th of 19
+    assert results["alpha0.1"]["margin_n"] == pytest.approx(1.8 - 0.5)   # the 18th
+    changed = [pull(0, "t0", 3.0, scale=2.0), pull(1, "t1", -1.0)]  # other test textiles' data entirely
+    again = pulling.evaluate_model(calibration(19), changed, LIMITS, [0.05, 0.1])["3.5 N"]
+    assert {k: v["margin_n"] for k, v in again.items()} == {k: v["margin_n"] for k, v in results.items()}
+    assert [r["violation"] for r in results["uncalibrated"]["rows"]] == [True, False]
+    assert results["uncalibrated"]["margin_n"] == 0.0 and results["alpha0.05"]["violations"] == 0
+
+
+def test_too_few_calibration_pulls_give_an_infinite_margin_and_the_smallest_certifiable_rate():
+    results = pulling.evaluate_model(calibration(15), [pull(0, "t", 0.5)], LIMITS, [0.05, 0.1])["3.5 N"]
+    assert math.isinf(results["alpha0.05"]["margin_n"])  # ⌈16 · 0.95⌉ = 16 > 15
+    assert results["alpha0.05"]["rows"][0] == {"seed": 0, "textile": "t", "limit_n": 3.5, "stop": 0, "best": 3,
+                                               "violation": False, "efficiency": 0.0}
+    assert results["alpha_min"]["alpha"] == 1 / 16 and results["alpha_min"]["margin_n"] == pytest.approx(1.5 - 0.5)
+
+
+def test_the_sentences_follow_the_numbers():
+    small = [pull(i % 3, f"v{i}", 0.02 * (i + 1)) for i in range(15)]  # scores ≤ −0.2: the margin is 0
+    good = pulling.evaluate_model(small, [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
+    bad = pulling.evaluate_model([pull(i % 3, f"v{i}", 0.05) for i in range(15)],
+                                 [pull(s, f"t{s}", 1.5) for s in range(3)], LIMITS, [0.05])
+    text = "\n".join(pulling.sim_markdown({"ec1": good, "baseline": bad}, [0.05], 0.05, 0.9))
+    assert "**α = 5 % cannot be certified** by 15 calibration pulls" in text
+    assert "ec1's calibrated plan violates 0 % of its plans at a median efficiency of 100 %: within the bar" in text
+    assert "Where ec1's plan fails: nowhere." in text
+    flipped = "\n".join(pulling.sim_markdown({"ec1": bad, "baseline": good}, [0.05], 0.05, 0.9))
+    assert "outside the bar (violations above 5 % and efficiency below 90 %)" in flipped
+    assert "ec1's margin is wider than baseline's" not in flipped and "baseline's margin is wider than ec1's at 0 of 1" in flipped
+    assert "Where ec1's plan fails: t0 (seed 0, 3.5 N); t1 (seed 1, 3.5 N); t2 (seed 2, 3.5 N)." in flipped
