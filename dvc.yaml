@@ -186,6 +186,7 @@ stages:
       - data/real/dataset.h5
       - data/models/real
       - results/train_real  # each real run's split (its training and test textiles)
+      - results/mlflow_runs  # each training run's MLflow id: the run gets its share of the plans as metrics
       - src/elastic_context/config.py
       - src/elastic_context/data/real_dataset.py
       - src/elastic_context/data/real_records.py

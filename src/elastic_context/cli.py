@@ -286,7 +286,8 @@ def _cmd_sim_plan(args: argparse.Namespace) -> int:
     _, forces = rollout_many(module, [textile], args.variant)
     displacement = np.cumsum(np.linalg.norm(textile.actions, axis=1))
     output = {"variant": args.variant, "seed": args.seed, "k": textile.k, "force_limit_n": args.force_limit,
-              "margin_n": margin, "alpha": None if args.margin is not None else args.alpha, "calibration_pulls": pulls,
+              "margin_n": None if np.isinf(margin) else margin,  # None: the calibration pulls cannot certify alpha
+              "alpha": None if args.margin is not None else args.alpha, "calibration_pulls": pulls,
               **_plan_output(forces[0], textile.force[1:], displacement, args.force_limit, margin, "displacement_m")}
     print(json.dumps(output, indent=2))
     return 0

@@ -1,31 +1,31 @@
-"""Force-limited pulling's figure: violation rate against median efficiency per model, one point per
-plan (uncalibrated, then each calibrated rate), from reports/pulling.declared."""
+"""Force-limited pulling's figure: violation rate against median efficiency, one point per model and
+plan, from reports/pulling.declared (colour: the model; marker: the plan)."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from elastic_context.plots.figure import plt, save_figure
 
+MARKERS = "osD^vP*X"
 
-def plot_violation_efficiency(path: str | Path, panels: dict[str, dict[str, dict]], margins: dict[str, dict[str, list]]) -> None:
-    """`panels`: {title: {model: {plan: {violation_rate, efficiency}}}}; `margins`: {title: {model:
-    [plans whose margin is infinite]}}, drawn as open markers (the plan never pulls)."""
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.4 * len(panels), 4.0), squeeze=False)
+
+def plot_violation_efficiency(path: str | Path, panels: dict[str, dict[str, dict]], labels: dict[str, str]) -> None:
+    """`panels`: {title: {model: {plan: {violation_rate, efficiency}}}}; `labels`: plan → legend text.
+    The dotted line marks 5 % of plans violated."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.2), squeeze=False)
     for axis, (title, models) in zip(axes[0], panels.items()):
-        for (model, plans), marker in zip(models.items(), "os^Dv<>"):
-            names = list(plans)
-            xs = [100 * plans[name]["violation_rate"] for name in names]
-            ys = [100 * plans[name]["efficiency"] for name in names]
-            line, = axis.plot(xs, ys, "-", alpha=0.5, label=model)
-            for name, x, y in zip(names, xs, ys):
-                never = name in margins.get(title, {}).get(model, [])
-                axis.plot(x, y, marker, color=line.get_color(), markerfacecolor="none" if never else line.get_color())
-                axis.annotate(name.replace("alpha", "α=").replace("uncalibrated", "δ=0"), (x, y), fontsize=6,
-                              xytext=(3, 3), textcoords="offset points")
+        plans = list(dict.fromkeys(plan for by_plan in models.values() for plan in by_plan))
+        colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for colour, (model, by_plan) in zip(colours, models.items()):
+            for plan, values in by_plan.items():
+                axis.plot(100 * values["violation_rate"], 100 * values["efficiency"], MARKERS[plans.index(plan) % len(MARKERS)],
+                          color=colour, markerfacecolor="none", markersize=9, markeredgewidth=1.6)
+        handles = [plt.Line2D([], [], color=c, marker="o", linestyle="", markerfacecolor="none", label=m)
+                   for c, m in zip(colours, models)]
+        handles += [plt.Line2D([], [], color="black", marker=MARKERS[i % len(MARKERS)], linestyle="", markerfacecolor="none",
+                               label=labels.get(plan, plan)) for i, plan in enumerate(plans)]
         axis.axvline(5, color="grey", linestyle=":", linewidth=1)
-        axis.set(xlabel="violation rate [% of plans]", ylabel="median efficiency a*/a_opt [%]", title=title,
-                 xlim=(-2, max(5, math.ceil(max(axis.get_xlim()[1], 10)))), ylim=(-5, 105))
-        axis.legend(fontsize=7)
+        axis.set(xlabel="violation rate [% of plans]", ylabel="median efficiency a*/a_opt [%]", title=title, ylim=(-5, 105))
+        axis.legend(handles=handles, fontsize=7, loc="lower right")
     save_figure(fig, path, dpi=110)

@@ -103,7 +103,24 @@ def declared(results: dict[str, dict]) -> dict:
 
 
 def fmt_margin(margin: float) -> str:
-    return "∞ (never pulls)" if math.isinf(margin) else f"{margin:.3f}"
+    return "∞" if math.isinf(margin) else f"{margin:.3f}"
+
+
+def fmt_margins(margins: list[float]) -> str:
+    if all(math.isinf(m) for m in margins):
+        return "∞ at every limit (never pulls)"
+    return " / ".join(map(fmt_margin, margins))
+
+
+def json_ready(value):
+    """`value` with every infinite margin as None (JSON has no infinity): "never pulls"."""
+    if isinstance(value, dict):
+        return {key: json_ready(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(item) for item in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def sim_pulls(textiles, models_dir, variant: str, seeds, folds: int, val_textiles: int, a_max_m: float
@@ -215,7 +232,7 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
     summary = declared(results)
     for model, by_limit in results.items():
         for key in plans:
-            margins = " / ".join(fmt_margin(by_limit[name][key]["margin_n"]) for name in limits)
+            margins = fmt_margins([by_limit[name][key]["margin_n"] for name in limits])
             violations = sum(by_limit[name][key]["violations"] for name in limits)
             lines.append(f"| {model} | {plan_label(key, by_limit[limits[0]])} | {margins} | {violations} / "
                          f"{pairs * len(limits)} | {pct(summary[model][key]['violation_rate'])} | "
@@ -294,3 +311,16 @@ def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown) -> list[str]
             lines.append(f"| {n_ec} | {model} | {summary['violations']} / {summary['pairs']} | "
                          f"{pct(summary['violation_rate'])} | {pct(summary['median_efficiency'])} |")
     return lines
+
+
+def per_run(results_of_model: dict, seed: int) -> dict[str, float]:
+    """One training run's share of the plans (its own test pulls, every limit): MLflow metrics
+    `pull/<plan>/violation_rate` and `pull/<plan>/efficiency`."""
+    metrics = {}
+    for key in next(iter(results_of_model.values())):
+        rows = [row for plans in results_of_model.values() for row in plans[key]["rows"] if row["seed"] == seed]
+        if rows:
+            summary = summarise(rows)
+            metrics[f"pull/{key}/violation_rate"] = summary["violation_rate"]
+            metrics[f"pull/{key}/efficiency"] = summary["median_efficiency"]
+    return metrics

@@ -4,16 +4,18 @@ pull.json (declared metrics), pull_detail.json, figures/pull_violation_efficienc
 Simulated textiles: every train_sim variant and seed, its margin calibrated on the validation
 textiles pooled over the seeds, judged on the unseen test textiles. Real textiles: the stitch
 split's train_real models and the monotone cubic, uncalibrated (train_real holds no validation
-textiles). planning.py and reports/pulling.py hold the rules.
+textiles). planning.py and reports/pulling.py hold the rules. Each training run's MLflow record
+gets its own share of the plans as metrics `pull/<plan>/violation_rate` and `pull/<plan>/efficiency`.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import os
 import sys
 from pathlib import Path
 
+from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.data.sim_graphs import load_textiles
@@ -64,12 +66,37 @@ def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
     return results
 
 
+def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
+    """Each training run's share of the plans as MLflow metrics of that run (its id from
+    results/mlflow_runs/), where that run belongs to the same DVC experiment as this stage (a queued
+    experiment that retrained nothing holds the workspace's records, whose runs are not its own);
+    returns how many runs were given theirs."""
+    from mlflow.tracking import MlflowClient
+    from mlflow.entities import Metric
+
+    client, stamp, logged = MlflowClient(tracking_uri=tracking.tracking_uri()), tracking.now_ms(), 0
+    targets = [(records / "train_sim" / variant / f"{seed}.json", pulling.per_run(sim[variant], seed))
+               for variant in sim for seed in params.train_sim.seeds]
+    targets += [(records / "train_real" / REAL_SPLIT / model / str(n_ec) / f"{seed}.json", pulling.per_run(by_nec[n_ec], seed))
+                for model, by_nec in real.items() if model in params.train_real.models for n_ec in by_nec
+                for seed in params.train_real.seeds]
+    for record, metrics in targets:
+        run_id = read_run_detail(record)["run_id"]
+        if client.get_run(run_id).data.tags.get("dvc_exp_name") != os.environ.get("DVC_EXP_NAME"):
+            continue
+        client.log_batch(run_id, metrics=[Metric(name, value, stamp, 0) for name, value in metrics.items()])
+        logged += 1
+    return logged
+
+
 def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real_models: Path, real_runs: Path,
-        out: Path) -> dict:
+        records: Path, out: Path) -> dict:
     params = load_params(params_path)
+    tracking.open_experiment(tracking.STAGE_EXPERIMENTS["train_sim"])  # fail before any work if unreachable
     remove_stale_temporaries(out, out / "figures")
     sim, sim_extra = sim_results(params, episodes, sim_models)
     real = real_results(params, dataset, real_models, real_runs)
+    log_to_runs(sim, real, params, records)
     pull = params.pull
     declared_sim = pulling.declared(sim)
     declared_real = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model]["uncalibrated"] for n in by_nec}
@@ -83,15 +110,16 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
              f"![violation rate against median efficiency]({FIGURE})", "",
              *pulling.real_markdown(real, pull.real_n_ec_shown), ""]
     write_text_atomic(out / "pull.md", "\n".join(lines))
-    infinite = {"simulated": {model: [key for key in plans if any(math.isinf(by_limit[key]["margin_n"])
-                                                                   for by_limit in sim[model].values())]
-                              for model, plans in declared_sim.items()}}
-    real_panel = {f"{model}, n_EC {n}": {"uncalibrated": values} for model, by_nec in declared_real.items()
-                  for n, values in ((int(k[3:]), v) for k, v in by_nec.items()) if n in pull.real_n_ec_shown}
-    plot_violation_efficiency(out / FIGURE, {"simulated textiles, calibrated": declared_sim,
-                                             "real textiles, δ = 0": {name: {"δ=0": v["uncalibrated"]}
-                                                                      for name, v in real_panel.items()}}, infinite)
-    write_json_atomic(out / "pull_detail.json", {"sim": sim, **sim_extra, "real": real})
+    first_limit = next(iter(next(iter(sim.values())).values()))
+    labels = {key: pulling.plan_label(key, first_limit) for key in first_limit}
+    real_panel = {}
+    for model, by_nec in real.items():
+        for n_ec in pull.real_n_ec_shown:
+            if n_ec in by_nec:
+                real_panel.setdefault(model, {})[f"n_EC = {n_ec}"] = pulling.declared({model: by_nec[n_ec]})[model]["uncalibrated"]
+    plot_violation_efficiency(out / FIGURE, {"simulated textiles (unseen), margins calibrated": declared_sim,
+                                             "real textiles (unseen), δ = 0": real_panel}, labels)
+    write_json_atomic(out / "pull_detail.json", pulling.json_ready({"sim": sim, **sim_extra, "real": real}))
     metrics = {"sim": declared_sim, "real": declared_real}
     write_json_atomic(out / "pull.json", metrics)
     return metrics
@@ -105,11 +133,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
     parser.add_argument("--real-models", type=Path, default=Path("data/models/real"))
     parser.add_argument("--real-results", type=Path, default=Path("results/train_real"))
+    parser.add_argument("--mlflow-runs", type=Path, default=Path("results/mlflow_runs"),
+                        help="the training runs' MLflow records: each run gets its share of the plans as metrics")
     parser.add_argument("--out", type=Path, default=Path("reports"))
 
     def work(args) -> str:
         metrics = run(args.params, args.episodes, args.sim_models, args.dataset, args.real_models, args.real_results,
-                      args.out)
+                      args.mlflow_runs, args.out)
         return f"pull: {len(metrics['sim'])} GNN variants, {len(metrics['real'])} real models → {args.out}/pull.md"
 
     return stage_main("pull", parser, argv, work)
