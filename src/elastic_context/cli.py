@@ -447,14 +447,6 @@ def build_parser() -> argparse.ArgumentParser:
                          "was trained on are marked seen and aggregated apart from the unseen ones")
     evaluate.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
     evaluate.add_argument("--models", default="data/models/real", help="trained models, <split>/<model>/<n_ec>/<seed>.pt")
-    for sub in (inspect, evaluate):
-        sub.add_argument("--params", help="params file whose `real:` settings clean the recordings, as the pipeline "
-                                          "does (default: params.yaml where it exists, else the built-in defaults)")
-        sub.add_argument("--sigma-max", type=float, help="σ_max [N/m] (default: real.sigma_max of the params)")
-        sub.add_argument("--keep-conditioning", action="store_true",
-                         help="keep video1 (default: real.exclude_conditioning of the params, which excludes it)")
-    inspect.set_defaults(handler=_cmd_real_inspect)
-    evaluate.set_defaults(handler=_cmd_real_evaluate)
     real_plan = real_commands.add_parser(
         "plan", help="how far to stretch each recording in DIR so that one trained model's forecast force stays under "
                      "a limit (its context trial forecasting each other trial), judged by the recorded force")
@@ -466,9 +458,14 @@ def build_parser() -> argparse.ArgumentParser:
     real_plan.add_argument("--seed", type=int, default=0, help="seed of the model (default 0)")
     real_plan.add_argument("--split", default="stitch", help="split family of the model (default stitch)")
     real_plan.add_argument("--margin", type=float, default=0.0, help="safety margin δ [N] (default 0: uncalibrated)")
-    real_plan.add_argument("--params", help="params file whose `real:` settings clean the recordings")
-    real_plan.add_argument("--sigma-max", type=float, help="σ_max [N/m] (default: real.sigma_max of the params)")
-    real_plan.add_argument("--keep-conditioning", action="store_true", help="keep video1")
+    for sub in (inspect, evaluate, real_plan):
+        sub.add_argument("--params", help="params file whose `real:` settings clean the recordings, as the pipeline "
+                                          "does (default: params.yaml where it exists, else the built-in defaults)")
+        sub.add_argument("--sigma-max", type=float, help="σ_max [N/m] (default: real.sigma_max of the params)")
+        sub.add_argument("--keep-conditioning", action="store_true",
+                         help="keep video1 (default: real.exclude_conditioning of the params, which excludes it)")
+    inspect.set_defaults(handler=_cmd_real_inspect)
+    evaluate.set_defaults(handler=_cmd_real_evaluate)
     real_plan.set_defaults(handler=_cmd_real_plan)
 
     sim_parser = commands.add_parser("sim", help="simulated textiles (episodes written by the simulate stage)")
