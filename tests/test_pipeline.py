@@ -203,6 +203,11 @@ def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pi
     before = {name: md5(repo / name) for name in outputs}
     sh(repo, "dvc", "repro", "--force", "--single-item", "train_sim@ec1-1")
     assert {name: md5(repo / name) for name in outputs} == before
+    # the retrained run is a new MLflow run, whose id its record holds: only the pull stage, which logs each
+    # run's share of the plans into it, has to rerun, and its outputs are the same, so the report does not
+    assert set(json.loads(sh(repo, "dvc", "status", "--json", stdout_only=True))) == {"pull"}
+    reran = sh(repo, "dvc", "repro")
+    assert "Running stage 'pull'" in reran and "Running stage 'report'" not in reran
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
