@@ -1,7 +1,6 @@
 """`elastic-context runs`: from a `dvc exp show` row (a DVC experiment's name) to its MLflow runs."""
 
 import pytest
-from mlflow.tracking import MlflowClient
 
 from elastic_context import tracking
 from elastic_context.cli import main

@@ -11,7 +11,6 @@ import sys
 import textwrap
 
 import pytest
-from mlflow.tracking import MlflowClient
 
 from elastic_context import tracking
 from elastic_context.training.matrix_runs import run_pinned
