@@ -1,19 +1,26 @@
 """Measure a training-procedure lever for Table I: variants × seeds with train_sim values changed.
 
     python benchmarks/sim_design.py --episodes data/sim/episodes --set epochs=50 --set position_noise_m=5e-4 \\
+        [--lever noise_gamma=0.1 | --lever pushforward=4 | --lever unroll=3] \\
         [--variants baseline oracle ec1] [--seeds 0 1 2 3 4] [--workers 2] [--out results.jsonl]
 
 Each run trains through the pipeline's own `fit`/`evaluate` (1 thread per run, `--workers` runs side
 by side) and appends one JSON line to `--out` (rollout force and graph MSE per test textile, the
 kept epoch, the validation rollout per epoch). Then, for every set of values in `--out`, a
 summary: mean force and graph MSE per variant, baseline/ec1 overall and per seed, the one-sided
-paired p over (seed, test textile) pairs, and ec1/oracle. Runs already in `--out` are not redone.
+paired p over (seed, test textile) pairs, ec1/oracle, and every setting's ec1 against the run
+with no `--set`/`--lever` (paired over the same pairs). Runs already in `--out` are not redone.
+
+`--lever` values are rollout-robust training procedures the pipeline does not have (yet), measured
+here without touching it: `LeverModule` replaces the pipeline's SimForceModule inside `fit`. A lever
+that passes the bar of docs/benchmarks.md moves into models/sim_module.py and params.yaml.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import json
 import multiprocessing
 import time
@@ -22,23 +29,35 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from elastic_context.reports.stats import paired
+from elastic_context.reports.stats import paired, ratio_of_means
+from lever_module import LeverModule  # beside this script
 
 
-def run(job: tuple[str, int, dict, str, str]) -> dict:
-    variant, seed, overrides, episodes, params = job
+REFERENCE = "{}"  # the setting with no --set and no --lever: today's training
+LEVER_DEFAULTS = {"noise_gamma": 1.0, "pushforward": 1, "unroll": 1}
+
+
+def run(job: tuple[str, int, dict, dict, str, str]) -> dict:
+    variant, seed, overrides, levers, episodes, params = job
+    from unittest import mock
+
     import torch
 
     from elastic_context.config import load_params
     from elastic_context.data.sim_graphs import load_textiles
-    from elastic_context.training.sim import evaluate, fit
+    from elastic_context.training import sim as training_sim
 
     torch.set_num_threads(1)
     cfg = load_params(params).train_sim.model_copy(update=overrides)
+    textiles = load_textiles(episodes)
+    module = functools.partial(LeverModule, steps_per_textile=textiles[0].actions.shape[0],
+                               **{**LEVER_DEFAULTS, **levers})
     started = time.perf_counter()
-    fitted = fit(load_textiles(episodes), cfg, variant, seed)
-    result = evaluate(fitted, variant, seed)
-    return {"variant": variant, "seed": seed, "set": overrides, "wall_s": time.perf_counter() - started,
+    with mock.patch.object(training_sim, "SimForceModule", module):
+        fitted = training_sim.fit(textiles, cfg, variant, seed)
+    result = training_sim.evaluate(fitted, variant, seed)
+    setting = {**overrides, **{f"lever.{k}": v for k, v in levers.items()}}
+    return {"variant": variant, "seed": seed, "set": setting, "wall_s": time.perf_counter() - started,
             "best_epoch": result.best_epoch, "force_mse": {f"{k:g}": v for k, v in result.force_mse.items()},
             "graph_mse": {f"{k:g}": v for k, v in result.graph_mse.items()},
             "val_rollout_force_mse": [row.get("val/rollout_force_mse") for row in fitted.best.history]}
@@ -66,7 +85,39 @@ def summarize(rows: list[dict]) -> dict:
                 if (a, b) == ("baseline", "ec1"):
                     entry["p_one_sided_ec1_lower"] = paired(y, x)["p_value_one_sided_t"]
         summary[key] = entry
+    reference = groups.get(REFERENCE, {}).get("ec1", {})
+    for key, entry in summary.items():
+        mine = groups[key].get("ec1", {})
+        seeds = sorted(set(reference) & set(mine))
+        if key == REFERENCE or not seeds:
+            continue
+        ks = [(s, k) for s in seeds for k in sorted(mine[s]["force_mse"])]
+        a = [mine[s]["force_mse"][k] for s, k in ks]
+        b = [reference[s]["force_mse"][k] for s, k in ks]
+        comparison = paired(a, b)
+        entry["ec1_vs_reference"] = {**ratio_of_means(a, b), "wins": comparison["wins"],
+                                     "p_one_sided_lower": comparison["p_value_one_sided_t"],
+                                     "p_two_sided": comparison["p_value_log_paired_t"]}
     return summary
+
+
+def markdown(summary: dict) -> str:
+    """One row per setting: ec1 against the reference run, and baseline/ec1 where the baseline ran."""
+    lines = ["| setting | ec1 force MSE [N²] | ec1 / reference (95 % CI) | wins / pairs | one-sided p | "
+             "baseline/ec1 | ec1 kept epochs | s per run |", "|---|---:|---:|---:|---:|---:|---|---:|"]
+    for key, entry in summary.items():
+        ec1 = entry["variants"].get("ec1")
+        if ec1 is None:
+            continue
+        versus = entry.get("ec1_vs_reference")
+        ratio = (f"{versus['ratio']:.2f} ({versus['ci95_low']:.2f}–{versus['ci95_high']:.2f})" if versus else "reference")
+        wins = f"{versus['wins']} / {versus['pairs']}" if versus else "—"
+        p = f"{versus['p_one_sided_lower']:.2g}" if versus and versus["p_one_sided_lower"] is not None else "—"
+        contrast = f"{entry['baseline_over_ec1']:.2f}×" if "baseline_over_ec1" in entry else "—"
+        name = ", ".join(f"{k} {v}" for k, v in json.loads(key).items()) or "today's (params.yaml)"
+        lines.append(f"| {name} | {ec1['force_mse_mean']:.4f} | {ratio} | {wins} | {p} | {contrast} | "
+                     f"{ec1['best_epochs']} | {ec1['wall_s_mean']:.0f} |")
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -74,16 +125,22 @@ def main() -> None:
     parser.add_argument("--episodes", default="data/sim/episodes")
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a train_sim value (YAML)")
+    parser.add_argument("--lever", action="append", default=[], metavar="KEY=VALUE",
+                        help=f"a LeverModule value ({', '.join(LEVER_DEFAULTS)})")
     parser.add_argument("--variants", nargs="+", default=["baseline", "oracle", "ec1"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("sim_design.jsonl"))
     args = parser.parse_args()
     overrides = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.set)}
+    levers = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.lever)}
+    if unknown := set(levers) - set(LEVER_DEFAULTS):
+        parser.error(f"--lever: unknown {sorted(unknown)}; known: {', '.join(LEVER_DEFAULTS)}")
+    setting = json.dumps({**overrides, **{f"lever.{k}": v for k, v in levers.items()}}, sort_keys=True)
     rows = [json.loads(line) for line in args.out.read_text().splitlines()] if args.out.is_file() else []
     done = {(r["variant"], r["seed"], json.dumps(r["set"], sort_keys=True)) for r in rows}
-    jobs = [(v, s, overrides, args.episodes, args.params) for s in args.seeds for v in args.variants
-            if (v, s, json.dumps(overrides, sort_keys=True)) not in done]
+    jobs = [(v, s, overrides, levers, args.episodes, args.params) for s in args.seeds for v in args.variants
+            if (v, s, setting) not in done]
     if jobs:
         with multiprocessing.get_context("spawn").Pool(min(args.workers, len(jobs))) as pool, open(args.out, "a") as out:
             for row in pool.imap_unordered(run, jobs):
@@ -104,6 +161,7 @@ def main() -> None:
                   f"one-sided p {entry['p_one_sided_ec1_lower']:.2g}")
         if "ec1_over_oracle" in entry:
             print(f"  ec1/oracle {entry['ec1_over_oracle']:.2f}×")
+    print(markdown(summary))
     print(json.dumps(summary))
 
 
