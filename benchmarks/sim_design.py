@@ -63,6 +63,19 @@ def run(job: tuple[str, int, dict, dict, str, str]) -> dict:
             "val_rollout_force_mse": [row.get("val/rollout_force_mse") for row in fitted.best.history]}
 
 
+def kept_validation(row: dict) -> float:
+    """The validation rollout force MSE of the kept epoch (selection by rollout keeps the lowest)."""
+    return min(value for value in row["val_rollout_force_mse"] if value is not None)
+
+
+def chosen_on_validation(summary: dict) -> str | None:
+    """The setting whose ec1 runs have the lowest mean validation rollout force MSE: chosen on the
+    validation textiles, never on the test pairs the rule of docs/benchmarks.md then checks."""
+    scored = {key: entry["variants"]["ec1"]["val_rollout_force_mse_mean"] for key, entry in summary.items()
+              if "ec1" in entry["variants"]}
+    return min(scored, key=scored.get) if scored else None
+
+
 def summarize(rows: list[dict]) -> dict:
     groups: dict[str, dict[str, dict[int, dict]]] = collections.defaultdict(lambda: collections.defaultdict(dict))
     for row in rows:
@@ -72,6 +85,7 @@ def summarize(rows: list[dict]) -> dict:
         entry = {"variants": {v: {"seeds": sorted(s), "force_mse_mean": float(np.mean([e for r in s.values() for e in r["force_mse"].values()])),
                                   "graph_mse_mean": float(np.mean([e for r in s.values() for e in r["graph_mse"].values()])),
                                   "best_epochs": [s[seed]["best_epoch"] for seed in sorted(s)],
+                                  "val_rollout_force_mse_mean": float(np.mean([kept_validation(r) for r in s.values()])),
                                   "wall_s_mean": float(np.mean([r["wall_s"] for r in s.values()]))}
                               for v, s in variants.items()}}
         for a, b in (("baseline", "ec1"), ("ec1", "oracle")):
@@ -101,22 +115,29 @@ def summarize(rows: list[dict]) -> dict:
     return summary
 
 
+def setting_name(key: str) -> str:
+    return ", ".join(f"{k} {v}" for k, v in json.loads(key).items()) or "today's (params.yaml)"
+
+
 def markdown(summary: dict) -> str:
     """One row per setting: ec1 against the reference run, and baseline/ec1 where the baseline ran."""
-    lines = ["| setting | ec1 force MSE [N²] | ec1 / reference (95 % CI) | wins / pairs | one-sided p | "
-             "baseline/ec1 | ec1 kept epochs | s per run |", "|---|---:|---:|---:|---:|---:|---|---:|"]
+    lines = ["| setting | ec1 validation rollout [N²] | ec1 force MSE [N²] | ec1 / reference (95 % CI) | wins / pairs | one-sided p | "
+             "baseline/ec1 | ec1 kept epochs | s per run |", "|---|---:|---:|---:|---:|---:|---:|---|---:|"]
     for key, entry in summary.items():
         ec1 = entry["variants"].get("ec1")
         if ec1 is None:
             continue
         versus = entry.get("ec1_vs_reference")
-        ratio = (f"{versus['ratio']:.2f} ({versus['ci95_low']:.2f}–{versus['ci95_high']:.2f})" if versus else "reference")
+        ratio = (f"{versus['ratio']:.2f} ({versus['ci95_low']:.2f}–{versus['ci95_high']:.2f})" if versus
+                 else "reference" if key == REFERENCE else "—")
         wins = f"{versus['wins']} / {versus['pairs']}" if versus else "—"
         p = f"{versus['p_one_sided_lower']:.2g}" if versus and versus["p_one_sided_lower"] is not None else "—"
         contrast = f"{entry['baseline_over_ec1']:.2f}×" if "baseline_over_ec1" in entry else "—"
-        name = ", ".join(f"{k} {v}" for k, v in json.loads(key).items()) or "today's (params.yaml)"
-        lines.append(f"| {name} | {ec1['force_mse_mean']:.4f} | {ratio} | {wins} | {p} | {contrast} | "
+        lines.append(f"| {setting_name(key)} | {ec1['val_rollout_force_mse_mean']:.4f} | {ec1['force_mse_mean']:.4f} | {ratio} | {wins} | {p} | {contrast} | "
                      f"{ec1['best_epochs']} | {ec1['wall_s_mean']:.0f} |")
+    chosen = chosen_on_validation(summary)
+    if chosen is not None:
+        lines += ["", f"Lowest ec1 validation rollout: {setting_name(chosen)}."]
     return "\n".join(lines)
 
 

@@ -124,6 +124,9 @@ def plot(path: Path, summary: list[dict]) -> None:
     ratios.axhline(PAPER_RATIO, color="grey", linestyle="--", label=f"paper, 2000 epochs ({PAPER_RATIO:.1f}×)")
     ratios.set(xscale="log", xlabel="training budget [epochs]", ylabel="baseline / ec1", title="95 % bootstrap intervals")
     ratios.legend(fontsize=8)
+    for axis in (errors, ratios):
+        axis.set_xticks(budgets, [str(b) for b in budgets])
+        axis.minorticks_off()
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
