@@ -107,6 +107,7 @@ def plot(path: Path, summary: list[dict]) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     budgets = [row["budget"] for row in summary]
     fig, (errors, ratios) = plt.subplots(1, 2, figsize=(10, 4))
@@ -126,7 +127,7 @@ def plot(path: Path, summary: list[dict]) -> None:
     ratios.legend(fontsize=8)
     for axis in (errors, ratios):
         axis.set_xticks(budgets, [str(b) for b in budgets])
-        axis.minorticks_off()
+        axis.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")

@@ -79,11 +79,14 @@ def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path
 def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, tmp_path):
     sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     declared = json.loads((tmp_path / "reports" / "table1.json").read_text())
-    assert set(declared) == {"force_mse", "force_std", "graph_mse", "graph_std", "baseline_over_ec1"}
+    assert set(declared) == {"force_mse", "force_std", "graph_mse", "graph_std", "baseline_over_ec1",
+                             "baseline_over_ec1_rms"}
     assert declared["force_mse"] == {"baseline": 4.5, "ec1": 0.8125}  # means over the 4 (seed, textile) pairs
     assert declared["graph_mse"] == {"baseline": 100.0, "ec1": 100.0}  # 1e-4 m² in mm²
     ratio = declared["baseline_over_ec1"]
     assert set(ratio) == {"ratio", "ci_low", "ci_high", "p_one_sided"} and math.isclose(ratio["ratio"], 4.5 / 0.8125)
+    # the RMS reading: mean √MSE, baseline (2 + 1 + 3 + 2) / 4 over ec1 (1 + 0.5 + 1 + 1) / 4
+    assert math.isclose(declared["baseline_over_ec1_rms"]["ratio"], 2.0 / 0.875)
     detail = json.loads((tmp_path / "reports" / "table1_detail.json").read_text())
     assert ratio["p_one_sided"] == detail["comparisons"]["ec1_vs_baseline"]["per_textile"]["p_value_one_sided_t"]
 
@@ -91,6 +94,31 @@ def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, t
         for key, value in tree.items():
             yield from keys(value, f"{prefix}{key}.") if isinstance(value, dict) else [f"{prefix}{key}"]
     assert all(" " not in key and not key.split(".")[-1].isdigit() for key in keys(declared))
+
+
+def runs_with_errors(errors: list[float]) -> dict:
+    """baseline, oracle and ec1 with the same force MSEs on every test textile of one seed."""
+    per_textile = {str(k): {"force_mse": e, "graph_mse": 1e-4} for k, e in enumerate(errors)}
+    return {variant: {0: {"per_textile": per_textile}} for variant in ("oracle", "baseline", "ec1")}
+
+
+def test_the_paper_units_are_read_by_how_their_spread_matches_ours():
+    # MSEs 1 and 4: std/mean 0.85 (ddof 1); their roots 1 and 2: 0.47. The paper's rows: 0.77, 1.15, 1.12.
+    skewed_once = sim.units_reading(runs_with_errors([1.0, 4.0]))
+    assert math.isclose(skewed_once["mse_spread"]["ec1"], math.sqrt(4.5) / 2.5)
+    assert math.isclose(skewed_once["rms_spread"]["ec1"], math.sqrt(0.5) / 1.5)
+    assert skewed_once["supported"] == "mse"
+    # MSEs 0.01 and 1: 1.39; their roots 0.1 and 1: 1.16, now the closer one
+    assert sim.units_reading(runs_with_errors([0.01, 1.0]))["supported"] == "rms"
+
+
+def test_the_units_sentence_names_the_reading_its_numbers_chose(metrics, tmp_path):
+    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
+    text = (tmp_path / "reports" / "table1.md").read_text()
+    supported = summary["units_reading"]["supported"]
+    assert "## Both readings of the paper's units" in text
+    assert f"the paper's numbers read as {'MSEs' if supported == 'mse' else 'RMS errors'}" in text
+    assert f"{summary['rms_ratio_intervals']['baseline_over_ec1']['ratio']:.2f}×" in text
 
 
 def test_report_reads_exactly_the_runs_of_the_params(metrics, tmp_path):
@@ -107,8 +135,8 @@ def test_index_html_is_self_contained(metrics, tmp_path):
     html.write_index(tmp_path / "reports" / "index.html", "Results", "intro *with* `code`",
                      [tmp_path / "reports" / "table1.md"], [("a caption", extra)])
     page = (tmp_path / "reports" / "index.html").read_text()
-    # Table I, its ratio table and its paired comparisons; Fig. 5, the error-by-k figure and the extra one
-    assert page.count("<table>") == 3 and "<em>with</em>" in page and "<code>code</code>" in page
+    # Table I, its ratio table, both unit readings and its paired comparisons; Fig. 5, the error-by-k figure and the extra one
+    assert page.count("<table>") == 4 and "<em>with</em>" in page and "<code>code</code>" in page
     assert page.count('src="data:image/png;base64,') == 3
     assert 'src="figures' not in page and "http" not in page.split("<body>")[1]
 

@@ -52,16 +52,39 @@ def compare(runs: dict[str, dict[int, dict]], a: str, b: str) -> dict:
     return {"per_seed": per_seed, "per_textile": per_textile}
 
 
-def ratio_interval(runs: dict[str, dict[int, dict]], numerator: str, denominator: str) -> dict:
-    """Ratio of mean force MSEs over the (seed, test textile) pairs with its bootstrap interval,
-    and the same ratio within each seed."""
-    pairs = textile_pairs(runs, numerator, denominator)
+def ratio_interval(runs: dict[str, dict[int, dict]], numerator: str, denominator: str, reading: str = "mse") -> dict:
+    """Ratio of mean force errors over the (seed, test textile) pairs with its bootstrap interval,
+    and the same ratio within each seed. `reading`: "mse" compares mean MSEs [N²]; "rms" compares
+    mean root-MSEs [N] (each pair's rollout RMS force error), the paper's [N] read literally."""
+    transform = {"mse": np.asarray, "rms": np.sqrt}[reading]
+    pairs = [(s, k, float(transform(x)), float(transform(y))) for s, k, x, y in textile_pairs(runs, numerator, denominator)]
     result = ratio_of_means([x for _, _, x, _ in pairs], [y for _, _, _, y in pairs])
     result["per_seed"] = {str(seed): float(np.mean([x for s, _, x, _ in pairs if s == seed])
                                            / np.mean([y for s, _, _, y in pairs if s == seed]))
                           for seed in sorted({s for s, _, _, _ in pairs})}
     result["min_per_seed"] = min(result["per_seed"].values())
     return result
+
+
+def spread(values) -> float:
+    """std (ddof = 1) / mean: how skewed a column of errors is across test textiles."""
+    return sample_std(values) / float(np.mean(values))
+
+
+def units_reading(runs: dict[str, dict[int, dict]]) -> dict | None:
+    """Which reading of the paper's units its own numbers support: the spread (std/mean) of each of
+    its Table I force rows against ours as MSEs and as RMS errors (√MSE per test textile); the
+    reading whose spreads lie closer (mean |log| of the paper's over ours) is the supported one. A
+    squared error is skewed across textiles, its root much less, so the spread tells them apart."""
+    shown = [v for v in ORDER if v in runs and v in PAPER_TABLE_1]
+    if not shown:
+        return None
+    force = {v: np.array([e["force_mse"] for run in runs[v].values() for e in run["per_textile"].values()]) for v in shown}
+    paper = {v: PAPER_TABLE_1[v][0][1] / PAPER_TABLE_1[v][0][0] for v in shown}
+    ours = {"mse": {v: spread(force[v]) for v in shown}, "rms": {v: spread(np.sqrt(force[v])) for v in shown}}
+    distance = {reading: float(np.mean([abs(np.log(paper[v] / spreads[v])) for v in shown])) for reading, spreads in ours.items()}
+    return {"paper_spread": paper, "mse_spread": ours["mse"], "rms_spread": ours["rms"], "distance": distance,
+            "supported": min(distance, key=distance.get)}
 
 
 def error_by_k_extremes(seeds: dict[int, dict]) -> dict | None:
@@ -87,9 +110,11 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
                          "graph_mse_mean": float(np.mean(graph)), "graph_mse_std": sample_std(graph)}
     comparisons = {f"{a}_vs_{b}": compare(runs, a, b) for a, b in COMPARISONS if a in runs and b in runs}
     intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b) for a, b in RATIOS if a in runs and b in runs}
+    rms_intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b, "rms") for a, b in RATIOS if a in runs and b in runs}
     ratios = {key: interval["ratio"] for key, interval in intervals.items()}
     extra = {"baseline_error_by_k": error_by_k_extremes(runs["baseline"])} if "baseline" in runs else {}
-    return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "comparisons": comparisons, **extra,
+    return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "rms_ratio_intervals": rms_intervals,
+            "units_reading": units_reading(runs), "comparisons": comparisons, **extra,
             "paper_ratios": {f"{a}_over_{b}": PAPER_TABLE_1[a][0][0] / PAPER_TABLE_1[b][0][0] for a, b in RATIOS}}
 
 
@@ -108,6 +133,8 @@ def declared_metrics(summary: dict) -> dict:
         comparison, name, source = tests[key]
         declared[key] = {"ratio": interval["ratio"], "ci_low": interval["ci95_low"], "ci_high": interval["ci95_high"],
                          name: summary["comparisons"][comparison]["per_textile"][source]}
+    for key, interval in summary.get("rms_ratio_intervals", {}).items():
+        declared[f"{key}_rms"] = {"ratio": interval["ratio"], "ci_low": interval["ci95_low"], "ci_high": interval["ci95_high"]}
     return declared
 
 
@@ -136,6 +163,7 @@ def markdown(summary: dict) -> str:
         lines.append(f"| {key.replace('_over_', ' / ')} | {interval['ratio']:.2f}× | "
                      f"{interval['ci95_low']:.2f}–{interval['ci95_high']:.2f} | {per_seed} | "
                      f"{summary['paper_ratios'][key]:.2f}× |")
+    lines += units_section(summary)
     lines += reading(summary)
     if summary["comparisons"]:
         lines += ["", "## Paired comparisons (same test textiles per seed)", "",
@@ -213,6 +241,41 @@ def reading(summary: dict) -> list[str]:
         else:
             lines.append(numbers + f"; less than {EXTREMES_FACTOR:g}×, so its error is not concentrated at the "
                                    "extremes of k.")
+    return lines
+
+
+def units_section(summary: dict) -> list[str]:
+    """Both readings of the paper's units side by side, and the one sentence its numbers choose."""
+    intervals, rms = summary.get("ratio_intervals", {}), summary.get("rms_ratio_intervals", {})
+    units = summary.get("units_reading")
+    if not intervals or not units:
+        return []
+    lines = ["", "## Both readings of the paper's units", "",
+             "The paper's text calls its errors MSEs; its table prints them in [N] and [m]. As MSEs, its ratio compares",
+             "with our ratio of mean force MSEs [N²]; as root-mean-square errors, with our ratio of mean RMS force",
+             "errors [N] (√MSE of each (seed, test textile) rollout, then the mean). Both over the same pairs, 95 %",
+             "bootstrap intervals as above.", "",
+             "| ratio | MSE reading [N²] (95 % interval) | RMS reading [N] (95 % interval) | paper |", "|---|---:|---:|---:|"]
+    for key, interval in intervals.items():
+        root = rms[key]
+        lines.append(f"| {key.replace('_over_', ' / ')} | {interval['ratio']:.2f}× ({interval['ci95_low']:.2f}–"
+                     f"{interval['ci95_high']:.2f}) | {root['ratio']:.2f}× ({root['ci95_low']:.2f}–{root['ci95_high']:.2f}) | "
+                     f"{summary['paper_ratios'][key]:.2f}× |")
+    paper = list(units["paper_spread"].values())
+    supported = units["supported"]
+    other = "rms" if supported == "mse" else "mse"
+    name = {"mse": "MSEs", "rms": "RMS errors"}
+    compared = {"mse": "our MSE ratio", "rms": "our RMS ratio"}
+    key = "baseline_over_ec1" if "baseline_over_ec1" in intervals else next(iter(intervals))
+    ours = {"mse": intervals[key]["ratio"], "rms": rms[key]["ratio"]}
+    lines += ["", f"- The spread of the paper's force rows across test textiles (std/mean {min(paper):.2f}–{max(paper):.2f}) "
+                  f"is closer to that of our {name[supported]} ({min(units[supported + '_spread'].values()):.2f}–"
+                  f"{max(units[supported + '_spread'].values()):.2f}; mean |log ratio| {units['distance'][supported]:.2f}) "
+                  f"than to that of our {name[other]} ({min(units[other + '_spread'].values()):.2f}–"
+                  f"{max(units[other + '_spread'].values()):.2f}; {units['distance'][other]:.2f}): the paper's numbers read "
+                  f"as {name[supported]}" + (", as its text says" if supported == "mse" else ", as its column units say")
+              + f", so its {summary['paper_ratios'][key]:.2f}× {key.replace('_over_', '/')} compares with "
+                f"{compared[supported]}, {ours[supported]:.2f}×."]
     return lines
 
 
