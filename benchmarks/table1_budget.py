@@ -103,11 +103,9 @@ def markdown(summary: list[dict]) -> str:
 
 
 def plot(path: Path, summary: list[dict]) -> None:
-    import matplotlib
+    from matplotlib.ticker import NullLocator
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import matplotlib.ticker
+    from elastic_context.plots.figure import plt, save_figure
 
     budgets = [row["budget"] for row in summary]
     fig, (errors, ratios) = plt.subplots(1, 2, figsize=(10, 4))
@@ -127,11 +125,8 @@ def plot(path: Path, summary: list[dict]) -> None:
     ratios.legend(fontsize=8)
     for axis in (errors, ratios):
         axis.set_xticks(budgets, [str(b) for b in budgets])
-        axis.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
+        axis.xaxis.set_minor_locator(NullLocator())
+    save_figure(fig, path, dpi=120)
 
 
 def main() -> None:
