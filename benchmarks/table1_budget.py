@@ -5,13 +5,14 @@ with the weights each shorter budget would have kept, so every budget is measure
     python benchmarks/table1_budget.py --params paper.yaml --episodes <paper episodes> --budgets 50 150 500 \\
         [--variants baseline ec1] [--seeds 0 1 2] [--out docs/table1_budget.jsonl] [--figure docs/table1_budget.png]
 
-A run trains `max(--budgets)` epochs through the pipeline's own `fit`, at the params'
-train_sim.threads (the pipeline's arithmetic), and keeps the best-validation weights at every
-budget (`fit`'s milestones: what a run of that many epochs would have kept, since selection only
-looks back and every budget is a multiple of val_rollout_every). Each budget's weights roll out
-on the run's test textiles. Runs go one at a time, each appended to `--out` as it ends (one JSON
-line: per budget the kept epoch and the rollout force and graph MSE per test textile), and a run
-already in `--out` is not redone, so a killed sweep resumes at its next run.
+A run trains `max(--budgets)` epochs through the pipeline's own `fit` and keeps the
+best-validation weights at every budget (`fit`'s milestones: what a run of that many epochs would
+have kept, since selection only looks back and every budget is a multiple of val_rollout_every).
+Each budget's weights roll out on the run's test textiles. `--workers` runs go side by side at
+`--threads` torch threads each (the fused kernels' results do not depend on the thread count:
+tests/test_fused.py). Each run is written to `--out` as it ends (one JSON line: per budget the
+kept epoch and the rollout force and graph MSE per test textile), and a run already in `--out` is
+not redone, so a killed sweep resumes at its next run.
 
 Then, per budget, over every (seed, test textile) pair: each variant's mean force MSE [N²],
 baseline/ec1 as a ratio of mean MSEs and as a ratio of mean root-MSEs [N] (the two readings of the
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import time
 from pathlib import Path
 
@@ -34,7 +36,8 @@ from elastic_context.reports.stats import paired, ratio_of_means
 PAPER_RATIO = 3.169 / 0.269  # the paper's Table I: baseline over ec1, force error
 
 
-def train(variant: str, seed: int, budgets: list[int], params: str, episodes: str) -> dict:
+def train(job: tuple[str, int, list[int], str, str, int]) -> dict:
+    variant, seed, budgets, params, episodes, threads = job
     import torch
 
     from elastic_context.config import load_params
@@ -42,7 +45,7 @@ def train(variant: str, seed: int, budgets: list[int], params: str, episodes: st
     from elastic_context.training.sim import evaluate, fit
 
     cfg = load_params(params).train_sim.model_copy(update={"epochs": max(budgets)})
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(threads)
     started = time.perf_counter()
 
     def report(epoch: int, metrics: dict, _ended_ms: int) -> None:
@@ -60,7 +63,7 @@ def train(variant: str, seed: int, budgets: list[int], params: str, episodes: st
         result = evaluate(fitted, variant, seed)
         by_budget[str(budget)] = {"best_epoch": best_epoch, "force_mse": {f"{k:g}": v for k, v in result.force_mse.items()},
                                   "graph_mse": {f"{k:g}": v for k, v in result.graph_mse.items()}}
-    return {"variant": variant, "seed": seed, "threads": cfg.threads, "wall_s": time.perf_counter() - started,
+    return {"variant": variant, "seed": seed, "threads": threads, "wall_s": time.perf_counter() - started,
             "by_budget": by_budget, "val_rollout_force_mse": [row.get("val/rollout_force_mse") for row in fitted.best.history]}
 
 
@@ -136,6 +139,8 @@ def main() -> None:
     parser.add_argument("--budgets", type=int, nargs="+", default=[50, 150, 500])
     parser.add_argument("--variants", nargs="+", default=["baseline", "ec1"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--workers", type=int, default=2, help="runs side by side")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
     parser.add_argument("--out", type=Path, default=Path("table1_budget.jsonl"))
     parser.add_argument("--figure", type=Path, default=Path("table1_budget.png"))
     args = parser.parse_args()
@@ -146,15 +151,16 @@ def main() -> None:
     done = {(row["variant"], row["seed"]) for row in rows}
     todo = [(variant, seed) for seed in args.seeds for variant in args.variants if (variant, seed) not in done]
     started = time.perf_counter()
-    for position, (variant, seed) in enumerate(todo, 1):
-        row = train(variant, seed, budgets, args.params, args.episodes)
-        stored.append(row)
-        rows.append(row)
-        with atomic_path(args.out) as tmp:
-            Path(tmp).write_text("".join(json.dumps(r) + "\n" for r in stored))
-        elapsed = time.perf_counter() - started
-        print(f"run {position}/{len(todo)} ({variant} seed {seed}) done in {row['wall_s'] / 60:.1f} min; "
-              f"ETA {elapsed / position * (len(todo) - position) / 60:.0f} min", flush=True)
+    jobs = [(variant, seed, budgets, args.params, args.episodes, args.threads) for variant, seed in todo]
+    with multiprocessing.get_context("spawn").Pool(max(1, min(args.workers, len(jobs)))) as pool:
+        for position, row in enumerate(pool.imap_unordered(train, jobs), 1):
+            stored.append(row)
+            rows.append(row)
+            with atomic_path(args.out) as tmp:
+                Path(tmp).write_text("".join(json.dumps(r) + "\n" for r in stored))
+            elapsed = time.perf_counter() - started
+            print(f"run {position}/{len(todo)} ({row['variant']} seed {row['seed']}) done in {row['wall_s'] / 60:.1f} min; "
+                  f"ETA {elapsed / position * (len(todo) - position) / 60:.0f} min", flush=True)
     summary = summarize(rows, budgets)
     print(markdown(summary))
     if summary:
