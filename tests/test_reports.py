@@ -110,6 +110,7 @@ def test_the_paper_units_are_read_by_how_their_spread_matches_ours():
     assert skewed_once["supported"] == "mse"
     # MSEs 0.01 and 1: 1.39; their roots 0.1 and 1: 1.16, now the closer one
     assert sim.units_reading(runs_with_errors([0.01, 1.0]))["supported"] == "rms"
+    assert sim.units_reading(runs_with_errors([0.5])) is None  # one test textile: no spread, no sentence
 
 
 def test_the_units_sentence_names_the_reading_its_numbers_chose(metrics, tmp_path):

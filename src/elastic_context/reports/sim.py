@@ -76,10 +76,11 @@ def units_reading(runs: dict[str, dict[int, dict]]) -> dict | None:
     its Table I force rows against ours as MSEs and as RMS errors (√MSE per test textile); the
     reading whose spreads lie closer (mean |log| of the paper's over ours) is the supported one. A
     squared error is skewed across textiles, its root much less, so the spread tells them apart."""
-    shown = [v for v in ORDER if v in runs and v in PAPER_TABLE_1]
+    force = {v: np.array([e["force_mse"] for run in runs[v].values() for e in run["per_textile"].values()])
+             for v in ORDER if v in runs and v in PAPER_TABLE_1}
+    shown = [v for v, errors in force.items() if errors.size > 1 and np.ptp(errors) > 0]  # a spread needs two distinct errors
     if not shown:
         return None
-    force = {v: np.array([e["force_mse"] for run in runs[v].values() for e in run["per_textile"].values()]) for v in shown}
     paper = {v: PAPER_TABLE_1[v][0][1] / PAPER_TABLE_1[v][0][0] for v in shown}
     ours = {"mse": {v: spread(force[v]) for v in shown}, "rms": {v: spread(np.sqrt(force[v])) for v in shown}}
     distance = {reading: float(np.mean([abs(np.log(paper[v] / spreads[v])) for v in shown])) for reading, spreads in ours.items()}
