@@ -159,3 +159,31 @@ def test_processes_that_open_a_new_store_together_all_succeed(tmp_path):
     outputs = [process.communicate(timeout=180) for process in processes]
     assert [process.returncode for process in processes] == [0] * 4, [err[-500:] for _, err in outputs]
     assert {out.strip() for out, _ in outputs} == {"1"}  # one experiment, created once
+
+
+def test_a_run_that_loses_the_race_to_insert_its_dataset_links_the_one_another_run_inserted(target, monkeypatch):
+    """Runs that start together on a new store both find their dataset missing and insert it; the
+    second insert fails on MLflow's unique key (what the matrix's Dask workers hit)."""
+    import sqlalchemy.exc
+    from mlflow.tracking import MlflowClient
+
+    client, run_target = target
+    log_inputs = MlflowClient.log_inputs
+    tries = []
+
+    def losing_the_race_once(self, run_id, datasets=None, models=None):
+        tries.append(run_id)
+        if len(tries) == 1:  # the other run inserts the dataset between this run's lookup and insert
+            other = tracking.start_run(client, run_target.experiment_id, "ec1-seed1", {})
+            log_inputs(client, other.info.run_id, datasets=datasets)
+            raise sqlalchemy.exc.IntegrityError("INSERT INTO datasets", {}, Exception(
+                "UNIQUE constraint failed: datasets.experiment_id, datasets.name, datasets.digest"))
+        return log_inputs(self, run_id, datasets=datasets, models=models)
+
+    monkeypatch.setattr(MlflowClient, "log_inputs", losing_the_race_once)
+    live = tracking.LiveRun.begin(run_target.spec("ec1-seed0", {"seed": "0"}, {"lr": 0.01}, summary))
+
+    assert len(tries) == 2 and tries[0] == tries[1] == live.run_id
+    linked = {name: [(d.dataset.name, d.dataset.digest) for d in client.get_run(run.info.run_id).inputs.dataset_inputs]
+              for name in ("ec1-seed0", "ec1-seed1") for run in runs_named(client, run_target, name)}
+    assert linked == {"ec1-seed0": [("data/x", "md5x")], "ec1-seed1": [("data/x", "md5x")]}

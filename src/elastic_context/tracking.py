@@ -197,6 +197,18 @@ def dataset_inputs(datasets: dict[str, str]) -> list:
                          tags=[InputTag("mlflow.data.context", "training")]) for path, digest in datasets.items()]
 
 
+def log_datasets(client, run_id: str, datasets: dict[str, str]) -> None:
+    """The run's dataset inputs. MLflow looks a dataset up and inserts it if missing without a lock,
+    so runs that start together on a new store (the matrix on Dask workers, queued experiments)
+    race to insert the same one and all but one fail on the unique key; the losers' second try
+    finds the winner's row and only links it."""
+    inputs = dataset_inputs(datasets)
+    try:
+        client.log_inputs(run_id, datasets=inputs)
+    except Exception:  # SQLAlchemy's IntegrityError on a SQLite store, a REST error from a server
+        client.log_inputs(run_id, datasets=inputs)
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """A run for the process that trains it to create: where (`uri`, `experiment_id`), its name, tags,
@@ -259,7 +271,7 @@ class LiveRun:
             run = start_run(client, spec.experiment_id, spec.name, spec.tags)
             client.log_batch(run.info.run_id, params=[Param(key, str(value)) for key, value in spec.params.items()])
             if spec.datasets:
-                client.log_inputs(run.info.run_id, datasets=dataset_inputs(spec.datasets))
+                log_datasets(client, run.info.run_id, spec.datasets)
         except Exception as error:  # MLflow raises many types (REST, SQLAlchemy, OSError)
             raise TrackingError(f"MLflow tracking store {spec.uri}: cannot start run {spec.name}: "
                                 f"{str(error).splitlines()[0][:200]}") from None
