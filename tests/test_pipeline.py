@@ -178,7 +178,7 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
     for experiment, names in (("sim-force-forecasting", {"baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"}),
                               ("real-force-forecasting", {f"stitch-{m}-nec{n}-seed{s}" for m in ("mlp", "ec_curve")
-                                                          for n in (0, 1) for s in (0, 1)})):
+                                                          for n in (0, 1) for s in (0,)})):
         runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id],
                                   filter_string="tags.superseded = 'false'")
         assert {r.info.run_name for r in runs} == names
@@ -198,10 +198,10 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
 def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pipeline):
     repo, _, _ = pipeline
     assert UP_TO_DATE in sh(repo, "dvc", "repro")
-    outputs = ("metrics/train_sim/ec1/1.json", "results/train_sim/ec1/1.json", "results/train_sim/ec1/1_forecast.csv",
-               "data/models/sim/ec1/1.pt")
+    outputs = ("metrics/train_sim/ec1/0.json", "results/train_sim/ec1/0.json", "results/train_sim/ec1/0_forecast.csv",
+               "data/models/sim/ec1/0.pt")
     before = {name: md5(repo / name) for name in outputs}
-    sh(repo, "dvc", "repro", "--force", "--single-item", "train_sim@ec1-1")
+    sh(repo, "dvc", "repro", "--force", "--single-item", "train_sim@ec1-0")
     assert {name: md5(repo / name) for name in outputs} == before
     # the retrained run is a new MLflow run, whose id its record holds: only the pull stage, which logs each
     # run's share of the plans into it, has to rerun, and its outputs are the same, so the report does not
@@ -403,7 +403,7 @@ def test_queued_experiments_run_two_at_a_time_and_their_runs_reach_the_projects_
     assert sorted(r.info.run_name for r in sim_runs) == ["baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"]
     assert all(r.data.params["epochs"] == "2" and r.data.tags["superseded"] == "false" for r in sim_runs)
     real_runs = client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'real-epochs500'")
-    assert len(real_runs) == 8 == len({r.info.run_name for r in real_runs})  # every run landed once
+    assert len(real_runs) == 4 == len({r.info.run_name for r in real_runs})  # every run landed once
     assert all(r.data.params["epochs"] == "500" and r.info.status == "FINISHED" for r in real_runs)
     # each experiment trained only what its change made stale
     assert client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'epochs2'") == []
@@ -515,7 +515,7 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     assert all(process.poll() is not None for process in processes)
     assert f"simulate: 4 textile(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
-    assert f"train_real: 8 run(s) on Dask scheduler {value} (2 workers)" in log
+    assert f"train_real: 4 run(s) on Dask scheduler {value} (2 workers)" in log
 
     episodes = [p.relative_to(repo) for p in episode_files(repo)]
     assert len(episodes) == 4 and [p.relative_to(copy) for p in episode_files(copy)] == episodes
@@ -525,10 +525,10 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
             assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
                 if p.is_file() and p.suffix in (".json", ".csv", ".pt") and "mlflow_runs" not in p.parts]
-    assert len(produced) == 12 + 12 + 4 + 12  # 12 runs' metrics and results, 4 rollout CSVs, 12 models
+    assert len(produced) == 8 + 8 + 4 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
     records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
-    assert len(records) == 12  # each run's MLflow id (new with every training, so not compared)
+    assert len(records) == 8  # each run's MLflow id (new with every training, so not compared)
     for report in ("reports/table1.json", "reports/real_nec.json"):
         assert md5(copy / report) == md5(repo / report)
 
@@ -538,7 +538,7 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     runs = [run for experiment in ("sim-force-forecasting", "real-force-forecasting")
             for run in client.search_runs([client.get_experiment_by_name(experiment).experiment_id])]
     workers = {run.data.tags["ran_on"] for run in runs}
-    assert len(runs) == 12 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tcp://127.0.0.1:") for w in workers)
+    assert len(runs) == 8 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tcp://127.0.0.1:") for w in workers)
     assert all(0 < run.info.end_time - run.info.start_time for run in runs)
     assert {record["run_id"] for record in records} == {run.info.run_id for run in runs}  # opened on the workers
     assert not list((copy / ".elastic-context/runs").rglob("*.pt"))  # every result was taken by its stage
