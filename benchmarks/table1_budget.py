@@ -17,7 +17,10 @@ not redone, so a killed sweep resumes at its next run.
 Then, per budget, over every (seed, test textile) pair: each variant's mean force MSE [N²],
 baseline/ec1 as a ratio of mean MSEs and as a ratio of mean root-MSEs [N] (the two readings of the
 paper's units), each with the 95 % bootstrap interval of reports/stats.py, and the one-sided paired
-t-test on log MSE (ec1 lower). A markdown table on stdout, the figure at `--figure`.
+t-test on log MSE (ec1 lower). A markdown table on stdout, the figure at `--figure`; with `--docs`,
+the table, the findings chosen by its numbers and the README's one-paragraph summary are written
+into docs/table1_paper.md (between its markers) and README.md (tests/test_table1_budget.py checks
+that the committed ones are what the committed JSONL gives).
 """
 
 from __future__ import annotations
@@ -34,6 +37,11 @@ from elastic_context.io import atomic_path
 from elastic_context.reports.stats import paired, ratio_of_means
 
 PAPER_RATIO = 3.169 / 0.269  # the paper's Table I: baseline over ec1, force error
+EC1_BAR = 0.015  # N²: the ec1 rollout force MSE that issue #22 asks of the paper-scale training
+LATE_FRACTION = 0.9  # a kept epoch in the last tenth of the longest budget: longer training might still help
+SECTION_BEGIN = "<!-- from here to its end marker: written by `benchmarks/table1_budget.py --docs` -->"
+SECTION_END = "<!-- end of what `benchmarks/table1_budget.py --docs` writes -->"
+README_LEAD = "**At the paper's scale**"
 
 
 def train(job: tuple[str, int, list[int], str, str, int]) -> dict:
@@ -132,6 +140,96 @@ def plot(path: Path, summary: list[dict]) -> None:
     save_figure(fig, path, dpi=120)
 
 
+def interval(ratio: dict) -> str:
+    return f"{ratio['ratio']:.2f}× ({ratio['ci95_low']:.2f}–{ratio['ci95_high']:.2f})"
+
+
+def findings(rows: list[dict], summary: list[dict], planned_seeds: list[int]) -> str:
+    """The docs' block: which runs, the table, the figure, and one bullet per finding, each worded
+    by the numbers it states (the longest budget against the one before it, and against the paper)."""
+    previous, last = summary[-2], summary[-1]
+    seeds, budgets = last["seeds"], [row["budget"] for row in summary]
+    minutes = sorted(row["wall_s"] / 60 for row in rows)
+    late = sum(1 for row in rows if row["by_budget"][str(last["budget"])]["best_epoch"] >= LATE_FRACTION * last["budget"])
+    missing = [seed for seed in planned_seeds if seed not in seeds]
+    mse = last["mse_ratio"]
+    grows = mse["ratio"] > previous["mse_ratio"]["ratio"]
+    overlaps = mse["ci95_low"] <= previous["mse_ratio"]["ci95_high"] and previous["mse_ratio"]["ci95_low"] <= mse["ci95_high"]
+    where_paper = ("inside" if mse["ci95_low"] <= PAPER_RATIO <= mse["ci95_high"]
+                   else "above" if PAPER_RATIO > mse["ci95_high"] else "below")
+    ec1 = last["ec1_force_mse"]
+    lines = [
+        f"{len(rows)} runs (seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}), "
+        + (f"{minutes[0]:.0f} min" if f"{minutes[0]:.0f}" == f"{minutes[-1]:.0f}" else f"{minutes[0]:.0f}–{minutes[-1]:.0f} min")
+        + " per run."
+        + (f" Seed{'s' if len(missing) > 1 else ''} {', '.join(map(str, missing))} of the planned "
+           f"{', '.join(map(str, planned_seeds))} have not run yet: the same command runs them (runs already in the "
+           f"JSONL are not redone), and until then the table is over {last['pairs']} (seed, unseen textile) pairs."
+           if missing else ""), "",
+        "Force MSE [N²]: means over the (seed, unseen textile) pairs; both readings of the paper's units with 95 % "
+        "bootstrap intervals; p: one-sided paired t-test on log MSE, ec1 lower:", "",
+        markdown(summary), "",
+        "![Table I against the training budget](table1_budget.png)", "",
+        f"- ec1's rollout force MSE is " + ", ".join(f"{row['ec1_force_mse']:.4f}" for row in summary)
+        + f" N² at {', '.join(map(str, budgets))} epochs: "
+        + (f"at or below the {EC1_BAR} N² the issue asks for." if ec1 <= EC1_BAR else f"above the {EC1_BAR} N² the issue asks for."),
+        f"- The baseline's is " + ", ".join(f"{row['baseline_force_mse']:.3f}" for row in summary) + " N².",
+        f"- Baseline/ec1 as MSEs: " + " → ".join(interval(row["mse_ratio"]) for row in summary)
+        + "; as RMS errors: " + " → ".join(interval(row["rms_ratio"]) for row in summary) + ". "
+        + f"From {previous['budget']} to {last['budget']} epochs the MSE ratio {'grows' if grows else 'falls'}, "
+        + ("but its interval overlaps the shorter budget's." if overlaps else "and the two intervals do not overlap.")
+        + f" The paper's {PAPER_RATIO:.1f}× (2000 epochs) lies {where_paper} the {last['budget']}-epoch interval.",
+        f"- {late} of the {len(rows)} runs kept an epoch from the last tenth of the {last['budget']} "
+        f"(kept epochs in the table){': longer training might still lower their error' if late else ''}.",
+    ]
+    return "\n".join(lines)
+
+
+def readme_paragraph(summary: list[dict], planned_seeds: list[int]) -> str:
+    """The README's summary, in words only (the README states no run's numbers), each clause chosen
+    by the same numbers as `findings`."""
+    import textwrap
+
+    previous, last = summary[-2], summary[-1]
+    mse = last["mse_ratio"]
+    lower = (last["ec1_force_mse"] < previous["ec1_force_mse"] and last["baseline_force_mse"] < previous["baseline_force_mse"])
+    grows = mse["ratio"] > previous["mse_ratio"]["ratio"]
+    apart = mse["ci95_low"] > previous["mse_ratio"]["ci95_high"]
+    errors = "lowers both errors" if lower else "does not lower both errors"
+    trend = (f"{errors} and widens the gap" if grows and apart else
+             f"{errors} and widens the gap only within its uncertainty" if grows else f"{errors} and does not widen the gap")
+    separates = ("EC still separates clearly from the baseline" if mse["ci95_low"] > 1
+                 else "EC does not separate clearly from the baseline")
+    against_paper = ("by less than the paper reports" if PAPER_RATIO > mse["ci95_high"] else
+                     "as far as the paper reports" if mse["ci95_low"] <= PAPER_RATIO else "by more than the paper reports")
+    scope = ("" if last["seeds"] == planned_seeds else
+             f", its longest training on {len(last['seeds'])} of {len(planned_seeds)} seeds so far")
+    return "\n".join(textwrap.wrap(
+        f"{README_LEAD} (`make exp PROFILE=paper`{scope}) {separates}, {against_paper}, and training longer {trend}: "
+        "details in [docs/table1_paper.md](docs/table1_paper.md).", 100))
+
+
+def replace_between(text: str, begin: str, end: str, block: str, where: Path) -> str:
+    if begin not in text or end not in text:
+        raise SystemExit(f"{where}: no '{begin}' … '{end}' markers to write between")
+    head, rest = text.split(begin, 1)
+    return head + begin + "\n" + block + "\n" + end + rest.split(end, 1)[1]
+
+
+def write_docs(doc: Path, readme: Path, rows: list[dict], summary: list[dict], planned_seeds: list[int]) -> None:
+    text = replace_between(doc.read_text(), SECTION_BEGIN, SECTION_END, findings(rows, summary, planned_seeds), doc)
+    with atomic_path(doc) as tmp:
+        Path(tmp).write_text(text)
+    lines = readme.read_text().split("\n")
+    start = next((i for i, line in enumerate(lines) if line.startswith(README_LEAD)), None)
+    if start is None:
+        raise SystemExit(f"{readme}: no paragraph starting with {README_LEAD} to replace")
+    stop = next(i for i in range(start, len(lines) + 1) if i == len(lines) or not lines[i].strip())
+    lines[start:stop] = readme_paragraph(summary, planned_seeds).split("\n")
+    with atomic_path(readme) as tmp:
+        Path(tmp).write_text("\n".join(lines))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", required=True, help="a params file, e.g. from `elastic-context profile paper --write`")
@@ -143,29 +241,37 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
     parser.add_argument("--out", type=Path, default=Path("table1_budget.jsonl"))
     parser.add_argument("--figure", type=Path, default=Path("table1_budget.png"))
+    parser.add_argument("--docs", action="store_true",
+                        help="write the findings into docs/table1_paper.md and the summary into README.md")
+    parser.add_argument("--no-train", action="store_true", help="only summarize the runs already in --out")
     args = parser.parse_args()
     budgets = sorted(args.budgets)
 
     stored = [json.loads(line) for line in args.out.read_text().splitlines()] if args.out.is_file() else []
     rows = [row for row in stored if sorted(map(int, row["by_budget"])) == budgets]
     done = {(row["variant"], row["seed"]) for row in rows}
-    todo = [(variant, seed) for seed in args.seeds for variant in args.variants if (variant, seed) not in done]
+    todo = [] if args.no_train else [(v, seed) for seed in args.seeds for v in args.variants if (v, seed) not in done]
     started = time.perf_counter()
     jobs = [(variant, seed, budgets, args.params, args.episodes, args.threads) for variant, seed in todo]
-    with multiprocessing.get_context("spawn").Pool(max(1, min(args.workers, len(jobs)))) as pool:
-        for position, row in enumerate(pool.imap_unordered(train, jobs), 1):
-            stored.append(row)
-            rows.append(row)
-            with atomic_path(args.out) as tmp:
-                Path(tmp).write_text("".join(json.dumps(r) + "\n" for r in stored))
-            elapsed = time.perf_counter() - started
-            print(f"run {position}/{len(todo)} ({row['variant']} seed {row['seed']}) done in {row['wall_s'] / 60:.1f} min; "
-                  f"ETA {elapsed / position * (len(todo) - position) / 60:.0f} min", flush=True)
+    if jobs:
+        with multiprocessing.get_context("spawn").Pool(max(1, min(args.workers, len(jobs)))) as pool:
+            for position, row in enumerate(pool.imap_unordered(train, jobs), 1):
+                stored.append(row)
+                rows.append(row)
+                with atomic_path(args.out) as tmp:
+                    Path(tmp).write_text("".join(json.dumps(r) + "\n" for r in stored))
+                elapsed = time.perf_counter() - started
+                print(f"run {position}/{len(todo)} ({row['variant']} seed {row['seed']}) done in {row['wall_s'] / 60:.1f} min; "
+                      f"ETA {elapsed / position * (len(todo) - position) / 60:.0f} min", flush=True)
     summary = summarize(rows, budgets)
     print(markdown(summary))
     if summary:
         plot(args.figure, summary)
     print(json.dumps(summary))
+    if args.docs and len(summary) < 2:
+        raise SystemExit(f"{args.out}: --docs needs two budgets with both variants scored, found {len(summary)}")
+    if args.docs:
+        write_docs(Path("docs/table1_paper.md"), Path("README.md"), rows, summary, args.seeds)
 
 
 if __name__ == "__main__":

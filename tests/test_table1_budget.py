@@ -1,6 +1,7 @@
 """benchmarks/table1_budget.py: both readings of baseline/ec1 per budget, by hand."""
 
 import importlib.util
+import json
 import math
 from pathlib import Path
 
@@ -38,3 +39,36 @@ def test_a_budget_with_only_one_variant_scored_is_left_out_and_the_table_has_a_r
     assert [row["pairs"] for row in summary] == [4, 4]
     table = budget.markdown(summary).splitlines()
     assert len(table) == 2 + 2 and table[2].startswith("| 50 | 4 | 7.500 | 1.0000 | 7.50×")
+
+
+def committed_runs():
+    root = Path(__file__).resolve().parents[1]
+    rows = [json.loads(line) for line in (root / "docs" / "table1_budget.jsonl").read_text().splitlines()]
+    return root, rows, budget.summarize(rows, [50, 150, 500])
+
+
+def test_the_committed_findings_and_readme_summary_are_what_the_committed_runs_give():
+    root, rows, summary = committed_runs()
+    doc = (root / "docs" / "table1_paper.md").read_text()
+    block = doc.split(budget.SECTION_BEGIN + "\n", 1)[1].split("\n" + budget.SECTION_END, 1)[0]
+    assert block == budget.findings(rows, summary, [0, 1, 2])
+    assert budget.readme_paragraph(summary, [0, 1, 2]) in (root / "README.md").read_text()
+
+
+def words(text: str) -> str:
+    return " ".join(text.split())
+
+
+def test_the_findings_follow_the_numbers_not_the_other_way_round():
+    _, rows, summary = committed_runs()
+    last = summary[-1]
+    below_bar = {**last, "ec1_force_mse": budget.EC1_BAR / 2}
+    above_bar = {**last, "ec1_force_mse": budget.EC1_BAR * 2}
+    assert "at or below the 0.015 N²" in budget.findings(rows, summary[:-1] + [below_bar], [0, 1, 2])
+    assert "above the 0.015 N²" in budget.findings(rows, summary[:-1] + [above_bar], [0, 1, 2])
+    no_gap = {**last, "mse_ratio": {"ratio": 1.1, "ci95_low": 0.9, "ci95_high": 1.3, "pairs": last["pairs"]}}
+    assert "EC does not separate clearly" in words(budget.readme_paragraph(summary[:-1] + [no_gap], [0, 1, 2]))
+    assert "by less than the paper reports" in words(budget.readme_paragraph(summary[:-1] + [no_gap], [0, 1, 2]))
+    only_seed0 = [{**row, "seeds": [0]} for row in summary]
+    assert "on 1 of 3 seeds so far" in words(budget.readme_paragraph(only_seed0, [0, 1, 2]))
+    assert "so far" not in words(budget.readme_paragraph([{**row, "seeds": [0, 1, 2]} for row in summary], [0, 1, 2]))
