@@ -236,7 +236,7 @@ def main() -> None:
     parser.add_argument("--episodes", required=True)
     parser.add_argument("--budgets", type=int, nargs="+", default=[50, 150, 500])
     parser.add_argument("--variants", nargs="+", default=["baseline", "ec1"])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="the seeds to run now")
     parser.add_argument("--workers", type=int, default=2, help="runs side by side")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
     parser.add_argument("--out", type=Path, default=Path("table1_budget.jsonl"))
@@ -271,7 +271,10 @@ def main() -> None:
     if args.docs and len(summary) < 2:
         raise SystemExit(f"{args.out}: --docs needs two budgets with both variants scored, found {len(summary)}")
     if args.docs:
-        write_docs(Path("docs/table1_paper.md"), Path("README.md"), rows, summary, args.seeds)
+        from elastic_context.config import load_params
+
+        planned = list(load_params(args.params).train_sim.seeds)  # the profile's seeds, whichever ran so far
+        write_docs(Path("docs/table1_paper.md"), Path("README.md"), rows, summary, planned)
 
 
 if __name__ == "__main__":
