@@ -163,7 +163,7 @@ def findings(rows: list[dict], summary: list[dict], planned_seeds: list[int]) ->
         + (f"{minutes[0]:.0f} min" if f"{minutes[0]:.0f}" == f"{minutes[-1]:.0f}" else f"{minutes[0]:.0f}–{minutes[-1]:.0f} min")
         + " per run."
         + (f" Seed{'s' if len(missing) > 1 else ''} {', '.join(map(str, missing))} of the planned "
-           f"{', '.join(map(str, planned_seeds))} have not run yet: the same command runs them (runs already in the "
+           f"{', '.join(map(str, planned_seeds))} {'have' if len(missing) > 1 else 'has'} not run yet: the same command runs {'them' if len(missing) > 1 else 'it'} (runs already in the "
            f"JSONL are not redone), and until then the table is over {last['pairs']} (seed, unseen textile) pairs."
            if missing else ""), "",
         "Force MSE [N²]: means over the (seed, unseen textile) pairs; both readings of the paper's units with 95 % "
@@ -180,7 +180,8 @@ def findings(rows: list[dict], summary: list[dict], planned_seeds: list[int]) ->
         + ("but its interval overlaps the shorter budget's." if overlaps else "and the two intervals do not overlap.")
         + f" The paper's {PAPER_RATIO:.1f}× (2000 epochs) lies {where_paper} the {last['budget']}-epoch interval.",
         f"- {late} of the {len(rows)} runs kept an epoch from the last tenth of the {last['budget']} "
-        f"(kept epochs in the table){': longer training might still lower their error' if late else ''}.",
+        f"(kept epochs in the table)"
+        + (f": longer training might still lower {'their' if late > 1 else 'its'} error." if late else "."),
     ]
     return "\n".join(lines)
 
