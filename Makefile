@@ -80,11 +80,12 @@ queue-start: $(STAMP)
 
 # The whole suite in two pytest processes side by side: DVC runs the end-to-end pipeline tests'
 # stages one at a time, mostly on one core, so the rest of the suite runs on the other. Each has its
-# own temporary root (kept when a test fails); the pipeline tests' output follows the rest's.
+# own temporary root (kept when a test fails); the pipeline tests' output follows the rest's. The
+# rest, the shorter, runs at nice 5, so the pipeline tests keep their core when both want more.
 test: $(TEST_STAMP)
 	@root=$$(mktemp -d /tmp/elastic-context-tests.XXXX); \
 	$(BIN)/python -m pytest tests/test_pipeline.py --basetemp=$$root/pipeline > $$root/pipeline.log 2>&1 & pipeline=$$!; \
-	$(BIN)/python -m pytest --ignore=tests/test_pipeline.py --basetemp=$$root/rest; rest=$$?; \
+	nice -n 5 $(BIN)/python -m pytest --ignore=tests/test_pipeline.py --basetemp=$$root/rest; rest=$$?; \
 	wait $$pipeline; ended=$$?; echo '--- tests/test_pipeline.py, run beside the rest:'; cat $$root/pipeline.log; \
 	if test $$rest -eq 0 && test $$ended -eq 0; then rm -rf $$root; else echo "test files kept in $$root"; exit 1; fi
 
