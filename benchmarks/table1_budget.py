@@ -152,11 +152,7 @@ def findings(rows: list[dict], summary: list[dict], planned_seeds: list[int]) ->
     minutes = sorted(row["wall_s"] / 60 for row in rows)
     late = sum(1 for row in rows if row["by_budget"][str(last["budget"])]["best_epoch"] >= LATE_FRACTION * last["budget"])
     missing = [seed for seed in planned_seeds if seed not in seeds]
-    mse = last["mse_ratio"]
-    grows = mse["ratio"] > previous["mse_ratio"]["ratio"]
-    overlaps = mse["ci95_low"] <= previous["mse_ratio"]["ci95_high"] and previous["mse_ratio"]["ci95_low"] <= mse["ci95_high"]
-    where_paper = ("inside" if mse["ci95_low"] <= PAPER_RATIO <= mse["ci95_high"]
-                   else "above" if PAPER_RATIO > mse["ci95_high"] else "below")
+    grows, overlaps, where_paper = longest_two(summary)
     ec1 = last["ec1_force_mse"]
     lines = [
         f"{len(rows)} runs (seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}), "
@@ -172,7 +168,8 @@ def findings(rows: list[dict], summary: list[dict], planned_seeds: list[int]) ->
         "![Table I against the training budget](table1_budget.png)", "",
         f"- ec1's rollout force MSE is " + ", ".join(f"{row['ec1_force_mse']:.4f}" for row in summary)
         + f" N² at {', '.join(map(str, budgets))} epochs: "
-        + (f"at or below the {EC1_BAR} N² the issue asks for." if ec1 <= EC1_BAR else f"above the {EC1_BAR} N² the issue asks for."),
+        + f"at {budgets[-1]} epochs " + (f"at or below the {EC1_BAR} N² the issue asks for." if ec1 <= EC1_BAR
+                                          else f"above the {EC1_BAR} N² the issue asks for."),
         f"- The baseline's is " + ", ".join(f"{row['baseline_force_mse']:.3f}" for row in summary) + " N².",
         f"- Baseline/ec1 as MSEs: " + " → ".join(interval(row["mse_ratio"]) for row in summary)
         + "; as RMS errors: " + " → ".join(interval(row["rms_ratio"]) for row in summary) + ". "
@@ -186,23 +183,32 @@ def findings(rows: list[dict], summary: list[dict], planned_seeds: list[int]) ->
     return "\n".join(lines)
 
 
+def longest_two(summary: list[dict]) -> tuple[bool, bool, str]:
+    """What the findings and the README say of the two longest budgets: whether the MSE ratio grows
+    from the one to the other, whether their intervals overlap, and where the paper's ratio lies
+    against the longest one's interval (inside, above or below)."""
+    before, mse = summary[-2]["mse_ratio"], summary[-1]["mse_ratio"]
+    overlaps = mse["ci95_low"] <= before["ci95_high"] and before["ci95_low"] <= mse["ci95_high"]
+    where_paper = ("inside" if mse["ci95_low"] <= PAPER_RATIO <= mse["ci95_high"]
+                   else "above" if PAPER_RATIO > mse["ci95_high"] else "below")
+    return mse["ratio"] > before["ratio"], overlaps, where_paper
+
+
 def readme_paragraph(summary: list[dict], planned_seeds: list[int]) -> str:
     """The README's summary, in words only (the README states no run's numbers), each clause chosen
     by the same numbers as `findings`."""
     import textwrap
 
     previous, last = summary[-2], summary[-1]
-    mse = last["mse_ratio"]
     lower = (last["ec1_force_mse"] < previous["ec1_force_mse"] and last["baseline_force_mse"] < previous["baseline_force_mse"])
-    grows = mse["ratio"] > previous["mse_ratio"]["ratio"]
-    apart = mse["ci95_low"] > previous["mse_ratio"]["ci95_high"]
+    grows, overlaps, where_paper = longest_two(summary)
     errors = "lowers both errors" if lower else "does not lower both errors"
-    trend = (f"{errors} and widens the gap" if grows and apart else
+    trend = (f"{errors} and widens the gap" if grows and not overlaps else
              f"{errors} and widens the gap only within its uncertainty" if grows else f"{errors} and does not widen the gap")
-    separates = ("EC still separates clearly from the baseline" if mse["ci95_low"] > 1
+    separates = ("EC still separates clearly from the baseline" if last["mse_ratio"]["ci95_low"] > 1
                  else "EC does not separate clearly from the baseline")
-    against_paper = ("by less than the paper reports" if PAPER_RATIO > mse["ci95_high"] else
-                     "as far as the paper reports" if mse["ci95_low"] <= PAPER_RATIO else "by more than the paper reports")
+    against_paper = {"above": "by less than the paper reports", "inside": "as far as the paper reports",
+                     "below": "by more than the paper reports"}[where_paper]
     scope = ("" if last["seeds"] == planned_seeds else
              f", its longest training on {len(last['seeds'])} of {len(planned_seeds)} seeds so far")
     return "\n".join(textwrap.wrap(
