@@ -178,11 +178,62 @@ stages:
           y: predicted_force_n
           title: Rollout force [N] vs gripper displacement [m] (test textiles one after another)
 
+  calibrate_sim:
+    matrix:
+      variant: ${train_sim.variants}
+      seed: ${train_sim.seeds}
+    cmd: PYTHONPATH=src python -m elastic_context.stages.calibrate_sim --variant ${item.variant} --seed ${item.seed}
+    deps:
+      - data/sim/episodes
+      - src/elastic_context/stages/calibrate_sim.py
+      - src/elastic_context/stages/entry.py
+      - src/elastic_context/compute.py
+      - src/elastic_context/config.py
+      - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/errors.py
+      - src/elastic_context/io.py
+      - src/elastic_context/models/csrc/fused.cpp
+      - src/elastic_context/models/fused.py
+      - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/mlp.py
+      - src/elastic_context/models/sim_module.py
+      - src/elastic_context/reports/stats.py
+      - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/records.py
+      - src/elastic_context/sim/storage.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/training/batches.py
+      - src/elastic_context/training/flat_parameters.py
+      - src/elastic_context/training/matrix_runs.py
+      - src/elastic_context/training/progress.py
+      - src/elastic_context/training/sim.py
+      - src/elastic_context/training/sim_calibration.py
+    params:
+      - train_sim.epochs
+      - train_sim.lr
+      - train_sim.batch_size
+      - train_sim.hidden
+      - train_sim.message_steps
+      - train_sim.folds
+      - train_sim.val_textiles
+      - train_sim.position_weight
+      - train_sim.force_weight
+      - train_sim.position_noise_m
+      - train_sim.selection
+      - train_sim.val_rollout_every
+      - train_sim.threads
+      - train_sim.accelerator
+      - pull.calibration_folds
+    outs:
+      - results/calibrate_sim/${item.variant}/${item.seed}.json:
+          cache: false
+
   pull:
     cmd: PYTHONPATH=src python -m elastic_context.stages.pull
     deps:
       - data/sim/episodes
       - data/models/sim
+      - results/calibrate_sim  # the inner cross-validation's calibration pulls
       - data/real/dataset.h5
       - data/models/real
       - results/train_real  # each real run's split (its training and test textiles)

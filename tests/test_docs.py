@@ -39,3 +39,15 @@ def test_the_moved_guides_exist_and_readme_links_each():
                   "reliability"):
         assert (ROOT / "docs" / f"{guide}.md").is_file()
         assert f"](docs/{guide}.md)" in README, guide
+
+
+def test_the_readme_pulling_paragraph_is_the_one_the_committed_pull_report_chose():
+    """The pull stage writes the README's paragraph into reports/pull.md from its numbers; the README
+    carries it (wrapped) as it is, so a rerun that changes the verdict shows up here."""
+    from elastic_context.reports.pulling import README_LEAD
+
+    def paragraph(text: str) -> str:
+        start = text.index(README_LEAD)
+        return " ".join(text[start:].split("\n\n", 1)[0].split())
+
+    assert paragraph(README) == paragraph((ROOT / "reports/pull.md").read_text(encoding="utf-8"))

@@ -172,6 +172,9 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     assert set(pull["sim"]) == {"baseline", "ec1"} and all(0 <= plans["uncalibrated"]["violation_rate"] <= 1
                                                            for plans in pull["sim"].values())
     assert "Force-limited pulling</h2>" in (repo / "reports/index.html").read_text()
+    # each variant's margins calibrated on its 2 seeds' validation textile and 2 inner-fold held-out training textiles
+    calibration = json.loads((repo / "reports/pull_detail.json").read_text())["calibration"]
+    assert {variant: len(pulls) for variant, pulls in calibration.items()} == {"baseline": 2 * (1 + 2), "ec1": 2 * (1 + 2)}
 
     lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
     lock_md5 = {out["path"]: out["md5"] for stage in lock.values() for out in stage.get("outs", [])}
@@ -229,7 +232,8 @@ def test_a_params_edit_makes_stale_exactly_the_runs_that_read_it(pipeline):
     seeds = yaml.safe_load(original)["train_sim"]["seeds"]
     new_seed = max(seeds) + 1
     added = stale_after(lambda p: p["train_sim"].update(seeds=[*seeds, new_seed]))
-    assert added == {f"train_sim@{v}-{new_seed}" for v in ("baseline", "ec1")} | {"pull", "report"}
+    assert added == {f"{stage}@{v}-{new_seed}" for stage in ("train_sim", "calibrate_sim") for v in ("baseline", "ec1")} \
+        | {"pull", "report"}
     faster = stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2))
     assert faster and all(name.startswith("train_real@") for name in faster - {"pull", "report"})
     assert stale_after(lambda p: p["train_real"].update(workers=1)) == set()
@@ -515,6 +519,7 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     assert all(process.poll() is not None for process in processes)
     assert f"simulate: 4 textile(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
+    assert f"calibrate_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_real: 4 run(s) on Dask scheduler {value} (2 workers)" in log
 
     episodes = [p.relative_to(repo) for p in episode_files(repo)]
@@ -525,7 +530,7 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
             assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
                 if p.is_file() and p.suffix in (".json", ".csv", ".pt") and "mlflow_runs" not in p.parts]
-    assert len(produced) == 8 + 8 + 4 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models
+    assert len(produced) == 8 + 8 + 4 + 8 + 4  # 8 runs' metrics and results, 4 rollout CSVs, 8 models, 4 calibrations
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
     records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
     assert len(records) == 8  # each run's MLflow id (new with every training, so not compared)

@@ -57,3 +57,29 @@ def test_the_sentences_follow_the_numbers():
     assert "outside the bar (violations above 5 % and efficiency below 90 %)" in flipped
     assert "ec1's margin is wider than baseline's" not in flipped and "baseline's margin is wider than ec1's at 0 of 1" in flipped
     assert "Where ec1's plan fails: t0 (seed 0, 3.5 N); t1 (seed 1, 3.5 N); t2 (seed 2, 3.5 N)." in flipped
+
+
+def test_the_readme_paragraph_follows_the_numbers_in_words_only():
+    small = [pull(i % 3, f"v{i}", 0.02 * (i + 1)) for i in range(19)]  # 19 pulls certify α = 5 %
+    good = pulling.evaluate_model(small, [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
+    bad = pulling.evaluate_model([pull(i % 3, f"v{i}", 0.05) for i in range(19)],
+                                 [pull(s, f"t{s}", 1.5) for s in range(3)], LIMITS, [0.05])
+
+    def real(shortfall_curve: float, shortfall_cubic: float) -> dict:
+        one = {0: 3.5}
+        return {"ec_curve": {n: pulling.evaluate_model([], [pull(0, "r", shortfall_curve)], {"p50": one}, []) for n in (1, 5)},
+                "monotone cubic": {n: pulling.evaluate_model([], [pull(0, "r", shortfall_cubic)], {"p50": one}, [])
+                                   for n in (1, 5)}}
+
+    text = pulling.readme_paragraph({"ec1": good, "baseline": bad}, real(-1.0, 1.0), [0.05], 0.05, 0.9, [1, 5])
+    assert text.startswith("**Force-limited pulling** (beyond the paper, `docs/pulling.md`)")
+    assert "calibrated for its target violation rate" in text and "ec1's plans meet the bar" in text
+    assert "ec1's plans reach further" in text
+    assert "ec_curve violates the limit less often than the monotone cubic it corrects at every n_EC shown." in text
+    flipped = pulling.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, -1.0), [0.05], 0.05, 0.9, [1, 5])
+    assert "ec1's plans miss the bar: they violate too often and stop too early" in flipped
+    assert "baseline needs a wider margin at no limit" in flipped and "baseline's plans reach further" in flipped
+    assert "at no n_EC shown." in flipped
+    few = pulling.evaluate_model(small[:15], [pull(0, "t0", 0.2)], LIMITS, [0.05])
+    assert "the smallest violation rate its calibration pulls certify" in pulling.readme_paragraph(
+        {"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5])

@@ -2,11 +2,13 @@
 calibrated margin and how the plans fare on the unseen textiles; tables, paired comparisons.
 
 A *pull* is one model's forecast of one textile with that textile's true force. Calibration pulls
-(validation textiles, pooled over the seeds of the repetition) set the margin; test pulls (the
-unseen test textiles) are judged with it. Pooling is valid for split conformal prediction when the
-pooled scores and a test pull's score are exchangeable: every one of them is a forecast of a textile
-its model never trained on, by a model of the same variant trained on as many textiles. A test
-pull's data never enters a margin: the margins are computed from the calibration pulls alone.
+(validation textiles, and the training textiles an inner cross-validation held out, pooled over the
+seeds of the repetition) set the margin; test pulls (the unseen test textiles) are judged with it.
+Pooling is valid for split conformal prediction when the pooled scores and a test pull's score are
+exchangeable: every one of them is a forecast of a textile its model never trained on, by a model
+of the same variant trained on as many textiles (the inner models on a few fewer: if anything their
+scores are larger, and the margin errs on the safe side). A test pull's data never enters a margin:
+the margins are computed from the calibration pulls alone.
 """
 
 from __future__ import annotations
@@ -21,7 +23,11 @@ from scipy import stats
 from elastic_context import planning
 from elastic_context.data import real_samples as rs
 from elastic_context.data.sim_graphs import split_textiles
+from elastic_context.errors import DataError
+from elastic_context.reports.runs import read_run_detail
 from elastic_context.training.sim import load_model, rollout_many
+
+RERUN_CALIBRATION = "rerun `dvc repro calibrate_sim`"
 
 
 @dataclass(frozen=True)
@@ -123,23 +129,38 @@ def json_ready(value):
     return value
 
 
-def sim_pulls(textiles, models_dir, variant: str, seeds, folds: int, val_textiles: int, a_max_m: float
-              ) -> tuple[list[Pull], list[Pull]]:
+def sim_pulls(textiles, models_dir, variant: str, seeds, folds: int, val_textiles: int, a_max_m: float,
+              calibration_dir: Path | None = None) -> tuple[list[Pull], list[Pull]]:
     """(calibration, test) pulls of one variant: each seed's saved model rolled out on its validation
-    and on its test textiles (the splits training used), forecasts against the simulated force."""
+    and on its test textiles (the splits training used), forecasts against the simulated force; and,
+    with `calibration_dir` (stage calibrate_sim's results), each seed's inner cross-validation
+    forecasts of its held-out training textiles as calibration pulls too."""
     by_k = {t.k: t for t in textiles}
     steps = textiles[0].actions.shape[0]
     actions = np.arange(1, steps + 1) * a_max_m / steps  # the gripper's displacement after each action
     calibration, test = [], []
     for seed in seeds:
         module, _ = load_model(Path(models_dir) / variant / f"{seed}.pt")
-        _, val_ks, test_ks = split_textiles(sorted(by_k), seed, folds, val_textiles)
+        train_ks, val_ks, test_ks = split_textiles(sorted(by_k), seed, folds, val_textiles)
         ks = list(val_ks) + list(test_ks)
         _, forces = rollout_many(module, [by_k[k] for k in ks], variant)
         for k, forecast in zip(ks, forces):
             pull = Pull(seed, f"k{k:g}", actions, forecast, by_k[k].force[1:])
             (calibration if k in val_ks else test).append(pull)
+        if calibration_dir is not None:
+            calibration += inner_fold_pulls(Path(calibration_dir) / variant / f"{seed}.json", seed, train_ks, actions)
     return calibration, test
+
+
+def inner_fold_pulls(path: Path, seed: int, train_ks: list[float], actions: np.ndarray) -> list[Pull]:
+    """The calibration pulls stage calibrate_sim wrote for one run; DataError naming the file where it
+    is unreadable or was made for other splits (params changed since: rerun that stage)."""
+    payload = read_run_detail(path, RERUN_CALIBRATION)
+    held_out = [pull.get("k") for pull in payload.get("pulls", [])]
+    if payload.get("train_ks") != list(train_ks) or not set(held_out) <= set(train_ks):
+        raise DataError(f"{path}: made for other splits than seed {seed}'s training textiles now; {RERUN_CALIBRATION}")
+    return [Pull(seed, f"k{pull['k']:g} (inner fold {pull['fold']})", actions, np.asarray(pull["forecast_n"], float),
+                 np.asarray(pull["true_n"], float)) for pull in payload["pulls"]]
 
 
 def sim_limits(textiles, seeds, folds: int, val_textiles: int, percentiles, fixed_n) -> dict[str, dict[int, float]]:
@@ -215,16 +236,18 @@ def per_pair_efficiency(by_limit: dict, key: str) -> list[dict]:
 
 
 def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficiency: float,
-                 compare: tuple[str, str] = ("ec1", "baseline")) -> list[str]:
+                 compare: tuple[str, str] = ("ec1", "baseline"),
+                 calibrated_on: str = "its validation textiles pooled over the seeds") -> list[str]:
     """The simulated-textile section: every model and plan, the two compared per limit, their paired
-    comparison, and sentences chosen by the numbers."""
+    comparison, and sentences chosen by the numbers; `calibrated_on` says where the calibration
+    pulls come from."""
     first_model = next(iter(results.values()))
     limits = list(first_model)
     plans = list(first_model[limits[0]])
     n = first_model[limits[0]]["uncalibrated"]["calibration_pulls"]
     pairs = first_model[limits[0]]["uncalibrated"]["pairs"]
     lines = ["### Simulated textiles", "",
-             f"Each variant's margin δ is calibrated on its validation textiles pooled over the seeds ({n} pulls), "
+             f"Each variant's margin δ is calibrated on {calibrated_on} ({n} pulls), "
              f"per limit, and its plans are judged on the {pairs} (seed, unseen test textile) pairs at each of these "
              f"limits: {', '.join(limits)}. Efficiency a*/a_opt is 0 for a plan that violates.", "",
              "| variant | plan | δ per limit [N] | violations | violation rate | median efficiency |",
@@ -324,3 +347,46 @@ def per_run(results_of_model: dict, seed: int) -> dict[str, float]:
             metrics[f"pull/{key}/violation_rate"] = summary["violation_rate"]
             metrics[f"pull/{key}/efficiency"] = summary["median_efficiency"]
     return metrics
+
+
+README_LEAD = "**Force-limited pulling**"
+
+
+def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_rate: float,
+                     bar_efficiency: float, n_ecs_shown, compare: tuple[str, str] = ("ec1", "baseline")) -> str:
+    """The README's summary of the pull stage, in words only (the README states no run's numbers),
+    each clause chosen by the numbers of `reports/pull.md` (the stage writes both)."""
+    a, b = compare
+    limits = list(sim[a])
+    key = headline_plan(sim[a][limits[0]], alphas)
+    summary = declared(sim)
+    rate, efficiency = summary[a][key]["violation_rate"], summary[a][key]["efficiency"]
+    certified = key != "alpha_min"
+    target = "its target violation rate" if certified else "the smallest violation rate its calibration pulls certify"
+    meets = rate <= bar_rate and efficiency >= bar_efficiency
+    misses = " and ".join((["violate too often"] if rate > bar_rate else [])
+                          + (["stop too early"] if efficiency < bar_efficiency else []))
+    verdict = "meet the bar of few violations at a high median efficiency" if meets else f"miss the bar: they {misses}"
+    wider = sum(sim[b][name][key]["margin_n"] > sim[a][name][key]["margin_n"] for name in limits)
+    margin = ("at every limit" if wider == len(limits) else "at no limit" if wider == 0
+              else "at most limits" if 2 * wider > len(limits) else "at some limits")
+    pooled = paired_efficiency(per_pair_efficiency(sim[a], key), per_pair_efficiency(sim[b], key))
+    p = pooled["p_value_wilcoxon"]
+    difference = pooled["mean_difference"]
+    reach = ("both plans reach as far" if difference == 0 else f"{a if difference > 0 else b}'s plans reach further"
+             + (" (paired test, significant)" if p is not None and p < 0.05 else ", though not significantly (paired test)"))
+    sentences = [f"{README_LEAD} (beyond the paper, `docs/pulling.md`): how far may a robot pull "
+                 f"an unseen textile before the force exceeds a limit? On the simulated textiles, with a safety margin "
+                 f"calibrated for {target} on textiles that no test touches, {a}'s plans {verdict}; {b} needs a wider "
+                 f"margin {margin}, and {reach}."]
+    cubic, learned = "monotone cubic", "ec_curve"
+    shown = [n for n in n_ecs_shown if learned in real and n in real[learned] and cubic in real and n in real[cubic]]
+    if shown:
+        def rate_of(model, n_ec):
+            return summarise([row for plans in real[model][n_ec].values() for row in plans["uncalibrated"]["rows"]])["violation_rate"]
+        fewer = [n for n in shown if rate_of(learned, n) < rate_of(cubic, n)]
+        where = ("at every n_EC shown" if len(fewer) == len(shown) else "at no n_EC shown" if not fewer
+                 else "at n_EC = " + ", ".join(map(str, fewer)) + " only")
+        sentences.append(f"On real textiles, planned without a margin (nothing there to calibrate on), {learned} "
+                         f"violates the limit less often than the {cubic} it corrects {where}.")
+    return " ".join(sentences)

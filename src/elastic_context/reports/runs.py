@@ -97,9 +97,9 @@ def real_scalars(detail: dict) -> dict:
     return {key: value for key, value in scalars.items() if value is not None}
 
 
-def read_run_detail(path: Path) -> dict:
+def read_run_detail(path: Path, rerun: str = "run its train stage: dvc repro") -> dict:
     if not path.is_file():
-        raise DataError(f"{path}: missing (run its train stage: dvc repro)")
+        raise DataError(f"{path}: missing ({rerun})")
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as error:

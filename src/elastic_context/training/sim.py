@@ -150,14 +150,16 @@ class FittedModel:
 
 
 def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: int,
-        milestones: tuple[int, ...] = (), on_epoch: EpochSink | None = None
-        ) -> FittedModel:
+        milestones: tuple[int, ...] = (), on_epoch: EpochSink | None = None,
+        splits: tuple[list[float], list[float], list[float]] | None = None, label: str = "train_sim") -> FittedModel:
     """Train on the seed's training textiles; the module ends with the best validation weights.
-    `on_epoch` receives each epoch's metrics as it ends (`BestValidation`)."""
+    `on_epoch` receives each epoch's metrics as it ends (`BestValidation`). `splits`: (train, val,
+    test) lists of k in place of the seed's cross-validation split (an inner fold of it); `label`
+    leads its progress bar."""
     quiet_lightning()
     pl.seed_everything(seed, workers=True, verbose=False)
     by_k = {t.k: t for t in textiles}
-    train_ks, val_ks, test_ks = sg.split_textiles(sorted(by_k), seed, cfg.folds, cfg.val_textiles)
+    train_ks, val_ks, test_ks = splits or sg.split_textiles(sorted(by_k), seed, cfg.folds, cfg.val_textiles)
     train = float32_tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
     val = float32_tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
 
@@ -171,7 +173,7 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     best = BestValidation(SELECTION_METRIC[cfg.selection], [by_k[k] for k in val_ks], variant, milestones,
                           cfg.val_rollout_every, on_epoch)
     trainer = make_trainer(cfg.epochs, "train_sim.accelerator", cfg.accelerator,
-                           [best, EpochProgress(f"train_sim {variant} seed {seed}")])
+                           [best, EpochProgress(f"{label} {variant} seed {seed}")])
     trainer.fit(module, train_dataloaders=batch_loader(train, cfg.batch_size, seed),
                 val_dataloaders=batch_loader(val, max(len(val[0]), 1), seed))
     module.load_state_dict(best.best_state)
