@@ -28,6 +28,8 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import signal
+import sys
 import time
 from pathlib import Path
 
@@ -237,6 +239,12 @@ def write_docs(doc: Path, readme: Path, rows: list[dict], summary: list[dict], p
         Path(tmp).write_text("\n".join(lines))
 
 
+def exit_on_sigterm() -> None:
+    """SIGTERM (`kill`, a session's end) exits through Python as Ctrl-C does, so that the pool's
+    `with` block terminates its spawned workers instead of leaving them training."""
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", required=True, help="a params file, e.g. from `elastic-context profile paper --write`")
@@ -261,6 +269,7 @@ def main() -> None:
     started = time.perf_counter()
     jobs = [(variant, seed, budgets, args.params, args.episodes, args.threads) for variant, seed in todo]
     if jobs:
+        exit_on_sigterm()
         with multiprocessing.get_context("spawn").Pool(max(1, min(args.workers, len(jobs)))) as pool:
             for position, row in enumerate(pool.imap_unordered(train, jobs), 1):
                 stored.append(row)

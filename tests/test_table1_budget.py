@@ -72,3 +72,41 @@ def test_the_findings_follow_the_numbers_not_the_other_way_round():
     only_seed0 = [{**row, "seeds": [0]} for row in summary]
     assert "on 1 of 3 seeds so far" in words(budget.readme_paragraph(only_seed0, [0, 1, 2]))
     assert "so far" not in words(budget.readme_paragraph([{**row, "seeds": [0, 1, 2]} for row in summary], [0, 1, 2]))
+
+
+def test_sigterm_stops_the_spawned_workers_with_the_sweep(tmp_path):
+    """A killed sweep (a session's end sends SIGTERM) takes its pool's workers with it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "sweep.py"
+    script.write_text(
+        "import importlib.util, multiprocessing, time\n"
+        f"spec = importlib.util.spec_from_file_location('table1_budget', {str(SPEC.origin)!r})\n"
+        "module = importlib.util.module_from_spec(spec)\n"
+        "spec.loader.exec_module(module)\n"
+        "if __name__ == '__main__':\n"
+        "    module.exit_on_sigterm()\n"
+        "    with multiprocessing.get_context('spawn').Pool(1) as pool:\n"
+        "        waiting = pool.map_async(time.sleep, [120])\n"
+        "        print(' '.join(str(worker.pid) for worker in pool._pool), flush=True)\n"
+        "        waiting.get()\n")
+    sweep = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    workers = [int(pid) for pid in sweep.stdout.readline().split()]
+    sweep.send_signal(signal.SIGTERM)
+    assert sweep.wait(timeout=60) == 128 + signal.SIGTERM
+
+    def alive(pid: int) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+    deadline = time.monotonic() + 30
+    while any(map(alive, workers)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert workers and not any(map(alive, workers))
