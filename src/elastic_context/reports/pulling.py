@@ -235,6 +235,31 @@ def per_pair_efficiency(by_limit: dict, key: str) -> list[dict]:
             for (seed, textile), values in pairs.items()]
 
 
+@dataclass(frozen=True)
+class Headline:
+    """What the report's sentences and the README's paragraph say of model a against model b at the
+    headline plan: a's violation rate and median efficiency against the bar, at how many limits b's
+    margin is wider, and a's efficiency against b's paired over the (seed, textile) pulls."""
+
+    key: str
+    rate: float
+    efficiency: float
+    too_many_violations: bool
+    too_inefficient: bool
+    wider: int  # limits at which b's margin is wider than a's
+    pooled: dict  # paired_efficiency of a against b, averaged over the limits
+
+
+def headline(results: dict[str, dict], a: str, b: str, alphas, bar_rate: float, bar_efficiency: float) -> Headline:
+    limits = list(results[a])
+    key = headline_plan(results[a][limits[0]], alphas)
+    summary = declared({a: results[a]})[a][key]
+    rate, efficiency = summary["violation_rate"], summary["efficiency"]
+    wider = sum(results[b][name][key]["margin_n"] > results[a][name][key]["margin_n"] for name in limits)
+    pooled = paired_efficiency(per_pair_efficiency(results[a], key), per_pair_efficiency(results[b], key))
+    return Headline(key, rate, efficiency, rate > bar_rate, efficiency < bar_efficiency, wider, pooled)
+
+
 def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficiency: float,
                  compare: tuple[str, str] = ("ec1", "baseline"),
                  calibrated_on: str = "its validation textiles pooled over the seeds") -> list[str]:
@@ -263,7 +288,8 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
     a, b = compare
     if a not in results or b not in results:
         return lines
-    key = headline_plan(results[a][limits[0]], alphas)
+    facts = headline(results, a, b, alphas, bar_rate, bar_efficiency)
+    key = facts.key
     label = plan_label(key, results[a][limits[0]])
     lines += ["", f"{a} against {b} at {label}, per limit (paired over the same pairs; Wilcoxon signed-rank, two-sided, "
               "zero differences dropped):", "",
@@ -276,13 +302,12 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
         lines.append(f"| {name} | {fmt_margin(pa['margin_n'])} / {fmt_margin(pb['margin_n'])} | {pa['violations']} / "
                      f"{pb['violations']} | {pct(pa['median_efficiency'])} / {pct(pb['median_efficiency'])} | "
                      f"{test['a_better']} / {test['b_better']} | {p} |")
-    pooled = paired_efficiency(per_pair_efficiency(results[a], key), per_pair_efficiency(results[b], key))
-    lines += ["", *conclusions(results, a, b, key, alphas, n, pooled, bar_rate, bar_efficiency)]
+    lines += ["", *conclusions(results, a, b, facts, alphas, n, bar_rate, bar_efficiency)]
     return lines
 
 
-def conclusions(results, a, b, key, alphas, n, pooled, bar_rate, bar_efficiency) -> list[str]:
-    limits = list(results[a])
+def conclusions(results, a, b, facts: Headline, alphas, n, bar_rate, bar_efficiency) -> list[str]:
+    limits, key, pooled = list(results[a]), facts.key, facts.pooled
     target = min(alphas)
     rank = math.ceil((n + 1) * (1 - target))
     out = []
@@ -292,17 +317,16 @@ def conclusions(results, a, b, key, alphas, n, pooled, bar_rate, bar_efficiency)
                    f"rate {n} pulls certify is 1/{n + 1} = {100 / (n + 1):.2g} % (the largest score); the sentences "
                    "below are at that rate.")
     summary = declared(results)
-    rate, efficiency = summary[a][key]["violation_rate"], summary[a][key]["efficiency"]
-    misses = ([f"violations above {pct(bar_rate)}"] if rate > bar_rate else []) + (
-        [f"efficiency below {pct(bar_efficiency)}"] if efficiency < bar_efficiency else [])
+    rate, efficiency = facts.rate, facts.efficiency
+    misses = ([f"violations above {pct(bar_rate)}"] if facts.too_many_violations else []) + (
+        [f"efficiency below {pct(bar_efficiency)}"] if facts.too_inefficient else [])
     verdict = "within the bar" if not misses else "outside the bar (" + " and ".join(misses) + ")"
     held = [name for name in limits if results[a][name][key]["violation_rate"] <= bar_rate
             and results[a][name][key]["median_efficiency"] >= bar_efficiency]
     out.append(f"- {a}'s calibrated plan violates {pct(rate)} of its plans at a median efficiency of {pct(efficiency)}: "
                f"{verdict} of ≤ {pct(bar_rate)} at ≥ {pct(bar_efficiency)}. Limit by limit it holds at {len(held)} of "
                f"{len(limits)}" + (f" ({', '.join(held)})." if held and len(held) < len(limits) else "."))
-    wider = sum(results[b][name][key]["margin_n"] > results[a][name][key]["margin_n"] for name in limits)
-    out.append(f"- {b}'s margin is wider than {a}'s at {wider} of {len(limits)} limits; it violates "
+    out.append(f"- {b}'s margin is wider than {a}'s at {facts.wider} of {len(limits)} limits; it violates "
                f"{pct(summary[b][key]['violation_rate'])} at a median efficiency of {pct(summary[b][key]['efficiency'])}.")
     p = pooled["p_value_wilcoxon"]
     out.append(f"- Averaged over the limits, {a} is more efficient than {b} on {pooled['a_better']} of {pooled['pairs']} "
@@ -358,21 +382,17 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
     each clause chosen by the numbers of `reports/pull.md` (the stage writes both)."""
     a, b = compare
     limits = list(sim[a])
-    key = headline_plan(sim[a][limits[0]], alphas)
-    summary = declared(sim)
-    rate, efficiency = summary[a][key]["violation_rate"], summary[a][key]["efficiency"]
-    certified = key != "alpha_min"
-    target = "its target violation rate" if certified else "the smallest violation rate its calibration pulls certify"
-    meets = rate <= bar_rate and efficiency >= bar_efficiency
-    misses = " and ".join((["violate too often"] if rate > bar_rate else [])
-                          + (["stop too early"] if efficiency < bar_efficiency else []))
-    verdict = "meet the bar of few violations at a high median efficiency" if meets else f"miss the bar: they {misses}"
-    wider = sum(sim[b][name][key]["margin_n"] > sim[a][name][key]["margin_n"] for name in limits)
+    facts = headline(sim, a, b, alphas, bar_rate, bar_efficiency)
+    target = ("its target violation rate" if facts.key != "alpha_min"
+              else "the smallest violation rate its calibration pulls certify")
+    misses = " and ".join((["violate too often"] if facts.too_many_violations else [])
+                          + (["stop too early"] if facts.too_inefficient else []))
+    verdict = f"miss the bar: they {misses}" if misses else "meet the bar of few violations at a high median efficiency"
+    wider = facts.wider
     margin = ("at every limit" if wider == len(limits) else "at no limit" if wider == 0
               else "at most limits" if 2 * wider > len(limits) else "at some limits")
-    pooled = paired_efficiency(per_pair_efficiency(sim[a], key), per_pair_efficiency(sim[b], key))
-    p = pooled["p_value_wilcoxon"]
-    difference = pooled["mean_difference"]
+    p = facts.pooled["p_value_wilcoxon"]
+    difference = facts.pooled["mean_difference"]
     reach = ("both plans reach as far" if difference == 0 else f"{a if difference > 0 else b}'s plans reach further"
              + (" (paired test, significant)" if p is not None and p < 0.05 else ", though not significantly (paired test)"))
     sentences = [f"{README_LEAD} (beyond the paper, `docs/pulling.md`): how far may a robot pull "
