@@ -53,11 +53,8 @@ RECORDINGS := data/raw/stitch-by-stitch.dvc
 recordings: $(STAMP)
 	@$(DVC) update --quiet $(RECORDINGS) || $(DVC) pull --quiet $(RECORDINGS)
 
-# prune-lock only after a repro that rewrote dvc.lock: entries go stale only when the matrices change,
-# and then the report (which reads their lists) reruns and rewrites it.
 repro: recordings
-	@lock=$$(md5sum dvc.lock 2>/dev/null); echo '$(DVC) repro'; $(DVC) repro || exit $$?; \
-	if [ "$$lock" != "$$(md5sum dvc.lock 2>/dev/null)" ]; then $(BIN)/elastic-context prune-lock; fi
+	@echo '$(DVC) repro'; $(DVC) repro
 	@echo
 	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run scalars), results/ (per-run detail)."
 	@echo "MLflow runs: $(MLFLOW_TRACKING_URI)  (browse them with: make ui)"

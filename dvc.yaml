@@ -1,7 +1,10 @@
-# simulate (PyBullet textiles) → train_sim (variant × seed); raw recordings → load_real → train_real (split × model × n_ec × seed);
-# both → pull (force-limited pulling on the forecasts) → report
+# simulate (PyBullet textiles) → train_sim (variant × seed runs); raw recordings → load_real → train_real (split × model ×
+# n_ec × seed runs); both → pull (force-limited pulling on the forecasts) → report
 # Every stage lists the modules it imports, the params keys it reads and its data. PYTHONPATH=src:
 # a stage runs the code of its own workspace (a queued experiment's copy too), not the installed one.
+# A training stage trains all its runs in one process (or pool, or Dask cluster) and keeps its output folders between
+# runs (persist): it retrains only the runs whose inputs key changed (training/stage_runs.py), so an edit that DVC
+# sees retrains exactly the runs that read it.
 stages:
   simulate:
     cmd: PYTHONPATH=src python -m elastic_context.stages.simulate
@@ -57,12 +60,7 @@ stages:
           cache: false
 
   train_real:
-    matrix:
-      split: ${train_real.splits}
-      model: ${train_real.models}
-      n_ec: ${train_real.n_ec}
-      seed: ${train_real.seeds}
-    cmd: PYTHONPATH=src python -m elastic_context.stages.train_real --split ${item.split} --model ${item.model} --n-ec ${item.n_ec} --seed ${item.seed}
+    cmd: PYTHONPATH=src python -m elastic_context.stages.train_real
     deps:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
@@ -84,11 +82,15 @@ stages:
       - src/elastic_context/reports/runs.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
-      - src/elastic_context/training/matrix_runs.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
+      - src/elastic_context/training/stage_runs.py
     params:
       - real.n_ec_max
+      - train_real.splits
+      - train_real.models
+      - train_real.n_ec
+      - train_real.seeds
       - train_real.hidden
       - train_real.epochs
       - train_real.lr
@@ -101,23 +103,23 @@ stages:
       - train_real.threads
       - train_real.accelerator
     outs:
-      - data/models/real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.pt
-      - data/models/real/${item.split}/${item.model}/${item.n_ec}/${item.seed}_forecast.png
-      # per test textile and the split: read by the report, kept out of `metrics:` (README)
-      - results/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
+      - data/models/real:  # per run: <split>/<model>/<n_ec>/<seed>.pt and _forecast.png
+          persist: true
+      # per run, per test textile and the split: read by the report, kept out of `metrics:` (README)
+      - results/train_real:
           cache: false
-      # the run's MLflow id, experiment and name (lineage from DVC to MLflow; new with every training)
-      - results/mlflow_runs/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
+          persist: true
+      # per run, its MLflow id, experiment and name and the key of its inputs (new with every training)
+      - results/mlflow_runs/train_real:
           cache: false
+          persist: true
     metrics:
-      - metrics/train_real/${item.split}/${item.model}/${item.n_ec}/${item.seed}.json:
+      - metrics/train_real:  # per run: <split>/<model>/<n_ec>/<seed>.json
           cache: false
+          persist: true
 
   train_sim:
-    matrix:
-      variant: ${train_sim.variants}
-      seed: ${train_sim.seeds}
-    cmd: PYTHONPATH=src python -m elastic_context.stages.train_sim --variant ${item.variant} --seed ${item.seed}
+    cmd: PYTHONPATH=src python -m elastic_context.stages.train_sim
     deps:
       - data/sim/episodes
       - src/elastic_context/stages/train_sim.py
@@ -142,11 +144,13 @@ stages:
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/flat_parameters.py
-      - src/elastic_context/training/matrix_runs.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/sim.py
+      - src/elastic_context/training/stage_runs.py
     params:
       - simulate.a_max_m
+      - train_sim.variants
+      - train_sim.seeds
       - train_sim.epochs
       - train_sim.lr
       - train_sim.batch_size
@@ -162,78 +166,31 @@ stages:
       - train_sim.threads
       - train_sim.accelerator
     outs:
-      - data/models/sim/${item.variant}/${item.seed}.pt
-      - data/models/sim/${item.variant}/${item.seed}_forecast.png
-      - results/train_sim/${item.variant}/${item.seed}.json:
+      - data/models/sim:  # per run: <variant>/<seed>.pt and _forecast.png
+          persist: true
+      - results/train_sim:  # per run: <variant>/<seed>.json
           cache: false
-      - results/mlflow_runs/train_sim/${item.variant}/${item.seed}.json:
+          persist: true
+      - results/mlflow_runs/train_sim:
           cache: false
+          persist: true
     metrics:
-      - metrics/train_sim/${item.variant}/${item.seed}.json:
+      - metrics/train_sim:  # per run: <variant>/<seed>.json
           cache: false
+          persist: true
     plots:
-      - results/train_sim/${item.variant}/${item.seed}_forecast.csv:
+      - results/train_sim_forecasts:  # per run: <variant>/<seed>.csv
           cache: false
+          persist: true
           x: displacement_m
           y: predicted_force_n
           title: Rollout force [N] vs gripper displacement [m] (test textiles one after another)
-
-  calibrate_sim:
-    matrix:
-      variant: ${train_sim.variants}
-      seed: ${train_sim.seeds}
-    cmd: PYTHONPATH=src python -m elastic_context.stages.calibrate_sim --variant ${item.variant} --seed ${item.seed}
-    deps:
-      - data/sim/episodes
-      - src/elastic_context/stages/calibrate_sim.py
-      - src/elastic_context/stages/entry.py
-      - src/elastic_context/compute.py
-      - src/elastic_context/config.py
-      - src/elastic_context/data/sim_graphs.py
-      - src/elastic_context/errors.py
-      - src/elastic_context/io.py
-      - src/elastic_context/models/csrc/fused.cpp
-      - src/elastic_context/models/fused.py
-      - src/elastic_context/models/gnn.py
-      - src/elastic_context/models/mlp.py
-      - src/elastic_context/models/sim_module.py
-      - src/elastic_context/reports/stats.py
-      - src/elastic_context/sim/mesh.py
-      - src/elastic_context/sim/records.py
-      - src/elastic_context/sim/storage.py
-      - src/elastic_context/tracking.py
-      - src/elastic_context/training/batches.py
-      - src/elastic_context/training/flat_parameters.py
-      - src/elastic_context/training/matrix_runs.py
-      - src/elastic_context/training/progress.py
-      - src/elastic_context/training/sim.py
-      - src/elastic_context/training/sim_calibration.py
-    params:
-      - train_sim.epochs
-      - train_sim.lr
-      - train_sim.batch_size
-      - train_sim.hidden
-      - train_sim.message_steps
-      - train_sim.folds
-      - train_sim.val_textiles
-      - train_sim.position_weight
-      - train_sim.force_weight
-      - train_sim.position_noise_m
-      - train_sim.selection
-      - train_sim.val_rollout_every
-      - train_sim.threads
-      - train_sim.accelerator
-      - pull.calibration_folds
-    outs:
-      - results/calibrate_sim/${item.variant}/${item.seed}.json:
-          cache: false
 
   pull:
     cmd: PYTHONPATH=src python -m elastic_context.stages.pull
     deps:
       - data/sim/episodes
       - data/models/sim
-      - results/calibrate_sim  # the inner cross-validation's calibration pulls
       - data/real/dataset.h5
       - data/models/real
       - results/train_real  # each real run's split (its training and test textiles)
@@ -295,6 +252,7 @@ stages:
     deps:
       - results/train_real
       - results/train_sim
+      - results/train_sim_forecasts
       - reports/pull.md
       - reports/figures/pull_violation_efficiency.png
       - data/sim/stress_strain.png

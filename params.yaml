@@ -109,4 +109,3 @@ pull:
   real_n_ec_shown: [1, 5]     # n_EC values of the real-textile table
   target_violation_rate: 0.05 # the bar the report's sentences hold the calibrated plans to ...
   target_efficiency: 0.9      # ... at this median efficiency a*/a_opt
-  calibration_folds: 4        # inner folds over each run's training textiles: their forecasts calibrate too (calibrate_sim); 0: validation textiles only

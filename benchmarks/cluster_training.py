@@ -2,12 +2,12 @@
 
     python benchmarks/cluster_training.py [--profile default] [--runs 12] [--rounds 1]
 
-The first `--runs` items of the profile's train_real matrix (split × model × n_ec × seed, dvc.yaml's order)
-are trained (a) one after another in this process, as DVC's matrix stages do without a cluster,
-and (b) submitted together to a `distributed.LocalCluster` of 2 single-thread worker processes,
-as the first stale item of a matrix does with one (training/matrix_runs.py). Both pin each run to
-1 torch thread, as the stage does. Only the training is timed: not DVC's process start per item,
-nor writing outputs or MLflow logging, which stay on the machine running `dvc repro` either way.
+The first `--runs` of the profile's train_real runs (split × model × n_ec × seed, the params' order)
+are trained (a) one after another in this process, and (b) submitted together to a
+`distributed.LocalCluster` of 2 single-thread worker processes, as the stage does with a cluster
+(training/stage_runs.py). Both pin each run to 1 torch thread, as the stage does. Only the training
+is timed: not writing outputs or MLflow logging, which stay on the machine running `dvc repro`
+either way.
 Checks that every run's scores are bit-identical between the two, prints the wall times, the
 speedup and, as its last line, JSON.
 """
@@ -25,9 +25,9 @@ from pathlib import Path
 
 from elastic_context.config import profile_params
 from elastic_context.data.real_dataset import read_dataset
-from elastic_context.training.matrix_runs import Matrix, from_worker, run_on_worker, run_pinned
+from elastic_context.training.stage_runs import StageRuns, from_worker, run_on_worker, run_pinned
 from elastic_context.training.real import train_and_evaluate
-from elastic_context.stages.train_real import MATRIX_AXES
+from elastic_context.stages.train_real import AXES
 
 
 def scores(outcome) -> dict:
@@ -47,7 +47,7 @@ def main() -> None:
     _, params = profile_params(args.profile)
     cfg = params.train_real
     textiles, meta = read_dataset(args.dataset)
-    items = Matrix.of("train_real", cfg, MATRIX_AXES, args.dataset).items
+    items = StageRuns.of("train_real", params, AXES, args.dataset).items
     items = items[: args.runs]
     task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
     times: dict[str, list[float]] = {"sequential": [], "dask_2": []}

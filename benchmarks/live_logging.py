@@ -4,7 +4,7 @@
 
 One default-profile run (train_real: stitch, ec_curve, n_EC 5, seed 0 on data/real/dataset.h5;
 train_sim: ec1 seed 0 on data/sim/episodes) is trained `--rounds` times each way, alternating, in
-this process at the stage's thread count, through `matrix_runs.run_pinned` as the stages call it:
+this process at the stage's thread count, through `stage_runs.run_pinned` as the stages call it:
 - *live*: with a `tracking.RunSpec`, into a fresh SQLite store in a scratch directory: the run is
   opened when training starts, its newest epoch is written once a second and the others when it
   ends (`tracking.LiveRun`);
@@ -32,7 +32,7 @@ from scipy import stats
 
 from elastic_context import tracking
 from elastic_context.config import load_params
-from elastic_context.training.matrix_runs import run_pinned
+from elastic_context.training.stage_runs import run_pinned
 
 
 def real_run(params):

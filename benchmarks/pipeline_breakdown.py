@@ -1,102 +1,114 @@
-"""Where a `make repro` spends its time: training, per-run overhead, and the rest, from the MLflow store.
+"""Where a `make repro` spends its time, per stage: wall, training, and the rest.
 
-    python benchmarks/pipeline_breakdown.py [--store sqlite:///mlflow.db] [--since EPOCH_S] [--until EPOCH_S]
+    python benchmarks/pipeline_breakdown.py --repo CLONE [--out docs/pipeline_breakdown.json]
 
-Each training run's MLflow record spans its training and evaluation (tracking.LiveRun), and DVC
-starts a matrix's items one after another. So, per matrix (experiment), over the current runs
-(`superseded = false`) that started within [--since, --until]:
-- *training*: the sum of the runs' end − start;
-- *between runs*: the gaps in which no run was training, from the end of the runs started so far
-  to the next run's start (for runs one after another: one's end to the next one's start); they
-  hold what an item does besides training (process start, imports, DVC's bookkeeping, reading
-  data, rollouts and plots after training, logging) where that delays the next training; the
-  median gap is the overhead per run;
-- *span*: first start to last end.
-With --since and --until (e.g. `date +%s` before and after `make repro`), the rest of the wall
-time (simulate, load_real, report, install) is printed as *outside the matrices*.
-
-MLflow's times are those of training. What DVC's items cost from start to end, training ahead
-included, comes from their outputs: with --metrics metrics/, each matrix's per-run metrics files
-are ordered by modification time, and the time from one to the next is an item's wall time
-(*item wall*, median over the items after the first of each matrix).
+Runs `make repro` in CLONE (a fresh `git clone` beside `shared/`: its install is timed too), then
+`make repro` again (the no-op rerun) and `dvc status`. While the first runs, each line DVC prints is
+stamped as it arrives, so a stage's wall is the time from its `Running stage '<name>'` line to the
+next stage's (or the end); what comes before the first stage is the install and the recordings'
+import. *Training* is the union of the MLflow runs' spans (start → end, `tracking.LiveRun`) inside
+the stage's window: time in which some model of the stage was training. The rest of a stage's
+wall is process start, imports, reading data, writing outputs, plots, logging and DVC's own work.
+Prints a Markdown table per stage and a summary, and writes them as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
+import json
+import os
+import platform
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from elastic_context import tracking  # noqa: E402
 
-EXPERIMENTS = {name: stage for stage, name in tracking.STAGE_EXPERIMENTS.items()}
+STAGE_LINE = "Running stage '"
 
 
-def matrix_times(runs: list[tuple[int, int]]) -> dict:
-    """{runs, training_s, between_s, median_gap_s, span_s} of (start_ms, end_ms) runs.
-
-    Runs may overlap (trained ahead in several processes). A gap is the time no run was training
-    between one run's start and the end of every run that started before it (clipped at 0): for
-    runs one after another, the time from one's end to the next one's start."""
-    runs = sorted(runs)
-    gaps, latest_end = [], runs[0][1] if runs else 0
-    for start, end in runs[1:]:
-        gaps.append(max(0, start - latest_end) / 1000)
-        latest_end = max(latest_end, end)
-    return {"runs": len(runs), "training_s": sum(end - start for start, end in runs) / 1000,
-            "between_s": sum(gaps), "median_gap_s": statistics.median(gaps) if gaps else 0.0,
-            "span_s": (max(end for _, end in runs) - runs[0][0]) / 1000 if runs else 0.0}
+def stage_windows(stamped: list[tuple[float, str]], started: float, ended: float) -> list[tuple[str, float, float]]:
+    """(name, start, end) of each stage from (time, line) pairs; `install + recordings` before the first."""
+    starts = [(t, line.split(STAGE_LINE, 1)[1].split("'", 1)[0]) for t, line in stamped if STAGE_LINE in line]
+    windows = [("install + recordings", started, starts[0][0] if starts else ended)]
+    for (t, name), following in zip(starts, [*starts[1:], (ended, None)]):
+        windows.append((name, t, following[0]))
+    return windows
 
 
-def item_walls(files: list[Path]) -> list[float]:
-    """Seconds between consecutive modification times of `files`: each item's wall time after the first."""
-    times = sorted(f.stat().st_mtime for f in files)
-    return [b - a for a, b in zip(times, times[1:])]
+def union_within(spans: list[tuple[float, float]], start: float, end: float) -> float:
+    """Seconds of [start, end] covered by at least one of `spans` (each (start, end), seconds)."""
+    clipped = sorted((max(a, start), min(b, end)) for a, b in spans if b > start and a < end)
+    covered, reach = 0.0, start
+    for a, b in clipped:
+        if b > reach:
+            covered += b - max(a, reach)
+            reach = b
+    return covered
+
+
+def run_spans(store: str) -> list[tuple[float, float]]:
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=store)
+    spans = []
+    for name in tracking.STAGE_EXPERIMENTS.values():
+        experiment = client.get_experiment_by_name(name)
+        if experiment is not None:
+            spans += [(r.info.start_time / 1000, r.info.end_time / 1000)
+                      for r in client.search_runs([experiment.experiment_id], max_results=50_000) if r.info.end_time]
+    return spans
+
+
+def timed_make_repro(repo: Path, log: Path) -> tuple[float, float, list[tuple[float, str]], int]:
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}"}
+    stamped = []
+    started = time.time()
+    with open(log, "w") as out:
+        process = subprocess.Popen(["make", "repro"], cwd=repo, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                   text=True, bufsize=1)
+        for line in process.stdout:
+            stamped.append((time.time(), line))
+            out.write(f"{stamped[-1][0] - started:9.1f} {line}")
+        code = process.wait()
+    return started, time.time(), stamped, code
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--store", default=f"sqlite:///{Path.cwd() / 'mlflow.db'}")
-    parser.add_argument("--since", type=float, default=0.0, help="epoch seconds: runs that started before are left out")
-    parser.add_argument("--until", type=float, default=None, help="epoch seconds: the end of the timed command")
-    parser.add_argument("--metrics", type=Path, default=None, help="the per-run metrics folder (metrics/): item walls")
+    parser.add_argument("--repo", type=Path, required=True, help="a fresh clone of the project, beside shared/")
+    parser.add_argument("--out", type=Path, default=None, help="the JSON summary (default: <repo>/pipeline_breakdown.json)")
     args = parser.parse_args()
-    from mlflow.tracking import MlflowClient
-
-    client = MlflowClient(tracking_uri=args.store)
-    print("| matrix | runs | training, sum [s] | between runs, sum [s] | median gap per run [s] | span [s] |")
-    print("|---|---:|---:|---:|---:|---:|")
-    spans = 0.0
-    for name, stage in EXPERIMENTS.items():
-        experiment = client.get_experiment_by_name(name)
-        if experiment is None:
-            continue
-        found = client.search_runs([experiment.experiment_id], filter_string="tags.superseded = 'false'",
-                                   max_results=50_000)
-        runs = [(r.info.start_time, r.info.end_time) for r in found
-                if r.info.end_time and r.info.start_time >= args.since * 1000
-                and (args.until is None or r.info.end_time <= args.until * 1000)]
-        if not runs:
-            continue
-        times = matrix_times(runs)
-        spans += times["span_s"]
-        print(f"| {stage} | {times['runs']} | {times['training_s']:.0f} | {times['between_s']:.0f} | "
-              f"{times['median_gap_s']:.1f} | {times['span_s']:.0f} |")
-    if args.metrics is not None:
-        print("\n| matrix | items | item wall, median [s] | item wall after the first, sum [s] |")
-        print("|---|---:|---:|---:|")
-        for stage in EXPERIMENTS.values():
-            files = [f for f in (args.metrics / stage).rglob("*.json") if f.stat().st_mtime >= args.since]
-            walls = item_walls(files)
-            if walls:
-                print(f"| {stage} | {len(files)} | {statistics.median(walls):.1f} | {sum(walls):.0f} |")
-    if args.until is not None and args.since:
-        wall = args.until - args.since
-        print(f"\nwall {wall:.0f} s; outside the matrices (simulate, load_real, report, install, and the "
-              f"first item's start of each matrix) {wall - spans:.0f} s")
+    repo = args.repo.resolve()
+    started, ended, stamped, code = timed_make_repro(repo, repo / "make-repro.log")
+    if code != 0:
+        raise SystemExit(f"make repro failed ({code}): {repo / 'make-repro.log'}")
+    spans = run_spans(f"sqlite:///{repo / 'mlflow.db'}")
+    rows = [{"stage": name, "wall_s": end - start, "training_s": union_within(spans, start, end)}
+            for name, start, end in stage_windows(stamped, started, ended)]
+    rerun_started = time.time()
+    subprocess.run(["make", "repro"], cwd=repo, check=True, capture_output=True,
+                   env={**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}"})
+    rerun_s = time.time() - rerun_started
+    status = subprocess.run([".venv/bin/dvc", "status"], cwd=repo, capture_output=True, text=True).stdout.strip()
+    after = [row for row in rows if row["stage"] not in ("install + recordings", "simulate")]
+    summary = {"machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}",
+               "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, capture_output=True,
+                                        text=True).stdout.strip(),
+               "wall_s": ended - started, "after_simulate_s": sum(r["wall_s"] for r in after),
+               "after_simulate_training_s": sum(r["training_s"] for r in after), "noop_rerun_s": rerun_s,
+               "dvc_status": status, "stages": rows}
+    print("| stage | wall [s] | training [s] | rest [s] |\n|---|---:|---:|---:|")
+    for row in rows:
+        print(f"| {row['stage']} | {row['wall_s']:.0f} | {row['training_s']:.0f} | {row['wall_s'] - row['training_s']:.0f} |")
+    print(f"\n`make repro` {summary['wall_s']:.0f} s ({summary['wall_s'] / 60:.1f} min) on {summary['machine']}, commit "
+          f"{summary['commit']}; after simulate {summary['after_simulate_s']:.0f} s, of which some model trains "
+          f"{summary['after_simulate_training_s']:.0f} s; the no-op rerun {rerun_s:.1f} s; dvc status: {status}")
+    out = args.out or repo / "pipeline_breakdown.json"
+    out.write_text(json.dumps(summary, indent=2) + "\n")
 
 
 if __name__ == "__main__":

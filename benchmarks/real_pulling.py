@@ -46,7 +46,7 @@ def main() -> int:
             pulls.setdefault("monotone cubic", {}).setdefault(n_ec, []).extend(
                 pulling.real_pulls(pulling.cubic_predictor(n_ec, sigma_max), textiles, result.test_textiles, seed))
     limits = pulling.real_limits(textiles, train_ids, params.pull.limit_percentiles)
-    results = {model: {n_ec: pulling.evaluate_model([], test, limits, []) for n_ec, test in by_nec.items()}
+    results = {model: {n_ec: pulling.evaluate_model({}, test, limits, []) for n_ec, test in by_nec.items()}
                for model, by_nec in pulls.items()}
     lines = [f"# Force-limited pulling on real textiles, seeds {args.seeds[0]}–{args.seeds[-1]}", "",
              f"`python benchmarks/real_pulling.py --seeds {' '.join(map(str, args.seeds))}` (stitch split, default params; "

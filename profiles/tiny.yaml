@@ -2,7 +2,7 @@
 # textiles on a coarser cloth (13 × 13 vertices, 6 × 6 graph nodes: a textile simulates in ≈ 10 s
 # instead of ≈ 70 s) with a shorter dressing task (4 folds: one test and one validation textile per run),
 # 2 GNN variants × 2 seeds (the fewest pairs a ratio's interval needs) and both real models × 2 n_EC
-# values × 1 seed on the stitch splits, few epochs; 2 inner calibration folds (a run has 2 training textiles).
+# values × 1 seed on the stitch splits, few epochs.
 # Numbers from it only show that every stage runs; they mean nothing about the paper's claims.
 simulate:
   k_start: 20
@@ -24,5 +24,3 @@ train_real:
   n_ec: [0, 1]
   seeds: [0]
   epochs: 100
-pull:
-  calibration_folds: 2

@@ -29,8 +29,6 @@ BAD_PARAMS = [
     ({"train_sim": {"threads": 0}}, "train_sim.threads: 0 is not allowed"),
     ({"train_sim": {"accelerator": "tpu"}}, "train_sim.accelerator: 'tpu' is not allowed; allowed: cpu, cuda"),
     ({"train_real": {"accelerator": "gpu"}}, "train_real.accelerator: 'gpu' is not allowed; allowed: cpu, cuda"),
-    ({"pull": {"calibration_folds": 1}}, "pull.calibration_folds: 1 is not allowed; allowed: 0 or at least 2 inner "
-                                         "folds; 1 would hold out every training textile"),
     ({"real": {"sigma_maxx": 1.0}}, "real.sigma_maxx: unknown key"),
     ({"realdata": {}}, "realdata: unknown section"),
 ]
@@ -65,13 +63,10 @@ def test_not_yaml_and_missing_files(tmp_path):
         load_params(tmp_path / "nope.yaml")
 
 
-@pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "calibrate_sim", "report"])
+@pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "pull", "report"])
 def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stage):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
-    extra = {"train_real": ["--split", "stitch", "--model", "mlp", "--n-ec", "1", "--seed", "0"], "train_sim": ["--variant", "ec1", "--seed", "0"],
-             "calibrate_sim": ["--variant", "ec1", "--seed", "0"]}
-    completed = subprocess.run([sys.executable, "-m", f"elastic_context.stages.{stage}", "--params", "params.yaml",
-                                *extra.get(stage, [])], cwd=tmp_path, capture_output=True, text=True,
+    completed = subprocess.run([sys.executable, "-m", f"elastic_context.stages.{stage}", "--params", "params.yaml"], cwd=tmp_path, capture_output=True, text=True,
                                env={"MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}", "PATH": ""})
     assert completed.returncode == 1
     errors = [line for line in completed.stderr.splitlines() if "error" in line]

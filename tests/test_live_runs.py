@@ -1,4 +1,4 @@
-"""Live MLflow runs (tracking.LiveRun through matrix_runs.run_pinned): RUNNING from the start of
+"""Live MLflow runs (tracking.LiveRun through stage_runs.run_pinned): RUNNING from the start of
 training with the epochs so far, FINISHED or FAILED at its end, KILLED by the next run of its name
 when its process died; in a SQLite store under tmp_path."""
 
@@ -13,7 +13,7 @@ import textwrap
 import pytest
 
 from elastic_context import tracking
-from elastic_context.training.matrix_runs import run_pinned
+from elastic_context.training.stage_runs import run_pinned
 
 EPOCHS = 4
 

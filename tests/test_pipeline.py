@@ -120,10 +120,11 @@ def pipeline(tmp_path_factory):
     facts["episodes_when_killed"] = [p.name for p in episode_files(repo)]
     facts["readable_after_kill"] = all(storage.read_episode(p).k > 0 for p in episode_files(repo))
 
-    sim_metrics = repo / "metrics/train_sim"
-    repro_until(repo, lambda: any(sim_metrics.glob("*/*.json")), timeout=400)
+    sim_metrics, sim_records = repo / "metrics/train_sim", repo / "results/mlflow_runs/train_sim"
+    repro_until(repo, lambda: any(sim_records.glob("*/*.json")), timeout=400)
     facts["sim_metrics_when_killed"] = sorted(str(p.relative_to(sim_metrics)) for p in sim_metrics.glob("*/*.json"))
     facts["json_valid_after_kill"] = all(json.loads(p.read_text()) for p in sim_metrics.glob("*/*.json"))
+    facts["records_when_killed"] = {p.relative_to(repo): p.read_text() for p in sim_records.glob("*/*.json")}
 
     facts["final_repro"] = sh(repo, "dvc", "repro", timeout=600)
     return repo, directory, facts
@@ -133,6 +134,10 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
     repo, _, facts = pipeline
     assert facts["episodes_when_killed"] and facts["readable_after_kill"]
     assert facts["sim_metrics_when_killed"] and facts["json_valid_after_kill"]
+    # the runs train_sim had finished when it was killed were kept, not trained again (their records are as they were)
+    assert facts["records_when_killed"] and all((repo / path).read_text() == text
+                                                for path, text in facts["records_when_killed"].items())
+    assert "train_sim: 4 of 4 run(s) to train" not in facts["final_repro"]
     summary = json.loads((repo / "data/sim/summary.json").read_text())
     assert summary["n_textiles"] == 4 and not summary["failures"]
     # the rerun after the first kill reused every episode that was finished when it was killed
@@ -172,9 +177,15 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     assert set(pull["sim"]) == {"baseline", "ec1"} and all(0 <= plans["uncalibrated"]["violation_rate"] <= 1
                                                            for plans in pull["sim"].values())
     assert "Force-limited pulling</h2>" in (repo / "reports/index.html").read_text()
-    # each variant's margins calibrated on its 2 seeds' validation textile and 2 inner-fold held-out training textiles
+    # each seed's margins calibrated on the out-of-fold forecasts of both runs of its variant (1 validation and
+    # 1 test textile each), less those of the seed's own test textile: 2 or 3 pulls (the other run may validate on it)
     calibration = json.loads((repo / "reports/pull_detail.json").read_text())["calibration"]
-    assert {variant: len(pulls) for variant, pulls in calibration.items()} == {"baseline": 2 * (1 + 2), "ec1": 2 * (1 + 2)}
+    tested = {variant: {seed: {f"k{k:g}" for k in json.loads((repo / f"results/train_sim/{variant}/{seed}.json").read_text())["test_ks"]}
+                        for seed in ("0", "1")} for variant in ("baseline", "ec1")}
+    for variant, by_seed in calibration.items():
+        assert set(by_seed) == {"0", "1"}
+        for seed, pulls in by_seed.items():
+            assert 2 <= len(pulls) <= 3 and not {p["textile"] for p in pulls} & tested[variant][seed]
 
     lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
     lock_md5 = {out["path"]: out["md5"] for stage in lock.values() for out in stage.get("outs", [])}
@@ -201,10 +212,12 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
 def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pipeline):
     repo, _, _ = pipeline
     assert UP_TO_DATE in sh(repo, "dvc", "repro")
-    outputs = ("metrics/train_sim/ec1/0.json", "results/train_sim/ec1/0.json", "results/train_sim/ec1/0_forecast.csv",
+    outputs = ("metrics/train_sim/ec1/0.json", "results/train_sim/ec1/0.json", "results/train_sim_forecasts/ec1/0.csv",
                "data/models/sim/ec1/0.pt")
     before = {name: md5(repo / name) for name in outputs}
-    sh(repo, "dvc", "repro", "--force", "--single-item", "train_sim@ec1-0")
+    (repo / "results/mlflow_runs/train_sim/ec1/0.json").unlink()  # docs/experiments.md: how to retrain one run
+    retrained = sh(repo, "dvc", "repro", "train_sim")
+    assert "train_sim: 1 of 4 run(s) to train" in retrained
     assert {name: md5(repo / name) for name in outputs} == before
     # the retrained run is a new MLflow run, whose id its record holds: only the pull stage, which logs each
     # run's share of the plans into it, has to rerun, and its outputs are the same, so the report does not
@@ -214,9 +227,9 @@ def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pi
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
-def test_a_params_edit_makes_stale_exactly_the_runs_that_read_it(pipeline):
-    """A new seed: only its runs (and the pull and report stages); a run's lr: every run of that matrix and nothing
-    of the other; how many processes train at once: nothing (no result depends on it)."""
+def test_a_params_edit_makes_stale_exactly_the_stages_that_read_it(pipeline):
+    """A new seed: train_sim (and the pull and report stages); a run's lr: train_real alone; a pull key: the pull
+    stage alone; how many processes train at once: nothing (no result depends on it)."""
     repo, _, _ = pipeline
     original = (repo / "params.yaml").read_text()
 
@@ -230,13 +243,32 @@ def test_a_params_edit_makes_stale_exactly_the_runs_that_read_it(pipeline):
             (repo / "params.yaml").write_text(original)
 
     seeds = yaml.safe_load(original)["train_sim"]["seeds"]
-    new_seed = max(seeds) + 1
-    added = stale_after(lambda p: p["train_sim"].update(seeds=[*seeds, new_seed]))
-    assert added == {f"{stage}@{v}-{new_seed}" for stage in ("train_sim", "calibrate_sim") for v in ("baseline", "ec1")} \
-        | {"pull", "report"}
-    faster = stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2))
-    assert faster and all(name.startswith("train_real@") for name in faster - {"pull", "report"})
+    assert stale_after(lambda p: p["train_sim"].update(seeds=[*seeds, max(seeds) + 1])) == {"train_sim", "pull", "report"}
+    assert stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2)) == {"train_real"}
+    assert stale_after(lambda p: p["pull"].update(alphas=[0.2])) == {"pull"}
     assert stale_after(lambda p: p["train_real"].update(workers=1)) == set()
+    assert UP_TO_DATE in sh(repo, "dvc", "status")
+
+
+def test_an_edit_retrains_exactly_the_runs_that_read_it_and_undoing_it_restores_every_output(pipeline):
+    """A new train_sim seed trains that seed's runs only, a new n_EC value its train_real runs only; with the edit
+    undone, the stages drop those runs' files and retrain nothing, and every output is as before."""
+    repo, _, _ = pipeline
+    original = (repo / "params.yaml").read_text()
+    records = {p: p.read_text() for p in (repo / "results/mlflow_runs").rglob("*.json")}
+    params = yaml.safe_load(original)
+    params["train_sim"]["seeds"] = [*params["train_sim"]["seeds"], max(params["train_sim"]["seeds"]) + 1]
+    params["train_real"]["n_ec"] = [*params["train_real"]["n_ec"], max(params["train_real"]["n_ec"]) + 1]
+    try:
+        (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+        log = sh(repo, "dvc", "repro", "train_sim", "train_real")
+        assert "train_sim: 2 of 6 run(s) to train" in log and "train_real: 2 of 6 run(s) to train" in log
+        assert all(path.read_text() == text for path, text in records.items())  # the other runs kept their records
+    finally:
+        (repo / "params.yaml").write_text(original)
+    log = sh(repo, "dvc", "repro", "train_sim", "train_real")
+    assert "train_sim: 0 of 4 run(s) to train" in log and "train_real: 0 of 4 run(s) to train" in log
+    assert {p: p.read_text() for p in (repo / "results/mlflow_runs").rglob("*.json")} == records
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
@@ -519,7 +551,6 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     assert all(process.poll() is not None for process in processes)
     assert f"simulate: 4 textile(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
-    assert f"calibrate_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_real: 4 run(s) on Dask scheduler {value} (2 workers)" in log
 
     episodes = [p.relative_to(repo) for p in episode_files(repo)]
@@ -530,7 +561,7 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
             assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
                 if p.is_file() and p.suffix in (".json", ".csv", ".pt") and "mlflow_runs" not in p.parts]
-    assert len(produced) == 8 + 8 + 4 + 8 + 4  # 8 runs' metrics and results, 4 rollout CSVs, 8 models, 4 calibrations
+    assert len(produced) == 8 + 8 + 4 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
     records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
     assert len(records) == 8  # each run's MLflow id (new with every training, so not compared)
@@ -546,4 +577,3 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     assert len(runs) == 8 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tcp://127.0.0.1:") for w in workers)
     assert all(0 < run.info.end_time - run.info.start_time for run in runs)
     assert {record["run_id"] for record in records} == {run.info.run_id for run in runs}  # opened on the workers
-    assert not list((copy / ".elastic-context/runs").rglob("*.pt"))  # every result was taken by its stage

@@ -1,4 +1,4 @@
-"""benchmarks/pipeline_breakdown.py: training, the gaps between runs, and the span, by hand."""
+"""benchmarks/pipeline_breakdown.py: stage windows from DVC's stamped lines, and training as the union of run spans."""
 
 import importlib.util
 from pathlib import Path
@@ -9,27 +9,16 @@ breakdown = importlib.util.module_from_spec(SPEC)
 SPEC.loader.exec_module(breakdown)
 
 
-def test_training_gaps_and_span_of_runs_given_out_of_order():
-    runs = [(10_000, 13_000), (0, 2_000), (4_000, 5_000)]  # ms: trained 2 s, 1 s, 3 s; gaps 2 s and 5 s
-    assert breakdown.matrix_times(runs) == {"runs": 3, "training_s": 6.0, "between_s": 7.0, "median_gap_s": 3.5,
-                                            "span_s": 13.0}
-    assert breakdown.matrix_times([(0, 1_500)])["median_gap_s"] == 0.0  # one run: no gap
+def test_each_stage_runs_from_its_line_to_the_next_and_install_comes_first():
+    stamped = [(1.0, "pip …\n"), (5.0, "Running stage 'simulate':\n"), (9.0, "> PYTHONPATH=src …\n"),
+               (20.0, "Running stage 'train_sim':\n"), (30.0, "Updating lock file 'dvc.lock'\n")]
+    assert breakdown.stage_windows(stamped, 0.0, 32.0) == [("install + recordings", 0.0, 5.0), ("simulate", 5.0, 20.0),
+                                                            ("train_sim", 20.0, 32.0)]
+    assert breakdown.stage_windows([], 0.0, 3.0) == [("install + recordings", 0.0, 3.0)]
 
 
-def test_overlapping_runs_leave_a_gap_only_where_no_run_was_training():
-    # two processes: runs [0, 4] and [1, 2] overlap, [5, 6] starts 1 s after the latest end (4 s)
-    runs = [(0, 4_000), (1_000, 2_000), (5_000, 6_000)]
-    times = breakdown.matrix_times(runs)
-    assert times["between_s"] == 1.0 and times["median_gap_s"] == 0.5 and times["span_s"] == 6.0
-    assert times["training_s"] == 6.0
-
-
-def test_item_walls_are_the_times_between_consecutive_outputs(tmp_path):
-    import os
-
-    files = []
-    for name, mtime in (("b.json", 110.0), ("a.json", 100.0), ("c.json", 113.5)):
-        files.append(tmp_path / name)
-        files[-1].write_text("{}")
-        os.utime(files[-1], (mtime, mtime))
-    assert breakdown.item_walls(files) == [10.0, 3.5]
+def test_training_is_the_union_of_overlapping_spans_clipped_to_the_window():
+    spans = [(0.0, 4.0), (1.0, 2.0), (5.0, 6.0), (9.0, 12.0)]  # two processes: [0, 4] and [1, 2] overlap
+    assert breakdown.union_within(spans, 0.0, 10.0) == 4.0 + 1.0 + 1.0
+    assert breakdown.union_within(spans, 3.0, 5.5) == 1.0 + 0.5
+    assert breakdown.union_within(spans, 6.0, 9.0) == 0.0

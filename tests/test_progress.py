@@ -1,32 +1,13 @@
-"""Training progress: the run's place in the stage's matrix, and the per-epoch bar."""
+"""Training progress: the per-epoch bar."""
 
 import io
 import re
 
-import pytest
 import pytorch_lightning as pl
 import torch
 
 from elastic_context.training.batches import batch_loader, quiet_lightning
-from elastic_context.training.progress import EpochProgress, announce, run_position
-
-
-def test_run_position_follows_the_matrix_order():
-    variants, seeds = ("baseline", "oracle", "ec1"), (0, 1, 2, 3, 4)
-    assert run_position(("baseline", 0), variants, seeds) == (1, 15)
-    assert run_position(("oracle", 0), variants, seeds) == (6, 15)
-    assert run_position(("ec1", 4), variants, seeds) == (15, 15)
-    with pytest.raises(ValueError):
-        run_position(("ec5", 0), variants, seeds)
-
-
-def test_announce_names_the_run_and_its_place():
-    out = io.StringIO()
-    announce("train_real", (1, 0), (0, 1), (0, 1), file=out)
-    assert out.getvalue() == "train_real: run 3/4: 1, 0\n"
-    out = io.StringIO()
-    announce("train_real", (5, 0), (0, 1), (0, 1), file=out)
-    assert "outside the params' matrix" in out.getvalue()
+from elastic_context.training.progress import EpochProgress
 
 
 class Line(pl.LightningModule):

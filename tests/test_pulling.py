@@ -23,21 +23,26 @@ def calibration(n: int) -> list[pulling.Pull]:
 LIMITS = {"3.5 N": {0: 3.5, 1: 3.5, 2: 3.5}}
 
 
+def each_seed(pulls: list[pulling.Pull]) -> dict[int, list[pulling.Pull]]:
+    """The same calibration pulls for each of the seeds 0-2."""
+    return dict.fromkeys(range(3), pulls)
+
+
 def test_the_margin_is_set_by_the_calibration_pulls_and_no_test_pull_moves_it():
     test = [pull(0, "t0", 0.5), pull(1, "t1", 0.0)]
-    results = pulling.evaluate_model(calibration(19), test, LIMITS, [0.05, 0.1])["3.5 N"]
+    results = pulling.evaluate_model(each_seed(calibration(19)), test, LIMITS, [0.05, 0.1])["3.5 N"]
     # scores 3.5 − max(forecast up to the first true force above 3.5, i.e. the 4th): 3.5 − (4 − s) = s − 0.5
     assert results["alpha0.05"]["margin_n"] == pytest.approx(1.9 - 0.5)  # the 19th of 19
     assert results["alpha0.1"]["margin_n"] == pytest.approx(1.8 - 0.5)   # the 18th
     changed = [pull(0, "t0", 3.0, scale=2.0), pull(1, "t1", -1.0)]  # other test textiles' data entirely
-    again = pulling.evaluate_model(calibration(19), changed, LIMITS, [0.05, 0.1])["3.5 N"]
+    again = pulling.evaluate_model(each_seed(calibration(19)), changed, LIMITS, [0.05, 0.1])["3.5 N"]
     assert {k: v["margin_n"] for k, v in again.items()} == {k: v["margin_n"] for k, v in results.items()}
     assert [r["violation"] for r in results["uncalibrated"]["rows"]] == [True, False]
     assert results["uncalibrated"]["margin_n"] == 0.0 and results["alpha0.05"]["violations"] == 0
 
 
 def test_too_few_calibration_pulls_give_an_infinite_margin_and_the_smallest_certifiable_rate():
-    results = pulling.evaluate_model(calibration(15), [pull(0, "t", 0.5)], LIMITS, [0.05, 0.1])["3.5 N"]
+    results = pulling.evaluate_model(each_seed(calibration(15)), [pull(0, "t", 0.5)], LIMITS, [0.05, 0.1])["3.5 N"]
     assert math.isinf(results["alpha0.05"]["margin_n"])  # ⌈16 · 0.95⌉ = 16 > 15
     assert results["alpha0.05"]["rows"][0] == {"seed": 0, "textile": "t", "limit_n": 3.5, "stop": 0, "best": 3,
                                                "violation": False, "efficiency": 0.0}
@@ -46,8 +51,8 @@ def test_too_few_calibration_pulls_give_an_infinite_margin_and_the_smallest_cert
 
 def test_the_sentences_follow_the_numbers():
     small = [pull(i % 3, f"v{i}", 0.02 * (i + 1)) for i in range(15)]  # scores ≤ −0.2: the margin is 0
-    good = pulling.evaluate_model(small, [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
-    bad = pulling.evaluate_model([pull(i % 3, f"v{i}", 0.05) for i in range(15)],
+    good = pulling.evaluate_model(each_seed(small), [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
+    bad = pulling.evaluate_model(each_seed([pull(i % 3, f"v{i}", 0.05) for i in range(15)]),
                                  [pull(s, f"t{s}", 1.5) for s in range(3)], LIMITS, [0.05])
     text = "\n".join(pulling.sim_markdown({"ec1": good, "baseline": bad}, [0.05], 0.05, 0.9))
     assert "**α = 5 % cannot be certified** by 15 calibration pulls" in text
@@ -61,14 +66,14 @@ def test_the_sentences_follow_the_numbers():
 
 def test_the_readme_paragraph_follows_the_numbers_in_words_only():
     small = [pull(i % 3, f"v{i}", 0.02 * (i + 1)) for i in range(19)]  # 19 pulls certify α = 5 %
-    good = pulling.evaluate_model(small, [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
-    bad = pulling.evaluate_model([pull(i % 3, f"v{i}", 0.05) for i in range(19)],
+    good = pulling.evaluate_model(each_seed(small), [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
+    bad = pulling.evaluate_model(each_seed([pull(i % 3, f"v{i}", 0.05) for i in range(19)]),
                                  [pull(s, f"t{s}", 1.5) for s in range(3)], LIMITS, [0.05])
 
     def real(shortfall_curve: float, shortfall_cubic: float) -> dict:
         one = {0: 3.5}
-        return {"ec_curve": {n: pulling.evaluate_model([], [pull(0, "r", shortfall_curve)], {"p50": one}, []) for n in (1, 5)},
-                "monotone cubic": {n: pulling.evaluate_model([], [pull(0, "r", shortfall_cubic)], {"p50": one}, [])
+        return {"ec_curve": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_curve)], {"p50": one}, []) for n in (1, 5)},
+                "monotone cubic": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_cubic)], {"p50": one}, [])
                                    for n in (1, 5)}}
 
     text = pulling.readme_paragraph({"ec1": good, "baseline": bad}, real(-1.0, 1.0), [0.05], 0.05, 0.9, [1, 5])
@@ -80,6 +85,28 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
     assert "ec1's plans miss the bar: they violate too often and stop too early" in flipped
     assert "baseline needs a wider margin at no limit" in flipped and "baseline's plans reach further" in flipped
     assert "at no n_EC shown." in flipped
-    few = pulling.evaluate_model(small[:15], [pull(0, "t0", 0.2)], LIMITS, [0.05])
+    few = pulling.evaluate_model(each_seed(small[:15]), [pull(0, "t0", 0.2)], LIMITS, [0.05])
     assert "the smallest violation rate its calibration pulls certify" in pulling.readme_paragraph(
         {"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5])
+
+
+def test_cross_calibration_gives_each_seed_every_out_of_fold_pull_but_those_of_its_own_test_textiles():
+    validation = [pull(0, "k20", 0.1), pull(1, "k50", 0.2), pull(1, "k80", 0.3)]  # seed 1 validates on seed 0's k80
+    test = [pull(0, "k80", 0.4), pull(1, "k20", 0.5), pull(2, "k110", 0.6)]
+    by_seed = pulling.cross_calibration(validation, test)
+    names = {seed: [(p.seed, p.textile) for p in pulls] for seed, pulls in by_seed.items()}
+    assert names == {0: [(0, "k20"), (1, "k50"), (1, "k20"), (2, "k110")],
+                     1: [(1, "k50"), (1, "k80"), (0, "k80"), (2, "k110")],
+                     2: [(0, "k20"), (1, "k50"), (1, "k80"), (0, "k80"), (1, "k20")]}
+
+
+def test_a_seeds_margin_does_not_move_with_its_own_test_textiles_data():
+    validation = [pull(i % 3, f"v{i}", 0.1 * (i + 1)) for i in range(19)]
+    test = [pull(s, f"t{s}", 0.2 * (s + 1)) for s in range(3)]
+    results = pulling.evaluate_model(pulling.cross_calibration(validation, test), test, LIMITS, [0.05])["3.5 N"]
+    changed = [pull(0, "t0", 3.0, scale=2.0), *test[1:]]  # seed 0's test textile, its forecast and force changed
+    again = pulling.evaluate_model(pulling.cross_calibration(validation, changed), changed, LIMITS, [0.05])["3.5 N"]
+    assert again["alpha0.05"]["margins_n"][0] == results["alpha0.05"]["margins_n"][0]
+    # the other seeds calibrate on it (cross-conformal): their margins may move, and here they do
+    assert again["alpha0.05"]["margins_n"][1] != results["alpha0.05"]["margins_n"][1]
+    assert results["alpha0.05"]["calibration_pulls"] == 19 + 2

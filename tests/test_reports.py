@@ -23,7 +23,9 @@ def write_run(metrics, variant, seed, per_textile):
     (directory / f"{seed}.json").write_text(json.dumps(payload))
     rows = ["k,step,displacement_m,true_force_n,predicted_force_n"]
     rows += [f"{k},{step},{0.04 * step},{step * 0.5},{step * 0.45}" for k in (30, 90) for step in (1, 2, 3)]
-    (directory / f"{seed}_forecast.csv").write_text("\n".join(rows) + "\n")
+    forecasts = metrics.parent / "forecasts" / variant
+    forecasts.mkdir(parents=True, exist_ok=True)
+    (forecasts / f"{seed}.csv").write_text("\n".join(rows) + "\n")
 
 
 @pytest.fixture()
@@ -58,7 +60,7 @@ def test_ratio_of_means_and_its_bootstrap_interval():
 
 
 def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path):
-    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
+    summary = sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     ec1_vs_baseline = summary["comparisons"]["ec1_vs_baseline"]
     # per seed: ec1 means 0.625 and 1.0 vs baseline 2.5 and 6.5
     assert ec1_vs_baseline["per_seed"]["wins"] == 2
@@ -77,7 +79,7 @@ def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path
 
 
 def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, tmp_path):
-    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
+    sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     declared = json.loads((tmp_path / "reports" / "table1.json").read_text())
     assert set(declared) == {"force_mse", "force_std", "graph_mse", "graph_std", "baseline_over_ec1",
                              "baseline_over_ec1_rms"}
@@ -114,7 +116,7 @@ def test_the_paper_units_are_read_by_how_their_spread_matches_ours():
 
 
 def test_the_units_sentence_names_the_reading_its_numbers_chose(metrics, tmp_path):
-    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
+    summary = sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     text = (tmp_path / "reports" / "table1.md").read_text()
     supported = summary["units_reading"]["supported"]
     assert "## Both readings of the paper's units" in text
@@ -124,14 +126,14 @@ def test_the_units_sentence_names_the_reading_its_numbers_chose(metrics, tmp_pat
 
 def test_report_reads_exactly_the_runs_of_the_params(metrics, tmp_path):
     write_run(metrics, "ec1", 7, (100.0, 100.0))  # left over from an earlier params set
-    summary = sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
+    summary = sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     assert summary["rows"]["ec1"]["seeds"] == [0, 1]
     with pytest.raises(DataError, match=r"ec2/0\.json: missing"):
-        sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec2"], [0], n_actions=33)
+        sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec2"], [0], n_actions=33)
 
 
 def test_index_html_is_self_contained(metrics, tmp_path):
-    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
+    sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     extra = tmp_path / "reports" / "figures" / "sim_forecasts.png"
     html.write_index(tmp_path / "reports" / "index.html", "Results", "intro *with* `code`",
                      [tmp_path / "reports" / "table1.md"], [("a caption", extra)])
@@ -194,7 +196,7 @@ def test_each_conclusion_of_table1_follows_its_numbers():
 
 
 def test_protocol_facts_come_from_the_params_not_from_literals(metrics, tmp_path):
-    sim.write_report(metrics, tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=11)
+    sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=11)
     assert "over the 11 actions" in (tmp_path / "reports" / "table1.md").read_text()
     from pathlib import Path
 

@@ -94,20 +94,39 @@ def tiny_project(tmp_path, monkeypatch):
     return tmp_path, uri
 
 
+def run_all(root, splits=("stitch", "stretch")) -> dict:
+    """The stage with the tiny project's runs on `splits`: each run's detail, by (split, model, n_ec, seed)."""
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"]["splits"] = list(splits)
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    stage.run(root / "params.yaml", root / "dataset.h5", LAYOUT(root))
+    cfg = params["train_real"]
+    return {(sp, m, n, s): json.loads((root / "results" / sp / m / str(n) / f"{s}.json").read_text())
+            for sp in splits for m in cfg["models"] for n in cfg["n_ec"] for s in cfg["seeds"]}
+
+
+def LAYOUT(root):  # noqa: N802 — reads as the constant it is per project
+    return stage.Layout(root / "metrics", root / "models", root / "results", root / "runs")
+
+
 def run_stage(root, model, n_ec, seed, split="stitch"):
-    return stage.run(root / "params.yaml", split, model, n_ec, seed, root / "dataset.h5", root / "metrics", root / "models",
-                     root / "results")
+    """The stage with the params listing this one run, trained afresh (its record removed first)."""
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"].update(splits=[split], models=[model], n_ec=[n_ec], seeds=[seed])
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    item = {"split": split, "model": model, "n_ec": n_ec, "seed": seed}
+    LAYOUT(root).record(item).unlink(missing_ok=True)
+    stage.run(root / "params.yaml", root / "dataset.h5", LAYOUT(root))
+    return json.loads((root / "results" / split / model / str(n_ec) / f"{seed}.json").read_text())
 
 
 def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsys):
     root, uri = tiny_project
-    for split in ("stitch", "stretch"):
-        for model in ("mlp", "ec_curve"):
-            for n_ec in (0, 1):
-                for seed in (0, 1):
-                    payload = run_stage(root, model, n_ec, seed, split)
-                    assert np.isfinite(payload["force_mse"]) and payload["force_mse"] > 0
-                    assert len(payload["test_textiles"]) == 4 and payload["model"] == model
+    payloads = run_all(root)
+    assert len(payloads) == 16
+    for (split, model, n_ec, seed), payload in payloads.items():
+        assert np.isfinite(payload["force_mse"]) and payload["force_mse"] > 0
+        assert len(payload["test_textiles"]) == 4 and payload["model"] == model
     results = root / "results" / "stitch"
     saved = json.loads((results / "mlp" / "1" / "0.json").read_text())
     assert {"force_mse", "reference_mse", "pchip_reference_mse", "floor_mse", "per_textile", "range_scores"} <= set(saved)
@@ -147,11 +166,16 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert {"per_textile.csv", "0_forecast.png"} <= artifacts
 
     # lineage from DVC to MLflow: the run's record beside the results (results/mlflow_runs/ in the pipeline)
-    record = root / "mlflow_runs" / "results" / "stitch" / "mlp" / "1" / "0.json"
-    assert json.loads(record.read_text()) == {"run_id": run.info.run_id, "experiment": stage.EXPERIMENT,
-                                              "run_name": "stitch-mlp-nec1-seed0"}
+    record = root / "runs" / "stitch" / "mlp" / "1" / "0.json"
+    written = json.loads(record.read_text())
+    assert written == {"run_id": run.info.run_id, "experiment": stage.EXPERIMENT, "run_name": "stitch-mlp-nec1-seed0",
+                       "inputs_key": written["inputs_key"]} and len(written["inputs_key"]) == 24
 
-    run_stage(root, "mlp", 1, 0)  # a rerun: the older run is tagged, not duplicated silently
+    others = {p: p.read_text() for p in (root / "runs").rglob("*.json") if p != record}
+    record.unlink()  # a run whose record is gone retrains, alone; the older MLflow run is tagged, not duplicated silently
+    run_all(root)
+    assert {p: p.read_text() for p in (root / "runs").rglob("*.json") if p != record} == others
+    assert json.loads(record.read_text())["inputs_key"] == written["inputs_key"]
     again = client.search_runs([experiment.experiment_id], filter_string="tags.`mlflow.runName` = 'stitch-mlp-nec1-seed0'")
     assert sorted(r.data.tags["superseded"] for r in again) == ["false", "true"]
     current = next(r for r in again if r.data.tags["superseded"] == "false")

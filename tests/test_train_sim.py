@@ -38,6 +38,20 @@ def fake_episode(k: float, steps: int = 33) -> Episode:
                    force_vectors=np.zeros((steps + 1, 2, 3)), force=force, steps=100, wall_s=1.0)
 
 
+def train(tmp_path, episodes, variants=("ec1",), root=None, **settings) -> dict:
+    """The stage on `episodes` with a fast params set (seed 0 of each variant): each run's detail."""
+    root = root or tmp_path
+    params = {"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1, "variants": list(variants),
+                            "seeds": [0], **settings}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    stage.run(tmp_path / "params.yaml", episodes, layout(root))
+    return {v: json.loads((root / "results" / v / "0.json").read_text()) for v in variants}
+
+
+def layout(root):
+    return stage.Layout(root / "metrics", root / "models", root / "results", root / "forecasts", root / "runs")
+
+
 @pytest.fixture()
 def episodes(tmp_path):
     directory = tmp_path / "episodes"
@@ -106,14 +120,10 @@ def test_rollout_feeds_back_its_own_predictions(episodes):
 
 
 def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
-    params = {"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1}}
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(tmp_path)
-    payloads = {v: stage.run(tmp_path / "params.yaml", v, 0, episodes, tmp_path / "metrics", tmp_path / "models",
-                             tmp_path / "results")
-                for v in ("baseline", "ec1")}
+    payloads = train(tmp_path, episodes, ("baseline", "ec1"))
     for payload in payloads.values():
         assert {"force_mse_mean", "force_mse_std", "graph_mse_mean", "graph_mse_std"} <= set(payload)
         assert np.isfinite(payload["force_mse_mean"]) and len(payload["test_ks"]) == 2
@@ -151,12 +161,9 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
 
 
 def test_a_saved_model_rolls_out_again_through_sim_evaluate(tmp_path, episodes, monkeypatch, capsys):
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3,
-                                                                        "val_textiles": 1}}))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
-    payload = stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models",
-                        tmp_path / "results")
+    payload = train(tmp_path, episodes)["ec1"]
     assert cli_main(["sim", "evaluate", "--episodes", str(episodes), "--models", str(tmp_path / "models")]) == 0
     scored = json.loads(capsys.readouterr().out)["ec1"]
     train_ks = set(payload["test_ks"] + payload["val_ks"]) ^ {20.0, 40.0, 60.0, 80.0, 100.0, 119.0}
@@ -173,27 +180,23 @@ def test_a_saved_model_rolls_out_again_through_sim_evaluate(tmp_path, episodes, 
 
 
 def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatch):
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(
-        {"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1}}))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
-    first, second = (stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / f"metrics{i}", tmp_path / "models",
-                               tmp_path / f"results{i}") for i in (1, 2))
+    first, second = (train(tmp_path, episodes, root=tmp_path / f"run{i}")["ec1"] for i in (1, 2))
     assert first["per_textile"] == second["per_textile"] and first["force_mse_mean"] == second["force_mse_mean"]
-    assert (tmp_path / "results1/ec1/0_forecast.csv").read_text() == (tmp_path / "results2/ec1/0_forecast.csv").read_text()
-    assert (tmp_path / "metrics1/ec1/0.json").read_text() == (tmp_path / "metrics2/ec1/0.json").read_text()
+    for name in ("forecasts/ec1/0.csv", "metrics/ec1/0.json", "models/ec1/0.pt"):
+        assert (tmp_path / "run1" / name).read_bytes() == (tmp_path / "run2" / name).read_bytes(), name
 
 
 def test_unreachable_tracking_store_fails_before_training(tmp_path, episodes, monkeypatch):
     from elastic_context.errors import TrackingError
 
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2}}))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://127.0.0.1:9")  # discard port: nothing listens
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "2")
     monkeypatch.chdir(tmp_path)
     with pytest.raises(TrackingError, match="unreachable"):
-        stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models", tmp_path / "results")
+        train(tmp_path, episodes)
     assert not (tmp_path / "metrics").exists() and not (tmp_path / "models").exists()
 
 
@@ -277,11 +280,9 @@ def test_sim_plan_prints_the_stop_its_margin_and_the_forecast_for_one_episode(tm
     from elastic_context import planning
     from elastic_context.training.sim import load_model
 
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3,
-                                                                        "val_textiles": 1}}))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     monkeypatch.chdir(tmp_path)
-    stage.run(tmp_path / "params.yaml", "ec1", 0, episodes, tmp_path / "metrics", tmp_path / "models", tmp_path / "results")
+    train(tmp_path, episodes)
     episode = storage.episode_path(episodes, 60.0)
     textile = sg.load_textile(episode)
     limit = float(np.median(textile.force))
@@ -296,7 +297,7 @@ def test_sim_plan_prints_the_stop_its_margin_and_the_forecast_for_one_episode(tm
     assert plan["stop_displacement_m"] == pytest.approx(plan["stop_actions"] * step)
 
     # the calibrated margin comes from the pull stage's calibration pulls
-    calibration = {"calibration": {"ec1": [{"forecast_n": [0.0, 1.0], "true_n": [0.5, 3.0]}] * 19}}
+    calibration = {"calibration": {"ec1": {"0": [{"forecast_n": [0.0, 1.0], "true_n": [0.5, 3.0]}] * 19}}}
     (tmp_path / "pull_detail.json").write_text(json.dumps(calibration))  # each needs 2.0 − max(0, 1) = 1.0 at 2 N
     command = [*command[:-1], "2.0", "--calibration", str(tmp_path / "pull_detail.json"), "--alpha", "0.05"]
     assert cli_main(command) == 0

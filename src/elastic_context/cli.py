@@ -243,15 +243,16 @@ def _cmd_sim_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _calibration_margin(path: Path, variant: str, limit: float, alpha: float) -> tuple[float, int]:
-    """(δ, pulls) at `limit` and `alpha` from the calibration pulls the pull stage stored (reports/pull_detail.json)."""
+def _calibration_margin(path: Path, variant: str, seed: int, limit: float, alpha: float) -> tuple[float, int]:
+    """(δ, pulls) at `limit` and `alpha` from the calibration pulls the pull stage stored for run
+    (variant, seed) (reports/pull_detail.json)."""
     from elastic_context import planning
 
     if not path.is_file():
         raise DataError(f"{path}: missing (the pull stage writes it: dvc repro pull); or plan with --margin")
-    pulls = json.loads(path.read_text(encoding="utf-8")).get("calibration", {}).get(variant)
+    pulls = json.loads(path.read_text(encoding="utf-8")).get("calibration", {}).get(variant, {}).get(str(seed))
     if not pulls:
-        raise DataError(f"{path}: no calibration pulls of variant {variant!r}")
+        raise DataError(f"{path}: no calibration pulls of variant {variant!r}, seed {seed}")
     scores = [planning.margin_score(np.array(p["forecast_n"]), np.array(p["true_n"]), limit) for p in pulls]
     return planning.calibrated_margin(scores, alpha), len(pulls)
 
@@ -282,7 +283,8 @@ def _cmd_sim_plan(args: argparse.Namespace) -> int:
     if not np.array_equal(module.edge_index.numpy(), textile.edges):
         raise DataError(f"{path}: trained on another mesh than {args.episode} (simulate.n_coarse)")
     margin, pulls = ((args.margin, 0) if args.margin is not None
-                     else _calibration_margin(Path(args.calibration), args.variant, args.force_limit, args.alpha))
+                     else _calibration_margin(Path(args.calibration), args.variant, args.seed, args.force_limit,
+                                         args.alpha))
     _, forces = rollout_many(module, [textile], args.variant)
     displacement = np.cumsum(np.linalg.norm(textile.actions, axis=1))
     output = {"variant": args.variant, "seed": args.seed, "k": textile.k, "force_limit_n": args.force_limit,
@@ -389,35 +391,6 @@ def _cmd_runs(args: argparse.Namespace) -> int:
     return 0
 
 
-def stale_lock_entries(repo_dir: Path) -> list[str]:
-    """The dvc.lock entries of stages that dvc.yaml no longer defines (matrix items of earlier
-    params). DVC keeps them on purpose, so that a checkout of another branch finds its entries
-    (treeverse/dvc#5293); on the branch that dropped them they only make dvc.lock longer."""
-    from dvc.repo import Repo
-    from dvc.utils.serialize import load_yaml
-
-    lock = repo_dir / "dvc.lock"
-    if not lock.is_file():
-        return []
-    with Repo(str(repo_dir)) as repo:
-        # dvc.yaml's stages; a .dvc file's stage (the recordings' import) has no name and no lock entry
-        defined = {stage.name for stage in repo.index.stages if hasattr(stage, "name")}
-    return [name for name in load_yaml(str(lock)).get("stages", {}) if name not in defined]
-
-
-def _cmd_prune_lock(args: argparse.Namespace) -> int:
-    from dvc.utils.serialize import modify_yaml
-
-    repo_dir = Path(args.repo)
-    stale = stale_lock_entries(repo_dir)
-    if stale:
-        with modify_yaml(str(repo_dir / "dvc.lock")) as data:  # DVC's own round-trip writer
-            for name in stale:
-                del data["stages"][name]
-    print(f"dvc.lock: {len(stale)} entries of stages dvc.yaml no longer defines removed")
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elastic-context", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -511,10 +484,6 @@ def build_parser() -> argparse.ArgumentParser:
     runs.add_argument("--base-url", default="http://127.0.0.1:5000", help="where the MLflow UI is served")
     runs.set_defaults(handler=_cmd_runs)
 
-    prune = commands.add_parser("prune-lock", help="remove dvc.lock entries of stages that dvc.yaml no longer "
-                                                   "defines (e.g. matrix items of earlier params)")
-    prune.add_argument("--repo", default=".", help="the repository (default: here)")
-    prune.set_defaults(handler=_cmd_prune_lock)
     return parser
 
 

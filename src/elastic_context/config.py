@@ -192,16 +192,6 @@ class PullConfig(Section):
     real_n_ec_shown: tuple[Seed, ...] = _non_empty_list((1, 5))  # n_EC values of the real-textile table
     target_violation_rate: Rate = 0.05  # the bar the report's sentences hold the calibrated plans to ...
     target_efficiency: Rate = 0.9       # ... at this median efficiency a*/a_opt
-    # inner cross-validation folds over each train_sim run's training textiles, whose held-out forecasts
-    # join the validation textiles' as calibration pulls (stage calibrate_sim); 0: validation textiles only
-    calibration_folds: Annotated[int, Strict(), Field(ge=0)] = 4
-
-    @field_validator("calibration_folds")
-    @classmethod
-    def _not_one_fold(cls, value: int) -> int:
-        if value == 1:
-            raise ValueError("0 or at least 2 inner folds; 1 would hold out every training textile")
-        return value
 
 
 class Params(Section):

@@ -144,7 +144,7 @@ def open_experiment(name: str, uri: str | None = None):
 def store_lock(store: Path):
     """An exclusive lock (flock on `<store>.lock`) for creating and migrating a SQLite store and its
     experiments: MLflow does both on first use without a lock, and processes that start together on a
-    new store (queued experiments, train-ahead workers) otherwise fail with "table … already exists"."""
+    new store (queued experiments, a stage's worker processes) otherwise fail with "table … already exists"."""
     import fcntl
 
     with open(store.with_name(store.name + ".lock"), "a") as handle:
@@ -199,7 +199,7 @@ def dataset_inputs(datasets: dict[str, str]) -> list:
 
 def log_datasets(client, run_id: str, datasets: dict[str, str]) -> None:
     """The run's dataset inputs. MLflow looks a dataset up and inserts it if missing without a lock,
-    so runs that start together on a new store (the matrix on Dask workers, queued experiments)
+    so runs that start together on a new store (a stage's runs on Dask workers, queued experiments)
     race to insert the same one and all but one fail on the unique key; the losers' second try
     finds the winner's row and only links it."""
     inputs = dataset_inputs(datasets)

@@ -2,13 +2,16 @@
 calibrated margin and how the plans fare on the unseen textiles; tables, paired comparisons.
 
 A *pull* is one model's forecast of one textile with that textile's true force. Calibration pulls
-(validation textiles, and the training textiles an inner cross-validation held out, pooled over the
-seeds of the repetition) set the margin; test pulls (the unseen test textiles) are judged with it.
-Pooling is valid for split conformal prediction when the pooled scores and a test pull's score are
-exchangeable: every one of them is a forecast of a textile its model never trained on, by a model
-of the same variant trained on as many textiles (the inner models on a few fewer: if anything their
-scores are larger, and the margin errs on the safe side). A test pull's data never enters a margin:
-the margins are computed from the calibration pulls alone.
+set the margin; test pulls (the unseen test textiles) are judged with it. On the simulated textiles
+the calibration is cross-conformal (`cross_calibration`, docs/pulling.md): the runs of one variant
+are the folds of a cross-validation over the textiles, so every run's forecasts of textiles it never
+trained on (its validation textiles, and its test textiles) are calibration pulls for the *other*
+runs' plans, at no extra training. Seed s's margin is calibrated on every such pull except those of
+the textiles seed s is tested on, with the score at seed s's own limit, so no test textile's
+forecast or force enters its own margin. What does enter: the other runs trained on seed s's test
+textiles. That is the dependence of cross-conformal prediction and CV+ (Vovk 2015; Barber et al.
+2021), whose guarantee is a violation rate of at most 2α rather than α; the report gives the
+measured rate beside the bar.
 """
 
 from __future__ import annotations
@@ -23,12 +26,7 @@ from scipy import stats
 from elastic_context import planning
 from elastic_context.data import real_samples as rs
 from elastic_context.data.sim_graphs import split_textiles
-from elastic_context.errors import DataError
-from elastic_context.reports.runs import read_run_detail
 from elastic_context.training.sim import load_model, rollout_many
-
-RERUN_CALIBRATION = "rerun `dvc repro calibrate_sim`"
-
 
 @dataclass(frozen=True)
 class Pull:
@@ -43,11 +41,12 @@ def alpha_key(alpha: float) -> str:
     return f"alpha{alpha:g}"
 
 
-def plan_rows(test: list[Pull], limit_of, margin: float) -> list[dict]:
-    """Each test pull planned with `margin` under its seed's limit (`limit_of(seed)`), judged."""
+def plan_rows(test: list[Pull], limit_of, margin_of) -> list[dict]:
+    """Each test pull planned with its seed's margin (`margin_of(seed)`) under its seed's limit
+    (`limit_of(seed)`), judged."""
     rows = []
     for pull in test:
-        outcome = planning.judge(pull.forecast, pull.truth, pull.actions, limit_of(pull.seed), margin)
+        outcome = planning.judge(pull.forecast, pull.truth, pull.actions, limit_of(pull.seed), margin_of(pull.seed))
         rows.append({"seed": pull.seed, "textile": pull.textile, "limit_n": limit_of(pull.seed),
                      "stop": outcome.stop, "best": outcome.best, "violation": outcome.violation,
                      "efficiency": outcome.efficiency})
@@ -60,25 +59,33 @@ def summarise(rows: list[dict]) -> dict:
             "median_efficiency": float(np.median([row["efficiency"] for row in rows]))}
 
 
-def evaluate_model(calibration: list[Pull], test: list[Pull], limits: dict[str, dict[int, float]],
+def evaluate_model(calibration: dict[int, list[Pull]], test: list[Pull], limits: dict[str, dict[int, float]],
                    alphas: list[float]) -> dict:
-    """{limit name: {"uncalibrated" | alpha key | "alpha_min": {margin_n, rows, summary…}}} for one model.
+    """{limit name: {"uncalibrated" | alpha key | "alpha_min": {margins_n, margin_n, rows, summary…}}} for
+    one model; `calibration` holds each seed's calibration pulls (none: uncalibrated plans only).
 
-    `alpha_min` is the smallest rate the calibration pulls can certify, 1 / (n + 1), where that is
-    above the smallest α asked for (n pulls certify no α below it: their margin is infinite)."""
-    n = len(calibration)
-    levels = {alpha_key(alpha): alpha for alpha in alphas}
-    if alphas and 1 / (n + 1) > min(alphas):
+    Seed s's margin is split conformal over its calibration pulls' scores at seed s's limit
+    (`margins_n`, per seed; `margin_n`, their median, is what the tables show). `alpha_min` is the
+    smallest rate the calibration pulls certify, 1 / (n + 1) with n the fewest pulls of a seed,
+    where that is above the smallest α asked for (n pulls certify no α below it: their margin is
+    infinite)."""
+    seeds = sorted({pull.seed for pull in test})
+    n = min((len(calibration.get(seed, [])) for seed in seeds), default=0) if calibration else 0
+    levels = {alpha_key(alpha): alpha for alpha in alphas} if calibration else {}
+    if levels and n and 1 / (n + 1) > min(alphas):
         levels["alpha_min"] = 1 / (n + 1)
     out = {}
     for name, by_seed in limits.items():
-        scores = [planning.margin_score(p.forecast, p.truth, by_seed[p.seed]) for p in calibration]
-        plans = {"uncalibrated": (0.0, None)} | {key: (planning.calibrated_margin(scores, alpha), alpha)
-                                                 for key, alpha in levels.items()}
+        scores = {seed: [planning.margin_score(p.forecast, p.truth, by_seed[seed]) for p in calibration.get(seed, [])]
+                  for seed in seeds}
+        plans = {"uncalibrated": (dict.fromkeys(seeds, 0.0), None)} | {
+            key: ({seed: planning.calibrated_margin(scores[seed], alpha) for seed in seeds}, alpha)
+            for key, alpha in levels.items()}
         out[name] = {}
-        for key, (margin, alpha) in plans.items():
-            rows = plan_rows(test, by_seed.__getitem__, margin)
-            out[name][key] = {"alpha": alpha, "margin_n": margin, "calibration_pulls": n, **summarise(rows), "rows": rows}
+        for key, (margins, alpha) in plans.items():
+            rows = plan_rows(test, by_seed.__getitem__, margins.__getitem__)
+            out[name][key] = {"alpha": alpha, "margin_n": float(np.median(list(margins.values()))), "margins_n": margins,
+                              "calibration_pulls": n, **summarise(rows), "rows": rows}
     return out
 
 
@@ -129,38 +136,33 @@ def json_ready(value):
     return value
 
 
-def sim_pulls(textiles, models_dir, variant: str, seeds, folds: int, val_textiles: int, a_max_m: float,
-              calibration_dir: Path | None = None) -> tuple[list[Pull], list[Pull]]:
-    """(calibration, test) pulls of one variant: each seed's saved model rolled out on its validation
-    and on its test textiles (the splits training used), forecasts against the simulated force; and,
-    with `calibration_dir` (stage calibrate_sim's results), each seed's inner cross-validation
-    forecasts of its held-out training textiles as calibration pulls too."""
+def sim_pulls(textiles, models_dir, variant: str, seeds, folds: int, val_textiles: int, a_max_m: float
+              ) -> tuple[list[Pull], list[Pull]]:
+    """(validation, test) pulls of one variant: each seed's saved model rolled out on its validation
+    and on its test textiles (the splits training used), forecasts against the simulated force."""
     by_k = {t.k: t for t in textiles}
     steps = textiles[0].actions.shape[0]
     actions = np.arange(1, steps + 1) * a_max_m / steps  # the gripper's displacement after each action
-    calibration, test = [], []
+    validation, test = [], []
     for seed in seeds:
         module, _ = load_model(Path(models_dir) / variant / f"{seed}.pt")
-        train_ks, val_ks, test_ks = split_textiles(sorted(by_k), seed, folds, val_textiles)
+        _, val_ks, test_ks = split_textiles(sorted(by_k), seed, folds, val_textiles)
         ks = list(val_ks) + list(test_ks)
         _, forces = rollout_many(module, [by_k[k] for k in ks], variant)
         for k, forecast in zip(ks, forces):
             pull = Pull(seed, f"k{k:g}", actions, forecast, by_k[k].force[1:])
-            (calibration if k in val_ks else test).append(pull)
-        if calibration_dir is not None:
-            calibration += inner_fold_pulls(Path(calibration_dir) / variant / f"{seed}.json", seed, train_ks, actions)
-    return calibration, test
+            (validation if k in val_ks else test).append(pull)
+    return validation, test
 
 
-def inner_fold_pulls(path: Path, seed: int, train_ks: list[float], actions: np.ndarray) -> list[Pull]:
-    """The calibration pulls stage calibrate_sim wrote for one run; DataError naming the file where it
-    is unreadable or was made for other splits (params changed since: rerun that stage)."""
-    payload = read_run_detail(path, RERUN_CALIBRATION)
-    held_out = [pull.get("k") for pull in payload.get("pulls", [])]
-    if payload.get("train_ks") != list(train_ks) or not set(held_out) <= set(train_ks):
-        raise DataError(f"{path}: made for other splits than seed {seed}'s training textiles now; {RERUN_CALIBRATION}")
-    return [Pull(seed, f"k{pull['k']:g} (inner fold {pull['fold']})", actions, np.asarray(pull["forecast_n"], float),
-                 np.asarray(pull["true_n"], float)) for pull in payload["pulls"]]
+def cross_calibration(validation: list[Pull], test: list[Pull]) -> dict[int, list[Pull]]:
+    """Per seed s, its calibration pulls (module docstring): every run's forecasts of textiles it
+    never trained on (`validation` and `test` pulls), less those of the textiles seed s is tested on."""
+    tested: dict[int, set[str]] = {}
+    for pull in test:
+        tested.setdefault(pull.seed, set()).add(pull.textile)
+    return {seed: [pull for pull in validation + test if pull.textile not in textiles]
+            for seed, textiles in sorted(tested.items())}
 
 
 def sim_limits(textiles, seeds, folds: int, val_textiles: int, percentiles, fixed_n) -> dict[str, dict[int, float]]:
@@ -272,10 +274,10 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
     n = first_model[limits[0]]["uncalibrated"]["calibration_pulls"]
     pairs = first_model[limits[0]]["uncalibrated"]["pairs"]
     lines = ["### Simulated textiles", "",
-             f"Each variant's margin δ is calibrated on {calibrated_on} ({n} pulls), "
-             f"per limit, and its plans are judged on the {pairs} (seed, unseen test textile) pairs at each of these "
+             f"Each variant's margin δ is calibrated per seed on {calibrated_on} (at least {n} pulls a seed), "
+             f"per limit (the tables show the median δ over the seeds), and its plans are judged on the {pairs} (seed, unseen test textile) pairs at each of these "
              f"limits: {', '.join(limits)}. Efficiency a*/a_opt is 0 for a plan that violates.", "",
-             "| variant | plan | δ per limit [N] | violations | violation rate | median efficiency |",
+             "| variant | plan | median δ per limit [N] | violations | violation rate | median efficiency |",
              "|---|---|---|---:|---:|---:|"]
     summary = declared(results)
     for model, by_limit in results.items():
@@ -293,7 +295,7 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
     label = plan_label(key, results[a][limits[0]])
     lines += ["", f"{a} against {b} at {label}, per limit (paired over the same pairs; Wilcoxon signed-rank, two-sided, "
               "zero differences dropped):", "",
-              f"| limit | δ {a} / {b} [N] | violations {a} / {b} | median efficiency {a} / {b} | {a} more / less efficient | p |",
+              f"| limit | median δ {a} / {b} [N] | violations {a} / {b} | median efficiency {a} / {b} | {a} more / less efficient | p |",
               "|---|---|---|---|---|---:|"]
     for name in limits:
         pa, pb = results[a][name][key], results[b][name][key]

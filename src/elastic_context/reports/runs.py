@@ -8,7 +8,8 @@
   units); a plain output that `dvc exp show` does not expand into hundreds of columns.
 
 Also the CSV files a run adds: its per-textile table (an MLflow artifact) and train_sim's rollouts.
-No run id goes into any of them: the same inputs give the same files.
+No run id goes into any of them: the same inputs give the same files. The run's record
+(results/mlflow_runs/<stage>/<run>/<seed>.json) holds its MLflow id and inputs key.
 """
 
 from __future__ import annotations
@@ -23,15 +24,16 @@ MM2_PER_M2 = 1e6
 
 
 def write_run(metrics_path: Path, scalars: dict, detail_path: Path, detail: dict, record_path: Path,
-              mlflow_run: dict) -> None:
-    """The detail and the run's MLflow record (`mlflow_run`: its id, experiment and name, at
-    `record_path`) first: a run whose metrics file exists has both. The record is a file of its own,
-    under results/mlflow_runs/, so that the detail stays byte-identical between reruns, clones and
-    executors (a run id is new every time), and the report, which reads the details, does not
+              record: dict) -> None:
+    """The detail and the metrics first, the run's record last (`record`: its MLflow id, experiment
+    and name, and the key of the inputs it was trained with, at `record_path`): a run whose record
+    holds the current key has all its files (training/stage_runs.py). The record is a file of its
+    own, under results/mlflow_runs/, so that the detail stays byte-identical between reruns, clones
+    and executors (a run id is new every time), and the report, which reads the details, does not
     depend on it."""
     write_json_atomic(detail_path, detail)
-    write_json_atomic(record_path, mlflow_run)
     write_json_atomic(metrics_path, scalars)
+    write_json_atomic(record_path, record)
 
 
 def sim_detail(result) -> dict:

@@ -292,13 +292,14 @@ def read_forecast(path: Path) -> dict[float, np.ndarray]:
     return {k: np.asarray(values) for k, values in rows.items()}
 
 
-def write_report(results_dir: str | Path, out_dir: str | Path, variants, seeds, n_actions: int) -> dict:
+def write_report(results_dir: str | Path, forecasts_dir: str | Path, out_dir: str | Path, variants, seeds,
+                 n_actions: int) -> dict:
     runs = collect(results_dir, variants, seeds)
     summary = summarize(runs)
     summary["n_actions"] = n_actions
     shown = [v for v in ("baseline", "ec1") if v in runs] or list(variants)[:2]
     figure = Path(out_dir) / "figures" / "sim_forecasts.png"
-    plot_forecasts(figure, {v: read_forecast(Path(results_dir) / v / f"{min(seeds)}_forecast.csv") for v in shown},
+    plot_forecasts(figure, {v: read_forecast(Path(forecasts_dir) / v / f"{min(seeds)}.csv") for v in shown},
                    min(seeds))
     summary["forecast_figure"] = str(figure.relative_to(out_dir))
     by_k = Path(out_dir) / "figures" / "sim_error_by_k.png"

@@ -1,9 +1,10 @@
 """Stage pull: force-limited pulling planned on the trained models' forecasts → reports/pull.md,
 pull.json (declared metrics), pull_detail.json, figures/pull_violation_efficiency.png.
 
-Simulated textiles: every train_sim variant and seed, its margin calibrated on the validation
-textiles and the inner cross-validation's held-out training textiles (stage calibrate_sim), pooled
-over the seeds, judged on the unseen test textiles. Real textiles: the stitch
+Simulated textiles: every train_sim variant and seed, its margin calibrated cross-conformally on
+the forecasts the variant's runs already made of textiles they never trained on (validation
+textiles, and the other seeds' test textiles: reports/pulling.py), judged on its unseen test
+textiles. Real textiles: the stitch
 split's train_real models and the monotone cubic, uncalibrated (train_real holds no validation
 textiles). planning.py and reports/pulling.py hold the rules. Each training run's MLflow record
 gets its own share of the plans as metrics `pull/<plan>/violation_rate` and `pull/<plan>/efficiency`.
@@ -31,26 +32,26 @@ REAL_SPLIT = "stitch"  # the split family of the n_EC table
 FIGURE = "figures/pull_violation_efficiency.png"
 
 
-def sim_results(params, episodes: Path, models: Path, calibration: Path) -> tuple[dict, dict]:
+def sim_results(params, episodes: Path, models: Path) -> tuple[dict, dict]:
     cfg, pull = params.train_sim, params.pull
-    inner = calibration if pull.calibration_folds else None
     textiles = load_textiles(episodes)
     limits = pulling.sim_limits(textiles, cfg.seeds, cfg.folds, cfg.val_textiles, pull.limit_percentiles, pull.sim_limits_n)
     results, calibration = {}, {}
     for variant in cfg.variants:
-        cal, test = pulling.sim_pulls(textiles, models, variant, cfg.seeds, cfg.folds, cfg.val_textiles,
-                                      params.simulate.a_max_m, inner)
-        results[variant] = pulling.evaluate_model(cal, test, limits, list(pull.alphas))
-        calibration[variant] = [{"seed": p.seed, "textile": p.textile, "forecast_n": p.forecast.tolist(),
-                                 "true_n": p.truth.tolist()} for p in cal]
+        validation, test = pulling.sim_pulls(textiles, models, variant, cfg.seeds, cfg.folds, cfg.val_textiles,
+                                             params.simulate.a_max_m)
+        by_seed = pulling.cross_calibration(validation, test)
+        results[variant] = pulling.evaluate_model(by_seed, test, limits, list(pull.alphas))
+        calibration[variant] = {seed: [{"seed": p.seed, "textile": p.textile, "forecast_n": p.forecast.tolist(),
+                                        "true_n": p.truth.tolist()} for p in pulls] for seed, pulls in by_seed.items()}
     return results, {"limits_n": limits, "calibration": calibration}
 
 
 def calibration_sources(params) -> str:
-    cfg, folds = params.train_sim, params.pull.calibration_folds
-    validation = f"its {cfg.val_textiles} validation textiles per seed"
-    inner = f" and the training textiles held out by a {folds}-fold inner cross-validation (stage calibrate_sim)"
-    return validation + (inner if folds else "") + f", pooled over the {len(cfg.seeds)} seeds"
+    cfg = params.train_sim
+    return (f"the forecasts its {len(cfg.seeds)} runs made of textiles they never trained on (each run's "
+            f"{cfg.val_textiles} validation textiles and its test textiles), less those of the textiles the seed "
+            "is tested on: cross-conformal, no extra training")
 
 
 def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
@@ -71,7 +72,7 @@ def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
         for name, by_seed in predictors.items():
             test = [p for seed, predict in by_seed.items()
                     for p in pulling.real_pulls(predict, textiles, details[first, n_ec, seed]["test_textiles"], seed)]
-            results.setdefault(name, {})[n_ec] = pulling.evaluate_model([], test, limits, [])
+            results.setdefault(name, {})[n_ec] = pulling.evaluate_model({}, test, limits, [])
     return results
 
 
@@ -98,12 +99,12 @@ def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
     return logged
 
 
-def run(params_path: Path, episodes: Path, sim_models: Path, calibration: Path, dataset: Path, real_models: Path,
-        real_runs: Path, records: Path, out: Path) -> dict:
+def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real_models: Path, real_runs: Path,
+        records: Path, out: Path) -> dict:
     params = load_params(params_path)
     tracking.open_experiment(tracking.STAGE_EXPERIMENTS["train_sim"])  # fail before any work if unreachable
     remove_stale_temporaries(out, out / "figures")
-    sim, sim_extra = sim_results(params, episodes, sim_models, calibration)
+    sim, sim_extra = sim_results(params, episodes, sim_models)
     real = real_results(params, dataset, real_models, real_runs)
     log_to_runs(sim, real, params, records)
     pull = params.pull
@@ -143,8 +144,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--episodes", type=Path, default=Path("data/sim/episodes"))
     parser.add_argument("--sim-models", type=Path, default=Path("data/models/sim"))
-    parser.add_argument("--calibration", type=Path, default=Path("results/calibrate_sim"),
-                        help="stage calibrate_sim's inner cross-validation forecasts (read where pull.calibration_folds > 0)")
     parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
     parser.add_argument("--real-models", type=Path, default=Path("data/models/real"))
     parser.add_argument("--real-results", type=Path, default=Path("results/train_real"))
@@ -153,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("reports"))
 
     def work(args) -> str:
-        metrics = run(args.params, args.episodes, args.sim_models, args.calibration, args.dataset, args.real_models,
+        metrics = run(args.params, args.episodes, args.sim_models, args.dataset, args.real_models,
                       args.real_results, args.mlflow_runs, args.out)
         return f"pull: {len(metrics['sim'])} GNN variants, {len(metrics['real'])} real models → {args.out}/pull.md"
 

@@ -27,12 +27,12 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 )
 
 
-def run(params_path: Path, real_results: Path, sim_results: Path, out: Path) -> tuple[dict, dict]:
+def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts: Path, out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
     remove_stale_temporaries(out, out / "figures")
     summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
                                 params.train_real.n_ec, params.train_real.seeds)
-    table = sim.write_report(sim_results, out, params.train_sim.variants, params.train_sim.seeds,
+    table = sim.write_report(sim_results, sim_forecasts, out, params.train_sim.variants, params.train_sim.seeds,
                              params.simulate.n_actions)
     figures = []
     for source, name, caption in COPIED_FIGURES:
@@ -52,10 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--real-results-dir", type=Path, default=Path("results/train_real"))
     parser.add_argument("--sim-results-dir", type=Path, default=Path("results/train_sim"))
+    parser.add_argument("--sim-forecasts-dir", type=Path, default=Path("results/train_sim_forecasts"))
     parser.add_argument("--out", type=Path, default=Path("reports"))
 
     def work(args) -> str:
-        summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.out)
+        summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.sim_forecasts_dir, args.out)
         n_ecs = len(next(iter(summary.values()))["rows"])
         return (f"report: {len(summary)} split families × {n_ecs} n_EC values → {args.out}/real_nec.md; "
                 f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")

@@ -1,10 +1,12 @@
-"""Stage train_real (DVC matrix split × model × n_ec × seed): train one real-world force model, track it, write metrics.
+"""Stage train_real: train every (split, model, n_ec, seed) real-world force model the params list,
+track each, write its files; runs whose inputs are unchanged are kept (training/stage_runs.py).
 
-Writes metrics/train_real/<split>/<model>/<n_ec>/<seed>.json (the declared scalars),
+Per run: metrics/train_real/<split>/<model>/<n_ec>/<seed>.json (the declared scalars),
 results/train_real/<split>/<model>/<n_ec>/<seed>.json (per test textile, splits, within and beyond
-the training range), data/models/real/<split>/<model>/<n_ec>/<seed>.pt, and one MLflow run
-`<split>-<model>-nec<n>-seed<s>` in experiment `real-force-forecasting`, live while it trains,
-whose id results/mlflow_runs/train_real/<split>/<model>/<n_ec>/<seed>.json records.
+the training range), data/models/real/<split>/<model>/<n_ec>/<seed>.pt with its forecast figure,
+and one MLflow run `<split>-<model>-nec<n>-seed<s>` in experiment `real-force-forecasting`, live
+while it trains, whose id and inputs key results/mlflow_runs/train_real/<split>/<model>/<n_ec>/
+<seed>.json records.
 """
 
 from __future__ import annotations
@@ -14,21 +16,22 @@ import sys
 from functools import partial
 from pathlib import Path
 
+from tqdm import tqdm
+
 from elastic_context import tracking
-from elastic_context.config import REAL_MODELS, REAL_SPLITS, load_params
+from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
-from elastic_context.errors import ElasticContextError
 from elastic_context.io import remove_stale_temporaries
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.reports.runs import real_detail, real_per_textile_csv, real_scalars, write_run
 from elastic_context.stages.entry import stage_main
-from elastic_context.training.matrix_runs import Matrix, outcome_for
-from elastic_context.training.progress import announce
+from elastic_context.training import stage_runs
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
 EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_real"]
 DATASET = "data/real/dataset.h5"
-MATRIX_AXES = {"split": "splits", "model": "models", "n_ec": "n_ec", "seed": "seeds"}  # dvc.yaml's matrix order
+AXES = {"split": "train_real.splits", "model": "train_real.models", "n_ec": "train_real.n_ec",
+        "seed": "train_real.seeds"}
 
 
 SCORED = {"model": "force", "reference": "reference", "pchip_reference": "pchip_reference", "floor": "floor"}
@@ -56,7 +59,7 @@ def run_name(split: str, model: str, n_ec: int, seed: int) -> str:
 
 
 def run_spec(item: dict, cfg, sigma_max: float, target: tracking.RunTarget) -> tracking.RunSpec:
-    """The MLflow run of one matrix item, created where it trains."""
+    """The MLflow run of one item, created where it trains."""
     tags = {"split": item["split"], "model": item["model"], "n_ec": str(item["n_ec"]), "seed": str(item["seed"])}
     params = {**item, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr, "batch_size": cfg.batch_size,
               "test_per_stitch": cfg.test_per_stitch, "accelerator": cfg.accelerator, "sigma_max": sigma_max,
@@ -65,49 +68,76 @@ def run_spec(item: dict, cfg, sigma_max: float, target: tracking.RunTarget) -> t
     return target.spec(run_name(**item), tags, params, run_summary)
 
 
-def run(params_path: Path, split: str, model: str, n_ec: int, seed: int, dataset: Path, metrics_dir: Path,
-        model_dir: Path, results_dir: Path, runs_dir: Path | None = None) -> dict:
-    # the runs' MLflow records: results/mlflow_runs/<stage>/... beside results/<stage>/...
-    runs_dir = runs_dir or results_dir.parent / "mlflow_runs" / results_dir.name
-    params = load_params(params_path)
-    cfg = params.train_real
-    if model not in REAL_MODELS:
-        raise ElasticContextError(f"--model {model}: allowed {', '.join(REAL_MODELS)}")
-    if split not in REAL_SPLITS:
-        raise ElasticContextError(f"--split {split}: allowed {', '.join(REAL_SPLITS)}")
-    if not 0 <= n_ec <= params.real.n_ec_max:
-        raise ElasticContextError(f"--n-ec {n_ec}: allowed 0..{params.real.n_ec_max} (real.n_ec_max)")
-    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    run_dir = Path(split) / model / str(n_ec)
-    remove_stale_temporaries(metrics_dir / run_dir, model_dir / run_dir, results_dir / run_dir, runs_dir / run_dir)
-    # a progress line only: no output reads the lists
-    announce("train_real", (split, model, n_ec, seed), cfg.splits, cfg.models, cfg.n_ec, cfg.seeds)
-    textiles, meta = read_dataset(dataset)
-    matrix = Matrix.of("train_real", cfg, MATRIX_AXES, dataset)
-    target = tracking.RunTarget.of(experiment_id, {DATASET: tracking.dvc_out_hash(DATASET)})
-    task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
-    outcome = outcome_for(matrix, {"split": split, "model": model, "n_ec": n_ec, "seed": seed}, task, textiles,
-                          threads=cfg.threads, workers=cfg.workers,
-                          spec_for=partial(run_spec, cfg=cfg, sigma_max=meta["sigma_max"], target=target))
-    result = outcome.result
+class Layout:
+    """Where each run's files go, under the stage's four output folders."""
 
-    figure = model_dir / run_dir / f"{seed}_forecast.png"
+    def __init__(self, metrics_dir: Path, model_dir: Path, results_dir: Path, runs_dir: Path):
+        self.metrics_dir, self.model_dir, self.results_dir, self.runs_dir = metrics_dir, model_dir, results_dir, runs_dir
+
+    def folders(self) -> list[Path]:
+        return [self.metrics_dir, self.model_dir, self.results_dir, self.runs_dir]
+
+    @staticmethod
+    def _run(item: dict) -> Path:
+        return Path(item["split"]) / item["model"] / str(item["n_ec"])
+
+    def record(self, item: dict) -> Path:
+        return self.runs_dir / self._run(item) / f"{item['seed']}.json"
+
+    def files(self, item: dict) -> list[Path]:
+        """Every file of the run, its record last."""
+        run, seed = self._run(item), item["seed"]
+        return [self.model_dir / run / f"{seed}.pt", self.model_dir / run / f"{seed}_forecast.png",
+                self.results_dir / run / f"{seed}.json", self.metrics_dir / run / f"{seed}.json", self.record(item)]
+
+
+def summary_line(payload: dict) -> str:
+    reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
+    pchip = "—" if payload["pchip_reference_mse"] is None else f"{payload['pchip_reference_mse']:.2f}"
+    beyond = payload["range_scores"]["model"]
+    extent = ("no test frame beyond the training range" if beyond["beyond_mse"] is None else
+              f"{beyond['beyond_frames']} test frames beyond the training range, MSE there {beyond['beyond_mse']:.2f}")
+    return (f"train_real {payload['split']} {payload['model']} n_ec={payload['n_ec']} seed={payload['seed']}: force MSE "
+            f"{payload['force_mse']:.2f} N² (EC references: linear {reference}, monotone cubic {pchip}; floor "
+            f"{payload['floor_mse']:.2f}); {extent}")
+
+
+def write_outputs(item: dict, outcome: stage_runs.Outcome, layout: Layout, cfg, client, key: str) -> None:
+    result = outcome.result
+    model, figure, detail, metrics, record = layout.files(item)
     plot_real_forecasts(figure, result)
     tracking.log_artifacts(client, outcome.run_id, [figure], {"per_textile.csv": real_per_textile_csv(result)})
     payload = real_detail(result)
-    save_model(model_dir / run_dir / f"{seed}.pt", result, cfg)
-    write_run(metrics_dir / run_dir / f"{seed}.json", real_scalars(payload), results_dir / run_dir / f"{seed}.json",
-              payload, runs_dir / run_dir / f"{seed}.json",
-              {"run_id": outcome.run_id, "experiment": EXPERIMENT, "run_name": run_name(split, model, n_ec, seed)})
-    return payload
+    save_model(model, result, cfg)
+    write_run(metrics, real_scalars(payload), detail, payload, record,
+              {"run_id": outcome.run_id, "experiment": EXPERIMENT, "run_name": run_name(**item), stage_runs.INPUTS_KEY: key})
+    tqdm.write(summary_line(payload), file=sys.stderr)
+
+
+def run(params_path: Path, dataset: Path, layout: Layout) -> dict:
+    """Train the stale runs; {"trained": [...items], "kept": count}."""
+    params = load_params(params_path)
+    cfg = params.train_real
+    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    remove_stale_temporaries(*layout.folders())
+    runs = stage_runs.StageRuns.of("train_real", params, AXES, dataset)
+    for folder in layout.folders():
+        stage_runs.remove_unlisted(folder, {path for item in runs.items for path in layout.files(item)})
+    todo = runs.stale(layout.files, layout.record)
+    print(f"train_real: {len(todo)} of {len(runs.items)} run(s) to train, the others' inputs unchanged",
+          file=sys.stderr, flush=True)
+    if todo:
+        textiles, meta = read_dataset(dataset)
+        target = tracking.RunTarget.of(experiment_id, {DATASET: tracking.dvc_out_hash(DATASET)})
+        task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
+        finish = lambda item, outcome: write_outputs(item, outcome, layout, cfg, client, runs.key(item))  # noqa: E731
+        stage_runs.train("train_real", todo, task, textiles, cfg.threads, cfg.workers, finish,
+                         spec_for=partial(run_spec, cfg=cfg, sigma_max=meta["sigma_max"], target=target))
+    return {"trained": todo, "kept": len(runs.items) - len(todo)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--split", choices=REAL_SPLITS, required=True)
-    parser.add_argument("--model", choices=REAL_MODELS, required=True)
-    parser.add_argument("--n-ec", type=int, required=True)
-    parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--dataset", type=Path, default=Path(DATASET))
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
@@ -116,16 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs-dir", type=Path, default=Path("results/mlflow_runs/train_real"))
 
     def work(args) -> str:
-        payload = run(args.params, args.split, args.model, args.n_ec, args.seed, args.dataset, args.metrics_dir, args.model_dir,
-                      args.results_dir, args.runs_dir)
-        reference = "—" if payload["reference_mse"] is None else f"{payload['reference_mse']:.2f}"
-        pchip = "—" if payload["pchip_reference_mse"] is None else f"{payload['pchip_reference_mse']:.2f}"
-        beyond = payload["range_scores"]["model"]
-        extent = ("no test frame beyond the training range" if beyond["beyond_mse"] is None else
-                  f"{beyond['beyond_frames']} test frames beyond the training range, MSE there {beyond['beyond_mse']:.2f}")
-        return (f"train_real {args.split} {args.model} n_ec={args.n_ec} seed={args.seed}: force MSE "
-                f"{payload['force_mse']:.2f} N² (EC references: linear {reference}, monotone cubic {pchip}; floor "
-                f"{payload['floor_mse']:.2f}); {extent}")
+        done = run(args.params, args.dataset, Layout(args.metrics_dir, args.model_dir, args.results_dir, args.runs_dir))
+        return (f"train_real: {len(done['trained'])} run(s) trained, {done['kept']} kept → {args.metrics_dir}/, "
+                f"{args.results_dir}/, {args.model_dir}/")
 
     return stage_main("train_real", parser, argv, work)
 

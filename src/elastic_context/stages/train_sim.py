@@ -1,11 +1,12 @@
-"""Stage train_sim (DVC matrix variant × seed): train the EC-GNN, roll it out, track it, write metrics.
+"""Stage train_sim: train the EC-GNN of every (variant, seed) run the params list, roll each out,
+track it, write its files; runs whose inputs are unchanged are kept (training/stage_runs.py).
 
-Writes metrics/train_sim/<variant>/<seed>.json (the declared scalars), results/train_sim/<variant>/
-<seed>.json (per test textile, splits) and <seed>_forecast.csv (the rollouts),
-data/models/sim/<variant>/<seed>.pt (weights of the
-best validation epoch, normalisers included) and one MLflow run `<variant>-seed<s>` in experiment
-`sim-force-forecasting`, live while it trains, whose id results/mlflow_runs/train_sim/<variant>/
-<seed>.json records.
+Per run: metrics/train_sim/<variant>/<seed>.json (the declared scalars), results/train_sim/<variant>/
+<seed>.json (per test textile, splits), results/train_sim_forecasts/<variant>/<seed>.csv (the
+rollouts), data/models/sim/<variant>/<seed>.pt (weights of the best validation epoch, normalisers
+included) with its forecast figure, and one MLflow run `<variant>-seed<s>` in experiment
+`sim-force-forecasting`, live while it trains, whose id and inputs key
+results/mlflow_runs/train_sim/<variant>/<seed>.json records.
 """
 
 from __future__ import annotations
@@ -15,20 +16,21 @@ import sys
 from functools import partial
 from pathlib import Path
 
+from tqdm import tqdm
+
 from elastic_context import tracking
 from elastic_context.config import load_params, variant_n_ec
 from elastic_context.data.sim_graphs import load_textiles
-from elastic_context.errors import ConfigError
 from elastic_context.io import remove_stale_temporaries, write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.reports.runs import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
 from elastic_context.stages.entry import stage_main
-from elastic_context.training.matrix_runs import Matrix, outcome_for
-from elastic_context.training.progress import announce
+from elastic_context.training import stage_runs
 from elastic_context.training.sim import SimRunResult, save_model, train_and_evaluate
 
 EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_sim"]
 EPISODES = "data/sim/episodes"
+AXES = {"variant": "train_sim.variants", "seed": "train_sim.seeds"}
 
 
 def run_summary(result: SimRunResult) -> tuple[dict[str, float], dict[str, str], dict[str, str]]:
@@ -45,7 +47,7 @@ def run_name(variant: str, seed: int) -> str:
 
 
 def run_spec(item: dict, cfg, target: tracking.RunTarget) -> tracking.RunSpec:
-    """The MLflow run of one matrix item, created where it trains."""
+    """The MLflow run of one item, created where it trains."""
     n_ec = variant_n_ec(item["variant"])
     params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps", "folds",
                                               "val_textiles", "position_weight", "force_weight", "position_noise_m",
@@ -56,55 +58,78 @@ def run_spec(item: dict, cfg, target: tracking.RunTarget) -> tracking.RunSpec:
                        params, run_summary)
 
 
-def run(params_path: Path, variant: str, seed: int, episodes: Path, metrics_dir: Path, model_dir: Path,
-        results_dir: Path, runs_dir: Path | None = None) -> dict:
-    # the runs' MLflow records: results/mlflow_runs/<stage>/... beside results/<stage>/...
-    runs_dir = runs_dir or results_dir.parent / "mlflow_runs" / results_dir.name
-    params = load_params(params_path)
-    cfg = params.train_sim
-    try:
-        variant_n_ec(variant)
-    except ConfigError as error:
-        raise ConfigError(f"--variant: {error}") from None
-    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    remove_stale_temporaries(metrics_dir / variant, model_dir / variant, results_dir / variant, runs_dir / variant)
-    announce("train_sim", (variant, seed), cfg.variants, cfg.seeds)  # a progress line only: no output reads the lists
-    textiles = load_textiles(episodes)
-    matrix = Matrix.of("train_sim", cfg, {"variant": "variants", "seed": "seeds"}, episodes)
-    target = tracking.RunTarget.of(experiment_id, {EPISODES: tracking.dvc_out_hash(EPISODES)})  # parses dvc.lock once
-    outcome = outcome_for(matrix, {"variant": variant, "seed": seed}, partial(train_and_evaluate, cfg=cfg), textiles,
-                          cfg.threads, cfg.workers, spec_for=partial(run_spec, cfg=cfg, target=target))
-    result = outcome.result
+class Layout:
+    """Where each run's files go, under the stage's five output folders."""
 
-    out = model_dir / variant
-    checkpoint, figure = out / f"{seed}.pt", out / f"{seed}_forecast.png"
-    plot_sim_forecasts(figure, result, params.simulate.a_max_m)
+    def __init__(self, metrics_dir: Path, model_dir: Path, results_dir: Path, forecasts_dir: Path, runs_dir: Path):
+        self.metrics_dir, self.model_dir, self.results_dir = metrics_dir, model_dir, results_dir
+        self.forecasts_dir, self.runs_dir = forecasts_dir, runs_dir
+
+    def folders(self) -> list[Path]:
+        return [self.metrics_dir, self.model_dir, self.results_dir, self.forecasts_dir, self.runs_dir]
+
+    def record(self, item: dict) -> Path:
+        return self.runs_dir / item["variant"] / f"{item['seed']}.json"
+
+    def files(self, item: dict) -> list[Path]:
+        """Every file of the run, its record last."""
+        variant, seed = item["variant"], item["seed"]
+        return [self.model_dir / variant / f"{seed}.pt", self.model_dir / variant / f"{seed}_forecast.png",
+                self.forecasts_dir / variant / f"{seed}.csv", self.results_dir / variant / f"{seed}.json",
+                self.metrics_dir / variant / f"{seed}.json", self.record(item)]
+
+
+def write_outputs(item: dict, outcome: stage_runs.Outcome, layout: Layout, cfg, a_max_m: float, client, key: str) -> None:
+    result = outcome.result
+    checkpoint, figure, forecasts, detail, metrics, record = layout.files(item)
+    plot_sim_forecasts(figure, result, a_max_m)
     save_model(checkpoint, result, cfg)
     tracking.log_artifacts(client, outcome.run_id, [figure, checkpoint], {"per_textile.csv": sim_per_textile_csv(result)})
     payload = sim_detail(result)
-    write_text_atomic(results_dir / variant / f"{seed}_forecast.csv", sim_forecast_csv(result, params.simulate.a_max_m))
-    write_run(metrics_dir / variant / f"{seed}.json", sim_scalars(payload), results_dir / variant / f"{seed}.json", payload,
-              runs_dir / variant / f"{seed}.json",
-              {"run_id": outcome.run_id, "experiment": EXPERIMENT, "run_name": run_name(variant, seed)})
-    return payload
+    write_text_atomic(forecasts, sim_forecast_csv(result, a_max_m))
+    write_run(metrics, sim_scalars(payload), detail, payload, record,
+              {"run_id": outcome.run_id, "experiment": EXPERIMENT, "run_name": run_name(**item), stage_runs.INPUTS_KEY: key})
+    tqdm.write(f"train_sim {item['variant']} seed={item['seed']}: rollout force MSE {payload['force_mse_mean']:.3f} ± "
+               f"{payload['force_mse_std']:.3f} N², graph MSE {payload['graph_mse_mean']:.2e} m²", file=sys.stderr)
+
+
+def run(params_path: Path, episodes: Path, layout: Layout) -> dict:
+    """Train the stale runs; {"trained": [...items], "kept": count}."""
+    params = load_params(params_path)
+    cfg = params.train_sim
+    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    remove_stale_temporaries(*layout.folders())
+    runs = stage_runs.StageRuns.of("train_sim", params, AXES, episodes)
+    for folder in layout.folders():
+        stage_runs.remove_unlisted(folder, {path for item in runs.items for path in layout.files(item)})
+    todo = runs.stale(layout.files, layout.record)
+    print(f"train_sim: {len(todo)} of {len(runs.items)} run(s) to train, the others' inputs unchanged",
+          file=sys.stderr, flush=True)
+    if todo:
+        textiles = load_textiles(episodes)
+        target = tracking.RunTarget.of(experiment_id, {EPISODES: tracking.dvc_out_hash(EPISODES)})  # parses dvc.lock once
+        finish = lambda item, outcome: write_outputs(item, outcome, layout, cfg, params.simulate.a_max_m,  # noqa: E731
+                                                     client, runs.key(item))
+        stage_runs.train("train_sim", todo, partial(train_and_evaluate, cfg=cfg), textiles, cfg.threads, cfg.workers,
+                         finish, spec_for=partial(run_spec, cfg=cfg, target=target))
+    return {"trained": todo, "kept": len(runs.items) - len(todo)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--variant", required=True)
-    parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
     parser.add_argument("--episodes", type=Path, default=Path(EPISODES))
     parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_sim"))
     parser.add_argument("--model-dir", type=Path, default=Path("data/models/sim"))
     parser.add_argument("--results-dir", type=Path, default=Path("results/train_sim"))
+    parser.add_argument("--forecasts-dir", type=Path, default=Path("results/train_sim_forecasts"))
     parser.add_argument("--runs-dir", type=Path, default=Path("results/mlflow_runs/train_sim"))
 
     def work(args) -> str:
-        payload = run(args.params, args.variant, args.seed, args.episodes, args.metrics_dir, args.model_dir,
-                      args.results_dir, args.runs_dir)
-        return (f"train_sim {args.variant} seed={args.seed}: rollout force MSE {payload['force_mse_mean']:.3f} ± "
-                f"{payload['force_mse_std']:.3f} N², graph MSE {payload['graph_mse_mean']:.2e} m²")
+        layout = Layout(args.metrics_dir, args.model_dir, args.results_dir, args.forecasts_dir, args.runs_dir)
+        done = run(args.params, args.episodes, layout)
+        return (f"train_sim: {len(done['trained'])} run(s) trained, {done['kept']} kept → {args.metrics_dir}/, "
+                f"{args.results_dir}/, {args.model_dir}/")
 
     return stage_main("train_sim", parser, argv, work)
 

@@ -1,4 +1,4 @@
-"""Progress of a training run: which run of how many, and a per-epoch bar with an ETA on stderr.
+"""Progress of a training run: a per-epoch bar with an ETA on stderr.
 
 The bar is tqdm's, hidden when stderr is not a terminal (tqdm's `disable=None`), so logs and CI
 output stay clean; it never touches what is trained or written.
@@ -7,26 +7,9 @@ output stay clean; it never touches what is trained or written.
 from __future__ import annotations
 
 import sys
-from itertools import product
 
 import pytorch_lightning as pl
 from tqdm import tqdm
-
-
-def run_position(item: tuple, *axes) -> tuple[int, int]:
-    """(1-based position, total) of `item` in the product of `axes`, the order of DVC's matrix."""
-    items = list(product(*axes))
-    return items.index(item) + 1, len(items)
-
-
-def announce(stage: str, item: tuple, *axes, file=None) -> None:
-    """One line naming the run and its place among the stage's runs (`run 4/15`)."""
-    try:
-        position, total = run_position(item, *axes)
-        where = f"run {position}/{total}"
-    except ValueError:  # a run outside the params' matrix, started by hand
-        where = "run outside the params' matrix"
-    print(f"{stage}: {where}: {', '.join(map(str, item))}", file=file or sys.stderr, flush=True)
 
 
 class EpochProgress(pl.Callback):
