@@ -16,7 +16,7 @@ JOBS ?= 2
 # DVC runs stage commands through the shell: the venv's python must come first on PATH.
 DVC := PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc
 
-.PHONY: install install-test lock recordings repro exp queue-start test test-fast ui clean-venv
+.PHONY: install install-test lock params recordings repro exp queue-start test test-fast ui clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -53,7 +53,12 @@ RECORDINGS := data/raw/stitch-by-stitch.dvc
 recordings: $(STAMP)
 	@$(DVC) update --quiet $(RECORDINGS) || $(DVC) pull --quiet $(RECORDINGS)
 
-repro: recordings
+# params.yaml is validated before DVC runs: DVC deletes a stage's outputs before its command, which
+# would only then refuse a bad value.
+params: $(STAMP)
+	@$(BIN)/elastic-context check-params
+
+repro: params recordings
 	@echo '$(DVC) repro'; $(DVC) repro
 	@echo
 	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run scalars), results/ (per-run detail)."
@@ -66,6 +71,7 @@ repro: recordings
 exp: recordings
 	@set -f; args=$$($(BIN)/elastic-context profile $(PROFILE)) || exit 2; \
 	args="$$args $(foreach value,$(SET),-S $(value))"; \
+	$(BIN)/elastic-context check-params $$args || exit 2; \
 	echo "dvc exp run $(if $(QUEUE),--queue )$$(echo $$args) $(EXP_ARGS)"; \
 	$(DVC) exp run $(if $(QUEUE),--queue) $$args $(EXP_ARGS)
 

@@ -106,3 +106,21 @@ def test_profile_cli_prints_dvc_set_arguments_and_writes_params(tmp_path, capsys
     assert load_params(tmp_path / "params.yaml") == profile_params("tiny", ROOT / "params.yaml", PROFILES)[1]
     assert cli_main(["profile", "nope", *paths]) == 2
     assert "profile: 'nope' does not exist" in capsys.readouterr().err
+
+
+def test_check_params_validates_the_dvc_overrides_before_dvc_runs(tmp_path, capsys):
+    """`make repro` and `make exp SET=…` call it first: a bad value is one line naming the key, exit 2."""
+    from elastic_context.cli import main as cli_main
+
+    (tmp_path / "params.yaml").write_text((ROOT / "params.yaml").read_text())
+    params = ["--params", str(tmp_path / "params.yaml")]
+    assert cli_main(["check-params", *params, "-S", "train_sim.lr=1e-3", "-S", "train_sim.seeds=[0,1]"]) == 0
+    assert cli_main(["check-params", *params, "-S", "train_sim.epochs=x"]) == 2
+    assert capsys.readouterr().err == "error: train_sim.epochs: 'x' is not allowed; allowed: an integer\n"
+    assert cli_main(["check-params", *params, "-S", "train_sim.epoch=3"]) == 2
+    assert capsys.readouterr().err.startswith("error: train_sim.epoch: unknown key")
+    assert cli_main(["check-params", *params, "-S", "epochs=3"]) == 2
+    assert "'epochs' is not allowed; allowed: section.key" in capsys.readouterr().err
+    (tmp_path / "params.yaml").write_text("train_real:\n  lr: [\n")
+    assert cli_main(["check-params", *params]) == 2
+    assert "params.yaml: not valid YAML" in capsys.readouterr().err

@@ -347,6 +347,28 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_check_params(args: argparse.Namespace) -> int:
+    """Validate params.yaml with `dvc exp run -S` overrides applied, as the stages will read it:
+    run before DVC starts (make repro, make exp), so a bad value deletes no output."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from elastic_context.config import apply_overrides, load_raw_params, parse_params
+    from elastic_context.errors import ConfigError
+
+    overrides = {}
+    for text in args.set or []:
+        try:
+            (override,) = OverridesParser.create().parse_overrides([text])
+        except Exception as error:  # noqa: BLE001 — Hydra's grammar errors name the text
+            raise ConfigError(f"-S {text}: not a `key=value` override ({str(error).splitlines()[0]})") from None
+        key = override.key_or_group
+        if "." not in key:
+            raise ConfigError(f"-S {text}: {key!r} is not allowed; allowed: section.key")
+        overrides[key] = override.value()
+    parse_params(apply_overrides(load_raw_params(args.params), overrides))
+    return 0
+
+
 def training_view_url(base_url: str, experiment_id: str) -> str:
     """An experiment's page in MLflow 3's model-training view: its runs with their metric charts.
     The UI's own default is the GenAI view (traces), kept per browser; the query selects the other."""
@@ -462,6 +484,12 @@ def build_parser() -> argparse.ArgumentParser:
                           help="the pull stage's calibration pulls (default reports/pull_detail.json)")
     sim_plan.add_argument("--margin", type=float, help="a margin δ [N] of your own instead of the calibrated one")
     sim_plan.set_defaults(handler=_cmd_sim_plan)
+
+    check = commands.add_parser("check-params", help="validate params.yaml (with `dvc exp run -S` values) before "
+                                "DVC touches an output; one line naming the key where a value is bad")
+    check.add_argument("--params", default="params.yaml", help="the params file (default params.yaml)")
+    check.add_argument("-S", "--set", action="append", metavar="KEY=VALUE", help="a `dvc exp run -S` override")
+    check.set_defaults(handler=_cmd_check_params)
 
     profile = commands.add_parser(
         "profile", help="a params profile (default, paper, tiny, ...): print its `dvc exp run -S` arguments")

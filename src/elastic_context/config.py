@@ -286,7 +286,12 @@ def parse_params(raw: dict) -> Params:
 
 
 def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
-    return parse_params(_read_yaml(Path(path)) or {})
+    return parse_params(load_raw_params(path))
+
+
+def load_raw_params(path: str | Path = DEFAULT_PARAMS) -> dict:
+    """The params file as parsed YAML, before validation (ConfigError where it is missing or not YAML)."""
+    return _read_yaml(Path(path)) or {}
 
 
 def _read_yaml(path: Path):

@@ -399,7 +399,8 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
              + (" (paired test, significant)" if p is not None and p < 0.05 else ", though not significantly (paired test)"))
     sentences = [f"{README_LEAD} (beyond the paper, `docs/pulling.md`): how far may a robot pull "
                  f"an unseen textile before the force exceeds a limit? On the simulated textiles, with a safety margin "
-                 f"calibrated for {target} on textiles that no test touches, {a}'s plans {verdict}; {b} needs a wider "
+                 f"calibrated for {target} on the other runs' forecasts of textiles they never trained on, {a}'s plans "
+                 f"{verdict}; {b} needs a wider "
                  f"margin {margin}, and {reach}."]
     cubic, learned = "monotone cubic", "ec_curve"
     shown = [n for n in n_ecs_shown if learned in real and n in real[learned] and cubic in real and n in real[cubic]]
