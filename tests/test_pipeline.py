@@ -272,6 +272,33 @@ def test_an_edit_retrains_exactly_the_runs_that_read_it_and_undoing_it_restores_
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
+def test_a_params_typo_through_make_stops_before_dvc_with_one_line_and_changes_no_file(pipeline):
+    repo, _, _ = pipeline
+    if not (repo / ".venv").exists():
+        (repo / ".venv").symlink_to(Path(sys.executable).parents[1])  # `make` finds this environment's tools
+    outputs = [p for top in ("metrics", "results", "data/models", "reports") for p in sorted((repo / top).rglob("*"))
+               if p.is_file()]
+    before = {p: md5(p) for p in outputs}
+    original = (repo / "params.yaml").read_text()
+    params = yaml.safe_load(original)
+    params["train_sim"]["epochs"] = "x"
+    try:
+        (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+        for target in (["repro"], ["exp"]):
+            done = subprocess.run(["make", *target, "STAMP="], cwd=repo, env=environment(repo), capture_output=True,
+                                  text=True, timeout=120)
+            assert done.returncode != 0 and "error: train_sim.epochs: 'x' is not allowed" in done.stderr, done.stderr
+            assert [line for line in done.stderr.splitlines() if "error" in line.lower() and "make" not in line] == [
+                "error: train_sim.epochs: 'x' is not allowed; allowed: an integer"]
+    finally:
+        (repo / "params.yaml").write_text(original)
+    done = subprocess.run(["make", "exp", "STAMP=", "SET=train_real.lr=-1"], cwd=repo, env=environment(repo),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "error: train_real.lr: -1.0 is not allowed" in done.stderr, done.stderr
+    assert {p: md5(p) for p in outputs} == before and all(p.is_file() for p in outputs)
+    assert UP_TO_DATE in sh(repo, "dvc", "status")
+
+
 def md5(path: Path) -> str:
     return hashlib.md5(path.read_bytes()).hexdigest()
 

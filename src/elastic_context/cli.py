@@ -365,7 +365,12 @@ def _cmd_check_params(args: argparse.Namespace) -> int:
         if "." not in key:
             raise ConfigError(f"-S {text}: {key!r} is not allowed; allowed: section.key")
         overrides[key] = override.value()
-    parse_params(apply_overrides(load_raw_params(args.params), overrides))
+    params = parse_params(apply_overrides(load_raw_params(args.params), overrides))
+    if args.get:
+        section, key = args.get.split(".", 1) if "." in args.get else (args.get, "")
+        if section not in type(params).model_fields or key not in type(getattr(params, section)).model_fields:
+            raise ConfigError(f"--get {args.get}: no such params key")
+        print(getattr(getattr(params, section), key))
     return 0
 
 
@@ -489,6 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 "DVC touches an output; one line naming the key where a value is bad")
     check.add_argument("--params", default="params.yaml", help="the params file (default params.yaml)")
     check.add_argument("-S", "--set", action="append", metavar="KEY=VALUE", help="a `dvc exp run -S` override")
+    check.add_argument("--get", metavar="SECTION.KEY", help="print that key's validated value")
     check.set_defaults(handler=_cmd_check_params)
 
     profile = commands.add_parser(
