@@ -1,6 +1,7 @@
 """Where a `make repro` spends its time, per stage: wall, training, and the rest.
 
     python benchmarks/pipeline_breakdown.py --repo CLONE [--out docs/pipeline_breakdown.json]
+    python benchmarks/pipeline_breakdown.py --outputs-of CLONE --started EPOCH_S   # a run already done
 
 Runs `make repro` in CLONE (a fresh `git clone` beside `shared/`: its install is timed too), then
 `make repro` again (the no-op rerun) and `dvc status`. While the first runs, each line DVC prints is
@@ -10,6 +11,12 @@ import. *Training* is the union of the MLflow runs' spans (start → end, `track
 the stage's window: time in which some model of the stage was training. The rest of a stage's
 wall is process start, imports, reading data, writing outputs, plots, logging and DVC's own work.
 Prints a Markdown table per stage and a summary, and writes them as JSON.
+
+`--outputs-of` times a `make repro` that already ran in CLONE (one not started through this
+script) from its files instead: install ends when the venv's install stamp was written, and each
+stage (a DVC matrix's items taken together) ends at the newest modification time of the outputs
+dvc.lock lists for it and starts where the stage before it ended. That needs the outputs to be
+the run's own (a fresh clone) and the stages to have run one after another, as `dvc repro` runs them.
 """
 
 from __future__ import annotations
@@ -36,6 +43,26 @@ def stage_windows(stamped: list[tuple[float, str]], started: float, ended: float
     windows = [("install + recordings", started, starts[0][0] if starts else ended)]
     for (t, name), following in zip(starts, [*starts[1:], (ended, None)]):
         windows.append((name, t, following[0]))
+    return windows
+
+
+def windows_from_outputs(repo: Path, started: float) -> list[tuple[str, float, float]]:
+    """(name, start, end) of install and of each stage of a finished run in `repo` (module docstring)."""
+    import yaml
+
+    stages = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
+    ends: dict[str, float] = {}
+    for name, stage in stages.items():
+        paths = [repo / out["path"] for out in stage.get("outs", [])]
+        times = [f.stat().st_mtime for p in paths for f in ([p] if p.is_file() else p.rglob("*")) if f.is_file()]
+        if times:
+            family = name.split("@")[0]
+            ends[family] = max(ends.get(family, 0.0), max(times))
+    installed = max(p.stat().st_mtime for p in (repo / ".venv").glob(".installed-*"))
+    windows, previous = [("install + recordings", started, installed)], installed
+    for name, end in sorted(ends.items(), key=lambda item: item[1]):
+        windows.append((name, previous, end))
+        previous = end
     return windows
 
 
@@ -79,19 +106,29 @@ def timed_make_repro(repo: Path, log: Path) -> tuple[float, float, list[tuple[fl
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repo", type=Path, required=True, help="a fresh clone of the project, beside shared/")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--repo", type=Path, help="a fresh clone of the project, beside shared/: run and time make repro")
+    which.add_argument("--outputs-of", type=Path, help="a fresh clone whose make repro already ran: time it from its files")
+    parser.add_argument("--started", type=float, help="with --outputs-of: when its make repro started (epoch seconds)")
     parser.add_argument("--out", type=Path, default=None, help="the JSON summary (default: <repo>/pipeline_breakdown.json)")
     args = parser.parse_args()
-    repo = args.repo.resolve()
-    started, ended, stamped, code = timed_make_repro(repo, repo / "make-repro.log")
-    if code != 0:
-        raise SystemExit(f"make repro failed ({code}): {repo / 'make-repro.log'}")
+    repo = (args.repo or args.outputs_of).resolve()
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}"}
+    if args.repo:
+        started, ended, stamped, code = timed_make_repro(repo, repo / "make-repro.log")
+        if code != 0:
+            raise SystemExit(f"make repro failed ({code}): {repo / 'make-repro.log'}")
+        windows = stage_windows(stamped, started, ended)
+    else:
+        if args.started is None:
+            raise SystemExit("--outputs-of needs --started")
+        windows = windows_from_outputs(repo, args.started)
+        started, ended = args.started, windows[-1][2]
     spans = run_spans(f"sqlite:///{repo / 'mlflow.db'}")
     rows = [{"stage": name, "wall_s": end - start, "training_s": union_within(spans, start, end)}
-            for name, start, end in stage_windows(stamped, started, ended)]
+            for name, start, end in windows]
     rerun_started = time.time()
-    subprocess.run(["make", "repro"], cwd=repo, check=True, capture_output=True,
-                   env={**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}"})
+    subprocess.run(["make", "repro"], cwd=repo, check=True, capture_output=True, env=env)
     rerun_s = time.time() - rerun_started
     status = subprocess.run([".venv/bin/dvc", "status"], cwd=repo, capture_output=True, text=True).stdout.strip()
     after = [row for row in rows if row["stage"] not in ("install + recordings", "simulate")]

@@ -22,3 +22,25 @@ def test_training_is_the_union_of_overlapping_spans_clipped_to_the_window():
     assert breakdown.union_within(spans, 0.0, 10.0) == 4.0 + 1.0 + 1.0
     assert breakdown.union_within(spans, 3.0, 5.5) == 1.0 + 0.5
     assert breakdown.union_within(spans, 6.0, 9.0) == 0.0
+
+
+def test_a_finished_runs_stages_end_at_their_newest_output_and_a_matrix_counts_as_one(tmp_path):
+    import os
+
+    import yaml
+
+    def touch(name: str, mtime: float) -> None:
+        path = tmp_path / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("x")
+        os.utime(path, (mtime, mtime))
+
+    touch(".venv/.installed-abc", 100.0)
+    for name, mtime in (("episodes/k20.h5", 150.0), ("episodes/k25.h5", 400.0), ("m/a.json", 420.0),
+                        ("m/b.json", 460.0), ("report.md", 470.0)):
+        touch(name, mtime)
+    stages = {"simulate": {"outs": [{"path": "episodes"}]}, "train@a": {"outs": [{"path": "m/a.json"}]},
+              "train@b": {"outs": [{"path": "m/b.json"}]}, "report": {"outs": [{"path": "report.md"}]}}
+    (tmp_path / "dvc.lock").write_text(yaml.safe_dump({"schema": "2.0", "stages": stages}))
+    assert breakdown.windows_from_outputs(tmp_path, 0.0) == [
+        ("install + recordings", 0.0, 100.0), ("simulate", 100.0, 400.0), ("train", 400.0, 460.0), ("report", 460.0, 470.0)]
