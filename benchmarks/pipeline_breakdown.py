@@ -90,6 +90,17 @@ def run_spans(store: str) -> list[tuple[float, float]]:
     return spans
 
 
+def machine() -> str:
+    """Cores, CPU model and its widest vector extension (the GNN's numbers differ between AVX2 and AVX-512)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return f"{os.cpu_count()} cores, {platform.machine()}"
+    model = next((line.split(":", 1)[1].strip() for line in info.splitlines() if line.startswith("model name")), "?")
+    vector = "AVX-512" if " avx512f" in info else "AVX2" if " avx2" in info else "no AVX2"
+    return f"{os.cpu_count()} cores, {model}, {vector}"
+
+
 def timed_make_repro(repo: Path, log: Path) -> tuple[float, float, list[tuple[float, str]], int]:
     env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}"}
     stamped = []
@@ -132,7 +143,7 @@ def main() -> None:
     rerun_s = time.time() - rerun_started
     status = subprocess.run([".venv/bin/dvc", "status"], cwd=repo, capture_output=True, text=True).stdout.strip()
     after = [row for row in rows if row["stage"] not in ("install + recordings", "simulate")]
-    summary = {"machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}",
+    summary = {"machine": machine(),
                "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, capture_output=True,
                                         text=True).stdout.strip(),
                "wall_s": ended - started, "after_simulate_s": sum(r["wall_s"] for r in after),
