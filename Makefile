@@ -16,7 +16,7 @@ JOBS ?= 2
 # DVC runs stage commands through the shell: the venv's python must come first on PATH.
 DVC := PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc
 
-.PHONY: install install-test lock params recordings repro exp queue-start test test-fast ui clean-venv
+.PHONY: install install-test lock recordings repro exp queue-start test test-fast ui clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -49,22 +49,20 @@ install-test: $(TEST_STAMP)
 
 # The real recordings are a DVC import (docs/data.md): re-imported from their source when it
 # changed (the .dvc file then holds the new version), pulled from the remote where the source is absent.
-# Where params.yaml's real.source_dir points elsewhere, the pipeline reads that folder instead.
+# Where params.yaml's real.source_dir points elsewhere, the pipeline reads that folder instead. Reading it
+# validates params.yaml first (check-params), before DVC runs: DVC deletes a stage's outputs before its
+# command, which would only then refuse a bad value.
 RECORDINGS := data/raw/stitch-by-stitch
 RECORDINGS_MISSING := $(RECORDINGS): the real recordings are missing: they are a DVC import of \
 	../shared/data/stitch-by-stitch (the public repository sabetta/stitch-by-stitch, folder \
 	data/uniaxial_experiments/experimentData, commit 0ed27f35dcf5c3bda874f214bbcab0455055edf0), which is not \
 	there, and no DVC remote has them; put that folder there, dvc pull them from a team remote (README), \
 	or set real.source_dir to a copy (docs/data.md)
-recordings: params
-	@test "$$($(BIN)/elastic-context check-params --get real.source_dir)" != "$(RECORDINGS)" || \
+recordings: $(STAMP)
+	@source=$$($(BIN)/elastic-context check-params --get real.source_dir) || exit 2; \
+	test "$$source" != "$(RECORDINGS)" || \
 	{ $(DVC) update --quiet $(RECORDINGS).dvc || $(DVC) pull --quiet $(RECORDINGS).dvc; } > /dev/null 2>&1 || \
 	{ echo "$(RECORDINGS_MISSING)" >&2; exit 1; }
-
-# params.yaml is validated before DVC runs: DVC deletes a stage's outputs before its command, which
-# would only then refuse a bad value.
-params: $(STAMP)
-	@$(BIN)/elastic-context check-params
 
 repro: recordings
 	@echo '$(DVC) repro'; $(DVC) repro

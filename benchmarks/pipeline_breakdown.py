@@ -102,7 +102,8 @@ def machine() -> str:
 
 
 def timed_make_repro(repo: Path, log: Path) -> tuple[float, float, list[tuple[float, str]], int]:
-    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}"}
+    # unbuffered: DVC (Python) block-buffers its stdout into a pipe, and a line must arrive when it is printed
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}", "PYTHONUNBUFFERED": "1"}
     stamped = []
     started = time.time()
     with open(log, "w") as out:

@@ -21,7 +21,6 @@ from tqdm import tqdm
 from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
-from elastic_context.io import remove_stale_temporaries
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.reports.runs import real_detail, real_per_textile_csv, real_scalars, write_run
 from elastic_context.stages.entry import stage_main
@@ -119,13 +118,7 @@ def run(params_path: Path, dataset: Path, layout: Layout) -> dict:
     params = load_params(params_path)
     cfg = params.train_real
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    remove_stale_temporaries(*layout.folders())
-    runs = stage_runs.StageRuns.of("train_real", params, AXES, dataset)
-    for folder in layout.folders():
-        stage_runs.remove_unlisted(folder, {path for item in runs.items for path in layout.files(item)})
-    todo = runs.stale(layout.files, layout.record)
-    print(f"train_real: {len(todo)} of {len(runs.items)} run(s) to train, the others' inputs unchanged",
-          file=sys.stderr, flush=True)
+    runs, todo = stage_runs.prepare("train_real", params, AXES, dataset, layout)
     if todo:
         textiles, meta = read_dataset(dataset)
         target = tracking.RunTarget.of(experiment_id, {DATASET: tracking.dvc_out_hash(DATASET)})

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from elastic_context import tracking
 from elastic_context.config import load_params, variant_n_ec
 from elastic_context.data.sim_graphs import load_textiles
-from elastic_context.io import remove_stale_temporaries, write_text_atomic
+from elastic_context.io import write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.reports.runs import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
 from elastic_context.stages.entry import stage_main
@@ -98,13 +98,7 @@ def run(params_path: Path, episodes: Path, layout: Layout) -> dict:
     params = load_params(params_path)
     cfg = params.train_sim
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    remove_stale_temporaries(*layout.folders())
-    runs = stage_runs.StageRuns.of("train_sim", params, AXES, episodes)
-    for folder in layout.folders():
-        stage_runs.remove_unlisted(folder, {path for item in runs.items for path in layout.files(item)})
-    todo = runs.stale(layout.files, layout.record)
-    print(f"train_sim: {len(todo)} of {len(runs.items)} run(s) to train, the others' inputs unchanged",
-          file=sys.stderr, flush=True)
+    runs, todo = stage_runs.prepare("train_sim", params, AXES, episodes, layout)
     if todo:
         textiles = load_textiles(episodes)
         target = tracking.RunTarget.of(experiment_id, {EPISODES: tracking.dvc_out_hash(EPISODES)})  # parses dvc.lock once

@@ -40,6 +40,7 @@ import yaml
 from tqdm import tqdm
 
 from elastic_context import compute, tracking
+from elastic_context.io import remove_stale_temporaries
 
 REPO = Path(__file__).resolve().parents[3]  # dvc.yaml and the stages' declared modules (src/…)
 INPUTS_KEY = "inputs_key"  # the record field that holds the key a run was trained with
@@ -114,6 +115,21 @@ def remove_unlisted(directory: Path, kept: set[Path]) -> list[Path]:
         if not any(folder.iterdir()):
             folder.rmdir()
     return removed
+
+
+def prepare(stage: str, params, axes: dict[str, str], data: Path, layout) -> tuple[StageRuns, list[dict[str, Any]]]:
+    """The stage's runs and the stale ones among them, once the temporaries of a killed writer and the
+    files of runs the params no longer list are gone from its output folders. `layout` gives the
+    folders (`folders()`), a run's files (`files(item)`) and its record (`record(item)`)."""
+    remove_stale_temporaries(*layout.folders())
+    runs = StageRuns.of(stage, params, axes, data)
+    listed = {path for item in runs.items for path in layout.files(item)}
+    for folder in layout.folders():
+        remove_unlisted(folder, listed)
+    todo = runs.stale(layout.files, layout.record)
+    print(f"{stage}: {len(todo)} of {len(runs.items)} run(s) to train, the others' inputs unchanged",
+          file=sys.stderr, flush=True)
+    return runs, todo
 
 
 @dataclass
