@@ -151,7 +151,7 @@ OPEN_STORE = textwrap.dedent("""
 
 
 def test_processes_that_open_a_new_store_together_all_succeed(tmp_path):
-    """What queued experiments and train-ahead workers do on a fresh SQLite store: without the store
+    """What queued experiments and a stage's worker processes do on a fresh SQLite store: without the store
     lock, MLflow's migrations race and all but one fail ("table latest_metrics already exists")."""
     uri = f"sqlite:///{tmp_path / 'new' / 'mlflow.db'}"
     processes = [subprocess.Popen([sys.executable, "-c", OPEN_STORE, uri], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
