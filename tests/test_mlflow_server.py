@@ -89,11 +89,10 @@ def test_while_a_run_trains_the_server_lists_it_running_with_its_epochs_so_far(t
     url, _ = mlflow_server
     epochs = 400
     params = yaml.safe_load((root / "params.yaml").read_text())
-    params["train_real"]["epochs"] = epochs
+    params["train_real"].update(epochs=epochs, splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0])
     (root / "params.yaml").write_text(yaml.safe_dump(params))
-    command = [sys.executable, "-m", "elastic_context.stages.train_real", "--split", "stitch", "--model", "mlp",
-               "--n-ec", "1", "--seed", "0", "--dataset", "dataset.h5", "--metrics-dir", "metrics",
-               "--model-dir", "models", "--results-dir", "results"]  # the stage's command, as DVC runs it
+    command = [sys.executable, "-m", "elastic_context.stages.train_real", "--dataset", "dataset.h5", "--metrics-dir",
+               "metrics", "--model-dir", "models", "--results-dir", "results", "--runs-dir", "runs"]  # as DVC runs it
     env = {**os.environ, "MLFLOW_TRACKING_URI": url, "PYTHONPATH": str(Path(stage.__file__).parents[2])}
     process = subprocess.Popen(command, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     seen = []

@@ -39,13 +39,13 @@ def rendered_text(url: str, profile: Path) -> str:
 @pytest.fixture()
 def mlflow_ui(tmp_path, episodes, monkeypatch):  # noqa: F811
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3,
-                                                                         "val_textiles": 1}}))
+                                                                         "val_textiles": 1, "variants": ["baseline", "ec1"],
+                                                                         "seeds": [0]}}))
     store = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", store)
     monkeypatch.chdir(tmp_path)
-    for variant in ("baseline", "ec1"):
-        stage.run(tmp_path / "params.yaml", variant, 0, episodes, tmp_path / "metrics", tmp_path / "models",
-                  tmp_path / "results")
+    stage.run(tmp_path / "params.yaml", episodes, stage.Layout(tmp_path / "metrics", tmp_path / "models",
+                                                               tmp_path / "results", tmp_path / "forecasts", tmp_path / "runs"))
     port = free_port()
     log = tmp_path / "mlflow-ui.log"
     process = start([str(MLFLOW), "ui", "--backend-store-uri", store, "--host", "127.0.0.1", "--port", str(port),
