@@ -121,6 +121,12 @@ def test_check_params_validates_the_dvc_overrides_before_dvc_runs(tmp_path, caps
     assert capsys.readouterr().err.startswith("error: train_sim.epoch: unknown key")
     assert cli_main(["check-params", *params, "-S", "epochs=3"]) == 2
     assert "'epochs' is not allowed; allowed: section.key" in capsys.readouterr().err
+    assert cli_main(["check-params", *params, "--get", "real.source_dir"]) == 0  # what make's recordings step reads
+    assert capsys.readouterr().out == "data/raw/stitch-by-stitch\n"
+    assert cli_main(["check-params", *params, "-S", "real.source_dir=/elsewhere", "--get", "real.source_dir"]) == 0
+    assert capsys.readouterr().out == "/elsewhere\n"
+    assert cli_main(["check-params", *params, "--get", "real.nope"]) == 2
+    assert "--get real.nope: no such params key" in capsys.readouterr().err
     (tmp_path / "params.yaml").write_text("train_real:\n  lr: [\n")
     assert cli_main(["check-params", *params]) == 2
     assert "params.yaml: not valid YAML" in capsys.readouterr().err
