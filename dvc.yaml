@@ -100,6 +100,9 @@ stages:
       - train_real.ec_curve_tail
       - train_real.ec_curve_beyond
       - train_real.ec_curve_fade_width
+      - train_real.calibration_folds
+      - train_real.calibrated_splits
+      - train_real.calibrated_n_ec
       - train_real.threads
       - train_real.accelerator
     outs:
@@ -235,6 +238,9 @@ stages:
       - train_real.models
       - train_real.n_ec
       - train_real.seeds
+      - train_real.calibration_folds
+      - train_real.calibrated_splits
+      - train_real.calibrated_n_ec
       - pull
     outs:
       - reports/pull.md:

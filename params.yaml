@@ -37,6 +37,11 @@ train_real:
   ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen: docs/real_extrapolation_selection.md)
   ec_curve_beyond: fade       # ec_curve's correction past its training range: free, hold (its value at the edge) or fade (to zero)
   ec_curve_fade_width: 0.1    # in u, the width over which `fade` takes the correction to zero
+  # calibration pulls for force-limited pulling (docs/pulling.md): an inner cross-validation over each
+  # calibrated run's training textiles, stratified by stitch (3 folds: each stitch keeps 3 training textiles)
+  calibration_folds: 3
+  calibrated_splits: [stitch]
+  calibrated_n_ec: [1, 5]     # the n_EC values the pull stage's real table shows
   threads: 1                  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
   workers: 2                  # local processes that train the stale runs together; no result depends on it
   accelerator: cpu            # or cuda (eager PyTorch on the GPU; docs/benchmarks.md: what a GPU buys at this size)
@@ -109,3 +114,5 @@ pull:
   real_n_ec_shown: [1, 5]     # n_EC values of the real-textile table
   target_violation_rate: 0.05 # the bar the report's sentences hold the calibrated plans to ...
   target_efficiency: 0.9      # ... at this median efficiency a*/a_opt
+  real_target_violation_rate: 0.08  # the real plans' bar: 5 % and the binomial slack at ≈ 200 plans ...
+  real_target_efficiency: 0.85      # ... at this median efficiency

@@ -4,6 +4,7 @@ reported seeds of the chosen setting.
     python benchmarks/real_extrapolation.py select [--seeds 6 7 8 9 10 11] [--cut 1.0] [--jobs 2]
         [--split stitch] [--protocols cut full]
     python benchmarks/real_extrapolation.py report [--seeds 0 1 2 3 4 5] [--jobs 2]
+    python benchmarks/real_extrapolation.py worst-case
 
 Both train through the stage's own code (`training.real.train_and_evaluate`, params.yaml's
 train_real settings unless a flag says otherwise), one thread per run, `--jobs` runs at a time.
@@ -12,15 +13,21 @@ Finished runs are kept in the output's JSONL and skipped on a rerun, so either c
 `select` compares, on stitch splits that the reported tables do not use (seeds 6–11), every
 combination of
 - ec_curve's base past the last EC point (`train_real.ec_curve_tail`): `tangent` or `curvature`;
-- its correction past the training range (`train_real.ec_curve_beyond`): `free`, `hold`, `fade`
+- its correction past the training range (`train_real.ec_curve_beyond`): `free`, `hold`, `fade`,
+  `base` (none: the forecast is the base curve there)
 under two protocols: `full`, the stage's training data, and `cut`, the same training curves cut at
 u = `--cut` (1.0: the last EC point, so every test frame past it is beyond the range). The
 correction past the range does not change training, so one trained model is scored with each
 `beyond`. The paper MLP is scored under both protocols too. It writes
 docs/real_extrapolation_selection.{jsonl,md}. With `--split stretch --seeds 0 1 2 3 4 5 --protocols
-full` it shows every candidate on the reported stretch split instead, for the record only
-(docs/real_extrapolation_stretch_seeds0-5.md). `--split inner_stretch` runs the stretch protocol
-on the 12 textiles the reported stretch split trains on (their 4 stretchiest held out).
+full` it scores every candidate on the stretch split (docs/real_extrapolation_stretch_seeds0-5.md).
+`--split inner_stretch` runs the stretch protocol on the 12 textiles the reported stretch split
+trains on (their 4 stretchiest held out).
+
+`worst-case` reads those runs (selection cut and full, inner stretch, stretch) and chooses the
+extension past the training range by its worst case over all of them: the candidate whose largest
+ratio to the cubic, over every protocol and n_EC, is the smallest
+(docs/real_extrapolation_worst_case.md).
 
 `report` trains every split × model × n_EC × seed of the params (seeds 0–5 by default: the paper
 profile's), keeps each run's results in docs/real_nec_seeds0-5/runs.jsonl, and writes the report
@@ -51,7 +58,7 @@ from elastic_context.data.real_dataset import read_dataset  # noqa: E402
 from elastic_context.io import write_text_atomic  # noqa: E402
 
 TAILS = ("tangent", "curvature")
-BEYOND = (("free", None), ("hold", None), ("fade", 0.1), ("fade", 0.25), ("fade", 0.5))  # (ec_curve_beyond, fade width)
+BEYOND = (("free", None), ("hold", None), ("fade", 0.1), ("fade", 0.25), ("fade", 0.5), ("base", None))  # (ec_curve_beyond, fade width)
 _STATE: dict = {}
 
 
@@ -133,12 +140,12 @@ def _mean_std(values) -> str:
 
 
 def selection_markdown(rows: list[dict], seeds: list[int], cut: float, split: str) -> str:
-    purposes = {"stitch": "stitch splits the reported tables do not use: the candidates were chosen here.",
+    purposes = {"stitch": "stitch splits the reported tables do not use.",
                 "inner_stretch": "the stretch protocol on the 12 textiles the reported stretch split trains on (its 4 "
-                                 "stretchiest held out, the reported 4 never used): a diagnostic of selection data, "
-                                 "after the choice; nothing was chosen here."}
-    purpose = purposes.get(split, f"the {split} split, seeds the reported tables use: every candidate shown for the "
-                                  "record; nothing was chosen here.")
+                                 "stretchiest held out, the reported 4 never used)."}
+    purpose = purposes.get(split, f"the {split} split, seeds the reported tables use.") + (
+        " One of the protocols over which `worst-case` chooses the extension by its worst case "
+        "(docs/real_extrapolation_worst_case.md).")
     title = "choosing ec_curve's extension" if split == "stitch" else f"every candidate on the {split} split"
     lines = [f"# Real textiles beyond the training range: {title}", "",
              f"`python benchmarks/real_extrapolation.py select --split {split} --seeds {' '.join(map(str, seeds))} "
@@ -187,6 +194,66 @@ def select(args) -> None:
     print(text)
 
 
+PROTOCOLS = (("selection.jsonl", "cut", "stitch seeds 6–11, training cut at u = 1"),
+             ("selection.jsonl", "full", "stitch seeds 6–11, full training data"),
+             ("inner_stretch_seeds0-1.jsonl", "full", "inner stretch split (the stretch split's 12 training textiles)"),
+             ("stretch_seeds0-5.jsonl", "full", "stretch split, seeds 0–5"))
+
+
+def beyond_ratios(rows: list[dict]) -> dict[tuple, dict[int, float]]:
+    """Per ec_curve candidate (tail, beyond) and n_EC: mean over seeds of its beyond-range MSE over the
+    mean of the monotone cubic's on the same frames (the seeds with frames beyond the range)."""
+    cells: dict[tuple, dict[int, float]] = {}
+    for row in rows:
+        if row["model"] != "ec_curve" or row["model_scores"]["beyond_mse"] is None:
+            continue
+        cells.setdefault((row["tail"], row["beyond"]), {}).setdefault(row["n_ec"], []).append(
+            (row["model_scores"]["beyond_mse"], row["pchip_scores"]["beyond_mse"]))
+    return {c: {n: float(np.mean([m for m, _ in v]) / np.mean([r for _, r in v])) for n, v in by_n.items()}
+            for c, by_n in cells.items()}
+
+
+def worst_case(args) -> None:
+    """Every ec_curve candidate's beyond-range ratio to the cubic over every protocol (the JSONLs of
+    `select`), and the one chosen by the rule fixed before they were read: the smallest worst
+    case over all protocols and n_EC; ties by the smaller mean over the same cells."""
+    tables = {}
+    for name, protocol, label in PROTOCOLS:
+        path = ROOT / "docs" / f"real_extrapolation_{name}"
+        rows = [r for r in map(json.loads, path.read_text().splitlines()) if r["protocol"] == protocol]
+        tables[label] = beyond_ratios(rows)
+    candidates = sorted(set.intersection(*(set(t) for t in tables.values())))
+    n_ecs = sorted({n for t in tables.values() for by_n in t.values() for n in by_n})
+    scored = []
+    for candidate in candidates:
+        values = [t[candidate][n] for t in tables.values() for n in n_ecs if n in t[candidate]]
+        scored.append((max(values), float(np.mean(values)), candidate))
+    scored.sort()
+    chosen = scored[0][2]
+    columns = [(label, n) for label in tables for n in n_ecs if any(n in tables[label].get(c, {}) for c in candidates)]
+    lines = ["# ec_curve beyond its training range: the extension chosen for its worst case", "",
+             "`python benchmarks/real_extrapolation.py worst-case`, from the runs of `select` under every protocol "
+             "there is (docs/real_extrapolation_*.jsonl). Each cell: the mean over seeds of ec_curve's force MSE on the "
+             "test frames beyond its training range (u > the largest training u) over the monotone cubic's (end "
+             "tangent) on the same frames. The rule, fixed before these were read: choose the candidate whose "
+             "largest cell over every protocol and n_EC is the smallest; ties by the smaller mean over the same "
+             "cells. The mean alone is not the criterion.", "",
+             "| tail | beyond | " + " | ".join(f"{label.split(',')[0]}, n_EC {n}" for label, n in columns)
+             + " | worst | mean |"]
+    lines.append("|---|---|" + "---:|" * (len(columns) + 2))
+    for worst, mean, (tail, beyond) in scored:
+        cells = [tables[label][(tail, beyond)].get(n) for label, n in columns]
+        mark = "**" if (tail, beyond) == chosen else ""
+        lines.append(f"| {mark}{tail}{mark} | {mark}{beyond}{mark} | "
+                     + " | ".join("—" if c is None else f"{c:.2f}" for c in cells) + f" | {worst:.2f} | {mean:.2f} |")
+    lines += ["", "Protocols: " + "; ".join(f"*{label.split(',')[0]}*: {label}" for label in tables) + ".", "",
+              f"Chosen: tail `{chosen[0]}`, beyond `{chosen[1]}` (worst case {scored[0][0]:.2f}× the cubic; the "
+              f"next best worst case is {scored[1][0]:.2f}×)."]
+    text = "\n".join(lines) + "\n"
+    write_text_atomic(ROOT / "docs" / "real_extrapolation_worst_case.md", text)
+    print(text)
+
+
 def report(args) -> None:
     from elastic_context.io import write_json_atomic
     from elastic_context.reports import real as real_report
@@ -219,8 +286,9 @@ def main() -> None:
     commands.choices["select"].add_argument("--cut", type=float, default=1.0)
     commands.choices["select"].add_argument("--split", choices=("stitch", "stretch", "inner_stretch"), default="stitch")
     commands.choices["select"].add_argument("--protocols", nargs="+", choices=("cut", "full"), default=["cut", "full"])
+    commands.add_parser("worst-case", help="choose ec_curve's extension by its worst case over every protocol")
     args = parser.parse_args()
-    (select if args.command == "select" else report)(args)
+    {"select": select, "report": report, "worst-case": worst_case}[args.command](args)
 
 
 if __name__ == "__main__":

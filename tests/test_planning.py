@@ -71,3 +71,12 @@ def test_on_exchangeable_pulls_the_calibrated_plan_violates_at_most_alpha_of_the
     # split conformal: P(violation) ≤ α (here at most 0.1, exactly 1 − 18/20 = 0.1 for continuous scores)
     assert violations / trials <= alpha + 3 * math.sqrt(alpha * (1 - alpha) / trials)
     assert violations > 0  # and not trivially: the margin is not simply huge
+
+
+def test_the_range_guard_never_lets_a_plan_go_further_and_stops_it_at_its_reach():
+    forecast, truth, actions = np.zeros(5), np.array([0.0, 1.0, 2.0, 9.0, 9.0]), np.arange(1, 6) / 5.0
+    assert planning.planned_stop(forecast, 3.0) == 5 and planning.planned_stop(forecast, 3.0, reach=2) == 2
+    assert planning.planned_stop(np.array([0.0, 5.0, 0.0]), 3.0, reach=3) == 1  # the forecast stops it first
+    outcome = planning.judge(forecast, truth, actions, 3.0, reach=3)
+    assert (outcome.stop, outcome.best, outcome.violation, outcome.efficiency) == (3, 3, False, 1.0)
+    assert planning.judge(forecast, truth, actions, 3.0).violation

@@ -45,7 +45,7 @@ def test_too_few_calibration_pulls_give_an_infinite_margin_and_the_smallest_cert
     results = pulling.evaluate_model(each_seed(calibration(15)), [pull(0, "t", 0.5)], LIMITS, [0.05, 0.1])["3.5 N"]
     assert math.isinf(results["alpha0.05"]["margin_n"])  # ⌈16 · 0.95⌉ = 16 > 15
     assert results["alpha0.05"]["rows"][0] == {"seed": 0, "textile": "t", "limit_n": 3.5, "stop": 0, "best": 3,
-                                               "violation": False, "efficiency": 0.0}
+                                               "violation": False, "efficiency": 0.0, "edge": False}
     assert results["alpha_min"]["alpha"] == 1 / 16 and results["alpha_min"]["margin_n"] == pytest.approx(1.5 - 0.5)
 
 
@@ -72,22 +72,55 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
 
     def real(shortfall_curve: float, shortfall_cubic: float) -> dict:
         one = {0: 3.5}
-        return {"ec_curve": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_curve)], {"p50": one}, []) for n in (1, 5)},
-                "monotone cubic": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_cubic)], {"p50": one}, [])
-                                   for n in (1, 5)}}
+        return {"ec_curve": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_curve)], {"p50": one}, [], guard=True)
+                             for n in (1, 5)},
+                "monotone cubic": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_cubic)], {"p50": one}, [],
+                                                             guard=True) for n in (1, 5)}}
 
-    text = pulling.readme_paragraph({"ec1": good, "baseline": bad}, real(-1.0, 1.0), [0.05], 0.05, 0.9, [1, 5])
+    text = pulling.readme_paragraph({"ec1": good, "baseline": bad}, real(0.0, 1.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
     assert text.startswith("**Force-limited pulling** (beyond the paper, `docs/pulling.md`)")
     assert "calibrated for its target violation rate" in text and "ec1's plans meet the bar" in text
     assert "ec1's plans reach further" in text
-    assert "ec_curve violates the limit less often than the monotone cubic it corrects at every n_EC shown." in text
-    flipped = pulling.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, -1.0), [0.05], 0.05, 0.9, [1, 5])
+    assert ("On real textiles, planned without a margin, ec_curve's plans meet their bar at every n_EC shown, and they "
+            "reach no significantly further than the monotone cubic's (paired test).") in text
+    flipped = pulling.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
     assert "ec1's plans miss the bar: they violate too often and stop too early" in flipped
     assert "baseline needs a wider margin at no limit" in flipped and "baseline's plans reach further" in flipped
-    assert "at no n_EC shown." in flipped
+    assert "ec_curve's plans meet their bar at no n_EC shown" in flipped
     few = pulling.evaluate_model(each_seed(small[:15]), [pull(0, "t0", 0.2)], LIMITS, [0.05])
     assert "the smallest violation rate its calibration pulls certify" in pulling.readme_paragraph(
-        {"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5])
+        {"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
+
+
+def test_the_range_guard_stops_a_plan_at_the_range_edge_and_says_so():
+    truth = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    edge = pulling.Pull(0, "r", ACTIONS, truth - 2.0, truth, reach=2)  # forecasts too low; the model knows 2 actions
+    results = pulling.evaluate_model({}, [edge], LIMITS, [], guard=True)["3.5 N"]
+    plain, guarded = results["uncalibrated"]["rows"][0], results["uncalibrated_guarded"]["rows"][0]
+    assert (plain["stop"], plain["violation"], plain["edge"]) == (5, True, False)  # 5.5 − 2 ≤ … every forecast ≤ 3.5
+    assert (guarded["stop"], guarded["violation"], guarded["edge"]) == (2, False, True)
+    assert guarded["efficiency"] == pytest.approx(ACTIONS[1] / ACTIONS[2])  # stopped at 2 of the 3 safe actions
+    assert results["uncalibrated_guarded"]["stopped_at_edge"] == 1
+    # a pull without a range (the cubic) is planned the same with and without the guard
+    free = pulling.evaluate_model({}, [pulling.Pull(0, "c", ACTIONS, truth - 2.0, truth)], LIMITS, [], guard=True)["3.5 N"]
+    assert free["uncalibrated_guarded"]["rows"][0]["stop"] == free["uncalibrated"]["rows"][0]["stop"] == 5
+
+
+def test_a_real_pulls_reach_is_the_actions_within_the_models_training_range():
+    assert pulling.reach_of(np.array([0.2, 0.9, 1.2, 1.25, 1.6]), 1.2) == 3
+    assert pulling.reach_of(np.array([0.2, 0.9]), 1.2) == 2 and pulling.reach_of(np.array([1.3, 1.4]), 1.2) == 0
+
+
+def test_stored_calibration_pulls_give_the_margin_of_their_scores():
+    truth = [1.0, 2.0, 3.0, 4.0, 5.0]
+    # shortfall s: the 4th true force is the first above 3.5, so the score is 3.5 − (4 − s) = s − 0.5
+    payload = {"calibration_pulls": [{"textile": f"x{i}", "trial": "video2", "strain": ACTIONS.tolist(), "true_n": truth,
+                                      "forecast_n": [t - 0.1 * (i + 1) for t in truth]} for i in range(19)]}
+    stored = pulling.stored_calibration(payload, seed=0)
+    assert [p.textile for p in stored[:2]] == ["x0 / video2", "x1 / video2"] and stored[0].reach is None
+    results = pulling.evaluate_model({0: stored}, [pull(0, "t", 0.0)], {"3.5 N": {0: 3.5}}, [0.05, 0.1])["3.5 N"]
+    assert results["alpha0.05"]["margins_n"][0] == pytest.approx(1.9 - 0.5)
+    assert results["alpha0.1"]["margins_n"][0] == pytest.approx(1.8 - 0.5)
 
 
 def test_cross_calibration_gives_each_seed_every_out_of_fold_pull_but_those_of_its_own_test_textiles():

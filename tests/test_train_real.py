@@ -1,6 +1,7 @@
 """Real-world force models: behaviour, and a fast end-to-end stage run into a real SQLite MLflow store."""
 
 import json
+import math
 import time
 from functools import partial
 
@@ -208,25 +209,23 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
 
     code = cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models")])
     output = json.loads(capsys.readouterr().out)
-    assert code == 0 and set(output) == {"mlp", "ec_curve"} and set(output["ec_curve"]) == {"0", "1"}
-    scored = output["mlp"]["1"]
-    assert scored["models"] == 4 and len(scored["per_textile"]) == 8  # 2 seeds × 2 split families
-    # each model saw 4 of the 8 textiles: 4 × 4 unseen and 4 × 4 seen (model, textile) pairs
-    assert scored["unseen"]["pairs"] == 16 and scored["seen"]["pairs"] == 16
-    stitch_runs = [json.loads((results / "mlp/1" / f"{s}.json").read_text()) for s in (0, 1)]
-    stretch_runs = [json.loads((root / "results/stretch/mlp/1" / f"{s}.json").read_text()) for s in (0, 1)]
-    for run in stitch_runs + stretch_runs:
-        for textile in run["test_textiles"]:
-            assert scored["per_textile"][textile]["seen_in_training_by"] < 4
-    expected = np.mean([value for run in stitch_runs + stretch_runs for value in run["per_textile"].values()])
-    assert scored["unseen"]["mse_mean"] == pytest.approx(expected, rel=1e-5)  # the stages' own test scores
-    # the share of frames beyond each model's training range, per textile: the stages' own, averaged over the models
-    for textile in scored["per_textile"]:
-        shares = [run["beyond_fraction"][textile] for run in stitch_runs + stretch_runs if textile in run["beyond_fraction"]]
-        if len(shares) == 4:  # a textile every model held out
-            assert scored["per_textile"][textile]["beyond_fraction_mean"] == pytest.approx(np.mean(shares))
-        low, high = scored["per_textile"][textile]["relative_strain_range"]
-        assert 0.0 == low < 1.0 < high
+    assert code == 0 and set(output) == {"stitch", "stretch"}  # each split's models apart, never pooled
+    assert set(output["stitch"]) == {"mlp", "ec_curve"} and set(output["stitch"]["ec_curve"]) == {"0", "1"}
+    for split in ("stitch", "stretch"):
+        scored = output[split]["mlp"]["1"]
+        assert scored["models"] == 2 and len(scored["per_textile"]) == 8  # 2 seeds, every recording
+        # each model saw 4 of the 8 textiles: 2 × 4 unseen and 2 × 4 seen (model, textile) pairs
+        assert scored["unseen"]["pairs"] == 8 and scored["seen"]["pairs"] == 8
+        runs = [json.loads((root / "results" / split / "mlp/1" / f"{s}.json").read_text()) for s in (0, 1)]
+        expected = np.mean([value for run in runs for value in run["per_textile"].values()])
+        assert scored["unseen"]["mse_mean"] == pytest.approx(expected, rel=1e-5)  # the split's own test scores
+        for textile in scored["per_textile"]:
+            shares = [run["beyond_fraction"][textile] for run in runs if textile in run["beyond_fraction"]]
+            if len(shares) == 2:  # a textile both seeds held out
+                assert scored["per_textile"][textile]["beyond_fraction_mean"] == pytest.approx(np.mean(shares))
+            low, high = scored["per_textile"][textile]["relative_strain_range"]
+            assert 0.0 == low < 1.0 < high
+    assert output["stitch"]["mlp"]["1"]["unseen"] != output["stretch"]["mlp"]["1"]["unseen"]
 
 
 def test_same_params_twice_give_identical_metrics(tiny_project):
@@ -292,12 +291,13 @@ def _trained_looking_correction(beyond: str) -> RealForceModule:
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_the_correction_is_bounded_beyond_the_training_range(sign):
     u = torch.tensor([[0.6], [1.2], [1.3], [2.0], [40.0]])
-    modules = {beyond: _trained_looking_correction(beyond) for beyond in ("free", "hold", "fade")}
+    modules = {beyond: _trained_looking_correction(beyond) for beyond in ("free", "hold", "fade", "base")}
     for module in modules.values():  # a correction of either sign at the edge of the range
         module.network[-1].bias.data += sign * 0.05 - module.correction(torch.tensor([[1.2]])) / (180.0 * 1.2)
-    free, held, faded = (modules[b].correction(u) for b in ("free", "hold", "fade"))
+    free, held, faded, based = (modules[b].correction(u) for b in ("free", "hold", "fade", "base"))
     edge = held[1]
     assert torch.sign(edge) == sign and torch.equal(held[:2], free[:2]) and torch.equal(faded[:2], free[:2])  # within
+    assert torch.equal(based[:2], free[:2]) and torch.equal(based[2:], torch.zeros(3))  # base: no correction past it
     assert torch.equal(held[2:], edge.expand(3))  # hold: the value at the edge, however far
     assert abs(free[-1] - edge) > 10 * abs(edge)  # free: the network extrapolates unbounded
     if sign > 0:  # fade holds a positive correction: dropping it would make the force fall
@@ -374,18 +374,18 @@ def test_real_evaluate_and_inspect_say_when_a_recording_lies_mostly_beyond_the_t
 
     assert cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "cut")]) == 0
     captured = capsys.readouterr()
-    per_textile = json.loads(captured.out)["ec_curve"]["1"]["per_textile"]
+    per_textile = json.loads(captured.out)["stitch"]["ec_curve"]["1"]["per_textile"]
     for textile, scores in per_textile.items():
         assert 0.5 < scores["beyond_fraction_mean"] <= 1.0 and scores["mostly_beyond_training_range"] is True
         assert scores["relative_strain_range"][1] > result.train_range[1]
     warnings = [line for line in captured.err.splitlines() if line.startswith("warning: ")]
-    assert len(warnings) == len(per_textile) and "beyond the training range of the ec_curve n_EC=1 models" in warnings[0]
+    assert len(warnings) == len(per_textile) and "beyond the training range of the stitch ec_curve n_EC=1 models" in warnings[0]
 
     assert cli_main(["real", "inspect", str(root / "recordings"), "--models", str(root / "cut")]) == 0
     captured = capsys.readouterr()
     summary = json.loads(captured.out)
     first = summary["textiles"][0]
-    assert first["beyond_training_range"]["ec_curve n_EC=1"] == per_textile[first["sample_id"]]["beyond_fraction_mean"]
+    assert first["beyond_training_range"]["stitch ec_curve n_EC=1"] == per_textile[first["sample_id"]]["beyond_fraction_mean"]
     assert first["relative_strain_range"] == per_textile[first["sample_id"]]["relative_strain_range"]
     assert captured.err.count("warning: ") == len(per_textile)
 
@@ -435,12 +435,12 @@ def test_real_evaluate_after_a_params_edit_scores_what_the_pipeline_would_clean(
     evaluate = ["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "few")]
 
     assert cli_main(evaluate) == 0  # params.yaml as it is: video1 excluded, so the one-trial file is too
-    assert "Yarn Solo Garter X" not in json.loads(capsys.readouterr().out)["mlp"]["1"]["per_textile"]
+    assert "Yarn Solo Garter X" not in json.loads(capsys.readouterr().out)["stitch"]["mlp"]["1"]["per_textile"]
     params = yaml.safe_load((root / "params.yaml").read_text())
     params["real"]["exclude_conditioning"] = False
     (root / "params.yaml").write_text(yaml.safe_dump(params))
     assert cli_main(evaluate) == 0
-    scored = json.loads(capsys.readouterr().out)["mlp"]["1"]["per_textile"]
+    scored = json.loads(capsys.readouterr().out)["stitch"]["mlp"]["1"]["per_textile"]
     pipeline = real.load_directory(root / "recordings", load_params(root / "params.yaml").real)
     assert set(scored) == {t.sample_id for t in pipeline.textiles} and "Yarn Solo Garter X" in scored
 
@@ -459,26 +459,96 @@ def test_a_stretch_split_that_leaves_nothing_to_train_on_fails_naming_the_key(ti
 def test_real_plan_gives_each_recording_its_stop_strain_judged_by_the_recorded_force(tiny_project, capsys):
     from elastic_context import planning
     from elastic_context.data import real_samples as rs
+    from elastic_context.reports import pulling
     from elastic_context.training.real import load_model
 
     root, _ = tiny_project
     run_stage(root, "ec_curve", 1, 0)
     command = ["real", "plan", "--models", str(root / "models"), "--data-dir", str(root / "recordings"),
                "--force-limit", "1.5", "--model", "ec_curve", "--n-ec", "1", "--seed", "0", "--params", str(root / "params.yaml")]
-    assert cli_main([*command, "--margin", "0.2"]) == 0
-    output = json.loads(capsys.readouterr().out)
-    forecaster, _ = load_model(root / "models/stitch/ec_curve/1/0.pt")
+    forecaster, payload = load_model(root / "models/stitch/ec_curve/1/0.pt")
     textiles = real.load_directory(root / "recordings", RealConfig(source_dir=str(root / "recordings"))).textiles
-    expected = {}
-    for textile in textiles:
-        context, targets, _ = rs.test_pairs(textile)
-        for target in targets:
-            forecast = forecaster.predict(textile, context, target.step_strain)
-            expected[f"{textile.sample_id} / {target.name}"] = planning.judge(forecast, target.step_force, target.step_strain,
-                                                                             1.5, 0.2)
-    assert set(output["plans"]) == set(expected) and output["margin_n"] == 0.2
-    for name, plan in output["plans"].items():
-        assert plan["stop_actions"] == expected[name].stop
-        assert plan["judged_by_the_recorded_force"]["violation"] == expected[name].violation
+
+    def expected(margin: float, guard: bool) -> dict:
+        plans = {}
+        for textile in textiles:
+            context, targets, _ = rs.test_pairs(textile)
+            for target in targets:
+                forecast = forecaster.predict(textile, context, target.step_strain)
+                u = rs.relative_strain(target.step_strain, context, 1, forecaster.sigma_max)
+                reach = pulling.reach_of(u, forecaster.train_range[1]) if guard else None
+                plans[f"{textile.sample_id} / {target.name}"] = planning.judge(
+                    forecast, target.step_force, target.step_strain, 1.5, margin, reach)
+        return plans
+
+    for extra, guard in (([], True), (["--no-range-guard"], False)):
+        assert cli_main([*command, "--margin", "0.2", *extra]) == 0
+        output = json.loads(capsys.readouterr().out)
+        plans = expected(0.2, guard)
+        assert set(output["plans"]) == set(plans) and output["margin_n"] == 0.2 and output["margin_from"] == "--margin"
+        for name, plan in output["plans"].items():
+            assert plan["stop_actions"] == plans[name].stop
+            assert plan["judged_by_the_recorded_force"]["violation"] == plans[name].violation
+        assert output["range_guard"].startswith("on" if guard else "off")
+
+    # by default the margin is calibrated on the model's own calibration pulls, at --alpha
+    assert cli_main([*command, "--alpha", "0.5"]) == 0
+    captured = capsys.readouterr()
+    output = json.loads(captured.out)
+    pulls = payload["calibration_pulls"]
+    scores = [planning.margin_score(np.array(p["forecast_n"]), np.array(p["true_n"]), 1.5) for p in pulls]
+    margin = planning.calibrated_margin(scores, 0.5)
+    assert pulls and output["alpha"] == 0.5 and output["calibration_pulls"] == len(pulls)
+    assert output["margin_n"] == (None if math.isinf(margin) else margin)
+    assert "inner cross-validation (3 folds)" in output["margin_from"]
+    assert "real plan: margin δ = " in captured.err and "at α = 0.5, from split conformal over" in captured.err
+    assert {name: plan["stop_actions"] for name, plan in output["plans"].items()} == {
+        name: outcome.stop for name, outcome in expected(margin, True).items()}
+
+    assert cli_main([*command, "--alpha", "1.5"]) == 2
+    assert "--alpha: 1.5 is not allowed" in capsys.readouterr().err
+    run_stage(root, "ec_curve", 0, 0)  # n_EC = 0: not a calibrated run
+    assert cli_main([*(("0" if part == "1" else part) for part in command)]) == 2  # --n-ec 0
+    assert "holds no calibration pulls" in capsys.readouterr().err
     assert cli_main([*command[:3], str(root / "nothing"), *command[4:]]) == 2
     assert "no such model" in capsys.readouterr().err
+
+
+def test_inner_folds_hold_out_every_training_textile_once_stratified_by_stitch(tiny_project):
+    from elastic_context.data import real_samples as rs
+    from elastic_context.data.real_dataset import read_dataset
+
+    root, _ = tiny_project
+    textiles, _ = read_dataset(root / "dataset.h5")
+    folds = rs.inner_folds(textiles, seed=3, folds=2)
+    assert sorted(i for fold in folds for i in fold) == sorted(t.sample_id for t in textiles)
+    stitch = {t.sample_id: t.stitch for t in textiles}
+    for fold in folds:  # 2 textiles per stitch, 2 folds: one of each stitch in each
+        assert sorted(stitch[i] for i in fold) == sorted(STITCHES)
+    assert rs.inner_folds(textiles, 3, 2) == folds and rs.inner_folds(textiles, 4, 2) != folds
+
+
+def test_a_runs_calibration_pulls_come_from_its_training_textiles_and_no_test_recording_moves_them(tiny_project):
+    import dataclasses
+
+    from elastic_context.config import TrainRealConfig
+    from elastic_context.data.real_dataset import read_dataset
+    from elastic_context.training.real import train_and_evaluate
+
+    root, _ = tiny_project
+    textiles, meta = read_dataset(root / "dataset.h5")
+    cfg = TrainRealConfig(epochs=5, batch_size=4096)
+    first = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, "ec_curve", 1, 0, calibration_folds=2)
+    held = {p["textile"] for p in first.calibration}
+    assert held == set(first.train_textiles) and not held & set(first.test_textiles)
+    assert {p["fold"] for p in first.calibration} == {0, 1}
+
+    def doubled(textile):  # a test textile recorded anew: every force and its EC twice as high
+        trials = tuple(dataclasses.replace(t, step_force=2 * t.step_force, curve_stress=2 * t.curve_stress,
+                                           ec={n: 2 * v for n, v in t.ec.items()}) for t in textile.trials)
+        return dataclasses.replace(textile, trials=trials)
+
+    changed = [doubled(t) if t.sample_id == first.test_textiles[0] else t for t in textiles]
+    again = train_and_evaluate(changed, float(meta["sigma_max"]), cfg, "ec_curve", 1, 0, calibration_folds=2)
+    assert again.calibration == first.calibration
+    assert again.per_textile[first.test_textiles[0]] != first.per_textile[first.test_textiles[0]]

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from elastic_context import ec
-from elastic_context.errors import DataError, ElasticContextError
+from elastic_context.errors import ConfigError, DataError, ElasticContextError
 
 EXIT_USAGE = 2
 
@@ -137,12 +137,12 @@ def _cmd_real_inspect(args: argparse.Namespace) -> int:
 
 
 def _beyond_fractions(textiles, models_dir: str) -> dict[str, dict[str, float]]:
-    """Per textile and saved (model, n_EC): the share of its test frames beyond the models' training
-    range, mean over the saved seeds and splits."""
+    """Per textile and saved (split, model, n_EC): the share of its test frames beyond the models'
+    training range, mean over the saved seeds (each split's models apart: their ranges differ)."""
     shares: dict[str, dict[str, list[float]]] = {t.sample_id: {} for t in textiles}
-    for forecaster, _meta in _load_models(models_dir):
+    for forecaster, meta in _load_models(models_dir):
         for textile_id, share in _model_beyond_fraction(forecaster, textiles).items():
-            shares[textile_id].setdefault(f"{forecaster.model} n_EC={forecaster.n_ec}", []).append(share)
+            shares[textile_id].setdefault(f"{meta['split']} {forecaster.model} n_EC={forecaster.n_ec}", []).append(share)
     return {t: {name: float(np.mean(values)) for name, values in sorted(f.items())} for t, f in shares.items()}
 
 
@@ -191,8 +191,9 @@ def _saved_models(directory: str, pattern: str, stage: str) -> list[Path]:
 
 
 def _cmd_real_evaluate(args: argparse.Namespace) -> int:
-    """Scores every saved real-world model on DIR, seen and unseen textiles apart (`_seen_and_unseen`),
-    with the share of each textile's frames beyond the models' training range."""
+    """Scores every saved real-world model on DIR, each split's models apart (split → model → n_EC),
+    seen and unseen textiles apart (`_seen_and_unseen`), with the share of each textile's frames
+    beyond the models' training range."""
     from elastic_context.data import real_samples as rs
 
     args.dir = args.data_dir
@@ -202,20 +203,20 @@ def _cmd_real_evaluate(args: argparse.Namespace) -> int:
     for forecaster, meta in _load_models(args.models):
         scores = rs.per_textile_mse(result.textiles, lambda x, c, t: forecaster.predict(x, c, t.step_strain))
         beyond = _model_beyond_fraction(forecaster, result.textiles)
-        runs.setdefault((forecaster.model, forecaster.n_ec), []).append(
+        runs.setdefault((meta["split"], forecaster.model, forecaster.n_ec), []).append(
             ({tid: {"mse": value, "beyond_fraction": beyond[tid]} for tid, value in scores.items()},
              set(meta["train_textiles"])))
     same_trial = [t.sample_id for t in result.textiles if rs.test_pairs(t)[2]]
     ranges = _relative_strain_ranges(result.textiles, cfg.sigma_max)
     output: dict[str, dict] = {}
     beyond_by_textile: dict[str, dict[str, float]] = {t: {} for t in ranges}
-    for (model, n_ec), seeds in sorted(runs.items()):
+    for (split, model, n_ec), seeds in sorted(runs.items()):
         scored = _seen_and_unseen(seeds, same_trial_context=same_trial)
         for textile, values in scored["per_textile"].items():
             values["relative_strain_range"] = ranges[textile]
             values["mostly_beyond_training_range"] = values["beyond_fraction_mean"] > MOST
-            beyond_by_textile[textile][f"{model} n_EC={n_ec}"] = values["beyond_fraction_mean"]
-        output.setdefault(model, {})[str(n_ec)] = scored
+            beyond_by_textile[textile][f"{split} {model} n_EC={n_ec}"] = values["beyond_fraction_mean"]
+        output.setdefault(split, {}).setdefault(model, {})[str(n_ec)] = scored
     print(json.dumps(output, indent=2))
     print(settings, file=sys.stderr)
     _warn_beyond(beyond_by_textile, ranges)
@@ -257,10 +258,10 @@ def _calibration_margin(path: Path, variant: str, seed: int, limit: float, alpha
     return planning.calibrated_margin(scores, alpha), len(pulls)
 
 
-def _plan_output(forecast, truth, actions, limit: float, margin: float, unit: str) -> dict:
+def _plan_output(forecast, truth, actions, limit: float, margin: float, unit: str, reach: int | None = None) -> dict:
     from elastic_context import planning
 
-    outcome = planning.judge(forecast, truth, actions, limit, margin)
+    outcome = planning.judge(forecast, truth, actions, limit, margin, reach)
     stop = outcome.stop
     return {"stop_actions": stop, f"stop_{unit}": float(actions[stop - 1]) if stop else 0.0,
             "forecast_n": [round(float(f), 4) for f in forecast],
@@ -295,28 +296,64 @@ def _cmd_sim_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _real_margin(args, payload: dict, path: Path) -> tuple[float, dict]:
+    """(δ, where it came from) for `real plan`: --margin as given, else split conformal at --alpha and
+    the limit over the calibration pulls the model file holds."""
+    from elastic_context import planning
+
+    if args.margin is not None:
+        return args.margin, {"alpha": None, "margin_from": "--margin"}
+    pulls = payload["calibration_pulls"]
+    if not pulls:
+        raise DataError(f"{path}: holds no calibration pulls (train_real.calibrated_splits and calibrated_n_ec list "
+                        "the calibrated runs); add this run to them, or plan with --margin")
+    scores = [planning.margin_score(np.asarray(p["forecast_n"]), np.asarray(p["true_n"]), args.force_limit) for p in pulls]
+    textiles = len({p["textile"] for p in pulls})
+    return planning.calibrated_margin(scores, args.alpha), {
+        "alpha": args.alpha, "calibration_pulls": len(pulls),
+        "margin_from": f"split conformal over {len(pulls)} calibration pulls of {path}: an inner cross-validation "
+                       f"({payload['calibration_folds']} folds) over its {textiles} training textiles"}
+
+
 def _cmd_real_plan(args: argparse.Namespace) -> int:
     """The planned stop strain of one saved real-world model on every recording in DIR (its context trial
-    forecasting each other trial) under a force limit, uncalibrated unless --margin is given."""
+    forecasting each other trial) under a force limit, with the margin calibrated on the model's own
+    calibration pulls (or --margin) and the range guard (unless --no-range-guard)."""
+    from elastic_context import planning
     from elastic_context.data import real_samples as rs
+    from elastic_context.reports import pulling
     from elastic_context.training.real import load_model
 
+    if not 0 < args.alpha < 1:
+        raise ConfigError(f"--alpha: {args.alpha!r} is not allowed; allowed: a rate strictly between 0 and 1")
     path = Path(args.models) / args.split / args.model / str(args.n_ec) / f"{args.seed}.pt"
     if not path.is_file():
         raise DataError(f"{path}: no such model (--models DIR holds <split>/<model>/<n_ec>/<seed>.pt)")
+    forecaster, payload = load_model(path)
+    margin, source = _real_margin(args, payload, path)
     args.dir = args.data_dir
     cfg, settings = _real_config(args)
     result = _load_real(Path(args.data_dir), cfg)
-    forecaster, _ = load_model(path)
+    range_of = pulling.forecaster_range(forecaster)
     plans = {}
     for textile in result.textiles:
         context, targets, _ = rs.test_pairs(textile)
         for target in targets:
             forecast = forecaster.predict(textile, context, target.step_strain)
-            plans[f"{textile.sample_id} / {target.name}"] = _plan_output(
-                forecast, target.step_force, target.step_strain, args.force_limit, args.margin, "strain")
-    print(json.dumps({"model": args.model, "n_ec": args.n_ec, "seed": args.seed, "force_limit_n": args.force_limit,
-                      "margin_n": args.margin, "plans": plans}, indent=2))
+            reach = pulling.reach_of(*range_of(context, target.step_strain))
+            plan = _plan_output(forecast, target.step_force, target.step_strain, args.force_limit, margin, "strain",
+                                None if args.no_range_guard else reach)
+            plan["range_edge_strain"] = float(target.step_strain[reach - 1]) if reach else 0.0
+            plan["stopped_at_range_edge"] = (not args.no_range_guard
+                                             and plan["stop_actions"] < planning.planned_stop(forecast, args.force_limit, margin))
+            plans[f"{textile.sample_id} / {target.name}"] = plan
+    guard = "off" if args.no_range_guard else f"on: no plan goes past u = {forecaster.train_range[1]:.3f}, the largest u the model trained on"
+    print(json.dumps({"model": args.model, "n_ec": args.n_ec, "seed": args.seed, "split": args.split,
+                      "force_limit_n": args.force_limit, "margin_n": None if np.isinf(margin) else margin, **source,
+                      "range_guard": guard, "plans": plans}, indent=2))
+    margin_text = "∞ (the calibration pulls cannot certify α: the plans never pull)" if np.isinf(margin) else f"{margin:.3f} N"
+    print(f"real plan: margin δ = {margin_text}" + (f" at α = {args.alpha:g}" if source["alpha"] else "")
+          + f", from {source['margin_from']}; range guard {guard}", file=sys.stderr)
     print(settings, file=sys.stderr)
     return 0
 
@@ -353,7 +390,6 @@ def _cmd_check_params(args: argparse.Namespace) -> int:
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     from elastic_context.config import apply_overrides, load_raw_params, parse_params
-    from elastic_context.errors import ConfigError
 
     overrides = {}
     for text in args.set or []:
@@ -443,7 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("--models", help="trained models (<split>/<model>/<n_ec>/<seed>.pt): also report the share "
                                           "of each textile's frames beyond their training range")
     evaluate = real_commands.add_parser(
-        "evaluate", help="evaluate the trained force models (every model, n_ec and seed) on DIR; textiles a model "
+        "evaluate", help="evaluate the trained force models (every split, model, n_ec and seed; each split apart) on DIR; textiles a model "
                          "was trained on are marked seen and aggregated apart from the unseen ones")
     evaluate.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
     evaluate.add_argument("--models", default="data/models/real", help="trained models, <split>/<model>/<n_ec>/<seed>.pt")
@@ -457,7 +493,11 @@ def build_parser() -> argparse.ArgumentParser:
     real_plan.add_argument("--n-ec", type=int, default=5, help="n_EC of the model (default 5)")
     real_plan.add_argument("--seed", type=int, default=0, help="seed of the model (default 0)")
     real_plan.add_argument("--split", default="stitch", help="split family of the model (default stitch)")
-    real_plan.add_argument("--margin", type=float, default=0.0, help="safety margin δ [N] (default 0: uncalibrated)")
+    real_plan.add_argument("--alpha", type=float, default=0.05,
+                           help="target violation rate of the calibrated margin (default 0.05)")
+    real_plan.add_argument("--margin", type=float, help="a margin δ [N] of your own instead of the calibrated one")
+    real_plan.add_argument("--no-range-guard", action="store_true",
+                           help="let plans go past the largest u the model trained on (default: they stop there)")
     for sub in (inspect, evaluate, real_plan):
         sub.add_argument("--params", help="params file whose `real:` settings clean the recordings, as the pipeline "
                                           "does (default: params.yaml where it exists, else the built-in defaults)")

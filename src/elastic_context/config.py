@@ -107,11 +107,20 @@ class TrainRealConfig(Section):
     splits: tuple[RealSplit, ...] = _non_empty_list(REAL_SPLITS)
     stretch_test_textiles: Count = 4  # the stretch split holds out this many of the stretchiest textiles
     ec_curve_tail: Literal["tangent", "curvature"] = "curvature"  # ec_curve's base past the last EC point
-    ec_curve_beyond: Literal["free", "hold", "fade"] = "fade"  # its correction past the training range
+    ec_curve_beyond: Literal["free", "hold", "fade", "base"] = "fade"  # its correction past the training range
     ec_curve_fade_width: Positive = 0.1  # in u, for ec_curve_beyond: fade
+    # calibration pulls for force-limited pulling (docs/pulling.md): an inner cross-validation over
+    # the training textiles of each run of these splits and n_EC values
+    calibration_folds: Annotated[int, Strict(), Field(ge=2)] = 3
+    calibrated_splits: tuple[RealSplit, ...] = ("stitch",)
+    calibrated_n_ec: tuple[Seed, ...] = (1, 5)
     threads: Count = 1  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
     workers: Count = 2  # local processes that train the stale runs together; no result depends on it
     accelerator: Accelerator = "cpu"
+
+    def inner_folds(self, split: str, n_ec: int) -> int:
+        """The inner folds that calibrate the run (split, n_ec); 0: the run is not calibrated."""
+        return self.calibration_folds if split in self.calibrated_splits and n_ec in self.calibrated_n_ec else 0
 
 
 class SimulateConfig(Section):
@@ -192,6 +201,8 @@ class PullConfig(Section):
     real_n_ec_shown: tuple[Seed, ...] = _non_empty_list((1, 5))  # n_EC values of the real-textile table
     target_violation_rate: Rate = 0.05  # the bar the report's sentences hold the calibrated plans to ...
     target_efficiency: Rate = 0.9       # ... at this median efficiency a*/a_opt
+    real_target_violation_rate: Rate = 0.08  # the real plans' bar: 5 % and the binomial slack at ≈ 200 plans ...
+    real_target_efficiency: Rate = 0.85      # ... at this median efficiency
 
 
 class Params(Section):
@@ -259,9 +270,11 @@ def _check_across_keys(params: Params) -> Params:
     if sim.k_stop < sim.k_start:
         raise ConfigError(f"simulate.k_stop: {sim.k_stop!r} is not allowed; allowed: >= simulate.k_start ({sim.k_start}), "
                           "so that the list of elasticities is not empty")
-    for n in params.train_real.n_ec:
-        if not 0 <= n <= n_ec_max:
-            raise ConfigError(f"train_real.n_ec: {n!r} is not allowed; allowed: integers 0..{n_ec_max} (real.n_ec_max)")
+    for key in ("n_ec", "calibrated_n_ec"):
+        for n in getattr(params.train_real, key):
+            if not 0 <= n <= n_ec_max:
+                raise ConfigError(f"train_real.{key}: {n!r} is not allowed; allowed: integers 0..{n_ec_max} "
+                                  "(real.n_ec_max)")
     for variant in params.train_sim.variants:
         try:
             n = variant_n_ec(variant)

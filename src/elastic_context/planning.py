@@ -9,6 +9,9 @@ and the true force f_i at each.
 - `judge`: a **violation** when a true force at or before the planned stop exceeds F_lim;
   **efficiency** a* / a_opt (1 when both are 0: not pulling was right). A violating plan gets
   efficiency 0: it reached nothing safely.
+- The **range guard** (`reach`): the number of leading actions within the model's training range;
+  a guarded plan never goes past them, so it stops at the range edge where the forecast would let
+  it go further. It only ever stops earlier, so a margin calibrated without it stays valid.
 - `calibrated_margin`: δ by split conformal prediction over calibration pulls that no test pull
   touches. A calibration pull's score is the margin it needs: F_lim − max(f̂_1 … f̂_k), k its first
   action whose true force exceeds F_lim (−∞ when none does). For scores s_1 … s_n and a test pull
@@ -25,10 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def planned_stop(forecast, limit: float, margin: float = 0.0) -> int:
-    """How many actions the plan takes: the longest prefix of `forecast` that stays ≤ limit − margin."""
+def planned_stop(forecast, limit: float, margin: float = 0.0, reach: int | None = None) -> int:
+    """How many actions the plan takes: the longest prefix of `forecast` that stays ≤ limit − margin,
+    and at most `reach` (the range guard; None: no guard)."""
     above = np.flatnonzero(np.asarray(forecast, dtype=float) > limit - margin)
-    return int(above[0]) if above.size else len(forecast)
+    stop = int(above[0]) if above.size else len(forecast)
+    return stop if reach is None else min(stop, reach)
 
 
 def best_stop(truth, limit: float) -> int:
@@ -63,9 +68,10 @@ class PullOutcome:
     efficiency: float  # a* / a_opt; 0 for a violation
 
 
-def judge(forecast, truth, actions, limit: float, margin: float = 0.0) -> PullOutcome:
-    """Plan on `forecast` with `margin`, judge by `truth`; `actions` are a_1 … a_T (increasing, > 0)."""
-    stop, best = planned_stop(forecast, limit, margin), best_stop(truth, limit)
+def judge(forecast, truth, actions, limit: float, margin: float = 0.0, reach: int | None = None) -> PullOutcome:
+    """Plan on `forecast` with `margin` (and the range guard `reach`), judge by `truth`; `actions` are
+    a_1 … a_T (increasing, > 0)."""
+    stop, best = planned_stop(forecast, limit, margin, reach), best_stop(truth, limit)
     violation = stop > best
     reached = float(actions[stop - 1]) if stop else 0.0
     allowed = float(actions[best - 1]) if best else 0.0

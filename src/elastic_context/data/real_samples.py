@@ -73,6 +73,24 @@ def split_textiles(textiles: list[Textile], seed: int, test_per_stitch: int) -> 
     return sorted(train), sorted(test)
 
 
+def inner_folds(textiles: list[Textile], seed: int, folds: int) -> list[list[str]]:
+    """The ids each of `folds` inner folds holds out of `textiles` (a run's training textiles),
+    stratified by stitch like the stitch split: each stitch's textiles, shuffled with `seed`, are
+    dealt to the folds in turn, so every textile is held out exactly once and the folds' sizes
+    differ by at most one."""
+    rng = np.random.default_rng(seed)
+    by_stitch: dict[str, list[str]] = {}
+    for textile in sorted(textiles, key=lambda t: t.sample_id):
+        by_stitch.setdefault(textile.stitch, []).append(textile.sample_id)
+    held: list[list[str]] = [[] for _ in range(folds)]
+    turn = 0
+    for stitch in sorted(by_stitch):
+        for sample_id in rng.permutation(by_stitch[stitch]).tolist():
+            held[turn % folds].append(sample_id)
+            turn += 1
+    return [sorted(ids) for ids in held]
+
+
 def stretch(textile: Textile, sigma_max: float) -> float:
     """The largest u of a textile's test frames (its targets' strains over its context's ε(σ_max))."""
     context, targets, _ = test_pairs(textile)

@@ -10,7 +10,7 @@ from torch import nn
 
 from elastic_context.models.mlp import Standardizer
 
-BEYOND_RANGE = ("free", "hold", "fade")  # what ec_curve's correction does past its training range
+BEYOND_RANGE = ("free", "hold", "fade", "base")  # what ec_curve's correction does past its training range
 
 
 class RealForceModule(pl.LightningModule):
@@ -29,8 +29,10 @@ class RealForceModule(pl.LightningModule):
     seen data: `free` evaluates the network there; `hold` keeps c at its value at the max (bounded,
     continuous; the base's own slope continues); `fade` takes a negative edge value to zero
     linearly over `fade_width` in u and holds a positive one, so that the forecast returns towards
-    its base curve without ever softening (the base is monotone). Within the range all three are
-    the same function, so training is too.
+    its base curve without ever softening (the base is monotone); `base` drops the correction
+    there, so the forecast is its no-learning base curve (with the end-tangent tail, the monotone
+    cubic itself) and no worse than it by construction. Within the range all four are the same
+    function, so training is too.
 
     Batches are (features (B, F), force (B,) [N], width (B,) [m], base stress (B,) [N/m]).
     """
@@ -78,6 +80,8 @@ class RealForceModule(pl.LightningModule):
             fade = torch.clamp(1.0 - (u - self.train_range[1]) / self.fade_width, 0.0, 1.0)
             # a positive correction is held: fading it would make the force fall as the strain grows
             correction = torch.where(correction > 0, correction, correction * fade)
+        if self.beyond == "base":
+            correction = torch.where(u <= self.train_range[1], correction, torch.zeros_like(correction))
         return correction
 
     def model_step(self, batch) -> tuple[torch.Tensor, torch.Tensor]:

@@ -35,21 +35,29 @@ class Pull:
     actions: np.ndarray   # a_1 … a_T: gripper displacement [m] (simulated) or strain (real)
     forecast: np.ndarray  # force at each action [N]
     truth: np.ndarray
+    reach: int | None = None  # leading actions within the model's training range (the range guard); None: no range
+
+
+GUARDED = "_guarded"  # the suffix of a plan's key with the range guard
 
 
 def alpha_key(alpha: float) -> str:
     return f"alpha{alpha:g}"
 
 
-def plan_rows(test: list[Pull], limit_of, margin_of) -> list[dict]:
+def plan_rows(test: list[Pull], limit_of, margin_of, guard: bool = False) -> list[dict]:
     """Each test pull planned with its seed's margin (`margin_of(seed)`) under its seed's limit
-    (`limit_of(seed)`), judged."""
+    (`limit_of(seed)`), with the range guard where `guard`, judged; `edge` marks a plan the guard
+    stopped at its range edge."""
     rows = []
     for pull in test:
-        outcome = planning.judge(pull.forecast, pull.truth, pull.actions, limit_of(pull.seed), margin_of(pull.seed))
-        rows.append({"seed": pull.seed, "textile": pull.textile, "limit_n": limit_of(pull.seed),
+        limit, margin = limit_of(pull.seed), margin_of(pull.seed)
+        reach = pull.reach if guard else None
+        outcome = planning.judge(pull.forecast, pull.truth, pull.actions, limit, margin, reach)
+        edge = reach is not None and outcome.stop < planning.planned_stop(pull.forecast, limit, margin)
+        rows.append({"seed": pull.seed, "textile": pull.textile, "limit_n": limit,
                      "stop": outcome.stop, "best": outcome.best, "violation": outcome.violation,
-                     "efficiency": outcome.efficiency})
+                     "efficiency": outcome.efficiency, "edge": edge})
     return rows
 
 
@@ -60,9 +68,10 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def evaluate_model(calibration: dict[int, list[Pull]], test: list[Pull], limits: dict[str, dict[int, float]],
-                   alphas: list[float]) -> dict:
+                   alphas: list[float], guard: bool = False) -> dict:
     """{limit name: {"uncalibrated" | alpha key | "alpha_min": {margins_n, margin_n, rows, summary…}}} for
     one model; `calibration` holds each seed's calibration pulls (none: uncalibrated plans only).
+    `guard` adds each plan with the range guard as `<key>_guarded`.
 
     Seed s's margin is split conformal over its calibration pulls' scores at seed s's limit
     (`margins_n`, per seed; `margin_n`, their median, is what the tables show). `alpha_min` is the
@@ -82,10 +91,13 @@ def evaluate_model(calibration: dict[int, list[Pull]], test: list[Pull], limits:
             key: ({seed: planning.calibrated_margin(scores[seed], alpha) for seed in seeds}, alpha)
             for key, alpha in levels.items()}
         out[name] = {}
-        for key, (margins, alpha) in plans.items():
-            rows = plan_rows(test, by_seed.__getitem__, margins.__getitem__)
-            out[name][key] = {"alpha": alpha, "margin_n": float(np.median(list(margins.values()))), "margins_n": margins,
-                              "calibration_pulls": n, **summarise(rows), "rows": rows}
+        for guarded in (False, True) if guard else (False,):
+            for key, (margins, alpha) in plans.items():
+                rows = plan_rows(test, by_seed.__getitem__, margins.__getitem__, guarded)
+                out[name][key + GUARDED * guarded] = {
+                    "alpha": alpha, "guarded": guarded, "margin_n": float(np.median(list(margins.values()))),
+                    "margins_n": margins, "calibration_pulls": n, **summarise(rows),
+                    "stopped_at_edge": sum(row["edge"] for row in rows), "rows": rows}
     return out
 
 
@@ -179,19 +191,44 @@ def sim_limits(textiles, seeds, folds: int, val_textiles: int, percentiles, fixe
     return limits
 
 
-def real_pulls(predict, textiles, test_ids, seed: int) -> list[Pull]:
+def real_pulls(predict, textiles, test_ids, seed: int, range_of=None) -> list[Pull]:
     """One pull per target trial of each test textile: `predict(textile, context, strain)` forecasts
     the force at the trial's 33 strains from the textile's context trial (the pairs the n_EC table
-    scores), against the recorded force. The actions are the strains."""
+    scores), against the recorded force. The actions are the strains. `range_of(context, strain)`,
+    where given, is the range variable u of each action and the largest u the model trained on
+    (its reach: the range guard)."""
     by_id = {t.sample_id: t for t in textiles}
     pulls = []
     for sample_id in test_ids:
         textile = by_id[sample_id]
         context, targets, _ = rs.test_pairs(textile)
         for target in targets:
+            reach = None if range_of is None else reach_of(*range_of(context, target.step_strain))
             pulls.append(Pull(seed, f"{sample_id} / {target.name}", target.step_strain,
-                              np.asarray(predict(textile, context, target.step_strain), dtype=float), target.step_force))
+                              np.asarray(predict(textile, context, target.step_strain), dtype=float), target.step_force,
+                              reach))
     return pulls
+
+
+def reach_of(u: np.ndarray, u_max: float) -> int:
+    """The leading actions whose u lies within the training range (u ≤ u_max)."""
+    beyond = np.flatnonzero(np.asarray(u, dtype=float) > u_max)
+    return int(beyond[0]) if beyond.size else len(u)
+
+
+def forecaster_range(forecaster):
+    """`range_of` for `real_pulls` of a trained real forecaster."""
+    u_max = forecaster.train_range[1]
+    return lambda context, strain: (rs.relative_strain(strain, context, forecaster.n_ec, forecaster.sigma_max), u_max)
+
+
+def stored_calibration(payload: dict, seed: int) -> list[Pull]:
+    """The calibration pulls a train_real model file holds (training.real.calibration_pulls)."""
+    return [Pull(seed, f"{p['textile']} / {p['trial']}", np.asarray(p["strain"]), np.asarray(p["forecast_n"]),
+                 np.asarray(p["true_n"])) for p in payload["calibration_pulls"]]
+
+
+CUBIC = "monotone cubic"
 
 
 def cubic_predictor(n_ec: int, sigma_max: float):
@@ -340,25 +377,101 @@ def conclusions(results, a, b, facts: Headline, alphas, n, bar_rate, bar_efficie
     return out
 
 
-def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown) -> list[str]:
-    """The real-textile section: uncalibrated plans of each model at the n_EC values shown."""
+LEARNED = "ec_curve"  # the model the real section's comparisons and sentences are about
+
+
+def real_headline_key(plans_of_a_limit: dict, alphas) -> str:
+    """The real plan the comparisons lead with: the calibrated headline plan (`headline_plan`) with
+    the range guard (the planner's default) where it was planned; uncalibrated where there is no
+    calibration."""
+    key = "uncalibrated" if alpha_key(min(alphas)) not in plans_of_a_limit else headline_plan(plans_of_a_limit, alphas)
+    return key + GUARDED if key + GUARDED in plans_of_a_limit else key
+
+
+def real_plan_label(key: str, plans_of_a_limit: dict) -> str:
+    guarded = key.endswith(GUARDED)
+    return plan_label(key.removesuffix(GUARDED), plans_of_a_limit) + (", range guard" if guarded else "")
+
+
+@dataclass(frozen=True)
+class RealFacts:
+    """What the real section's sentences say of ec_curve at one n_EC, at the headline plan."""
+
+    n_ec: int
+    key: str
+    rate: float
+    efficiency: float
+    too_many_violations: bool
+    too_inefficient: bool
+    against_cubic: dict | None  # paired_efficiency of ec_curve against the monotone cubic
+
+
+def real_facts(results: dict[str, dict[int, dict]], n_ec: int, alphas, bar_rate: float, bar_efficiency: float
+               ) -> RealFacts:
+    by_limit = results[LEARNED][n_ec]
+    key = real_headline_key(next(iter(by_limit.values())), alphas)
+    summary = declared({LEARNED: by_limit})[LEARNED][key]
+    cubic = results.get(CUBIC, {}).get(n_ec)
+    against = None if cubic is None else paired_efficiency(per_pair_efficiency(by_limit, key),
+                                                           per_pair_efficiency(cubic, key))
+    return RealFacts(n_ec, key, summary["violation_rate"], summary["efficiency"], summary["violation_rate"] > bar_rate,
+                     summary["efficiency"] < bar_efficiency, against)
+
+
+def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown, alphas, bar_rate: float, bar_efficiency: float,
+                  calibrated_on: str) -> list[str]:
+    """The real-textile section: every model's plans at the n_EC values shown (uncalibrated and
+    calibrated, without and with the range guard), ec_curve paired against the others, and
+    sentences chosen by the numbers; `calibrated_on` says where the calibration pulls come from."""
     lines = ["### Real textiles", ""]
-    any_model = next(iter(results.values()))
+    any_model = results.get(LEARNED) or next(iter(results.values()))
     n_ecs = [n for n in n_ecs_shown if n in any_model]
     if not n_ecs:
         return lines + ["No run with n_EC in " + ", ".join(map(str, n_ecs_shown)) + "."]
     first = any_model[n_ecs[0]]
     limits = list(first)
     pulls = first[limits[0]]["uncalibrated"]["pairs"]
-    lines += [f"Uncalibrated plans (δ = 0: train_real holds no validation textiles to calibrate on) on {pulls} pulls "
-              f"(unseen test textiles × their target trials, over the seeds), at the limits {', '.join(limits)}; the "
-              "actions are the trial's strains.", "",
-              "| n_EC | model | violations | violation rate | median efficiency |", "|---:|---|---:|---:|---:|"]
+    lines += [f"Plans on {pulls} pulls (unseen test textiles × their target trials, over the seeds) at the limits "
+              f"{', '.join(limits)}; the actions are the trial's strains. Each seed's margin is split conformal per "
+              f"limit over {calibrated_on}; no test textile enters any margin, and the seeds are not pooled "
+              "(docs/pulling.md). With the *range guard* a plan stops at the largest u = ε/ε(σ_max) its model "
+              "trained on (the monotone cubic has no training range, so the guard leaves it unchanged).", "",
+              "| n_EC | model | plan | median δ per limit [N] | violations | violation rate | median efficiency | "
+              "stopped at the range edge |", "|---:|---|---|---|---:|---:|---:|---:|"]
     for n_ec in n_ecs:
         for model, by_nec in results.items():
-            summary = summarise([row for plans in by_nec[n_ec].values() for row in plans["uncalibrated"]["rows"]])
-            lines.append(f"| {n_ec} | {model} | {summary['violations']} / {summary['pairs']} | "
-                         f"{pct(summary['violation_rate'])} | {pct(summary['median_efficiency'])} |")
+            if n_ec not in by_nec:
+                continue
+            summary = declared({model: by_nec[n_ec]})[model]
+            for key in by_nec[n_ec][limits[0]]:
+                plans = [by_nec[n_ec][name][key] for name in limits]
+                lines.append(f"| {n_ec} | {model} | {real_plan_label(key, by_nec[n_ec][limits[0]])} | "
+                             f"{fmt_margins([p['margin_n'] for p in plans])} | {sum(p['violations'] for p in plans)} / "
+                             f"{sum(p['pairs'] for p in plans)} | {pct(summary[key]['violation_rate'])} | "
+                             f"{pct(summary[key]['efficiency'])} | {sum(p['stopped_at_edge'] for p in plans)} |")
+    if LEARNED not in results:
+        return lines
+    key = real_headline_key(results[LEARNED][n_ecs[0]][limits[0]], alphas)
+    lines += ["", f"{LEARNED} against the others at {real_plan_label(key, results[LEARNED][n_ecs[0]][limits[0]])}, "
+              "paired over the same pulls (efficiency averaged over the limits; Wilcoxon signed-rank, two-sided, zero "
+              "differences dropped):", "",
+              f"| n_EC | other | {LEARNED} more / less efficient | mean difference | p |", "|---:|---|---|---:|---:|"]
+    for n_ec in n_ecs:
+        for other, by_nec in results.items():
+            if other == LEARNED or n_ec not in by_nec or key not in by_nec[n_ec][limits[0]]:
+                continue
+            test = paired_efficiency(per_pair_efficiency(results[LEARNED][n_ec], key), per_pair_efficiency(by_nec[n_ec], key))
+            p = "—" if test["p_value_wilcoxon"] is None else f"{test['p_value_wilcoxon']:.3g}"
+            lines.append(f"| {n_ec} | {other} | {test['a_better']} / {test['b_better']} | "
+                         f"{100 * test['mean_difference']:+.0f} points | {p} |")
+    lines.append("")
+    for n_ec in n_ecs:
+        facts = real_facts(results, n_ec, alphas, bar_rate, bar_efficiency)
+        misses = ([f"violations above {pct(bar_rate)}"] if facts.too_many_violations else []) + (
+            [f"efficiency below {pct(bar_efficiency)}"] if facts.too_inefficient else [])
+        verdict = "within the bar" if not misses else "outside the bar (" + " and ".join(misses) + ")"
+        lines.append(f"- n_EC = {n_ec}: {LEARNED}'s plan violates {pct(facts.rate)} at a median efficiency of "
+                     f"{pct(facts.efficiency)}: {verdict} of ≤ {pct(bar_rate)} at ≥ {pct(bar_efficiency)}.")
     return lines
 
 
@@ -379,7 +492,8 @@ README_LEAD = "**Force-limited pulling**"
 
 
 def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_rate: float,
-                     bar_efficiency: float, n_ecs_shown, compare: tuple[str, str] = ("ec1", "baseline")) -> str:
+                     bar_efficiency: float, n_ecs_shown, real_bar_rate: float, real_bar_efficiency: float,
+                     compare: tuple[str, str] = ("ec1", "baseline")) -> str:
     """The README's summary of the pull stage, in words only (the README states no run's numbers),
     each clause chosen by the numbers of `reports/pull.md` (the stage writes both)."""
     a, b = compare
@@ -402,14 +516,20 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
                  f"calibrated for {target} on the other runs' forecasts of textiles they never trained on, {a}'s plans "
                  f"{verdict}; {b} needs a wider "
                  f"margin {margin}, and {reach}."]
-    cubic, learned = "monotone cubic", "ec_curve"
-    shown = [n for n in n_ecs_shown if learned in real and n in real[learned] and cubic in real and n in real[cubic]]
+    shown = [n for n in n_ecs_shown if LEARNED in real and n in real[LEARNED]]
     if shown:
-        def rate_of(model, n_ec):
-            return summarise([row for plans in real[model][n_ec].values() for row in plans["uncalibrated"]["rows"]])["violation_rate"]
-        fewer = [n for n in shown if rate_of(learned, n) < rate_of(cubic, n)]
-        where = ("at every n_EC shown" if len(fewer) == len(shown) else "at no n_EC shown" if not fewer
-                 else "at n_EC = " + ", ".join(map(str, fewer)) + " only")
-        sentences.append(f"On real textiles, planned without a margin (nothing there to calibrate on), {learned} "
-                         f"violates the limit less often than the {cubic} it corrects {where}.")
+        facts = [real_facts(real, n, alphas, real_bar_rate, real_bar_efficiency) for n in shown]
+        calibrated = not facts[0].key.startswith("uncalibrated")
+        held = [f.n_ec for f in facts if not (f.too_many_violations or f.too_inefficient)]
+        where = ("at every n_EC shown" if len(held) == len(shown) else "at no n_EC shown" if not held
+                 else "at n_EC = " + ", ".join(map(str, held)) + " only")
+        further = [f.n_ec for f in facts if f.against_cubic and f.against_cubic["mean_difference"] > 0
+                   and f.against_cubic["p_value_wilcoxon"] is not None and f.against_cubic["p_value_wilcoxon"] < 0.05]
+        reach = ("reach significantly further than the monotone cubic's at every n_EC shown" if len(further) == len(shown)
+                 else "reach no significantly further than the monotone cubic's" if not further
+                 else "reach significantly further than the monotone cubic's at n_EC = " + ", ".join(map(str, further)))
+        margin = ("with margins calibrated on an inner cross-validation over each run's training textiles and the range "
+                  "guard" if calibrated else "planned without a margin")
+        sentences.append(f"On real textiles, {margin}, {LEARNED}'s plans meet their bar {where}, and they {reach} "
+                         "(paired test).")
     return " ".join(sentences)

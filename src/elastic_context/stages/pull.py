@@ -5,8 +5,10 @@ Simulated textiles: every train_sim variant and seed, its margin calibrated cros
 the forecasts the variant's runs already made of textiles they never trained on (validation
 textiles, and the other seeds' test textiles: reports/pulling.py), judged on its unseen test
 textiles. Real textiles: the stitch
-split's train_real models and the monotone cubic, uncalibrated (train_real holds no validation
-textiles). planning.py and reports/pulling.py hold the rules. Each training run's MLflow record
+split's train_real models and the monotone cubic, uncalibrated and, where train_real calibrated the
+runs, with per-seed margins from their calibration pulls (an inner cross-validation over each run's
+training textiles; for the cubic its training textiles as they are), each with and without the
+range guard. planning.py and reports/pulling.py hold the rules. Each training run's MLflow record
 gets its own share of the plans as metrics `pull/<plan>/violation_rate` and `pull/<plan>/efficiency`.
 """
 
@@ -55,25 +57,46 @@ def calibration_sources(params) -> str:
 
 
 def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
-    cfg = params.train_real
+    """Per real model (the learned ones and the monotone cubic) and n_EC: its plans on the stitch
+    split's unseen test pulls, uncalibrated and, where the runs hold calibration pulls, calibrated
+    per seed, each with and without the range guard (docs/pulling.md)."""
+    cfg, alphas = params.train_real, list(params.pull.alphas)
     textiles, meta = read_dataset(dataset)
     sigma_max = float(meta["sigma_max"])
     details = {(model, n_ec, seed): read_run_detail(runs / REAL_SPLIT / model / str(n_ec) / f"{seed}.json")
                for model in cfg.models for n_ec in cfg.n_ec for seed in cfg.seeds}
     first = cfg.models[0]
-    limits = pulling.real_limits(textiles, {seed: details[first, cfg.n_ec[0], seed]["train_textiles"] for seed in cfg.seeds},
-                                 params.pull.limit_percentiles)
+    train_ids = {seed: details[first, cfg.n_ec[0], seed]["train_textiles"] for seed in cfg.seeds}
+    limits = pulling.real_limits(textiles, train_ids, params.pull.limit_percentiles)
     results: dict[str, dict[int, dict]] = {}
     for n_ec in cfg.n_ec:
-        predictors = {model: {seed: load_real_model(models / REAL_SPLIT / model / str(n_ec) / f"{seed}.pt")[0].predict
-                              for seed in cfg.seeds} for model in cfg.models}
-        if n_ec > 0:
-            predictors["monotone cubic"] = dict.fromkeys(cfg.seeds, pulling.cubic_predictor(n_ec, sigma_max))
-        for name, by_seed in predictors.items():
-            test = [p for seed, predict in by_seed.items()
-                    for p in pulling.real_pulls(predict, textiles, details[first, n_ec, seed]["test_textiles"], seed)]
-            results.setdefault(name, {})[n_ec] = pulling.evaluate_model({}, test, limits, [])
+        test_ids = {seed: details[first, n_ec, seed]["test_textiles"] for seed in cfg.seeds}
+        calibrated = cfg.inner_folds(REAL_SPLIT, n_ec) > 0
+        for model in cfg.models:
+            test, calibration = [], {}
+            for seed in cfg.seeds:
+                forecaster, payload = load_real_model(models / REAL_SPLIT / model / str(n_ec) / f"{seed}.pt")
+                test += pulling.real_pulls(forecaster.predict, textiles, test_ids[seed], seed,
+                                           pulling.forecaster_range(forecaster))
+                if calibrated:
+                    calibration[seed] = pulling.stored_calibration(payload, seed)
+            results.setdefault(model, {})[n_ec] = pulling.evaluate_model(calibration, test, limits,
+                                                                         alphas if calibrated else [], guard=True)
+        if n_ec > 0:  # the no-learning reference: every training textile calibrates it as it is
+            cubic = pulling.cubic_predictor(n_ec, sigma_max)
+            test = [p for seed in cfg.seeds for p in pulling.real_pulls(cubic, textiles, test_ids[seed], seed)]
+            calibration = ({seed: pulling.real_pulls(cubic, textiles, train_ids[seed], seed) for seed in cfg.seeds}
+                           if calibrated else {})
+            results.setdefault(pulling.CUBIC, {})[n_ec] = pulling.evaluate_model(
+                calibration, test, limits, alphas if calibrated else [], guard=True)
     return results
+
+
+def real_calibration_sources(params) -> str:
+    cfg = params.train_real
+    return (f"the run's calibration pulls: for the learned models an inner cross-validation over its training "
+            f"textiles ({cfg.calibration_folds} folds stratified by stitch, each held-out textile forecast by a model "
+            "trained like the run's on the others), for the monotone cubic every training textile as it is (no fit)")
 
 
 def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
@@ -109,7 +132,7 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
     log_to_runs(sim, real, params, records)
     pull = params.pull
     declared_sim = pulling.declared(sim)
-    declared_real = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model]["uncalibrated"] for n in by_nec}
+    declared_real = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model] for n in by_nec}
                      for model, by_nec in real.items()}
     lines = ["## Force-limited pulling", "",
              "How far may a robot pull an unseen textile so that the force stays under a limit F_lim? The plan stops "
@@ -118,11 +141,13 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
              "a*/a_opt against the furthest safe stop. δ is a split-conformal margin (docs/pulling.md).", "",
              "In a paragraph (the README's):", "",
              pulling.readme_paragraph(sim, real, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
-                                      pull.real_n_ec_shown), "",
+                                      pull.real_n_ec_shown, pull.real_target_violation_rate,
+                                      pull.real_target_efficiency), "",
              *pulling.sim_markdown(sim, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
                                    calibrated_on=calibration_sources(params)), "",
              f"![violation rate against median efficiency]({FIGURE})", "",
-             *pulling.real_markdown(real, pull.real_n_ec_shown), ""]
+             *pulling.real_markdown(real, pull.real_n_ec_shown, pull.alphas, pull.real_target_violation_rate,
+                                    pull.real_target_efficiency, real_calibration_sources(params)), ""]
     write_text_atomic(out / "pull.md", "\n".join(lines))
     first_limit = next(iter(next(iter(sim.values())).values()))
     labels = {key: pulling.plan_label(key, first_limit) for key in first_limit}
@@ -130,9 +155,10 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
     for model, by_nec in real.items():
         for n_ec in pull.real_n_ec_shown:
             if n_ec in by_nec:
-                real_panel.setdefault(model, {})[f"n_EC = {n_ec}"] = pulling.declared({model: by_nec[n_ec]})[model]["uncalibrated"]
+                key = pulling.real_headline_key(next(iter(by_nec[n_ec].values())), pull.alphas)
+                real_panel.setdefault(model, {})[f"n_EC = {n_ec}"] = declared_real[model][f"nec{n_ec}"][key]
     plot_violation_efficiency(out / FIGURE, {"simulated textiles (unseen), margins calibrated": declared_sim,
-                                             "real textiles (unseen), δ = 0": real_panel}, labels)
+                                             "real textiles (unseen), calibrated, range guard": real_panel}, labels)
     write_json_atomic(out / "pull_detail.json", pulling.json_ready({"sim": sim, **sim_extra, "real": real}))
     metrics = {"sim": declared_sim, "real": declared_real}
     write_json_atomic(out / "pull.json", metrics)

@@ -31,6 +31,13 @@ EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_real"]
 DATASET = "data/real/dataset.h5"
 AXES = {"split": "train_real.splits", "model": "train_real.models", "n_ec": "train_real.n_ec",
         "seed": "train_real.seeds"}
+CALIBRATION = ("train_real.calibration_folds", "train_real.calibrated_splits", "train_real.calibrated_n_ec")
+
+
+def calibration_of(cfg) -> stage_runs.Derived:
+    """Each run's inner folds (0: not calibrated), so that an edit of which runs are calibrated
+    retrains only the runs it adds or removes."""
+    return stage_runs.Derived(CALIBRATION, lambda item: {"calibration_folds": cfg.inner_folds(item["split"], item["n_ec"])})
 
 
 SCORED = {"model": "force", "reference": "reference", "pchip_reference": "pchip_reference", "floor": "floor"}
@@ -50,10 +57,12 @@ def run_summary(result: RealRunResult) -> tuple[dict[str, float], dict[str, str]
                 finals[f"test/{label}_mse_{side}"] = value
     finals["test/beyond_frames"] = result.range_scores["model"]["beyond_frames"]
     finals["train/u_max"] = result.train_range[1]
+    if result.calibration_folds:
+        finals["calibration/pulls"] = len(result.calibration)
     return finals, {"test_textiles": ";".join(result.test_textiles)}, dict(result.numerics)
 
 
-def run_name(split: str, model: str, n_ec: int, seed: int) -> str:
+def run_name(split: str, model: str, n_ec: int, seed: int, **_settings) -> str:
     return f"{split}-{model}-nec{n_ec}-seed{seed}"
 
 
@@ -118,7 +127,7 @@ def run(params_path: Path, dataset: Path, layout: Layout) -> dict:
     params = load_params(params_path)
     cfg = params.train_real
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    runs, todo = stage_runs.prepare("train_real", params, AXES, dataset, layout)
+    runs, todo = stage_runs.prepare("train_real", params, AXES, dataset, layout, derived=calibration_of(cfg))
     if todo:
         textiles, meta = read_dataset(dataset)
         target = tracking.RunTarget.of(experiment_id, {DATASET: tracking.dvc_out_hash(DATASET)})

@@ -83,9 +83,11 @@ class RealRunResult:
     range_scores: dict[str, dict]  # model, reference, pchip_reference, floor → within/beyond MSE and frames
     beyond_fraction: dict[str, float]  # per test textile: its frames beyond the training range
     numerics: dict[str, str]  # the arithmetic it ran on (models/fused.numerics: these MLPs run eager)
+    calibration_folds: int  # of its calibration pulls' inner cross-validation; 0: not calibrated
     train_loss: list[float] = field(default_factory=list)
     forecaster: RealForecaster | None = None
     predictions: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = field(default_factory=dict)
+    calibration: list[dict] = field(default_factory=list)  # calibration_pulls
 
 
 def _tensors(samples: rs.Samples) -> tuple[torch.Tensor, ...]:
@@ -120,31 +122,61 @@ def split_for(textiles: list[Textile], split: str, seed: int, cfg: TrainRealConf
     raise ValueError(f"split {split!r}: allowed stitch, stretch")
 
 
-def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int,
-                       seed: int, split: str = "stitch", train_max_relative_strain: float | None = None,
-                       on_epoch: EpochSink | None = None) -> RealRunResult:
-    """Split by `split` and `seed`, train `model` for cfg.epochs, evaluate it and the references on the
-    unseen textiles, within and beyond the training range. `train_max_relative_strain` trains on
-    the curves truncated at that u (the protocol of benchmarks/real_extrapolation.py). `on_epoch`
-    receives each epoch's metrics as it ends (`EpochHistory`)."""
-    quiet_lightning()
+def fit(train: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int, seed: int,
+        label: str, train_max_relative_strain: float | None = None, on_epoch: EpochSink | None = None
+        ) -> tuple[RealForecaster, EpochHistory]:
+    """`model` trained on the textiles `train` for cfg.epochs from `seed`, ready to predict, and its
+    epochs' losses; `label` names it in the progress bar."""
     pl.seed_everything(seed, workers=True, verbose=False)
-    train_ids, test_ids = split_for(textiles, split, seed, cfg, sigma_max)
-    by_id = {t.sample_id: t for t in textiles}
-    train, test = [by_id[i] for i in train_ids], [by_id[i] for i in test_ids]
     samples = rs.training_samples(train, n_ec, model, sigma_max, cfg.ec_curve_tail)
     if train_max_relative_strain is not None:
         samples = samples.up_to(train_max_relative_strain)
     tensors = _tensors(samples)
-
     module = build_module(model, n_ec, cfg.hidden, cfg.lr, sigma_max, cfg.ec_curve_beyond, cfg.ec_curve_fade_width)
     module.fit_normalisers(*tensors[:3], torch.as_tensor(samples.relative_strain))
     history = EpochHistory(on_epoch)
-    trainer = make_trainer(cfg.epochs, "train_real.accelerator", cfg.accelerator,
-                           [history, EpochProgress(f"train_real {split} {model} n_ec {n_ec} seed {seed}")])
+    trainer = make_trainer(cfg.epochs, "train_real.accelerator", cfg.accelerator, [history, EpochProgress(label)])
     trainer.fit(module, train_dataloaders=batch_loader(tensors, cfg.batch_size, seed))
     module.eval()
-    forecaster = RealForecaster(module, model, n_ec, sigma_max, cfg.ec_curve_tail)
+    return RealForecaster(module, model, n_ec, sigma_max, cfg.ec_curve_tail), history
+
+
+def calibration_pulls(train: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int, seed: int,
+                      folds: int, label: str, train_max_relative_strain: float | None = None) -> list[dict]:
+    """The run's calibration pulls: an inner cross-validation over its training textiles
+    (`real_samples.inner_folds`). Each fold's model, trained like the run's own on the other
+    folds' textiles, forecasts each held-out textile's target trials from its context trial, as
+    the run forecasts its test textiles. No test textile enters any of them."""
+    pulls = []
+    for index, held in enumerate(rs.inner_folds(train, seed, folds)):
+        inner = [t for t in train if t.sample_id not in held]
+        forecaster, _ = fit(inner, sigma_max, cfg, model, n_ec, seed, f"{label} inner fold {index + 1}/{folds}",
+                            train_max_relative_strain)
+        for textile in (t for t in train if t.sample_id in held):
+            context, targets, _ = rs.test_pairs(textile)
+            for target in targets:
+                pulls.append({"textile": textile.sample_id, "trial": target.name, "fold": index,
+                              "strain": target.step_strain.tolist(), "true_n": target.step_force.tolist(),
+                              "forecast_n": forecaster.predict(textile, context, target.step_strain).tolist()})
+    return pulls
+
+
+def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int,
+                       seed: int, split: str = "stitch", train_max_relative_strain: float | None = None,
+                       calibration_folds: int = 0, on_epoch: EpochSink | None = None) -> RealRunResult:
+    """Split by `split` and `seed`, train `model` for cfg.epochs, evaluate it and the references on the
+    unseen textiles, within and beyond the training range. `train_max_relative_strain` trains on
+    the curves truncated at that u (the protocol of benchmarks/real_extrapolation.py).
+    `calibration_folds` > 0 also makes the run's calibration pulls (`calibration_pulls`). `on_epoch`
+    receives each epoch's metrics as it ends (`EpochHistory`)."""
+    quiet_lightning()
+    train_ids, test_ids = split_for(textiles, split, seed, cfg, sigma_max)
+    by_id = {t.sample_id: t for t in textiles}
+    train, test = [by_id[i] for i in train_ids], [by_id[i] for i in test_ids]
+    label = f"train_real {split} {model} n_ec {n_ec} seed {seed}"
+    forecaster, history = fit(train, sigma_max, cfg, model, n_ec, seed, label, train_max_relative_strain, on_epoch)
+    calibration = (calibration_pulls(train, sigma_max, cfg, model, n_ec, seed, calibration_folds, label,
+                                     train_max_relative_strain) if calibration_folds else [])
 
     predictions: dict[str, list] = {}
 
@@ -183,6 +215,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
         same_trial_context=[t.sample_id for t in test if rs.test_pairs(t)[2]],
         train_range=forecaster.train_range, range_scores=scores, beyond_fraction=beyond_fraction, numerics=numerics(False),
         train_loss=history.train_loss, forecaster=forecaster, predictions=predictions,
+        calibration_folds=calibration_folds, calibration=calibration,
     )
 
 
@@ -195,10 +228,12 @@ def save_model(path, result: RealRunResult, cfg: TrainRealConfig) -> None:
                              "sigma_max": forecaster.sigma_max, "hidden": list(cfg.hidden), "lr": cfg.lr,
                              "tail": forecaster.tail, "beyond": module.beyond, "fade_width": module.fade_width,
                              "relative_strain_range": list(forecaster.train_range), "state_dict": module.state_dict(),
-                             "train_textiles": result.train_textiles, "test_textiles": result.test_textiles})
+                             "train_textiles": result.train_textiles, "test_textiles": result.test_textiles,
+                             "calibration_folds": result.calibration_folds, "calibration_pulls": result.calibration})
 
 
-MODEL_KEYS = ("model", "n_ec", "sigma_max", "hidden", "lr", "beyond", "fade_width", "tail", "state_dict")
+MODEL_KEYS = ("model", "n_ec", "sigma_max", "hidden", "lr", "beyond", "fade_width", "tail", "state_dict",
+              "calibration_folds", "calibration_pulls")
 RERUN = "rerun `dvc repro train_real`"
 
 

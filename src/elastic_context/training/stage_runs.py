@@ -47,6 +47,14 @@ INPUTS_KEY = "inputs_key"  # the record field that holds the key a run was train
 
 
 @dataclass(frozen=True)
+class Derived:
+    """Per-run settings derived from params keys (`StageRuns.of`): `of(item)` → {setting: value}."""
+
+    params: tuple[str, ...]
+    of: Callable[[dict[str, Any]], dict[str, Any]]
+
+
+@dataclass(frozen=True)
 class StageRuns:
     """The runs of one stage as the params define them: their items (axis → value, in the order of
     `axes`) and the inputs every run reads besides its item."""
@@ -56,14 +64,22 @@ class StageRuns:
     inputs: str  # a digest: declared params values, declared modules, data
 
     @classmethod
-    def of(cls, stage: str, params, axes: dict[str, str], data: Path, dvc_yaml: Path = REPO / "dvc.yaml") -> "StageRuns":
+    def of(cls, stage: str, params, axes: dict[str, str], data: Path, dvc_yaml: Path = REPO / "dvc.yaml",
+           derived: Derived | None = None) -> "StageRuns":
         """The runs of `stage` over `axes` (item key → params key listing its values, e.g.
-        `seed` → `train_sim.seeds`); every run reads `data` (a file or a directory)."""
+        `seed` → `train_sim.seeds`); every run reads `data` (a file or a directory). `derived` adds
+        settings that differ per run to each item, read from params keys it names; those keys then
+        enter each run's key only through its item, so an edit of them retrains only the runs whose
+        derived setting changes."""
         declared = yaml.safe_load(dvc_yaml.read_text(encoding="utf-8"))["stages"][stage]
         settings = params.model_dump(mode="json")
         lists = {name: dotted(settings, name) for name in axes.values()}
         items = tuple(dict(zip(axes, values)) for values in product(*lists.values()))
-        read = {name: dotted(settings, name) for name in declared.get("params", []) if name not in lists}
+        skipped = set(lists)
+        if derived is not None:
+            items = tuple({**item, **derived.of(item)} for item in items)
+            skipped |= set(derived.params)
+        read = {name: dotted(settings, name) for name in declared.get("params", []) if name not in skipped}
         modules = sorted(dep for dep in declared["deps"] if dep.startswith("src/"))
         text = json.dumps({"params": read, "modules": {m: files_digest(dvc_yaml.parent / m) for m in modules},
                            "data": files_digest(data)}, sort_keys=True)
@@ -117,12 +133,14 @@ def remove_unlisted(directory: Path, kept: set[Path]) -> list[Path]:
     return removed
 
 
-def prepare(stage: str, params, axes: dict[str, str], data: Path, layout) -> tuple[StageRuns, list[dict[str, Any]]]:
+def prepare(stage: str, params, axes: dict[str, str], data: Path, layout, derived: Derived | None = None
+            ) -> tuple[StageRuns, list[dict[str, Any]]]:
     """The stage's runs and the stale ones among them, once the temporaries of a killed writer and the
     files of runs the params no longer list are gone from its output folders. `layout` gives the
-    folders (`folders()`), a run's files (`files(item)`) and its record (`record(item)`)."""
+    folders (`folders()`), a run's files (`files(item)`) and its record (`record(item)`); `derived`
+    as in `StageRuns.of`."""
     remove_stale_temporaries(*layout.folders())
-    runs = StageRuns.of(stage, params, axes, data)
+    runs = StageRuns.of(stage, params, axes, data, derived=derived)
     listed = {path for item in runs.items for path in layout.files(item)}
     for folder in layout.folders():
         remove_unlisted(folder, listed)
