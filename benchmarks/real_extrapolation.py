@@ -194,10 +194,11 @@ def select(args) -> None:
     print(text)
 
 
-PROTOCOLS = (("selection.jsonl", "cut", "stitch seeds 6–11, training cut at u = 1"),
-             ("selection.jsonl", "full", "stitch seeds 6–11, full training data"),
-             ("inner_stretch_seeds0-1.jsonl", "full", "inner stretch split (the stretch split's 12 training textiles)"),
-             ("stretch_seeds0-5.jsonl", "full", "stretch split, seeds 0–5"))
+PROTOCOLS = (("selection.jsonl", "cut", "cut", "the stitch selection splits (seeds 6–11), training cut at u = 1"),
+             ("selection.jsonl", "full", "stitch", "the same splits, the stage's training data"),
+             ("inner_stretch_seeds0-1.jsonl", "full", "inner stretch",
+              "the stretch protocol on the stretch split's 12 training textiles (seeds 0–1)"),
+             ("stretch_seeds0-5.jsonl", "full", "stretch", "the stretch split (seeds 0–5)"))
 
 
 def beyond_ratios(rows: list[dict]) -> dict[tuple, dict[int, float]]:
@@ -218,37 +219,39 @@ def worst_case(args) -> None:
     `select`), and the one chosen by the rule fixed before they were read: the smallest worst
     case over all protocols and n_EC; ties by the smaller mean over the same cells."""
     tables = {}
-    for name, protocol, label in PROTOCOLS:
+    for name, protocol, label, _ in PROTOCOLS:
         path = ROOT / "docs" / f"real_extrapolation_{name}"
         rows = [r for r in map(json.loads, path.read_text().splitlines()) if r["protocol"] == protocol]
         tables[label] = beyond_ratios(rows)
     candidates = sorted(set.intersection(*(set(t) for t in tables.values())))
     n_ecs = sorted({n for t in tables.values() for by_n in t.values() for n in by_n})
+    columns = [(label, n) for label in tables for n in n_ecs if any(n in tables[label].get(c, {}) for c in candidates)]
     scored = []
     for candidate in candidates:
-        values = [t[candidate][n] for t in tables.values() for n in n_ecs if n in t[candidate]]
-        scored.append((max(values), float(np.mean(values)), candidate))
+        values = [tables[label][candidate][n] for label, n in columns if n in tables[label][candidate]]
+        scored.append((round(max(values), 2), float(np.mean(values)), candidate))  # float32 forecasts: ties at 2 decimals
     scored.sort()
-    chosen = scored[0][2]
-    columns = [(label, n) for label in tables for n in n_ecs if any(n in tables[label].get(c, {}) for c in candidates)]
+    (worst, mean, chosen), (next_worst, next_mean, runner_up) = scored[0], scored[1]
     lines = ["# ec_curve beyond its training range: the extension chosen for its worst case", "",
              "`python benchmarks/real_extrapolation.py worst-case`, from the runs of `select` under every protocol "
              "there is (docs/real_extrapolation_*.jsonl). Each cell: the mean over seeds of ec_curve's force MSE on the "
              "test frames beyond its training range (u > the largest training u) over the monotone cubic's (end "
              "tangent) on the same frames. The rule, fixed before these were read: choose the candidate whose "
-             "largest cell over every protocol and n_EC is the smallest; ties by the smaller mean over the same "
-             "cells. The mean alone is not the criterion.", "",
-             "| tail | beyond | " + " | ".join(f"{label.split(',')[0]}, n_EC {n}" for label, n in columns)
-             + " | worst | mean |"]
-    lines.append("|---|---|" + "---:|" * (len(columns) + 2))
-    for worst, mean, (tail, beyond) in scored:
+             "largest cell over every protocol and n_EC is the smallest; ties (at the table's two decimals) by the "
+             "smaller mean over the same cells. The mean alone is not the criterion.", "",
+             "| tail | beyond | " + " | ".join(f"{label}, n_EC {n}" for label, n in columns) + " | worst | mean |",
+             "|---|---|" + "---:|" * (len(columns) + 2)]
+    for candidate_worst, candidate_mean, (tail, beyond) in scored:
         cells = [tables[label][(tail, beyond)].get(n) for label, n in columns]
         mark = "**" if (tail, beyond) == chosen else ""
         lines.append(f"| {mark}{tail}{mark} | {mark}{beyond}{mark} | "
-                     + " | ".join("—" if c is None else f"{c:.2f}" for c in cells) + f" | {worst:.2f} | {mean:.2f} |")
-    lines += ["", "Protocols: " + "; ".join(f"*{label.split(',')[0]}*: {label}" for label in tables) + ".", "",
-              f"Chosen: tail `{chosen[0]}`, beyond `{chosen[1]}` (worst case {scored[0][0]:.2f}× the cubic; the "
-              f"next best worst case is {scored[1][0]:.2f}×)."]
+                     + " | ".join("—" if c is None else f"{c:.2f}" for c in cells)
+                     + f" | {candidate_worst:.2f} | {candidate_mean:.2f} |")
+    tie = (f"tied at the worst case with tail `{runner_up[0]}`, beyond `{runner_up[1]}`; the tie goes to the smaller "
+           f"mean, {mean:.2f} against {next_mean:.2f}" if next_worst == worst
+           else f"the next best worst case is {next_worst:.2f}×, tail `{runner_up[0]}`, beyond `{runner_up[1]}`")
+    lines += ["", "Protocols: " + "; ".join(f"*{label}*: {text}" for _, _, label, text in PROTOCOLS) + ".", "",
+              f"Chosen: tail `{chosen[0]}`, beyond `{chosen[1]}`: its worst case is {worst:.2f}× the cubic ({tie})."]
     text = "\n".join(lines) + "\n"
     write_text_atomic(ROOT / "docs" / "real_extrapolation_worst_case.md", text)
     print(text)

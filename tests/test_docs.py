@@ -51,3 +51,15 @@ def test_the_readme_pulling_paragraph_is_the_one_the_committed_pull_report_chose
         return " ".join(text[start:].split("\n\n", 1)[0].split())
 
     assert paragraph(README) == paragraph((ROOT / "reports/pull.md").read_text(encoding="utf-8"))
+
+
+def test_the_readme_real_textiles_paragraph_is_the_one_the_committed_report_chose():
+    """The report stage writes the README's real-textile paragraph into reports/real_nec.md from its
+    numbers (per n_EC: where ec_curve beats the cubic within its range and where not)."""
+    from elastic_context.reports.real import README_LEAD
+
+    def paragraph(text: str) -> str:
+        start = text.index(README_LEAD)
+        return " ".join(text[start:].split("\n\n", 1)[0].split())
+
+    assert paragraph(README) == paragraph((ROOT / "reports/real_nec.md").read_text(encoding="utf-8"))

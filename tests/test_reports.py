@@ -217,3 +217,23 @@ def test_the_beyond_range_sentence_of_the_real_report_follows_its_ratios():
     broken = beyond_sentence("ec_curve", rows(None, 1.02, 1.30, 0.5))
     assert "stays within" not in broken and broken.endswith("by more than 1.05× at n_EC = 2: 1.30×.")
     assert "nothing is said about it there" in beyond_sentence("ec_curve", rows(None, None, None))
+
+
+def test_the_within_range_sentence_and_the_readme_paragraph_say_n_ec_by_n_ec_where_ec_curve_beats_the_cubic():
+    from elastic_context.reports.real import readme_paragraph, within_sentence
+
+    def rows(model_within, cubic_within, beyond):
+        return [{"n_ec": n, "ec_curve_within_mse": m, "pchip_reference_within_mse": c, "ec_curve_beyond_ratio": b}
+                for n, (m, c, b) in enumerate(zip(model_within, cubic_within, beyond))]
+
+    mixed = rows([9.0, 2.0, 1.0, 3.0], [None, 3.0, 1.5, 2.0], [None, None, None, None])
+    assert within_sentence("ec_curve", mixed) == ("EC curve within its training range beats the monotone cubic at "
+                                                  "n_EC = 1 and 2, not at n_EC = 3.")
+    everywhere = rows([9.0, 2.0, 1.0], [None, 3.0, 1.5], [None, 0.9, 1.2])
+    assert within_sentence("ec_curve", everywhere).endswith("at every n_EC ≥ 1 (n_EC = 1 and 2).")
+    text = readme_paragraph({"stitch": {"models": ["mlp", "ec_curve"], "range_rows": mixed},
+                             "stretch": {"models": ["mlp", "ec_curve"], "range_rows": everywhere}})
+    assert text == ("**Real textiles** (paper Fig. 6b, `reports/real_nec.md`): against the monotone cubic through the "
+                    "same EC points, `ec_curve` forecasts the force of unseen textiles better within its training range "
+                    "on the stitch split at n_EC = 1 and 2 but not at n_EC = 3; on the stretch split at every n_EC; past "
+                    "its training range it is worse than the cubic at n_EC = 2.")

@@ -162,6 +162,10 @@ def markdown(summaries: dict[str, dict]) -> str:
     lines = [
         "# Real textiles: force MSE vs EC dimension (paper Fig. 6b)",
         "",
+        "In a paragraph (the README's):",
+        "",
+        readme_paragraph(summaries),
+        "",
         "Force-forecasting MSE [N²] on unseen stitch-by-stitch textiles, mean ± std over seeds (ddof = 1).",
         "Learned: *paper MLP*, the paper's 2×8 MLP on [strain, log EC]; *EC curve*, the monotone cubic",
         "through (0, 0) and the EC points plus a learned correction in the strain relative to the last EC",
@@ -239,8 +243,61 @@ def range_markdown(summary: dict) -> list[str]:
             ratio, (wins, pairs) = row[f"{model}_beyond_ratio"], row[f"{model}_beyond_wins"]
             cells.append("—" if ratio is None else f"{ratio:.2f} ({wins}/{pairs})")
         lines.append(f"| {row['n_ec']} | " + " | ".join(cells) + " |")
-    lines += ["", *[beyond_sentence(model, rows) for model in models]]
+    lines += ["", *[f"{within_sentence(model, rows)} {beyond_sentence(model, rows)}" for model in models]]
     return lines
+
+
+def n_ec_list(values: list[int]) -> str:
+    return "n_EC = " + (", ".join(map(str, values[:-1])) + " and " if len(values) > 1 else "") + str(values[-1])
+
+
+def within_split(model: str, rows: list[dict]) -> tuple[list[int], list[int]]:
+    """(n_EC ≥ 1 values at which `model`'s MSE within its training range, mean over seeds, is below
+    the monotone cubic's on the same frames, those at which it is not)."""
+    scored = [(row["n_ec"], row[f"{model}_within_mse"], row["pchip_reference_within_mse"]) for row in rows
+              if row["n_ec"] >= 1 and row[f"{model}_within_mse"] is not None]
+    return [n for n, m, c in scored if m < c], [n for n, m, c in scored if m >= c]
+
+
+def within_sentence(model: str, rows: list[dict]) -> str:
+    """Where, n_EC by n_EC, `model` beats the monotone cubic within its training range, and where not."""
+    label = MODEL_LABELS.get(model, model).split(" (")[0]
+    better, worse = within_split(model, rows)
+    if not better and not worse:
+        return f"{label}: no run with an EC."
+    if not worse:
+        return f"{label} within its training range beats the monotone cubic at every n_EC ≥ 1 ({n_ec_list(better)})."
+    if not better:
+        return f"{label} within its training range beats the monotone cubic at no n_EC ({n_ec_list(worse)} not)."
+    return f"{label} within its training range beats the monotone cubic at {n_ec_list(better)}, not at {n_ec_list(worse)}."
+
+
+README_LEAD = "**Real textiles**"
+
+
+def readme_paragraph(summaries: dict[str, dict], model: str = "ec_curve") -> str:
+    """The README's words on the real textiles, each clause chosen by the report's numbers (the
+    report stage writes it into reports/real_nec.md): per split, where `model` beats the monotone
+    cubic within its training range, n_EC by n_EC, and whether it stays near the cubic past it."""
+    clauses = []
+    for split, summary in summaries.items():
+        if model not in summary["models"]:
+            continue
+        rows = summary["range_rows"]
+        better, worse = within_split(model, rows)
+        within = ("at every n_EC" if not worse else "at no n_EC" if not better
+                  else f"at {n_ec_list(better)} but not at {n_ec_list(worse)}")
+        beyond = [(row["n_ec"], row[f"{model}_beyond_ratio"]) for row in rows
+                  if row["n_ec"] >= 1 and row[f"{model}_beyond_ratio"] is not None]
+        far = [n for n, r in beyond if r > BEYOND_TOLERANCE]
+        past = ("" if not beyond else "; past its training range it is no worse than the cubic"
+                if not far else f"; past its training range it is worse than the cubic at {n_ec_list(far)}")
+        clauses.append(f"on the {split} split {within}{past}")
+    if not clauses:
+        return f"{README_LEAD}: no {model} run."
+    return (f"{README_LEAD} (paper Fig. 6b, `reports/real_nec.md`): against the monotone cubic through the same EC "
+            f"points, `{model}` forecasts the force of unseen textiles better within its training range "
+            + "; ".join(clauses) + ".")
 
 
 def beyond_sentence(model: str, rows: list[dict]) -> str:
