@@ -14,7 +14,8 @@ Finished runs are kept in the output's JSONL and skipped on a rerun, so either c
 combination of
 - ec_curve's base past the last EC point (`train_real.ec_curve_tail`): `tangent` or `curvature`;
 - its correction past the training range (`train_real.ec_curve_beyond`): `free`, `hold`, `fade`,
-  `base` (none: the forecast is the base curve there)
+  `base` (none: the forecast is the base curve there), `plateau` (none, but never below the
+  forecast at the edge)
 under two protocols: `full`, the stage's training data, and `cut`, the same training curves cut at
 u = `--cut` (1.0: the last EC point, so every test frame past it is beyond the range). The
 correction past the range does not change training, so one trained model is scored with each
@@ -58,7 +59,7 @@ from elastic_context.data.real_dataset import read_dataset  # noqa: E402
 from elastic_context.io import write_text_atomic  # noqa: E402
 
 TAILS = ("tangent", "curvature")
-BEYOND = (("free", None), ("hold", None), ("fade", 0.1), ("fade", 0.25), ("fade", 0.5), ("base", None))  # (ec_curve_beyond, fade width)
+BEYOND = (("free", None), ("hold", None), ("fade", 0.1), ("fade", 0.25), ("fade", 0.5), ("base", None), ("plateau", None))  # (ec_curve_beyond, fade width)
 _STATE: dict = {}
 
 
@@ -218,11 +219,16 @@ def worst_case(args) -> None:
     """Every ec_curve candidate's beyond-range ratio to the cubic over every protocol (the JSONLs of
     `select`), and the one chosen by the rule fixed before they were read: the smallest worst
     case over all protocols and n_EC; ties by the smaller mean over the same cells."""
-    tables = {}
+    tables, softening = {}, {}
     for name, protocol, label, _ in PROTOCOLS:
         path = ROOT / "docs" / f"real_extrapolation_{name}"
         rows = [r for r in map(json.loads, path.read_text().splitlines()) if r["protocol"] == protocol]
         tables[label] = beyond_ratios(rows)
+        for row in rows:
+            if row["model"] == "ec_curve":
+                counts = softening.setdefault((row["tail"], row["beyond"]), [0, 0])
+                counts[0] += row["softening_forecasts"]
+                counts[1] += row["forecasts"]
     candidates = sorted(set.intersection(*(set(t) for t in tables.values())))
     n_ecs = sorted({n for t in tables.values() for by_n in t.values() for n in by_n})
     columns = [(label, n) for label in tables for n in n_ecs if any(n in tables[label].get(c, {}) for c in candidates)]
@@ -238,15 +244,19 @@ def worst_case(args) -> None:
              "test frames beyond its training range (u > the largest training u) over the monotone cubic's (end "
              "tangent) on the same frames. The rule, fixed before these were read: choose the candidate whose "
              "largest cell over every protocol and n_EC is the smallest; ties (at the table's two decimals) by the "
-             "smaller mean over the same cells. The mean alone is not the criterion.", "",
-             "| tail | beyond | " + " | ".join(f"{label}, n_EC {n}" for label, n in columns) + " | worst | mean |",
-             "|---|---|" + "---:|" * (len(columns) + 2)]
+             "smaller mean over the same cells. The mean alone is not the criterion. *Softening forecasts*: test "
+             "forecasts (one per test trial, every protocol and n_EC) whose force falls anywhere as the strain grows: "
+             "for `base` mostly at the range's edge, where a positive correction is dropped.", "",
+             "| tail | beyond | " + " | ".join(f"{label}, n_EC {n}" for label, n in columns)
+             + " | worst | mean | softening forecasts |",
+             "|---|---|" + "---:|" * (len(columns) + 3)]
     for candidate_worst, candidate_mean, (tail, beyond) in scored:
         cells = [tables[label][(tail, beyond)].get(n) for label, n in columns]
         mark = "**" if (tail, beyond) == chosen else ""
         lines.append(f"| {mark}{tail}{mark} | {mark}{beyond}{mark} | "
                      + " | ".join("—" if c is None else f"{c:.2f}" for c in cells)
-                     + f" | {candidate_worst:.2f} | {candidate_mean:.2f} |")
+                     + f" | {candidate_worst:.2f} | {candidate_mean:.2f} | "
+                     f"{softening[(tail, beyond)][0]}/{softening[(tail, beyond)][1]} |")
     tie = (f"tied at the worst case with tail `{runner_up[0]}`, beyond `{runner_up[1]}`; the tie goes to the smaller "
            f"mean, {mean:.2f} against {next_mean:.2f}" if next_worst == worst
            else f"the next best worst case is {next_worst:.2f}×, tail `{runner_up[0]}`, beyond `{runner_up[1]}`")

@@ -552,3 +552,33 @@ def test_a_runs_calibration_pulls_come_from_its_training_textiles_and_no_test_re
     again = train_and_evaluate(changed, float(meta["sigma_max"]), cfg, "ec_curve", 1, 0, calibration_folds=2)
     assert again.calibration == first.calibration
     assert again.per_textile[first.test_textiles[0]] != first.per_textile[first.test_textiles[0]]
+
+
+def test_past_its_range_the_plateau_extension_follows_the_base_curve_and_never_falls_below_the_edge(tiny_project):
+    from elastic_context.config import TrainRealConfig
+    from elastic_context.data import real_samples as rs
+    from elastic_context.data.real_dataset import read_dataset
+    from elastic_context.training.real import train_and_evaluate
+
+    root, _ = tiny_project
+    textiles, meta = read_dataset(root / "dataset.h5")
+    sigma_max = float(meta["sigma_max"])
+    cfg = TrainRealConfig(epochs=20, batch_size=4096, ec_curve_beyond="plateau", ec_curve_tail="tangent")
+    result = train_and_evaluate(textiles, sigma_max, cfg, "ec_curve", 1, 0, train_max_relative_strain=0.6)
+    forecaster, u_max = result.forecaster, result.train_range[1]
+    with torch.no_grad():  # a clearly positive correction at the edge: dropping it alone would make the force fall
+        forecaster.module.network[-1].bias += 0.5
+    for textile in (t for t in textiles if t.sample_id in result.test_textiles):
+        forecaster.module.beyond = "plateau"
+        context, targets, _ = rs.test_pairs(textile)
+        strain = targets[0].step_strain
+        u = rs.relative_strain(strain, context, 1, sigma_max)
+        force = forecaster.predict(textile, context, strain)
+        edge = forecaster.predict(textile, context, np.array([u_max * rs.ec_points(context, 1, sigma_max)[0][-1]]))[0]
+        cubic = rs.pchip_reference_force(strain, context, textile.width_m, 1, sigma_max)
+        beyond = u > u_max
+        assert beyond.any() and np.all(force[beyond] >= edge - 1e-6)  # never below the edge: the force does not fall
+        assert np.all(np.diff(force[beyond]) >= -1e-6) and cubic[beyond][0] < edge
+        np.testing.assert_allclose(force[beyond], np.maximum(cubic[beyond], edge), rtol=1e-5)
+        forecaster.module.beyond = "base"  # the base curve itself past the edge: here it falls there
+        np.testing.assert_allclose(forecaster.predict(textile, context, strain)[beyond], cubic[beyond], rtol=1e-5)

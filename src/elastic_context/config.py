@@ -107,7 +107,7 @@ class TrainRealConfig(Section):
     splits: tuple[RealSplit, ...] = _non_empty_list(REAL_SPLITS)
     stretch_test_textiles: Count = 4  # the stretch split holds out this many of the stretchiest textiles
     ec_curve_tail: Literal["tangent", "curvature"] = "curvature"  # ec_curve's base past the last EC point
-    ec_curve_beyond: Literal["free", "hold", "fade", "base"] = "base"  # its correction past the training range
+    ec_curve_beyond: Literal["free", "hold", "fade", "base", "plateau"] = "base"  # its correction past the training range
     ec_curve_fade_width: Positive = 0.1  # in u, for ec_curve_beyond: fade
     # calibration pulls for force-limited pulling (docs/pulling.md): an inner cross-validation over
     # the training textiles of each run of these splits and n_EC values

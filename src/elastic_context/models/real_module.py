@@ -10,7 +10,7 @@ from torch import nn
 
 from elastic_context.models.mlp import Standardizer
 
-BEYOND_RANGE = ("free", "hold", "fade", "base")  # what ec_curve's correction does past its training range
+BEYOND_RANGE = ("free", "hold", "fade", "base", "plateau")  # what ec_curve's correction does past its training range
 
 
 class RealForceModule(pl.LightningModule):
@@ -31,7 +31,8 @@ class RealForceModule(pl.LightningModule):
     linearly over `fade_width` in u and holds a positive one, so that the forecast returns towards
     its base curve without ever softening (the base is monotone); `base` drops the correction
     there, so the forecast is its no-learning base curve (with the end-tangent tail, the monotone
-    cubic itself) and no worse than it by construction. Within the range all four are the same
+    cubic itself); `plateau` drops it too, and `training.real.RealForecaster.predict` then keeps
+    the forecast from falling below its value at the range's edge. Within the range all five are the same
     function, so training is too.
 
     Batches are (features (B, F), force (B,) [N], width (B,) [m], base stress (B,) [N/m]).
@@ -80,7 +81,7 @@ class RealForceModule(pl.LightningModule):
             fade = torch.clamp(1.0 - (u - self.train_range[1]) / self.fade_width, 0.0, 1.0)
             # a positive correction is held: fading it would make the force fall as the strain grows
             correction = torch.where(correction > 0, correction, correction * fade)
-        if self.beyond == "base":
+        if self.beyond in ("base", "plateau"):
             correction = torch.where(u <= self.train_range[1], correction, torch.zeros_like(correction))
         return correction
 

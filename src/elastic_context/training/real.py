@@ -54,6 +54,22 @@ class RealForecaster:
         return float(low), float(high)
 
     def predict(self, textile: Textile, context: Trial, strain: np.ndarray) -> np.ndarray:
+        """Force [N] at each strain. Past the training range with `beyond: plateau` (ec_curve), the
+        no-learning base curve, but never below the forecast at the range's edge: a loading force
+        does not fall as the strain grows, and dropping a positive correction there (`base`) makes
+        it fall at the edge."""
+        strain = np.asarray(strain, dtype=float)
+        force = self._forward(textile, context, strain)
+        if self.model == "ec_curve" and self.module.beyond == "plateau":
+            u_max = self.train_range[1]
+            beyond = rs.relative_strain(strain, context, self.n_ec, self.sigma_max) > u_max
+            if beyond.any():
+                scale = rs.ec_points(context, self.n_ec, self.sigma_max)[0][-1] if self.n_ec > 0 else 1.0
+                edge = self._forward(textile, context, np.array([u_max * scale]))[0]
+                force[beyond] = np.maximum(force[beyond], edge)
+        return force
+
+    def _forward(self, textile: Textile, context: Trial, strain: np.ndarray) -> np.ndarray:
         features, base = rs.model_inputs(self.model, strain, context, self.n_ec, self.sigma_max, self.tail)
         device = self.module.device
         with torch.no_grad():
