@@ -16,7 +16,7 @@ JOBS ?= 2
 # DVC runs stage commands through the shell: the venv's python must come first on PATH.
 DVC := PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc
 
-.PHONY: install install-test lock recordings repro exp queue-start test test-fast ui clean-venv
+.PHONY: install install-test lock recordings repro exp queue-start test test-fast ui team-server clean-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -106,6 +106,20 @@ ui: $(STAMP)
 	@echo "MLflow UI on http://127.0.0.1:5000 (store: $(MLFLOW_TRACKING_URI)); the runs and their charts:"
 	@$(BIN)/elastic-context ui-urls --store "$(MLFLOW_TRACKING_URI)"
 	$(BIN)/mlflow ui --backend-store-uri "$(MLFLOW_TRACKING_URI)" --host 127.0.0.1 --port 5000
+
+# The team's shared MLflow server, with users (docs/cluster.md): every request needs a member's
+# credentials. Its state (runs, artifacts, users) lives in TEAM_DIR, outside git. Needs
+# MLFLOW_FLASK_SERVER_SECRET_KEY and, on first start, MLFLOW_AUTH_ADMIN_PASSWORD in the environment.
+TEAM_DIR ?= $(HOME)/.cache/elastic-context/team-server
+TEAM_HOST ?= 0.0.0.0
+TEAM_PORT ?= 5000
+team-server: $(STAMP)
+	@test -n "$$MLFLOW_FLASK_SERVER_SECRET_KEY" || { echo "team-server: MLFLOW_FLASK_SERVER_SECRET_KEY is not set (a long random string: it signs the server's sessions)" >&2; exit 2; }
+	@test -f "$(TEAM_DIR)/users.db" || test -n "$$MLFLOW_AUTH_ADMIN_PASSWORD" || { echo "team-server: MLFLOW_AUTH_ADMIN_PASSWORD is not set (the admin's password, needed on the first start)" >&2; exit 2; }
+	@mkdir -p "$(TEAM_DIR)/artifacts" && $(BIN)/elastic-context team-auth-config "$(TEAM_DIR)" > /dev/null
+	MLFLOW_AUTH_CONFIG_PATH="$(TEAM_DIR)/basic_auth.ini" $(BIN)/mlflow server --app-name basic-auth \
+	  --host $(TEAM_HOST) --port $(TEAM_PORT) --backend-store-uri "sqlite:///$(TEAM_DIR)/mlflow.db" \
+	  --artifacts-destination "$(TEAM_DIR)/artifacts" --serve-artifacts
 
 clean-venv:
 	rm -rf $(VENV)

@@ -177,6 +177,11 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     assert set(pull["sim"]) == {"baseline", "ec1"} and all(0 <= plans["uncalibrated"]["violation_rate"] <= 1
                                                            for plans in pull["sim"].values())
     assert "Force-limited pulling</h2>" in (repo / "reports/index.html").read_text()
+    # real plans: calibrated where train_real calibrated the runs (n_EC 1 of the stitch split), each with the range guard
+    real_plans = pull["real"]["ec_curve"]
+    assert {"uncalibrated", "alpha0.05", "alpha0.05_guarded"} <= set(real_plans["nec1"])
+    assert set(real_plans["nec0"]) == {"uncalibrated", "uncalibrated_guarded"}
+    assert set(pull["real"]["monotone cubic"]["nec1"]) == set(real_plans["nec1"])
     # each seed's margins calibrated on the out-of-fold forecasts of both runs of its variant (1 validation and
     # 1 test textile each), less those of the seed's own test textile: 2 or 3 pulls (the other run may validate on it)
     calibration = json.loads((repo / "reports/pull_detail.json").read_text())["calibration"]

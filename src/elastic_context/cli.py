@@ -428,6 +428,36 @@ def _project_experiments(store: str | None):
     return client, [(name, experiment) for name, experiment in found if experiment is not None], uri
 
 
+MEMBER_PASSWORD_ENV = "ELASTIC_CONTEXT_MEMBER_PASSWORD"
+
+
+def _cmd_team_user(args: argparse.Namespace) -> int:
+    """A team member on the shared MLflow server (mlflow_users.add_member), as the admin whose
+    credentials MLFLOW_TRACKING_USERNAME / _PASSWORD hold; the new password comes from an
+    environment variable, never from the command line (shell history, process lists)."""
+    import os
+
+    from elastic_context import mlflow_users, tracking
+
+    password = os.environ.get(args.password_env)
+    if not password:
+        raise ConfigError(f"{args.password_env}: not set; export the new member's password in it (never on the "
+                          "command line)")
+    uri = args.tracking_uri or tracking.tracking_uri()
+    if not uri.startswith(("http://", "https://")):
+        raise ConfigError(f"--tracking-uri {uri}: not a server; users live on `mlflow server --app-name basic-auth` "
+                          "(make team-server)")
+    print(json.dumps(mlflow_users.add_member(uri, args.name, password, args.role), indent=2))
+    return 0
+
+
+def _cmd_team_auth_config(args: argparse.Namespace) -> int:
+    from elastic_context import mlflow_users
+
+    print(mlflow_users.write_auth_config(Path(args.directory)))
+    return 0
+
+
 def _cmd_ui_urls(args: argparse.Namespace) -> int:
     _, experiments, _ = _project_experiments(args.store)
     for name, experiment in experiments:
@@ -544,6 +574,20 @@ def build_parser() -> argparse.ArgumentParser:
     profile.add_argument("--profiles-dir", default="profiles", help="directory of profile overlays")
     profile.add_argument("--write", metavar="FILE", help="write the whole params file with the profile applied")
     profile.set_defaults(handler=_cmd_profile)
+
+    member = commands.add_parser("team-user", help="add a team member to the shared MLflow server (basic-auth), as its "
+                                                   "admin (MLFLOW_TRACKING_USERNAME/_PASSWORD)")
+    member.add_argument("name", help="the member's user name")
+    member.add_argument("--role", choices=("edit", "read"), required=True,
+                        help="edit: may log runs into the project's experiments; read: may only read")
+    member.add_argument("--tracking-uri", help="the server (default MLFLOW_TRACKING_URI)")
+    member.add_argument("--password-env", default=MEMBER_PASSWORD_ENV,
+                        help=f"the environment variable holding the new member's password (default {MEMBER_PASSWORD_ENV})")
+    member.set_defaults(handler=_cmd_team_user)
+    auth_config = commands.add_parser("team-auth-config", help="write the basic-auth config of the shared MLflow "
+                                                               "server into DIR (outside git)")
+    auth_config.add_argument("directory")
+    auth_config.set_defaults(handler=_cmd_team_auth_config)
 
     ui_urls = commands.add_parser("ui-urls", help="the project's experiments in the MLflow UI's model-training view")
     ui_urls.add_argument("--base-url", default="http://127.0.0.1:5000", help="where the UI is served")

@@ -268,7 +268,7 @@ def within_sentence(model: str, rows: list[dict]) -> str:
     if not worse:
         return f"{label} within its training range beats the monotone cubic at every n_EC ≥ 1 ({n_ec_list(better)})."
     if not better:
-        return f"{label} within its training range beats the monotone cubic at no n_EC ({n_ec_list(worse)} not)."
+        return f"{label} within its training range beats the monotone cubic at no n_EC (not at {n_ec_list(worse)})."
     return f"{label} within its training range beats the monotone cubic at {n_ec_list(better)}, not at {n_ec_list(worse)}."
 
 

@@ -1,0 +1,134 @@
+"""The team's MLflow server with users: MLflow's basic-auth app on 127.0.0.1 (`make team-server`'s
+command), members added by `elastic-context team-user`, a training stage logging as a member."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import secrets
+import subprocess
+import sys
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+import yaml
+
+from elastic_context import mlflow_users
+from elastic_context.cli import main as cli_main
+from elastic_context.stages import train_real as stage
+from servers import free_port, start, stop, wait_until_healthy
+from test_train_real import tiny_project  # noqa: F401  (the fixture)
+
+MLFLOW = Path(sys.executable).parent / "mlflow"
+CREDENTIALS = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD", "MLFLOW_TRACKING_TOKEN")
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture()
+def auth_server(tmp_path):
+    """(url, admin password, server directory) of a basic-auth server started as `make team-server` does."""
+    port, team = free_port(), tmp_path / "team"
+    team.mkdir()
+    admin_password = secrets.token_urlsafe(12)
+    env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
+    env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=admin_password,
+               MLFLOW_AUTH_CONFIG_PATH=str(mlflow_users.write_auth_config(team)))
+    log = tmp_path / "mlflow-auth-server.log"
+    process = start([str(MLFLOW), "server", "--app-name", "basic-auth", "--host", "127.0.0.1", "--port", str(port),
+                     "--workers", "1", "--backend-store-uri", f"sqlite:///{team / 'mlflow.db'}",
+                     "--artifacts-destination", str(team / "artifacts"), "--serve-artifacts"], log, cwd=team, env=env)
+    url = f"http://127.0.0.1:{port}"
+    wait_until_healthy(f"{url}/health", process, log)
+    yield url, admin_password, team
+    stop(process)
+
+
+def status_of(url: str, path: str, user: tuple[str, str] | None, body: dict | None = None) -> int:
+    headers = {"Content-Type": "application/json"}
+    if user is not None:
+        headers["Authorization"] = "Basic " + base64.b64encode(f"{user[0]}:{user[1]}".encode()).decode()
+    request = urllib.request.Request(f"{url}/api/2.0/mlflow/{path}", headers=headers,
+                                     data=None if body is None else json.dumps(body).encode())
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return response.status
+    except urllib.error.HTTPError as error:
+        return error.code
+
+
+def as_user(monkeypatch, url: str, name: str, password: str) -> None:
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", url)
+    monkeypatch.setenv("MLFLOW_TRACKING_USERNAME", name)
+    monkeypatch.setenv("MLFLOW_TRACKING_PASSWORD", password)
+
+
+def test_the_auth_config_holds_no_password(tmp_path):
+    text = mlflow_users.write_auth_config(tmp_path).read_text()
+    assert "default_permission = READ" in text and f"sqlite:///{tmp_path.resolve() / 'users.db'}" in text
+    assert "password" not in text
+
+
+def test_a_request_without_a_members_credentials_is_refused(auth_server):
+    url, admin_password, _ = auth_server
+    search = "experiments/search?max_results=10"
+    assert status_of(url, search, None) == 401
+    assert status_of(url, search, ("admin", admin_password + "x")) == 401
+    assert status_of(url, search, ("nobody", admin_password)) == 401
+    assert status_of(url, search, ("admin", admin_password)) == 200
+
+
+def test_a_member_logs_the_stages_runs_live_and_a_reader_cannot_create_one(tiny_project, auth_server,  # noqa: F811
+                                                                             monkeypatch, capsys):
+    root, _sqlite = tiny_project
+    url, admin_password, team = auth_server
+    passwords = {"alice": secrets.token_urlsafe(12), "bob": secrets.token_urlsafe(12)}
+    as_user(monkeypatch, url, "admin", admin_password)
+    added = {}
+    for name, role in (("alice", "edit"), ("bob", "read")):
+        monkeypatch.setenv("ELASTIC_CONTEXT_MEMBER_PASSWORD", passwords[name])
+        assert cli_main(["team-user", name, "--role", role]) == 0
+        added[name] = json.loads(capsys.readouterr().out)
+        assert added[name]["username"] == name and passwords[name] not in json.dumps(added[name])
+    assert added["alice"]["edit_on"] == ["real-force-forecasting", "sim-force-forecasting"] and added["bob"]["edit_on"] == []
+
+    from mlflow.tracking import MlflowClient
+    experiment_id = MlflowClient(tracking_uri=url).get_experiment_by_name(stage.EXPERIMENT).experiment_id
+    create = {"experiment_id": experiment_id, "run_name": "by-hand"}
+    assert status_of(url, "runs/create", ("bob", passwords["bob"]), create) == 403  # READ: may not write
+    assert status_of(url, "runs/search", ("bob", passwords["bob"]), {"experiment_ids": [experiment_id]}) == 200
+
+    monkeypatch.delenv("ELASTIC_CONTEXT_MEMBER_PASSWORD")
+    assert cli_main(["team-user", "carol", "--role", "edit"]) == 2  # no password given: one line, nothing created
+    assert "ELASTIC_CONTEXT_MEMBER_PASSWORD: not set" in capsys.readouterr().err
+
+    epochs = 60
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"].update(epochs=epochs, splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0])
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    command = [sys.executable, "-m", "elastic_context.stages.train_real", "--dataset", "dataset.h5", "--metrics-dir",
+               "metrics", "--model-dir", "models", "--results-dir", "results", "--runs-dir", "runs"]  # as DVC runs it
+    env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
+    env.update(MLFLOW_TRACKING_URI=url, MLFLOW_TRACKING_USERNAME="alice", MLFLOW_TRACKING_PASSWORD=passwords["alice"],
+               PYTHONPATH=str(Path(stage.__file__).parents[2]))
+    done = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+
+    client = MlflowClient(tracking_uri=url)  # as the admin
+    (run,) = client.search_runs([experiment_id], filter_string="tags.`mlflow.runName` = 'stitch-mlp-nec1-seed0'")
+    assert run.info.status == "FINISHED"
+    assert len(client.get_metric_history(run.info.run_id, "train/loss")) == epochs  # logged epoch by epoch
+    record = json.loads((root / "runs/stitch/mlp/1/0.json").read_text())
+    assert record["run_id"] == run.info.run_id
+
+    # no password anywhere: the workspace's files, the stage's output, the run's params, tags and artifacts
+    secrets_used = [*passwords.values(), admin_password]
+    texts = [p.read_bytes() for p in root.rglob("*") if p.is_file()]
+    texts += [(done.stdout + done.stderr).encode(), json.dumps({**run.data.params, **run.data.tags}).encode()]
+    downloaded = Path(client.download_artifacts(run.info.run_id, "", str(root.parent / "artifacts-copy")))
+    texts += [p.read_bytes() for p in downloaded.rglob("*") if p.is_file()]
+    for secret in secrets_used:
+        assert not any(secret.encode() in text for text in texts), "a password was written down"
