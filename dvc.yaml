@@ -101,6 +101,7 @@ stages:
       - train_real.ec_curve_beyond
       - train_real.ec_curve_fade_width
       - train_real.calibration_folds
+      - train_real.calibration_contexts
       - train_real.calibrated_splits
       - train_real.calibrated_n_ec
       - train_real.threads
@@ -239,6 +240,7 @@ stages:
       - train_real.n_ec
       - train_real.seeds
       - train_real.calibration_folds
+      - train_real.calibration_contexts
       - train_real.calibrated_splits
       - train_real.calibrated_n_ec
       - pull

@@ -40,6 +40,7 @@ train_real:
   # calibration pulls for force-limited pulling (docs/pulling.md): an inner cross-validation over each
   # calibrated run's training textiles, stratified by stitch (3 folds: each stitch keeps 3 training textiles)
   calibration_folds: 3
+  calibration_contexts: every  # a held-out textile's pulls: every ordered pair of its trials, or its first trial as context only (chosen on seeds 6-11: docs/real_calibration_folds.md)
   calibrated_splits: [stitch]
   calibrated_n_ec: [1, 5]     # the n_EC values the pull stage's real table shows
   threads: 1                  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves

@@ -54,7 +54,7 @@ def _run(task: dict) -> dict:
 
     cfg, textiles = _STATE["cfg"], _STATE["textiles"]
     result = train_and_evaluate(textiles, _STATE["sigma_max"], cfg, task["model"], task["n_ec"], task["seed"],
-                                task["split"], calibration_folds=cfg.calibration_folds)
+                                task["split"], calibration_folds=task["folds"], calibration_contexts=task["contexts"])
     test = pulling.real_pulls(result.forecaster.predict, textiles, result.test_textiles, task["seed"],
                               pulling.forecaster_range(result.forecaster))
     calibration = pulling.stored_calibration({"calibration_pulls": result.calibration}, task["seed"])
@@ -63,10 +63,11 @@ def _run(task: dict) -> dict:
 
 
 def _key(task: dict) -> str:
-    return json.dumps({k: task[k] for k in ("split", "model", "n_ec", "seed")}, sort_keys=True)
+    return json.dumps({k: task[k] for k in ("split", "model", "n_ec", "seed", "folds", "contexts")}, sort_keys=True)
 
 
-def _train_all(tasks: list[dict], out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
+def train_all(tasks: list[dict], out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
+    """Each task's row (`_run`), trained where `out` (JSONL) does not hold it yet, `jobs` at a time."""
     done = [json.loads(line) for line in out.read_text().splitlines()] if out.is_file() else []
     keys = {_key(row) for row in done}
     todo = [t for t in tasks if _key(t) not in keys]
@@ -143,26 +144,29 @@ def main() -> int:
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--dataset", default="data/real/dataset.h5")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--folds", type=int, help="inner folds of the calibration (default train_real.calibration_folds)")
     parser.add_argument("--out", type=Path, default=Path("docs/pulling_real_seeds0-5.md"))
     args = parser.parse_args()
     params = load_params(args.params)
     textiles, meta = read_dataset(Path(args.dataset))
     sigma_max = float(meta["sigma_max"])
-    tasks = [{"split": split, "model": model, "n_ec": n_ec, "seed": seed} for split in args.splits
+    folds, contexts = args.folds or params.train_real.calibration_folds, params.train_real.calibration_contexts
+    tasks = [{"split": split, "model": model, "n_ec": n_ec, "seed": seed, "folds": folds, "contexts": contexts}
+             for split in args.splits
              for model in params.train_real.models for n_ec in args.n_ec for seed in args.seeds]
-    rows = _train_all(tasks, args.out.with_suffix(".jsonl"), args.jobs, args.dataset, args.params)
+    rows = train_all(tasks, args.out.with_suffix(".jsonl"), args.jobs, args.dataset, args.params)
     pull = params.pull
     lines = [f"# Force-limited pulling on real textiles, seeds {args.seeds[0]}–{args.seeds[-1]}", "",
-             f"`python benchmarks/real_pulling.py --seeds {' '.join(map(str, args.seeds))}` (default params; the pull "
-             "stage's rules, docs/pulling.md). Every margin is calibrated per seed; the range guard's rule was fixed "
-             "before any plan was scored.", ""]
+             f"`python benchmarks/real_pulling.py --seeds {' '.join(map(str, args.seeds))}` (default params, "
+             f"{folds} inner folds, calibration contexts `{contexts}`; the pull stage's rules, docs/pulling.md). Every margin is calibrated per seed; the "
+             "range guard's rule was fixed before any plan was scored.", ""]
     declared = {}
     for split in args.splits:
         results = split_results(rows, split, args.n_ec, params, textiles, sigma_max)
         section = pulling.real_markdown(results, args.n_ec, pull.alphas, pull.real_target_violation_rate,
                                         pull.real_target_efficiency,
                                         f"the run's calibration pulls (an inner cross-validation over its training "
-                                        f"textiles, {params.train_real.calibration_folds} folds stratified by stitch; "
+                                        f"textiles, {folds} folds stratified by stitch; "
                                         "for the monotone cubic, its training textiles as they are)")
         lines += [f"## The {split} split", "", *section[2:], "", *guard_table(results, args.n_ec, pull.alphas), ""]
         declared[split] = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model] for n in by_nec}

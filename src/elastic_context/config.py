@@ -112,6 +112,7 @@ class TrainRealConfig(Section):
     # calibration pulls for force-limited pulling (docs/pulling.md): an inner cross-validation over
     # the training textiles of each run of these splits and n_EC values
     calibration_folds: Annotated[int, Strict(), Field(ge=2)] = 3
+    calibration_contexts: Literal["first", "every"] = "every"  # a held-out textile's pulls: first trial as context, or every ordered pair
     calibrated_splits: tuple[RealSplit, ...] = ("stitch",)
     calibrated_n_ec: tuple[Seed, ...] = (1, 5)
     threads: Count = 1  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves

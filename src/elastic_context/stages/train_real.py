@@ -31,13 +31,19 @@ EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_real"]
 DATASET = "data/real/dataset.h5"
 AXES = {"split": "train_real.splits", "model": "train_real.models", "n_ec": "train_real.n_ec",
         "seed": "train_real.seeds"}
-CALIBRATION = ("train_real.calibration_folds", "train_real.calibrated_splits", "train_real.calibrated_n_ec")
+CALIBRATION = ("train_real.calibration_folds", "train_real.calibration_contexts", "train_real.calibrated_splits",
+               "train_real.calibrated_n_ec")
 
 
 def calibration_of(cfg) -> stage_runs.Derived:
-    """Each run's inner folds (0: not calibrated), so that an edit of which runs are calibrated
-    retrains only the runs it adds or removes."""
-    return stage_runs.Derived(CALIBRATION, lambda item: {"calibration_folds": cfg.inner_folds(item["split"], item["n_ec"])})
+    """Each run's inner folds (0: not calibrated) and calibration contexts, so that an edit of the
+    calibration retrains only the calibrated runs, and one of which runs are calibrated only the
+    runs it adds or removes."""
+    def settings(item: dict) -> dict:
+        folds = cfg.inner_folds(item["split"], item["n_ec"])
+        return {"calibration_folds": folds, "calibration_contexts": cfg.calibration_contexts if folds else "first"}
+
+    return stage_runs.Derived(CALIBRATION, settings)
 
 
 SCORED = {"model": "force", "reference": "reference", "pchip_reference": "pchip_reference", "floor": "floor"}

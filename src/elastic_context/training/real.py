@@ -158,20 +158,27 @@ def fit(train: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str
 
 
 def calibration_pulls(train: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int, seed: int,
-                      folds: int, label: str, train_max_relative_strain: float | None = None) -> list[dict]:
+                      folds: int, label: str, train_max_relative_strain: float | None = None,
+                      contexts: str = "first") -> list[dict]:
     """The run's calibration pulls: an inner cross-validation over its training textiles
     (`real_samples.inner_folds`). Each fold's model, trained like the run's own on the other
-    folds' textiles, forecasts each held-out textile's target trials from its context trial, as
-    the run forecasts its test textiles. No test textile enters any of them."""
+    folds' textiles, forecasts each held-out textile's target trials from a context trial:
+    `contexts="first"`, its first trial, as the run forecasts its test textiles; `"every"`, every
+    ordered pair of its trials, as training pairs them (more pulls a textile). No test textile
+    enters any of them."""
     pulls = []
     for index, held in enumerate(rs.inner_folds(train, seed, folds)):
         inner = [t for t in train if t.sample_id not in held]
         forecaster, _ = fit(inner, sigma_max, cfg, model, n_ec, seed, f"{label} inner fold {index + 1}/{folds}",
                             train_max_relative_strain)
         for textile in (t for t in train if t.sample_id in held):
-            context, targets, _ = rs.test_pairs(textile)
-            for target in targets:
-                pulls.append({"textile": textile.sample_id, "trial": target.name, "fold": index,
+            if contexts == "every":
+                pairs = [(c, t) for _, c, t in rs.training_pairs([textile])]
+            else:
+                context, targets, _ = rs.test_pairs(textile)
+                pairs = [(context, target) for target in targets]
+            for context, target in pairs:
+                pulls.append({"textile": textile.sample_id, "trial": f"{context.name} → {target.name}", "fold": index,
                               "strain": target.step_strain.tolist(), "true_n": target.step_force.tolist(),
                               "forecast_n": forecaster.predict(textile, context, target.step_strain).tolist()})
     return pulls
@@ -179,11 +186,13 @@ def calibration_pulls(train: list[Textile], sigma_max: float, cfg: TrainRealConf
 
 def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str, n_ec: int,
                        seed: int, split: str = "stitch", train_max_relative_strain: float | None = None,
-                       calibration_folds: int = 0, on_epoch: EpochSink | None = None) -> RealRunResult:
+                       calibration_folds: int = 0, calibration_contexts: str = "first",
+                       on_epoch: EpochSink | None = None) -> RealRunResult:
     """Split by `split` and `seed`, train `model` for cfg.epochs, evaluate it and the references on the
     unseen textiles, within and beyond the training range. `train_max_relative_strain` trains on
     the curves truncated at that u (the protocol of benchmarks/real_extrapolation.py).
-    `calibration_folds` > 0 also makes the run's calibration pulls (`calibration_pulls`). `on_epoch`
+    `calibration_folds` > 0 also makes the run's calibration pulls (`calibration_pulls`, with
+    `calibration_contexts`). `on_epoch`
     receives each epoch's metrics as it ends (`EpochHistory`)."""
     quiet_lightning()
     train_ids, test_ids = split_for(textiles, split, seed, cfg, sigma_max)
@@ -192,7 +201,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
     label = f"train_real {split} {model} n_ec {n_ec} seed {seed}"
     forecaster, history = fit(train, sigma_max, cfg, model, n_ec, seed, label, train_max_relative_strain, on_epoch)
     calibration = (calibration_pulls(train, sigma_max, cfg, model, n_ec, seed, calibration_folds, label,
-                                     train_max_relative_strain) if calibration_folds else [])
+                                     train_max_relative_strain, calibration_contexts) if calibration_folds else [])
 
     predictions: dict[str, list] = {}
 
