@@ -108,7 +108,9 @@ def split_results(rows: list[dict], split: str, n_ecs, params, textiles, sigma_m
         cubic = pulling.cubic_predictor(n_ec, sigma_max)
         test_ids = {r["seed"]: r["test_textiles"] for r in mine if r["n_ec"] == n_ec}
         test = [p for seed, ids in test_ids.items() for p in pulling.real_pulls(cubic, textiles, ids, seed)]
-        calibration = {seed: pulling.real_pulls(cubic, textiles, train_ids[seed], seed) for seed in test_ids}
+        contexts = {r["contexts"] for r in mine}.pop()
+        calibration = {seed: pulling.reference_calibration(cubic, textiles, train_ids[seed], seed, contexts)
+                       for seed in test_ids}
         results.setdefault(pulling.CUBIC, {})[n_ec] = pulling.evaluate_model(calibration, test, limits, alphas,
                                                                              guard=True)
     return results
@@ -166,8 +168,8 @@ def main() -> int:
         section = pulling.real_markdown(results, args.n_ec, pull.alphas, pull.real_target_violation_rate,
                                         pull.real_target_efficiency,
                                         f"the run's calibration pulls (an inner cross-validation over its training "
-                                        f"textiles, {folds} folds stratified by stitch; "
-                                        "for the monotone cubic, its training textiles as they are)")
+                                        f"textiles, {folds} folds stratified by stitch; for the monotone cubic, its "
+                                        f"training textiles as they are; `{contexts}` contexts)")
         lines += [f"## The {split} split", "", *section[2:], "", *guard_table(results, args.n_ec, pull.alphas), ""]
         declared[split] = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model] for n in by_nec}
                            for model, by_nec in results.items()}

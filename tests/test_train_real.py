@@ -582,3 +582,21 @@ def test_past_its_range_the_plateau_extension_follows_the_base_curve_and_never_f
         np.testing.assert_allclose(force[beyond], np.maximum(cubic[beyond], edge), rtol=1e-5)
         forecaster.module.beyond = "base"  # the base curve itself past the edge: here it falls there
         np.testing.assert_allclose(forecaster.predict(textile, context, strain)[beyond], cubic[beyond], rtol=1e-5)
+
+
+def test_the_cubics_calibration_pulls_are_its_training_textiles_trial_pairs(tiny_project):
+    from elastic_context.data import real_samples as rs
+    from elastic_context.data.real_dataset import read_dataset
+    from elastic_context.reports import pulling
+
+    root, _ = tiny_project
+    textiles, meta = read_dataset(root / "dataset.h5")
+    train_ids, test_ids = rs.split_textiles(textiles, 0, 1)
+    cubic = pulling.cubic_predictor(1, float(meta["sigma_max"]))
+    every = pulling.reference_calibration(cubic, textiles, train_ids, 0, "every")
+    first = pulling.reference_calibration(cubic, textiles, train_ids, 0, "first")
+    trials = {t.sample_id: len(t.trials) for t in textiles}
+    assert len(every) == sum(n * (n - 1) or 1 for i, n in trials.items() if i in train_ids)  # ordered pairs
+    assert len(first) == sum(max(n - 1, 1) for i, n in trials.items() if i in train_ids)
+    named = {p.textile.split(" / ")[0] for p in every + first}
+    assert named == set(train_ids) and not named & set(test_ids)

@@ -85,7 +85,8 @@ def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
         if n_ec > 0:  # the no-learning reference: every training textile calibrates it as it is
             cubic = pulling.cubic_predictor(n_ec, sigma_max)
             test = [p for seed in cfg.seeds for p in pulling.real_pulls(cubic, textiles, test_ids[seed], seed)]
-            calibration = ({seed: pulling.real_pulls(cubic, textiles, train_ids[seed], seed) for seed in cfg.seeds}
+            calibration = ({seed: pulling.reference_calibration(cubic, textiles, train_ids[seed], seed,
+                                                                 cfg.calibration_contexts) for seed in cfg.seeds}
                            if calibrated else {})
             results.setdefault(pulling.CUBIC, {})[n_ec] = pulling.evaluate_model(
                 calibration, test, limits, alphas if calibrated else [], guard=True)
@@ -96,7 +97,9 @@ def real_calibration_sources(params) -> str:
     cfg = params.train_real
     return (f"the run's calibration pulls: for the learned models an inner cross-validation over its training "
             f"textiles ({cfg.calibration_folds} folds stratified by stitch, each held-out textile forecast by a model "
-            "trained like the run's on the others), for the monotone cubic every training textile as it is (no fit)")
+            "trained like the run's on the others), for the monotone cubic every training textile as it is (no fit); "
+            + ("every ordered pair of a textile's trials is a pull" if cfg.calibration_contexts == "every"
+               else "a textile's first trial is the context of its pulls"))
 
 
 def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
