@@ -11,6 +11,7 @@ stages:
     deps:
       - src/elastic_context/stages/simulate.py
       - src/elastic_context/stages/entry.py
+      - src/elastic_context/cluster_tls.py
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/ec.py
@@ -65,6 +66,7 @@ stages:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
       - src/elastic_context/stages/entry.py
+      - src/elastic_context/cluster_tls.py
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/real_dataset.py
@@ -128,6 +130,7 @@ stages:
       - data/sim/episodes
       - src/elastic_context/stages/train_sim.py
       - src/elastic_context/stages/entry.py
+      - src/elastic_context/cluster_tls.py
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/sim_graphs.py

@@ -34,7 +34,7 @@ train_real:
   test_per_stitch: 1
   splits: [stitch, stretch]   # stitch: one textile per stitch pattern held out per seed; stretch: the stretchiest held out (docs/data.md)
   stretch_test_textiles: 4    # the stretch split's unseen textiles: those whose test trials reach the largest u = ε/ε(σ_max)
-  ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen: docs/real_extrapolation_selection.md)
+  ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen with ec_curve_beyond: docs/real_extrapolation_worst_case.md)
   ec_curve_beyond: base       # ec_curve's correction past its training range: free, hold (its value at the edge), fade (to zero) or base (none: the forecast is its no-learning base there; chosen for its worst case: docs/real_extrapolation_worst_case.md)
   ec_curve_fade_width: 0.1    # in u, the width over which `fade` takes the correction to zero
   # calibration pulls for force-limited pulling (docs/pulling.md): an inner cross-validation over each

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from elastic_context import compute
+from elastic_context import cluster_tls, compute
 from elastic_context.errors import ComputeError
 from elastic_context.sim import storage
 from elastic_context.sim.dataset import simulate_all
@@ -33,27 +33,38 @@ pytestmark = pytest.mark.slow
 
 
 class LocalCluster:
-    """`dask scheduler` and `dask worker` processes on 127.0.0.1 (no nanny: a killed worker stays dead)."""
+    """`dask scheduler` and `dask worker` processes on 127.0.0.1 (no nanny: a killed worker stays dead);
+    with `certificates` (cluster_tls.write_certificates' directory), over mutual TLS."""
 
-    def __init__(self, directory: Path):
-        self.directory = directory
-        self.address = f"tcp://127.0.0.1:{free_port()}"
+    def __init__(self, directory: Path, certificates: Path | None = None):
+        self.directory, self.certificates = directory, certificates
+        self.address = f"{'tls' if certificates else 'tcp'}://127.0.0.1:{free_port()}"
         self.environment = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
         self.environment.pop(compute.SCHEDULER_ENV, None)
         self.processes: dict = {}  # name → Popen
+
+    def _tls(self, role: str) -> list[str]:
+        if self.certificates is None:
+            return []
+        return ["--tls-ca-file", str(self.certificates / "ca.pem"), "--tls-cert", str(self.certificates / f"{role}.pem"),
+                "--tls-key", str(self.certificates / f"{role}-key.pem")]
 
     def _start(self, name: str, *arguments: str) -> None:
         self.processes[name] = start([str(DASK), *arguments], self.directory / f"{name}.log", env=self.environment)
 
     def start(self, workers: int) -> "LocalCluster":
         port = self.address.rsplit(":", 1)[1]
-        self._start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard")
+        protocol = ["--protocol", "tls"] if self.certificates else []
+        self._start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", port, *protocol, "--no-dashboard",
+                    *self._tls("scheduler"))
         for index in range(workers):
             self._start(f"worker{index}", "worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                        "--name", f"worker{index}", "--local-directory", str(self.directory / f"worker{index}"))
+                        "--name", f"worker{index}", "--local-directory", str(self.directory / f"worker{index}"),
+                        *self._tls("worker"))
         from distributed import Client
 
-        with Client(self.address, timeout=60) as client:
+        security = None if self.certificates is None else cluster_tls.security(self.certificates)
+        with Client(self.address, timeout=60, security=security) as client:
             client.wait_for_workers(workers, timeout=60)
         return self
 
@@ -142,3 +153,50 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(compute, "CONNECT_TIMEOUT_S", 2)
     with pytest.raises(ComputeError, match=f"ELASTIC_CONTEXT_SCHEDULER={address}: no Dask scheduler reachable"):
         simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
+
+
+@pytest.fixture()
+def tls_cluster(tmp_path, monkeypatch):
+    certificates = tmp_path / "certs"
+    cluster_tls.write_certificates(certificates)
+    running = LocalCluster(tmp_path, certificates).start(workers=2)
+    monkeypatch.setenv(compute.SCHEDULER_ENV, running.address)
+    monkeypatch.setenv(cluster_tls.TLS_DIR_ENV, str(certificates))
+    yield running
+    running.stop()
+
+
+def test_over_mutual_tls_textiles_run_bit_identically_and_other_clients_are_refused(tls_cluster, local_episodes,
+                                                                                   tmp_path, capsys):
+    from distributed import Client
+
+    run = simulate_all(KS, TINY, tmp_path / "episodes", workers=1)
+    assert not run.failures and f"on Dask scheduler {tls_cluster.address} (2 workers)" in capsys.readouterr().out
+    assert_same_episodes(tmp_path / "episodes", local_episodes)
+
+    port = tls_cluster.address.rsplit(":", 1)[1]
+    with pytest.raises((OSError, TimeoutError)):  # plain TCP to the TLS scheduler: no handshake, no client
+        Client(f"tcp://127.0.0.1:{port}", timeout=5)
+    stranger = tmp_path / "other-ca"
+    cluster_tls.write_certificates(stranger)  # a client whose certificate another CA signed
+    with pytest.raises((OSError, TimeoutError)):
+        Client(tls_cluster.address, timeout=5, security=cluster_tls.security(stranger))
+    from distributed.security import Security
+
+    trusting = Security(tls_ca_file=str(tls_cluster.certificates / "ca.pem"), tls_client_cert=str(stranger / "client.pem"),
+                        tls_client_key=str(stranger / "client-key.pem"), require_encryption=True)
+    with pytest.raises((OSError, TimeoutError)):  # it trusts the scheduler, but the scheduler does not trust it
+        Client(tls_cluster.address, timeout=5, security=trusting)
+    with Client(tls_cluster.address, timeout=20, security=cluster_tls.security(tls_cluster.certificates)) as client:
+        assert len(client.scheduler_info()["workers"]) == 2  # the cluster still serves its own clients
+
+
+def test_a_tls_scheduler_without_the_certificates_is_one_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv(compute.SCHEDULER_ENV, f"tls://127.0.0.1:{free_port()}")
+    monkeypatch.delenv(cluster_tls.TLS_DIR_ENV, raising=False)
+    with pytest.raises(ComputeError, match="ELASTIC_CONTEXT_TLS_DIR: not set"):
+        simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
+    monkeypatch.setenv(cluster_tls.TLS_DIR_ENV, str(tmp_path / "nothing"))
+    with pytest.raises(ComputeError, match="missing .*ca.pem"):
+        simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
+    assert not list((tmp_path / "episodes").glob("*.h5"))

@@ -12,7 +12,7 @@ LAYERS = (
     {"stages", "cli", "__main__"},
     {"training", "reports", "plots"},
     {"data", "sim"},
-    {"models", "ec", "planning", "io", "config", "errors", "compute", "tracking", "mlflow_users"},
+    {"models", "ec", "planning", "io", "config", "errors", "compute", "tracking", "mlflow_users", "cluster_tls"},
 )
 SIMULATOR = {"elastic_context/sim/scene.py", "elastic_context/sim/episode.py"}
 

@@ -14,12 +14,12 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-import yaml
 
 from elastic_context import mlflow_users
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_real as stage
 from servers import free_port, start, stop, wait_until_healthy
+from test_mlflow_server import one_run_stage_command
 from test_train_real import tiny_project  # noqa: F401  (the fixture)
 
 MLFLOW = Path(sys.executable).parent / "mlflow"
@@ -106,11 +106,7 @@ def test_a_member_logs_the_stages_runs_live_and_a_reader_cannot_create_one(tiny_
     assert "ELASTIC_CONTEXT_MEMBER_PASSWORD: not set" in capsys.readouterr().err
 
     epochs = 60
-    params = yaml.safe_load((root / "params.yaml").read_text())
-    params["train_real"].update(epochs=epochs, splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0])
-    (root / "params.yaml").write_text(yaml.safe_dump(params))
-    command = [sys.executable, "-m", "elastic_context.stages.train_real", "--dataset", "dataset.h5", "--metrics-dir",
-               "metrics", "--model-dir", "models", "--results-dir", "results", "--runs-dir", "runs"]  # as DVC runs it
+    command = one_run_stage_command(root, epochs)
     env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
     env.update(MLFLOW_TRACKING_URI=url, MLFLOW_TRACKING_USERNAME="alice", MLFLOW_TRACKING_PASSWORD=passwords["alice"],
                PYTHONPATH=str(Path(stage.__file__).parents[2]))

@@ -84,15 +84,21 @@ def epochs_logged_while_running(url: str, experiment_id: str) -> list[int]:
             for run in runs.get("runs", [])]
 
 
+def one_run_stage_command(root: Path, epochs: int) -> list[str]:
+    """The train_real stage's command as DVC runs it, in the tiny project with its params cut to one
+    run (stitch, mlp, n_EC 1, seed 0) of `epochs` epochs."""
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"].update(epochs=epochs, splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0])
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    return [sys.executable, "-m", "elastic_context.stages.train_real", "--dataset", "dataset.h5", "--metrics-dir",
+            "metrics", "--model-dir", "models", "--results-dir", "results", "--runs-dir", "runs"]
+
+
 def test_while_a_run_trains_the_server_lists_it_running_with_its_epochs_so_far(tiny_project, mlflow_server):  # noqa: F811
     root, _sqlite = tiny_project
     url, _ = mlflow_server
     epochs = 400
-    params = yaml.safe_load((root / "params.yaml").read_text())
-    params["train_real"].update(epochs=epochs, splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0])
-    (root / "params.yaml").write_text(yaml.safe_dump(params))
-    command = [sys.executable, "-m", "elastic_context.stages.train_real", "--dataset", "dataset.h5", "--metrics-dir",
-               "metrics", "--model-dir", "models", "--results-dir", "results", "--runs-dir", "runs"]  # as DVC runs it
+    command = one_run_stage_command(root, epochs)
     env = {**os.environ, "MLFLOW_TRACKING_URI": url, "PYTHONPATH": str(Path(stage.__file__).parents[2])}
     process = subprocess.Popen(command, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     seen = []

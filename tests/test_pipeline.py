@@ -21,7 +21,7 @@ import pytest
 import yaml
 from mlflow.tracking import MlflowClient
 
-from elastic_context import compute
+from elastic_context import cluster_tls, compute
 from elastic_context.config import profile_params
 from elastic_context.sim import storage
 from servers import free_port, start, stop, wait_until_healthy
@@ -539,9 +539,11 @@ def documented_cluster_steps() -> list[str]:
     return [line.split("  #")[0].strip() for line in block.splitlines() if line.strip() and not line.startswith("#")]
 
 
-def on_this_machine(step: str, port: int) -> str:
-    """A docs/cluster.md step for a one-machine cluster: the head node is 127.0.0.1, 2 workers."""
-    step = step.replace("--host 0.0.0.0", "--host 127.0.0.1").replace("tcp://head:", "tcp://127.0.0.1:")
+def on_this_machine(step: str, port: int, certificates: Path) -> str:
+    """A docs/cluster.md step for a one-machine cluster: the head node is 127.0.0.1, 2 workers, the
+    certificates in `certificates`."""
+    step = step.replace("--host 0.0.0.0", "--host 127.0.0.1").replace("--host head", "--host 127.0.0.1")
+    step = step.replace("tls://head:", "tls://127.0.0.1:").replace("~/.cache/elastic-context/tls", str(certificates))
     return re.sub(r"--nworkers \d+", "--nworkers 2", step.replace("8786", str(port)))
 
 
@@ -565,21 +567,25 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     commit(copy, "the tiny profile, trained on a cluster")
 
     steps = documented_cluster_steps()
-    assert [step.split()[:2] for step in steps[:2]] == [["dask", "scheduler"], ["PYTHONPATH=src", ".venv/bin/dask"]]
-    assert steps[2].startswith(f"export {compute.SCHEDULER_ENV}=") and steps[3:] == ["make repro"]
-    port = free_port()
+    assert steps[0].startswith(".venv/bin/elastic-context cluster-certs ")
+    assert [step.split()[:2] for step in steps[1:3]] == [["dask", "scheduler"], ["PYTHONPATH=src", ".venv/bin/dask"]]
+    assert steps[3].startswith("export ") and steps[4:] == ["make repro"]
+    port, certificates = free_port(), tmp_path / "tls"
     env = environment(copy)
     env.pop(compute.SCHEDULER_ENV, None)
-    processes = [start(["bash", "-c", on_this_machine(step, port)], tmp_path / f"{name}.log", cwd=copy, env=env)
-                 for name, step in (("scheduler", steps[0]), ("workers", steps[1]))]
+    subprocess.run(["bash", "-c", on_this_machine(steps[0], port, certificates)], cwd=copy, env=env, check=True)
+    processes = [start(["bash", "-c", on_this_machine(step, port, certificates)], tmp_path / f"{name}.log", cwd=copy,
+                       env=env) for name, step in (("scheduler", steps[1]), ("workers", steps[2]))]
     try:
-        name, value = on_this_machine(steps[2], port).removeprefix("export ").split("=", 1)
+        exported = dict(pair.split("=", 1) for pair in on_this_machine(steps[3], port, certificates).split()[1:])
+        value = exported[compute.SCHEDULER_ENV]
+        assert value.startswith("tls://") and exported[cluster_tls.TLS_DIR_ENV] == str(certificates)
         from distributed import Client
 
-        with Client(value, timeout=60) as client:
+        with Client(value, timeout=60, security=cluster_tls.security(certificates)) as client:
             client.wait_for_workers(2, timeout=90)
         # the install stamp is the venv's, which this test shares (`make` checks it, here unchanged)
-        completed = subprocess.run(["make", "repro", "STAMP="], cwd=copy, env={**env, name: value}, capture_output=True,
+        completed = subprocess.run(["make", "repro", "STAMP="], cwd=copy, env={**env, **exported}, capture_output=True,
                                    text=True, timeout=900)
         log = completed.stdout + completed.stderr
         assert completed.returncode == 0, log[-4000:]
@@ -612,6 +618,6 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     runs = [run for experiment in ("sim-force-forecasting", "real-force-forecasting")
             for run in client.search_runs([client.get_experiment_by_name(experiment).experiment_id])]
     workers = {run.data.tags["ran_on"] for run in runs}
-    assert len(runs) == 8 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tcp://127.0.0.1:") for w in workers)
+    assert len(runs) == 8 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tls://127.0.0.1:") for w in workers)
     assert all(0 < run.info.end_time - run.info.start_time for run in runs)
     assert {record["run_id"] for record in records} == {run.info.run_id for run in runs}  # opened on the workers

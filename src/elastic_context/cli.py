@@ -451,6 +451,14 @@ def _cmd_team_user(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_cluster_certs(args: argparse.Namespace) -> int:
+    from elastic_context import cluster_tls
+
+    for path in cluster_tls.write_certificates(Path(args.directory), args.host).values():
+        print(path)
+    return 0
+
+
 def _cmd_team_auth_config(args: argparse.Namespace) -> int:
     from elastic_context import mlflow_users
 
@@ -588,6 +596,12 @@ def build_parser() -> argparse.ArgumentParser:
                                                                "server into DIR (outside git)")
     auth_config.add_argument("directory")
     auth_config.set_defaults(handler=_cmd_team_auth_config)
+    certs = commands.add_parser("cluster-certs", help="write a CA and the Dask scheduler's, workers' and client's "
+                                                      "TLS certificates into DIR (outside git; docs/cluster.md)")
+    certs.add_argument("directory")
+    certs.add_argument("--host", action="append", help="a name or IP the scheduler and workers are reached at "
+                                                       "(repeatable; default: 127.0.0.1, localhost, this machine)")
+    certs.set_defaults(handler=_cmd_cluster_certs)
 
     ui_urls = commands.add_parser("ui-urls", help="the project's experiments in the MLflow UI's model-training view")
     ui_urls.add_argument("--base-url", default="http://127.0.0.1:5000", help="where the UI is served")

@@ -9,6 +9,8 @@ outputs on either.
   cluster's; the stage's worker count is not used). Workers must run this project's code: start
   them from the same checkout and environment (README, "Running on a cluster"); a worker running
   other simulator code is refused (`code_digest`).
+- `tls://host:8786`: the same over mutual TLS, with the client certificate of
+  `ELASTIC_CONTEXT_TLS_DIR` (`cluster_tls`).
 
 Both are `concurrent.futures`-style executors: `submit(fn, *args)` → future, `as_completed`,
 `future.result()`. A Dask task whose worker dies is rerun on another worker by the scheduler.
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from elastic_context import cluster_tls
 from elastic_context.errors import ComputeError
 
 SCHEDULER_ENV = "ELASTIC_CONTEXT_SCHEDULER"
@@ -90,8 +93,9 @@ def executor(workers: int) -> Iterator[Executor]:
     from distributed import Client
     from distributed import as_completed as dask_as_completed
 
+    security = cluster_tls.security() if address.startswith("tls://") else None
     try:
-        client = Client(address, timeout=CONNECT_TIMEOUT_S)
+        client = Client(address, timeout=CONNECT_TIMEOUT_S, security=security)
     except (OSError, TimeoutError) as error:
         raise ComputeError(f"{SCHEDULER_ENV}={address}: no Dask scheduler reachable ({error})") from None
     with client:
