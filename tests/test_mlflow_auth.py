@@ -9,11 +9,13 @@ import os
 import secrets
 import subprocess
 import sys
+import time
 import urllib.error
 import urllib.request
 from pathlib import Path
 
 import pytest
+import yaml
 
 from elastic_context import mlflow_users
 from elastic_context.cli import main as cli_main
@@ -127,4 +129,65 @@ def test_a_member_logs_the_stages_runs_live_and_a_reader_cannot_create_one(tiny_
     downloaded = Path(client.download_artifacts(run.info.run_id, "", str(root.parent / "artifacts-copy")))
     texts += [p.read_bytes() for p in downloaded.rglob("*") if p.is_file()]
     for secret in secrets_used:
+        assert not any(secret.encode() in text for text in texts), "a password was written down"
+
+
+def git_dvc(root: Path, env: dict, *command: str) -> str:
+    done = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, f"{' '.join(command)}:\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
+    return done.stdout + done.stderr
+
+
+def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(tiny_project, auth_server,  # noqa: F811
+                                                                               monkeypatch):
+    """The README's path through DVC's queue (`dvc exp run --queue`, `dvc queue start`), the member's
+    credentials in the environment only: dvc.lock, the queue's logs, git and the run hold no password."""
+    root, _sqlite = tiny_project
+    url, admin_password, _team = auth_server
+    password = secrets.token_urlsafe(12)
+    as_user(monkeypatch, url, "admin", admin_password)
+    mlflow_users.add_member(url, "alice", password, "edit")
+
+    command = one_run_stage_command(root, epochs=5)
+    command[:1] = ["PYTHONPATH=" + str(Path(stage.__file__).parents[2]), "python"]  # as dvc.yaml spells it
+    stage_spec = {"cmd": " ".join(command), "deps": ["dataset.h5"], "params": ["train_real"],
+                  "outs": [{p: {"persist": True}} for p in ("models", "results", "runs")],
+                  "metrics": [{"metrics": {"cache": False}}]}
+    (root / "dvc.yaml").write_text(yaml.safe_dump({"stages": {"train_real": stage_spec}}))
+    (root / ".gitignore").write_text("mlflow.db\nartifacts-copy/\n")
+    env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
+    env.update(PATH=f"{MLFLOW.parent}{os.pathsep}{env.get('PATH', '')}", MLFLOW_TRACKING_URI=url,
+               MLFLOW_TRACKING_USERNAME="alice", MLFLOW_TRACKING_PASSWORD=password, GIT_AUTHOR_NAME="t",
+               GIT_AUTHOR_EMAIL="t@example.com", GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com")
+    env.pop("DVC_EXP_NAME", None)
+    git_dvc(root, env, "git", "init", "-q", "-b", "main")
+    git_dvc(root, env, "dvc", "init", "-q")
+    git_dvc(root, env, "git", "add", "-A")
+    git_dvc(root, env, "git", "commit", "-q", "-m", "one train_real run")
+
+    git_dvc(root, env, "dvc", "exp", "run", "--queue", "-n", "member-run", "-S", "train_real.epochs=6")
+    logs = git_dvc(root, env, "dvc", "queue", "start", "-j", "1")
+    deadline = time.monotonic() + 300
+    status = git_dvc(root, env, "dvc", "queue", "status")
+    while "Running" in status or "Queued" in status:
+        assert time.monotonic() < deadline, status
+        time.sleep(2)
+        status = git_dvc(root, env, "dvc", "queue", "status")
+    logs += git_dvc(root, env, "dvc", "queue", "logs", "member-run")
+    assert "Success" in status, status + logs[-3000:]
+    git_dvc(root, env, "dvc", "exp", "apply", "member-run")  # the experiment's dvc.lock and outputs, here
+    assert "train_real" in (root / "dvc.lock").read_text()
+
+    from mlflow.tracking import MlflowClient
+    client = MlflowClient(tracking_uri=url)  # as the admin
+    experiment_id = client.get_experiment_by_name(stage.EXPERIMENT).experiment_id
+    (run,) = client.search_runs([experiment_id], filter_string="tags.dvc_exp_name = 'member-run'")
+    assert run.info.status == "FINISHED" and run.data.params["epochs"] == "6"
+
+    history = git_dvc(root, env, "git", "log", "--all", "-p", "--no-color")
+    assert "refs/exps" in git_dvc(root, env, "git", "for-each-ref")  # the experiment's commit is in git
+    texts = [p.read_bytes() for p in root.rglob("*") if p.is_file()]  # dvc.lock, .dvc/tmp's queue logs
+    texts += [logs.encode(), history.encode(), json.dumps({**run.data.params, **run.data.tags}).encode()]
+    assert any(b"member-run" in text for text in texts[:-3])  # the queue's own files are among them
+    for secret in (password, admin_password):
         assert not any(secret.encode() in text for text in texts), "a password was written down"
