@@ -4,6 +4,7 @@ filled, an experiment's page from `elastic-context ui-urls` rendered by headless
 
 from __future__ import annotations
 
+import asyncio
 import html
 import re
 import shutil
@@ -14,6 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from browser import Browser
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_sim as stage
 from servers import free_port, start, stop, wait_until_healthy
@@ -66,3 +68,38 @@ def test_an_experiment_opens_on_its_training_runs_and_metric_charts(mlflow_ui, t
     assert "Send your first trace" not in text  # not the GenAI onboarding page
     assert "baseline-seed0" in text and "ec1-seed0" in text  # every run is listed
     assert "test/force_mse_mean" in text  # a chart of the metric Table I is made of
+
+
+def test_from_the_front_page_one_click_on_model_training_opens_experiments_on_their_runs(mlflow_ui, tmp_path):
+    """The README's plain path: the front page, then an experiment. MLflow 3.18 opens it on GenAI's
+    trace onboarding until the sidebar's workflow switch says Model training; the browser keeps that."""
+    base, _ = mlflow_ui
+    profile = tmp_path / "chromium-profile"
+
+    async def front_page_then_experiment(browser: Browser, switch: bool, expect_runs: bool) -> tuple[str, str]:
+        await browser.open(f"{base}/")
+        await browser.wait_for_text("sim-force-forecasting")
+        if switch:
+            await browser.click("Model training", selector="[role=button]")
+        await browser.click("sim-force-forecasting", selector="a")
+        text = await browser.wait_for_text("ec1-seed0" if expect_runs else "Send your first trace")
+        return text, await browser.location()
+
+    async def scenario() -> list[tuple[str, str]]:
+        visits = []
+        # as shipped; the click; the browser quit and reopened, no click
+        for switch, expect_runs in ((False, False), (True, True), (False, True)):
+            browser = Browser(profile)
+            try:
+                await browser.connect()
+                visits.append(await front_page_then_experiment(browser, switch, expect_runs))
+            finally:
+                await browser.close()
+        return visits
+
+    (shipped, _), (clicked, clicked_at), (later, later_at) = asyncio.run(scenario())
+    assert "ec1-seed0" not in shipped  # MLflow's own default: the GenAI onboarding, no runs
+    for text, location in ((clicked, clicked_at), (later, later_at)):
+        assert "/experiments/" in location and "/runs" in location and "workflowType=machine_learning" in location
+        assert "Send your first trace" not in text
+        assert "baseline-seed0" in text and "ec1-seed0" in text  # the runs table
