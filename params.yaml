@@ -109,7 +109,7 @@ train_sim:
   accelerator: cpu            # or cuda (eager PyTorch on the GPU; the fused kernels are CPU code)
 
 pull:
-  alphas: [0.05, 0.1]         # target violation rates of the calibrated margin (split conformal)
+  alphas: [0.05, 0.1]         # target violation rates of the calibrated margins (conformal; docs/pulling.md)
   limit_percentiles: [25.0, 50.0, 75.0]  # force limits: percentiles of each seed's training textiles' force at the pull's end
   sim_limits_n: [2.0, 4.0]    # and fixed limits [N] for the simulated textiles
   real_n_ec_shown: [1, 5]     # n_EC values of the real-textile table

@@ -10,6 +10,7 @@ import pytest
 from elastic_context.cli import main as cli_main
 from elastic_context.config import RealConfig
 from elastic_context.data import real
+from elastic_context.data import real_records
 from elastic_context.data import real_samples as rs
 from elastic_context.data.real_dataset import read_dataset, write_dataset
 from elastic_context.errors import DataError
@@ -235,3 +236,18 @@ def test_a_file_with_only_the_conditioning_stretch_names_the_flag_that_keeps_it(
     assert code == 2 and error.count("\n") == 1
     assert "video1: conditioning first stretch" in error and "--keep-conditioning" in error
     assert "real.exclude_conditioning: false" in error
+
+
+def test_calibration_pairs_are_every_ordered_trial_pair_or_the_first_trial_as_context():
+    def trial(name):
+        return real_records.Trial(name, 0.1, 0, np.zeros(2), np.zeros(2), {}, np.zeros(2), np.zeros(2))
+
+    def names(pairs):
+        return [(c.name, t.name) for c, t in pairs]
+
+    three = real_records.Textile("s", "yarn", "stitch", "X", 0.05, (trial("a"), trial("b"), trial("c")))
+    assert names(rs.calibration_pairs(three, "every")) == [("a", "b"), ("a", "c"), ("b", "a"), ("b", "c"),
+                                                            ("c", "a"), ("c", "b")]
+    assert names(rs.calibration_pairs(three, "first")) == [("a", "b"), ("a", "c")]
+    one = real_records.Textile("s", "yarn", "stitch", "X", 0.05, (trial("a"),))
+    assert names(rs.calibration_pairs(one, "every")) == names(rs.calibration_pairs(one, "first")) == [("a", "a")]

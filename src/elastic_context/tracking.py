@@ -21,8 +21,9 @@ metrics, or FAILED with the error (KILLED on an interrupt). A run whose process 
 outright cannot end itself: the next run of the same name marks it KILLED, where its process is
 provably gone (same host, pid no longer alive).
 
-The UI: experiments carry `mlflow.experimentKind = custom_model_development`, so MLflow 3 opens
-them on the runs table and metric charts of model training (not on its GenAI trace pages).
+The UI: experiments carry `mlflow.experimentKind = custom_model_development`, the kind that MLflow
+3 UIs without the sidebar's GenAI / Model training switch open on the runs table of model training;
+MLflow 3.18 picks the view by that switch alone (docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -107,7 +108,7 @@ def provenance_tags() -> dict[str, str]:
 STAGE_EXPERIMENTS = {"train_sim": "sim-force-forecasting", "train_real": "real-force-forecasting"}
 
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
-EXPERIMENT_KIND = "custom_model_development"  # MLflow 3's UI: the model-training view, not GenAI traces
+EXPERIMENT_KIND = "custom_model_development"  # the model-training kind, not GenAI
 
 
 def now_ms() -> int:

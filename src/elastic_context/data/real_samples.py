@@ -177,6 +177,16 @@ def test_pairs(textile: Textile) -> tuple[Trial, list[Trial], bool]:
     return (context, targets, False) if targets else (context, [context], True)
 
 
+def calibration_pairs(textile: Textile, contexts: str) -> list[tuple[Trial, Trial]]:
+    """A calibration textile's (context, target) trial pairs: every ordered pair of its trials
+    (`contexts="every"`), as training pairs them, or its first trial as the context of each other
+    (`"first"`), as a test textile is forecast."""
+    if contexts == "every":
+        return [(context, target) for _, context, target in training_pairs([textile])]
+    context, targets, _ = test_pairs(textile)
+    return [(context, target) for target in targets]
+
+
 def extrapolating_interp(x: np.ndarray, xp: np.ndarray, fp: np.ndarray, tail_fraction: float = 0.1) -> np.ndarray:
     """Linear interpolation that continues past xp[-1] with the slope of the curve's last tail."""
     x = np.asarray(x, dtype=float)

@@ -214,13 +214,11 @@ def reference_calibration(predict, textiles, train_ids, seed: int, contexts: str
     """A no-learning reference's calibration pulls: the seed's training textiles as they are, each
     pull a (context, target) pair of one textile's trials, the same pairs a learned run's
     calibration makes of its held-out textiles (`training.real.calibration_pulls`): every ordered
-    pair (`contexts="every"`) or the first trial as context ("first")."""
-    if contexts == "first":
-        return real_pulls(predict, textiles, train_ids, seed)
+    pair (`contexts="every"`) or the first trial as context ("first"): `real_samples.calibration_pairs`."""
     by_id = {t.sample_id: t for t in textiles}
     return [Pull(seed, f"{textile.sample_id} / {context.name} → {target.name}", target.step_strain,
                  np.asarray(predict(textile, context, target.step_strain), dtype=float), target.step_force)
-            for textile, context, target in rs.training_pairs([by_id[i] for i in train_ids])]
+            for textile in (by_id[i] for i in train_ids) for context, target in rs.calibration_pairs(textile, contexts)]
 
 
 def reach_of(u: np.ndarray, u_max: float) -> int:

@@ -141,7 +141,8 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
              "How far may a robot pull an unseen textile so that the force stays under a limit F_lim? The plan stops "
              "at the last action whose forecast force, and every one before it, stays ≤ F_lim − δ; the truth "
              "decides: a *violation* when a true force at or before the stop exceeds F_lim, else the *efficiency* "
-             "a*/a_opt against the furthest safe stop. δ is a split-conformal margin (docs/pulling.md).", "",
+             "a*/a_opt against the furthest safe stop. δ is a conformal margin: cross-conformal on the simulated "
+             "textiles, split conformal over an inner cross-validation on the real ones (docs/pulling.md).", "",
              "In a paragraph (the README's):", "",
              pulling.readme_paragraph(sim, real, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
                                       pull.real_n_ec_shown, pull.real_target_violation_rate,

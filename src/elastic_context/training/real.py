@@ -172,12 +172,7 @@ def calibration_pulls(train: list[Textile], sigma_max: float, cfg: TrainRealConf
         forecaster, _ = fit(inner, sigma_max, cfg, model, n_ec, seed, f"{label} inner fold {index + 1}/{folds}",
                             train_max_relative_strain)
         for textile in (t for t in train if t.sample_id in held):
-            if contexts == "every":
-                pairs = [(c, t) for _, c, t in rs.training_pairs([textile])]
-            else:
-                context, targets, _ = rs.test_pairs(textile)
-                pairs = [(context, target) for target in targets]
-            for context, target in pairs:
+            for context, target in rs.calibration_pairs(textile, contexts):
                 pulls.append({"textile": textile.sample_id, "trial": f"{context.name} → {target.name}", "fold": index,
                               "strain": target.step_strain.tolist(), "true_n": target.step_force.tolist(),
                               "forecast_n": forecaster.predict(textile, context, target.step_strain).tolist()})
