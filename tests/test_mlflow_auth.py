@@ -30,16 +30,16 @@ CREDENTIALS = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKI
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture()
-def auth_server(tmp_path):
-    """(url, admin password, server directory) of a basic-auth server started as `make team-server` does."""
-    port, team = free_port(), tmp_path / "team"
-    team.mkdir()
+@pytest.fixture(scope="module")
+def auth_server(tmp_path_factory):
+    """(url, admin password, server directory) of a basic-auth server started as `make team-server`
+    does, shared by this module's tests (each adds members of its own names)."""
+    port, team = free_port(), tmp_path_factory.mktemp("team")
     admin_password = secrets.token_urlsafe(12)
     env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
     env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=admin_password,
                MLFLOW_AUTH_CONFIG_PATH=str(mlflow_users.write_auth_config(team)))
-    log = tmp_path / "mlflow-auth-server.log"
+    log = team / "mlflow-auth-server.log"
     process = start([str(MLFLOW), "server", "--app-name", "basic-auth", "--host", "127.0.0.1", "--port", str(port),
                      "--workers", "1", "--backend-store-uri", f"sqlite:///{team / 'mlflow.db'}",
                      "--artifacts-destination", str(team / "artifacts"), "--serve-artifacts"], log, cwd=team, env=env)
@@ -146,7 +146,7 @@ def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(ti
     url, admin_password, _team = auth_server
     password = secrets.token_urlsafe(12)
     as_user(monkeypatch, url, "admin", admin_password)
-    mlflow_users.add_member(url, "alice", password, "edit")
+    mlflow_users.add_member(url, "dana", password, "edit")
 
     command = one_run_stage_command(root, epochs=5)
     command[:1] = ["PYTHONPATH=" + str(Path(stage.__file__).parents[2]), "python"]  # as dvc.yaml spells it
@@ -157,7 +157,7 @@ def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(ti
     (root / ".gitignore").write_text("mlflow.db\nartifacts-copy/\n")
     env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
     env.update(PATH=f"{MLFLOW.parent}{os.pathsep}{env.get('PATH', '')}", MLFLOW_TRACKING_URI=url,
-               MLFLOW_TRACKING_USERNAME="alice", MLFLOW_TRACKING_PASSWORD=password, GIT_AUTHOR_NAME="t",
+               MLFLOW_TRACKING_USERNAME="dana", MLFLOW_TRACKING_PASSWORD=password, GIT_AUTHOR_NAME="t",
                GIT_AUTHOR_EMAIL="t@example.com", GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com")
     env.pop("DVC_EXP_NAME", None)
     git_dvc(root, env, "git", "init", "-q", "-b", "main")

@@ -19,7 +19,7 @@ from browser import Browser
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_sim as stage
 from servers import free_port, start, stop, wait_until_healthy
-from test_train_sim import episodes  # noqa: F401  (the fixture)
+from test_train_sim import write_fake_episodes
 
 MLFLOW = Path(sys.executable).parent / "mlflow"
 
@@ -38,18 +38,22 @@ def rendered_text(url: str, profile: Path) -> str:
     return html.unescape(re.sub(r"<[^>]+>", "\n", body))
 
 
-@pytest.fixture()
-def mlflow_ui(tmp_path, episodes, monkeypatch):  # noqa: F811
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3,
-                                                                         "val_textiles": 1, "variants": ["baseline", "ec1"],
-                                                                         "seeds": [0]}}))
-    store = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", store)
-    monkeypatch.chdir(tmp_path)
-    stage.run(tmp_path / "params.yaml", episodes, stage.Layout(tmp_path / "metrics", tmp_path / "models",
-                                                               tmp_path / "results", tmp_path / "forecasts", tmp_path / "runs"))
+@pytest.fixture(scope="module")
+def mlflow_ui(tmp_path_factory):
+    """`mlflow ui` on 127.0.0.1 over a store the train_sim stage filled (baseline and ec1, seed 0)."""
+    root = tmp_path_factory.mktemp("mlflow-ui")
+    episodes = write_fake_episodes(root / "episodes")
+    (root / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"epochs": 2, "batch_size": 16, "folds": 3,
+                                                                     "val_textiles": 1, "variants": ["baseline", "ec1"],
+                                                                     "seeds": [0]}}))
+    store = f"sqlite:///{root / 'mlflow.db'}"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MLFLOW_TRACKING_URI", store)
+        patch.chdir(root)
+        stage.run(root / "params.yaml", episodes, stage.Layout(root / "metrics", root / "models", root / "results",
+                                                               root / "forecasts", root / "runs"))
     port = free_port()
-    log = tmp_path / "mlflow-ui.log"
+    log = root / "mlflow-ui.log"
     process = start([str(MLFLOW), "ui", "--backend-store-uri", store, "--host", "127.0.0.1", "--port", str(port),
                      "--workers", "1"], log)
     base = f"http://127.0.0.1:{port}"

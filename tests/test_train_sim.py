@@ -3,6 +3,7 @@
 import json
 import math
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -52,12 +53,15 @@ def layout(root):
     return stage.Layout(root / "metrics", root / "models", root / "results", root / "forecasts", root / "runs")
 
 
-@pytest.fixture()
-def episodes(tmp_path):
-    directory = tmp_path / "episodes"
+def write_fake_episodes(directory: Path) -> Path:
     for k in (20.0, 40.0, 60.0, 80.0, 100.0, 119.0):
         storage.write_episode(storage.episode_path(directory, k), fake_episode(k), episode_config(SimulateConfig()), "test")
     return directory
+
+
+@pytest.fixture()
+def episodes(tmp_path):
+    return write_fake_episodes(tmp_path / "episodes")
 
 
 def test_split_never_puts_a_test_textile_in_training():
