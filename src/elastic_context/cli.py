@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from elastic_context import ec
 from elastic_context.errors import ConfigError, DataError, ElasticContextError
 
 EXIT_USAGE = 2
@@ -45,6 +44,8 @@ def read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _cmd_ec(args: argparse.Namespace) -> int:
+    from elastic_context import ec  # SciPy's signal module: a second of import that other commands skip
+
     extension, force = read_force_csv(Path(args.file))
     try:
         if args.smooth_window > 0:
