@@ -97,7 +97,7 @@ stages:
       - train_real.epochs
       - train_real.lr
       - train_real.batch_size
-      - train_real.test_per_stitch
+      - train_real.stitch_folds
       - train_real.stretch_test_textiles
       - train_real.ec_curve_tail
       - train_real.ec_curve_beyond
@@ -233,6 +233,7 @@ stages:
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
       - src/elastic_context/training/sim.py
+      - src/elastic_context/verdicts.py
     params:
       - simulate.a_max_m
       - train_sim.variants
@@ -247,6 +248,7 @@ stages:
       - train_real.calibrated_splits
       - train_real.calibrated_n_ec
       - pull
+      - verdicts
     outs:
       - reports/pull.md:
           cache: false
@@ -281,6 +283,7 @@ stages:
       - src/elastic_context/reports/runs.py
       - src/elastic_context/reports/sim.py
       - src/elastic_context/reports/stats.py
+      - src/elastic_context/verdicts.py
     params:
       # which runs make up the tables (a metrics file of an earlier params set is not read)
       - simulate.n_actions
@@ -290,6 +293,7 @@ stages:
       - train_real.seeds
       - train_sim.variants
       - train_sim.seeds
+      - verdicts
     outs:
       - reports/index.html:
           cache: false

@@ -26,13 +26,13 @@ real:
 train_real:
   models: [mlp, ec_curve]     # mlp: the paper's 2×8 MLP on [strain, log EC]; ec_curve: the EC points' monotone cubic + a learned correction (docs/data.md)
   n_ec: [0, 1, 2, 3, 4, 5]
-  seeds: [0, 1]               # 2 seeds in the 30-min default; the paper profile runs 6
+  seeds: [0, 1, 2, 3]         # the stitch split's 4 folds: every textile tested once (4..7 is a second repetition); stretch: initial weights only
   hidden: [8, 8]
   epochs: 1000
   lr: 0.01
   batch_size: 8192            # >= the ~5.9k training samples: one full batch per epoch (converges like 1024, 3× faster)
-  test_per_stitch: 1
-  splits: [stitch, stretch]   # stitch: one textile per stitch pattern held out per seed; stretch: the stretchiest held out (docs/data.md)
+  stitch_folds: 4             # stitch split: stratified K-fold over textiles; seed s tests fold s mod 4 of repetition s // 4
+  splits: [stitch, stretch]   # stitch: K-fold over textiles, one textile per stitch pattern a fold; stretch: the stretchiest held out (docs/data.md)
   stretch_test_textiles: 4    # the stretch split's unseen textiles: those whose test trials reach the largest u = ε/ε(σ_max)
   ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen with ec_curve_beyond: docs/real_extrapolation_worst_case.md)
   ec_curve_beyond: base       # ec_curve's correction past its training range: free, hold (its value at the edge), fade (to zero) or base (none: the forecast is its no-learning base there; chosen for its worst case: docs/real_extrapolation_worst_case.md)
@@ -115,5 +115,11 @@ pull:
   real_n_ec_shown: [1, 5]     # n_EC values of the real-textile table
   target_violation_rate: 0.05 # the bar the report's sentences hold the calibrated plans to ...
   target_efficiency: 0.9      # ... at this median efficiency a*/a_opt
-  real_target_violation_rate: 0.08  # the real plans' bar: 5 % and the binomial slack at ≈ 200 plans ...
+  real_target_violation_rate: 0.05  # the real plans' bar; a rate "exceeds" it only when a test says so (verdicts) ...
   real_target_efficiency: 0.85      # ... at this median efficiency
+
+verdicts:
+  # How every conclusion in reports/, the README and docs/ is tested (docs/statistics.md); fixed on
+  # 2026-12-20 before the numbers of the K-fold real protocol were read.
+  alpha: 0.05                 # every test's level (two-sided for better/worse), Holm-corrected over a comparison's n_EC values
+  margin_ratio: 1.25          # "equivalent" (TOST) and "no worse" (non-inferiority): an error ratio within this factor

@@ -1,6 +1,6 @@
 """How the real-world `ec_curve` model was chosen: candidate EC-aware models on selection splits.
 
-    python benchmarks/real_model_selection.py [--dataset data/real/dataset.h5] [--seeds 6 7 8 9 10 11]
+    python benchmarks/real_model_selection.py [--dataset data/real/dataset.h5] [--seeds 8 9 10 11]
         [--n-ec 1 2 3 4 5] [--candidates all] [--epochs 1000]
 
 Every candidate predicts line stress as the monotone-cubic EC reference plus a learned correction,
@@ -15,7 +15,8 @@ Training is full batch, Adam (AdamW where weight decay is set), lr 0.01, on the 
 the training force spread, over the stage's training pairs; scoring is the stage's (per test
 textile, mean over its target trials, then over textiles). A plain PyTorch loop, so the selected
 candidate (`u`, gate `u`, 2×8) lands near, not exactly on, the Lightning-trained `ec_curve` runs.
-The default seeds 6–11 are splits the reported tables (seeds 0–5) do not use. Prints one line per
+The default seeds 8–11 are a fold repetition the reported tables (seeds 0–3, and 4–7) do not use
+(with 16 textiles every repetition tests each textile once: a selection repetition differs in its folds). Prints one line per
 candidate and n_EC: mean ± std (ddof = 1) over seeds, the reference, and wins against it.
 """
 
@@ -77,10 +78,13 @@ def tensors(pairs, n_ec, sigma_max, inputs) -> tuple[torch.Tensor, ...]:
     return tuple(torch.as_tensor(np.concatenate([p[i] for p in parts]), dtype=torch.float32) for i in range(5))
 
 
+STITCH_FOLDS = 4  # the stitch split's K (params.yaml train_real.stitch_folds)
+
+
 def score(candidate: Candidate, textiles, seed: int, n_ec: int, sigma_max: float, epochs: int) -> tuple[float, float]:
     """(candidate MSE, monotone-cubic reference MSE) [N²] over the seed's unseen textiles."""
     torch.manual_seed(seed)
-    train_ids, test_ids = rs.split_textiles(textiles, seed, 1)
+    train_ids, test_ids = rs.split_textiles(textiles, seed, STITCH_FOLDS)
     by_id = {t.sample_id: t for t in textiles}
     x, base, u, force, width = tensors(rs.training_pairs([by_id[i] for i in train_ids]), n_ec, sigma_max, candidate.inputs)
     mean, std = x.mean(0), x.std(0).clamp_min(1e-6)
@@ -116,7 +120,7 @@ def score(candidate: Candidate, textiles, seed: int, n_ec: int, sigma_max: float
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", default="data/real/dataset.h5")
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(6, 12)))
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(8, 12)))
     parser.add_argument("--n-ec", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     parser.add_argument("--candidates", nargs="+", default=["all"], help=f"names of {list(CANDIDATES)}, or all")
     parser.add_argument("--epochs", type=int, default=1000)

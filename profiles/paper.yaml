@@ -1,6 +1,6 @@
 # The published scale (paper §IV): 100 simulated textiles (k = 20..119), 80/20 split (5 folds: seeds
 # 0, 1, 2 test three different fifths), all five variants, 3 seeds. Values not listed here come from
-# params.yaml (the default profile), except train_real's 6 seeds (the default runs 2 to fit 30 minutes).
+# params.yaml (the default profile), except train_real's 8 seeds (two repetitions of the stitch folds; the default runs one).
 # Run it as an experiment:
 #   make exp PROFILE=paper          (or: dvc exp run $(elastic-context profile paper))
 # A killed run resumes where it stopped: finished textiles and finished (variant, seed) runs are kept.
@@ -15,4 +15,4 @@ train_sim:
   epochs: 50
   val_textiles: 8
 train_real:
-  seeds: [0, 1, 2, 3, 4, 5]
+  seeds: [0, 1, 2, 3, 4, 5, 6, 7]  # two repetitions of the stitch split's 4 folds

@@ -20,10 +20,24 @@ def test_readme_fits_in_150_lines_and_its_first_screen_says_what_to_type_and_whe
         assert needed in first_screen, needed
 
 
+def generated_paragraphs() -> list[str]:
+    """The README's paragraphs that the pipeline writes (and the tests below hold to the reports)."""
+    from elastic_context.reports import pulling, real
+
+    return [paragraph for paragraph in README.split("\n\n")
+            if paragraph.startswith((pulling.README_LEAD, real.README_LEAD))]
+
+
 def test_readme_states_no_number_a_run_produces():
-    """Result-like numbers (an MSE, a ratio, a p-value, a measured duration) belong to reports/ and docs/."""
+    """Result-like numbers (an MSE, a ratio, a p-value, a measured duration) belong to reports/ and docs/,
+    except in the paragraphs the pipeline writes: a verdict there shows its test, and the tests below
+    keep them equal to the committed reports."""
     result_like = re.compile(r"\d+\.\d+ ?(×|N²|N\^2|m²|s\b|min\b|%)|\d+(\.\d+)?× |p = \d|\d+(\.\d+)? ?(s|min) (on|for)")
-    assert [m.group(0) for m in result_like.finditer(README)] == []
+    text = README
+    for paragraph in generated_paragraphs():
+        text = text.replace(paragraph, "")
+    assert len(generated_paragraphs()) == 2
+    assert [m.group(0) for m in result_like.finditer(text)] == []
 
 
 @pytest.mark.parametrize("document", [ROOT / "README.md", *DOCS], ids=lambda p: p.name)
@@ -36,7 +50,7 @@ def test_every_relative_link_resolves(document):
 
 def test_the_moved_guides_exist_and_readme_links_each():
     for guide in ("results", "experiments", "cluster", "development", "architecture", "data", "benchmarks",
-                  "reliability"):
+                  "reliability", "statistics"):
         assert (ROOT / "docs" / f"{guide}.md").is_file()
         assert f"](docs/{guide}.md)" in README, guide
 

@@ -12,7 +12,8 @@ LAYERS = (
     {"stages", "cli", "__main__"},
     {"training", "reports", "plots"},
     {"data", "sim"},
-    {"models", "ec", "planning", "io", "config", "errors", "compute", "tracking", "mlflow_users", "cluster_tls"},
+    {"models", "ec", "planning", "verdicts", "io", "config", "errors", "compute", "tracking", "mlflow_users",
+     "cluster_tls"},
 )
 SIMULATOR = {"elastic_context/sim/scene.py", "elastic_context/sim/episode.py"}
 

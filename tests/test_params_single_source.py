@@ -27,9 +27,8 @@ EXCEPTIONS = {
     "reports/runs.MM2_PER_M2": "a unit conversion",
     "reports/stats.BOOTSTRAP_RESAMPLES": "the stated convention of every interval (reports/stats.py), not an experiment setting",
     "reports/stats.BOOTSTRAP_SEED": "the stated convention of every interval (reports/stats.py), not an experiment setting",
-    "reports/sim.GRAPH_ALIKE_FACTOR": "what the word 'alike' means in the report's prose, stated beside it: words, not numbers",
-    "reports/sim.EXTREMES_FACTOR": "what 'fails at the extremes' means in the report's prose: words, not numbers",
-    "reports/real.BEYOND_TOLERANCE": "what 'no worse than the cubic' means in the report's prose: words, not numbers",
+    "reports/sim.UNITS_RESAMPLES": "the stated resampling of the units-reading bootstrap, like reports/stats.py's",
+    "verdicts.BOOTSTRAP_SEED": "the stated convention of every textile bootstrap (verdicts.py), not an experiment setting",
 }
 
 

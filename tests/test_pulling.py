@@ -56,10 +56,15 @@ def test_the_sentences_follow_the_numbers():
                                  [pull(s, f"t{s}", 1.5) for s in range(3)], LIMITS, [0.05])
     text = "\n".join(pulling.sim_markdown({"ec1": good, "baseline": bad}, [0.05], 0.05, 0.9))
     assert "**α = 5 % cannot be certified** by 15 calibration pulls" in text
-    assert "ec1's calibrated plan violates 0 % of its plans at a median efficiency of 100 %: within the bar" in text
+    assert ("ec1's calibrated plan: its violation rate is consistent with 5 % (0 of 3 plans on 3 textiles, "
+            "Clopper–Pearson 95 % 0.0–70.8 %") in text
+    assert "its efficiency reaches the 90 % efficiency bar (median 100 %" in text
     assert "Where ec1's plan fails: nowhere." in text
+    # 3 textiles cannot tell which plans reach further: the sentence says so, and why
+    assert "whether ec1's plans reach further than baseline's is undecided" in text and "not decidable" in text
     flipped = "\n".join(pulling.sim_markdown({"ec1": bad, "baseline": good}, [0.05], 0.05, 0.9))
-    assert "outside the bar (violations above 5 % and efficiency below 90 %)" in flipped
+    assert "its violation rate exceeds 5 % (3 of 3 plans on 3 textiles" in flipped
+    assert "its efficiency falls below the 90 % efficiency bar" in flipped
     assert "ec1's margin is wider than baseline's" not in flipped and "baseline's margin is wider than ec1's at 0 of 1" in flipped
     assert "Where ec1's plan fails: t0 (seed 0, 3.5 N); t1 (seed 1, 3.5 N); t2 (seed 2, 3.5 N)." in flipped
 
@@ -79,14 +84,16 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
 
     text = pulling.readme_paragraph({"ec1": good, "baseline": bad}, real(0.0, 1.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
     assert text.startswith("**Force-limited pulling** (beyond the paper, `docs/pulling.md`)")
-    assert "calibrated for its target violation rate" in text and "ec1's plans meet the bar" in text
-    assert "ec1's plans reach further" in text
-    assert ("On real textiles, planned without a margin, ec_curve's plans meet their bar at every n_EC shown, and they "
-            "reach no significantly further than the monotone cubic's (paired test).") in text
+    assert "calibrated for its target violation rate" in text
+    assert "ec1's plans violate at a rate consistent with 5 %, at an efficiency that reaches its bar" in text
+    assert "whether ec1's plans reach further is undecided (signed-rank test on 3 textiles)" in text
+    assert ("On real textiles, planned without a margin, ec_curve's plans stay within their bar (no test puts them "
+            "outside) at every n_EC shown, and they are undecided or behind against the monotone cubic's at every "
+            "n_EC shown (signed-rank tests on 1 textiles, Holm over n_EC).") in text
     flipped = pulling.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
-    assert "ec1's plans miss the bar: they violate too often and stop too early" in flipped
-    assert "baseline needs a wider margin at no limit" in flipped and "baseline's plans reach further" in flipped
-    assert "ec_curve's plans meet their bar at no n_EC shown" in flipped
+    assert "ec1's plans violate more often than 5 %, at an efficiency below its bar" in flipped
+    assert "baseline needs a wider margin at no limit" in flipped
+    assert "tests put ec_curve's plans outside their bar at every n_EC shown" in flipped
     few = pulling.evaluate_model(each_seed(small[:15]), [pull(0, "t0", 0.2)], LIMITS, [0.05])
     assert "the smallest violation rate its calibration pulls certify" in pulling.readme_paragraph(
         {"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)

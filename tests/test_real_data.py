@@ -125,10 +125,17 @@ def test_split_is_stratified_by_stitch_and_seeded(tmp_path):
             for direction in ("X", "Y"):
                 write_textile(tmp_path, f"{yarn} {stitch} {direction}", modulus=300.0, n_trials=2)
     textiles = real.load_directory(tmp_path, CFG).textiles
-    train, test = rs.split_textiles(textiles, seed=3, test_per_stitch=1)
+    train, test = rs.split_textiles(textiles, seed=3, folds=4)
     assert len(test) == 4 and len(train) == 12 and not set(train) & set(test)
     assert sorted(t.split()[-2] for t in test) == ["Garter", "Rib", "Seed", "Stockinette"]
-    assert rs.split_textiles(textiles, seed=3, test_per_stitch=1) == (train, test)
+    assert rs.split_textiles(textiles, seed=3, folds=4) == (train, test)
+    # seeds 0-3 are one repetition: every textile tested exactly once; 4-7 another, dealt afresh
+    for repetition in (0, 1):
+        tested = [i for fold in range(4) for i in rs.split_textiles(textiles, 4 * repetition + fold, 4)[1]]
+        assert sorted(tested) == sorted(t.sample_id for t in textiles)
+    assert rs.split_textiles(textiles, 4, 4)[1] != rs.split_textiles(textiles, 0, 4)[1]
+    with pytest.raises(DataError, match="train_real.stitch_folds"):
+        rs.split_textiles(textiles[:3], 0, 4)
 
 
 def test_forecast_inputs_never_reveal_the_trial_end(tmp_path):

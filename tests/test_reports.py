@@ -9,6 +9,7 @@ import pytest
 from elastic_context.errors import DataError
 from elastic_context.reports import html, sim
 from elastic_context.reports.stats import paired, ratio_of_means
+from elastic_context.verdicts import Verdict
 
 # per (variant, seed): force MSE of the two test textiles k = 30 and k = 90
 FORCE_MSE = {("baseline", 0): (4.0, 1.0), ("baseline", 1): (9.0, 4.0),
@@ -62,19 +63,18 @@ def test_ratio_of_means_and_its_bootstrap_interval():
 def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path):
     summary = sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     ec1_vs_baseline = summary["comparisons"]["ec1_vs_baseline"]
-    # per seed: ec1 means 0.625 and 1.0 vs baseline 2.5 and 6.5
-    assert ec1_vs_baseline["per_seed"]["wins"] == 2
-    assert math.isclose(ec1_vs_baseline["per_seed"]["geo_mean_ratio"], math.sqrt(0.625 / 2.5 * 1.0 / 6.5))
-    # per textile: ratios 1/4, 1/4, 1/9, 1/4
-    assert ec1_vs_baseline["per_textile"]["pairs"] == 4
-    assert math.isclose(ec1_vs_baseline["per_textile"]["geo_mean_ratio"], (1 / 4 * 1 / 4 * 1 / 9 * 1 / 4) ** 0.25)
+    # both seeds test k = 30 and 90: the unit is the textile, its MSE averaged over the two runs:
+    # ec1 1.0 and 0.625 against baseline 6.5 and 2.5; 2 textiles cannot decide anything (p ≥ 0.5)
+    assert ec1_vs_baseline.n == 2 and ec1_vs_baseline.detail["wins"] == 2
+    assert math.isclose(ec1_vs_baseline.effect, math.sqrt(1.0 / 6.5 * 0.625 / 2.5))
+    assert ec1_vs_baseline.p == 0.5 and ec1_vs_baseline.kind == "undecided"
     assert math.isclose(summary["ratios"]["baseline_over_ec1"], 4.5 / 0.8125)
     interval = summary["ratio_intervals"]["baseline_over_ec1"]
     assert math.isclose(interval["ratio"], 4.5 / 0.8125)
     assert interval["per_seed"] == {"0": 2.5 / 0.625, "1": 6.5 / 1.0} and interval["min_per_seed"] == 4.0
     assert (tmp_path / "reports" / "figures" / "sim_error_by_k.png").stat().st_size > 5000
     table = (tmp_path / "reports" / "table1.md").read_text()
-    assert "| ec1 vs baseline | 2 / 2 |" in table and "figures/sim_forecasts.png" in table
+    assert "| ec1 vs baseline | force MSE | 2 | 2 |" in table and "figures/sim_forecasts.png" in table
     assert (tmp_path / "reports" / "figures" / "sim_forecasts.png").stat().st_size > 5000
 
 
@@ -86,11 +86,13 @@ def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, t
     assert declared["force_mse"] == {"baseline": 4.5, "ec1": 0.8125}  # means over the 4 (seed, textile) pairs
     assert declared["graph_mse"] == {"baseline": 100.0, "ec1": 100.0}  # 1e-4 m² in mm²
     ratio = declared["baseline_over_ec1"]
-    assert set(ratio) == {"ratio", "ci_low", "ci_high", "p_one_sided"} and math.isclose(ratio["ratio"], 4.5 / 0.8125)
+    assert set(ratio) == {"ratio", "ci_low", "ci_high", "p_signed_rank", "textiles"}
+    assert math.isclose(ratio["ratio"], 4.5 / 0.8125) and ratio["textiles"] == 2
     # the RMS reading: mean √MSE, baseline (2 + 1 + 3 + 2) / 4 over ec1 (1 + 0.5 + 1 + 1) / 4
     assert math.isclose(declared["baseline_over_ec1_rms"]["ratio"], 2.0 / 0.875)
     detail = json.loads((tmp_path / "reports" / "table1_detail.json").read_text())
-    assert ratio["p_one_sided"] == detail["comparisons"]["ec1_vs_baseline"]["per_textile"]["p_value_one_sided_t"]
+    assert ratio["p_signed_rank"] == detail["comparisons"]["ec1_vs_baseline"]["p"]
+    assert detail["comparisons"]["ec1_vs_baseline"]["kind"] == "undecided"
 
     def keys(tree, prefix=""):
         for key, value in tree.items():
@@ -161,38 +163,42 @@ def test_a_p_value_that_cannot_be_computed_is_null_with_its_reason_never_nan():
     assert format_p(None) == "—" and format_p(0.012345) == "0.0123"
 
 
-def _summary(ec1_over_oracle=(0.8, 0.6, 1.05), graphs=(5.0e-5, 5.2e-5, 5.1e-5), outer_over_inner=3.0,
-             baseline_over_ec1=(9.0, 6.0, 14.0)) -> dict:
-    """A Table I summary as sim.summarize writes it, with the numbers each sentence reads set by hand."""
+def _verdict(kind: str, p: float = 1e-4, n: int = 20, margin: float = 1.25) -> Verdict:
+    return Verdict(kind, "signed-rank, two-sided", n, p, 0.05, 0.9, {"alpha": 0.05, "margin": margin, "wins": 20})
+
+
+def _summary(oracle="equivalent", graph="equivalent", extremes="worse", baseline="better") -> dict:
+    """A Table I summary as sim.summarize writes it, with the verdict each sentence reads set by hand."""
     def interval(values):
         return {"ratio": values[0], "ci95_low": values[1], "ci95_high": values[2], "pairs": 20, "min_per_seed": 5.0}
 
-    test = {"wins": 20, "pairs": 20, "p_value_one_sided_t": 1e-8}
-    return {"rows": {v: {"graph_mse_mean": g} for v, g in zip(("baseline", "oracle", "ec1"), graphs)},
-            "ratio_intervals": {"baseline_over_ec1": interval(baseline_over_ec1), "ec1_over_oracle": interval(ec1_over_oracle)},
-            "comparisons": {"ec1_vs_baseline": {"per_textile": test}}, "paper_ratios": {"ec1_over_oracle": 1.30},
-            "baseline_error_by_k": {"outer_over_inner": outer_over_inner, "outer_mean": 0.9, "inner_mean": 0.3}}
+    return {"rows": {v: {"graph_mse_mean": 5e-5} for v in ("baseline", "oracle", "ec1")},
+            "ratio_intervals": {"baseline_over_ec1": interval((9.0, 6.0, 14.0)), "ec1_over_oracle": interval((0.9, 0.7, 1.1))},
+            "comparisons": {"ec1_vs_baseline": _verdict(baseline), "ec1_vs_oracle": _verdict(oracle, p=0.4)},
+            "graph_comparisons": {"ec1_vs_baseline": _verdict(graph), "ec1_vs_oracle": _verdict("equivalent")},
+            "paper_ratios": {"ec1_over_oracle": 1.30},
+            "baseline_error_by_k": {"outer_over_inner": 3.0, "outer_mean": 0.9, "inner_mean": 0.3,
+                                    "verdict": Verdict(extremes, "Mann–Whitney U, two-sided, 8 vs 12", 20, 0.01, 0.05)}}
 
 
-def test_each_conclusion_of_table1_follows_its_numbers():
+def test_each_conclusion_of_table1_is_the_verdict_of_its_test():
     supported = "\n".join(sim.reading(_summary()))
-    assert "tells the model as much as the true stiffness does" in supported
-    assert "all variants move the cloth alike; what EC changes is the force" in supported
+    assert "ec1's error is lower than baseline's (signed-rank, two-sided on 20 textiles, p = 0.0001)" in supported
+    assert ("ec1's and the oracle's errors are equivalent within 1.25× (signed-rank, two-sided on 20 textiles, p = 0.4): "
+            "one EC value, measured by stretching the textile, tells the model as much as the true stiffness does") in supported
+    assert "the variants move the cloth alike; what EC changes is the force" in supported
     assert "it forecasts one average textile" in supported
 
-    worse_than_oracle = "\n".join(sim.reading(_summary(ec1_over_oracle=(2.0, 1.6, 2.5))))
-    assert "as much as the true stiffness" not in worse_than_oracle
-    assert "2.00× that of the oracle" in worse_than_oracle and "the true stiffness tells the model more" in worse_than_oracle
+    # a non-significant difference is never read as "as much as": undecided, and what would decide it
+    open_oracle = "\n".join(sim.reading(_summary(oracle="undecided")))
+    assert "as much as the true stiffness" not in open_oracle
+    assert "whether ec1's error differs from the oracle's is undecided" in open_oracle and "more test textiles" in open_oracle
 
-    graphs_apart = "\n".join(sim.reading(_summary(graphs=(5.0e-5, 9.0e-5, 5.0e-5))))
-    assert "all variants move the cloth alike" not in graphs_apart
-    assert "(1.80× apart): more than 1.25× apart, so the variants do not move the cloth alike" in graphs_apart
+    graphs_open = "\n".join(sim.reading(_summary(graph="undecided")))
+    assert "move the cloth alike;" not in graphs_open and "no claim that the variants move the cloth alike" in graphs_open
 
-    no_force_effect = "\n".join(sim.reading(_summary(baseline_over_ec1=(1.1, 0.8, 1.4))))
-    assert "what EC changes is the force" not in no_force_effect and "includes no difference" in no_force_effect
-
-    flat = "\n".join(sim.reading(_summary(outer_over_inner=1.2)))
-    assert "one average textile" not in flat and "1.2× its error" in flat and "not concentrated at the extremes" in flat
+    flat = "\n".join(sim.reading(_summary(extremes="undecided")))
+    assert "one average textile" not in flat and "undecided on 20 textiles whether its error concentrates" in flat
 
 
 def test_protocol_facts_come_from_the_params_not_from_literals(metrics, tmp_path):
@@ -205,35 +211,37 @@ def test_protocol_facts_come_from_the_params_not_from_literals(metrics, tmp_path
         assert not [name for name, text in sources.items() if known in text], known
 
 
-def test_the_beyond_range_sentence_of_the_real_report_follows_its_ratios():
-    from elastic_context.reports.real import beyond_sentence
+def test_the_real_sentences_and_the_readme_paragraph_are_the_verdicts_of_per_textile_tests():
+    from elastic_context.reports.real import beyond_sentence, readme_paragraph, within_sentence
+    from elastic_context.verdicts import compare_family, no_worse
 
-    def rows(*ratios):
-        return [{"n_ec": n, "ec_curve_beyond_ratio": r} for n, r in enumerate(ratios)]
+    def scores(values):
+        return {f"t{i:02d}": float(x) for i, x in enumerate(values)}
 
-    held = beyond_sentence("ec_curve", rows(None, 1.02, 0.8, 0.5))
-    assert held == ("EC curve beyond its training range stays within 1.05× of the monotone cubic at every n_EC ≥ 1 "
-                    "with such frames (0.50–1.02×).")
-    broken = beyond_sentence("ec_curve", rows(None, 1.02, 1.30, 0.5))
-    assert "stays within" not in broken and broken.endswith("by more than 1.05× at n_EC = 2: 1.30×.")
-    assert "nothing is said about it there" in beyond_sentence("ec_curve", rows(None, None, None))
-
-
-def test_the_within_range_sentence_and_the_readme_paragraph_say_n_ec_by_n_ec_where_ec_curve_beats_the_cubic():
-    from elastic_context.reports.real import readme_paragraph, within_sentence
-
-    def rows(model_within, cubic_within, beyond):
-        return [{"n_ec": n, "ec_curve_within_mse": m, "pchip_reference_within_mse": c, "ec_curve_beyond_ratio": b}
-                for n, (m, c, b) in enumerate(zip(model_within, cubic_within, beyond))]
-
-    mixed = rows([9.0, 2.0, 1.0, 3.0], [None, 3.0, 1.5, 2.0], [None, None, None, None])
-    assert within_sentence("ec_curve", mixed) == ("EC curve within its training range beats the monotone cubic at "
-                                                  "n_EC = 1 and 2, not at n_EC = 3.")
-    everywhere = rows([9.0, 2.0, 1.0], [None, 3.0, 1.5], [None, 0.9, 1.2])
-    assert within_sentence("ec_curve", everywhere).endswith("at every n_EC ≥ 1 (n_EC = 1 and 2).")
-    text = readme_paragraph({"stitch": {"models": ["mlp", "ec_curve"], "range_rows": mixed},
-                             "stretch": {"models": ["mlp", "ec_curve"], "range_rows": everywhere}})
-    assert text == ("**Real textiles** (paper Fig. 6b, `reports/real_nec.md`): against the monotone cubic through the "
-                    "same EC points, `ec_curve` forecasts the force of unseen textiles better within its training range "
-                    "on the stitch split at n_EC = 1 and 2 but not at n_EC = 3; on the stretch split at every n_EC; past "
-                    "its training range it is worse than the cubic at n_EC = 2.")
+    cubic = scores([2.0 + 0.1 * i for i in range(16)])
+    better = (scores([1.0] * 16), cubic)
+    # the mean favours ec_curve at n_EC = 2 (0.81×) but it wins only 8 of 16: undecided, never "better"
+    mixed = (scores([0.5, 1.3] * 8), scores([1.0] * 16))
+    family = {"label": "EC curve vs monotone cubic, within the training range",
+              "verdicts": compare_family({1: better, 2: mixed}, 0.05, 1.25)}
+    assert family["verdicts"][2].effect < 1 and family["verdicts"][2].kind == "undecided"
+    summary = {"models": ["ec_curve"], "margin": 1.25, "families": {"ec_curve/within_vs_pchip_reference": family},
+               "beyond": {"ec_curve": {}}}
+    sentence = within_sentence("ec_curve", summary)
+    assert sentence.startswith("EC curve within its training range beats the monotone cubic at n_EC = 1 (1: p = 3.1e-05); "
+                               "is undecided against the monotone cubic at n_EC = 2 (2: p = ")
+    assert "on 16 textiles" in sentence
+    assert "nothing is said about it there" in beyond_sentence("ec_curve", summary)
+    four = {n: no_worse(scores([0.6, 1.8, 0.9, 1.5]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
+    stretch = {**summary, "beyond": {"ec_curve": four}}
+    assert "is undecided against it at n_EC = 1 and 2" in beyond_sentence("ec_curve", stretch)
+    assert "not shown to be within 1.25× on 4 textiles" in beyond_sentence("ec_curve", stretch)
+    tight = {n: no_worse(scores([1.0, 1.01, 0.99, 1.0]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
+    assert "is no worse than the monotone cubic within 1.25× at n_EC = 1 and 2" in beyond_sentence(
+        "ec_curve", {**summary, "beyond": {"ec_curve": tight}})
+    text = readme_paragraph({"stitch": summary, "stretch": stretch})
+    assert text.startswith("**Real textiles** (paper Fig. 6b, `reports/real_nec.md`): within its training range, "
+                           "against the monotone cubic through the same EC points, `ec_curve`'s force forecasts of "
+                           "unseen textiles are on the stitch split (16 textiles) better at n_EC = 1, undecided at "
+                           "n_EC = 2; on the stretch split (16 textiles) better at n_EC = 1, undecided at n_EC = 2; "
+                           "past its training range undecided against the cubic")

@@ -98,12 +98,12 @@ class TrainRealConfig(Section):
 
     models: tuple[RealModel, ...] = _non_empty_list(REAL_MODELS)
     n_ec: tuple[Int, ...] = _non_empty_list((0, 1, 2, 3, 4, 5))  # each within 0..real.n_ec_max (checked with it)
-    seeds: tuple[Seed, ...] = _non_empty_list((0, 1))  # the paper profile runs 6
+    seeds: tuple[Seed, ...] = _non_empty_list((0, 1, 2, 3))  # stitch split: one repetition of the 4 folds; the paper profile runs two
     hidden: tuple[Count, ...] = _non_empty_list((8, 8))  # paper: two hidden layers of 8 units
     epochs: Count = 1000  # paper
     lr: Positive = 1e-2
     batch_size: Count = 8192  # full batch: the training set has ~5.9k samples
-    test_per_stitch: Count = 1  # unseen textiles per stitch pattern and split
+    stitch_folds: Annotated[int, Strict(), Field(ge=2)] = 4  # the stitch split's stratified K-fold cross-validation over textiles
     splits: tuple[RealSplit, ...] = _non_empty_list(REAL_SPLITS)
     stretch_test_textiles: Count = 4  # the stretch split holds out this many of the stretchiest textiles
     ec_curve_tail: Literal["tangent", "curvature"] = "curvature"  # ec_curve's base past the last EC point
@@ -202,8 +202,15 @@ class PullConfig(Section):
     real_n_ec_shown: tuple[Seed, ...] = _non_empty_list((1, 5))  # n_EC values of the real-textile table
     target_violation_rate: Rate = 0.05  # the bar the report's sentences hold the calibrated plans to ...
     target_efficiency: Rate = 0.9       # ... at this median efficiency a*/a_opt
-    real_target_violation_rate: Rate = 0.08  # the real plans' bar: 5 % and the binomial slack at ≈ 200 plans ...
+    real_target_violation_rate: Rate = 0.05  # the real plans' bar (a rate is tested against it: verdicts.py) ...
     real_target_efficiency: Rate = 0.85      # ... at this median efficiency
+
+
+class VerdictsConfig(Section):
+    """`verdicts:` — how every conclusion is tested (elastic_context/verdicts.py, docs/statistics.md)."""
+
+    alpha: Rate = 0.05  # level of every test (two-sided for differences), Holm-corrected over a comparison's n_EC values
+    margin_ratio: Annotated[float, Strict(), Field(gt=1.0)] = 1.25  # "equivalent" / "no worse": an error ratio within this factor
 
 
 class Params(Section):
@@ -212,8 +219,9 @@ class Params(Section):
     simulate: SimulateConfig = Field(default_factory=SimulateConfig)
     train_sim: TrainSimConfig = Field(default_factory=TrainSimConfig)
     pull: PullConfig = Field(default_factory=PullConfig)
+    verdicts: VerdictsConfig = Field(default_factory=VerdictsConfig)
 
-    @field_validator("real", "train_real", "simulate", "train_sim", "pull", mode="before")
+    @field_validator("real", "train_real", "simulate", "train_sim", "pull", "verdicts", mode="before")
     @classmethod
     def _empty_section(cls, value):
         return {} if value is None else value  # `real:` with nothing under it

@@ -2,9 +2,11 @@
 
 Protocol (paper §IV-C, adapted to the 16 stitch-by-stitch samples):
 - Split by textile (`train_real.splits`):
-  - `stitch`: stratified by stitch pattern: per stitch, `test_per_stitch` of its textiles are held
-    out (seeded). Holding out both directions of one stitch is a far harder, different question;
-    we never do it.
+  - `stitch`: stratified K-fold cross-validation over textiles (`stitch_folds`): each stitch's
+    textiles are dealt into the folds, and seed s tests fold s mod K of repetition s // K, so seeds
+    0 … K−1 test every textile exactly once (with 4 textiles a stitch and K = 4: one a stitch per
+    fold). Holding out both directions of one stitch is a far harder, different question; with
+    K = 4 it never happens.
   - `stretch`: the `stretch_test_textiles` textiles whose test trials stretch furthest past their
     last EC point (largest u, below) are held out, so that the forecasts must reach beyond the
     range of every training textile. It does not depend on the seed.
@@ -37,6 +39,7 @@ from scipy.interpolate import PchipInterpolator
 
 from elastic_context import ec as ec_core
 from elastic_context.data.real_records import Textile, Trial
+from elastic_context.errors import DataError
 
 
 @dataclass(frozen=True)
@@ -57,20 +60,25 @@ class Samples:
         return Samples(*(getattr(self, name)[keep] for name in Samples.__dataclass_fields__))
 
 
-def split_textiles(textiles: list[Textile], seed: int, test_per_stitch: int) -> tuple[list[str], list[str]]:
-    """(train ids, test ids): per stitch pattern, `test_per_stitch` textiles drawn with `seed`."""
-    rng = np.random.default_rng(seed)
+def split_textiles(textiles: list[Textile], seed: int, folds: int) -> tuple[list[str], list[str]]:
+    """(train ids, test ids) of one run of stratified `folds`-fold cross-validation over textiles.
+
+    The seed picks a repetition and a fold in it, as train_sim's seeds do: seed s tests fold
+    s mod folds of repetition s // folds, so seeds 0 … folds−1 test every textile exactly once.
+    Within a repetition each stitch's textiles are shuffled (seeded by the repetition) and dealt
+    to the folds in turn (the turn running on from one stitch to the next), so the folds' sizes
+    differ by at most one and each holds about len/folds textiles of every stitch."""
+    if len(textiles) < folds:
+        raise DataError(f"{len(textiles)} textiles are too few for {folds} cross-validation folds "
+                        "(train_real.stitch_folds)")
+    repetition, fold = divmod(seed, folds)
+    rng = np.random.default_rng([repetition, 2])
     by_stitch: dict[str, list[str]] = {}
     for textile in sorted(textiles, key=lambda t: t.sample_id):
         by_stitch.setdefault(textile.stitch, []).append(textile.sample_id)
-    test: list[str] = []
-    for stitch in sorted(by_stitch):
-        members = by_stitch[stitch]
-        if len(members) <= test_per_stitch:
-            continue  # a stitch with too few textiles stays in training only
-        test.extend(rng.choice(members, size=test_per_stitch, replace=False).tolist())
-    train = [t.sample_id for t in textiles if t.sample_id not in test]
-    return sorted(train), sorted(test)
+    dealt = [sample_id for stitch in sorted(by_stitch) for sample_id in rng.permutation(by_stitch[stitch]).tolist()]
+    test = sorted(dealt[fold::folds])
+    return sorted(set(dealt) - set(test)), test
 
 
 def inner_folds(textiles: list[Textile], seed: int, folds: int) -> list[list[str]]:

@@ -12,6 +12,12 @@ forecast or force enters its own margin. What does enter: the other runs trained
 textiles. That is the dependence of cross-conformal prediction and CV+ (Vovk 2015; Barber et al.
 2021), whose guarantee is a violation rate of at most 2α rather than α; the report gives the
 measured rate beside the bar.
+
+Every verdict is a test on the distinct test textiles (elastic_context/verdicts.py): a violation
+rate exceeds its bar only when the exact binomial test and a bootstrap over textiles both say so;
+a median efficiency carries an interval that resamples textiles; one model reaches further than
+another when the signed-rank test on per-textile mean efficiencies says so. The plans of one
+textile (its seeds, limits and target trials) are never counted as independent.
 """
 
 from __future__ import annotations
@@ -21,9 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
-from elastic_context import planning
+from elastic_context import planning, verdicts
 from elastic_context.data import real_samples as rs
 from elastic_context.data.sim_graphs import split_textiles
 from elastic_context.training.sim import load_model, rollout_many
@@ -101,29 +106,42 @@ def evaluate_model(calibration: dict[int, list[Pull]], test: list[Pull], limits:
     return out
 
 
-def paired_efficiency(a_rows: list[dict], b_rows: list[dict]) -> dict:
-    """Efficiency of model a against model b over the same (seed, textile) pulls: mean difference and a
-    two-sided Wilcoxon signed-rank p (zero differences dropped; None where every pair is equal)."""
-    key = lambda row: (row["seed"], row["textile"])  # noqa: E731
-    b_by = {key(row): row["efficiency"] for row in b_rows}
-    differences = np.array([row["efficiency"] - b_by[key(row)] for row in a_rows])
-    result = {"pairs": int(differences.size), "mean_difference": float(differences.mean()),
-              "a_better": int(np.sum(differences > 0)), "b_better": int(np.sum(differences < 0)), "p_value_wilcoxon": None}
-    if np.any(differences != 0):
-        result["p_value_wilcoxon"] = float(stats.wilcoxon(differences, alternative="two-sided").pvalue)
-    return result
+def textile_of(row: dict) -> str:
+    """The independent unit of a plan: its textile (a real pull's name is "<textile> / <trial>")."""
+    return row["textile"].split(" / ")[0]
+
+
+def textile_efficiency(rows: list[dict]) -> dict[str, float]:
+    """Each textile's mean efficiency over its plans (seeds, limits, target trials)."""
+    return verdicts.per_textile((textile_of(row), row["efficiency"]) for row in rows)
+
+
+def efficiency_verdict(a_rows: list[dict], b_rows: list[dict], alpha: float) -> verdicts.Verdict:
+    """Whether model a's plans reach further than b's: the signed-rank test, two-sided, on the
+    per-textile mean efficiencies (a − b); *better*: a reaches further."""
+    return verdicts.compare(textile_efficiency(a_rows), textile_efficiency(b_rows), alpha, log=False)
+
+
+def rate_verdict(rows: list[dict], target: float, alpha: float) -> verdicts.RateVerdict:
+    return verdicts.violation_rate([(textile_of(row), row["violation"]) for row in rows], target, alpha)
+
+
+def efficiency_bar(rows: list[dict], bar: float) -> verdicts.EfficiencyVerdict:
+    return verdicts.median_efficiency([(textile_of(row), row["efficiency"]) for row in rows], bar)
 
 
 def declared(results: dict[str, dict]) -> dict:
     """The scalars DVC tracks: per model and α, the violation rate and the median efficiency over
-    every (limit, test pull) plan."""
+    every (limit, test pull) plan, with the counts they rest on (violations, plans, textiles)."""
     out = {}
     for model, by_limit in results.items():
         out[model] = {}
         for key in next(iter(by_limit.values())):
             rows = [row for plans in by_limit.values() for row in plans[key]["rows"]]
             summary = summarise(rows)
-            out[model][key] = {"violation_rate": summary["violation_rate"], "efficiency": summary["median_efficiency"]}
+            out[model][key] = {"violation_rate": summary["violation_rate"], "efficiency": summary["median_efficiency"],
+                               "violations": summary["violations"], "plans": summary["pairs"],
+                               "textiles": len({textile_of(row) for row in rows})}
     return out
 
 
@@ -275,44 +293,53 @@ def pct(value: float) -> str:
     return f"{100 * value:.0f} %"
 
 
-def per_pair_efficiency(by_limit: dict, key: str) -> list[dict]:
-    """Each (seed, textile) pull's efficiency averaged over the limits, as rows for `paired_efficiency`."""
-    pairs: dict[tuple, list[float]] = {}
-    for plans in by_limit.values():
-        for row in plans[key]["rows"]:
-            pairs.setdefault((row["seed"], row["textile"]), []).append(row["efficiency"])
-    return [{"seed": seed, "textile": textile, "efficiency": float(np.mean(values))}
-            for (seed, textile), values in pairs.items()]
+def all_rows(by_limit: dict, key: str) -> list[dict]:
+    """Every plan of one model at plan `key`, over the limits."""
+    return [row for plans in by_limit.values() for row in plans[key]["rows"]]
 
 
 @dataclass(frozen=True)
 class Headline:
     """What the report's sentences and the README's paragraph say of model a against model b at the
-    headline plan: a's violation rate and median efficiency against the bar, at how many limits b's
-    margin is wider, and a's efficiency against b's paired over the (seed, textile) pulls."""
+    headline plan: a's violation rate and median efficiency tested against the bar, at how many
+    limits b's margin is wider, and whether a's plans reach further than b's (per-textile test)."""
 
     key: str
-    rate: float
-    efficiency: float
-    too_many_violations: bool
-    too_inefficient: bool
+    rate: verdicts.RateVerdict
+    efficiency: verdicts.EfficiencyVerdict
     wider: int  # limits at which b's margin is wider than a's
-    pooled: dict  # paired_efficiency of a against b, averaged over the limits
+    reach: verdicts.Verdict  # a's per-textile mean efficiency against b's, over the limits
 
 
-def headline(results: dict[str, dict], a: str, b: str, alphas, bar_rate: float, bar_efficiency: float) -> Headline:
+def headline(results: dict[str, dict], a: str, b: str, alphas, bar_rate: float, bar_efficiency: float,
+             alpha: float = 0.05) -> Headline:
     limits = list(results[a])
     key = headline_plan(results[a][limits[0]], alphas)
-    summary = declared({a: results[a]})[a][key]
-    rate, efficiency = summary["violation_rate"], summary["efficiency"]
+    rows = all_rows(results[a], key)
     wider = sum(results[b][name][key]["margin_n"] > results[a][name][key]["margin_n"] for name in limits)
-    pooled = paired_efficiency(per_pair_efficiency(results[a], key), per_pair_efficiency(results[b], key))
-    return Headline(key, rate, efficiency, rate > bar_rate, efficiency < bar_efficiency, wider, pooled)
+    return Headline(key, rate_verdict(rows, bar_rate, alpha), efficiency_bar(rows, bar_efficiency), wider,
+                    efficiency_verdict(rows, all_rows(results[b], key), alpha))
+
+
+def bar_words(rate: verdicts.RateVerdict, efficiency: verdicts.EfficiencyVerdict) -> str:
+    """The plan against its bar, as the two tests say it, with their evidence."""
+    return (f"its violation rate {rate.claim()} {rate.evidence()}, and its efficiency {efficiency.claim()} "
+            f"{efficiency.evidence()}")
+
+
+def reach_words(verdict: verdicts.Verdict, a: str, b: str) -> str:
+    if verdict.kind == verdicts.BETTER:
+        return f"{a}'s plans reach further than {b}'s {verdict.evidence()}"
+    if verdict.kind == verdicts.WORSE:
+        return f"{b}'s plans reach further than {a}'s {verdict.evidence()}"
+    if verdict.n == 0 or verdict.p is None:
+        return f"{a}'s and {b}'s plans reach equally far on every textile"
+    return f"whether {a}'s plans reach further than {b}'s is undecided {verdict.evidence()}: {verdict.why_undecided()}"
 
 
 def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficiency: float,
                  compare: tuple[str, str] = ("ec1", "baseline"),
-                 calibrated_on: str = "its validation textiles pooled over the seeds") -> list[str]:
+                 calibrated_on: str = "its validation textiles pooled over the seeds", alpha: float = 0.05) -> list[str]:
     """The simulated-textile section: every model and plan, the two compared per limit, their paired
     comparison, and sentences chosen by the numbers; `calibrated_on` says where the calibration
     pulls come from."""
@@ -338,26 +365,26 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
     a, b = compare
     if a not in results or b not in results:
         return lines
-    facts = headline(results, a, b, alphas, bar_rate, bar_efficiency)
+    facts = headline(results, a, b, alphas, bar_rate, bar_efficiency, alpha)
     key = facts.key
     label = plan_label(key, results[a][limits[0]])
-    lines += ["", f"{a} against {b} at {label}, per limit (paired over the same pairs; Wilcoxon signed-rank, two-sided, "
-              "zero differences dropped):", "",
-              f"| limit | median δ {a} / {b} [N] | violations {a} / {b} | median efficiency {a} / {b} | {a} more / less efficient | p |",
+    lines += ["", f"{a} against {b} at {label}, per limit (each textile's efficiency paired across the two; exact "
+              "signed-rank, two-sided, zero differences dropped):", "",
+              f"| limit | median δ {a} / {b} [N] | violations {a} / {b} | median efficiency {a} / {b} | textiles {a} more / less efficient | p |",
               "|---|---|---|---|---|---:|"]
     for name in limits:
         pa, pb = results[a][name][key], results[b][name][key]
-        test = paired_efficiency(pa["rows"], pb["rows"])
-        p = "—" if test["p_value_wilcoxon"] is None else f"{test['p_value_wilcoxon']:.3g}"
+        test = efficiency_verdict(pa["rows"], pb["rows"], alpha)
+        losses = test.n - test.detail.get("wins", 0) - (test.n - test.detail.get("nonzero", 0))
         lines.append(f"| {name} | {fmt_margin(pa['margin_n'])} / {fmt_margin(pb['margin_n'])} | {pa['violations']} / "
                      f"{pb['violations']} | {pct(pa['median_efficiency'])} / {pct(pb['median_efficiency'])} | "
-                     f"{test['a_better']} / {test['b_better']} | {p} |")
-    lines += ["", *conclusions(results, a, b, facts, alphas, n, bar_rate, bar_efficiency)]
+                     f"{test.detail.get('wins', 0)} / {losses} | {verdicts.format_p(test.p, 3)} |")
+    lines += ["", *conclusions(results, a, b, facts, alphas, n)]
     return lines
 
 
-def conclusions(results, a, b, facts: Headline, alphas, n, bar_rate, bar_efficiency) -> list[str]:
-    limits, key, pooled = list(results[a]), facts.key, facts.pooled
+def conclusions(results, a, b, facts: Headline, alphas, n) -> list[str]:
+    limits, key = list(results[a]), facts.key
     target = min(alphas)
     rank = math.ceil((n + 1) * (1 - target))
     out = []
@@ -367,21 +394,11 @@ def conclusions(results, a, b, facts: Headline, alphas, n, bar_rate, bar_efficie
                    f"rate {n} pulls certify is 1/{n + 1} = {100 / (n + 1):.2g} % (the largest score); the sentences "
                    "below are at that rate.")
     summary = declared(results)
-    rate, efficiency = facts.rate, facts.efficiency
-    misses = ([f"violations above {pct(bar_rate)}"] if facts.too_many_violations else []) + (
-        [f"efficiency below {pct(bar_efficiency)}"] if facts.too_inefficient else [])
-    verdict = "within the bar" if not misses else "outside the bar (" + " and ".join(misses) + ")"
-    held = [name for name in limits if results[a][name][key]["violation_rate"] <= bar_rate
-            and results[a][name][key]["median_efficiency"] >= bar_efficiency]
-    out.append(f"- {a}'s calibrated plan violates {pct(rate)} of its plans at a median efficiency of {pct(efficiency)}: "
-               f"{verdict} of ≤ {pct(bar_rate)} at ≥ {pct(bar_efficiency)}. Limit by limit it holds at {len(held)} of "
-               f"{len(limits)}" + (f" ({', '.join(held)})." if held and len(held) < len(limits) else "."))
+    out.append(f"- {a}'s calibrated plan: {bar_words(facts.rate, facts.efficiency)}.")
     out.append(f"- {b}'s margin is wider than {a}'s at {facts.wider} of {len(limits)} limits; it violates "
-               f"{pct(summary[b][key]['violation_rate'])} at a median efficiency of {pct(summary[b][key]['efficiency'])}.")
-    p = pooled["p_value_wilcoxon"]
-    out.append(f"- Averaged over the limits, {a} is more efficient than {b} on {pooled['a_better']} of {pooled['pairs']} "
-               f"pairs and less on {pooled['b_better']} (mean difference {100 * pooled['mean_difference']:+.0f} points; "
-               + ("every pair equal)." if p is None else f"Wilcoxon two-sided p = {p:.2g})."))
+               f"{summary[b][key]['violations']} of {summary[b][key]['plans']} plans at a median efficiency of "
+               f"{pct(summary[b][key]['efficiency'])}.")
+    out.append(f"- Averaged over the limits, {reach_words(facts.reach, a, b)}.")
     failures = [f"{row['textile']} (seed {row['seed']}, {name})" for name in limits
                 for row in results[a][name][key]["rows"] if row["violation"]]
     out.append(f"- Where {a}'s plan fails: " + ("nowhere." if not failures else "; ".join(failures) + "."))
@@ -410,27 +427,38 @@ class RealFacts:
 
     n_ec: int
     key: str
-    rate: float
-    efficiency: float
-    too_many_violations: bool
-    too_inefficient: bool
-    against_cubic: dict | None  # paired_efficiency of ec_curve against the monotone cubic
+    rate: verdicts.RateVerdict
+    efficiency: verdicts.EfficiencyVerdict
+    against_cubic: verdicts.Verdict | None  # ec_curve's per-textile efficiency against the monotone cubic's
+
+    @property
+    def meets_bar(self) -> bool:
+        """No test puts the plans outside the bar: the rate is consistent with it, and the efficiency
+        is not below it."""
+        return self.rate.kind == verdicts.CONSISTENT and self.efficiency.kind != "below"
 
 
-def real_facts(results: dict[str, dict[int, dict]], n_ec: int, alphas, bar_rate: float, bar_efficiency: float
-               ) -> RealFacts:
-    by_limit = results[LEARNED][n_ec]
-    key = real_headline_key(next(iter(by_limit.values())), alphas)
-    summary = declared({LEARNED: by_limit})[LEARNED][key]
-    cubic = results.get(CUBIC, {}).get(n_ec)
-    against = None if cubic is None else paired_efficiency(per_pair_efficiency(by_limit, key),
-                                                           per_pair_efficiency(cubic, key))
-    return RealFacts(n_ec, key, summary["violation_rate"], summary["efficiency"], summary["violation_rate"] > bar_rate,
-                     summary["efficiency"] < bar_efficiency, against)
+def real_facts(results: dict[str, dict[int, dict]], n_ecs, alphas, bar_rate: float, bar_efficiency: float,
+               alpha: float = 0.05) -> list[RealFacts]:
+    """The facts at each of `n_ecs`; the comparisons with the cubic are one family, Holm over n_EC."""
+    keys, pairs = {}, {}
+    for n_ec in n_ecs:
+        by_limit = results[LEARNED][n_ec]
+        keys[n_ec] = key = real_headline_key(next(iter(by_limit.values())), alphas)
+        cubic = results.get(CUBIC, {}).get(n_ec)
+        if cubic is not None:
+            pairs[n_ec] = (textile_efficiency(all_rows(by_limit, key)), textile_efficiency(all_rows(cubic, key)))
+    against = verdicts.compare_family(pairs, alpha, log=False) if pairs else {}
+    facts = []
+    for n_ec in n_ecs:
+        rows = all_rows(results[LEARNED][n_ec], keys[n_ec])
+        facts.append(RealFacts(n_ec, keys[n_ec], rate_verdict(rows, bar_rate, alpha), efficiency_bar(rows, bar_efficiency),
+                               against.get(n_ec)))
+    return facts
 
 
 def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown, alphas, bar_rate: float, bar_efficiency: float,
-                  calibrated_on: str) -> list[str]:
+                  calibrated_on: str, alpha: float = 0.05) -> list[str]:
     """The real-textile section: every model's plans at the n_EC values shown (uncalibrated and
     calibrated, without and with the range guard), ec_curve paired against the others, and
     sentences chosen by the numbers; `calibrated_on` says where the calibration pulls come from."""
@@ -463,26 +491,25 @@ def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown, alphas, bar_
     if LEARNED not in results:
         return lines
     key = real_headline_key(results[LEARNED][n_ecs[0]][limits[0]], alphas)
-    lines += ["", f"{LEARNED} against the others at {real_plan_label(key, results[LEARNED][n_ecs[0]][limits[0]])}, "
-              "paired over the same pulls (efficiency averaged over the limits; Wilcoxon signed-rank, two-sided, zero "
-              "differences dropped):", "",
-              f"| n_EC | other | {LEARNED} more / less efficient | mean difference | p |", "|---:|---|---|---:|---:|"]
+    lines += ["", f"{LEARNED} against the others at {real_plan_label(key, results[LEARNED][n_ecs[0]][limits[0]])}: each "
+              "test textile's efficiency averaged over its plans (seeds, limits, target trials: they share its context "
+              "trial), paired across the two (exact signed-rank, two-sided, zero differences dropped):", "",
+              f"| n_EC | other | textiles | {LEARNED} more / less efficient | mean difference | p |",
+              "|---:|---|---:|---|---:|---:|"]
     for n_ec in n_ecs:
         for other, by_nec in results.items():
             if other == LEARNED or n_ec not in by_nec or key not in by_nec[n_ec][limits[0]]:
                 continue
-            test = paired_efficiency(per_pair_efficiency(results[LEARNED][n_ec], key), per_pair_efficiency(by_nec[n_ec], key))
-            p = "—" if test["p_value_wilcoxon"] is None else f"{test['p_value_wilcoxon']:.3g}"
-            lines.append(f"| {n_ec} | {other} | {test['a_better']} / {test['b_better']} | "
-                         f"{100 * test['mean_difference']:+.0f} points | {p} |")
+            test = efficiency_verdict(all_rows(results[LEARNED][n_ec], key), all_rows(by_nec[n_ec], key), alpha)
+            losses = test.detail.get("nonzero", 0) - test.detail.get("wins", 0)
+            lines.append(f"| {n_ec} | {other} | {test.n} | {test.detail.get('wins', 0)} / {losses} | "
+                         f"{100 * (test.effect or 0):+.0f} points | {verdicts.format_p(test.p, 3)} |")
     lines.append("")
-    for n_ec in n_ecs:
-        facts = real_facts(results, n_ec, alphas, bar_rate, bar_efficiency)
-        misses = ([f"violations above {pct(bar_rate)}"] if facts.too_many_violations else []) + (
-            [f"efficiency below {pct(bar_efficiency)}"] if facts.too_inefficient else [])
-        verdict = "within the bar" if not misses else "outside the bar (" + " and ".join(misses) + ")"
-        lines.append(f"- n_EC = {n_ec}: {LEARNED}'s plan violates {pct(facts.rate)} at a median efficiency of "
-                     f"{pct(facts.efficiency)}: {verdict} of ≤ {pct(bar_rate)} at ≥ {pct(bar_efficiency)}.")
+    for facts in real_facts(results, n_ecs, alphas, bar_rate, bar_efficiency, alpha):
+        line = f"- n_EC = {facts.n_ec}: {LEARNED}'s plan: {bar_words(facts.rate, facts.efficiency)}"
+        if facts.against_cubic is not None:
+            line += f"; against the monotone cubic, {reach_words(facts.against_cubic, LEARNED, 'the cubic')}"
+        lines.append(line + ".")
     return lines
 
 
@@ -504,43 +531,45 @@ README_LEAD = "**Force-limited pulling**"
 
 def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_rate: float,
                      bar_efficiency: float, n_ecs_shown, real_bar_rate: float, real_bar_efficiency: float,
-                     compare: tuple[str, str] = ("ec1", "baseline")) -> str:
-    """The README's summary of the pull stage, in words only (the README states no run's numbers),
-    each clause chosen by the numbers of `reports/pull.md` (the stage writes both)."""
+                     compare: tuple[str, str] = ("ec1", "baseline"), alpha: float = 0.05) -> str:
+    """The README's summary of the pull stage, each clause chosen by a test of `reports/pull.md` (the
+    stage writes both), with the test and its textiles named; the p-values are in the report."""
     a, b = compare
     limits = list(sim[a])
-    facts = headline(sim, a, b, alphas, bar_rate, bar_efficiency)
+    facts = headline(sim, a, b, alphas, bar_rate, bar_efficiency, alpha)
     target = ("its target violation rate" if facts.key != "alpha_min"
               else "the smallest violation rate its calibration pulls certify")
-    misses = " and ".join((["violate too often"] if facts.too_many_violations else [])
-                          + (["stop too early"] if facts.too_inefficient else []))
-    verdict = f"miss the bar: they {misses}" if misses else "meet the bar of few violations at a high median efficiency"
+    rate = facts.rate
+    verdict = (f"violate more often than {pct(bar_rate)}" if rate.kind == verdicts.EXCEEDS
+               else f"violate at a rate consistent with {pct(bar_rate)}")
+    verdict += {"meets": ", at an efficiency that reaches its bar", "below": ", at an efficiency below its bar",
+                verdicts.UNDECIDED: ", at an efficiency undecided against its bar"}[facts.efficiency.kind]
     wider = facts.wider
     margin = ("at every limit" if wider == len(limits) else "at no limit" if wider == 0
               else "at most limits" if 2 * wider > len(limits) else "at some limits")
-    p = facts.pooled["p_value_wilcoxon"]
-    difference = facts.pooled["mean_difference"]
-    reach = ("both plans reach as far" if difference == 0 else f"{a if difference > 0 else b}'s plans reach further"
-             + (" (paired test, significant)" if p is not None and p < 0.05 else ", though not significantly (paired test)"))
+    reach = {verdicts.BETTER: f"{a}'s plans reach further", verdicts.WORSE: f"{b}'s plans reach further"}.get(
+        facts.reach.kind, f"whether {a}'s plans reach further is undecided")
     sentences = [f"{README_LEAD} (beyond the paper, `docs/pulling.md`): how far may a robot pull "
                  f"an unseen textile before the force exceeds a limit? On the simulated textiles, with a safety margin "
                  f"calibrated for {target} on the other runs' forecasts of textiles they never trained on, {a}'s plans "
-                 f"{verdict}; {b} needs a wider "
-                 f"margin {margin}, and {reach}."]
+                 f"{verdict} (exact binomial and textile-bootstrap tests, {rate.textiles} textiles); {b} needs a wider "
+                 f"margin {margin}, and {reach} (signed-rank test on {facts.reach.n} textiles)."]
     shown = [n for n in n_ecs_shown if LEARNED in real and n in real[LEARNED]]
     if shown:
-        facts = [real_facts(real, n, alphas, real_bar_rate, real_bar_efficiency) for n in shown]
+        facts = real_facts(real, shown, alphas, real_bar_rate, real_bar_efficiency, alpha)
         calibrated = not facts[0].key.startswith("uncalibrated")
-        held = [f.n_ec for f in facts if not (f.too_many_violations or f.too_inefficient)]
-        where = ("at every n_EC shown" if len(held) == len(shown) else "at no n_EC shown" if not held
-                 else "at n_EC = " + ", ".join(map(str, held)) + " only")
-        further = [f.n_ec for f in facts if f.against_cubic and f.against_cubic["mean_difference"] > 0
-                   and f.against_cubic["p_value_wilcoxon"] is not None and f.against_cubic["p_value_wilcoxon"] < 0.05]
-        reach = ("reach significantly further than the monotone cubic's at every n_EC shown" if len(further) == len(shown)
-                 else "reach no significantly further than the monotone cubic's" if not further
-                 else "reach significantly further than the monotone cubic's at n_EC = " + ", ".join(map(str, further)))
+        held = [f.n_ec for f in facts if f.meets_bar]
+        where = (f"{LEARNED}'s plans stay within their bar (no test puts them outside) at every n_EC shown"
+                 if len(held) == len(shown) else f"tests put {LEARNED}'s plans outside their bar at every n_EC shown"
+                 if not held else f"{LEARNED}'s plans stay within their bar at n_EC = " + ", ".join(map(str, held))
+                 + " only")
+        further = [f.n_ec for f in facts if f.against_cubic is not None and f.against_cubic.kind == verdicts.BETTER]
+        reach = ("reach further than the monotone cubic's at every n_EC shown" if len(further) == len(shown)
+                 else "are undecided or behind against the monotone cubic's at every n_EC shown" if not further
+                 else "reach further than the monotone cubic's at n_EC = " + ", ".join(map(str, further)))
         margin = ("with margins calibrated on an inner cross-validation over each run's training textiles and the range "
                   "guard" if calibrated else "planned without a margin")
-        sentences.append(f"On real textiles, {margin}, {LEARNED}'s plans meet their bar {where}, and they {reach} "
-                         "(paired test).")
+        textiles = facts[0].rate.textiles
+        sentences.append(f"On real textiles, {margin}, {where}, and "
+                         f"they {reach} (signed-rank tests on {textiles} textiles, Holm over n_EC).")
     return " ".join(sentences)

@@ -1,12 +1,12 @@
 """The real-textile comparison (paper Fig. 6b): force MSE vs n_EC for every model family, beside the
-no-learning references, with paired tests per seed and per (seed, test textile); per split family
-(`train_real.splits`), and within and beyond each run's training range.
+no-learning references, per split family (`train_real.splits`), within and beyond each run's
+training range; every comparison a test on the distinct test textiles (elastic_context/verdicts.py).
 
-Conventions: means ± standard deviations over seeds use ddof = 1. Paired tests are those of
-reports/stats.py (t-test on log MSE, two-sided p). The references and the floor do not depend on the
-model, so they are read from the first model's runs. Within/beyond MSEs are pooled over a run's test
-frames on either side of its training range (data/real_samples.py), then averaged over the seeds
-that have such frames; the beyond ratio of a model to the monotone cubic is the ratio of those means.
+Conventions: means ± standard deviations over seeds use ddof = 1 (a description, not a test). A
+comparison pairs each test textile's MSE, averaged over the runs that tested it, across two models;
+one comparison at every n_EC is one family, Holm-corrected. The references and the floor do not
+depend on the model, so they are read from the first model's runs. Within/beyond MSEs are pooled
+over a run's (or a textile's) test frames on either side of its training range (data/real_samples.py).
 """
 
 from __future__ import annotations
@@ -19,14 +19,14 @@ import numpy as np
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.real_nec import MODEL_LABELS, REFERENCES, plot_beyond, plot_mse_vs_nec
 from elastic_context.reports.runs import read_run_detail
-from elastic_context.reports.stats import format_p, paired, sample_std
+from elastic_context.reports.stats import sample_std
+from elastic_context.verdicts import (UNDECIDED, as_json, compare_family, family_sentence, format_p, n_ec_list, no_worse,
+                                      per_textile)
 
-
-
-SPLIT_TITLES = {"stitch": "Stitch-stratified splits ({n} unseen textiles per seed, stratified by stitch pattern)",
-                "stretch": "The stretch split (the {n} stretchiest textiles unseen)"}
-# the tolerance of "no worse than the no-learning curve it corrects" beyond the training range
-BEYOND_TOLERANCE = 1.05
+SPLIT_TITLES = {"stitch": "Stitch-stratified cross-validation ({n} unseen textiles per seed, stratified by stitch pattern; "
+                          "{tested} distinct textiles tested)",
+                "stretch": "The stretch split (the {n} stretchiest textiles unseen; its seeds change only the initial "
+                           "weights, so its {tested} textiles are the independent units)"}
 
 
 def collect(results_dir: str | Path, split: str, models, n_ecs, seeds) -> dict[str, dict[int, dict[int, dict]]]:
@@ -47,22 +47,65 @@ def _per_seed(runs: dict[int, dict], key: str = "force_mse") -> list[float]:
     return [runs[seed][key] for seed in sorted(runs)]
 
 
-def _per_textile(runs: dict[int, dict], key: str = "per_textile") -> list[float]:
-    return [runs[seed][key][textile] for seed in sorted(runs) for textile in sorted(runs[seed][key])]
+def textile_scores(runs: dict[int, dict], key: str = "per_textile", side: str | None = None,
+                   name: str = "model") -> dict[str, float]:
+    """{test textile: MSE averaged over the runs (seeds) that tested it}: the independent unit. With
+    `side` ("within" or "beyond"), the MSE of `name` (model or a reference) on that side of the
+    training range, over the textiles that have such frames."""
+    records = []
+    for seed in sorted(runs):
+        if side is None:
+            records += list(runs[seed][key].items())
+        else:
+            for textile, scores in runs[seed]["range_per_textile"].get(name, {}).items():
+                if scores[f"{side}_mse"] is not None:
+                    records.append((textile, scores[f"{side}_mse"]))
+    return per_textile(records)
 
 
-MODEL_SCORES = ("force_mse", "per_textile")  # a run's (mean, per-test-textile) keys for the model itself
-PCHIP_SCORES = ("pchip_reference_mse", "pchip_reference_per_textile")
+CUBIC_WITHIN = {"side": "within", "name": "pchip_reference"}
 
 
-def _compare(a_runs, b_runs, b_scores: tuple[str, str] = MODEL_SCORES) -> dict:
-    """Paired over seeds and over (seed, test textile): a's model MSE against b's `b_scores` on the same splits."""
-    mean_key, textile_key = b_scores
-    return {"per_seed": paired(_per_seed(a_runs), _per_seed(b_runs, mean_key)),
-            "per_textile": paired(_per_textile(a_runs), _per_textile(b_runs, textile_key))}
+def families(runs: dict[str, dict[int, dict[int, dict]]], alpha: float, margin: float) -> dict[str, dict]:
+    """Every comparison the report states, as {family: {"label", "verdicts": {n_ec: Verdict}}}: each
+    model at n_EC against n_EC = 1, each model against the monotone cubic within its training range,
+    ec_curve against the paper MLP; better/worse/equivalent/undecided per n_EC, Holm over the family."""
+    models = list(runs)
+    first = runs[models[0]]
+    out = {}
+    for model in models:
+        by_n = runs[model]
+        label = MODEL_LABELS.get(model, model).split(" (")[0]
+        if 1 in by_n:
+            pairs = {n: (textile_scores(by_n[n]), textile_scores(by_n[1])) for n in sorted(by_n) if n != 1}
+            if pairs:
+                out[f"{model}/vs_nec1"] = {"label": f"{label}: n_EC = n vs n_EC = 1",
+                                           "verdicts": compare_family(pairs, alpha, margin)}
+        pairs = {n: (textile_scores(by_n[n], side="within"), textile_scores(first[n], **CUBIC_WITHIN))
+                 for n in sorted(by_n) if n >= 1}
+        pairs = {n: pair for n, pair in pairs.items() if pair[0] and pair[1]}
+        if pairs:
+            out[f"{model}/within_vs_pchip_reference"] = {"label": f"{label} vs monotone cubic, within the training range",
+                                                         "verdicts": compare_family(pairs, alpha, margin)}
+        if model != "mlp" and "mlp" in runs:
+            pairs = {n: (textile_scores(by_n[n]), textile_scores(runs["mlp"][n])) for n in sorted(by_n)}
+            out[f"{model}/vs_mlp"] = {"label": f"{label} vs paper MLP", "verdicts": compare_family(pairs, alpha, margin)}
+    return out
 
 
-def summarize(runs: dict[str, dict[int, dict[int, dict]]]) -> dict:
+def beyond_verdicts(runs: dict[str, dict[int, dict[int, dict]]], model: str, alpha: float, margin: float) -> dict:
+    """{n_ec: Verdict} of non-inferiority of `model` to the monotone cubic beyond the training range,
+    on the textiles with beyond frames (Holm over the n_EC values that have such textiles)."""
+    first = runs[next(iter(runs))]
+    pairs = {n: (textile_scores(runs[model][n], side="beyond"),
+                 textile_scores(first[n], side="beyond", name="pchip_reference"))
+             for n in sorted(runs[model]) if n >= 1}
+    pairs = {n: pair for n, pair in pairs.items() if set(pair[0]) & set(pair[1])}
+    level = alpha / len(pairs) if pairs else alpha  # Bonferroni: each n_EC's non-inferiority at α/m
+    return {n: no_worse(a, b, level, margin) for n, (a, b) in pairs.items()}
+
+
+def summarize(runs: dict[str, dict[int, dict[int, dict]]], alpha: float = 0.05, margin: float = 1.25) -> dict:
     models = list(runs)
     first = runs[models[0]]
     rows = []
@@ -73,27 +116,19 @@ def summarize(runs: dict[str, dict[int, dict[int, dict]]]) -> dict:
         for key, _label in (*REFERENCES, ("floor", "floor")):
             row[f"{key}_mse_mean"], row[f"{key}_mse_std"] = _mean_std(_per_seed(first[n_ec], f"{key}_mse"))
         rows.append(row)
-    comparisons: dict[str, dict] = {}
+    ratios = {}
     for model in models:
         by_n = runs[model]
-        if 1 in by_n:
-            for n_ec in sorted(by_n):
-                if n_ec != 1:
-                    comparisons[f"{model}/nec{n_ec}_vs_nec1"] = _compare(by_n[n_ec], by_n[1])
-            if 0 in by_n:
-                ratios = {str(s): by_n[0][s]["force_mse"] / by_n[1][s]["force_mse"] for s in sorted(by_n[0])}
-                comparisons[f"{model}/nec0_over_nec1_ratio_per_seed"] = ratios
-                comparisons[f"{model}/nec0_over_nec1_min_ratio"] = float(min(ratios.values()))
-        if model != "mlp":
-            for n_ec in sorted(n for n in by_n if n >= 1):
-                comparisons[f"{model}/nec{n_ec}_vs_pchip_reference"] = _compare(by_n[n_ec], first[n_ec], PCHIP_SCORES)
-            if "mlp" in runs:
-                for n_ec in sorted(by_n):
-                    comparisons[f"{model}/nec{n_ec}_vs_mlp"] = _compare(by_n[n_ec], runs["mlp"][n_ec])
+        if 0 in by_n and 1 in by_n:
+            per_seed = {str(s): by_n[0][s]["force_mse"] / by_n[1][s]["force_mse"] for s in sorted(by_n[0])}
+            ratios[model] = {"per_seed": per_seed, "min": float(min(per_seed.values()))}
     lowest = min(first)
     splits = {str(s): first[lowest][s]["test_textiles"] for s in sorted(first[lowest])}
-    return {"models": models, "rows": rows, "comparisons": comparisons, "splits": splits,
-            "range_rows": range_rows(runs)}
+    found = families(runs, alpha, margin)
+    beyond = {model: beyond_verdicts(runs, model, alpha, margin) for model in models}
+    return {"models": models, "rows": rows, "nec0_over_nec1": ratios, "splits": splits,
+            "tested_textiles": sorted({t for ids in splits.values() for t in ids}),
+            "alpha": alpha, "margin": margin, "families": found, "beyond": beyond, "range_rows": range_rows(runs)}
 
 
 RANGE_SCORED = ("pchip_reference", "reference", "floor")  # the references, read from the first model's runs
@@ -151,11 +186,10 @@ def _fmt(mean, std, digits=2) -> str:
     return "—" if mean is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
-def _comparison_row(label: str, value: dict) -> str:
-    seed, textile = value["per_seed"], value["per_textile"]
-    return (f"| {label} | {seed['wins']} / {seed['pairs']} | {seed['geo_mean_ratio']:.3f} | "
-            f"{format_p(seed['p_value_log_paired_t'])} | {textile['wins']} / {textile['pairs']} | "
-            f"{textile['geo_mean_ratio']:.3f} | {format_p(textile['p_value_log_paired_t'])} |")
+def _verdict_row(label: str, n_ec: int, verdict) -> str:
+    effect = "—" if verdict.effect is None else f"{verdict.effect:.3f}"
+    return (f"| {label} | {n_ec} | {verdict.n} | {verdict.detail.get('wins', '—')} | {effect} | {format_p(verdict.p, 3)} | "
+            f"{format_p(verdict.threshold, 3)} | {verdict.kind} |")
 
 
 def markdown(summaries: dict[str, dict]) -> str:
@@ -171,11 +205,12 @@ def markdown(summaries: dict[str, dict]) -> str:
         "through (0, 0) and the EC points plus a learned correction in the strain relative to the last EC",
         "point (docs/data.md). No learning: the *linear* and the *monotone-cubic* curve through (0, 0) and",
         "the EC points, continued linearly past the last point; the *floor*, the context trial's own full",
-        "loading curve.",
+        "loading curve. Every verdict is a test on the distinct test textiles (docs/statistics.md).",
     ]
     for split, summary in summaries.items():
         unseen = len(next(iter(summary["splits"].values())))
-        lines += ["", f"## {SPLIT_TITLES.get(split, split).format(n=unseen)}", "", *_split_markdown(summary)]
+        title = SPLIT_TITLES.get(split, split).format(n=unseen, tested=len(summary["tested_textiles"]))
+        lines += ["", f"## {title}", "", *_split_markdown(summary)]
     lines += ["", "![MSE vs n_EC](figures/real_mse_vs_nec.png)", "",
               "![MSE beyond the training range](figures/real_beyond_range.png)", ""]
     return "\n".join(lines)
@@ -192,28 +227,21 @@ def _split_markdown(summary: dict) -> list[str]:
         cells = [_fmt(row[f"{m}_mse_mean"], row[f"{m}_mse_std"]) for m in models]
         cells += [_fmt(row[f"{key}_mse_mean"], row[f"{key}_mse_std"]) for key, _label in (*REFERENCES, ("floor", ""))]
         lines.append(f"| {row['n_ec']} | " + " | ".join(cells) + " |")
-    comparisons = summary["comparisons"]
-    lines += ["", "### Paired comparisons (same split per seed)", "",
-              "Wins of the first against the second, geometric-mean MSE ratio (first/second) and the paired",
-              "t-test on log MSE (two-sided p), over seeds and over (seed, test textile) pairs.", "",
-              "| comparison | wins / seeds | ratio | p | wins / (seed, textile) | ratio | p |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
-    for key, value in comparisons.items():
-        model, name = key.split("/", 1)
-        label = MODEL_LABELS.get(model, model).split(" (")[0]
-        n_ec = name[3:name.index("_")] if name.startswith("nec") else ""
-        if name.endswith("_vs_nec1"):
-            lines.append(_comparison_row(f"{label}: n_EC = {n_ec} vs n_EC = 1", value))
-        elif name.endswith("_vs_pchip_reference"):
-            lines.append(_comparison_row(f"{label} vs monotone-cubic reference, n_EC = {n_ec}", value))
-        elif name.endswith("_vs_mlp"):
-            lines.append(_comparison_row(f"{label} vs paper MLP, n_EC = {n_ec}", value))
-    for model in models:
-        per_seed = comparisons.get(f"{model}/nec0_over_nec1_ratio_per_seed")
-        if per_seed:
-            text = ", ".join(f"seed {s}: {r:.1f}×" for s, r in per_seed.items())
-            lines += ["", f"{MODEL_LABELS.get(model, model)}, n_EC = 0 over n_EC = 1 MSE ratio per seed: {text} "
-                          f"(minimum {comparisons[f'{model}/nec0_over_nec1_min_ratio']:.1f}×)."]
+    lines += ["", "### Paired comparisons on the test textiles", "",
+              "Each test textile's MSE, averaged over the runs that tested it, paired across the two models: the",
+              "textiles, the wins of the first, the geometric-mean MSE ratio (first/second), the exact signed-rank",
+              f"test's two-sided p and the level it is held to (Holm over the n_EC values of one comparison, α = "
+              f"{summary['alpha']:g}). *equivalent*: no difference found, and a TOST puts the ratio within "
+              f"{summary['margin']:g}× (params.yaml `verdicts.margin_ratio`; its p then shown).", "",
+              "| comparison | n_EC | textiles | wins | ratio | p | level | verdict |",
+              "|---|---:|---:|---:|---:|---:|---:|---|"]
+    for family in summary["families"].values():
+        for n_ec, verdict in family["verdicts"].items():
+            lines.append(_verdict_row(family["label"], n_ec, verdict))
+    for model, ratio in summary["nec0_over_nec1"].items():
+        text = ", ".join(f"seed {s}: {r:.1f}×" for s, r in ratio["per_seed"].items())
+        lines += ["", f"{MODEL_LABELS.get(model, model)}, n_EC = 0 over n_EC = 1 MSE ratio per seed: {text} "
+                      f"(minimum {ratio['min']:.1f}×)."]
     lines += ["", "### Within and beyond the training range", "", *range_markdown(summary)]
     lines += ["", "### Test textiles per seed", ""]
     lines += [f"- seed {seed}: {', '.join(ids)}" for seed, ids in summary["splits"].items()]
@@ -221,7 +249,7 @@ def _split_markdown(summary: dict) -> list[str]:
 
 
 def range_markdown(summary: dict) -> list[str]:
-    """The within/beyond table and the sentence its numbers choose."""
+    """The within/beyond table and the sentences its tests choose."""
     models, rows = summary["models"], summary["range_rows"]
     names = [(m, MODEL_LABELS.get(m, m).split(" (")[0]) for m in models] + [
         ("pchip_reference", "monotone cubic"), ("reference", "linear"), ("floor", "floor")]
@@ -243,78 +271,80 @@ def range_markdown(summary: dict) -> list[str]:
             ratio, (wins, pairs) = row[f"{model}_beyond_ratio"], row[f"{model}_beyond_wins"]
             cells.append("—" if ratio is None else f"{ratio:.2f} ({wins}/{pairs})")
         lines.append(f"| {row['n_ec']} | " + " | ".join(cells) + " |")
-    lines += ["", *[f"{within_sentence(model, rows)} {beyond_sentence(model, rows)}" for model in models]]
+    lines += ["", *[f"- {within_sentence(model, summary)}\n- {beyond_sentence(model, summary)}" for model in models]]
     return lines
 
 
-def n_ec_list(values: list[int]) -> str:
-    return "n_EC = " + (", ".join(map(str, values[:-1])) + " and " if len(values) > 1 else "") + str(values[-1])
+def _label(model: str) -> str:
+    return MODEL_LABELS.get(model, model).split(" (")[0]
 
 
-def within_split(model: str, rows: list[dict]) -> tuple[list[int], list[int]]:
-    """(n_EC ≥ 1 values at which `model`'s MSE within its training range, mean over seeds, is below
-    the monotone cubic's on the same frames, those at which it is not)."""
-    scored = [(row["n_ec"], row[f"{model}_within_mse"], row["pchip_reference_within_mse"]) for row in rows
-              if row["n_ec"] >= 1 and row[f"{model}_within_mse"] is not None]
-    return [n for n, m, c in scored if m < c], [n for n, m, c in scored if m >= c]
+def within_sentence(model: str, summary: dict) -> str:
+    """Where, n_EC by n_EC, `model` beats the monotone cubic within its training range, as its tests say."""
+    family = summary["families"].get(f"{model}/within_vs_pchip_reference")
+    if family is None:
+        return f"{_label(model)}: no run with an EC."
+    return family_sentence(f"{_label(model)} within its training range", family["verdicts"], "the monotone cubic")
 
 
-def within_sentence(model: str, rows: list[dict]) -> str:
-    """Where, n_EC by n_EC, `model` beats the monotone cubic within its training range, and where not."""
-    label = MODEL_LABELS.get(model, model).split(" (")[0]
-    better, worse = within_split(model, rows)
-    if not better and not worse:
-        return f"{label}: no run with an EC."
-    if not worse:
-        return f"{label} within its training range beats the monotone cubic at every n_EC ≥ 1 ({n_ec_list(better)})."
-    if not better:
-        return f"{label} within its training range beats the monotone cubic at no n_EC (not at {n_ec_list(worse)})."
-    return f"{label} within its training range beats the monotone cubic at {n_ec_list(better)}, not at {n_ec_list(worse)}."
+def beyond_sentence(model: str, summary: dict) -> str:
+    """Whether `model` beyond its training range is no worse than the monotone cubic (non-inferiority
+    within the margin, per n_EC with beyond frames), said as the tests say it."""
+    verdicts = summary["beyond"].get(model, {})
+    if not verdicts:
+        return f"{_label(model)}: no test frame lies beyond the training range of these runs, so nothing is said about it there."
+    held = [n for n, v in verdicts.items() if v.decided]
+    open_ = [n for n, v in verdicts.items() if not v.decided]
+    any_verdict = next(iter(verdicts.values()))
+    ps = ", ".join(f"{n}: p = {format_p(v.p)}" for n, v in verdicts.items())
+    text = f"{_label(model)} beyond its training range"
+    if held:
+        text += f" is no worse than the monotone cubic within {summary['margin']:g}× at {n_ec_list(held)}"
+    if open_:
+        text += (" and" if held else "") + f" is undecided against it at {n_ec_list(open_)}"
+    text += (f" ({ps}; {any_verdict.test} on {any_verdict.n} textiles, each n_EC at α/{len(verdicts)})")
+    if open_:
+        text += ": " + verdicts[open_[0]].why_undecided()
+    return text + "."
 
 
 README_LEAD = "**Real textiles**"
 
 
+def _clause(verdicts: dict) -> str:
+    """`at n_EC = …` clauses of a family, grouped by verdict, for the README."""
+    groups: dict[str, list[int]] = {}
+    for n_ec, verdict in sorted(verdicts.items()):
+        groups.setdefault(verdict.kind, []).append(n_ec)
+    words = {"better": "better", "worse": "worse", "equivalent": "equivalent within the margin",
+             UNDECIDED: "undecided"}
+    return ", ".join(f"{words[kind]} at {n_ec_list(ns)}" for kind, ns in groups.items())
+
+
 def readme_paragraph(summaries: dict[str, dict], model: str = "ec_curve") -> str:
-    """The README's words on the real textiles, each clause chosen by the report's numbers (the
-    report stage writes it into reports/real_nec.md): per split, where `model` beats the monotone
-    cubic within its training range, n_EC by n_EC, and whether it stays near the cubic past it."""
+    """The README's words on the real textiles, each clause chosen by a test of the report: per split,
+    `model` against the monotone cubic within its training range, n_EC by n_EC, and past it."""
     clauses = []
     for split, summary in summaries.items():
-        if model not in summary["models"]:
+        family = summary["families"].get(f"{model}/within_vs_pchip_reference")
+        if family is None:
             continue
-        rows = summary["range_rows"]
-        better, worse = within_split(model, rows)
-        within = ("at every n_EC" if not worse else "at no n_EC" if not better
-                  else f"at {n_ec_list(better)} but not at {n_ec_list(worse)}")
-        beyond = [(row["n_ec"], row[f"{model}_beyond_ratio"]) for row in rows
-                  if row["n_ec"] >= 1 and row[f"{model}_beyond_ratio"] is not None]
-        far = [n for n, r in beyond if r > BEYOND_TOLERANCE]
-        past = ("" if not beyond else "; past its training range it is no worse than the cubic"
-                if not far else f"; past its training range it is worse than the cubic at {n_ec_list(far)}")
-        clauses.append(f"on the {split} split {within}{past}")
+        verdicts = family["verdicts"]
+        n = next(iter(verdicts.values())).n
+        clause = f"on the {split} split ({n} textiles) {_clause(verdicts)}"
+        beyond = summary["beyond"].get(model, {})
+        if beyond:
+            held = [k for k, v in beyond.items() if v.decided]
+            clause += ("; past its training range no worse than the cubic at every n_EC" if len(held) == len(beyond)
+                       else "; past its training range undecided against the cubic" if not held
+                       else f"; past its training range no worse than the cubic at {n_ec_list(held)} only")
+        clauses.append(clause)
     if not clauses:
         return f"{README_LEAD}: no {model} run."
-    return (f"{README_LEAD} (paper Fig. 6b, `reports/real_nec.md`): against the monotone cubic through the same EC "
-            f"points, `{model}` forecasts the force of unseen textiles better within its training range "
-            + "; ".join(clauses) + ".")
-
-
-def beyond_sentence(model: str, rows: list[dict]) -> str:
-    """Whether `model` beyond its training range stays within BEYOND_TOLERANCE of the monotone cubic
-    at every n_EC ≥ 1 that has beyond frames, said as the numbers say it."""
-    label = MODEL_LABELS.get(model, model).split(" (")[0]
-    scored = [(row["n_ec"], row[f"{model}_beyond_ratio"]) for row in rows
-              if row["n_ec"] >= 1 and row[f"{model}_beyond_ratio"] is not None]
-    if not scored:
-        return f"{label}: no test frame lies beyond the training range of these runs, so nothing is said about it there."
-    worse = [(n, r) for n, r in scored if r > BEYOND_TOLERANCE]
-    span = f"{min(r for _, r in scored):.2f}–{max(r for _, r in scored):.2f}×"
-    if not worse:
-        return (f"{label} beyond its training range stays within {BEYOND_TOLERANCE:g}× of the monotone cubic at "
-                f"every n_EC ≥ 1 with such frames ({span}).")
-    listed = ", ".join(f"n_EC = {n}: {r:.2f}×" for n, r in worse)
-    return f"{label} beyond its training range is worse than the monotone cubic by more than {BEYOND_TOLERANCE:g}× at {listed}."
+    return (f"{README_LEAD} (paper Fig. 6b, `reports/real_nec.md`): within its training range, against the monotone "
+            f"cubic through the same EC points, `{model}`'s force forecasts of unseen textiles are "
+            + "; ".join(clauses) + " (exact signed-rank tests on the test textiles, Holm over n_EC; "
+            "docs/statistics.md).")
 
 
 def plot_csv(summary: dict) -> str:
@@ -324,16 +354,17 @@ def plot_csv(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(results_dir: str | Path, out_dir: str | Path, splits, models, n_ecs, seeds) -> dict[str, dict]:
+def write_report(results_dir: str | Path, out_dir: str | Path, splits, models, n_ecs, seeds, alpha: float = 0.05,
+                 margin: float = 1.25) -> dict[str, dict]:
     """Every split family's summary; the n_EC figure and plot data are the first split's."""
     out_dir = Path(out_dir)
-    summaries = {split: summarize(collect(results_dir, split, models, n_ecs, seeds)) for split in splits}
+    summaries = {split: summarize(collect(results_dir, split, models, n_ecs, seeds), alpha, margin) for split in splits}
     first = summaries[splits[0]]
     plot_mse_vs_nec(out_dir / "figures" / "real_mse_vs_nec.png", first)
     plot_beyond(out_dir / "figures" / "real_beyond_range.png", summaries)
     write_text_atomic(out_dir / "real_nec.md", markdown(summaries))
     write_text_atomic(out_dir / "real_nec_plot.csv", plot_csv(first))
-    write_text_atomic(out_dir / "real_nec_detail.json", json.dumps(summaries, indent=2) + "\n")
+    write_text_atomic(out_dir / "real_nec_detail.json", json.dumps(as_json(summaries), indent=2) + "\n")
     # the first split family's table at the top (stable `dvc exp show` columns), every other one under its name
     declared = {**declared_metrics(first), **{split: declared_metrics(summaries[split]) for split in splits[1:]}}
     write_text_atomic(out_dir / "real_nec.json", json.dumps(declared, indent=2) + "\n")

@@ -70,6 +70,7 @@ def real_detail(result) -> dict:
         "floor_per_textile": result.floor_per_textile, "train_textiles": result.train_textiles,
         "test_textiles": result.test_textiles, "same_trial_context": result.same_trial_context,
         "train_range_u": list(result.train_range), "range_scores": result.range_scores,
+        "range_per_textile": result.range_per_textile,
         "beyond_fraction": result.beyond_fraction, "final_train_loss": result.train_loss[-1],
     }
 

@@ -15,7 +15,10 @@ from elastic_context.errors import DataError
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.table1 import plot_error_by_k, plot_forecasts
 from elastic_context.reports.runs import MM2_PER_M2, read_run_detail
-from elastic_context.reports.stats import format_p, paired, ratio_of_means, sample_std
+from elastic_context.reports.stats import ratio_of_means, sample_std
+from elastic_context.verdicts import (BETTER, EQUIVALENT, UNDECIDED, WORSE, as_json, format_p, per_textile,
+                                      unpaired)
+from elastic_context.verdicts import compare as compare_textiles
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
     "oracle": ((0.207, 0.239), (0.885, 0.301)),
@@ -43,13 +46,15 @@ def textile_pairs(runs: dict[str, dict[int, dict]], a: str, b: str) -> list[tupl
             for s in sorted(set(runs[a]) & set(runs[b])) for k in runs[a][s]["per_textile"]]
 
 
-def compare(runs: dict[str, dict[int, dict]], a: str, b: str) -> dict:
-    """a vs b on the same splits: per seed (mean over its test textiles) and per (seed, test textile)."""
-    seeds = sorted(set(runs[a]) & set(runs[b]))
-    per_seed = paired([runs[a][s]["force_mse_mean"] for s in seeds], [runs[b][s]["force_mse_mean"] for s in seeds])
-    pairs = textile_pairs(runs, a, b)
-    per_textile = paired([x for _, _, x, _ in pairs], [y for _, _, _, y in pairs])
-    return {"per_seed": per_seed, "per_textile": per_textile}
+def textile_errors(runs: dict[str, dict[int, dict]], variant: str, key: str = "force_mse") -> dict[str, float]:
+    """{k: `key` averaged over the runs that tested that textile}: the independent unit."""
+    return per_textile((k, value[key]) for run in runs[variant].values() for k, value in run["per_textile"].items())
+
+
+def compare(runs: dict[str, dict[int, dict]], a: str, b: str, alpha: float = 0.05, margin: float = 1.25,
+            key: str = "force_mse"):
+    """a vs b on the textiles both tested (their `key` averaged over runs): one Verdict."""
+    return compare_textiles(textile_errors(runs, a, key), textile_errors(runs, b, key), alpha, margin)
 
 
 def ratio_interval(runs: dict[str, dict[int, dict]], numerator: str, denominator: str, reading: str = "mse") -> dict:
@@ -84,24 +89,37 @@ def units_reading(runs: dict[str, dict[int, dict]]) -> dict | None:
     paper = {v: PAPER_TABLE_1[v][0][1] / PAPER_TABLE_1[v][0][0] for v in shown}
     ours = {"mse": {v: spread(force[v]) for v in shown}, "rms": {v: spread(np.sqrt(force[v])) for v in shown}}
     distance = {reading: float(np.mean([abs(np.log(paper[v] / spreads[v])) for v in shown])) for reading, spreads in ours.items()}
+    supported = min(distance, key=distance.get)
+    # how often the same reading is the closer one when our textiles are resampled (a bootstrap test)
+    rng = np.random.default_rng(0)
+    agree = 0
+    for _ in range(UNITS_RESAMPLES):
+        drawn = {v: force[v][rng.integers(0, force[v].size, force[v].size)] for v in shown}
+        near = {reading: np.mean([abs(np.log(paper[v] / max(spread(transform(drawn[v])), 1e-12))) for v in shown])
+                for reading, transform in (("mse", np.asarray), ("rms", np.sqrt))}
+        agree += min(near, key=near.get) == supported
     return {"paper_spread": paper, "mse_spread": ours["mse"], "rms_spread": ours["rms"], "distance": distance,
-            "supported": min(distance, key=distance.get)}
+            "supported": supported, "bootstrap_agreement": agree / UNITS_RESAMPLES}
 
 
-def error_by_k_extremes(seeds: dict[int, dict]) -> dict | None:
-    """Mean force MSE of the test textiles in the lowest and highest fifth of the tested k vs the rest."""
-    points = [(float(k), value["force_mse"]) for run in seeds.values() for k, value in run["per_textile"].items()]
-    ks = np.array([k for k, _ in points])
+UNITS_RESAMPLES = 2000
+
+
+def error_by_k_extremes(runs: dict[str, dict[int, dict]], alpha: float = 0.05) -> dict | None:
+    """The baseline's force MSE on the test textiles in the lowest and highest fifth of the tested k
+    against the rest, per textile, and the Mann–Whitney verdict of outer against inner."""
+    errors = textile_errors(runs, "baseline")
+    ks = np.array([float(k) for k in errors])
     low, high = np.quantile(ks, [0.2, 0.8])
-    outer = [e for k, e in points if k <= low or k >= high]
-    inner = [e for k, e in points if low < k < high]
+    outer = [e for k, e in errors.items() if float(k) <= low or float(k) >= high]
+    inner = [e for k, e in errors.items() if low < float(k) < high]
     if not outer or not inner:
         return None
     return {"outer_mean": float(np.mean(outer)), "inner_mean": float(np.mean(inner)),
-            "outer_over_inner": float(np.mean(outer) / np.mean(inner))}
+            "outer_over_inner": float(np.mean(outer) / np.mean(inner)), "verdict": unpaired(outer, inner, alpha)}
 
 
-def summarize(runs: dict[str, dict[int, dict]]) -> dict:
+def summarize(runs: dict[str, dict[int, dict]], alpha: float = 0.05, margin: float = 1.25) -> dict:
     rows = {}
     for variant, seeds in runs.items():
         force = [v["force_mse"] for run in seeds.values() for v in run["per_textile"].values()]
@@ -109,31 +127,33 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict:
         rows[variant] = {"seeds": sorted(seeds), "n": len(force),
                          "force_mse_mean": float(np.mean(force)), "force_mse_std": sample_std(force),
                          "graph_mse_mean": float(np.mean(graph)), "graph_mse_std": sample_std(graph)}
-    comparisons = {f"{a}_vs_{b}": compare(runs, a, b) for a, b in COMPARISONS if a in runs and b in runs}
+    present = [(a, b) for a, b in COMPARISONS if a in runs and b in runs]
+    comparisons = {f"{a}_vs_{b}": compare(runs, a, b, alpha, margin) for a, b in present}
+    graph_comparisons = {f"{a}_vs_{b}": compare(runs, a, b, alpha, margin, "graph_mse") for a, b in present}
     intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b) for a, b in RATIOS if a in runs and b in runs}
     rms_intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b, "rms") for a, b in RATIOS if a in runs and b in runs}
     ratios = {key: interval["ratio"] for key, interval in intervals.items()}
-    extra = {"baseline_error_by_k": error_by_k_extremes(runs["baseline"])} if "baseline" in runs else {}
+    extra = {"baseline_error_by_k": error_by_k_extremes(runs, alpha)} if "baseline" in runs else {}
     return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "rms_ratio_intervals": rms_intervals,
-            "units_reading": units_reading(runs), "comparisons": comparisons, **extra,
+            "units_reading": units_reading(runs), "comparisons": comparisons, "graph_comparisons": graph_comparisons,
+            "alpha": alpha, "margin": margin, **extra,
             "paper_ratios": {f"{a}_over_{b}": PAPER_TABLE_1[a][0][0] / PAPER_TABLE_1[b][0][0] for a, b in RATIOS}}
 
 
 def declared_metrics(summary: dict) -> dict:
     """What `dvc exp show` compares (reports/table1.json): Table I's rows, graph errors in mm², and
-    the two ratios with their 95 % interval and p over (seed, test textile) pairs: one-sided for
-    ec1 < baseline, two-sided for ec1 vs oracle. The rest is in table1_detail.json."""
+    the two ratios with their 95 % interval, and the two-sided signed-rank p of their comparison over
+    the test textiles. The rest is in table1_detail.json."""
     rows = summary["rows"]
     declared = {"force_mse": {v: row["force_mse_mean"] for v, row in rows.items()},
                 "force_std": {v: row["force_mse_std"] for v, row in rows.items()},
                 "graph_mse": {v: row["graph_mse_mean"] * MM2_PER_M2 for v, row in rows.items()},
                 "graph_std": {v: row["graph_mse_std"] * MM2_PER_M2 for v, row in rows.items()}}
-    tests = {"baseline_over_ec1": ("ec1_vs_baseline", "p_one_sided", "p_value_one_sided_t"),
-             "ec1_over_oracle": ("ec1_vs_oracle", "p_two_sided", "p_value_log_paired_t")}
+    tests = {"baseline_over_ec1": "ec1_vs_baseline", "ec1_over_oracle": "ec1_vs_oracle"}
     for key, interval in summary["ratio_intervals"].items():
-        comparison, name, source = tests[key]
+        verdict = summary["comparisons"][tests[key]]
         declared[key] = {"ratio": interval["ratio"], "ci_low": interval["ci95_low"], "ci_high": interval["ci95_high"],
-                         name: summary["comparisons"][comparison]["per_textile"][source]}
+                         "p_signed_rank": verdict.p, "textiles": verdict.n}
     for key, interval in summary.get("rms_ratio_intervals", {}).items():
         declared[f"{key}_rms"] = {"ratio": interval["ratio"], "ci_low": interval["ci95_low"], "ci_high": interval["ci95_high"]}
     return declared
@@ -167,19 +187,17 @@ def markdown(summary: dict) -> str:
     lines += units_section(summary)
     lines += reading(summary)
     if summary["comparisons"]:
-        lines += ["", "## Paired comparisons (same test textiles per seed)", "",
-                  "Force MSE of the first model over the second. Per seed: the mean over that seed's test textiles;",
-                  "per textile: every (seed, test textile) pair. p: paired t-test on log MSE, two-sided; p<: the",
-                  "same test one-sided (the first model has the lower error); W<: one-sided Wilcoxon signed-rank.", "",
-                  "| comparison | wins / seeds | ratio per seed (geo. mean) | p | wins / textiles | "
-                  "ratio per textile (geo. mean) | p | p< | W< |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for key, value in summary["comparisons"].items():
-            seed, textile = value["per_seed"], value["per_textile"]
-            lines.append(f"| {key.replace('_vs_', ' vs ')} | {seed['wins']} / {seed['pairs']} | "
-                         f"{seed['geo_mean_ratio']:.3f} | {format_p(seed['p_value_log_paired_t'])} | "
-                         f"{textile['wins']} / {textile['pairs']} | {textile['geo_mean_ratio']:.3f} | "
-                         f"{format_p(textile['p_value_log_paired_t'])} | {format_p(textile['p_value_one_sided_t'])} | "
-                         f"{format_p(textile['p_value_one_sided_wilcoxon'])} |")
+        lines += ["", "## Paired comparisons on the test textiles", "",
+                  "Each test textile's error, averaged over the runs that tested it, paired across the two variants:",
+                  "the textiles, the wins of the first, the geometric-mean ratio (first/second), the exact signed-rank",
+                  f"test's two-sided p (α = {summary['alpha']:g}) and the verdict; *equivalent*: no difference found, and",
+                  f"a TOST puts the ratio within {summary['margin']:g}× (params.yaml `verdicts.margin_ratio`; its p shown).",
+                  "", "| comparison | error | textiles | wins | ratio (geo. mean) | p | verdict |",
+                  "|---|---|---:|---:|---:|---:|---|"]
+        for name, table in (("force MSE", summary["comparisons"]), ("graph MSE", summary["graph_comparisons"])):
+            for key, verdict in table.items():
+                lines.append(f"| {key.replace('_vs_', ' vs ')} | {name} | {verdict.n} | {verdict.detail['wins']} | "
+                             f"{verdict.effect:.3f} | {format_p(verdict.p, 3)} | {verdict.kind} |")
     seeds = sorted({s for row in rows.values() for s in row["seeds"]})
     lines += ["", f"Seeds: {seeds}; test textiles per run: see results/train_sim/<variant>/<seed>.json.", ""]
     if summary.get("error_by_k_figure"):
@@ -189,58 +207,59 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
-# What the words "alike" and "fails at the extremes" mean, stated once: graph errors within this
-# factor of each other, and a baseline error on the outer fifths of k at least this factor of its
-# error on the middle ones.
-GRAPH_ALIKE_FACTOR = 1.25
-EXTREMES_FACTOR = 2.0
+def _verdict_clause(verdict, a: str, b: str, noun: str = "error") -> str:
+    """`a`'s `noun` against `b`'s in the words its test chose, with the test, n and p."""
+    words = {BETTER: f"{a}'s {noun} is lower than {b}'s", WORSE: f"{a}'s {noun} is higher than {b}'s",
+             EQUIVALENT: f"{a}'s and {b}'s {noun}s are equivalent within {verdict.detail.get('margin'):g}×",
+             UNDECIDED: f"whether {a}'s {noun} differs from {b}'s is undecided"}
+    return f"{words[verdict.kind]} {verdict.evidence()}"
 
 
 def reading(summary: dict) -> list[str]:
     """What the headline numbers say, in words, with the numbers they rest on; each conclusion is
-    chosen by the comparison it states (another sentence says what the numbers show otherwise)."""
+    chosen by the test it states (elastic_context/verdicts.py)."""
     intervals, comparisons = summary.get("ratio_intervals", {}), summary["comparisons"]
     if "baseline_over_ec1" not in intervals or "ec1_vs_baseline" not in comparisons:
         return []
-    ratio, test = intervals["baseline_over_ec1"], comparisons["ec1_vs_baseline"]["per_textile"]
+    ratio, test = intervals["baseline_over_ec1"], comparisons["ec1_vs_baseline"]
     lines = ["", "## What the numbers say", "",
              f"- Without elastic information the rollout force error is {ratio['ratio']:.1f}× that of ec1 "
-             f"(95 % interval {ratio['ci95_low']:.1f}–{ratio['ci95_high']:.1f}×, over {ratio['pairs']} (seed, unseen "
-             f"textile) pairs); ec1 is better on {test['wins']} of {test['pairs']} pairs (one-sided paired t-test on "
-             f"log MSE: p = {format_p(test['p_value_one_sided_t'], 2)}). Within a seed the ratio is at least "
+             f"(95 % interval {ratio['ci95_low']:.1f}–{ratio['ci95_high']:.1f}×, resampling {ratio['pairs']} unseen "
+             f"textiles); ec1 wins on {test.detail['wins']} of {test.n}: "
+             + _verdict_clause(test, "ec1", "baseline") + f". Within a seed the ratio is at least "
              f"{ratio['min_per_seed']:.1f}×."]
-    if "ec1_over_oracle" in intervals:
-        oracle = intervals["ec1_over_oracle"]
+    if "ec1_over_oracle" in intervals and "ec1_vs_oracle" in comparisons:
+        oracle, verdict = intervals["ec1_over_oracle"], comparisons["ec1_vs_oracle"]
         numbers = (f"- ec1's error is {oracle['ratio']:.2f}× that of the oracle, which is given the simulator's "
                    f"true k (interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×); the paper reports "
-                   f"{summary['paper_ratios']['ec1_over_oracle']:.2f}×")
-        if oracle["ci95_low"] <= 1.0:
-            lines.append(numbers + ": one EC value, measured by stretching the textile, tells the model as much as "
-                                   "the true stiffness does.")
+                   f"{summary['paper_ratios']['ec1_over_oracle']:.2f}×: " + _verdict_clause(verdict, "ec1", "the oracle"))
+        if verdict.kind == EQUIVALENT:
+            numbers += ": one EC value, measured by stretching the textile, tells the model as much as the true stiffness does."
+        elif verdict.kind == UNDECIDED:
+            numbers += "; " + verdict.why_undecided() + "."
         else:
-            lines.append(numbers + ": the whole interval lies above 1, so the true stiffness tells the model more "
-                                   "than one EC value does.")
-    graphs = [row["graph_mse_mean"] for row in summary["rows"].values()]
-    spread = max(graphs) / min(graphs)
-    graph_numbers = (f"- Graph errors (node positions) range {min(graphs):.2e}–{max(graphs):.2e} m² across variants "
-                     f"({spread:.2f}× apart)")
-    force_differs = ratio["ci95_low"] > 1.0
-    if spread <= GRAPH_ALIKE_FACTOR:
-        lines.append(graph_numbers + (": all variants move the cloth alike; what EC changes is the force." if force_differs
-                                      else ": all variants move the cloth alike, and the force interval above "
-                                           "includes no difference either."))
-    else:
-        lines.append(graph_numbers + f": more than {GRAPH_ALIKE_FACTOR:g}× apart, so the variants do not move the "
-                                     "cloth alike.")
+            numbers += "."
+        lines.append(numbers)
+    graphs = summary.get("graph_comparisons", {})
+    if graphs:
+        clauses = [_verdict_clause(v, *key.split("_vs_"), noun="graph error") for key, v in graphs.items()]
+        alike = all(v.kind == EQUIVALENT for v in graphs.values())
+        lines.append("- Node positions: " + "; ".join(clauses) + (
+            ": the variants move the cloth alike; what EC changes is the force." if alike
+            else ": so no claim that the variants move the cloth alike."))
     extremes = summary.get("baseline_error_by_k")
     if extremes:
+        verdict = extremes["verdict"]
         numbers = (f"- Where the baseline fails (figure of error against k): its error on the softest and stiffest "
                    f"fifths of the tested k is {extremes['outer_over_inner']:.1f}× its error on the middle three "
-                   f"fifths (means {extremes['outer_mean']:.3f} vs {extremes['inner_mean']:.3f} N²)")
-        if extremes["outer_over_inner"] >= EXTREMES_FACTOR:
-            lines.append(numbers + "; it forecasts one average textile.")
+                   f"fifths (means {extremes['outer_mean']:.3f} vs {extremes['inner_mean']:.3f} N²; "
+                   f"{verdict.test}, p = {format_p(verdict.p)})")
+        if verdict.kind == WORSE:
+            lines.append(numbers + ": it forecasts one average textile.")
+        elif verdict.kind == BETTER:
+            lines.append(numbers + ": its error is lower at the extremes of k.")
         else:
-            lines.append(numbers + f"; less than {EXTREMES_FACTOR:g}×, so its error is not concentrated at the "
+            lines.append(numbers + f": undecided on {verdict.n} textiles whether its error concentrates at the "
                                    "extremes of k.")
     return lines
 
@@ -273,10 +292,15 @@ def units_section(summary: dict) -> list[str]:
                   f"is closer to that of our {name[supported]} ({min(units[supported + '_spread'].values()):.2f}–"
                   f"{max(units[supported + '_spread'].values()):.2f}; mean |log ratio| {units['distance'][supported]:.2f}) "
                   f"than to that of our {name[other]} ({min(units[other + '_spread'].values()):.2f}–"
-                  f"{max(units[other + '_spread'].values()):.2f}; {units['distance'][other]:.2f}): the paper's numbers read "
-                  f"as {name[supported]}" + (", as its text says" if supported == "mse" else ", as its column units say")
-              + f", so its {summary['paper_ratios'][key]:.2f}× {key.replace('_over_', '/')} compares with "
-                f"{compared[supported]}, {ours[supported]:.2f}×."]
+                  f"{max(units[other + '_spread'].values()):.2f}; {units['distance'][other]:.2f}); resampling our test "
+                  f"textiles {UNITS_RESAMPLES} times, the {name[supported]} stay closer in "
+                  f"{100 * units['bootstrap_agreement']:.1f} %"
+              + (f": the paper's numbers read as {name[supported]}"
+                 + (", as its text says" if supported == "mse" else ", as its column units say")
+                 + f", so its {summary['paper_ratios'][key]:.2f}× {key.replace('_over_', '/')} compares with "
+                   f"{compared[supported]}, {ours[supported]:.2f}×."
+                 if units["bootstrap_agreement"] >= 0.95 else
+                 ": fewer than 95 %, so which reading the paper's numbers follow is undecided; both ratios are shown.")]
     return lines
 
 
@@ -293,9 +317,9 @@ def read_forecast(path: Path) -> dict[float, np.ndarray]:
 
 
 def write_report(results_dir: str | Path, forecasts_dir: str | Path, out_dir: str | Path, variants, seeds,
-                 n_actions: int) -> dict:
+                 n_actions: int, alpha: float = 0.05, margin: float = 1.25) -> dict:
     runs = collect(results_dir, variants, seeds)
-    summary = summarize(runs)
+    summary = summarize(runs, alpha, margin)
     summary["n_actions"] = n_actions
     shown = [v for v in ("baseline", "ec1") if v in runs] or list(variants)[:2]
     figure = Path(out_dir) / "figures" / "sim_forecasts.png"
@@ -306,6 +330,6 @@ def write_report(results_dir: str | Path, forecasts_dir: str | Path, out_dir: st
     plot_error_by_k(by_k, runs)
     summary["error_by_k_figure"] = str(by_k.relative_to(out_dir))
     write_text_atomic(Path(out_dir) / "table1.md", markdown(summary))
-    write_text_atomic(Path(out_dir) / "table1_detail.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(Path(out_dir) / "table1_detail.json", json.dumps(as_json(summary), indent=2) + "\n")
     write_text_atomic(Path(out_dir) / "table1.json", json.dumps(declared_metrics(summary), indent=2) + "\n")
     return summary

@@ -133,7 +133,7 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
     sim, sim_extra = sim_results(params, episodes, sim_models)
     real = real_results(params, dataset, real_models, real_runs)
     log_to_runs(sim, real, params, records)
-    pull = params.pull
+    pull, alpha = params.pull, params.verdicts.alpha
     declared_sim = pulling.declared(sim)
     declared_real = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model] for n in by_nec}
                      for model, by_nec in real.items()}
@@ -146,12 +146,12 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
              "In a paragraph (the README's):", "",
              pulling.readme_paragraph(sim, real, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
                                       pull.real_n_ec_shown, pull.real_target_violation_rate,
-                                      pull.real_target_efficiency), "",
+                                      pull.real_target_efficiency, alpha=alpha), "",
              *pulling.sim_markdown(sim, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
-                                   calibrated_on=calibration_sources(params)), "",
+                                   calibrated_on=calibration_sources(params), alpha=alpha), "",
              f"![violation rate against median efficiency]({FIGURE})", "",
              *pulling.real_markdown(real, pull.real_n_ec_shown, pull.alphas, pull.real_target_violation_rate,
-                                    pull.real_target_efficiency, real_calibration_sources(params)), ""]
+                                    pull.real_target_efficiency, real_calibration_sources(params), alpha), ""]
     write_text_atomic(out / "pull.md", "\n".join(lines))
     first_limit = next(iter(next(iter(sim.values())).values()))
     labels = {key: pulling.plan_label(key, first_limit) for key in first_limit}

@@ -30,10 +30,11 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts: Path, out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
     remove_stale_temporaries(out, out / "figures")
+    alpha, margin = params.verdicts.alpha, params.verdicts.margin_ratio
     summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
-                                params.train_real.n_ec, params.train_real.seeds)
+                                params.train_real.n_ec, params.train_real.seeds, alpha, margin)
     table = sim.write_report(sim_results, sim_forecasts, out, params.train_sim.variants, params.train_sim.seeds,
-                             params.simulate.n_actions)
+                             params.simulate.n_actions, alpha, margin)
     figures = []
     for source, name, caption in COPIED_FIGURES:
         if not Path(source).is_file():

@@ -76,7 +76,7 @@ def run_spec(item: dict, cfg, sigma_max: float, target: tracking.RunTarget) -> t
     """The MLflow run of one item, created where it trains."""
     tags = {"split": item["split"], "model": item["model"], "n_ec": str(item["n_ec"]), "seed": str(item["seed"])}
     params = {**item, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr, "batch_size": cfg.batch_size,
-              "test_per_stitch": cfg.test_per_stitch, "accelerator": cfg.accelerator, "sigma_max": sigma_max,
+              "stitch_folds": cfg.stitch_folds, "accelerator": cfg.accelerator, "sigma_max": sigma_max,
               "stretch_test_textiles": cfg.stretch_test_textiles, "ec_curve_tail": cfg.ec_curve_tail,
               "ec_curve_beyond": cfg.ec_curve_beyond, "ec_curve_fade_width": cfg.ec_curve_fade_width}
     return target.spec(run_name(**item), tags, params, run_summary)

@@ -97,6 +97,7 @@ class RealRunResult:
     same_trial_context: list[str]
     train_range: tuple[float, float]  # of the range variable u (real_samples.relative_strain)
     range_scores: dict[str, dict]  # model, reference, pchip_reference, floor → within/beyond MSE and frames
+    range_per_textile: dict[str, dict[str, dict]]  # the same per test textile: {name: {textile: scores}}
     beyond_fraction: dict[str, float]  # per test textile: its frames beyond the training range
     numerics: dict[str, str]  # the arithmetic it ran on (models/fused.numerics: these MLPs run eager)
     calibration_folds: int  # of its calibration pulls' inner cross-validation; 0: not calibrated
@@ -129,7 +130,7 @@ def split_for(textiles: list[Textile], split: str, seed: int, cfg: TrainRealConf
               ) -> tuple[list[str], list[str]]:
     """(train ids, test ids) of one split family (`train_real.splits`) and seed."""
     if split == "stitch":
-        return rs.split_textiles(textiles, seed, cfg.test_per_stitch)
+        return rs.split_textiles(textiles, seed, cfg.stitch_folds)
     if split == "stretch":
         if cfg.stretch_test_textiles >= len(textiles):
             raise ConfigError(f"train_real.stretch_test_textiles: {cfg.stretch_test_textiles} is not allowed; allowed: "
@@ -221,10 +222,11 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
         predictors["pchip_reference"] = lambda x, c, t: rs.pchip_reference_force(t.step_strain, c, x.width_m, n_ec,
                                                                                  sigma_max)
     u_max = forecaster.train_range[1]
-    scores = {}
+    scores, by_textile = {}, {}
     for name, predict in predictors.items():
         ids, u, errors = rs.frame_errors(test, predict, n_ec, sigma_max)
         scores[name] = rs.range_scores(u, errors, u_max)
+        by_textile[name] = {i: rs.range_scores(u[ids == i], errors[ids == i], u_max) for i in test_ids}
     beyond_fraction = {i: float(np.mean(u[ids == i] > u_max)) for i in test_ids}
     return RealRunResult(
         model=model, n_ec=n_ec, seed=seed, split=split, train_textiles=train_ids, test_textiles=test_ids,
@@ -233,7 +235,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
         pchip_reference_mse=mean(pchip), pchip_reference_per_textile=pchip,
         floor_mse=mean(floor), floor_per_textile=floor,
         same_trial_context=[t.sample_id for t in test if rs.test_pairs(t)[2]],
-        train_range=forecaster.train_range, range_scores=scores, beyond_fraction=beyond_fraction, numerics=numerics(False),
+        train_range=forecaster.train_range, range_scores=scores, range_per_textile=by_textile, beyond_fraction=beyond_fraction, numerics=numerics(False),
         train_loss=history.train_loss, forecaster=forecaster, predictions=predictions,
         calibration_folds=calibration_folds, calibration=calibration,
     )
