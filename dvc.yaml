@@ -93,6 +93,7 @@ stages:
       - train_real.models
       - train_real.n_ec
       - train_real.seeds
+      - train_real.stretch_seeds
       - train_real.hidden
       - train_real.epochs
       - train_real.lr
@@ -291,6 +292,7 @@ stages:
       - train_real.models
       - train_real.n_ec
       - train_real.seeds
+      - train_real.stretch_seeds
       - train_sim.variants
       - train_sim.seeds
       - verdicts

@@ -26,7 +26,8 @@ real:
 train_real:
   models: [mlp, ec_curve]     # mlp: the paper's 2×8 MLP on [strain, log EC]; ec_curve: the EC points' monotone cubic + a learned correction (docs/data.md)
   n_ec: [0, 1, 2, 3, 4, 5]
-  seeds: [0, 1, 2, 3]         # the stitch split's 4 folds: every textile tested once (4..7 is a second repetition); stretch: initial weights only
+  seeds: [0, 1, 2, 3]         # the stitch split's 4 folds: every textile tested once (4..7 is a second repetition)
+  stretch_seeds: [0, 1]       # the stretch split's: its 4 test textiles are fixed, so its seeds only change initial weights
   hidden: [8, 8]
   epochs: 1000
   lr: 0.01

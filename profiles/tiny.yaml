@@ -23,4 +23,5 @@ train_real:
   splits: [stitch]  # the stretch split runs in tests/test_train_real.py
   n_ec: [0, 1]
   seeds: [0]
+  stretch_seeds: [0]
   epochs: 100

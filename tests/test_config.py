@@ -18,6 +18,10 @@ BAD_PARAMS = [
     ({"train_real": {"n_ec": [-1]}}, "train_real.n_ec: -1 is not allowed; allowed: integers 0..5"),
     ({"train_real": {"epochs": "many"}}, "train_real.epochs: 'many' is not allowed; allowed: an integer"),
     ({"train_real": {"seeds": []}}, "train_real.seeds: empty list"),
+    ({"train_real": {"seeds": [0, 1], "stretch_seeds": [0, 5]}},
+     "train_real.stretch_seeds: "),  # … [5] is not allowed; allowed: a subset of train_real.seeds [0, 1]
+    ({"train_real": {"stitch_folds": 1}}, "train_real.stitch_folds: 1 is not allowed; allowed: an integer >= 2"),
+    ({"verdicts": {"margin_ratio": 0.9}}, "verdicts.margin_ratio: 0.9 is not allowed"),
     ({"train_real": {"models": ["mlp", "gp"]}}, "train_real.models: 'gp' is not allowed; allowed: mlp, ec_curve"),
     ({"simulate": {"workers": 0}}, "simulate.workers: 0 is not allowed; allowed: an integer >= 1"),
     ({"simulate": {"k_start": 50, "k_stop": 20}}, "simulate.k_stop: 20 is not allowed"),

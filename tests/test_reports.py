@@ -235,13 +235,21 @@ def test_the_real_sentences_and_the_readme_paragraph_are_the_verdicts_of_per_tex
     four = {n: no_worse(scores([0.6, 1.8, 0.9, 1.5]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
     stretch = {**summary, "beyond": {"ec_curve": four}}
     assert "is undecided against it at n_EC = 1 and 2" in beyond_sentence("ec_curve", stretch)
-    assert "not shown to be within 1.25× on 4 textiles" in beyond_sentence("ec_curve", stretch)
-    tight = {n: no_worse(scores([1.0, 1.01, 0.99, 1.0]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
+    assert "4 textiles: a signed-rank test cannot go below p = 0.12, above 0.025: not decidable" in beyond_sentence(
+        "ec_curve", stretch)
+    spread8 = {n: no_worse(scores([0.6, 1.8, 0.9, 1.5] * 2), scores([1.0] * 8), 0.025, 1.25) for n in (1, 2)}
+    assert "not shown to be within 1.25× on 8 textiles" in beyond_sentence("ec_curve", {**summary, "beyond": {"ec_curve": spread8}})
+    tight = {n: no_worse(scores([1.0, 1.01, 0.99, 1.0] * 2), scores([1.0] * 8), 0.025, 1.25) for n in (1, 2)}
     assert "is no worse than the monotone cubic within 1.25× at n_EC = 1 and 2" in beyond_sentence(
         "ec_curve", {**summary, "beyond": {"ec_curve": tight}})
+    # the same tight ratios on 4 textiles: a t-test would pass, but 4 textiles decide nothing at 0.025
+    four_tight = {n: no_worse(scores([1.0, 1.01, 0.99, 1.0]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
+    assert "4 textiles: a signed-rank test cannot go below p = 0.12" in beyond_sentence(
+        "ec_curve", {**summary, "beyond": {"ec_curve": four_tight}})
     text = readme_paragraph({"stitch": summary, "stretch": stretch})
     assert text.startswith("**Real textiles** (paper Fig. 6b, `reports/real_nec.md`): within its training range, "
                            "against the monotone cubic through the same EC points, `ec_curve`'s force forecasts of "
-                           "unseen textiles are on the stitch split (16 textiles) better at n_EC = 1, undecided at "
-                           "n_EC = 2; on the stretch split (16 textiles) better at n_EC = 1, undecided at n_EC = 2; "
-                           "past its training range undecided against the cubic")
+                           "unseen textiles are on the stitch split (16 textiles) better at n_EC = 1 (p = 3.1e-05), "
+                           "undecided at n_EC = 2 (p = ")
+    assert ("on the stretch split (16 textiles) better at n_EC = 1 (p = 3.1e-05), undecided at n_EC = 2 (p = 0.089); "
+            "past its training range undecided against the cubic (4 textiles with such frames") in text

@@ -41,7 +41,10 @@ def sim_runs(params, data, dvc_yaml=ROOT / "dvc.yaml"):
 
 
 def real_runs(params, data):
-    return StageRuns.of("train_real", params, train_real_stage.AXES, data)
+    """train_real's runs as its stage selects them: the stretch split on its own seeds."""
+    cfg = params.train_real
+    selection = stage_runs.Selection(("train_real.stretch_seeds",), lambda item: item["seed"] in cfg.seeds_of(item["split"]))
+    return StageRuns.of("train_real", params, train_real_stage.AXES, data, keep=selection)
 
 
 def keys(runs: StageRuns) -> dict[tuple, str]:
@@ -52,7 +55,8 @@ def test_the_runs_are_the_product_of_the_params_lists_in_their_order(data):
     runs = sim_runs(PARAMS, data)
     assert [tuple(item.values()) for item in runs.items] == [(v, s) for v in PARAMS.train_sim.variants
                                                              for s in PARAMS.train_sim.seeds]
-    assert len(real_runs(PARAMS, data).items) == 2 * 2 * 6 * 2
+    # stitch: 4 fold seeds; stretch: 2 initialisations; 2 models × 6 n_EC each
+    assert len(real_runs(PARAMS, data).items) == 2 * 6 * (4 + 2)
 
 
 def test_a_new_seed_or_n_ec_value_adds_runs_and_leaves_every_other_key_as_it_was(data):
@@ -64,6 +68,14 @@ def test_a_new_seed_or_n_ec_value_adds_runs_and_leaves_every_other_key_as_it_was
     after = keys(real_runs(edited("train_real", n_ec=(*PARAMS.train_real.n_ec, 6)), data))
     assert {item: key for item, key in after.items() if item in before} == before
     assert {item[2] for item in set(after) - set(before)} == {6}
+
+
+def test_the_stretch_splits_seeds_select_runs_and_change_no_other_runs_key(data):
+    before = keys(real_runs(PARAMS, data))
+    after = keys(real_runs(edited("train_real", stretch_seeds=(0,)), data))
+    assert {item: key for item, key in before.items() if item in after} == after
+    assert {(item[0], item[3]) for item in set(before) - set(after)} == {("stretch", 1)}
+    assert {item[3] for item in before if item[0] == "stitch"} == {0, 1, 2, 3}
 
 
 def test_a_declared_key_changes_every_run_and_an_undeclared_one_none(data):

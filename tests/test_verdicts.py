@@ -60,6 +60,13 @@ def test_equivalence_inside_the_margin_and_not_outside_it():
     assert wide.kind == v.UNDECIDED and "nor equivalence within 1.25×" in wide.why_undecided()
 
 
+def test_no_t_test_decides_on_fewer_textiles_than_a_signed_rank_test_could():
+    tight = textiles([1.0, 1.01, 0.99, 1.0])
+    assert v.no_worse(tight, textiles([1.0] * 4), 0.05, 1.25).kind == v.UNDECIDED  # a t-test alone: p < 1e-4
+    assert v.compare(tight, textiles([1.0] * 4), 0.05, 1.25).kind == v.UNDECIDED
+    assert v.compare(textiles([1.0, 1.01, 0.99, 1.0] * 2), textiles([1.0] * 8), 0.05, 1.25).kind == v.EQUIVALENT
+
+
 def test_no_worse_needs_the_one_sided_test_against_the_margin():
     held = v.no_worse(textiles([1.02, 0.98, 1.05, 0.97, 1.01, 1.03, 0.99, 1.0]), textiles([1.0] * 8), 0.05, 1.25)
     assert held.kind == v.NO_WORSE

@@ -99,6 +99,7 @@ class TrainRealConfig(Section):
     models: tuple[RealModel, ...] = _non_empty_list(REAL_MODELS)
     n_ec: tuple[Int, ...] = _non_empty_list((0, 1, 2, 3, 4, 5))  # each within 0..real.n_ec_max (checked with it)
     seeds: tuple[Seed, ...] = _non_empty_list((0, 1, 2, 3))  # stitch split: one repetition of the 4 folds; the paper profile runs two
+    stretch_seeds: tuple[Seed, ...] = _non_empty_list((0, 1))  # the stretch split's: initial weights only (its test textiles are fixed); a subset of seeds
     hidden: tuple[Count, ...] = _non_empty_list((8, 8))  # paper: two hidden layers of 8 units
     epochs: Count = 1000  # paper
     lr: Positive = 1e-2
@@ -118,6 +119,11 @@ class TrainRealConfig(Section):
     threads: Count = 1  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
     workers: Count = 2  # local processes that train the stale runs together; no result depends on it
     accelerator: Accelerator = "cpu"
+
+    def seeds_of(self, split: str) -> tuple[int, ...]:
+        """The seeds a split family runs: the stretch split's fixed test textiles need only a few
+        initialisations; every other split's seeds are folds."""
+        return self.stretch_seeds if split == "stretch" else self.seeds
 
     def inner_folds(self, split: str, n_ec: int) -> int:
         """The inner folds that calibrate the run (split, n_ec); 0: the run is not calibrated."""
@@ -284,6 +290,10 @@ def _check_across_keys(params: Params) -> Params:
             if not 0 <= n <= n_ec_max:
                 raise ConfigError(f"train_real.{key}: {n!r} is not allowed; allowed: integers 0..{n_ec_max} "
                                   "(real.n_ec_max)")
+    extra = sorted(set(params.train_real.stretch_seeds) - set(params.train_real.seeds))
+    if extra:
+        raise ConfigError(f"train_real.stretch_seeds: {extra} is not allowed; allowed: a subset of train_real.seeds "
+                          f"{list(params.train_real.seeds)}")
     for variant in params.train_sim.variants:
         try:
             n = variant_n_ec(variant)

@@ -14,7 +14,9 @@ The convention (docs/statistics.md says it once for readers):
   1.5× worse in equal numbers would pass as "alike"; the mean log ratio and its spread do not.
   *no worse*: the one-sided t-test against +log(margin) alone.
 - *undecided*: neither; the verdict says what was measured, on how many textiles, and what could
-  decide it (a test on n textiles cannot go below p = 2/2ⁿ).
+  decide it (a test on n textiles cannot go below p = 2/2ⁿ). That floor holds for every verdict:
+  on fewer textiles than a signed-rank test needs to reach its level, no t-test decides either, so
+  a normality assumption never settles what the textiles cannot.
 - Rates against a bar: a violation rate *exceeds* α only when the exact one-sided binomial test
   (plans as trials) and a bootstrap that resamples textiles (plans of one textile share it) both put
   it above α; otherwise it is *consistent with* α, shown with its Clopper–Pearson interval.
@@ -63,12 +65,13 @@ class Verdict:
         if self.threshold == 0:
             return (f"p = {format_p(self.p)} on {self.n} textiles, not tested: Holm's step-down stopped at a "
                     "smaller p of its family")
+        if self.threshold is not None and floor > self.threshold:
+            return (f"{self.n} textiles: a signed-rank test cannot go below p = {format_p(floor)}, above "
+                    f"{format_p(self.threshold)}: not decidable; at least {textiles_needed(self.threshold)} textiles "
+                    "could decide it")
         if self.test.startswith("non-inferiority"):
             return (f"not shown to be within {self.detail['margin']:g}× on {self.n} textiles: more test textiles "
                     "would decide it")
-        if self.threshold is not None and floor > self.threshold:
-            return (f"{self.n} textiles: a signed-rank test cannot go below p = {format_p(floor)}, above "
-                    f"{format_p(self.threshold)}: not decidable; at least {textiles_needed(self.threshold)} textiles could decide it")
         margin = self.detail.get("margin")
         equivalence = f", nor equivalence within {margin:g}×" if margin else ""
         return (f"no difference shown{equivalence} on {self.n} textiles: more test textiles (a new fold repetition "
@@ -82,6 +85,11 @@ def format_p(value: float | None, digits: int = 2) -> str:
 def smallest_p(n: int) -> float:
     """The smallest two-sided p an exact signed-rank test reaches on n nonzero differences."""
     return 1.0 if n == 0 else min(1.0, 2.0 / 2 ** n)
+
+
+def decidable(n: int, level: float) -> bool:
+    """Whether n textiles can decide anything at `level`: the signed-rank floor 2/2ⁿ reaches it."""
+    return smallest_p(n) <= level
 
 
 def textiles_needed(threshold: float) -> int:
@@ -151,7 +159,7 @@ def compare_family(pairs: dict, alpha: float, margin: float | None = None, log: 
     p_tost = {key: tost_p(differences[key], margin) for key in undecided}
     tost_levels = dict(zip(p_tost, holm_thresholds(list(p_tost.values()), alpha)))
     for key, p in p_tost.items():
-        if p is not None and p <= tost_levels[key]:
+        if p is not None and p <= tost_levels[key] and decidable(verdicts[key].n, tost_levels[key]):
             old = verdicts[key]
             verdicts[key] = Verdict(EQUIVALENT, f"TOST within {margin:g}×"
                                     + (f", Holm over {len(p_tost)}" if len(p_tost) > 1 else ""),
@@ -183,7 +191,7 @@ def no_worse(a: dict[str, float], b: dict[str, float], alpha: float, margin: flo
     p = (float(stats.ttest_1samp(d, math.log(margin), alternative="less").pvalue)
          if d.size > 1 and np.ptp(d) > 0 else None)
     effect = float(np.exp(d.mean())) if d.size else None
-    kind = NO_WORSE if p is not None and p <= alpha else UNDECIDED
+    kind = NO_WORSE if p is not None and p <= alpha and decidable(int(d.size), alpha) else UNDECIDED
     return Verdict(kind, f"non-inferiority t-test within {margin:g}×", int(d.size), p, alpha, effect,
                    {"alpha": alpha, "margin": margin})
 

@@ -552,8 +552,11 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
     sentences = [f"{README_LEAD} (beyond the paper, `docs/pulling.md`): how far may a robot pull "
                  f"an unseen textile before the force exceeds a limit? On the simulated textiles, with a safety margin "
                  f"calibrated for {target} on the other runs' forecasts of textiles they never trained on, {a}'s plans "
-                 f"{verdict} (exact binomial and textile-bootstrap tests, {rate.textiles} textiles); {b} needs a wider "
-                 f"margin {margin}, and {reach} (signed-rank test on {facts.reach.n} textiles)."]
+                 f"{verdict} ({rate.violations} of {rate.plans} plans on {rate.textiles} textiles, exact binomial p = "
+                 f"{verdicts.format_p(rate.p_binomial)}, textile bootstrap; median efficiency "
+                 f"{pct(facts.efficiency.median)}, interval {pct(facts.efficiency.interval[0])}–"
+                 f"{pct(facts.efficiency.interval[1])}); {b} needs a wider margin {margin}, and {reach} (signed-rank "
+                 f"test on {facts.reach.n} textiles, p = {verdicts.format_p(facts.reach.p)})."]
     shown = [n for n in n_ecs_shown if LEARNED in real and n in real[LEARNED]]
     if shown:
         facts = real_facts(real, shown, alphas, real_bar_rate, real_bar_efficiency, alpha)
@@ -570,6 +573,10 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
         margin = ("with margins calibrated on an inner cross-validation over each run's training textiles and the range "
                   "guard" if calibrated else "planned without a margin")
         textiles = facts[0].rate.textiles
-        sentences.append(f"On real textiles, {margin}, {where}, and "
-                         f"they {reach} (signed-rank tests on {textiles} textiles, Holm over n_EC).")
+        rates = ", ".join(f"n_EC = {f.n_ec}: {f.rate.violations} of {f.rate.plans}, p = {verdicts.format_p(f.rate.p_binomial)}"
+                          for f in facts)
+        ps = ", ".join(f"{f.n_ec}: p = {verdicts.format_p(f.against_cubic.p)}" for f in facts if f.against_cubic is not None)
+        sentences.append(f"On real textiles, {margin}, {where} (violations {rates}), and "
+                         f"they {reach} (signed-rank tests on {textiles} textiles, Holm over n_EC"
+                         + (f"; {ps}" if ps else "") + ").")
     return " ".join(sentences)

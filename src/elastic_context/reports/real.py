@@ -318,7 +318,8 @@ def _clause(verdicts: dict) -> str:
         groups.setdefault(verdict.kind, []).append(n_ec)
     words = {"better": "better", "worse": "worse", "equivalent": "equivalent within the margin",
              UNDECIDED: "undecided"}
-    return ", ".join(f"{words[kind]} at {n_ec_list(ns)}" for kind, ns in groups.items())
+    return ", ".join(f"{words[kind]} at {n_ec_list(ns)} (p = {', '.join(format_p(verdicts[n].p) for n in ns)})"
+                     for kind, ns in groups.items())
 
 
 def readme_paragraph(summaries: dict[str, dict], model: str = "ec_curve") -> str:
@@ -335,9 +336,11 @@ def readme_paragraph(summaries: dict[str, dict], model: str = "ec_curve") -> str
         beyond = summary["beyond"].get(model, {})
         if beyond:
             held = [k for k, v in beyond.items() if v.decided]
+            textiles = next(iter(beyond.values())).n
             clause += ("; past its training range no worse than the cubic at every n_EC" if len(held) == len(beyond)
                        else "; past its training range undecided against the cubic" if not held
                        else f"; past its training range no worse than the cubic at {n_ec_list(held)} only")
+            clause += f" ({textiles} textiles with such frames, non-inferiority t-test)"
         clauses.append(clause)
     if not clauses:
         return f"{README_LEAD}: no {model} run."
@@ -356,9 +359,12 @@ def plot_csv(summary: dict) -> str:
 
 def write_report(results_dir: str | Path, out_dir: str | Path, splits, models, n_ecs, seeds, alpha: float = 0.05,
                  margin: float = 1.25) -> dict[str, dict]:
-    """Every split family's summary; the n_EC figure and plot data are the first split's."""
+    """Every split family's summary; the n_EC figure and plot data are the first split's. `seeds`: a
+    list, or a function of the split giving its seeds (`TrainRealConfig.seeds_of`)."""
     out_dir = Path(out_dir)
-    summaries = {split: summarize(collect(results_dir, split, models, n_ecs, seeds), alpha, margin) for split in splits}
+    seeds_of = seeds if callable(seeds) else lambda _split: seeds
+    summaries = {split: summarize(collect(results_dir, split, models, n_ecs, seeds_of(split)), alpha, margin)
+                 for split in splits}
     first = summaries[splits[0]]
     plot_mse_vs_nec(out_dir / "figures" / "real_mse_vs_nec.png", first)
     plot_beyond(out_dir / "figures" / "real_beyond_range.png", summaries)

@@ -32,7 +32,7 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
     remove_stale_temporaries(out, out / "figures")
     alpha, margin = params.verdicts.alpha, params.verdicts.margin_ratio
     summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
-                                params.train_real.n_ec, params.train_real.seeds, alpha, margin)
+                                params.train_real.n_ec, params.train_real.seeds_of, alpha, margin)
     table = sim.write_report(sim_results, sim_forecasts, out, params.train_sim.variants, params.train_sim.seeds,
                              params.simulate.n_actions, alpha, margin)
     figures = []

@@ -133,7 +133,9 @@ def run(params_path: Path, dataset: Path, layout: Layout) -> dict:
     params = load_params(params_path)
     cfg = params.train_real
     client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
-    runs, todo = stage_runs.prepare("train_real", params, AXES, dataset, layout, derived=calibration_of(cfg))
+    runs, todo = stage_runs.prepare("train_real", params, AXES, dataset, layout, derived=calibration_of(cfg),
+                                    keep=stage_runs.Selection(("train_real.stretch_seeds",),
+                                                              lambda item: item["seed"] in cfg.seeds_of(item["split"])))
     if todo:
         textiles, meta = read_dataset(dataset)
         target = tracking.RunTarget.of(experiment_id, {DATASET: tracking.dvc_out_hash(DATASET)})

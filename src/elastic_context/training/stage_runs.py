@@ -55,6 +55,14 @@ class Derived:
 
 
 @dataclass(frozen=True)
+class Selection:
+    """Which items of the axes' product run (`StageRuns.of`), from params keys: `keeps(item)`."""
+
+    params: tuple[str, ...]
+    keeps: Callable[[dict[str, Any]], bool]
+
+
+@dataclass(frozen=True)
 class StageRuns:
     """The runs of one stage as the params define them: their items (axis → value, in the order of
     `axes`) and the inputs every run reads besides its item."""
@@ -65,17 +73,19 @@ class StageRuns:
 
     @classmethod
     def of(cls, stage: str, params, axes: dict[str, str], data: Path, dvc_yaml: Path = REPO / "dvc.yaml",
-           derived: Derived | None = None) -> "StageRuns":
+           derived: Derived | None = None, keep: Selection | None = None) -> "StageRuns":
         """The runs of `stage` over `axes` (item key → params key listing its values, e.g.
         `seed` → `train_sim.seeds`); every run reads `data` (a file or a directory). `derived` adds
         settings that differ per run to each item, read from params keys it names; those keys then
         enter each run's key only through its item, so an edit of them retrains only the runs whose
-        derived setting changes."""
+        derived setting changes. `keep`, where given, drops the items of the product its function
+        rejects; the params keys it names are, like the axes, read only through which items exist."""
         declared = yaml.safe_load(dvc_yaml.read_text(encoding="utf-8"))["stages"][stage]
         settings = params.model_dump(mode="json")
         lists = {name: dotted(settings, name) for name in axes.values()}
-        items = tuple(dict(zip(axes, values)) for values in product(*lists.values()))
-        skipped = set(lists)
+        items = tuple(item for item in (dict(zip(axes, values)) for values in product(*lists.values()))
+                      if keep is None or keep.keeps(item))
+        skipped = set(lists) | (set(keep.params) if keep is not None else set())
         if derived is not None:
             items = tuple({**item, **derived.of(item)} for item in items)
             skipped |= set(derived.params)
@@ -133,14 +143,14 @@ def remove_unlisted(directory: Path, kept: set[Path]) -> list[Path]:
     return removed
 
 
-def prepare(stage: str, params, axes: dict[str, str], data: Path, layout, derived: Derived | None = None
-            ) -> tuple[StageRuns, list[dict[str, Any]]]:
+def prepare(stage: str, params, axes: dict[str, str], data: Path, layout, derived: Derived | None = None,
+            keep: Selection | None = None) -> tuple[StageRuns, list[dict[str, Any]]]:
     """The stage's runs and the stale ones among them, once the temporaries of a killed writer and the
     files of runs the params no longer list are gone from its output folders. `layout` gives the
     folders (`folders()`), a run's files (`files(item)`) and its record (`record(item)`); `derived`
-    as in `StageRuns.of`."""
+    and `keep` as in `StageRuns.of`."""
     remove_stale_temporaries(*layout.folders())
-    runs = StageRuns.of(stage, params, axes, data, derived=derived)
+    runs = StageRuns.of(stage, params, axes, data, derived=derived, keep=keep)
     listed = {path for item in runs.items for path in layout.files(item)}
     for folder in layout.folders():
         remove_unlisted(folder, listed)
