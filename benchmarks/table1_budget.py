@@ -205,12 +205,15 @@ def readme_paragraph(summary: list[dict], planned_seeds: list[int]) -> str:
     lower = (last["ec1_force_mse"] < previous["ec1_force_mse"] and last["baseline_force_mse"] < previous["baseline_force_mse"])
     grows, overlaps, where_paper = longest_two(summary)
     errors = "lowers both errors" if lower else "does not lower both errors"
-    trend = (f"{errors} and widens the gap" if grows and not overlaps else
-             f"{errors} and widens the gap only within its uncertainty" if grows else f"{errors} and does not widen the gap")
-    separates = ("EC still separates clearly from the baseline" if last["mse_ratio"]["ci95_low"] > 1
-                 else "EC does not separate clearly from the baseline")
-    against_paper = {"above": "by less than the paper reports", "inside": "as far as the paper reports",
-                     "below": "by more than the paper reports"}[where_paper]
+    trend = (f"{errors} and widens the gap (the intervals do not overlap)" if grows and not overlaps else
+             f"{errors}, and whether it widens the gap is undecided (the intervals overlap)" if grows
+             else f"{errors} and does not widen the gap")
+    separates = ("ec1's error stays below the baseline's (the ratio's bootstrap interval over the test textiles "
+                 "lies above 1)" if last["mse_ratio"]["ci95_low"] > 1
+                 else "EC does not separate clearly from the baseline (the ratio's interval includes 1)")
+    against_paper = {"above": "by less than the paper reports (its ratio lies above our interval)",
+                     "inside": "consistent with the paper's ratio (inside our interval)",
+                     "below": "by more than the paper reports (its ratio lies below our interval)"}[where_paper]
     scope = ("" if last["seeds"] == planned_seeds else
              f", its longest training on {len(last['seeds'])} of {len(planned_seeds)} seeds so far")
     return "\n".join(textwrap.wrap(

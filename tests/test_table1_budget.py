@@ -68,7 +68,9 @@ def test_the_findings_follow_the_numbers_not_the_other_way_round():
     assert "above the 0.015 N²" in budget.findings(rows, summary[:-1] + [above_bar], [0, 1, 2])
     no_gap = {**last, "mse_ratio": {"ratio": 1.1, "ci95_low": 0.9, "ci95_high": 1.3, "pairs": last["pairs"]}}
     assert "EC does not separate clearly" in words(budget.readme_paragraph(summary[:-1] + [no_gap], [0, 1, 2]))
-    assert "by less than the paper reports" in words(budget.readme_paragraph(summary[:-1] + [no_gap], [0, 1, 2]))
+    assert "by less than the paper reports (its ratio lies above our interval)" in words(
+        budget.readme_paragraph(summary[:-1] + [no_gap], [0, 1, 2]))
+    assert "consistent with the paper's ratio (inside our interval)" in words(budget.readme_paragraph(summary, [0, 1, 2]))
     only_seed0 = [{**row, "seeds": [0]} for row in summary]
     assert "on 1 of 3 seeds so far" in words(budget.readme_paragraph(only_seed0, [0, 1, 2]))
     assert "so far" not in words(budget.readme_paragraph([{**row, "seeds": [0, 1, 2]} for row in summary], [0, 1, 2]))
