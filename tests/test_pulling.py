@@ -94,7 +94,7 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
             "Holm over n_EC; 1: p = 1, 5: p = 1).") in text
     flipped = pulling.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
     assert "ec1's plans violate more often than 5 %, at an efficiency below its bar" in flipped
-    assert "baseline needs a wider margin at no limit" in flipped
+    assert "baseline's calibrated margin is wider at no limit" in flipped
     assert "tests put ec_curve's plans outside their bar at every n_EC shown" in flipped
     few = pulling.evaluate_model(each_seed(small[:15]), [pull(0, "t0", 0.2)], LIMITS, [0.05])
     assert "the smallest violation rate its calibration pulls certify" in pulling.readme_paragraph(

@@ -555,8 +555,8 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
                  f"{verdict} ({rate.violations} of {rate.plans} plans on {rate.textiles} textiles, exact binomial p = "
                  f"{verdicts.format_p(rate.p_binomial)}, textile bootstrap; median efficiency "
                  f"{pct(facts.efficiency.median)}, interval {pct(facts.efficiency.interval[0])}–"
-                 f"{pct(facts.efficiency.interval[1])}); {b} needs a wider margin {margin}, and {reach} (signed-rank "
-                 f"test on {facts.reach.n} textiles, p = {verdicts.format_p(facts.reach.p)})."]
+                 f"{pct(facts.efficiency.interval[1])}); {b}'s calibrated margin is wider {margin}, and {reach} "
+                 f"(signed-rank test on {facts.reach.n} textiles, p = {verdicts.format_p(facts.reach.p)})."]
     shown = [n for n in n_ecs_shown if LEARNED in real and n in real[LEARNED]]
     if shown:
         facts = real_facts(real, shown, alphas, real_bar_rate, real_bar_efficiency, alpha)
