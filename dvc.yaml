@@ -81,11 +81,11 @@ stages:
       - src/elastic_context/models/real_module.py
       - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/forecast.py
-      - src/elastic_context/reports/runs.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
+      - src/elastic_context/training/records.py
       - src/elastic_context/training/stage_runs.py
     params:
       - real.n_ec_max
@@ -135,6 +135,7 @@ stages:
       - src/elastic_context/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/describe.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
       - src/elastic_context/models/csrc/fused.cpp
@@ -144,8 +145,6 @@ stages:
       - src/elastic_context/models/sim_module.py
       - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/forecast.py
-      - src/elastic_context/reports/runs.py
-      - src/elastic_context/reports/stats.py
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
@@ -153,6 +152,7 @@ stages:
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/progress.py
+      - src/elastic_context/training/records.py
       - src/elastic_context/training/sim.py
       - src/elastic_context/training/stage_runs.py
     params:
@@ -203,13 +203,18 @@ stages:
       - data/models/real
       - results/train_real  # each real run's split (its training and test textiles)
       - results/mlflow_runs  # each training run's MLflow id: the run gets its share of the plans as metrics
+      - src/elastic_context/stages/entry.py
+      - src/elastic_context/stages/pull.py
       - src/elastic_context/config.py
       - src/elastic_context/data/real_dataset.py
       - src/elastic_context/data/real_records.py
       - src/elastic_context/data/real_samples.py
       - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/describe.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
+      - src/elastic_context/evaluation/pulling.py
+      - src/elastic_context/evaluation/rollouts.py
       - src/elastic_context/io.py
       - src/elastic_context/models/csrc/fused.cpp
       - src/elastic_context/models/fused.py
@@ -221,18 +226,15 @@ stages:
       - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/pulling.py
       - src/elastic_context/reports/pulling.py
-      - src/elastic_context/reports/runs.py
-      - src/elastic_context/reports/stats.py
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
-      - src/elastic_context/stages/entry.py
-      - src/elastic_context/stages/pull.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
+      - src/elastic_context/training/records.py
       - src/elastic_context/training/sim.py
       - src/elastic_context/verdicts.py
     params:
@@ -274,6 +276,7 @@ stages:
       - src/elastic_context/stages/report.py
       - src/elastic_context/stages/entry.py
       - src/elastic_context/config.py
+      - src/elastic_context/describe.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
       - src/elastic_context/plots/figure.py
@@ -281,9 +284,9 @@ stages:
       - src/elastic_context/plots/table1.py
       - src/elastic_context/reports/html.py
       - src/elastic_context/reports/real.py
-      - src/elastic_context/reports/runs.py
       - src/elastic_context/reports/sim.py
       - src/elastic_context/reports/stats.py
+      - src/elastic_context/training/records.py
       - src/elastic_context/verdicts.py
     params:
       # which runs make up the tables (a metrics file of an earlier params set is not read)

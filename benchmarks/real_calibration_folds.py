@@ -35,7 +35,8 @@ from real_pulling import split_results, train_all  # noqa: E402
 from elastic_context.config import load_params  # noqa: E402
 from elastic_context.data.real_dataset import read_dataset  # noqa: E402
 from elastic_context.io import write_text_atomic  # noqa: E402
-from elastic_context.reports import pulling  # noqa: E402
+from elastic_context.evaluation import pulling  # noqa: E402
+from elastic_context.reports import pulling as pull_report  # noqa: E402
 
 
 def main() -> int:
@@ -75,8 +76,8 @@ def main() -> int:
             for n_ec in n_ecs:
                 summary = pulling.declared({model: results[model][n_ec]})[model][key]
                 pulls = min(len(r["calibration"]) for r in mine if r["model"] == model and r["n_ec"] == n_ec)
-                lines.append(f"| {folds} | {contexts} | {model} | {n_ec} | {pulls} | {pulling.pct(summary['violation_rate'])} | "
-                             f"{pulling.pct(summary['efficiency'])} |")
+                lines.append(f"| {folds} | {contexts} | {model} | {n_ec} | {pulls} | {pull_report.pct(summary['violation_rate'])} | "
+                             f"{pull_report.pct(summary['efficiency'])} |")
                 worst_rate = max(worst_rate, summary["violation_rate"])
                 if model == pulling.LEARNED:
                     worst_efficiency = min(worst_efficiency, summary["efficiency"])

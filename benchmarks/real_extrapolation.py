@@ -103,7 +103,7 @@ def _select_run(task: dict) -> list[dict]:
 
 
 def _report_run(task: dict) -> dict:
-    from elastic_context.reports.runs import real_detail
+    from elastic_context.training.records import real_detail
     from elastic_context.training.real import train_and_evaluate
 
     result = train_and_evaluate(_STATE["textiles"], _STATE["sigma_max"], _STATE["cfg"], task["model"], task["n_ec"],

@@ -9,7 +9,7 @@ Trains the paper MLP and ec_curve of each split, n_EC and seed with the stage's 
 (an inner cross-validation over its training textiles, `train_real.calibration_folds` folds), then
 plans every unseen test pull at the pull stage's limits, uncalibrated and calibrated per seed, each
 without and with the range guard, beside the monotone cubic through the same EC points (calibrated
-on the seed's training textiles as they are): the pull stage's rules (reports/pulling.py). Finished
+on the seed's training textiles as they are): the pull stage's rules (evaluation/pulling.py). Finished
 runs are kept in the output's JSONL (beside --out) and skipped on a rerun, so it resumes. Writes
 the tables to --out and prints, as its last line, the declared scalars as JSON.
 """
@@ -31,7 +31,8 @@ sys.path.insert(0, str(ROOT / "src"))
 from elastic_context.config import load_params  # noqa: E402
 from elastic_context.data.real_dataset import read_dataset  # noqa: E402
 from elastic_context.io import write_text_atomic  # noqa: E402
-from elastic_context.reports import pulling  # noqa: E402
+from elastic_context.evaluation import pulling  # noqa: E402
+from elastic_context.reports import pulling as pull_report  # noqa: E402
 
 _STATE: dict = {}
 
@@ -120,7 +121,7 @@ def guard_table(results: dict, n_ecs, alphas) -> list[str]:
     """What the range guard costs and buys, per model and n_EC, at the headline α: violations and
     median efficiency without and with it, and how many plans it stopped at the range edge."""
     key = pulling.headline_plan(next(iter(results[pulling.LEARNED][n_ecs[0]].values())), alphas)
-    lines = [f"The range guard at {pulling.plan_label(key, next(iter(results[pulling.LEARNED][n_ecs[0]].values())))}"
+    lines = [f"The range guard at {pull_report.plan_label(key, next(iter(results[pulling.LEARNED][n_ecs[0]].values())))}"
              " (calibrated), per model and n_EC:", "",
              "| n_EC | model | violations without / with | median efficiency without / with | stopped at the edge |",
              "|---:|---|---|---|---:|"]
@@ -133,7 +134,7 @@ def guard_table(results: dict, n_ecs, alphas) -> list[str]:
             unguarded, guarded = rows(key), rows(key + pulling.GUARDED)
             lines.append(f"| {n_ec} | {model} | {sum(r['violation'] for r in unguarded)} / "
                          f"{sum(r['violation'] for r in guarded)} of {len(guarded)} | "
-                         f"{pulling.pct(plain[key]['efficiency'])} / {pulling.pct(plain[key + pulling.GUARDED]['efficiency'])} | "
+                         f"{pull_report.pct(plain[key]['efficiency'])} / {pull_report.pct(plain[key + pulling.GUARDED]['efficiency'])} | "
                          f"{sum(r['edge'] for r in guarded)} |")
     return lines
 
@@ -165,7 +166,7 @@ def main() -> int:
     declared = {}
     for split in args.splits:
         results = split_results(rows, split, args.n_ec, params, textiles, sigma_max)
-        section = pulling.real_markdown(results, args.n_ec, pull.alphas, pull.real_target_violation_rate,
+        section = pull_report.real_markdown(results, args.n_ec, pull.alphas, pull.real_target_violation_rate,
                                         pull.real_target_efficiency,
                                         f"the run's calibration pulls (an inner cross-validation over its training "
                                         f"textiles, {folds} folds stratified by stitch; for the monotone cubic, its "

@@ -9,18 +9,20 @@ from test_dvc_pipeline import PACKAGE, closure, project_imports
 
 # top to bottom; a module may import its own layer and those below it
 LAYERS = (
-    {"stages", "cli", "__main__"},
-    {"training", "reports", "plots"},
-    {"data", "sim"},
-    {"models", "ec", "planning", "verdicts", "io", "config", "errors", "compute", "tracking", "mlflow_users",
-     "cluster_tls"},
+    ("entry points", {"stages", "cli", "__main__"}),
+    ("reports (formatting only)", {"reports"}),
+    ("evaluation (pulls, planning and scoring on models)", {"evaluation"}),
+    ("training and plots", {"training", "plots"}),
+    ("data and simulation", {"data", "sim"}),
+    ("models and foundations", {"models", "ec", "planning", "verdicts", "describe", "io", "config", "errors", "compute",
+                                "tracking", "mlflow_users", "cluster_tls"}),
 )
 SIMULATOR = {"elastic_context/sim/scene.py", "elastic_context/sim/episode.py"}
 
 
 def layer(module: str) -> int:
     part = module.split(".")[1] if "." in module else module
-    return next(index for index, members in enumerate(LAYERS) if part in members)
+    return next(index for index, (_name, members) in enumerate(LAYERS) if part in members)
 
 
 def modules() -> list[str]:
@@ -41,7 +43,7 @@ def test_no_module_imports_from_a_layer_above_its_own(module):
     path = path.with_suffix(".py") if path.with_suffix(".py").is_file() else path / "__init__.py"
     imported = project_imports(path) - {"elastic_context"}  # `from elastic_context import ec` names ec too
     above = sorted(name for name in imported if layer(name) < layer(module))
-    assert above == [], f"{module} imports from a layer above its own"
+    assert above == [], f"{module} ({LAYERS[layer(module)][0]}) imports from a layer above its own"
 
 
 @pytest.mark.parametrize("module", ["elastic_context.data.sim_graphs", "elastic_context.data.real_dataset",
@@ -49,3 +51,16 @@ def test_no_module_imports_from_a_layer_above_its_own(module):
 def test_reading_data_and_training_never_import_the_simulator_or_the_raw_cleaning_rules(module):
     reached = {str(p.relative_to(PACKAGE)) for p in closure(module)}
     assert reached & (SIMULATOR | {"elastic_context/data/real.py"}) == set()
+
+
+def test_the_reports_load_no_model_and_the_training_reads_no_report():
+    """Formatting stays formatting: no report module reaches torch or a model file, and editing one
+    cannot make a training stage stale (tests/test_pipeline.py checks the last with DVC itself)."""
+    from test_dvc_pipeline import closure
+
+    for module in [m for m in modules() if m.startswith("elastic_context.reports.")]:
+        reached = {str(p.relative_to(PACKAGE)) for p in closure(module)}
+        assert not {p for p in reached if p.startswith(("elastic_context/models/", "elastic_context/training/sim.py",
+                                                        "elastic_context/training/real.py"))}, module
+    for module in ("elastic_context.stages.train_sim", "elastic_context.stages.train_real"):
+        assert not [p for p in closure(module) if "/reports/" in str(p)], module

@@ -24,7 +24,7 @@ EXCEPTIONS = {
     "models/fused.MAX_HIDDEN": "the compiled kernels' tile limit; wider models run the same algebra eagerly",
     "models/gnn.NODE_INPUT": "the width of the node features the episode format defines",
     "data/real_dataset.SCHEMA_VERSION": "a file-format version",
-    "reports/runs.MM2_PER_M2": "a unit conversion",
+    "training/records.MM2_PER_M2": "a unit conversion",
     "reports/stats.BOOTSTRAP_RESAMPLES": "the stated convention of every interval (reports/stats.py), not an experiment setting",
     "reports/stats.BOOTSTRAP_SEED": "the stated convention of every interval (reports/stats.py), not an experiment setting",
     "reports/sim.UNITS_RESAMPLES": "the stated resampling of the units-reading bootstrap, like reports/stats.py's",

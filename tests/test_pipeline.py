@@ -255,6 +255,27 @@ def test_a_params_edit_makes_stale_exactly_the_stages_that_read_it(pipeline):
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
+def test_a_report_only_edit_leaves_every_training_stage_up_to_date(pipeline):
+    """The layers point one way: a module that only the reports read (their words, their tests) stales
+    the report-side stages alone, and no training run is retrained for it."""
+    repo, _, _ = pipeline
+
+    def stale_after(module: str) -> set[str]:
+        path = repo / "src" / "elastic_context" / module
+        original = path.read_text()
+        path.write_text(original + "\n# an edit\n")
+        try:
+            return set(json.loads(sh(repo, "dvc", "status", "--json", stdout_only=True) or "{}"))
+        finally:
+            path.write_text(original)
+
+    assert stale_after("reports/stats.py") == {"report"}
+    assert stale_after("reports/real.py") == {"report"}
+    assert stale_after("reports/pulling.py") == {"pull"}
+    assert stale_after("verdicts.py") == {"pull", "report"}
+    assert UP_TO_DATE in sh(repo, "dvc", "status")
+
+
 def test_an_edit_retrains_exactly_the_runs_that_read_it_and_undoing_it_restores_every_output(pipeline):
     """A new train_sim seed trains that seed's runs only, a new n_EC value its train_real runs only; with the edit
     undone, the stages drop those runs' files and retrain nothing, and every output is as before."""

@@ -1,4 +1,4 @@
-"""Force-limited pulling over models and limits (reports/pulling.py): the margin comes from the
+"""Force-limited pulling over models and limits (evaluation/pulling.py, reports/pulling.py): the margin comes from the
 calibration pulls alone, the tables and sentences follow the numbers."""
 
 import math
@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from elastic_context.reports import pulling
+from elastic_context.evaluation import pulling
+from elastic_context.reports import pulling as pull_report
 
 ACTIONS = np.arange(1, 6) / 5.0
 
@@ -54,7 +55,7 @@ def test_the_sentences_follow_the_numbers():
     good = pulling.evaluate_model(each_seed(small), [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
     bad = pulling.evaluate_model(each_seed([pull(i % 3, f"v{i}", 0.05) for i in range(15)]),
                                  [pull(s, f"t{s}", 1.5) for s in range(3)], LIMITS, [0.05])
-    text = "\n".join(pulling.sim_markdown({"ec1": good, "baseline": bad}, [0.05], 0.05, 0.9))
+    text = "\n".join(pull_report.sim_markdown({"ec1": good, "baseline": bad}, [0.05], 0.05, 0.9))
     assert "**α = 5 % cannot be certified** by 15 calibration pulls" in text
     assert ("ec1's calibrated plan: its violation rate is consistent with 5 % (0 of 3 plans on 3 textiles, "
             "Clopper–Pearson 95 % 0.0–70.8 %") in text
@@ -62,7 +63,7 @@ def test_the_sentences_follow_the_numbers():
     assert "Where ec1's plan fails: nowhere." in text
     # 3 textiles cannot tell which plans reach further: the sentence says so, and why
     assert "whether ec1's plans reach further than baseline's is undecided" in text and "not decidable" in text
-    flipped = "\n".join(pulling.sim_markdown({"ec1": bad, "baseline": good}, [0.05], 0.05, 0.9))
+    flipped = "\n".join(pull_report.sim_markdown({"ec1": bad, "baseline": good}, [0.05], 0.05, 0.9))
     assert "its violation rate exceeds 5 % (3 of 3 plans on 3 textiles" in flipped
     assert "its efficiency falls below the 90 % efficiency bar" in flipped
     assert "ec1's margin is wider than baseline's" not in flipped and "baseline's margin is wider than ec1's at 0 of 1" in flipped
@@ -82,7 +83,7 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
                 "monotone cubic": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_cubic)], {"p50": one}, [],
                                                              guard=True) for n in (1, 5)}}
 
-    text = pulling.readme_paragraph({"ec1": good, "baseline": bad}, real(0.0, 1.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
+    text = pull_report.readme_paragraph({"ec1": good, "baseline": bad}, real(0.0, 1.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
     assert text.startswith("**Force-limited pulling** (beyond the paper, `docs/pulling.md`)")
     assert "calibrated for its target violation rate" in text
     assert "ec1's plans violate at a rate consistent with 5 %, at an efficiency that reaches its bar" in text
@@ -92,12 +93,12 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
             "outside) at every n_EC shown (violations n_EC = 1: 0 of 1, p = 1, n_EC = 5: 0 of 1, p = 1), and they are "
             "undecided or behind against the monotone cubic's at every n_EC shown (signed-rank tests on 1 textiles, "
             "Holm over n_EC; 1: p = 1, 5: p = 1).") in text
-    flipped = pulling.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
+    flipped = pull_report.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
     assert "ec1's plans violate more often than 5 %, at an efficiency below its bar" in flipped
     assert "baseline's calibrated margin is wider at no limit" in flipped
     assert "tests put ec_curve's plans outside their bar at every n_EC shown" in flipped
     few = pulling.evaluate_model(each_seed(small[:15]), [pull(0, "t0", 0.2)], LIMITS, [0.05])
-    assert "the smallest violation rate its calibration pulls certify" in pulling.readme_paragraph(
+    assert "the smallest violation rate its calibration pulls certify" in pull_report.readme_paragraph(
         {"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
 
 

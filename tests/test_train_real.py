@@ -459,7 +459,7 @@ def test_a_stretch_split_that_leaves_nothing_to_train_on_fails_naming_the_key(ti
 def test_real_plan_gives_each_recording_its_stop_strain_judged_by_the_recorded_force(tiny_project, capsys):
     from elastic_context import planning
     from elastic_context.data import real_samples as rs
-    from elastic_context.reports import pulling
+    from elastic_context.evaluation import pulling
     from elastic_context.training.real import load_model
 
     root, _ = tiny_project
@@ -587,7 +587,7 @@ def test_past_its_range_the_plateau_extension_follows_the_base_curve_and_never_f
 def test_the_cubics_calibration_pulls_are_its_training_textiles_trial_pairs(tiny_project):
     from elastic_context.data import real_samples as rs
     from elastic_context.data.real_dataset import read_dataset
-    from elastic_context.reports import pulling
+    from elastic_context.evaluation import pulling
 
     root, _ = tiny_project
     textiles, meta = read_dataset(root / "dataset.h5")

@@ -322,7 +322,7 @@ def _cmd_real_plan(args: argparse.Namespace) -> int:
     calibration pulls (or --margin) and the range guard (unless --no-range-guard)."""
     from elastic_context import planning
     from elastic_context.data import real_samples as rs
-    from elastic_context.reports import pulling
+    from elastic_context.evaluation import pulling
     from elastic_context.training.real import load_model
 
     if not 0 < args.alpha < 1:

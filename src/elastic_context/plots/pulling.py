@@ -1,5 +1,5 @@
 """Force-limited pulling's figure: violation rate against median efficiency, one point per model and
-plan, from reports/pulling.declared (colour: the model; marker: the plan)."""
+plan, from evaluation/pulling.declared (colour: the model; marker: the plan)."""
 
 from __future__ import annotations
 

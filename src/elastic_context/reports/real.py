@@ -18,8 +18,8 @@ import numpy as np
 
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.real_nec import MODEL_LABELS, REFERENCES, plot_beyond, plot_mse_vs_nec
-from elastic_context.reports.runs import read_run_detail
-from elastic_context.reports.stats import sample_std
+from elastic_context.describe import sample_std
+from elastic_context.training.records import read_run_detail
 from elastic_context.verdicts import (UNDECIDED, as_json, compare_family, family_sentence, format_p, n_ec_list, no_worse,
                                       per_textile)
 

@@ -14,8 +14,9 @@ import numpy as np
 from elastic_context.errors import DataError
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.table1 import plot_error_by_k, plot_forecasts
-from elastic_context.reports.runs import MM2_PER_M2, read_run_detail
-from elastic_context.reports.stats import ratio_of_means, sample_std
+from elastic_context.describe import sample_std
+from elastic_context.reports.stats import ratio_of_means
+from elastic_context.training.records import MM2_PER_M2, read_run_detail
 from elastic_context.verdicts import (BETTER, EQUIVALENT, UNDECIDED, WORSE, as_json, format_p, per_textile,
                                       unpaired)
 from elastic_context.verdicts import compare as compare_textiles

@@ -1,7 +1,6 @@
 """Paired comparisons of two models evaluated on the same splits (same seed → same test textiles).
 
-Conventions: a standard deviation is the sample one (ddof = 1; 0 for a single value), in every
-table and metric of this project (`sample_std`). p-values come from a paired t-test on log MSE (MSEs are skewed; their logs are closer
+Conventions: standard deviations are describe.py's (ddof = 1). p-values come from a paired t-test on log MSE (MSEs are skewed; their logs are closer
 to normal), two-sided, and one-sided for "a has the lower error"; the Wilcoxon signed-rank test on
 the same log ratios is given as a check that does not assume normality. A ratio of mean errors
 carries a 95 % percentile bootstrap interval that resamples the pairs (so both models are always
@@ -15,12 +14,6 @@ from scipy import stats
 
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
-
-
-def sample_std(values) -> float:
-    """The sample standard deviation (ddof = 1) of `values`; 0.0 for a single value."""
-    values = np.asarray(values, dtype=float)
-    return float(values.std(ddof=1)) if values.size > 1 else 0.0
 
 
 P_VALUES = ("p_value_log_paired_t", "p_value_one_sided_t", "p_value_one_sided_wilcoxon")

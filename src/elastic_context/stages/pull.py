@@ -3,12 +3,12 @@ pull.json (declared metrics), pull_detail.json, figures/pull_violation_efficienc
 
 Simulated textiles: every train_sim variant and seed, its margin calibrated cross-conformally on
 the forecasts the variant's runs already made of textiles they never trained on (validation
-textiles, and the other seeds' test textiles: reports/pulling.py), judged on its unseen test
+textiles, and the other seeds' test textiles: evaluation/pulling.py), judged on its unseen test
 textiles. Real textiles: the stitch
 split's train_real models and the monotone cubic, uncalibrated and, where train_real calibrated the
 runs, with per-seed margins from their calibration pulls (an inner cross-validation over each run's
 training textiles; for the cubic its training textiles as they are), each with and without the
-range guard. planning.py and reports/pulling.py hold the rules. Each training run's MLflow record
+range guard. planning.py and evaluation/pulling.py hold the rules; reports/pulling.py the words. Each training run's MLflow record
 gets its own share of the plans as metrics `pull/<plan>/violation_rate` and `pull/<plan>/efficiency`.
 """
 
@@ -25,8 +25,9 @@ from elastic_context.data.real_dataset import read_dataset
 from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.io import remove_stale_temporaries, write_json_atomic, write_text_atomic
 from elastic_context.plots.pulling import plot_violation_efficiency
-from elastic_context.reports import pulling
-from elastic_context.reports.runs import read_run_detail
+from elastic_context.evaluation import pulling, rollouts
+from elastic_context.reports import pulling as pull_report
+from elastic_context.training.records import read_run_detail
 from elastic_context.stages.entry import stage_main
 from elastic_context.training.real import load_model as load_real_model
 
@@ -37,10 +38,10 @@ FIGURE = "figures/pull_violation_efficiency.png"
 def sim_results(params, episodes: Path, models: Path) -> tuple[dict, dict]:
     cfg, pull = params.train_sim, params.pull
     textiles = load_textiles(episodes)
-    limits = pulling.sim_limits(textiles, cfg.seeds, cfg.folds, cfg.val_textiles, pull.limit_percentiles, pull.sim_limits_n)
+    limits = rollouts.sim_limits(textiles, cfg.seeds, cfg.folds, cfg.val_textiles, pull.limit_percentiles, pull.sim_limits_n)
     results, calibration = {}, {}
     for variant in cfg.variants:
-        validation, test = pulling.sim_pulls(textiles, models, variant, cfg.seeds, cfg.folds, cfg.val_textiles,
+        validation, test = rollouts.sim_pulls(textiles, models, variant, cfg.seeds, cfg.folds, cfg.val_textiles,
                                              params.simulate.a_max_m)
         by_seed = pulling.cross_calibration(validation, test)
         results[variant] = pulling.evaluate_model(by_seed, test, limits, list(pull.alphas))
@@ -144,17 +145,17 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
              "a*/a_opt against the furthest safe stop. δ is a conformal margin: cross-conformal on the simulated "
              "textiles, split conformal over an inner cross-validation on the real ones (docs/pulling.md).", "",
              "In a paragraph (the README's):", "",
-             pulling.readme_paragraph(sim, real, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
+             pull_report.readme_paragraph(sim, real, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
                                       pull.real_n_ec_shown, pull.real_target_violation_rate,
                                       pull.real_target_efficiency, alpha=alpha), "",
-             *pulling.sim_markdown(sim, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
+             *pull_report.sim_markdown(sim, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
                                    calibrated_on=calibration_sources(params), alpha=alpha), "",
              f"![violation rate against median efficiency]({FIGURE})", "",
-             *pulling.real_markdown(real, pull.real_n_ec_shown, pull.alphas, pull.real_target_violation_rate,
+             *pull_report.real_markdown(real, pull.real_n_ec_shown, pull.alphas, pull.real_target_violation_rate,
                                     pull.real_target_efficiency, real_calibration_sources(params), alpha), ""]
     write_text_atomic(out / "pull.md", "\n".join(lines))
     first_limit = next(iter(next(iter(sim.values())).values()))
-    labels = {key: pulling.plan_label(key, first_limit) for key in first_limit}
+    labels = {key: pull_report.plan_label(key, first_limit) for key in first_limit}
     real_panel = {}
     for model, by_nec in real.items():
         for n_ec in pull.real_n_ec_shown:

@@ -22,7 +22,7 @@ from elastic_context import tracking
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.plots.forecast import plot_real_forecasts
-from elastic_context.reports.runs import real_detail, real_per_textile_csv, real_scalars, write_run
+from elastic_context.training.records import real_detail, real_per_textile_csv, real_scalars, write_run
 from elastic_context.stages.entry import stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate

@@ -23,7 +23,7 @@ from elastic_context.config import load_params, variant_n_ec
 from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
-from elastic_context.reports.runs import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
+from elastic_context.training.records import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
 from elastic_context.stages.entry import stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.sim import SimRunResult, save_model, train_and_evaluate
