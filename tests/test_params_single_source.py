@@ -15,8 +15,8 @@ from elastic_context.config import Params
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "elastic_context"
 
 EXCEPTIONS = {
-    "cli.EXIT_USAGE": "an exit code",
-    "cli.MOST": "the share of a recording beyond the range that makes the CLI warn: a message, no stage output",
+    "cli/__init__.EXIT_USAGE": "an exit code",
+    "evaluation/saved_models.MOST": "the share of a recording beyond the range that makes the CLI warn: a message, no stage output",
     "stages/entry.EXIT_STAGE_ERROR": "an exit code",
     "compute.CONNECT_TIMEOUT_S": "how long to wait for a Dask scheduler: no result depends on it",
     "cluster_tls.VALID_DAYS": "how long the cluster's certificates are valid: security set-up, no result depends on it",
