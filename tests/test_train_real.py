@@ -84,7 +84,8 @@ def tiny_project(tmp_path, monkeypatch):
             write_textile(source, f"Yarn {stitch} {direction}", modulus=float(rng.uniform(250, 600)),
                           n_trials=3, curvature=float(rng.uniform(0, 2)))
     params = {"real": {"source_dir": str(source)},
-              "train_real": {"models": ["mlp", "ec_curve"], "n_ec": [0, 1], "seeds": [0, 1], "epochs": 3, "batch_size": 64}}
+              "train_real": {"models": ["mlp", "ec_curve"], "n_ec": [0, 1], "seeds": [0, 1], "epochs": 3, "batch_size": 64,
+                             "stitch_folds": 2}}  # 2 textiles a stitch: seeds 0 and 1 test each textile once
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     cfg = RealConfig(source_dir=str(source))
     result = real.load_directory(source, cfg)
@@ -113,7 +114,7 @@ def LAYOUT(root):  # noqa: N802 — reads as the constant it is per project
 def run_stage(root, model, n_ec, seed, split="stitch"):
     """The stage with the params listing this one run, trained afresh (its record removed first)."""
     params = yaml.safe_load((root / "params.yaml").read_text())
-    params["train_real"].update(splits=[split], models=[model], n_ec=[n_ec], seeds=[seed])
+    params["train_real"].update(splits=[split], models=[model], n_ec=[n_ec], seeds=[seed], stretch_seeds=[seed])
     (root / "params.yaml").write_text(yaml.safe_dump(params))
     item = {"split": split, "model": model, "n_ec": n_ec, "seed": seed}
     LAYOUT(root).record(item).unlink(missing_ok=True)
@@ -186,10 +187,10 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
                              n_ecs=(0, 1), seeds=(0, 1))
     summary = summaries["stitch"]
     assert [row["n_ec"] for row in summary["rows"]] == [0, 1]
-    comparisons = summary["comparisons"]
-    assert comparisons["mlp/nec0_vs_nec1"]["per_seed"]["pairs"] == 2
-    assert comparisons["ec_curve/nec0_vs_nec1"]["per_textile"]["pairs"] == 8  # 2 seeds × 4 test textiles
-    assert comparisons["ec_curve/nec1_vs_pchip_reference"]["per_seed"]["pairs"] == 2
+    families = summary["families"]  # every verdict on the distinct test textiles: 2 folds × 4 textiles
+    assert families["mlp/vs_nec1"]["verdicts"][0].n == 8 and families["ec_curve/vs_nec1"]["verdicts"][0].n == 8
+    assert families["ec_curve/within_vs_pchip_reference"]["verdicts"][1].n == 8
+    assert summaries["stretch"]["families"]["ec_curve/vs_nec1"]["verdicts"][0].n == 4  # its 4 textiles, twice
     reports = json.loads((root / "reports" / "real_nec.json").read_text())
     declared = reports  # the first split family at the top, the others under their name
     assert "stitch" not in reports and set(reports["stretch"]) >= {"mlp_mse", "ec_curve_beyond_mse"}
@@ -201,9 +202,10 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert reports["stretch"]["ec_curve_beyond_mse"]["nec1"] == stretch_row["ec_curve_beyond_mse"]
     assert stretch_row["beyond_frames"] > 0 and stretch_row["ec_curve_beyond_wins"][1] == 2
     markdown = (root / "reports" / "real_nec.md").read_text()
-    assert markdown.startswith("# Real textiles") and "| EC curve vs monotone-cubic reference, n_EC = 1 | " in markdown
-    assert "## The stretch split (the 4 stretchiest textiles unseen)" in markdown
-    assert "## Stitch-stratified splits (4 unseen textiles per seed, stratified by stitch pattern)" in markdown and "/cubic beyond (wins)" in markdown
+    assert markdown.startswith("# Real textiles") and "| EC curve vs monotone cubic, within the training range | 1 | " in markdown
+    assert "## The stretch split (the 4 stretchiest textiles unseen; its seeds change only the initial weights" in markdown
+    assert "## Stitch-stratified cross-validation (4 unseen textiles per seed, stratified by stitch pattern; " in markdown
+    assert "/cubic beyond (wins)" in markdown
     for name in ("real_mse_vs_nec.png", "real_beyond_range.png"):
         assert (root / "reports" / "figures" / name).stat().st_size > 1000
 
