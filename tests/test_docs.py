@@ -9,6 +9,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 DOCS = sorted((ROOT / "docs").glob("*.md"))
+STUDIES = sorted((ROOT / "studies").rglob("*.md"))
 LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 
 
@@ -40,7 +41,7 @@ def test_readme_states_no_number_a_run_produces():
     assert [m.group(0) for m in result_like.finditer(text)] == []
 
 
-@pytest.mark.parametrize("document", [ROOT / "README.md", *DOCS], ids=lambda p: p.name)
+@pytest.mark.parametrize("document", [ROOT / "README.md", *DOCS, *STUDIES], ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_relative_link_resolves(document):
     text = document.read_text(encoding="utf-8")
     targets = [t for t in LINK.findall(text) if not t.startswith(("http://", "https://", "mailto:"))]

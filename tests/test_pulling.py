@@ -88,8 +88,8 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
     assert "ec1's plans violate at a rate consistent with 5 %, at an efficiency that reaches its bar" in text
     assert "whether ec1's plans reach further is undecided (signed-rank test on 3 textiles, p = 0.25)" in text
     assert "(0 of 3 plans on 3 textiles, exact binomial p = 1, textile bootstrap; median efficiency 100 %" in text
-    assert ("On real textiles, planned without a margin, ec_curve's plans stay within their bar (no test puts them "
-            "outside) at every n_EC shown (violations n_EC = 1: 0 of 1, p = 1, n_EC = 5: 0 of 1, p = 1), and they are "
+    assert ("On real textiles, planned without a margin, no textile-level test puts ec_curve's plans outside their "
+            "bar at any n_EC shown (violations n_EC = 1: 0 of 1, p = 1, n_EC = 5: 0 of 1, p = 1), and they are "
             "undecided or behind against the monotone cubic's at every n_EC shown (signed-rank tests on 1 textiles, "
             "Holm over n_EC; 1: p = 1, 5: p = 1).") in text
     flipped = pulling.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)

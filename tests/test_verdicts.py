@@ -105,6 +105,7 @@ def test_the_clustered_test_sees_violations_that_one_textile_holds():
     clustered = v.violation_rate(rows({"t0": (8, 10), **{f"t{i}": (1 if i <= 4 else 0, 10) for i in range(1, 10)}}),
                                  0.05, 0.05)
     assert clustered.p_binomial < 0.05 and clustered.cluster_low <= 0.05 and clustered.kind == v.CONSISTENT
+    assert clustered.claim().startswith("is consistent with 5 % at the textile level, though not plan by plan")
     spread = v.violation_rate(rows({f"t{i}": (1 if i < 12 else 0, 5) for i in range(20)}), 0.05, 0.05)
     assert spread.kind == v.EXCEEDS
 

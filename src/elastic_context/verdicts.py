@@ -209,6 +209,7 @@ class RateVerdict:
     clopper_pearson: tuple[float, float]
     cluster_low: float | None  # the textile bootstrap's one-sided lower bound (level 1 − alpha)
     worst_textile: tuple[str, int] | None  # the textile with the most violations, and how many
+    alpha: float = 0.05  # the level both tests are held to
 
     def evidence(self) -> str:
         low, high = self.clopper_pearson
@@ -220,8 +221,13 @@ class RateVerdict:
         return "(" + text + ")"
 
     def claim(self) -> str:
-        return (f"exceeds {100 * self.target:g} %" if self.kind == EXCEEDS
-                else f"is consistent with {100 * self.target:g} %")
+        target = f"{100 * self.target:g} %"
+        if self.kind == EXCEEDS:
+            return f"exceeds {target}"
+        if self.p_binomial <= self.alpha:
+            return (f"is consistent with {target} at the textile level, though not plan by plan (the binomial test "
+                    "alone would put it above; its violations concentrate on few textiles)")
+        return f"is consistent with {target}"
 
 
 def _cluster_bootstrap(statistic, clusters: list, resamples: int, confidence: float, alternative: str):
@@ -252,7 +258,7 @@ def violation_rate(rows, target: float, alpha: float, resamples: int = 2000) -> 
     worst = max(by_textile.items(), key=lambda item: sum(item[1]), default=None)
     return RateVerdict(EXCEEDS if exceeds else CONSISTENT, target, violations, plans, len(by_textile),
                        float(binomial.pvalue), (float(interval.low), float(interval.high)), cluster_low,
-                       None if worst is None else (worst[0], int(sum(worst[1]))))
+                       None if worst is None else (worst[0], int(sum(worst[1]))), alpha)
 
 
 @dataclass(frozen=True)

@@ -541,7 +541,8 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
               else "the smallest violation rate its calibration pulls certify")
     rate = facts.rate
     verdict = (f"violate more often than {pct(bar_rate)}" if rate.kind == verdicts.EXCEEDS
-               else f"violate at a rate consistent with {pct(bar_rate)}")
+               else f"violate at a rate consistent with {pct(bar_rate)}"
+               + (" at the textile level, though not plan by plan" if rate.p_binomial <= alpha else ""))
     verdict += {"meets": ", at an efficiency that reaches its bar", "below": ", at an efficiency below its bar",
                 verdicts.UNDECIDED: ", at an efficiency undecided against its bar"}[facts.efficiency.kind]
     wider = facts.wider
@@ -562,7 +563,7 @@ def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alp
         facts = real_facts(real, shown, alphas, real_bar_rate, real_bar_efficiency, alpha)
         calibrated = not facts[0].key.startswith("uncalibrated")
         held = [f.n_ec for f in facts if f.meets_bar]
-        where = (f"{LEARNED}'s plans stay within their bar (no test puts them outside) at every n_EC shown"
+        where = (f"no textile-level test puts {LEARNED}'s plans outside their bar at any n_EC shown"
                  if len(held) == len(shown) else f"tests put {LEARNED}'s plans outside their bar at every n_EC shown"
                  if not held else f"{LEARNED}'s plans stay within their bar at n_EC = " + ", ".join(map(str, held))
                  + " only")
