@@ -255,8 +255,7 @@ stages:
     outs:
       - reports/pull.md:
           cache: false
-      - reports/pull_detail.json:
-          cache: false
+      - reports/pull_detail.json  # every pull and plan (a few MB): DVC-cached, not in git
       - reports/figures/pull_violation_efficiency.png:
           cache: false
     metrics:

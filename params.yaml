@@ -35,18 +35,18 @@ train_real:
   stitch_folds: 4             # stitch split: stratified K-fold over textiles; seed s tests fold s mod 4 of repetition s // 4
   splits: [stitch, stretch]   # stitch: K-fold over textiles, one textile per stitch pattern a fold; stretch: the stretchiest held out (docs/data.md)
   stretch_test_textiles: 4    # the stretch split's unseen textiles: those whose test trials reach the largest u = ε/ε(σ_max)
-  ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen with ec_curve_beyond: docs/real_extrapolation_worst_case.md)
-  ec_curve_beyond: base       # ec_curve's correction past its training range: free, hold (its value at the edge), fade (to zero) or base (none: the forecast is its no-learning base there; chosen for its worst case: docs/real_extrapolation_worst_case.md)
+  ec_curve_tail: curvature    # ec_curve's base past the last EC point: tangent (the monotone cubic's end tangent) or curvature (chosen with ec_curve_beyond: studies/real_extrapolation/real_extrapolation_worst_case.md)
+  ec_curve_beyond: base       # ec_curve's correction past its training range: free, hold (its value at the edge), fade (to zero) or base (none: the forecast is its no-learning base there; chosen for its worst case: studies/real_extrapolation/real_extrapolation_worst_case.md)
   ec_curve_fade_width: 0.1    # in u, the width over which `fade` takes the correction to zero
   # calibration pulls for force-limited pulling (docs/pulling.md): an inner cross-validation over each
   # calibrated run's training textiles, stratified by stitch (3 folds: each stitch keeps 3 training textiles)
   calibration_folds: 3
-  calibration_contexts: every  # a held-out textile's pulls: every ordered pair of its trials, or its first trial as context only (chosen on seeds 6-11: docs/real_calibration_folds.md)
+  calibration_contexts: every  # a held-out textile's pulls: every ordered pair of its trials, or its first trial as context only (chosen on seeds 6-11: studies/real_calibration_folds/real_calibration_folds.md)
   calibrated_splits: [stitch]
   calibrated_n_ec: [1, 5]     # the n_EC values the pull stage's real table shows
   threads: 1                  # torch threads per run: for an 8-unit MLP thread start-up costs more than it saves
   workers: 2                  # local processes that train the stale runs together; no result depends on it
-  accelerator: cpu            # or cuda (eager PyTorch on the GPU; docs/benchmarks.md: what a GPU buys at this size)
+  accelerator: cpu            # or cuda (eager PyTorch on the GPU; benchmarks/README.md: what a GPU buys at this size)
 
 simulate:
   # Default profile: 20 textiles k = 20, 25, ..., 115 (5 folds of 4 unseen textiles). The paper profile has 100 (k_step: 1).
@@ -93,7 +93,7 @@ simulate:
 train_sim:
   variants: [baseline, oracle, ec1]  # Table I's question; ec2 and ec5 run in the paper profile (30-min budget)
   seeds: [0, 1, 2, 3, 4]      # one repetition of 5-fold cross-validation: every textile is tested once; 5..9 is another
-  epochs: 40                  # paper: 2000; the 30-min budget; the kept epoch is chosen by validation rollout (docs/benchmarks.md)
+  epochs: 40                  # paper: 2000; the 30-min budget; the kept epoch is chosen by validation rollout (studies/sim_design)
   lr: 0.0003                  # paper
   batch_size: 32              # paper
   hidden: 16                  # paper

@@ -1,6 +1,6 @@
 """Where a `make repro` spends its time, per stage: wall, training, and the rest.
 
-    python benchmarks/pipeline_breakdown.py --repo CLONE [--out docs/pipeline_breakdown.json]
+    python benchmarks/pipeline_breakdown.py --repo CLONE [--out benchmarks/records/pipeline_breakdown.json]
     python benchmarks/pipeline_breakdown.py --outputs-of CLONE --started EPOCH_S   # a run already done
 
 Runs `make repro` in CLONE (a fresh `git clone` beside `shared/`: its install is timed too), then
@@ -26,13 +26,10 @@ import json
 import os
 import platform
 import subprocess
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
-
-from elastic_context import tracking  # noqa: E402
+from elastic_context import tracking
 
 STAGE_LINE = "Running stage '"
 

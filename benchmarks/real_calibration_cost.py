@@ -1,7 +1,7 @@
 """What calibrating the real pulls costs the pipeline: the train_real stage and the pull stage's
 real-textile part, wall time, without and with the calibrated runs, side by side in one sitting.
 
-    python benchmarks/real_calibration_cost.py [--repeats 1] [--out docs/real_calibration_cost.json]
+    python benchmarks/real_calibration_cost.py [--repeats 1] [--out benchmarks/records/real_calibration_cost.json]
 
 Each measurement is a fresh subprocess on an empty output tree and its own SQLite MLflow store, run
 alone: `python -m elastic_context.stages.train_real` training every run of params.yaml (once with
@@ -55,7 +55,7 @@ def measure(calibrated: bool, scratch: Path) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "real_calibration_cost.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "records" / "real_calibration_cost.json")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

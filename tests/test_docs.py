@@ -50,10 +50,19 @@ def test_every_relative_link_resolves(document):
 
 
 def test_the_moved_guides_exist_and_readme_links_each():
-    for guide in ("results", "experiments", "cluster", "development", "architecture", "data", "benchmarks",
-                  "reliability", "statistics"):
+    for guide in ("results", "experiments", "cluster", "development", "architecture", "data", "reliability",
+                  "statistics"):
         assert (ROOT / "docs" / f"{guide}.md").is_file()
         assert f"](docs/{guide}.md)" in README, guide
+    for page in ("benchmarks/README.md", "studies/README.md"):
+        assert f"]({page})" in README, page
+
+
+def test_docs_holds_only_guides_and_benchmarks_only_timing_scripts():
+    assert sorted(p.suffix for p in (ROOT / "docs").iterdir()) == [".md"] * len(list((ROOT / "docs").iterdir()))
+    scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
+    assert scripts == {"cluster_scaling.py", "cluster_training.py", "gnn_throughput.py", "live_logging.py",
+                       "pipeline_breakdown.py", "real_calibration_cost.py", "sim_throughput.py"}
 
 
 def test_the_readme_pulling_paragraph_is_the_one_the_committed_pull_report_chose():
@@ -78,3 +87,12 @@ def test_the_readme_real_textiles_paragraph_is_the_one_the_committed_report_chos
         return " ".join(text[start:].split("\n\n", 1)[0].split())
 
     assert paragraph(README) == paragraph((ROOT / "reports/real_nec.md").read_text(encoding="utf-8"))
+
+
+def test_every_study_is_a_folder_with_its_readme_script_and_an_index_line():
+    index = (ROOT / "studies" / "README.md").read_text(encoding="utf-8")
+    for folder in sorted(p for p in (ROOT / "studies").iterdir() if p.is_dir() and not p.name.startswith("__")):
+        assert (folder / "README.md").is_file() and (folder / "__init__.py").is_file(), folder.name
+        assert f"]({folder.name}/README.md)" in index, folder.name
+        readme = (folder / "README.md").read_text(encoding="utf-8")
+        assert "**Question.**" in readme and "**Rerun.**" in readme, folder.name

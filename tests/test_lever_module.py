@@ -1,8 +1,4 @@
-"""benchmarks/lever_module.py: the rollout-robust training levers, on tiny exact fixtures."""
-
-import importlib.util
-import sys
-from pathlib import Path
+"""studies/sim_design/lever_module.py: the rollout-robust training levers, on tiny exact fixtures."""
 
 import pytest
 import torch
@@ -11,11 +7,7 @@ from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
 from elastic_context.sim.mesh import grid_edges
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-SPEC = importlib.util.spec_from_file_location("lever_module", BENCHMARKS / "lever_module.py")
-levers = importlib.util.module_from_spec(SPEC)
-sys.modules["lever_module"] = levers
-SPEC.loader.exec_module(levers)
+import studies.sim_design.lever_module as levers
 
 EDGES = torch.as_tensor(grid_edges(4))
 STEPS = 5  # per textile

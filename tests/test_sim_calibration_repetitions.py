@@ -1,16 +1,8 @@
-"""benchmarks/sim_calibration_repetitions.py: one and two fold repetitions on the shared plans, by hand."""
-
-import importlib.util
-import sys
-from pathlib import Path
+"""studies/sim_calibration_repetitions: one and two fold repetitions on the shared plans, by hand."""
 
 import pytest
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-sys.path.insert(0, str(BENCHMARKS))  # the script imports its sibling, as `python benchmarks/…` does
-SPEC = importlib.util.spec_from_file_location("sim_calibration_repetitions", BENCHMARKS / "sim_calibration_repetitions.py")
-repetitions = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(repetitions)
+import studies.sim_calibration_repetitions.__main__ as repetitions
 
 
 def row(seed, textile, best, efficiency, violation=False):

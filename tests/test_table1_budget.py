@@ -1,14 +1,10 @@
-"""benchmarks/table1_budget.py: both readings of baseline/ec1 per budget, by hand."""
+"""studies/table1_paper (the training-budget sweep): both readings of baseline/ec1 per budget, by hand."""
 
-import importlib.util
 import json
 import math
 from pathlib import Path
 
-SPEC = importlib.util.spec_from_file_location(
-    "table1_budget", Path(__file__).resolve().parents[1] / "benchmarks" / "table1_budget.py")
-budget = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(budget)
+import studies.table1_paper.__main__ as budget
 
 
 def run(variant, seed, by_budget):
@@ -43,16 +39,16 @@ def test_a_budget_with_only_one_variant_scored_is_left_out_and_the_table_has_a_r
 
 def committed_runs():
     root = Path(__file__).resolve().parents[1]
-    rows = [json.loads(line) for line in (root / "docs" / "table1_budget.jsonl").read_text().splitlines()]
+    rows = [json.loads(line) for line in (root / "studies" / "table1_paper" / "table1_budget.jsonl").read_text().splitlines()]
     return root, rows, budget.summarize(rows, [50, 150, 500])
 
 
 def test_the_committed_findings_and_readme_summary_are_what_the_committed_runs_give():
     root, rows, summary = committed_runs()
-    doc = (root / "docs" / "table1_paper.md").read_text()
+    doc = (root / "studies" / "table1_paper" / "table1_paper.md").read_text()
     block = doc.split(budget.SECTION_BEGIN + "\n", 1)[1].split("\n" + budget.SECTION_END, 1)[0]
     assert block == budget.findings(rows, summary, [0, 1, 2])
-    assert budget.readme_paragraph(summary, [0, 1, 2]) in (root / "README.md").read_text()
+    assert budget.readme_paragraph(summary, [0, 1, 2]) in (root / "studies" / "table1_paper" / "README.md").read_text()
 
 
 def words(text: str) -> str:
@@ -86,10 +82,9 @@ def test_sigterm_stops_the_spawned_workers_with_the_sweep(tmp_path):
 
     script = tmp_path / "sweep.py"
     script.write_text(
-        "import importlib.util, multiprocessing, time\n"
-        f"spec = importlib.util.spec_from_file_location('table1_budget', {str(SPEC.origin)!r})\n"
-        "module = importlib.util.module_from_spec(spec)\n"
-        "spec.loader.exec_module(module)\n"
+        "import multiprocessing, sys, time\n"
+        f"sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})\n"
+        "import studies.table1_paper.__main__ as module\n"
         "if __name__ == '__main__':\n"
         "    module.exit_on_sigterm()\n"
         "    with multiprocessing.get_context('spawn').Pool(1) as pool:\n"

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 import time
 from functools import partial
 
@@ -209,7 +210,7 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     for name in ("real_mse_vs_nec.png", "real_beyond_range.png"):
         assert (root / "reports" / "figures" / name).stat().st_size > 1000
 
-    code = cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models")])
+    code = cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models"), "--json"])
     output = json.loads(capsys.readouterr().out)
     assert code == 0 and set(output) == {"stitch", "stretch"}  # each split's models apart, never pooled
     assert set(output["stitch"]) == {"mlp", "ec_curve"} and set(output["stitch"]["ec_curve"]) == {"0", "1"}
@@ -369,12 +370,20 @@ def test_real_evaluate_and_inspect_say_when_a_recording_lies_mostly_beyond_the_t
 
     root, _ = tiny_project
     textiles, meta = read_dataset(root / "dataset.h5")
+    # by default a table: one row per (split, model, n_EC), the numbers --json gives
+    assert cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:4] == ["split", "model", "n_EC", "models"] and set(lines[1]) <= {"─", " "}
+    rows = {tuple(line.split()[:3]): line.split() for line in lines[2:]}
+    assert len(rows) == 2 * 2 * 2  # split × model × n_EC
+    row = rows[("stitch", "mlp", "1")]
+    assert row[3:6] == ["2", f"{output['stitch']['mlp']['1']['unseen']['mse_mean']:.3f}", "8"]
     cfg = TrainRealConfig(epochs=5, batch_size=4096)
     result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, "ec_curve", 1, 0, "stitch",
                                 train_max_relative_strain=0.5)  # trained on the first half of every curve only
     save_model(root / "cut" / "stitch" / "ec_curve" / "1" / "0.pt", result, cfg)
 
-    assert cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "cut")]) == 0
+    assert cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "cut"), "--json"]) == 0
     captured = capsys.readouterr()
     per_textile = json.loads(captured.out)["stitch"]["ec_curve"]["1"]["per_textile"]
     for textile, scores in per_textile.items():
@@ -434,7 +443,7 @@ def test_real_evaluate_after_a_params_edit_scores_what_the_pipeline_would_clean(
     save_model(root / "few" / "stitch" / "mlp" / "1" / "0.pt",
                train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, "mlp", 1, 0), cfg)
     write_textile(root / "recordings", "Yarn Solo Garter X", modulus=400.0, n_trials=1)  # only video1
-    evaluate = ["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "few")]
+    evaluate = ["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "few"), "--json"]
 
     assert cli_main(evaluate) == 0  # params.yaml as it is: video1 excluded, so the one-trial file is too
     assert "Yarn Solo Garter X" not in json.loads(capsys.readouterr().out)["stitch"]["mlp"]["1"]["per_textile"]
@@ -467,7 +476,8 @@ def test_real_plan_gives_each_recording_its_stop_strain_judged_by_the_recorded_f
     root, _ = tiny_project
     run_stage(root, "ec_curve", 1, 0)
     command = ["real", "plan", "--models", str(root / "models"), "--data-dir", str(root / "recordings"),
-               "--force-limit", "1.5", "--model", "ec_curve", "--n-ec", "1", "--seed", "0", "--params", str(root / "params.yaml")]
+               "--force-limit", "1.5", "--model", "ec_curve", "--n-ec", "1", "--seed", "0", "--params", str(root / "params.yaml"),
+               "--json"]
     forecaster, payload = load_model(root / "models/stitch/ec_curve/1/0.pt")
     textiles = real.load_directory(root / "recordings", RealConfig(source_dir=str(root / "recordings"))).textiles
 
@@ -507,6 +517,15 @@ def test_real_plan_gives_each_recording_its_stop_strain_judged_by_the_recorded_f
     assert {name: plan["stop_actions"] for name, plan in output["plans"].items()} == {
         name: outcome.stop for name, outcome in expected(margin, True).items()}
 
+    # by default a table: the margin, then one row per recording and trial with its stop
+    assert cli_main([*command[:-1], "--alpha", "0.5"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("model stitch/ec_curve n_EC=1 seed 0: force limit 1.5 N, margin δ = ")
+    rows = [re.split(r"  +", line) for line in lines[4:]]
+    assert len(rows) == len(output["plans"])
+    for cells in rows:
+        plan = output["plans"][cells[0]]
+        assert cells[1:3] == [f"{plan['stop_strain']:.4f}", str(plan["stop_actions"])]
     assert cli_main([*command, "--alpha", "1.5"]) == 2
     assert "--alpha: 1.5 is not allowed" in capsys.readouterr().err
     run_stage(root, "ec_curve", 0, 0)  # n_EC = 0: not a calibrated run

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elastic_context.cli.options import add_plan_options
 from elastic_context.cli.tables import evaluate_table, plan_table
 from elastic_context.errors import ConfigError, DataError
 
@@ -117,15 +118,11 @@ def _add_plan(real_commands) -> argparse.ArgumentParser:
     plan = real_commands.add_parser(
         "plan", help="how far to stretch each recording in DIR so that one trained model's forecast force stays under "
                      "a limit (its context trial forecasting each other trial), judged by the recorded force")
-    plan.add_argument("--models", default="data/models/real", help="trained models, <split>/<model>/<n_ec>/<seed>.pt")
+    add_plan_options(plan, "data/models/real", "<split>/<model>/<n_ec>/<seed>.pt", 0.05)
     plan.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
-    plan.add_argument("--force-limit", type=float, required=True, help="F_lim [N]")
     plan.add_argument("--model", default="ec_curve", help="model (default ec_curve)")
     plan.add_argument("--n-ec", type=int, default=5, help="n_EC of the model (default 5)")
-    plan.add_argument("--seed", type=int, default=0, help="seed of the model (default 0)")
     plan.add_argument("--split", default="stitch", help="split family of the model (default stitch)")
-    plan.add_argument("--alpha", type=float, default=0.05, help="target violation rate of the calibrated margin (default 0.05)")
-    plan.add_argument("--margin", type=float, help="a margin δ [N] of your own instead of the calibrated one")
     plan.add_argument("--no-range-guard", action="store_true",
                       help="let plans go past the largest u the model trained on (default: they stop there)")
     plan.set_defaults(handler=_cmd_plan)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elastic_context.cli.options import add_plan_options
 from elastic_context.data.force_csv import read_force_csv
 from elastic_context.errors import DataError
 
@@ -93,13 +94,9 @@ def add_commands(commands) -> None:
     sim_plan = sim_commands.add_parser(
         "plan", help="how far to pull one episode's textile so that a trained EC-GNN's forecast force stays under a "
                      "limit, with the margin calibrated on the validation textiles (reports/pull_detail.json)")
-    sim_plan.add_argument("--models", default="data/models/sim", help="trained models, <variant>/<seed>.pt")
     sim_plan.add_argument("--episode", required=True, help="an episode file, k<k>.h5")
-    sim_plan.add_argument("--force-limit", type=float, required=True, help="F_lim [N]")
+    add_plan_options(sim_plan, "data/models/sim", "<variant>/<seed>.pt", 0.1)
     sim_plan.add_argument("--variant", default="ec1", help="variant (default ec1)")
-    sim_plan.add_argument("--seed", type=int, default=0, help="seed of the model (default 0)")
-    sim_plan.add_argument("--alpha", type=float, default=0.1, help="target violation rate of the margin (default 0.1)")
     sim_plan.add_argument("--calibration", default="reports/pull_detail.json",
                           help="the pull stage's calibration pulls (default reports/pull_detail.json)")
-    sim_plan.add_argument("--margin", type=float, help="a margin δ [N] of your own instead of the calibrated one")
     sim_plan.set_defaults(handler=_cmd_sim_plan)

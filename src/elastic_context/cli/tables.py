@@ -60,4 +60,4 @@ def plan_table(output: dict) -> str:
                      f"{100 * judged['efficiency']:.0f}%"])
     header = ["recording / trial", "stop strain", "actions", "forecast peak [N]", "at range edge", "violation",
               "efficiency"]
-    return "\n".join(lines) + table(header, rows)
+    return "\n".join([*lines, table(header, rows)])

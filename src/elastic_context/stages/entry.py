@@ -8,11 +8,18 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Callable
 
 from elastic_context.errors import ElasticContextError
 
 EXIT_STAGE_ERROR = 1
+
+
+def add_path_options(parser: argparse.ArgumentParser, **defaults: str) -> None:
+    """One `--<name>` path option per keyword (`metrics_dir` → `--metrics-dir`), with its default."""
+    for name, default in defaults.items():
+        parser.add_argument("--" + name.replace("_", "-"), type=Path, default=Path(default))
 
 
 def stage_main(stage: str, parser: argparse.ArgumentParser, argv: list[str] | None,

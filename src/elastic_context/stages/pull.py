@@ -28,7 +28,7 @@ from elastic_context.plots.pulling import plot_violation_efficiency
 from elastic_context.evaluation import pulling, rollouts
 from elastic_context.reports import pulling as pull_report
 from elastic_context.training.records import read_run_detail
-from elastic_context.stages.entry import stage_main
+from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training.real import load_model as load_real_model
 
 REAL_SPLIT = "stitch"  # the split family of the n_EC table
@@ -172,15 +172,11 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--episodes", type=Path, default=Path("data/sim/episodes"))
-    parser.add_argument("--sim-models", type=Path, default=Path("data/models/sim"))
-    parser.add_argument("--dataset", type=Path, default=Path("data/real/dataset.h5"))
-    parser.add_argument("--real-models", type=Path, default=Path("data/models/real"))
-    parser.add_argument("--real-results", type=Path, default=Path("results/train_real"))
+    add_path_options(parser, params="params.yaml", episodes="data/sim/episodes", sim_models="data/models/sim",
+                     dataset="data/real/dataset.h5", real_models="data/models/real",
+                     real_results="results/train_real", out="reports")
     parser.add_argument("--mlflow-runs", type=Path, default=Path("results/mlflow_runs"),
                         help="the training runs' MLflow records: each run gets its share of the plans as metrics")
-    parser.add_argument("--out", type=Path, default=Path("reports"))
 
     def work(args) -> str:
         metrics = run(args.params, args.episodes, args.sim_models, args.dataset, args.real_models,

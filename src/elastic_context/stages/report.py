@@ -17,7 +17,7 @@ from elastic_context.config import load_params
 from elastic_context.errors import ElasticContextError
 from elastic_context.io import atomic_path, remove_stale_temporaries
 from elastic_context.reports import html, real, sim
-from elastic_context.stages.entry import stage_main
+from elastic_context.stages.entry import add_path_options, stage_main
 
 COPIED_FIGURES = (  # (source written by a data stage, name under reports/figures, caption)
     ("data/sim/stress_strain.png", "fig3_sim_stress_strain.png",
@@ -50,11 +50,9 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--real-results-dir", type=Path, default=Path("results/train_real"))
-    parser.add_argument("--sim-results-dir", type=Path, default=Path("results/train_sim"))
-    parser.add_argument("--sim-forecasts-dir", type=Path, default=Path("results/train_sim_forecasts"))
-    parser.add_argument("--out", type=Path, default=Path("reports"))
+    add_path_options(parser, params="params.yaml", real_results_dir="results/train_real",
+                     sim_results_dir="results/train_sim", sim_forecasts_dir="results/train_sim_forecasts",
+                     out="reports")
 
     def work(args) -> str:
         summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.sim_forecasts_dir, args.out)

@@ -14,7 +14,7 @@ from elastic_context.errors import SimulationError
 from elastic_context.io import write_json_atomic
 from elastic_context.plots.sim import plot_stress_strain
 from elastic_context.sim.dataset import episode_config, simulate_all, summarize
-from elastic_context.stages.entry import stage_main
+from elastic_context.stages.entry import add_path_options, stage_main
 
 
 def run(params_path: Path, out_dir: Path) -> dict:
@@ -30,8 +30,7 @@ def run(params_path: Path, out_dir: Path) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--out", type=Path, default=Path("data/sim"))
+    add_path_options(parser, params="params.yaml", out="data/sim")
 
     return stage_main("simulate", parser, argv, lambda args: summary_line(run(args.params, args.out)))
 

@@ -23,7 +23,7 @@ from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.training.records import real_detail, real_per_textile_csv, real_scalars, write_run
-from elastic_context.stages.entry import stage_main
+from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
@@ -148,12 +148,9 @@ def run(params_path: Path, dataset: Path, layout: Layout) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--dataset", type=Path, default=Path(DATASET))
-    parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_real"))
-    parser.add_argument("--model-dir", type=Path, default=Path("data/models/real"))
-    parser.add_argument("--results-dir", type=Path, default=Path("results/train_real"))
-    parser.add_argument("--runs-dir", type=Path, default=Path("results/mlflow_runs/train_real"))
+    add_path_options(parser, params="params.yaml", dataset=DATASET, metrics_dir="metrics/train_real",
+                     model_dir="data/models/real", results_dir="results/train_real",
+                     runs_dir="results/mlflow_runs/train_real")
 
     def work(args) -> str:
         done = run(args.params, args.dataset, Layout(args.metrics_dir, args.model_dir, args.results_dir, args.runs_dir))

@@ -24,7 +24,7 @@ from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.training.records import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
-from elastic_context.stages.entry import stage_main
+from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.sim import SimRunResult, save_model, train_and_evaluate
 
@@ -111,13 +111,9 @@ def run(params_path: Path, episodes: Path, layout: Layout) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--episodes", type=Path, default=Path(EPISODES))
-    parser.add_argument("--metrics-dir", type=Path, default=Path("metrics/train_sim"))
-    parser.add_argument("--model-dir", type=Path, default=Path("data/models/sim"))
-    parser.add_argument("--results-dir", type=Path, default=Path("results/train_sim"))
-    parser.add_argument("--forecasts-dir", type=Path, default=Path("results/train_sim_forecasts"))
-    parser.add_argument("--runs-dir", type=Path, default=Path("results/mlflow_runs/train_sim"))
+    add_path_options(parser, params="params.yaml", episodes=EPISODES, metrics_dir="metrics/train_sim",
+                     model_dir="data/models/sim", results_dir="results/train_sim",
+                     forecasts_dir="results/train_sim_forecasts", runs_dir="results/mlflow_runs/train_sim")
 
     def work(args) -> str:
         layout = Layout(args.metrics_dir, args.model_dir, args.results_dir, args.forecasts_dir, args.runs_dir)

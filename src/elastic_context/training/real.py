@@ -186,7 +186,7 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
                        on_epoch: EpochSink | None = None) -> RealRunResult:
     """Split by `split` and `seed`, train `model` for cfg.epochs, evaluate it and the references on the
     unseen textiles, within and beyond the training range. `train_max_relative_strain` trains on
-    the curves truncated at that u (the protocol of benchmarks/real_extrapolation.py).
+    the curves truncated at that u (the protocol of studies/real_extrapolation).
     `calibration_folds` > 0 also makes the run's calibration pulls (`calibration_pulls`, with
     `calibration_contexts`). `on_epoch`
     receives each epoch's metrics as it ends (`EpochHistory`)."""

@@ -8,7 +8,7 @@ predicted positions for every action; per textile, force MSE [N²] over the step
 Model selection (`train_sim.selection`): the weights kept are those of the epoch with the lowest
 `rollout` force MSE over the validation textiles (what Table I scores), or the lowest one-step
 validation loss (`one_step`, the paper's usual criterion). One-step loss keeps improving while
-rollouts get worse (docs/benchmarks.md), which is why `rollout` is the default.
+rollouts get worse (studies/sim_design), which is why `rollout` is the default.
 """
 
 from __future__ import annotations

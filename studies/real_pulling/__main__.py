@@ -1,0 +1,183 @@
+"""Force-limited pulling on real textiles over seeds 0–5 (the default pipeline runs 2 seeds), both
+splits, calibrated and with the range guard.
+
+    python -m studies.real_pulling [--seeds 0 1 2 3 4 5] [--n-ec 1 5] [--splits stitch stretch] [--jobs 2]
+        [--out studies/real_pulling/pulling_real_seeds0-5.md]
+
+Trains the paper MLP and ec_curve of each split, n_EC and seed with the stage's own
+`train_and_evaluate` and the default params (data/real/dataset.h5), each with its calibration pulls
+(an inner cross-validation over its training textiles, `train_real.calibration_folds` folds), then
+plans every unseen test pull at the pull stage's limits, uncalibrated and calibrated per seed, each
+without and with the range guard, beside the monotone cubic through the same EC points (calibrated
+on the seed's training textiles as they are): the pull stage's rules (evaluation/pulling.py). Finished
+runs are kept in the output's JSONL (beside --out) and skipped on a rerun, so it resumes. Writes
+the tables to --out and prints, as its last line, the declared scalars as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent  # this study's folder: its records
+ROOT = HERE.parents[1]
+
+from elastic_context.config import load_params
+from elastic_context.data.real_dataset import read_dataset
+from elastic_context.io import write_text_atomic
+from elastic_context.evaluation import pulling
+from elastic_context.reports import pulling as pull_report
+
+_STATE: dict = {}
+
+
+def _init(dataset: str, params: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    textiles, meta = read_dataset(dataset)
+    _STATE.update(textiles=textiles, sigma_max=float(meta["sigma_max"]), cfg=load_params(params).train_real)
+
+
+def _pull_row(pull: pulling.Pull) -> dict:
+    return {"textile": pull.textile, "actions": pull.actions.tolist(), "forecast": pull.forecast.tolist(),
+            "truth": pull.truth.tolist(), "reach": pull.reach}
+
+
+def _run(task: dict) -> dict:
+    from elastic_context.training.real import train_and_evaluate
+
+    cfg, textiles = _STATE["cfg"], _STATE["textiles"]
+    result = train_and_evaluate(textiles, _STATE["sigma_max"], cfg, task["model"], task["n_ec"], task["seed"],
+                                task["split"], calibration_folds=task["folds"], calibration_contexts=task["contexts"])
+    test = pulling.real_pulls(result.forecaster.predict, textiles, result.test_textiles, task["seed"],
+                              pulling.forecaster_range(result.forecaster))
+    calibration = pulling.stored_calibration({"calibration_pulls": result.calibration}, task["seed"])
+    return {**task, "train_textiles": result.train_textiles, "test_textiles": result.test_textiles,
+            "test": [_pull_row(p) for p in test], "calibration": [_pull_row(p) for p in calibration]}
+
+
+def _key(task: dict) -> str:
+    return json.dumps({k: task[k] for k in ("split", "model", "n_ec", "seed", "folds", "contexts")}, sort_keys=True)
+
+
+def train_all(tasks: list[dict], out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
+    """Each task's row (`_run`), trained where `out` (JSONL) does not hold it yet, `jobs` at a time."""
+    done = [json.loads(line) for line in out.read_text().splitlines()] if out.is_file() else []
+    keys = {_key(row) for row in done}
+    todo = [t for t in tasks if _key(t) not in keys]
+    print(f"{len(tasks) - len(todo)} of {len(tasks)} runs already in {out}; {len(todo)} to go", flush=True)
+    start = time.monotonic()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if todo:
+        with multiprocessing.get_context("spawn").Pool(jobs, _init, (dataset, params)) as pool, open(out, "a") as handle:
+            for index, row in enumerate(pool.imap_unordered(_run, todo), start=1):
+                handle.write(json.dumps(row) + "\n")
+                handle.flush()
+                elapsed = time.monotonic() - start
+                print(f"  {index}/{len(todo)} runs, {elapsed:.0f} s, ETA {elapsed / index * (len(todo) - index):.0f} s",
+                      flush=True)
+    wanted = {_key(t) for t in tasks}
+    return [row for row in (json.loads(line) for line in out.read_text().splitlines()) if _key(row) in wanted]
+
+
+def _pulls(rows: list[dict], seed: int) -> list[pulling.Pull]:
+    return [pulling.Pull(seed, r["textile"], np.asarray(r["actions"]), np.asarray(r["forecast"]), np.asarray(r["truth"]),
+                         r["reach"]) for r in rows]
+
+
+def split_results(rows: list[dict], split: str, n_ecs, params, textiles, sigma_max: float) -> dict:
+    """{model: {n_ec: evaluate_model(...)}} of one split, the pull stage's way."""
+    alphas = list(params.pull.alphas)
+    mine = [r for r in rows if r["split"] == split]
+    train_ids = {r["seed"]: r["train_textiles"] for r in mine}
+    limits = pulling.real_limits(textiles, train_ids, params.pull.limit_percentiles)
+    results: dict[str, dict[int, dict]] = {}
+    for model in params.train_real.models:
+        for n_ec in n_ecs:
+            runs = [r for r in mine if r["model"] == model and r["n_ec"] == n_ec]
+            test = [p for r in runs for p in _pulls(r["test"], r["seed"])]
+            calibration = {r["seed"]: _pulls(r["calibration"], r["seed"]) for r in runs}
+            results.setdefault(model, {})[n_ec] = pulling.evaluate_model(calibration, test, limits, alphas, guard=True)
+    for n_ec in n_ecs:
+        cubic = pulling.cubic_predictor(n_ec, sigma_max)
+        test_ids = {r["seed"]: r["test_textiles"] for r in mine if r["n_ec"] == n_ec}
+        test = [p for seed, ids in test_ids.items() for p in pulling.real_pulls(cubic, textiles, ids, seed)]
+        contexts = {r["contexts"] for r in mine}.pop()
+        calibration = {seed: pulling.reference_calibration(cubic, textiles, train_ids[seed], seed, contexts)
+                       for seed in test_ids}
+        results.setdefault(pulling.CUBIC, {})[n_ec] = pulling.evaluate_model(calibration, test, limits, alphas,
+                                                                             guard=True)
+    return results
+
+
+def guard_table(results: dict, n_ecs, alphas) -> list[str]:
+    """What the range guard costs and buys, per model and n_EC, at the headline α: violations and
+    median efficiency without and with it, and how many plans it stopped at the range edge."""
+    key = pulling.headline_plan(next(iter(results[pulling.LEARNED][n_ecs[0]].values())), alphas)
+    lines = [f"The range guard at {pull_report.plan_label(key, next(iter(results[pulling.LEARNED][n_ecs[0]].values())))}"
+             " (calibrated), per model and n_EC:", "",
+             "| n_EC | model | violations without / with | median efficiency without / with | stopped at the edge |",
+             "|---:|---|---|---|---:|"]
+    for n_ec in n_ecs:
+        for model, by_nec in results.items():
+            if model == pulling.CUBIC:
+                continue
+            plain = pulling.declared({model: by_nec[n_ec]})[model]
+            rows = lambda k: [row for plans in by_nec[n_ec].values() for row in plans[k]["rows"]]  # noqa: E731
+            unguarded, guarded = rows(key), rows(key + pulling.GUARDED)
+            lines.append(f"| {n_ec} | {model} | {sum(r['violation'] for r in unguarded)} / "
+                         f"{sum(r['violation'] for r in guarded)} of {len(guarded)} | "
+                         f"{pull_report.pct(plain[key]['efficiency'])} / {pull_report.pct(plain[key + pulling.GUARDED]['efficiency'])} | "
+                         f"{sum(r['edge'] for r in guarded)} |")
+    return lines
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
+    parser.add_argument("--n-ec", type=int, nargs="+", default=[1, 5])
+    parser.add_argument("--splits", nargs="+", default=["stitch", "stretch"])
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--dataset", default="data/real/dataset.h5")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--folds", type=int, help="inner folds of the calibration (default train_real.calibration_folds)")
+    parser.add_argument("--out", type=Path, default=HERE / "pulling_real_seeds0-5.md")
+    args = parser.parse_args()
+    params = load_params(args.params)
+    textiles, meta = read_dataset(Path(args.dataset))
+    sigma_max = float(meta["sigma_max"])
+    folds, contexts = args.folds or params.train_real.calibration_folds, params.train_real.calibration_contexts
+    tasks = [{"split": split, "model": model, "n_ec": n_ec, "seed": seed, "folds": folds, "contexts": contexts}
+             for split in args.splits
+             for model in params.train_real.models for n_ec in args.n_ec for seed in args.seeds]
+    rows = train_all(tasks, args.out.with_suffix(".jsonl"), args.jobs, args.dataset, args.params)
+    pull = params.pull
+    lines = [f"# Force-limited pulling on real textiles, seeds {args.seeds[0]}–{args.seeds[-1]}", "",
+             f"`python -m studies.real_pulling --seeds {' '.join(map(str, args.seeds))}` (default params, "
+             f"{folds} inner folds, calibration contexts `{contexts}`; the pull stage's rules, docs/pulling.md). Every margin is calibrated per seed; the "
+             "range guard's rule was fixed before any plan was scored.", ""]
+    declared = {}
+    for split in args.splits:
+        results = split_results(rows, split, args.n_ec, params, textiles, sigma_max)
+        section = pull_report.real_markdown(results, args.n_ec, pull.alphas, pull.real_target_violation_rate,
+                                        pull.real_target_efficiency,
+                                        f"the run's calibration pulls (an inner cross-validation over its training "
+                                        f"textiles, {folds} folds stratified by stitch; for the monotone cubic, its "
+                                        f"training textiles as they are; `{contexts}` contexts)")
+        lines += [f"## The {split} split", "", *section[2:], "", *guard_table(results, args.n_ec, pull.alphas), ""]
+        declared[split] = {model: {f"nec{n}": pulling.declared({model: by_nec[n]})[model] for n in by_nec}
+                           for model, by_nec in results.items()}
+    write_text_atomic(args.out, "\n".join(lines))
+    print("\n".join(lines))
+    print(json.dumps(declared))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

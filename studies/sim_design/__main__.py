@@ -1,0 +1,190 @@
+"""Measure a training-procedure lever for Table I: variants × seeds with train_sim values changed.
+
+    python -m studies.sim_design --episodes data/sim/episodes --set epochs=50 --set position_noise_m=5e-4 \\
+        [--lever noise_gamma=0.1 | --lever pushforward=4 | --lever unroll=3] \\
+        [--variants baseline oracle ec1] [--seeds 0 1 2 3 4] [--workers 2] [--out results.jsonl]
+
+Each run trains through the pipeline's own `fit`/`evaluate` (1 thread per run, `--workers` runs side
+by side) and appends one JSON line to `--out` (rollout force and graph MSE per test textile, the
+kept epoch, the validation rollout per epoch). Then, for every set of values in `--out`, a
+summary: mean force and graph MSE per variant, baseline/ec1 overall and per seed, the one-sided
+paired p over (seed, test textile) pairs, ec1/oracle, and every setting's ec1 against the run
+with no `--set`/`--lever` (paired over the same pairs). Runs already in `--out` are not redone.
+
+`--lever` values are rollout-robust training procedures the pipeline does not have (yet), measured
+here without touching it: `LeverModule` replaces the pipeline's SimForceModule inside `fit`. A lever
+that passes the bar of its README moves into models/sim_module.py and params.yaml.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import functools
+import json
+import multiprocessing
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from elastic_context.reports.stats import paired, ratio_of_means
+from studies.sim_design.lever_module import LeverModule
+
+
+REFERENCE = "{}"  # the setting with no --set and no --lever: today's training
+LEVER_DEFAULTS = {"noise_gamma": 1.0, "pushforward": 1, "unroll": 1}
+
+
+def run(job: tuple[str, int, dict, dict, str, str]) -> dict:
+    variant, seed, overrides, levers, episodes, params = job
+    from unittest import mock
+
+    import torch
+
+    from elastic_context.config import load_params
+    from elastic_context.data.sim_graphs import load_textiles
+    from elastic_context.training import sim as training_sim
+
+    torch.set_num_threads(1)
+    cfg = load_params(params).train_sim.model_copy(update=overrides)
+    textiles = load_textiles(episodes)
+    module = functools.partial(LeverModule, steps_per_textile=textiles[0].actions.shape[0],
+                               **{**LEVER_DEFAULTS, **levers})
+    started = time.perf_counter()
+    with mock.patch.object(training_sim, "SimForceModule", module):
+        fitted = training_sim.fit(textiles, cfg, variant, seed)
+    result = training_sim.evaluate(fitted, variant, seed)
+    setting = {**overrides, **{f"lever.{k}": v for k, v in levers.items()}}
+    return {"variant": variant, "seed": seed, "set": setting, "wall_s": time.perf_counter() - started,
+            "best_epoch": result.best_epoch, "force_mse": {f"{k:g}": v for k, v in result.force_mse.items()},
+            "graph_mse": {f"{k:g}": v for k, v in result.graph_mse.items()},
+            "val_rollout_force_mse": [row.get("val/rollout_force_mse") for row in fitted.best.history]}
+
+
+def kept_validation(row: dict) -> float:
+    """The validation rollout force MSE of the kept epoch (selection by rollout keeps the lowest)."""
+    return min(value for value in row["val_rollout_force_mse"] if value is not None)
+
+
+def chosen_on_validation(summary: dict) -> str | None:
+    """The setting whose ec1 runs have the lowest mean validation rollout force MSE: chosen on the
+    validation textiles, never on the test pairs the rule of its README then checks."""
+    scored = {key: entry["variants"]["ec1"]["val_rollout_force_mse_mean"] for key, entry in summary.items()
+              if "ec1" in entry["variants"]}
+    return min(scored, key=scored.get) if scored else None
+
+
+def summarize(rows: list[dict]) -> dict:
+    groups: dict[str, dict[str, dict[int, dict]]] = collections.defaultdict(lambda: collections.defaultdict(dict))
+    for row in rows:
+        groups[json.dumps(row["set"], sort_keys=True)][row["variant"]][row["seed"]] = row
+    summary = {}
+    for key, variants in groups.items():
+        entry = {"variants": {v: {"seeds": sorted(s), "force_mse_mean": float(np.mean([e for r in s.values() for e in r["force_mse"].values()])),
+                                  "graph_mse_mean": float(np.mean([e for r in s.values() for e in r["graph_mse"].values()])),
+                                  "best_epochs": [s[seed]["best_epoch"] for seed in sorted(s)],
+                                  "val_rollout_force_mse_mean": float(np.mean([kept_validation(r) for r in s.values()])),
+                                  "wall_s_mean": float(np.mean([r["wall_s"] for r in s.values()]))}
+                              for v, s in variants.items()}}
+        for a, b in (("baseline", "ec1"), ("ec1", "oracle")):
+            if a in variants and b in variants:
+                seeds = sorted(set(variants[a]) & set(variants[b]))
+                x = [variants[a][s]["force_mse"][k] for s in seeds for k in variants[a][s]["force_mse"]]
+                y = [variants[b][s]["force_mse"][k] for s in seeds for k in variants[a][s]["force_mse"]]
+                entry[f"{a}_over_{b}"] = float(np.mean(x) / np.mean(y))
+                entry[f"{a}_over_{b}_per_seed"] = [float(np.mean(list(variants[a][s]["force_mse"].values()))
+                                                         / np.mean(list(variants[b][s]["force_mse"].values()))) for s in seeds]
+                if (a, b) == ("baseline", "ec1"):
+                    entry["p_one_sided_ec1_lower"] = paired(y, x)["p_value_one_sided_t"]
+        summary[key] = entry
+    reference = groups.get(REFERENCE, {}).get("ec1", {})
+    for key, entry in summary.items():
+        mine = groups[key].get("ec1", {})
+        seeds = sorted(set(reference) & set(mine))
+        if key == REFERENCE or not seeds:
+            continue
+        ks = [(s, k) for s in seeds for k in sorted(mine[s]["force_mse"])]
+        a = [mine[s]["force_mse"][k] for s, k in ks]
+        b = [reference[s]["force_mse"][k] for s, k in ks]
+        comparison = paired(a, b)
+        entry["ec1_vs_reference"] = {**ratio_of_means(a, b), "wins": comparison["wins"],
+                                     "p_one_sided_lower": comparison["p_value_one_sided_t"],
+                                     "p_two_sided": comparison["p_value_log_paired_t"]}
+    return summary
+
+
+def setting_name(key: str) -> str:
+    return ", ".join(f"{k} {v}" for k, v in json.loads(key).items()) or "today's (params.yaml)"
+
+
+def markdown(summary: dict) -> str:
+    """One row per setting: ec1 against the reference run, and baseline/ec1 where the baseline ran."""
+    lines = ["| setting | ec1 validation rollout [N²] | ec1 force MSE [N²] | ec1 / reference (95 % CI) | wins / pairs | one-sided p | "
+             "baseline/ec1 | ec1 kept epochs | s per run |", "|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+    for key, entry in summary.items():
+        ec1 = entry["variants"].get("ec1")
+        if ec1 is None:
+            continue
+        versus = entry.get("ec1_vs_reference")
+        ratio = (f"{versus['ratio']:.2f} ({versus['ci95_low']:.2f}–{versus['ci95_high']:.2f})" if versus
+                 else "reference" if key == REFERENCE else "—")
+        wins = f"{versus['wins']} / {versus['pairs']}" if versus else "—"
+        p = f"{versus['p_one_sided_lower']:.2g}" if versus and versus["p_one_sided_lower"] is not None else "—"
+        contrast = f"{entry['baseline_over_ec1']:.2f}×" if "baseline_over_ec1" in entry else "—"
+        lines.append(f"| {setting_name(key)} | {ec1['val_rollout_force_mse_mean']:.4f} | {ec1['force_mse_mean']:.4f} | {ratio} | {wins} | {p} | {contrast} | "
+                     f"{ec1['best_epochs']} | {ec1['wall_s_mean']:.0f} |")
+    chosen = chosen_on_validation(summary)
+    if chosen is not None:
+        lines += ["", f"Lowest ec1 validation rollout: {setting_name(chosen)}."]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", default="data/sim/episodes")
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a train_sim value (YAML)")
+    parser.add_argument("--lever", action="append", default=[], metavar="KEY=VALUE",
+                        help=f"a LeverModule value ({', '.join(LEVER_DEFAULTS)})")
+    parser.add_argument("--variants", nargs="+", default=["baseline", "oracle", "ec1"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "sim_design.jsonl")
+    args = parser.parse_args()
+    overrides = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.set)}
+    levers = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.lever)}
+    if unknown := set(levers) - set(LEVER_DEFAULTS):
+        parser.error(f"--lever: unknown {sorted(unknown)}; known: {', '.join(LEVER_DEFAULTS)}")
+    setting = json.dumps({**overrides, **{f"lever.{k}": v for k, v in levers.items()}}, sort_keys=True)
+    rows = [json.loads(line) for line in args.out.read_text().splitlines()] if args.out.is_file() else []
+    done = {(r["variant"], r["seed"], json.dumps(r["set"], sort_keys=True)) for r in rows}
+    jobs = [(v, s, overrides, levers, args.episodes, args.params) for s in args.seeds for v in args.variants
+            if (v, s, setting) not in done]
+    if jobs:
+        with multiprocessing.get_context("spawn").Pool(min(args.workers, len(jobs))) as pool, open(args.out, "a") as out:
+            for row in pool.imap_unordered(run, jobs):
+                out.write(json.dumps(row) + "\n")
+                out.flush()
+                rows.append(row)
+                print(f"{row['variant']} seed {row['seed']}: force MSE "
+                      f"{np.mean(list(row['force_mse'].values())):.3f} N², kept epoch {row['best_epoch']}", flush=True)
+    summary = summarize(rows)
+    for key, entry in summary.items():
+        print(f"== train_sim {key}")
+        for variant, row in entry["variants"].items():
+            print(f"  {variant:<9} force {row['force_mse_mean']:.3f} N²  graph {row['graph_mse_mean']:.2e} m²  "
+                  f"kept epochs {row['best_epochs']}  {row['wall_s_mean']:.0f} s/run")
+        if "baseline_over_ec1" in entry:
+            print(f"  baseline/ec1 {entry['baseline_over_ec1']:.2f}× (per seed "
+                  f"{', '.join(f'{r:.1f}' for r in entry['baseline_over_ec1_per_seed'])}), "
+                  f"one-sided p {entry['p_one_sided_ec1_lower']:.2g}")
+        if "ec1_over_oracle" in entry:
+            print(f"  ec1/oracle {entry['ec1_over_oracle']:.2f}×")
+    print(markdown(summary))
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
