@@ -209,7 +209,7 @@ class RateVerdict:
     clopper_pearson: tuple[float, float]
     cluster_low: float | None  # the textile bootstrap's one-sided lower bound (level 1 − alpha)
     worst_textile: tuple[str, int] | None  # the textile with the most violations, and how many
-    alpha: float = 0.05  # the level both tests are held to
+    alpha: float  # the level both tests are held to
 
     def evidence(self) -> str:
         low, high = self.clopper_pearson
