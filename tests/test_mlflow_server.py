@@ -88,7 +88,7 @@ def one_run_stage_command(root: Path, epochs: int) -> list[str]:
     """The train_real stage's command as DVC runs it, in the tiny project with its params cut to one
     run (stitch, mlp, n_EC 1, seed 0) of `epochs` epochs."""
     params = yaml.safe_load((root / "params.yaml").read_text())
-    params["train_real"].update(epochs=epochs, splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0])
+    params["train_real"].update(epochs=epochs, splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0], stretch_seeds=[0])
     (root / "params.yaml").write_text(yaml.safe_dump(params))
     return [sys.executable, "-m", "elastic_context.stages.train_real", "--dataset", "dataset.h5", "--metrics-dir",
             "metrics", "--model-dir", "models", "--results-dir", "results", "--runs-dir", "runs"]

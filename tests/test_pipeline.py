@@ -148,7 +148,8 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
     lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
     declared = {out["path"] for stage in lock.values() for out in stage.get("outs", [])}
     changed = [line[3:] for line in sh(repo, "git", "status", "--porcelain", "--untracked-files=all").splitlines()]
-    undeclared = [path for path in changed if path != "dvc.lock"
+    ignores = {f"{Path(out).parent}/.gitignore" for out in declared}  # DVC keeps its cached outputs out of git
+    undeclared = [path for path in changed if path != "dvc.lock" and path not in ignores
                   and not any(path == out or path.startswith(out.rstrip("/") + "/") for out in declared)]
     assert changed and undeclared == []
 

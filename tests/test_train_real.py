@@ -229,6 +229,14 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
             low, high = scored["per_textile"][textile]["relative_strain_range"]
             assert 0.0 == low < 1.0 < high
     assert output["stitch"]["mlp"]["1"]["unseen"] != output["stretch"]["mlp"]["1"]["unseen"]
+    # by default a table: one row per (split, model, n_EC), the numbers --json gives
+    assert cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:4] == ["split", "model", "n_EC", "models"] and set(lines[1]) <= {"─", " "}
+    rows = {tuple(line.split()[:3]): line.split() for line in lines[2:]}
+    assert len(rows) == 2 * 2 * 2  # split × model × n_EC
+    row = rows[("stitch", "mlp", "1")]
+    assert row[3:6] == ["2", f"{output['stitch']['mlp']['1']['unseen']['mse_mean']:.3f}", "8"]
 
 
 def test_same_params_twice_give_identical_metrics(tiny_project):
@@ -370,14 +378,6 @@ def test_real_evaluate_and_inspect_say_when_a_recording_lies_mostly_beyond_the_t
 
     root, _ = tiny_project
     textiles, meta = read_dataset(root / "dataset.h5")
-    # by default a table: one row per (split, model, n_EC), the numbers --json gives
-    assert cli_main(["real", "evaluate", "--data-dir", str(root / "recordings"), "--models", str(root / "models")]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[0].split()[:4] == ["split", "model", "n_EC", "models"] and set(lines[1]) <= {"─", " "}
-    rows = {tuple(line.split()[:3]): line.split() for line in lines[2:]}
-    assert len(rows) == 2 * 2 * 2  # split × model × n_EC
-    row = rows[("stitch", "mlp", "1")]
-    assert row[3:6] == ["2", f"{output['stitch']['mlp']['1']['unseen']['mse_mean']:.3f}", "8"]
     cfg = TrainRealConfig(epochs=5, batch_size=4096)
     result = train_and_evaluate(textiles, float(meta["sigma_max"]), cfg, "ec_curve", 1, 0, "stitch",
                                 train_max_relative_strain=0.5)  # trained on the first half of every curve only
