@@ -108,18 +108,21 @@ ui: $(STAMP)
 	$(BIN)/mlflow ui --backend-store-uri "$(MLFLOW_TRACKING_URI)" --host 127.0.0.1 --port 5000
 
 # The team's shared MLflow server, with users (docs/cluster.md): every request needs a member's
-# credentials. Its state (runs, artifacts, users) lives in TEAM_DIR, outside git. Needs
-# MLFLOW_FLASK_SERVER_SECRET_KEY and, on first start, MLFLOW_AUTH_ADMIN_PASSWORD in the environment.
+# credentials, over HTTPS with a certificate from the project's CA (TEAM_TLS_DIR, written where
+# missing; clients trust its ca.pem through MLFLOW_TRACKING_SERVER_CERT_PATH). Its state (runs,
+# artifacts, users) lives in TEAM_DIR, outside git. Needs MLFLOW_FLASK_SERVER_SECRET_KEY and, on
+# first start, MLFLOW_AUTH_ADMIN_PASSWORD in the environment. TEAM_PLAIN_HTTP=local serves plain
+# HTTP on 127.0.0.1 only; TEAM_PLAIN_HTTP=proxy behind a TLS-terminating proxy.
 TEAM_DIR ?= $(HOME)/.cache/elastic-context/team-server
 TEAM_HOST ?= 0.0.0.0
 TEAM_PORT ?= 5000
+TEAM_TLS_DIR ?= $(TEAM_DIR)/tls
+TEAM_PLAIN_HTTP ?=
 team-server: $(STAMP)
 	@test -n "$$MLFLOW_FLASK_SERVER_SECRET_KEY" || { echo "team-server: MLFLOW_FLASK_SERVER_SECRET_KEY is not set (a long random string: it signs the server's sessions)" >&2; exit 2; }
 	@test -f "$(TEAM_DIR)/users.db" || test -n "$$MLFLOW_AUTH_ADMIN_PASSWORD" || { echo "team-server: MLFLOW_AUTH_ADMIN_PASSWORD is not set (the admin's password, needed on the first start)" >&2; exit 2; }
-	@mkdir -p "$(TEAM_DIR)/artifacts" && $(BIN)/elastic-context team-auth-config "$(TEAM_DIR)" > /dev/null
-	MLFLOW_AUTH_CONFIG_PATH="$(TEAM_DIR)/basic_auth.ini" $(BIN)/mlflow server --app-name basic-auth \
-	  --host $(TEAM_HOST) --port $(TEAM_PORT) --backend-store-uri "sqlite:///$(TEAM_DIR)/mlflow.db" \
-	  --artifacts-destination "$(TEAM_DIR)/artifacts" --serve-artifacts
+	$(BIN)/elastic-context team-server "$(TEAM_DIR)" --host $(TEAM_HOST) --port $(TEAM_PORT) --tls-dir "$(TEAM_TLS_DIR)" \
+	  $(if $(TEAM_PLAIN_HTTP),--plain-http $(TEAM_PLAIN_HTTP))
 
 clean-venv:
 	rm -rf $(VENV)

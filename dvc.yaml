@@ -194,6 +194,56 @@ stages:
           y: predicted_force_n
           title: Rollout force [N] vs gripper displacement [m] (test textiles one after another)
 
+  # every trained run's weights as its MLflow LoggedModel, and one summary run per variant
+  # (registry/; docs/experiments.md). Nothing is registered here: `elastic-context promote` does that.
+  log_models:
+    cmd: PYTHONPATH=src python -m elastic_context.stages.log_models
+    deps:
+      - data/models/real
+      - data/models/sim
+      - data/real/dataset.h5  # the input examples: one of each run's test textiles
+      - data/sim/episodes
+      - results/mlflow_runs  # each run's MLflow id
+      - results/train_real  # each run's per-textile test scores, for the summaries
+      - results/train_sim
+      - src/elastic_context/config.py
+      - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/data/real_records.py
+      - src/elastic_context/data/real_samples.py
+      - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/describe.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/errors.py
+      - src/elastic_context/io.py
+      - src/elastic_context/models/csrc/fused.cpp
+      - src/elastic_context/models/fused.py
+      - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/mlp.py
+      - src/elastic_context/models/real_module.py
+      - src/elastic_context/models/sim_module.py
+      - src/elastic_context/registry/forecasts.py
+      - src/elastic_context/registry/logged_models.py
+      - src/elastic_context/registry/real_model.py
+      - src/elastic_context/registry/sim_model.py
+      - src/elastic_context/registry/summaries.py
+      - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/records.py
+      - src/elastic_context/sim/storage.py
+      - src/elastic_context/stages/entry.py
+      - src/elastic_context/stages/log_models.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/training/batches.py
+      - src/elastic_context/training/flat_parameters.py
+      - src/elastic_context/training/progress.py
+      - src/elastic_context/training/real.py
+      - src/elastic_context/training/sim.py
+      - src/elastic_context/verdicts.py
+    outs:
+      # per run: <stage>/<run>.json, its model id and the md5 of its weights
+      - results/logged_models:
+          cache: false
+          persist: true
+
   pull:
     cmd: PYTHONPATH=src python -m elastic_context.stages.pull
     deps:

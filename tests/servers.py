@@ -22,12 +22,13 @@ def start(command: list[str], log: Path, **popen) -> subprocess.Popen:
     return subprocess.Popen(command, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True, **popen)
 
 
-def wait_until_healthy(url: str, process: subprocess.Popen, log: Path, timeout_s: float = 90) -> None:
-    """Until GET `url` answers 200; fails with the server's log if it exits or never answers."""
+def wait_until_healthy(url: str, process: subprocess.Popen, log: Path, timeout_s: float = 90, context=None) -> None:
+    """Until GET `url` answers 200 (over TLS trusting `context()`'s CAs where given); fails with the
+    server's log if it exits or never answers."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            with urllib.request.urlopen(url, timeout=2) as response:
+            with urllib.request.urlopen(url, timeout=2, context=context() if context else None) as response:
                 if response.status == 200:
                     return
         except OSError:

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import yaml
 
+from elastic_context.registry.logged_models import FAMILIES
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "src"
 
@@ -55,6 +57,8 @@ def test_every_imported_project_module_is_a_declared_dependency():
     for name, stage in stages().items():
         module = stage["cmd"].split("-m ", 1)[1].split()[0]
         needed = {str(p.relative_to(ROOT)) for p in closure(module)}
+        if "src/elastic_context/registry/logged_models.py" in needed:  # the models from code it logs
+            needed |= {str(f.code.relative_to(ROOT)) for f in FAMILIES.values()}
         declared = {d for d in stage["deps"] if d.startswith("src/")}
         assert needed - declared == set(), f"stage {name} imports undeclared modules"
         assert declared - needed == set(), f"stage {name} declares modules it does not import"

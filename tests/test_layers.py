@@ -12,6 +12,7 @@ LAYERS = (
     ("entry points", {"stages", "cli", "__main__"}),
     ("reports (formatting only)", {"reports"}),
     ("evaluation (pulls, planning and scoring on models)", {"evaluation"}),
+    ("registry (trained runs as MLflow models: logged, summarised, promoted)", {"registry"}),
     ("training and plots", {"training", "plots"}),
     ("data and simulation", {"data", "sim"}),
     ("models and foundations", {"models", "ec", "planning", "verdicts", "describe", "io", "config", "errors", "compute",

@@ -1,10 +1,14 @@
 """The shared MLflow server's users: the auth config its basic-auth app starts with, and team members
 with EDIT or READ rights on the project's experiments (docs/cluster.md).
 
-The server runs `mlflow server --app-name basic-auth` (`make team-server`): every request needs a
+The server runs `mlflow server --app-name basic-auth` (`make team-server`, `team_server_command`)
+over HTTPS, with a certificate from the project's CA (`cluster_tls.write_server_certificate`);
+clients trust that CA through MLFLOW_TRACKING_SERVER_CERT_PATH. Every request needs a
 user's credentials (401 without, or with a wrong password), and a user may change only what their
-permission allows (403). Everyone may read (`default_permission = READ`); EDIT on an experiment
-lets a member log runs into it. Clients, the pipeline's stages included, send the credentials of
+permission allows (403). A user the admin created has no permission by default
+(`default_permission = NO_PERMISSIONS`): a `read` member gets READ on the project's experiments, an
+`edit` member EDIT (so it may log runs into them); a registered model's readers are granted on it
+(`grant_model`), and whoever registers a model manages it. Clients, the pipeline's stages included, send the credentials of
 `MLFLOW_TRACKING_USERNAME` / `MLFLOW_TRACKING_PASSWORD` or of `~/.mlflow/credentials`, which MLflow
 reads itself: no password passes through params, tags, logs or dvc.lock.
 """
@@ -15,8 +19,12 @@ import configparser
 import io
 from pathlib import Path
 
+import shlex
+import socket
+
 from elastic_context import tracking
-from elastic_context.errors import TrackingError
+from elastic_context.cluster_tls import SERVER_CERT, SERVER_KEY, write_server_certificate
+from elastic_context.errors import ConfigError, TrackingError
 from elastic_context.io import write_text_atomic
 
 ROLES = ("edit", "read")  # what a team member may do with the project's experiments
@@ -25,9 +33,9 @@ ROLES = ("edit", "read")  # what a team member may do with the project's experim
 def write_auth_config(directory: Path) -> Path:
     """`directory`/basic_auth.ini (outside git): users in `directory`/users.db, READ for everyone by
     default. It holds no password: the admin's comes from MLFLOW_AUTH_ADMIN_PASSWORD when the server
-    first starts, and MLflow ships no default one."""
+    first starts, and MLflow ships no default one. A user has no permission until one is granted."""
     config = configparser.ConfigParser()
-    config["mlflow"] = {"default_permission": "READ",
+    config["mlflow"] = {"default_permission": "NO_PERMISSIONS",
                         "database_uri": f"sqlite:///{(Path(directory) / 'users.db').resolve()}",
                         "admin_username": "admin",
                         "authorization_function": "mlflow.server.auth:authenticate_request_basic_auth"}
@@ -39,8 +47,8 @@ def write_auth_config(directory: Path) -> Path:
 
 
 def add_member(tracking_uri: str, username: str, password: str, role: str) -> dict:
-    """Create `username` on the server with `password`; an `edit` member gets EDIT on each of the
-    project's experiments (created, as the stages create them, where missing). The caller's own
+    """Create `username` on the server with `password`; a member gets EDIT (`edit`) or READ (`read`)
+    on each of the project's experiments (created, as the stages create them, where missing). The caller's own
     credentials (an admin's) come from the environment, as every MLflow client's do."""
     if role not in ROLES:
         raise ValueError(f"role {role!r}: allowed {', '.join(ROLES)}")
@@ -50,13 +58,66 @@ def add_member(tracking_uri: str, username: str, password: str, role: str) -> di
     try:
         auth.create_user(username, password)
         granted = []
-        if role == "edit":
-            for name in sorted(set(tracking.STAGE_EXPERIMENTS.values())):
-                _, experiment_id = tracking.open_experiment(name, tracking_uri)
-                auth.grant_user_permission(username, "experiment", experiment_id, "EDIT")
-                granted.append(name)
+        for name in sorted(set(tracking.STAGE_EXPERIMENTS.values())):
+            _, experiment_id = tracking.open_experiment(name, tracking_uri)
+            auth.grant_user_permission(username, "experiment", experiment_id, role.upper())
+            granted.append(name)
     except TrackingError:
         raise
     except Exception as error:  # MLflow's REST errors: the server's own message names what is wrong
         raise TrackingError(f"MLflow server {tracking_uri}: {str(error).splitlines()[0][:300]}") from None
-    return {"username": username, "role": role, "edit_on": granted}
+    return {"username": username, "role": role, f"{role}_on": granted}
+
+
+MODEL_PERMISSIONS = ("READ", "EDIT", "MANAGE")
+
+
+def grant_model(tracking_uri: str, username: str, model_name: str, permission: str) -> dict:
+    """`permission` on registered model `model_name` for `username`, as an admin or the model's
+    manager (whoever registered it): READ loads it, EDIT also moves its aliases."""
+    if permission not in MODEL_PERMISSIONS:
+        raise ConfigError(f"permission {permission!r}: allowed {', '.join(MODEL_PERMISSIONS)}")
+    from mlflow.server import get_app_client
+
+    auth = get_app_client("basic-auth", tracking_uri=tracking_uri)
+    try:
+        auth.grant_user_permission(username, "registered_model", model_name, permission)
+    except Exception as error:  # MLflow's REST errors: the server's own message names what is wrong
+        raise TrackingError(f"MLflow server {tracking_uri}: {str(error).splitlines()[0][:300]}") from None
+    return {"username": username, "registered_model": model_name, "permission": permission}
+
+
+PLAIN_HTTP = {"local": "plain HTTP on this machine only (127.0.0.1)",
+              "proxy": "plain HTTP behind a TLS-terminating proxy that faces the network (docs/cluster.md)"}
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def team_server_command(mlflow: str, directory: Path, host: str, port: int, tls_dir: Path | None = None,
+                        cert_hosts: list[str] | None = None, plain_http: str | None = None,
+                        workers: int | None = None) -> tuple[list[str], dict[str, str]]:
+    """(the `mlflow server` command line of the team's server, the environment it adds): the
+    basic-auth app, a SQLite store and served artifacts in `directory`, HTTPS with the certificate
+    in `tls_dir` (default `directory`/tls; written from the project's CA where missing, for
+    `cert_hosts`). `plain_http` serves HTTP instead: `local` only on a loopback host, `proxy` behind a
+    TLS-terminating proxy (`PLAIN_HTTP`)."""
+    directory = Path(directory)
+    (directory / "artifacts").mkdir(parents=True, exist_ok=True)
+    config = write_auth_config(directory)
+    command = [mlflow, "server", "--app-name", "basic-auth", "--host", host, "--port", str(port),
+               "--backend-store-uri", f"sqlite:///{directory.resolve() / 'mlflow.db'}",
+               "--artifacts-destination", str((directory / "artifacts").resolve()), "--serve-artifacts"]
+    if workers:
+        command += ["--workers", str(workers)]
+    if plain_http is None:
+        tls = Path(tls_dir) if tls_dir else directory / "tls"
+        if not (tls / SERVER_CERT).is_file():
+            named = [] if host in ("0.0.0.0", "::") else [host]
+            write_server_certificate(tls, [*LOOPBACK[:2], socket.gethostname(), *named, *(cert_hosts or [])])
+        command += ["--uvicorn-opts", f"--ssl-certfile {shlex.quote(str((tls / SERVER_CERT).resolve()))} "
+                                      f"--ssl-keyfile {shlex.quote(str((tls / SERVER_KEY).resolve()))}"]
+    elif plain_http not in PLAIN_HTTP:
+        raise ConfigError(f"plain HTTP {plain_http!r}: allowed {', '.join(PLAIN_HTTP)}")
+    elif plain_http == "local" and host not in LOOPBACK:
+        raise ConfigError(f"--host {host}: plain HTTP `local` serves 127.0.0.1 only, since every request carries a "
+                          "member's password; serve HTTPS (the default), or `proxy` behind a TLS-terminating proxy")
+    return command, {"MLFLOW_AUTH_CONFIG_PATH": str(config)}

@@ -352,3 +352,15 @@ def unpaired(x, y, alpha: float) -> Verdict:
     effect = float(np.mean(x) / np.mean(y))
     kind = UNDECIDED if p > alpha else WORSE if np.median(x) > np.median(y) else BETTER
     return Verdict(kind, f"Mann–Whitney U, two-sided, {x.size} vs {y.size}", n, p, alpha, effect, {"alpha": alpha})
+
+
+def mean_interval(by_textile: dict[str, float], confidence: float = 0.95, resamples: int = 2000
+                  ) -> tuple[float, float, float]:
+    """(mean over textiles, and its percentile-bootstrap interval resampling textiles) of one value
+    per textile; the interval is the mean itself where fewer than two textiles differ."""
+    values = np.asarray(list(by_textile.values()), dtype=float)
+    mean = float(values.mean())
+    if values.size < 2 or np.ptp(values) == 0:
+        return mean, mean, mean
+    ci = _cluster_bootstrap(lambda chosen: float(np.mean(chosen)), list(values), resamples, confidence, "two-sided")
+    return mean, float(ci.low), float(ci.high)

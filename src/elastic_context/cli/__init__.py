@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from elastic_context.cli import operations, params, real, sim
+from elastic_context.cli import operations, params, real, registry, sim
 from elastic_context.errors import ElasticContextError
 
 EXIT_USAGE = 2
@@ -21,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elastic-context", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
     sim.add_ec_command(commands)
-    for audience in (real, sim, params, operations):
+    for audience in (real, sim, params, operations, registry):
         audience.add_commands(commands)
     return parser
 

@@ -1,6 +1,7 @@
-"""The operations commands, for running the project as a team: `team-user`, `team-auth-config`
-(the shared MLflow server's users), `cluster-certs` (the Dask cluster's TLS), `ui-urls` and `runs`
-(from a `dvc exp show` row to its MLflow runs)."""
+"""The operations commands, for running the project as a team: `team-server` (the shared MLflow
+server, HTTPS), `team-user`, `team-grant`, `team-auth-config` (its users and their permissions),
+`cluster-certs` (the Dask cluster's TLS), `ui-urls` and `runs` (from a `dvc exp show` row to its
+MLflow runs)."""
 
 from __future__ import annotations
 
@@ -38,18 +39,50 @@ def _cmd_team_user(args: argparse.Namespace) -> int:
     environment variable, never from the command line (shell history, process lists)."""
     import os
 
-    from elastic_context import mlflow_users, tracking
+    from elastic_context import mlflow_users
 
     password = os.environ.get(args.password_env)
     if not password:
         raise ConfigError(f"{args.password_env}: not set; export the new member's password in it (never on the "
                           "command line)")
-    uri = args.tracking_uri or tracking.tracking_uri()
+    print(json.dumps(mlflow_users.add_member(_server_uri(args.tracking_uri), args.name, password, args.role), indent=2))
+    return 0
+
+
+def _server_uri(given: str | None) -> str:
+    from elastic_context import tracking
+
+    uri = given or tracking.tracking_uri()
     if not uri.startswith(("http://", "https://")):
         raise ConfigError(f"--tracking-uri {uri}: not a server; users live on `mlflow server --app-name basic-auth` "
                           "(make team-server)")
-    print(json.dumps(mlflow_users.add_member(uri, args.name, password, args.role), indent=2))
+    return uri
+
+
+def _cmd_team_grant(args: argparse.Namespace) -> int:
+    from elastic_context import mlflow_users
+
+    print(json.dumps(mlflow_users.grant_model(_server_uri(args.tracking_uri), args.name, args.model, args.permission),
+                     indent=2))
     return 0
+
+
+def _cmd_team_server(args: argparse.Namespace) -> int:
+    """Replace this process by the team's `mlflow server` (mlflow_users.team_server_command)."""
+    import os
+    import shutil
+    import sys
+
+    from elastic_context import mlflow_users
+
+    mlflow = shutil.which("mlflow", path=str(Path(sys.executable).parent)) or "mlflow"
+    command, env = mlflow_users.team_server_command(mlflow, Path(args.directory), args.host, args.port, args.tls_dir,
+                                                    args.cert_host, args.plain_http, args.workers)
+    scheme = "http" if args.plain_http else "https"
+    print(f"team-server: {scheme}://{args.host}:{args.port}"
+          + ("" if args.plain_http else f"; clients trust {Path(args.tls_dir or Path(args.directory) / 'tls') / 'ca.pem'} "
+                                        "(MLFLOW_TRACKING_SERVER_CERT_PATH)"), file=sys.stderr, flush=True)
+    os.execvpe(command[0], command, {**os.environ, **env})
 
 
 def _cmd_cluster_certs(args: argparse.Namespace) -> int:
@@ -98,11 +131,31 @@ def add_commands(commands) -> None:
                                                    "admin (MLFLOW_TRACKING_USERNAME/_PASSWORD)")
     member.add_argument("name", help="the member's user name")
     member.add_argument("--role", choices=("edit", "read"), required=True,
-                        help="edit: may log runs into the project's experiments; read: may only read")
+                        help="edit: may log runs into the project's experiments; read: may only read them")
     member.add_argument("--tracking-uri", help="the server (default MLFLOW_TRACKING_URI)")
     member.add_argument("--password-env", default=MEMBER_PASSWORD_ENV,
                         help=f"the environment variable holding the new member's password (default {MEMBER_PASSWORD_ENV})")
     member.set_defaults(handler=_cmd_team_user)
+    grant = commands.add_parser("team-grant", help="a member's permission on a registered model, as an admin or "
+                                                   "the model's manager (READ: load it; EDIT: also move its aliases)")
+    grant.add_argument("name", help="the member's user name")
+    grant.add_argument("--model", required=True, help="the registered model's name")
+    grant.add_argument("--permission", choices=("READ", "EDIT", "MANAGE"), default="READ")
+    grant.add_argument("--tracking-uri", help="the server (default MLFLOW_TRACKING_URI)")
+    grant.set_defaults(handler=_cmd_team_grant)
+    server = commands.add_parser("team-server", help="run the team's MLflow server (basic-auth, HTTPS): `make "
+                                                     "team-server` (docs/cluster.md)")
+    server.add_argument("directory", help="its state: runs, artifacts, users (outside git)")
+    server.add_argument("--host", default="0.0.0.0")
+    server.add_argument("--port", type=int, default=5000)
+    server.add_argument("--workers", type=int, help="uvicorn workers (MLflow's default: 4)")
+    server.add_argument("--tls-dir", type=Path, help="its CA and certificate (default DIR/tls; a cluster-certs folder "
+                                                     "lends its CA; written where missing)")
+    server.add_argument("--cert-host", action="append", help="a name or IP the server is reached at, for a new "
+                                                             "certificate (repeatable)")
+    server.add_argument("--plain-http", choices=("local", "proxy"),
+                        help="serve plain HTTP: local (127.0.0.1 only) or proxy (behind a TLS-terminating proxy)")
+    server.set_defaults(handler=_cmd_team_server)
     auth_config = commands.add_parser("team-auth-config", help="write the basic-auth config of the shared MLflow "
                                                                "server into DIR (outside git)")
     auth_config.add_argument("directory")

@@ -1,0 +1,24 @@
+"""The MLflow pyfunc model of a train_sim run (an EC-GNN), written as a model from code: MLflow runs
+this file to load the model, and `load_context` reads the run's weights (the DVC-tracked .pt,
+logged as the artifact `weights`) with the project's own loader, tensors only
+(`torch.load(weights_only=True)`), so loading never unpickles. Input and output:
+`registry/forecasts.py`."""
+
+from mlflow.models import set_model
+from mlflow.pyfunc import PythonModel
+
+
+class SimForceForecast(PythonModel):
+    def load_context(self, context):
+        from elastic_context.training.sim import load_model
+
+        self.module, payload = load_model(context.artifacts["weights"])
+        self.variant = str(payload["variant"])
+
+    def predict(self, context, model_input, params=None):
+        from elastic_context.registry.forecasts import sim_forces
+
+        return sim_forces(self.module, self.variant, model_input)
+
+
+set_model(SimForceForecast())

@@ -1,0 +1,173 @@
+"""Stage log_models: every trained run's weights as its one MLflow LoggedModel, and one summary run
+per variant (registry/).
+
+For each run a training stage recorded (results/mlflow_runs/<stage>/<run>.json), the run's .pt
+becomes a pyfunc model from code in its MLflow run (`registry.logged_models`), with an input example
+drawn from one of the run's test textiles; results/logged_models/<stage>/<run>.json records its
+model id and the md5 of its weights. A run whose READY model already holds these weights is kept,
+so a rerun logs only what changed. Then each variant's runs get their summary run
+(`registry.summaries`). Nothing is registered: `elastic-context promote` does that, deliberately.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from tqdm import tqdm
+
+from elastic_context import tracking
+from elastic_context.errors import TrackingError
+from elastic_context.io import write_text_atomic
+from elastic_context.registry import forecasts, summaries
+from elastic_context.registry.logged_models import FAMILIES, Family, current_model, log_run_model, md5_of
+from elastic_context.stages.entry import add_path_options, stage_main
+
+
+def records_of(family: Family) -> list[Path]:
+    return sorted(Path(family.records_dir).rglob("*.json"))
+
+
+class Examples:
+    """Each run's input example and the model's answer to it, from its first test textile."""
+
+    def __init__(self, families: dict[str, Family]):
+        self.families = families
+        self.real = None
+        self.sim: dict[float, object] = {}
+
+    def real_of(self, weights: Path):
+        from elastic_context.data.real_dataset import read_dataset
+        from elastic_context.training.real import load_model
+
+        if self.real is None:
+            self.real = {t.sample_id: t for t in read_dataset(Path(self.families["train_real"].dataset))[0]}
+        forecaster, payload = load_model(weights)
+        example = forecasts.real_example(self.real[payload["test_textiles"][0]], forecaster.n_ec)
+        return example, forecasts.real_forces(forecaster, example)
+
+    def sim_of(self, weights: Path):
+        from elastic_context.data.sim_graphs import load_textile
+        from elastic_context.training.sim import load_model
+
+        module, payload = load_model(weights)
+        k = float(payload["test_ks"][0])
+        if k not in self.sim:
+            self.sim[k] = load_textile(Path(self.families["train_sim"].dataset) / f"k{k:g}.h5")
+        example = forecasts.sim_example(self.sim[k], str(payload["variant"]))
+        return example, forecasts.sim_forces(module, str(payload["variant"]), example)
+
+
+def log_family(client, family: Family, out_dir: Path, examples: Examples) -> tuple[int, int]:
+    """(logged, kept) over the family's runs; records of runs no longer listed are removed."""
+    records = records_of(family)
+    listed = {out_dir / r.relative_to(family.records_dir) for r in records}
+    for stale in (p for p in out_dir.rglob("*.json") if p not in listed) if out_dir.is_dir() else []:
+        stale.unlink()
+    digest = tracking.dvc_out_hash(family.dataset)
+    logged = kept = 0
+    for record in tqdm(records, desc=f"log_models {family.stage}", unit="run", disable=None):
+        run_id = json.loads(record.read_text(encoding="utf-8"))["run_id"]
+        weights = family.weights_of(record)
+        try:
+            run = client.get_run(run_id)
+        except Exception as error:  # MLflow raises per store (REST, SQLAlchemy)
+            raise TrackingError(f"{record}: its run {run_id} is not in the tracking store {tracking.tracking_uri()} "
+                                f"({str(error).splitlines()[0][:120]}); retrain it: dvc repro --force {family.stage}") from None
+        md5 = md5_of(weights)
+        model = current_model(client, run, md5)
+        if model is None:
+            example, output = (examples.real_of if family.stage == "train_real" else examples.sim_of)(weights)
+            model = log_run_model(client, family, run, weights, str(weights), digest, example, output)
+            logged += 1
+        else:
+            kept += 1
+        write_text_atomic(out_dir / record.relative_to(family.records_dir), json.dumps(
+            {"run_id": run_id, "model_id": model.model_id, "model_uri": f"models:/{model.model_id}",
+             "weights": str(weights), "weights_md5": md5}, indent=2) + "\n")
+    return logged, kept
+
+
+def groups_of(family: Family) -> tuple[str, list[summaries.Group]]:
+    """(experiment, the variants' groups) from the runs' records and per-textile results."""
+    grouped: dict[tuple, list] = {}
+    experiment = None
+    for record in records_of(family):
+        entry = json.loads(record.read_text(encoding="utf-8"))
+        experiment = entry["experiment"]
+        detail = json.loads((Path(family.results_dir) / record.relative_to(family.records_dir)).read_text(encoding="utf-8"))
+        if family.stage == "train_real":
+            key = (detail["split"], detail["model"], int(detail["n_ec"]))
+            scores = detail["per_textile"]
+        else:
+            key = (detail["variant"],)
+            scores = {textile: value["force_mse"] for textile, value in detail["per_textile"].items()}
+        grouped.setdefault(key, []).append((entry["run_id"], scores))
+    groups = []
+    for key, runs in sorted(grouped.items()):
+        if family.stage == "train_real":
+            name, tags = f"{key[0]}-{key[1]}-nec{key[2]}", {"split": key[0], "model": key[1], "n_ec": str(key[2])}
+        else:
+            name, tags = key[0], {"variant": key[0]}
+        groups.append(summaries.Group(name, tags, tuple(runs)))
+    return experiment, groups
+
+
+def run(out_dir: Path, families: dict[str, Family]) -> dict[str, tuple[int, int, int]]:
+    """{stage: (models logged, kept, summary runs)}."""
+    done = {}
+    examples = Examples(families)
+    for stage, family in families.items():
+        if not records_of(family):
+            done[stage] = (0, 0, 0)
+            continue
+        client, experiment_id = tracking.open_experiment(tracking.STAGE_EXPERIMENTS[stage])
+        logged, kept = log_family(client, family, out_dir / stage, examples)
+        _, groups = groups_of(family)
+        provenance = tracking.provenance_tags()
+        for group in groups:
+            summaries.log_summary(client, experiment_id, group, provenance)
+        done[stage] = (logged, kept, len(groups))
+    return done
+
+
+def quiet_mlflow() -> None:
+    """No per-model chatter: MLflow's INFO lines, its artifact progress bars and its advice to add
+    type hints (the signatures are given, from each run's own example)."""
+    import logging
+    import os
+    import warnings
+
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    logging.getLogger("mlflow").setLevel(logging.WARNING)
+    warnings.filterwarnings("ignore", ".*type hints to the `predict` method.*")
+
+
+def main(argv: list[str] | None = None) -> int:
+    quiet_mlflow()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    paths = {"out_dir": "results/logged_models"}
+    for stage, family in FAMILIES.items():
+        side = stage.removeprefix("train_")
+        paths.update({f"{side}_records": family.records_dir, f"{side}_models": family.weights_dir,
+                      f"{side}_results": family.results_dir, f"{side}_data": family.dataset})
+    add_path_options(parser, **paths)
+
+    def work(args) -> str:
+        families = {stage: replace(family, records_dir=str(getattr(args, f"{side}_records")),
+                                   weights_dir=str(getattr(args, f"{side}_models")),
+                                   results_dir=str(getattr(args, f"{side}_results")),
+                                   dataset=str(getattr(args, f"{side}_data")))
+                    for stage, family in FAMILIES.items() for side in [stage.removeprefix("train_")]}
+        done = run(args.out_dir, families)
+        return "log_models: " + "; ".join(f"{stage} {logged} model(s) logged, {kept} kept, {groups} summary run(s)"
+                                          for stage, (logged, kept, groups) in done.items())
+
+    return stage_main("log_models", parser, argv, work)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

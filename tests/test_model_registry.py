@@ -1,0 +1,238 @@
+"""Trained runs as MLflow models on the team's server, over HTTPS (`make team-server`'s own command
+line: basic-auth, SQLite store, served artifacts): logged models, summary runs, `promote`, loading
+by alias as a reader with pickle refused, and who may move an alias."""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import http.client
+import json
+import os
+import secrets
+import ssl
+import sys
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from elastic_context import mlflow_users
+from elastic_context.cli import main as cli_main
+from elastic_context.registry.forecasts import real_example, sim_example
+from elastic_context.stages import log_models
+from elastic_context.stages import train_real as real_stage
+from elastic_context.stages import train_sim as sim_stage
+from servers import free_port, start, stop, wait_until_healthy
+from test_train_real import tiny_project  # noqa: F401  (the fixture)
+from test_train_sim import write_fake_episodes
+
+CREDENTIALS = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD", "MLFLOW_TRACKING_TOKEN",
+               "MLFLOW_TRACKING_SERVER_CERT_PATH")
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def team_server(tmp_path_factory):
+    """(https url, admin password, the CA's certificate, the server's log) of `elastic-context
+    team-server` on 127.0.0.1 (what `make team-server` runs), HTTPS by default."""
+    port, team = free_port(), tmp_path_factory.mktemp("team")
+    admin_password = secrets.token_urlsafe(12)
+    env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
+    env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=admin_password)
+    log = team / "team-server.log"
+    process = start([sys.executable, "-m", "elastic_context", "team-server", str(team / "state"), "--host", "127.0.0.1",
+                     "--port", str(port), "--workers", "1"], log, cwd=team, env=env)
+    url, ca = f"https://127.0.0.1:{port}", team / "state" / "tls" / "ca.pem"
+    wait_until_healthy(f"{url}/health", process, log, context=lambda: ssl.create_default_context(cafile=ca))
+    yield url, admin_password, ca, log
+    stop(process)
+
+
+def request_status(url: str, user: tuple[str, str], context: ssl.SSLContext | None) -> int:
+    token = base64.b64encode(f"{user[0]}:{user[1]}".encode()).decode()
+    request = urllib.request.Request(f"{url}/api/2.0/mlflow/experiments/search?max_results=5",
+                                     headers={"Authorization": f"Basic {token}"})
+    try:
+        with urllib.request.urlopen(request, timeout=10, context=context) as response:
+            return response.status
+    except urllib.error.HTTPError as error:
+        return error.code
+
+
+def test_the_team_server_speaks_https_to_clients_that_trust_the_projects_ca_only(team_server):
+    url, admin_password, ca, log = team_server
+    trusting = ssl.create_default_context(cafile=ca)
+    assert request_status(url, ("admin", admin_password), trusting) == 200
+    assert request_status(url, ("admin", admin_password + "x"), trusting) == 401
+    with pytest.raises(urllib.error.URLError) as refused:  # the system's CAs never signed it
+        request_status(url, ("admin", admin_password), ssl.create_default_context())
+    assert isinstance(refused.value.reason, ssl.SSLCertVerificationError)
+    plain = http.client.HTTPConnection("127.0.0.1", int(url.rsplit(":", 1)[1]), timeout=10)
+    with pytest.raises((http.client.HTTPException, ConnectionError)):  # plain HTTP to the TLS port gets no answer
+        plain.request("GET", "/health")
+        plain.getresponse()
+    assert admin_password not in log.read_text()
+
+
+def test_plain_http_is_refused_off_the_loopback_unless_behind_a_named_proxy_flag(tmp_path):
+    from elastic_context.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="127.0.0.1 only"):
+        mlflow_users.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="local")
+    command, _ = mlflow_users.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="proxy")
+    assert "--uvicorn-opts" not in command
+    command, _ = mlflow_users.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000)
+    opts = command[command.index("--uvicorn-opts") + 1]
+    assert "--ssl-certfile" in opts and "--ssl-keyfile" in opts and (tmp_path / "tls/ca.pem").is_file()
+
+
+def as_user(monkeypatch, url: str, ca: Path, name: str, password: str) -> None:
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", url)
+    monkeypatch.setenv("MLFLOW_TRACKING_SERVER_CERT_PATH", str(ca))
+    monkeypatch.setenv("MLFLOW_TRACKING_USERNAME", name)
+    monkeypatch.setenv("MLFLOW_TRACKING_PASSWORD", password)
+
+
+def md5(path: Path) -> str:
+    return hashlib.md5(path.read_bytes()).hexdigest()
+
+
+# metrics/ key → (the run's linked metric, its factor into metrics/' unit: graph MSE in mm² there, m² in MLflow)
+SIM_METRICS = {"force_mse": ("test/force_mse_mean", 1), "force_std": ("test/force_mse_std", 1),
+               "graph_mse": ("test/graph_mse_mean", 1e6), "graph_std": ("test/graph_mse_std", 1e6),
+               "one_step_mse": ("test/one_step_force_mse", 1)}
+
+
+def assert_one_ready_model_per_run(client, root: Path, family: str, records: Path, models: Path, metrics: Path) -> None:
+    """Every recorded run: exactly one READY LoggedModel, its weights the run's .pt byte for byte,
+    its linked metrics the run's metrics/ values."""
+    import mlflow
+    from mlflow.entities import LoggedModelStatus
+
+    for record in sorted(records.rglob("*.json")):
+        run = client.get_run(json.loads(record.read_text())["run_id"])
+        (found,) = client.search_logged_models([run.info.experiment_id], filter_string=f"source_run_id = '{run.info.run_id}'")
+        model = client.get_logged_model(found.model_id)
+        assert model.status == LoggedModelStatus.READY
+        weights = models / record.relative_to(records).with_suffix(".pt")
+        copy = Path(mlflow.artifacts.download_artifacts(f"models:/{model.model_id}", dst_path=str(root / "copies" / model.model_id)))
+        assert model.tags["weights_md5"] == md5(weights) == md5(next(copy.rglob(weights.name)))
+        linked = {m.key: m.value for m in model.metrics}
+        expected = json.loads((metrics / record.relative_to(records)).read_text())
+        names = ({k: (f"test/{k}", 1) for k in expected} if family == "real"
+                 else {k: v for k, v in SIM_METRICS.items() if k in expected})
+        assert names and {k: expected[k] for k in names} == {k: linked[name] * factor for k, (name, factor) in names.items()}
+        assert {(m.dataset_name, m.dataset_digest) for m in model.metrics} == {(model.tags["dataset"], model.tags["dataset_digest"])}
+        assert {run.data.tags[k] for k in ("seed",)} == {model.tags["seed"]}
+
+
+def test_runs_become_logged_models_a_reader_loads_by_alias_and_only_an_editor_moves_it(
+        tiny_project, team_server, monkeypatch, capsys, tmp_path):  # noqa: F811
+    import mlflow
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    root, _ = tiny_project
+    url, admin_password, ca, log = team_server
+    passwords = {name: secrets.token_urlsafe(12) for name in ("alice", "bob", "carol")}
+    as_user(monkeypatch, url, ca, "admin", admin_password)
+    for name, role in (("alice", "edit"), ("bob", "read"), ("carol", "read")):
+        mlflow_users.add_member(url, name, passwords[name], role)
+
+    # alice trains (two real folds, two sim seeds) and logs the models
+    as_user(monkeypatch, url, ca, "alice", passwords["alice"])
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    params["train_real"].update(splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0, 1], stretch_seeds=[0], workers=1)
+    params["train_sim"] = {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1, "variants": ["ec1"],
+                           "seeds": [0, 1], "workers": 1}
+    (root / "params.yaml").write_text(yaml.safe_dump(params))
+    real_stage.run(root / "params.yaml", root / "dataset.h5", real_stage.Layout(root / "metrics", root / "models",
+                                                                                 root / "results", root / "runs"))
+    episodes = write_fake_episodes(root / "episodes")
+    sim = root / "sim"
+    sim_stage.run(root / "params.yaml", episodes, sim_stage.Layout(sim / "metrics", sim / "models", sim / "results",
+                                                                    sim / "forecasts", sim / "runs"))
+    paths = ["--out-dir", "logged", "--real-records", "runs", "--real-models", "models", "--real-results", "results",
+             "--real-data", "dataset.h5", "--sim-records", "sim/runs", "--sim-models", "sim/models",
+             "--sim-results", "sim/results", "--sim-data", str(episodes)]
+    assert log_models.main(paths) == 0
+    assert "2 model(s) logged" in capsys.readouterr().out
+    assert log_models.main(paths) == 0 and "0 model(s) logged, 2 kept" in capsys.readouterr().out  # nothing twice
+
+    client = MlflowClient()
+    assert_one_ready_model_per_run(client, tmp_path, "real", root / "runs", root / "models", root / "metrics")
+    assert_one_ready_model_per_run(client, tmp_path, "sim", sim / "runs", sim / "models", sim / "metrics")
+    summary = client.search_runs([client.get_experiment_by_name(real_stage.EXPERIMENT).experiment_id],
+                                 filter_string="tags.summary = 'true'")
+    assert [r.info.run_name for r in summary] == ["summary-stitch-mlp-nec1"]
+    per_textile = [json.loads((root / "results/stitch/mlp/1" / f"{s}.json").read_text())["per_textile"] for s in (0, 1)]
+    tested = {t: v for fold in per_textile for t, v in fold.items()}
+    assert summary[0].data.metrics["test/textiles"] == len(tested) == 8  # 2 folds: every textile once
+    assert summary[0].data.metrics["test/force_mse"] == pytest.approx(np.mean(list(tested.values())), rel=1e-12)
+    assert summary[0].data.metrics["test/force_mse_ci_low"] <= summary[0].data.metrics["test/force_mse"] \
+        <= summary[0].data.metrics["test/force_mse_ci_high"]
+
+    # promote: the rule's choice (real: the first fold), then another fold moves the alias, the old version stays
+    name = "elastic-context-real-stitch-mlp-nec1"
+    assert cli_main(["promote", "real", "mlp", "--n-ec", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "first fold" in printed and "stitch-mlp-nec1-seed0" in printed and f"models:/{name}@champion" in printed
+    assert client.get_model_version_by_alias(name, "champion").version == "1"
+    assert cli_main(["promote", "real", "mlp", "--n-ec", "1", "--seed", "1"]) == 0
+    capsys.readouterr()
+    assert client.get_model_version_by_alias(name, "champion").version == "2"
+    assert {v.version for v in client.search_model_versions(f"name = '{name}'")} == {"1", "2"}
+    assert cli_main(["promote", "sim", "ec1"]) == 0 and "lowest validation score" in capsys.readouterr().out
+    # bad input: one line naming what exists, exit 2
+    assert cli_main(["promote", "real", "mlp", "--n-ec", "4"]) == 2
+    assert "those with runs: stitch mlp n_EC 1" in capsys.readouterr().err
+    assert cli_main(["promote", "real", "mlp", "--n-ec", "1", "--split", "nosuch"]) == 2
+    assert cli_main(["promote", "sim", "ec9"]) == 2 and "those with runs: ec1" in capsys.readouterr().err
+    for model in (name, "elastic-context-sim-ec1"):
+        mlflow_users.grant_model(url, "bob", model, "READ")
+
+    # bob (READ on the models) loads both by alias with pickle refused: the project's own forecasts, exactly
+    as_user(monkeypatch, url, ca, "bob", passwords["bob"])
+    monkeypatch.setenv("MLFLOW_ALLOW_PICKLE_DESERIALIZATION", "false")
+    from elastic_context.data.real_dataset import read_dataset
+    from elastic_context.data import real_samples as rs
+    from elastic_context.training.real import load_model as load_real
+
+    forecaster, payload = load_real(root / "models/stitch/mlp/1/1.pt")
+    textile = {t.sample_id: t for t in read_dataset(root / "dataset.h5")[0]}[payload["test_textiles"][-1]]
+    context, targets, _ = rs.test_pairs(textile)
+    own = forecaster.predict(textile, context, targets[0].step_strain)
+    request = real_example(textile, 1, points=len(targets[0].step_strain))
+    request["strain"] = targets[0].step_strain
+    loaded = mlflow.pyfunc.load_model(f"models:/{name}@champion")
+    assert np.array_equal(loaded.predict(request)["force_n"].to_numpy(), own)
+
+    from elastic_context.data.sim_graphs import load_textile
+    from elastic_context.training.sim import load_model as load_sim, rollout
+
+    chosen = client.get_model_version_by_alias("elastic-context-sim-ec1", "champion")
+    module, sim_payload = load_sim(Path(chosen.tags["weights"]))
+    episode = load_textile(episodes / f"k{sim_payload['test_ks'][0]:g}.h5")
+    served = mlflow.pyfunc.load_model("models:/elastic-context-sim-ec1@champion").predict(sim_example(episode, "ec1"))
+    assert np.array_equal(served, rollout(module, episode, "ec1")[1])
+
+    with pytest.raises(MlflowException, match="PERMISSION_DENIED|403|Permission denied"):
+        MlflowClient().set_registered_model_alias(name, "champion", "1")  # READ may not move it
+    body = tmp_path / "request.json"
+    body.write_text(json.dumps({"dataframe_split": request.to_dict(orient="split", index=False)}))
+    assert cli_main(["predict", f"models:/{name}@champion", "--input", str(body)]) == 0
+    assert [row["force_n"] for row in json.loads(capsys.readouterr().out)["predictions"]] == own.tolist()
+    assert cli_main(["predict", f"models:/{name}@nosuch", "--input", str(body)]) == 2
+    assert "its aliases: champion (version 2)" in capsys.readouterr().err
+
+    as_user(monkeypatch, url, ca, "carol", passwords["carol"])  # a member with no permission on the model
+    with pytest.raises(MlflowException, match="PERMISSION_DENIED|403|Permission denied"):
+        mlflow.pyfunc.load_model(f"models:/{name}@champion")
+
+    secrets_used = [*passwords.values(), admin_password]
+    assert not any(secret in log.read_text() for secret in secrets_used)
