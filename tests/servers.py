@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import secrets
 import signal
 import socket
+import ssl
 import subprocess
+import sys
 import time
 import urllib.request
 from pathlib import Path
+
+# what an MLflow client reads from the environment: a server test's clients set their own
+MLFLOW_CLIENT_ENV = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD",
+                     "MLFLOW_TRACKING_TOKEN", "MLFLOW_TRACKING_SERVER_CERT_PATH")
 
 
 def free_port() -> int:
@@ -36,6 +44,25 @@ def wait_until_healthy(url: str, process: subprocess.Popen, log: Path, timeout_s
         assert process.poll() is None, log.read_text()[-3000:]
         assert time.monotonic() < deadline, f"{url} never answered:\n{log.read_text()[-3000:]}"
         time.sleep(0.5)
+
+
+@contextlib.contextmanager
+def team_server(directory: Path):
+    """(https url, admin password, the CA's certificate, the server's log) of `elastic-context
+    team-server` on 127.0.0.1, what `make team-server` runs (basic-auth, SQLite, served artifacts,
+    HTTPS with a certificate from a new project CA), its state in `directory`."""
+    port, admin_password = free_port(), secrets.token_urlsafe(12)
+    env = {k: v for k, v in os.environ.items() if k not in MLFLOW_CLIENT_ENV}
+    env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=admin_password)
+    log = directory / "team-server.log"
+    process = start([sys.executable, "-m", "elastic_context", "team-server", str(directory / "state"), "--host",
+                     "127.0.0.1", "--port", str(port), "--workers", "1"], log, cwd=directory, env=env)
+    url, ca = f"https://127.0.0.1:{port}", directory / "state" / "tls" / "ca.pem"
+    try:
+        wait_until_healthy(f"{url}/health", process, log, context=lambda: ssl.create_default_context(cafile=ca))
+        yield url, admin_password, ca, log
+    finally:
+        stop(process)
 
 
 def stop(process: subprocess.Popen, timeout_s: float = 20) -> None:

@@ -7,6 +7,7 @@ import base64
 import json
 import os
 import secrets
+import ssl
 import subprocess
 import sys
 import time
@@ -20,88 +21,78 @@ import yaml
 from elastic_context import mlflow_users
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_real as stage
-from servers import free_port, start, stop, wait_until_healthy
+from servers import MLFLOW_CLIENT_ENV, team_server
 from test_mlflow_server import one_run_stage_command
 from test_train_real import tiny_project  # noqa: F401  (the fixture)
 
 MLFLOW = Path(sys.executable).parent / "mlflow"
-CREDENTIALS = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD", "MLFLOW_TRACKING_TOKEN")
+CREDENTIALS = MLFLOW_CLIENT_ENV
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def auth_server(tmp_path_factory):
-    """(url, admin password, server directory) of a basic-auth server started as `make team-server`
-    does, shared by this module's tests (each adds members of its own names)."""
-    port, team = free_port(), tmp_path_factory.mktemp("team")
-    admin_password = secrets.token_urlsafe(12)
-    env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
-    env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=admin_password,
-               MLFLOW_AUTH_CONFIG_PATH=str(mlflow_users.write_auth_config(team)))
-    log = team / "mlflow-auth-server.log"
-    process = start([str(MLFLOW), "server", "--app-name", "basic-auth", "--host", "127.0.0.1", "--port", str(port),
-                     "--workers", "1", "--backend-store-uri", f"sqlite:///{team / 'mlflow.db'}",
-                     "--artifacts-destination", str(team / "artifacts"), "--serve-artifacts"], log, cwd=team, env=env)
-    url = f"http://127.0.0.1:{port}"
-    wait_until_healthy(f"{url}/health", process, log)
-    yield url, admin_password, team
-    stop(process)
+    """(url, admin password, the CA's certificate) of the team's server as `make team-server` starts
+    it (HTTPS), shared by this module's tests (each adds members of its own names)."""
+    with team_server(tmp_path_factory.mktemp("team")) as (url, admin_password, ca, _log):
+        yield url, admin_password, ca
 
 
-def status_of(url: str, path: str, user: tuple[str, str] | None, body: dict | None = None) -> int:
+def status_of(url: str, path: str, user: tuple[str, str] | None, body: dict | None = None, ca: Path | None = None) -> int:
     headers = {"Content-Type": "application/json"}
     if user is not None:
         headers["Authorization"] = "Basic " + base64.b64encode(f"{user[0]}:{user[1]}".encode()).decode()
     request = urllib.request.Request(f"{url}/api/2.0/mlflow/{path}", headers=headers,
                                      data=None if body is None else json.dumps(body).encode())
     try:
-        with urllib.request.urlopen(request, timeout=10) as response:
+        with urllib.request.urlopen(request, timeout=10, context=ssl.create_default_context(cafile=ca)) as response:
             return response.status
     except urllib.error.HTTPError as error:
         return error.code
 
 
-def as_user(monkeypatch, url: str, name: str, password: str) -> None:
+def as_user(monkeypatch, url: str, name: str, password: str, ca: Path) -> None:
     monkeypatch.setenv("MLFLOW_TRACKING_URI", url)
+    monkeypatch.setenv("MLFLOW_TRACKING_SERVER_CERT_PATH", str(ca))
     monkeypatch.setenv("MLFLOW_TRACKING_USERNAME", name)
     monkeypatch.setenv("MLFLOW_TRACKING_PASSWORD", password)
 
 
 def test_the_auth_config_holds_no_password(tmp_path):
     text = mlflow_users.write_auth_config(tmp_path).read_text()
-    assert "default_permission = READ" in text and f"sqlite:///{tmp_path.resolve() / 'users.db'}" in text
+    assert "default_permission = NO_PERMISSIONS" in text and f"sqlite:///{tmp_path.resolve() / 'users.db'}" in text
     assert "password" not in text
 
 
 def test_a_request_without_a_members_credentials_is_refused(auth_server):
-    url, admin_password, _ = auth_server
+    url, admin_password, ca = auth_server
     search = "experiments/search?max_results=10"
-    assert status_of(url, search, None) == 401
-    assert status_of(url, search, ("admin", admin_password + "x")) == 401
-    assert status_of(url, search, ("nobody", admin_password)) == 401
-    assert status_of(url, search, ("admin", admin_password)) == 200
+    assert status_of(url, search, None, ca=ca) == 401
+    assert status_of(url, search, ("admin", admin_password + "x"), ca=ca) == 401
+    assert status_of(url, search, ("nobody", admin_password), ca=ca) == 401
+    assert status_of(url, search, ("admin", admin_password), ca=ca) == 200
 
 
 def test_a_member_logs_the_stages_runs_live_and_a_reader_cannot_create_one(tiny_project, auth_server,  # noqa: F811
                                                                              monkeypatch, capsys):
     root, _sqlite = tiny_project
-    url, admin_password, team = auth_server
+    url, admin_password, ca = auth_server
     passwords = {"alice": secrets.token_urlsafe(12), "bob": secrets.token_urlsafe(12)}
-    as_user(monkeypatch, url, "admin", admin_password)
+    as_user(monkeypatch, url, "admin", admin_password, ca)
     added = {}
     for name, role in (("alice", "edit"), ("bob", "read")):
         monkeypatch.setenv("ELASTIC_CONTEXT_MEMBER_PASSWORD", passwords[name])
         assert cli_main(["team-user", name, "--role", role]) == 0
         added[name] = json.loads(capsys.readouterr().out)
         assert added[name]["username"] == name and passwords[name] not in json.dumps(added[name])
-    assert added["alice"]["edit_on"] == ["real-force-forecasting", "sim-force-forecasting"] and added["bob"]["edit_on"] == []
+    assert added["alice"]["edit_on"] == added["bob"]["read_on"] == ["real-force-forecasting", "sim-force-forecasting"]
 
     from mlflow.tracking import MlflowClient
     experiment_id = MlflowClient(tracking_uri=url).get_experiment_by_name(stage.EXPERIMENT).experiment_id
     create = {"experiment_id": experiment_id, "run_name": "by-hand"}
-    assert status_of(url, "runs/create", ("bob", passwords["bob"]), create) == 403  # READ: may not write
-    assert status_of(url, "runs/search", ("bob", passwords["bob"]), {"experiment_ids": [experiment_id]}) == 200
+    assert status_of(url, "runs/create", ("bob", passwords["bob"]), create, ca) == 403  # READ: may not write
+    assert status_of(url, "runs/search", ("bob", passwords["bob"]), {"experiment_ids": [experiment_id]}, ca) == 200
 
     monkeypatch.delenv("ELASTIC_CONTEXT_MEMBER_PASSWORD")
     assert cli_main(["team-user", "carol", "--role", "edit"]) == 2  # no password given: one line, nothing created
@@ -110,7 +101,7 @@ def test_a_member_logs_the_stages_runs_live_and_a_reader_cannot_create_one(tiny_
     epochs = 60
     command = one_run_stage_command(root, epochs)
     env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
-    env.update(MLFLOW_TRACKING_URI=url, MLFLOW_TRACKING_USERNAME="alice", MLFLOW_TRACKING_PASSWORD=passwords["alice"],
+    env.update(MLFLOW_TRACKING_URI=url, MLFLOW_TRACKING_SERVER_CERT_PATH=str(ca), MLFLOW_TRACKING_USERNAME="alice", MLFLOW_TRACKING_PASSWORD=passwords["alice"],
                PYTHONPATH=str(Path(stage.__file__).parents[2]))
     done = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
@@ -143,9 +134,9 @@ def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(ti
     """The README's path through DVC's queue (`dvc exp run --queue`, `dvc queue start`), the member's
     credentials in the environment only: dvc.lock, the queue's logs, git and the run hold no password."""
     root, _sqlite = tiny_project
-    url, admin_password, _team = auth_server
+    url, admin_password, ca = auth_server
     password = secrets.token_urlsafe(12)
-    as_user(monkeypatch, url, "admin", admin_password)
+    as_user(monkeypatch, url, "admin", admin_password, ca)
     mlflow_users.add_member(url, "dana", password, "edit")
 
     command = one_run_stage_command(root, epochs=5)
@@ -157,6 +148,7 @@ def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(ti
     (root / ".gitignore").write_text("mlflow.db\nartifacts-copy/\n")
     env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
     env.update(PATH=f"{MLFLOW.parent}{os.pathsep}{env.get('PATH', '')}", MLFLOW_TRACKING_URI=url,
+               MLFLOW_TRACKING_SERVER_CERT_PATH=str(ca),
                MLFLOW_TRACKING_USERNAME="dana", MLFLOW_TRACKING_PASSWORD=password, GIT_AUTHOR_NAME="t",
                GIT_AUTHOR_EMAIL="t@example.com", GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com")
     env.pop("DVC_EXP_NAME", None)

@@ -8,10 +8,8 @@ import base64
 import hashlib
 import http.client
 import json
-import os
 import secrets
 import ssl
-import sys
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -26,31 +24,17 @@ from elastic_context.registry.forecasts import real_example, sim_example
 from elastic_context.stages import log_models
 from elastic_context.stages import train_real as real_stage
 from elastic_context.stages import train_sim as sim_stage
-from servers import free_port, start, stop, wait_until_healthy
+import servers
 from test_train_real import tiny_project  # noqa: F401  (the fixture)
 from test_train_sim import write_fake_episodes
-
-CREDENTIALS = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD", "MLFLOW_TRACKING_TOKEN",
-               "MLFLOW_TRACKING_SERVER_CERT_PATH")
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def team_server(tmp_path_factory):
-    """(https url, admin password, the CA's certificate, the server's log) of `elastic-context
-    team-server` on 127.0.0.1 (what `make team-server` runs), HTTPS by default."""
-    port, team = free_port(), tmp_path_factory.mktemp("team")
-    admin_password = secrets.token_urlsafe(12)
-    env = {k: v for k, v in os.environ.items() if k not in CREDENTIALS}
-    env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=admin_password)
-    log = team / "team-server.log"
-    process = start([sys.executable, "-m", "elastic_context", "team-server", str(team / "state"), "--host", "127.0.0.1",
-                     "--port", str(port), "--workers", "1"], log, cwd=team, env=env)
-    url, ca = f"https://127.0.0.1:{port}", team / "state" / "tls" / "ca.pem"
-    wait_until_healthy(f"{url}/health", process, log, context=lambda: ssl.create_default_context(cafile=ca))
-    yield url, admin_password, ca, log
-    stop(process)
+    with servers.team_server(tmp_path_factory.mktemp("team")) as server:
+        yield server
 
 
 def request_status(url: str, user: tuple[str, str], context: ssl.SSLContext | None) -> int:

@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.request
 from pathlib import Path
 
 import h5py
@@ -201,6 +202,7 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
                                                           for n in (0, 1) for s in (0,)})):
         runs = client.search_runs([client.get_experiment_by_name(experiment).experiment_id],
                                   filter_string="tags.superseded = 'false'")
+        runs = [r for r in runs if r.data.tags.get("summary") != "true"]  # the variants' summaries: below
         assert {r.info.run_name for r in runs} == names
         for run in runs:
             assert run.info.status == "FINISHED" and run.data.tags["git_commit"]
@@ -215,6 +217,81 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
             assert json.loads((repo / f"results/mlflow_runs/{record}.json").read_text())["run_id"] == run.info.run_id
 
 
+def dvc_manifest(repo: Path, output: str) -> dict[str, str]:
+    """{relative path: md5} of a DVC-cached directory output, from its manifest in the cache."""
+    lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
+    digest = next(o["md5"] for stage in lock.values() for o in stage.get("outs", []) if o["path"] == output)
+    entries = json.loads((repo / ".dvc/cache/files/md5" / digest[:2] / digest[2:]).read_text())
+    return {entry["relpath"]: entry["md5"] for entry in entries}
+
+
+def test_every_run_is_one_ready_logged_model_of_its_dvc_weights_and_each_variant_has_a_summary(pipeline):
+    from mlflow.entities import LoggedModelStatus
+
+    repo, _, _ = pipeline
+    client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
+    lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
+    lock_md5 = {out["path"]: out["md5"] for stage in lock.values() for out in stage.get("outs", [])}
+    for stage, weights_dir, dataset in (("train_sim", "data/models/sim", "data/sim/episodes"),
+                                        ("train_real", "data/models/real", "data/real/dataset.h5")):
+        manifest, records = dvc_manifest(repo, weights_dir), repo / "results/mlflow_runs" / stage
+        for record in sorted(records.rglob("*.json")):
+            run = client.get_run(json.loads(record.read_text())["run_id"])
+            (found,) = client.search_logged_models([run.info.experiment_id],
+                                                   filter_string=f"source_run_id = '{run.info.run_id}'")
+            model = client.get_logged_model(found.model_id)
+            relative = str(record.relative_to(records).with_suffix(".pt"))
+            assert model.status == LoggedModelStatus.READY and model.tags["weights"] == f"{weights_dir}/{relative}"
+            assert model.tags["weights_md5"] == manifest[relative] == md5(repo / weights_dir / relative)
+            assert model.tags["git_commit"] == run.data.tags["git_commit"] and model.tags["seed"] == run.data.tags["seed"]
+            linked = {m.key: m.value for m in model.metrics}
+            assert linked == {k: v for k, v in run.data.metrics.items() if k.startswith("test/")}
+            assert {(m.dataset_name, m.dataset_digest) for m in model.metrics} == {(dataset, lock_md5[dataset])}
+            if stage == "train_real":
+                declared = json.loads((repo / "metrics" / stage / record.relative_to(records)).read_text())
+                assert {f"test/{k}": v for k, v in declared.items()} == {f"test/{k}": linked[f"test/{k}"] for k in declared}
+            logged = json.loads((repo / "results/logged_models" / stage / record.relative_to(records)).read_text())
+            assert logged["model_id"] == model.model_id and logged["weights_md5"] == manifest[relative]
+    assert list(client.search_registered_models()) == []  # make repro registers nothing: promote does
+    for experiment, groups in (("sim-force-forecasting", {"baseline", "ec1"}),
+                               ("real-force-forecasting", {f"stitch-{m}-nec{n}" for m in ("mlp", "ec_curve") for n in (0, 1)})):
+        summaries = client.search_runs([client.get_experiment_by_name(experiment).experiment_id],
+                                       filter_string="tags.summary = 'true' and tags.superseded = 'false'")
+        assert {r.info.run_name for r in summaries} == {f"summary-{g}" for g in groups}
+        assert all(r.data.metrics["test/force_mse_ci_low"] <= r.data.metrics["test/force_mse"]
+                   <= r.data.metrics["test/force_mse_ci_high"] for r in summaries)
+
+
+def test_a_promoted_model_served_by_mlflow_answers_with_the_projects_own_forecast(pipeline):
+    """`elastic-context promote`, then `mlflow models serve -m models:/…@champion --env-manager local`,
+    pickle refused: POST /invocations gives the rollout the project's own code computes."""
+    from elastic_context.data.sim_graphs import load_textile
+    from elastic_context.registry.forecasts import sim_example
+    from elastic_context.training.sim import load_model, rollout
+
+    repo, directory, _ = pipeline
+    assert "is now @champion" in sh(repo, "elastic-context", "promote", "sim", "ec1", stdout_only=True)
+    client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
+    version = client.get_model_version_by_alias("elastic-context-sim-ec1", "champion")
+    module, payload = load_model(repo / version.tags["weights"])
+    episode = load_textile(repo / f"data/sim/episodes/k{payload['test_ks'][0]:g}.h5")
+    request = {"inputs": {k: v.tolist() for k, v in sim_example(episode, "ec1").items()}}
+    port, log = free_port(), directory / "models-serve.log"
+    env = {**environment(repo), "MLFLOW_ALLOW_PICKLE_DESERIALIZATION": "false"}
+    process = start([str(Path(sys.executable).parent / "mlflow"), "models", "serve", "-m",
+                     "models:/elastic-context-sim-ec1@champion", "--env-manager", "local", "-h", "127.0.0.1",
+                     "-p", str(port)], log, cwd=repo, env=env)
+    try:
+        wait_until_healthy(f"http://127.0.0.1:{port}/ping", process, log, timeout_s=180)
+        posted = urllib.request.Request(f"http://127.0.0.1:{port}/invocations", data=json.dumps(request).encode(),
+                                        headers={"Content-Type": "application/json"})
+        with urllib.request.urlopen(posted, timeout=60) as response:
+            served = json.loads(response.read())["predictions"]
+    finally:
+        stop(process)
+    assert served == rollout(module, episode, "ec1")[1].tolist()
+
+
 def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pipeline):
     repo, _, _ = pipeline
     assert UP_TO_DATE in sh(repo, "dvc", "repro")
@@ -225,9 +302,9 @@ def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pi
     retrained = sh(repo, "dvc", "repro", "train_sim")
     assert "train_sim: 1 of 4 run(s) to train" in retrained
     assert {name: md5(repo / name) for name in outputs} == before
-    # the retrained run is a new MLflow run, whose id its record holds: only the pull stage, which logs each
-    # run's share of the plans into it, has to rerun, and its outputs are the same, so the report does not
-    assert set(json.loads(sh(repo, "dvc", "status", "--json", stdout_only=True))) == {"pull"}
+    # the retrained run is a new MLflow run, whose id its record holds: only the stages that log into the
+    # runs (its model, its share of the plans) have to rerun, and their outputs are the same, so the report does not
+    assert set(json.loads(sh(repo, "dvc", "status", "--json", stdout_only=True))) == {"log_models", "pull"}
     reran = sh(repo, "dvc", "repro")
     assert "Running stage 'pull'" in reran and "Running stage 'report'" not in reran
     assert UP_TO_DATE in sh(repo, "dvc", "status")
@@ -273,7 +350,7 @@ def test_a_report_only_edit_leaves_every_training_stage_up_to_date(pipeline):
     assert stale_after("reports/stats.py") == {"report"}
     assert stale_after("reports/real.py") == {"report"}
     assert stale_after("reports/pulling.py") == {"pull"}
-    assert stale_after("verdicts.py") == {"pull", "report"}
+    assert stale_after("verdicts.py") == {"log_models", "pull", "report"}
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
@@ -495,10 +572,16 @@ def test_queued_experiments_run_two_at_a_time_and_their_runs_reach_the_projects_
     client = MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
     sim_id = client.get_experiment_by_name("sim-force-forecasting").experiment_id
     real_id = client.get_experiment_by_name("real-force-forecasting").experiment_id
-    sim_runs = client.search_runs([sim_id], filter_string="tags.dvc_exp_name = 'epochs2'")
+    runs = client.search_runs([sim_id], filter_string="tags.dvc_exp_name = 'epochs2'")
+    assert sorted(r.info.run_name for r in runs if r.data.tags.get("summary") == "true") == ["summary-baseline",
+                                                                                            "summary-ec1"]
+    training_runs = lambda experiment_id, exp: [  # noqa: E731 — its variants' summary runs aside
+        r for r in client.search_runs([experiment_id], filter_string=f"tags.dvc_exp_name = '{exp}'")
+        if r.data.tags.get("summary") != "true"]
+    sim_runs = training_runs(sim_id, "epochs2")
     assert sorted(r.info.run_name for r in sim_runs) == ["baseline-seed0", "baseline-seed1", "ec1-seed0", "ec1-seed1"]
     assert all(r.data.params["epochs"] == "2" and r.data.tags["superseded"] == "false" for r in sim_runs)
-    real_runs = client.search_runs([real_id], filter_string="tags.dvc_exp_name = 'real-epochs500'")
+    real_runs = training_runs(real_id, "real-epochs500")
     assert len(real_runs) == 4 == len({r.info.run_name for r in real_runs})  # every run landed once
     assert all(r.data.params["epochs"] == "500" and r.info.status == "FINISHED" for r in real_runs)
     # each experiment trained only what its change made stale
@@ -508,7 +591,7 @@ def test_queued_experiments_run_two_at_a_time_and_their_runs_reach_the_projects_
     # README: from a `dvc exp show` row to its MLflow runs
     listed = sh(repo, sys.executable, "-m", "elastic_context", "runs", "--exp", "epochs2", stdout_only=True)
     assert {line.split("\t")[1] for line in listed.splitlines()} == {"baseline-seed0", "baseline-seed1", "ec1-seed0",
-                                                                       "ec1-seed1"}
+                                                                       "ec1-seed1", "summary-baseline", "summary-ec1"}
 
 
 def documented_comparison_commands() -> list[str]:

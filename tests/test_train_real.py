@@ -5,6 +5,7 @@ import math
 import re
 import time
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,8 +76,9 @@ def test_ec_curve_starts_at_its_reference_is_zero_at_zero_strain_and_learns_a_co
     assert zero.item() == 0.0  # the correction is scaled by u: no force without strain, whatever the weights
 
 
-@pytest.fixture()
-def tiny_project(tmp_path, monkeypatch):
+def write_tiny_project(tmp_path: Path) -> Path:
+    """Synthetic recordings of 8 textiles (4 stitches × 2 directions), their dataset.h5 and params.yaml
+    for a few-epoch stage, in `tmp_path`."""
     source = tmp_path / "recordings"
     source.mkdir()
     rng = np.random.default_rng(0)
@@ -91,6 +93,12 @@ def tiny_project(tmp_path, monkeypatch):
     cfg = RealConfig(source_dir=str(source))
     result = real.load_directory(source, cfg)
     write_dataset(tmp_path / "dataset.h5", result.textiles, cfg.sigma_max, cfg.n_ec_max, cfg.n_steps)
+    return tmp_path
+
+
+@pytest.fixture()
+def tiny_project(tmp_path, monkeypatch):
+    write_tiny_project(tmp_path)
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(tmp_path)

@@ -84,6 +84,8 @@ def log_run_model(client, family: Family, run, weights: Path, weights_path: str,
 
     run_id = run.info.run_id
     tags = {key: run.data.tags[key] for key in MODEL_TAGS if key in run.data.tags}
+    if "n_ec" not in tags and "n_ec" in run.data.params:  # train_sim's runs hold it as a param (0: no EC)
+        tags["n_ec"] = run.data.params["n_ec"]
     tags.update(stage=family.stage, weights=weights_path, weights_md5=md5_of(weights), dataset=family.dataset,
                 dataset_digest=dataset_digest)
     model = client.create_logged_model(run.info.experiment_id, name=run.info.run_name, source_run_id=run_id,
