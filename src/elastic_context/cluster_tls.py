@@ -1,5 +1,5 @@
-"""The project's own CA and its certificates: mutual TLS for the Dask cluster (one certificate each
-for the scheduler, the workers and the client) and HTTPS for the team's MLflow server (docs/cluster.md).
+"""Mutual TLS for the Dask cluster: one CA, and a certificate each for the scheduler, the workers and
+the client (docs/cluster.md).
 
 `write_certificates(DIR)` (`elastic-context cluster-certs DIR`) writes them into a directory outside
 git. The scheduler and the workers start with `--tls-ca-file`, `--tls-cert` and `--tls-key`; the
@@ -63,18 +63,6 @@ def _certificate(subject: str, key, issuer_name, issuer_key, hosts: list[str], i
     return builder.sign(issuer_key or key, hashes.SHA256())
 
 
-def _write(directory: Path, files: dict[str, str]) -> dict[str, Path]:
-    """Each PEM text into `directory`, keys readable by their owner only; {file name: path}."""
-    paths = {}
-    for name, text in files.items():
-        path = directory / name
-        write_text_atomic(path, text)
-        if name.endswith("-key.pem"):
-            os.chmod(path, 0o600)
-        paths[name] = path
-    return paths
-
-
 def write_certificates(directory: Path, hosts: list[str] | None = None) -> dict[str, Path]:
     """A new CA (`ca.pem`, `ca-key.pem`) and, signed by it, `<role>.pem` / `<role>-key.pem` for each
     of ROLES, valid for `hosts` (default: 127.0.0.1, localhost and this machine's name). Keys are
@@ -92,37 +80,14 @@ def write_certificates(directory: Path, hosts: list[str] | None = None) -> dict[
         certificate = _certificate(f"elastic-context {role}", key, ca.subject, ca_key, hosts, is_ca=False)
         files[f"{role}.pem"] = certificate.public_bytes(serialization.Encoding.PEM).decode()
         files[f"{role}-key.pem"] = _pem(key)
-    return _write(directory, files)
-
-
-SERVER_CERT, SERVER_KEY = "mlflow-server.pem", "mlflow-server-key.pem"
-
-
-def write_server_certificate(directory: Path, hosts: list[str] | None = None) -> dict[str, Path]:
-    """The team MLflow server's certificate (`mlflow-server.pem`, `mlflow-server-key.pem`) for
-    `hosts` (default: 127.0.0.1, localhost and this machine's name), signed by the CA in
-    `directory` (`ca.pem`, `ca-key.pem`: the cluster's, from `write_certificates`), or by a new CA
-    written there where it holds none. Clients trust `ca.pem` (MLFLOW_TRACKING_SERVER_CERT_PATH)."""
-    from cryptography import x509
-    from cryptography.hazmat.primitives import serialization
-
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    hosts = list(dict.fromkeys(hosts or ["127.0.0.1", "localhost", socket.gethostname()]))
-    ca_path, ca_key_path = directory / "ca.pem", directory / "ca-key.pem"
-    files = {}
-    if ca_path.is_file() and ca_key_path.is_file():
-        ca = x509.load_pem_x509_certificate(ca_path.read_bytes())
-        ca_key = serialization.load_pem_private_key(ca_key_path.read_bytes(), password=None)
-    else:
-        ca_key = _key()
-        ca = _certificate("elastic-context CA", ca_key, None, None, hosts, is_ca=True)
-        files = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM).decode(), "ca-key.pem": _pem(ca_key)}
-    key = _key()
-    certificate = _certificate("elastic-context MLflow server", key, ca.subject, ca_key, hosts, is_ca=False)
-    files[SERVER_CERT] = certificate.public_bytes(serialization.Encoding.PEM).decode()
-    files[SERVER_KEY] = _pem(key)
-    return _write(directory, files)
+    paths = {}
+    for name, text in files.items():
+        path = directory / name
+        write_text_atomic(path, text)
+        if name.endswith("-key.pem"):
+            os.chmod(path, 0o600)
+        paths[name] = path
+    return paths
 
 
 def security(directory: str | Path | None = None):

@@ -23,7 +23,7 @@ import shlex
 import socket
 
 from elastic_context import tracking
-from elastic_context.cluster_tls import SERVER_CERT, SERVER_KEY, write_server_certificate
+from elastic_context.team_tls import SERVER_CERT, SERVER_KEY, write_server_certificate
 from elastic_context.errors import ConfigError, TrackingError
 from elastic_context.io import write_text_atomic
 

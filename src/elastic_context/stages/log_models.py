@@ -135,15 +135,12 @@ def run(out_dir: Path, families: dict[str, Family]) -> dict[str, tuple[int, int,
 
 
 def quiet_mlflow() -> None:
-    """No per-model chatter: MLflow's INFO lines, its artifact progress bars and its advice to add
-    type hints (the signatures are given, from each run's own example)."""
-    import logging
+    """No per-model chatter: MLflow's INFO lines (read when mlflow is first imported, which is
+    after this) and its artifact progress bars."""
     import os
-    import warnings
 
+    os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
-    logging.getLogger("mlflow").setLevel(logging.WARNING)
-    warnings.filterwarnings("ignore", ".*type hints to the `predict` method.*")
 
 
 def main(argv: list[str] | None = None) -> int:
