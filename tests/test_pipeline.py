@@ -709,7 +709,7 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
         for field in ("positions", "actions", "force_vectors", "force", "stretch_strain", "stretch_stress"):
             assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
-                if p.is_file() and p.suffix in (".json", ".csv", ".pt") and "mlflow_runs" not in p.parts]
+                if p.is_file() and p.suffix in (".json", ".csv", ".pt") and not {"mlflow_runs", "logged_models"} & set(p.parts)]
     assert len(produced) == 8 + 8 + 4 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
     records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
@@ -721,7 +721,8 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     # profile's sub-second runs it may keep a whole matrix on one), timed by its own training
     client = MlflowClient(tracking_uri=f"sqlite:///{copy / 'mlflow.db'}")
     runs = [run for experiment in ("sim-force-forecasting", "real-force-forecasting")
-            for run in client.search_runs([client.get_experiment_by_name(experiment).experiment_id])]
+            for run in client.search_runs([client.get_experiment_by_name(experiment).experiment_id])
+            if run.data.tags.get("summary") != "true"]  # the variants' summaries are not trained
     workers = {run.data.tags["ran_on"] for run in runs}
     assert len(runs) == 8 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tls://127.0.0.1:") for w in workers)
     assert all(0 < run.info.end_time - run.info.start_time for run in runs)

@@ -79,7 +79,10 @@ def _existing(runs, family: str) -> str:
         return "none: train and log them first (dvc repro)"
     if family == "sim":
         return ", ".join(t[0] for t in found)
-    return "; ".join(f"{split} {model} n_EC {n}" for split, model, n in found)
+    by_model: dict[tuple[str, str], list[str]] = {}
+    for split, model, n in found:
+        by_model.setdefault((split, model), []).append(n)
+    return "; ".join(f"{split} {model} n_EC {', '.join(ns)}" for (split, model), ns in by_model.items())
 
 
 def choose(client, variant: Variant, dvc_exp: str | None = None, seed: int | None = None) -> Choice:
