@@ -708,8 +708,9 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
         local, clustered = storage.read_episode(repo / relative), storage.read_episode(copy / relative)
         for field in ("positions", "actions", "force_vectors", "force", "stretch_strain", "stretch_stress"):
             assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
+    records_of_runs = {"mlflow_runs", "logged_models"}  # MLflow ids, new with every training: not compared
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
-                if p.is_file() and p.suffix in (".json", ".csv", ".pt") and not {"mlflow_runs", "logged_models"} & set(p.parts)]
+                if p.is_file() and p.suffix in (".json", ".csv", ".pt") and not records_of_runs & set(p.parts)]
     assert len(produced) == 8 + 8 + 4 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
     records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
