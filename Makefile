@@ -93,9 +93,9 @@ queue-start: $(STAMP)
 # rest, the shorter, runs at nice 5, so the pipeline tests keep their core when both want more.
 test: $(TEST_STAMP)
 	@root=$$(mktemp -d /tmp/elastic-context-tests.XXXX); \
-	$(BIN)/python -m pytest tests/test_pipeline.py --basetemp=$$root/pipeline > $$root/pipeline.log 2>&1 & pipeline=$$!; \
-	nice -n 5 $(BIN)/python -m pytest --ignore=tests/test_pipeline.py --basetemp=$$root/rest; rest=$$?; \
-	wait $$pipeline; ended=$$?; echo '--- tests/test_pipeline.py, run beside the rest:'; cat $$root/pipeline.log; \
+	$(BIN)/python -m pytest tests/test_pipeline.py tests/test_model_registry.py --basetemp=$$root/pipeline > $$root/pipeline.log 2>&1 & pipeline=$$!; \
+	nice -n 5 $(BIN)/python -m pytest --ignore=tests/test_pipeline.py --ignore=tests/test_model_registry.py --basetemp=$$root/rest; rest=$$?; \
+	wait $$pipeline; ended=$$?; echo '--- tests/test_pipeline.py and tests/test_model_registry.py, run beside the rest:'; cat $$root/pipeline.log; \
 	if test $$rest -eq 0 && test $$ended -eq 0; then rm -rf $$root; else echo "test files kept in $$root"; exit 1; fi
 
 # The inner loop: everything but the `slow` end-to-end tests (CI runs them all: make test).

@@ -20,13 +20,11 @@ import yaml
 
 from elastic_context import mlflow_users
 from elastic_context.cli import main as cli_main
-from elastic_context.registry.forecasts import real_example, sim_example
+from elastic_context.registry.forecasts import real_example
 from elastic_context.stages import log_models
 from elastic_context.stages import train_real as real_stage
-from elastic_context.stages import train_sim as sim_stage
 import servers
 from test_train_real import tiny_project  # noqa: F401  (the fixture)
-from test_train_sim import write_fake_episodes
 
 pytestmark = pytest.mark.slow
 
@@ -86,13 +84,7 @@ def md5(path: Path) -> str:
     return hashlib.md5(path.read_bytes()).hexdigest()
 
 
-# metrics/ key → (the run's linked metric, its factor into metrics/' unit: graph MSE in mm² there, m² in MLflow)
-SIM_METRICS = {"force_mse": ("test/force_mse_mean", 1), "force_std": ("test/force_mse_std", 1),
-               "graph_mse": ("test/graph_mse_mean", 1e6), "graph_std": ("test/graph_mse_std", 1e6),
-               "one_step_mse": ("test/one_step_force_mse", 1)}
-
-
-def assert_one_ready_model_per_run(client, root: Path, family: str, records: Path, models: Path, metrics: Path) -> None:
+def assert_one_ready_model_per_run(client, root: Path, records: Path, models: Path, metrics: Path) -> None:
     """Every recorded run: exactly one READY LoggedModel, its weights the run's .pt byte for byte,
     its linked metrics the run's metrics/ values."""
     import mlflow
@@ -108,9 +100,7 @@ def assert_one_ready_model_per_run(client, root: Path, family: str, records: Pat
         assert model.tags["weights_md5"] == md5(weights) == md5(next(copy.rglob(weights.name)))
         linked = {m.key: m.value for m in model.metrics}
         expected = json.loads((metrics / record.relative_to(records)).read_text())
-        names = ({k: (f"test/{k}", 1) for k in expected} if family == "real"
-                 else {k: v for k, v in SIM_METRICS.items() if k in expected})
-        assert names and {k: expected[k] for k in names} == {k: linked[name] * factor for k, (name, factor) in names.items()}
+        assert expected and expected == {k: linked[f"test/{k}"] for k in expected}
         assert {(m.dataset_name, m.dataset_digest) for m in model.metrics} == {(model.tags["dataset"], model.tags["dataset_digest"])}
         assert {run.data.tags[k] for k in ("seed",)} == {model.tags["seed"]}
 
@@ -128,29 +118,21 @@ def test_runs_become_logged_models_a_reader_loads_by_alias_and_only_an_editor_mo
     for name, role in (("alice", "edit"), ("bob", "read"), ("carol", "read")):
         mlflow_users.add_member(url, name, passwords[name], role)
 
-    # alice trains (two real folds, two sim seeds) and logs the models
+    # alice trains two real folds and logs their models
     as_user(monkeypatch, url, ca, "alice", passwords["alice"])
     params = yaml.safe_load((root / "params.yaml").read_text())
     params["train_real"].update(splits=["stitch"], models=["mlp"], n_ec=[1], seeds=[0, 1], stretch_seeds=[0], workers=1)
-    params["train_sim"] = {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1, "variants": ["ec1"],
-                           "seeds": [0, 1], "workers": 1}
     (root / "params.yaml").write_text(yaml.safe_dump(params))
     real_stage.run(root / "params.yaml", root / "dataset.h5", real_stage.Layout(root / "metrics", root / "models",
                                                                                  root / "results", root / "runs"))
-    episodes = write_fake_episodes(root / "episodes")
-    sim = root / "sim"
-    sim_stage.run(root / "params.yaml", episodes, sim_stage.Layout(sim / "metrics", sim / "models", sim / "results",
-                                                                    sim / "forecasts", sim / "runs"))
     paths = ["--out-dir", "logged", "--real-records", "runs", "--real-models", "models", "--real-results", "results",
-             "--real-data", "dataset.h5", "--sim-records", "sim/runs", "--sim-models", "sim/models",
-             "--sim-results", "sim/results", "--sim-data", str(episodes)]
+             "--real-data", "dataset.h5", "--sim-records", "no-sim-runs"]  # the EC-GNN's: tests/test_pipeline.py
     assert log_models.main(paths) == 0
-    assert "2 model(s) logged" in capsys.readouterr().out
+    assert "train_real 2 model(s) logged" in capsys.readouterr().out
     assert log_models.main(paths) == 0 and "0 model(s) logged, 2 kept" in capsys.readouterr().out  # nothing twice
 
     client = MlflowClient()
-    assert_one_ready_model_per_run(client, tmp_path, "real", root / "runs", root / "models", root / "metrics")
-    assert_one_ready_model_per_run(client, tmp_path, "sim", sim / "runs", sim / "models", sim / "metrics")
+    assert_one_ready_model_per_run(client, tmp_path, root / "runs", root / "models", root / "metrics")
     summary = client.search_runs([client.get_experiment_by_name(real_stage.EXPERIMENT).experiment_id],
                                  filter_string="tags.summary = 'true'")
     assert [r.info.run_name for r in summary] == ["summary-stitch-mlp-nec1"]
@@ -171,14 +153,12 @@ def test_runs_become_logged_models_a_reader_loads_by_alias_and_only_an_editor_mo
     capsys.readouterr()
     assert client.get_model_version_by_alias(name, "champion").version == "2"
     assert {v.version for v in client.search_model_versions(f"name = '{name}'")} == {"1", "2"}
-    assert cli_main(["promote", "sim", "ec1"]) == 0 and "lowest validation score" in capsys.readouterr().out
     # bad input: one line naming what exists, exit 2
     assert cli_main(["promote", "real", "mlp", "--n-ec", "4"]) == 2
     assert "those with runs: stitch mlp n_EC 1" in capsys.readouterr().err
     assert cli_main(["promote", "real", "mlp", "--n-ec", "1", "--split", "nosuch"]) == 2
-    assert cli_main(["promote", "sim", "ec9"]) == 2 and "those with runs: ec1" in capsys.readouterr().err
-    for model in (name, "elastic-context-sim-ec1"):
-        mlflow_users.grant_model(url, "bob", model, "READ")
+    capsys.readouterr()
+    mlflow_users.grant_model(url, "bob", name, "READ")
 
     # bob (READ on the models) loads both by alias with pickle refused: the project's own forecasts, exactly
     as_user(monkeypatch, url, ca, "bob", passwords["bob"])
@@ -195,15 +175,6 @@ def test_runs_become_logged_models_a_reader_loads_by_alias_and_only_an_editor_mo
     request["strain"] = targets[0].step_strain
     loaded = mlflow.pyfunc.load_model(f"models:/{name}@champion")
     assert np.array_equal(loaded.predict(request)["force_n"].to_numpy(), own)
-
-    from elastic_context.data.sim_graphs import load_textile
-    from elastic_context.training.sim import load_model as load_sim, rollout
-
-    chosen = client.get_model_version_by_alias("elastic-context-sim-ec1", "champion")
-    module, sim_payload = load_sim(Path(chosen.tags["weights"]))
-    episode = load_textile(episodes / f"k{sim_payload['test_ks'][0]:g}.h5")
-    served = mlflow.pyfunc.load_model("models:/elastic-context-sim-ec1@champion").predict(sim_example(episode, "ec1"))
-    assert np.array_equal(served, rollout(module, episode, "ec1")[1])
 
     with pytest.raises(MlflowException, match="PERMISSION_DENIED|403|Permission denied"):
         MlflowClient().set_registered_model_alias(name, "champion", "1")  # READ may not move it
