@@ -83,6 +83,7 @@ stages:
       - src/elastic_context/plots/forecast.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
+      - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
       - src/elastic_context/training/records.py
@@ -233,6 +234,7 @@ stages:
       - src/elastic_context/stages/log_models.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
+      - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
@@ -281,6 +283,7 @@ stages:
       - src/elastic_context/sim/storage.py
       - src/elastic_context/tracking.py
       - src/elastic_context/training/batches.py
+      - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py

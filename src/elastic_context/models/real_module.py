@@ -92,9 +92,8 @@ class RealForceModule(pl.LightningModule):
         return loss, torch.mean((predicted - force) ** 2)
 
     def training_step(self, batch, batch_idx):
-        loss, _ = self.model_step(batch)  # one log call per step: Lightning's logging costs ~1 ms per call
-        self.log("train/loss", loss, on_step=False, on_epoch=True, batch_size=batch[0].shape[0])
-        return loss
+        """The step's loss; the loop that drives it (training/epoch_loop.py) logs the epoch's mean."""
+        return self.model_step(batch)[0]
 
     def configure_optimizers(self):
         return self.optimizer(self.parameters())

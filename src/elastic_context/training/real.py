@@ -19,11 +19,12 @@ from elastic_context.models.fused import numerics
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
 from elastic_context.tracking import now_ms
-from elastic_context.training.batches import EpochSink, batch_loader, float32_tensors, make_trainer, quiet_lightning
+from elastic_context.training.batches import EpochSink, batch_loader, float32_tensors
+from elastic_context.training.epoch_loop import device_for, fit_epochs
 from elastic_context.training.progress import EpochProgress
 
 
-class EpochHistory(pl.Callback):
+class EpochHistory:
     """Each epoch's training loss, handed as the epoch ends to `on_epoch(epoch, metrics, ended_ms)`
     (a live MLflow run's `log_epoch`) where one is given."""
 
@@ -31,10 +32,10 @@ class EpochHistory(pl.Callback):
         self.train_loss: list[float] = []
         self.on_epoch = on_epoch
 
-    def on_train_epoch_end(self, trainer, pl_module):
-        self.train_loss.append(float(trainer.callback_metrics["train/loss"]))
+    def epoch_ended(self, epoch: int, metrics: dict[str, float]) -> None:
+        self.train_loss.append(metrics["train/loss"])
         if self.on_epoch is not None:
-            self.on_epoch(trainer.current_epoch, {"train/loss": self.train_loss[-1]}, now_ms())
+            self.on_epoch(epoch, {"train/loss": self.train_loss[-1]}, now_ms())
 
 
 @dataclass
@@ -151,9 +152,14 @@ def fit(train: list[Textile], sigma_max: float, cfg: TrainRealConfig, model: str
     tensors = _tensors(samples)
     module = build_module(model, n_ec, cfg.hidden, cfg.lr, sigma_max, cfg.ec_curve_beyond, cfg.ec_curve_fade_width)
     module.fit_normalisers(*tensors[:3], torch.as_tensor(samples.relative_strain))
-    history = EpochHistory(on_epoch)
-    trainer = make_trainer(cfg.epochs, "train_real.accelerator", cfg.accelerator, [history, EpochProgress(label)])
-    trainer.fit(module, train_dataloaders=batch_loader(tensors, cfg.batch_size, seed))
+    device = device_for("train_real.accelerator", cfg.accelerator)
+    history, progress = EpochHistory(on_epoch), EpochProgress(label)
+    progress.start(cfg.epochs)
+    try:
+        fit_epochs(module, batch_loader(tensors, cfg.batch_size, seed), cfg.epochs, device,
+                   [history.epoch_ended, progress.epoch_ended])
+    finally:
+        progress.close()
     module.eval()
     return RealForecaster(module, model, n_ec, sigma_max, cfg.ec_curve_tail), history
 
@@ -190,7 +196,6 @@ def train_and_evaluate(textiles: list[Textile], sigma_max: float, cfg: TrainReal
     `calibration_folds` > 0 also makes the run's calibration pulls (`calibration_pulls`, with
     `calibration_contexts`). `on_epoch`
     receives each epoch's metrics as it ends (`EpochHistory`)."""
-    quiet_lightning()
     train_ids, test_ids = split_for(textiles, split, seed, cfg, sigma_max)
     by_id = {t.sample_id: t for t in textiles}
     train, test = [by_id[i] for i in train_ids], [by_id[i] for i in test_ids]
