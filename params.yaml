@@ -62,7 +62,7 @@ simulate:
   stretch_dt: 0.004166666666666667   # 1/240 s: no contact in the stretch
   task_dt: 0.0010416666666666667     # 1/960 s: cloth–sphere contact under tension, k up to 119
   stretch_speed: 0.1          # m/s per gripper
-  task_speed: 0.1             # m/s
+  task_speed: 0.3             # m/s: the 25-min default (studies/sim_levers, "The default's task speed"); the paper profile keeps 0.1
   a_max_m: 0.12               # paper
   n_actions: 33               # paper
   # the scene (docs/data.md says why each value)

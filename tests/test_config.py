@@ -104,8 +104,8 @@ def test_profile_cli_prints_dvc_set_arguments_and_writes_params(tmp_path, capsys
     paths = ["--params", str(ROOT / "params.yaml"), "--profiles-dir", str(PROFILES)]
     assert cli_main(["profile", "paper", *paths]) == 0
     assert capsys.readouterr().out.split("\n")[:4] == [
-        "-S simulate.k_step=1", "-S train_sim.variants=[baseline,oracle,ec1,ec2,ec5]",
-        "-S train_sim.seeds=[0,1,2]", "-S train_sim.epochs=50"]
+        "-S simulate.k_step=1", "-S simulate.task_speed=0.1", "-S train_sim.variants=[baseline,oracle,ec1,ec2,ec5]",
+        "-S train_sim.seeds=[0,1,2]"]
     assert cli_main(["profile", "tiny", *paths, "--write", str(tmp_path / "params.yaml")]) == 0
     assert load_params(tmp_path / "params.yaml") == profile_params("tiny", ROOT / "params.yaml", PROFILES)[1]
     assert cli_main(["profile", "nope", *paths]) == 2

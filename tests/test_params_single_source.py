@@ -98,6 +98,6 @@ def test_the_default_episode_config_hash_is_the_one_of_the_committed_episodes():
     from elastic_context.sim.dataset import config_hash, episode_config
 
     params = load_params(PACKAGE.parents[1] / "params.yaml")
-    assert config_hash(episode_config(params.simulate)) == "d01cab773f2f53d7"
+    assert config_hash(episode_config(params.simulate)) == "ea4235d20f4ed3c7"
     moved = params.simulate.model_copy(update={"sphere_radius_m": 0.06})
-    assert config_hash(episode_config(moved)) != "d01cab773f2f53d7"  # and a changed value does change it
+    assert config_hash(episode_config(moved)) != "ea4235d20f4ed3c7"  # and a changed value does change it

@@ -145,7 +145,7 @@ class SimulateConfig(Section):
     stretch_dt: Positive = 1.0 / 240.0
     task_dt: Positive = 1.0 / 960.0
     stretch_speed: Positive = 0.1
-    task_speed: Positive = 0.1
+    task_speed: Positive = 0.3
     a_max_m: Positive = 0.12
     n_actions: Count = 33
     # the scene (sim/records.py SceneConfig; docs/data.md says why each value)
