@@ -2,8 +2,6 @@
 # reinstall only when pyproject.toml or requirements.lock changed (the stamp is keyed on their hash).
 # Installs are constrained by requirements.lock, the exact versions behind the committed results;
 # `make lock` resolves pyproject.toml's ranges afresh and rewrites it.
-# --no-compile: pip byte-compiles every module of every package (46 s against 152 s for the install
-# here, benchmarks/README.md); Python compiles the modules a process imports, once, when it first imports them.
 SHELL := /bin/bash
 PYTHON ?= python3.11
 VENV := .venv
@@ -26,12 +24,12 @@ $(BIN)/python:
 
 $(STAMP): | $(BIN)/python
 	rm -f $(VENV)/.installed-*
-	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e .
+	$(BIN)/pip install --quiet -c $(LOCK) -e .
 	touch $@
 
 $(TEST_STAMP): | $(BIN)/python
 	rm -f $(VENV)/.installed-*
-	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e '.[test]'
+	$(BIN)/pip install --quiet -c $(LOCK) -e '.[test]'
 	touch $@ $(STAMP)
 
 # A fresh resolve of pyproject.toml (test extras included) in a scratch venv, frozen atomically.
