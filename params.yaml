@@ -1,4 +1,4 @@
-# The default profile: sized for a fresh clone's `make repro` of at most 30 min (install included) on a 2-core CPU.
+# The default profile: sized for a fresh clone's `make repro` of at most 25 min (install included) on a 2-core CPU.
 # Other profiles (profiles/paper.yaml, profiles/tiny.yaml) override a few values: make exp PROFILE=paper
 # Parsed and validated in one place: src/elastic_context/config.py.
 
