@@ -35,6 +35,9 @@ stages:
     metrics:
       - data/sim/summary.json:
           cache: false
+      # the simulator's wall times and which textiles were reused: new with every run (docs/reliability.md)
+      - data/sim/timings.json:
+          cache: false
 
   load_real:
     cmd: PYTHONPATH=src python -m elastic_context.stages.load_real
@@ -82,6 +85,7 @@ stages:
       - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/forecast.py
       - src/elastic_context/tracking.py
+      - src/elastic_context/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/progress.py
@@ -150,6 +154,7 @@ stages:
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
       - src/elastic_context/tracking.py
+      - src/elastic_context/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/progress.py
@@ -233,6 +238,7 @@ stages:
       - src/elastic_context/stages/entry.py
       - src/elastic_context/stages/log_models.py
       - src/elastic_context/tracking.py
+      - src/elastic_context/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/flat_parameters.py
@@ -282,6 +288,7 @@ stages:
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
       - src/elastic_context/tracking.py
+      - src/elastic_context/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/flat_parameters.py
@@ -309,6 +316,9 @@ stages:
       - reports/pull.md:
           cache: false
       - reports/pull_detail.json  # every pull and plan (a few MB): DVC-cached, not in git
+      # the verdicts the results at a glance state (its sim and real pulling rows)
+      - reports/pull_headline.json:
+          cache: false
       - reports/figures/pull_violation_efficiency.png:
           cache: false
     metrics:
@@ -322,6 +332,7 @@ stages:
       - results/train_sim
       - results/train_sim_forecasts
       - reports/pull.md
+      - reports/pull_headline.json
       - reports/figures/pull_violation_efficiency.png
       - data/sim/stress_strain.png
       - data/real/curves.png
@@ -334,13 +345,17 @@ stages:
       - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/real_nec.py
       - src/elastic_context/plots/table1.py
+      - src/elastic_context/reports/glance.py
       - src/elastic_context/reports/html.py
       - src/elastic_context/reports/real.py
       - src/elastic_context/reports/sim.py
       - src/elastic_context/reports/stats.py
       - src/elastic_context/training/records.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/machine.py
       - src/elastic_context/verdicts.py
     params:
+      - report
       # which runs make up the tables (a metrics file of an earlier params set is not read)
       - simulate.n_actions
       - train_real.splits
@@ -354,6 +369,11 @@ stages:
     outs:
       - reports/index.html:
           cache: false
+      # the results at a glance (README.md carries it: tools/readme_glance.py) and its rows' numbers and sources
+      - reports/glance.md:
+          cache: false
+      - reports/glance.json:
+          cache: false
       - reports/table1.md:
           cache: false
       - reports/table1_detail.json:
@@ -361,6 +381,8 @@ stages:
       - reports/figures/sim_forecasts.png:
           cache: false
       - reports/figures/sim_error_by_k.png:
+          cache: false
+      - reports/figures/table1_ratios.png:
           cache: false
       - reports/figures/fig3_sim_stress_strain.png:
           cache: false

@@ -124,3 +124,6 @@ verdicts:
   # 2026-12-20 before the numbers of the K-fold real protocol were read.
   alpha: 0.05                 # every test's level (two-sided for better/worse), Holm-corrected over a comparison's n_EC values
   margin_ratio: 1.25          # "equivalent" (TOST) and "no worse" (non-inferiority): an error ratio within this factor
+
+report:
+  profile: default            # the profile's name in the results' provenance line (profiles/*.yaml set their own)

@@ -18,3 +18,5 @@ train_sim:
   val_textiles: 8
 train_real:
   seeds: [0, 1, 2, 3, 4, 5, 6, 7]  # two repetitions of the stitch split's 4 folds
+report:
+  profile: paper

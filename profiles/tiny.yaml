@@ -25,3 +25,5 @@ train_real:
   seeds: [0]
   stretch_seeds: [0]
   epochs: 100
+report:
+  profile: tiny

@@ -21,23 +21,15 @@ def test_readme_fits_in_150_lines_and_its_first_screen_says_what_to_type_and_whe
         assert needed in first_screen, needed
 
 
-def generated_paragraphs() -> list[str]:
-    """The README's paragraphs that the pipeline writes (and the tests below hold to the reports)."""
-    from elastic_context.reports import pulling, real
-
-    return [paragraph for paragraph in README.split("\n\n")
-            if paragraph.startswith((pulling.README_LEAD, real.README_LEAD))]
-
-
 def test_readme_states_no_number_a_run_produces():
     """Result-like numbers (an MSE, a ratio, a p-value, a measured duration) belong to reports/ and docs/,
-    except in the paragraphs the pipeline writes: a verdict there shows its test, and the tests below
-    keep them equal to the committed reports."""
+    except in the results at a glance, which the report stage writes (tests/test_glance.py holds it to
+    the reports' JSON)."""
+    from elastic_context.reports import glance
+
     result_like = re.compile(r"\d+\.\d+ ?(×|N²|N\^2|m²|s\b|min\b|%)|\d+(\.\d+)?× |p = \d|\d+(\.\d+)? ?(s|min) (on|for)")
-    text = README
-    for paragraph in generated_paragraphs():
-        text = text.replace(paragraph, "")
-    assert len(generated_paragraphs()) == 2
+    start, end = README.index(glance.BEGIN), README.index(glance.END)
+    text = README[:start] + README[end:]
     assert [m.group(0) for m in result_like.finditer(text)] == []
 
 
@@ -63,30 +55,6 @@ def test_docs_holds_only_guides_and_benchmarks_only_timing_scripts():
     scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
     assert scripts == {"cluster_scaling.py", "cluster_training.py", "epoch_loop.py", "gnn_throughput.py", "live_logging.py",
                        "pipeline_breakdown.py", "real_calibration_cost.py", "sim_throughput.py"}
-
-
-def test_the_readme_pulling_paragraph_is_the_one_the_committed_pull_report_chose():
-    """The pull stage writes the README's paragraph into reports/pull.md from its numbers; the README
-    carries it (wrapped) as it is, so a rerun that changes the verdict shows up here."""
-    from elastic_context.reports.pulling import README_LEAD
-
-    def paragraph(text: str) -> str:
-        start = text.index(README_LEAD)
-        return " ".join(text[start:].split("\n\n", 1)[0].split())
-
-    assert paragraph(README) == paragraph((ROOT / "reports/pull.md").read_text(encoding="utf-8"))
-
-
-def test_the_readme_real_textiles_paragraph_is_the_one_the_committed_report_chose():
-    """The report stage writes the README's real-textile paragraph into reports/real_nec.md from its
-    numbers (per n_EC: where ec_curve beats the cubic within its range and where not)."""
-    from elastic_context.reports.real import README_LEAD
-
-    def paragraph(text: str) -> str:
-        start = text.index(README_LEAD)
-        return " ".join(text[start:].split("\n\n", 1)[0].split())
-
-    assert paragraph(README) == paragraph((ROOT / "reports/real_nec.md").read_text(encoding="utf-8"))
 
 
 def test_every_study_is_a_folder_with_its_readme_script_and_an_index_line():

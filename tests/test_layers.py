@@ -16,7 +16,7 @@ LAYERS = (
     ("training and plots", {"training", "plots"}),
     ("data and simulation", {"data", "sim"}),
     ("models and foundations", {"models", "ec", "planning", "verdicts", "describe", "io", "config", "errors", "compute",
-                                "tracking", "mlflow_users", "cluster_tls", "team_tls"}),
+                                "tracking", "mlflow_users", "cluster_tls", "team_tls", "machine"}),
 )
 SIMULATOR = {"elastic_context/sim/scene.py", "elastic_context/sim/episode.py"}
 

@@ -142,7 +142,8 @@ def test_interrupted_repro_completes_and_reuses_only_sound_work(pipeline):
     summary = json.loads((repo / "data/sim/summary.json").read_text())
     assert summary["n_textiles"] == 4 and not summary["failures"]
     # the rerun after the first kill reused every episode that was finished when it was killed
-    assert set(facts["episodes_when_killed"]) <= {f"k{k:g}.h5" for k in summary["reused"]}
+    reused = json.loads((repo / "data/sim/timings.json").read_text())["reused"]
+    assert set(facts["episodes_when_killed"]) <= {f"k{k:g}.h5" for k in reused}
     assert temporaries(repo) == []
     assert UP_TO_DATE in sh(repo, "dvc", "status")
     # outputs only where the stages declare them: everything else git sees is unchanged
@@ -174,7 +175,11 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
                  "figures/sim_error_by_k.png", "figures/real_beyond_range.png",
                  "figures/fig3_sim_stress_strain.png", "figures/fig6a_real_force_profiles.png"):
         assert (repo / "reports" / name).stat().st_size > 500, name
-    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 7
+    # the results at a glance lead the page, with its three headline figures; then 8 figures of the reports
+    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 11
+    assert (repo / "reports/glance.md").read_text().startswith("**Run:** profile `tiny`")
+    assert {row["key"] for row in json.loads((repo / "reports/glance.json").read_text())["rows"]} >= {
+        "table1_force", "fig6b_no_ec", "pull_sim_rate", "pull_sim_efficiency"}
     pull = json.loads((repo / "reports/pull.json").read_text())
     assert set(pull["sim"]) == {"baseline", "ec1"} and all(0 <= plans["uncalibrated"]["violation_rate"] <= 1
                                                            for plans in pull["sim"].values())

@@ -62,7 +62,7 @@ def test_the_sentences_follow_the_numbers():
     assert "its efficiency reaches the 90 % efficiency bar (median 100 %" in text
     assert "Where ec1's plan fails: nowhere." in text
     # 3 textiles cannot tell which plans reach further: the sentence says so, and why
-    assert "whether ec1's plans reach further than baseline's is undecided" in text and "not decidable" in text
+    assert "whether ec1's plans reach further than baseline's is undecided" in text and "too few to decide" in text
     flipped = "\n".join(pull_report.sim_markdown({"ec1": bad, "baseline": good}, [0.05], 0.05, 0.9))
     assert "its violation rate exceeds 5 % (3 of 3 plans on 3 textiles" in flipped
     assert "its efficiency falls below the 90 % efficiency bar" in flipped
@@ -70,7 +70,7 @@ def test_the_sentences_follow_the_numbers():
     assert "Where ec1's plan fails: t0 (seed 0, 3.5 N); t1 (seed 1, 3.5 N); t2 (seed 2, 3.5 N)." in flipped
 
 
-def test_the_readme_paragraph_follows_the_numbers_in_words_only():
+def test_the_brief_follows_the_numbers_in_words_only_one_claim_a_sentence():
     small = [pull(i % 3, f"v{i}", 0.02 * (i + 1)) for i in range(19)]  # 19 pulls certify α = 5 %
     good = pulling.evaluate_model(each_seed(small), [pull(s, f"t{s}", 0.2) for s in range(3)], LIMITS, [0.05])
     bad = pulling.evaluate_model(each_seed([pull(i % 3, f"v{i}", 0.05) for i in range(19)]),
@@ -83,23 +83,21 @@ def test_the_readme_paragraph_follows_the_numbers_in_words_only():
                 "monotone cubic": {n: pulling.evaluate_model({}, [pull(0, "r", shortfall_cubic)], {"p50": one}, [],
                                                              guard=True) for n in (1, 5)}}
 
-    text = pull_report.readme_paragraph({"ec1": good, "baseline": bad}, real(0.0, 1.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
-    assert text.startswith("**Force-limited pulling** (beyond the paper, `docs/pulling.md`)")
-    assert "calibrated for its target violation rate" in text
-    assert "ec1's plans violate at a rate consistent with 5 %, at an efficiency that reaches its bar" in text
-    assert "whether ec1's plans reach further is undecided (signed-rank test on 3 textiles, p = 0.25)" in text
-    assert "(0 of 3 plans on 3 textiles, exact binomial p = 1, textile bootstrap; median efficiency 100 %" in text
-    assert ("On real textiles, planned without a margin, no textile-level test puts ec_curve's plans outside their "
-            "bar at any n_EC shown (violations n_EC = 1: 0 of 1, p = 1, n_EC = 5: 0 of 1, p = 1), and they are "
-            "undecided or behind against the monotone cubic's at every n_EC shown (signed-rank tests on 1 textiles, "
-            "Holm over n_EC; 1: p = 1, 5: p = 1).") in text
-    flipped = pull_report.readme_paragraph({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
-    assert "ec1's plans violate more often than 5 %, at an efficiency below its bar" in flipped
-    assert "baseline's calibrated margin is wider at no limit" in flipped
-    assert "tests put ec_curve's plans outside their bar at every n_EC shown" in flipped
+    lines = pull_report.brief({"ec1": good, "baseline": bad}, real(0.0, 1.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
+    assert lines[0] == ("- On unseen simulated textiles, ec1's calibrated plans let the force exceed its limit in 0 % of "
+                        "plans: that rate is consistent with 5 %, the target.")
+    assert lines[1] == "- Their median efficiency is 100 %: it reaches the 90 % efficiency bar."
+    # 3 textiles cannot tell which plans reach further: the sentence says so, with no p-value
+    assert lines[2].startswith("- baseline's calibrated margin is wider at no limit, and whether ec1's plans reach "
+                               "further than baseline's is undecided: 3 textiles: too few to decide")
+    assert "On unseen real textiles at n_EC = 5, ec_curve's plans exceed the limit in 0 % of plans" in "\n".join(lines)
+    assert not any("(p = " in line for line in lines)  # the tables carry the p-values
+    flipped = pull_report.brief({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
+    assert "100 % of plans: that rate exceeds 5 %, the target" in flipped[0]
+    assert flipped[1].endswith("it falls below the 90 % efficiency bar.")
     few = pulling.evaluate_model(each_seed(small[:15]), [pull(0, "t0", 0.2)], LIMITS, [0.05])
-    assert "the smallest violation rate its calibration pulls certify" in pull_report.readme_paragraph(
-        {"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
+    assert "cannot certify 5 %" in pull_report.brief({"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5],
+                                                     0.08, 0.85)[0]
 
 
 def test_the_range_guard_stops_a_plan_at_the_range_edge_and_says_so():

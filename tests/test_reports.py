@@ -64,10 +64,10 @@ def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path
     summary = sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     ec1_vs_baseline = summary["comparisons"]["ec1_vs_baseline"]
     # both seeds test k = 30 and 90: the unit is the textile, its MSE averaged over the two runs:
-    # ec1 1.0 and 0.625 against baseline 6.5 and 2.5; 2 textiles cannot decide anything (p ≥ 0.5)
+    # ec1 1.0 and 0.625 against baseline 6.5 and 2.5; 2 textiles cannot decide anything (p ≥ 0.5): not tested
     assert ec1_vs_baseline.n == 2 and ec1_vs_baseline.detail["wins"] == 2
     assert math.isclose(ec1_vs_baseline.effect, math.sqrt(1.0 / 6.5 * 0.625 / 2.5))
-    assert ec1_vs_baseline.p == 0.5 and ec1_vs_baseline.kind == "undecided"
+    assert ec1_vs_baseline.p is None and ec1_vs_baseline.too_few and ec1_vs_baseline.kind == "undecided"
     assert math.isclose(summary["ratios"]["baseline_over_ec1"], 4.5 / 0.8125)
     interval = summary["ratio_intervals"]["baseline_over_ec1"]
     assert math.isclose(interval["ratio"], 4.5 / 0.8125)
@@ -75,6 +75,8 @@ def test_table1_has_paired_comparisons_and_the_forecast_figure(metrics, tmp_path
     assert (tmp_path / "reports" / "figures" / "sim_error_by_k.png").stat().st_size > 5000
     table = (tmp_path / "reports" / "table1.md").read_text()
     assert "| ec1 vs baseline | force MSE | 2 | 2 |" in table and "figures/sim_forecasts.png" in table
+    assert "2 textiles: too few to decide (a signed-rank test on 2 cannot go below p = 0.5" in table
+    assert (tmp_path / "reports" / "figures" / "table1_ratios.png").stat().st_size > 5000
     assert (tmp_path / "reports" / "figures" / "sim_forecasts.png").stat().st_size > 5000
 
 
@@ -82,7 +84,7 @@ def test_declared_table1_metrics_are_the_few_scalars_with_stable_keys(metrics, t
     sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     declared = json.loads((tmp_path / "reports" / "table1.json").read_text())
     assert set(declared) == {"force_mse", "force_std", "graph_mse", "graph_std", "baseline_over_ec1",
-                             "baseline_over_ec1_rms"}
+                             "baseline_over_ec1_rms", "ec1_over_baseline_graph"}
     assert declared["force_mse"] == {"baseline": 4.5, "ec1": 0.8125}  # means over the 4 (seed, textile) pairs
     assert declared["graph_mse"] == {"baseline": 100.0, "ec1": 100.0}  # 1e-4 m² in mm²
     ratio = declared["baseline_over_ec1"]
@@ -137,12 +139,17 @@ def test_report_reads_exactly_the_runs_of_the_params(metrics, tmp_path):
 def test_index_html_is_self_contained(metrics, tmp_path):
     sim.write_report(metrics, metrics.parent / "forecasts", tmp_path / "reports", ["baseline", "ec1"], [0, 1], n_actions=33)
     extra = tmp_path / "reports" / "figures" / "sim_forecasts.png"
-    html.write_index(tmp_path / "reports" / "index.html", "Results", "intro *with* `code`",
-                     [tmp_path / "reports" / "table1.md"], [("a caption", extra)])
+    lead = tmp_path / "reports" / "lead.md"
+    lead.write_text("| claim | verdict |\n|---|---|\n| a | **reproduced** |\n")
+    html.write_index(tmp_path / "reports" / "index.html", "Results", "intro *with* `code`", lead,
+                     [("a headline", extra)], [tmp_path / "reports" / "table1.md"], [("a caption", extra)])
     page = (tmp_path / "reports" / "index.html").read_text()
-    # Table I, its ratio table, both unit readings and its paired comparisons; Fig. 5, the error-by-k figure and the extra one
-    assert page.count("<table>") == 4 and "<em>with</em>" in page and "<code>code</code>" in page
-    assert page.count('src="data:image/png;base64,') == 3
+    # the lead's table first, then its headline figure before the intro
+    assert page.index("<table>") < page.index("a headline") < page.index("<em>with</em>")
+    # the lead, then Table I, its ratio table, both unit readings and its paired comparisons
+    assert page.count("<table>") == 5 and "<code>code</code>" in page
+    # the headline; the ratios, Fig. 5 and the error-by-k figures; the extra one
+    assert page.count('src="data:image/png;base64,') == 5
     assert 'src="figures' not in page and "http" not in page.split("<body>")[1]
 
 
@@ -176,15 +183,16 @@ def _summary(oracle="equivalent", graph="equivalent", extremes="worse", baseline
             "ratio_intervals": {"baseline_over_ec1": interval((9.0, 6.0, 14.0)), "ec1_over_oracle": interval((0.9, 0.7, 1.1))},
             "comparisons": {"ec1_vs_baseline": _verdict(baseline), "ec1_vs_oracle": _verdict(oracle, p=0.4)},
             "graph_comparisons": {"ec1_vs_baseline": _verdict(graph), "ec1_vs_oracle": _verdict("equivalent")},
-            "paper_ratios": {"ec1_over_oracle": 1.30},
+            "paper_ratios": {"baseline_over_ec1": 11.78, "ec1_over_oracle": 1.30}, "margin": 1.25,
             "baseline_error_by_k": {"outer_over_inner": 3.0, "outer_mean": 0.9, "inner_mean": 0.3,
                                     "verdict": Verdict(extremes, "Mann–Whitney U, two-sided, 8 vs 12", 20, 0.01, 0.05)}}
 
 
 def test_each_conclusion_of_table1_is_the_verdict_of_its_test():
     supported = "\n".join(sim.reading(_summary()))
-    assert "ec1's error is lower than baseline's (signed-rank, two-sided on 20 textiles, p = 0.0001)" in supported
-    assert ("ec1's and the oracle's errors are equivalent within 1.25× (signed-rank, two-sided on 20 textiles, p = 0.4): "
+    assert "Each comparison: the exact two-sided signed-rank test on the 20 test textiles" in supported
+    assert "ec1's error is lower than baseline's (p = 0.0001); ec1 wins on 20 of 20 textiles." in supported
+    assert ("ec1's and the oracle's errors are equivalent within 1.25× (p = 0.4): "
             "one EC value, measured by stretching the textile, tells the model as much as the true stiffness does") in supported
     assert "the variants move the cloth alike; what EC changes is the force" in supported
     assert "it forecasts one average textile" in supported
@@ -211,8 +219,8 @@ def test_protocol_facts_come_from_the_params_not_from_literals(metrics, tmp_path
         assert not [name for name, text in sources.items() if known in text], known
 
 
-def test_the_real_sentences_and_the_readme_paragraph_are_the_verdicts_of_per_textile_tests():
-    from elastic_context.reports.real import beyond_sentence, readme_paragraph, within_sentence
+def test_the_real_sentences_are_the_verdicts_of_per_textile_tests():
+    from elastic_context.reports.real import beyond_sentence, fig6b_sentence, within_sentence
     from elastic_context.verdicts import compare_family, no_worse
 
     def scores(values):
@@ -228,15 +236,14 @@ def test_the_real_sentences_and_the_readme_paragraph_are_the_verdicts_of_per_tex
     summary = {"models": ["ec_curve"], "margin": 1.25, "families": {"ec_curve/within_vs_pchip_reference": family},
                "beyond": {"ec_curve": {}}}
     sentence = within_sentence("ec_curve", summary)
-    assert sentence.startswith("EC curve within its training range beats the monotone cubic at n_EC = 1 (1: p = 3.1e-05); "
-                               "is undecided against the monotone cubic at n_EC = 2 (2: p = ")
-    assert "on 16 textiles" in sentence
+    assert sentence == ("EC curve within its training range beats the monotone cubic at n_EC = 1; is undecided "
+                        "against the monotone cubic at n_EC = 2 (16 textiles; p-values in the table).")
     assert "nothing is said about it there" in beyond_sentence("ec_curve", summary)
     four = {n: no_worse(scores([0.6, 1.8, 0.9, 1.5]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
     stretch = {**summary, "beyond": {"ec_curve": four}}
-    assert "is undecided against it at n_EC = 1 and 2" in beyond_sentence("ec_curve", stretch)
-    assert "4 textiles: a signed-rank test cannot go below p = 0.12, above 0.025: not decidable" in beyond_sentence(
-        "ec_curve", stretch)
+    assert beyond_sentence("ec_curve", stretch) == (
+        "EC curve beyond its training range, against the monotone cubic: 4 textiles: too few to decide (a signed-rank "
+        "test on 4 cannot go below p = 0.12; 7 could decide it).")
     spread8 = {n: no_worse(scores([0.6, 1.8, 0.9, 1.5] * 2), scores([1.0] * 8), 0.025, 1.25) for n in (1, 2)}
     assert "not shown to be within 1.25× on 8 textiles" in beyond_sentence("ec_curve", {**summary, "beyond": {"ec_curve": spread8}})
     tight = {n: no_worse(scores([1.0, 1.01, 0.99, 1.0] * 2), scores([1.0] * 8), 0.025, 1.25) for n in (1, 2)}
@@ -244,12 +251,13 @@ def test_the_real_sentences_and_the_readme_paragraph_are_the_verdicts_of_per_tex
         "ec_curve", {**summary, "beyond": {"ec_curve": tight}})
     # the same tight ratios on 4 textiles: a t-test would pass, but 4 textiles decide nothing at 0.025
     four_tight = {n: no_worse(scores([1.0, 1.01, 0.99, 1.0]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
-    assert "4 textiles: a signed-rank test cannot go below p = 0.12" in beyond_sentence(
-        "ec_curve", {**summary, "beyond": {"ec_curve": four_tight}})
-    text = readme_paragraph({"stitch": summary, "stretch": stretch})
-    assert text.startswith("**Real textiles** (paper Fig. 6b, `reports/real_nec.md`): within its training range, "
-                           "against the monotone cubic through the same EC points, `ec_curve`'s force forecasts of "
-                           "unseen textiles are on the stitch split (16 textiles) better at n_EC = 1 (p = 3.1e-05), "
-                           "undecided at n_EC = 2 (p = ")
-    assert ("on the stretch split (16 textiles) better at n_EC = 1 (p = 3.1e-05), undecided at n_EC = 2 (p = 0.089); "
-            "past its training range undecided against the cubic (4 textiles with such frames") in text
+    assert "4 textiles: too few to decide" in beyond_sentence("ec_curve", {**summary, "beyond": {"ec_curve": four_tight}})
+    # Fig. 6b in words: a larger EC that beats n_EC = 1 everywhere reproduces it, one that never does does not
+    larger = {"models": ["mlp", "ec_curve"], "families": {
+        "ec_curve/vs_nec1": {"verdicts": compare_family({2: better, 3: better}, 0.05, 1.25)},
+        "mlp/vs_nec1": {"verdicts": compare_family({2: mixed, 3: mixed}, 0.05, 1.25)}}}
+    assert fig6b_sentence(larger, "ec_curve") == ("`ec_curve` reproduces Fig. 6b: on 16 unseen textiles it beats "
+                                                  "n_EC = 1 at every n_EC from 2 to 3.")
+    assert fig6b_sentence(larger, "mlp") == ("The paper's MLP does not reproduce Fig. 6b here: on 16 unseen textiles "
+                                             "it beats n_EC = 1 at no n_EC above 1.")
+

@@ -8,7 +8,7 @@ import pytest
 from elastic_context.config import SimulateConfig
 from elastic_context.errors import SimulationError
 from elastic_context.sim import mesh, storage
-from elastic_context.sim.dataset import config_hash, episode_config, simulate_all, summarize
+from elastic_context.sim.dataset import config_hash, episode_config, simulate_all, summarize, timings
 from elastic_context.sim.episode import context_stretch, simulate_textile
 
 
@@ -89,18 +89,24 @@ def test_simulate_all_reuses_matching_episodes_and_reports_failures(tmp_path, ti
     impossible = dataclasses.replace(TINY, sigma_max_pa=1e9)  # can never be reached: every new k fails
     run = simulate_all([20.0], TINY, tmp_path, workers=1)
     assert run.reused == [20.0] and not run.failures and not storage.episode_path(tmp_path, 999.0).exists()
+    assert timings(run) == {"simulated": [], "reused": [20.0], "wall_s_total": 0.0}
     run = simulate_all([20.0], impossible, tmp_path, workers=1)
     assert list(run.failures) == [20.0] and "k=20" in run.failures[20.0]
     summary = summarize(run)
     assert summary["failures"][0]["k"] == 20.0
+    # the clock goes to the timings alone: the summary holds what the physics gave
+    assert [t["k"] for t in timings(run)["simulated"]] == [20.0] and "wall_s" not in str(summary)
 
 
-def test_same_params_give_identical_episodes(tiny_episodes):
-    again = simulate_textile(60.0, TINY)
+def test_same_params_give_identical_episodes_and_identical_file_bytes(tmp_path, tiny_episodes):
     first = tiny_episodes[60.0]
+    storage.write_episode(tmp_path / "first.h5", first, TINY, config_hash(TINY))
+    again = simulate_textile(60.0, TINY)  # a second simulation, seconds later: no clock reaches the file
     np.testing.assert_array_equal(again.positions, first.positions)
     np.testing.assert_array_equal(again.force, first.force)
     np.testing.assert_array_equal(again.ec[5], first.ec[5])
+    storage.write_episode(tmp_path / "again.h5", again, TINY, config_hash(TINY))
+    assert (tmp_path / "again.h5").read_bytes() == (tmp_path / "first.h5").read_bytes()
 
 
 def test_a_failing_textile_is_reported_with_its_k_and_the_others_are_kept(tmp_path, tiny_episodes):

@@ -36,7 +36,7 @@ def fake_episode(k: float, steps: int = 33) -> Episode:
     return Episode(k=k, stretch_strain=strain, stretch_stress=stress, stretch_force_raw=stress * 0.18e-3,
                    ec={1: np.array([300 * k]), 2: np.array([300 * k] * 2), 5: np.array([300 * k] * 5)},
                    positions=positions, actions=np.diff(positions[:, mesh.coarse_grasped_nodes(25, GRID)[0]].mean(1), axis=0),
-                   force_vectors=np.zeros((steps + 1, 2, 3)), force=force, steps=100, wall_s=1.0)
+                   force_vectors=np.zeros((steps + 1, 2, 3)), force=force, steps=100)
 
 
 def train(tmp_path, episodes, variants=("ec1",), root=None, **settings) -> dict:

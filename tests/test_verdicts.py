@@ -31,14 +31,16 @@ def test_a_consistent_difference_on_every_textile_is_better_and_its_p_is_the_exa
     assert v.compare(b, a, alpha=0.05).kind == v.WORSE
 
 
-def test_few_textiles_under_holm_are_not_decidable_and_the_verdict_says_how_many_would_be():
+def test_few_textiles_under_holm_are_not_tested_and_the_verdict_says_how_many_would_decide():
     # 7 textiles: the smallest p is 2/128 = 0.0156; Holm over 5 n_EC holds the first to 0.01
     pair = (textiles([1.0] * 7), textiles([2.0, 3.0, 1.5, 4.0, 2.5, 1.2, 5.0]))
     family = v.compare_family({n: pair for n in range(1, 6)}, alpha=0.05)
-    assert all(verdict.kind == v.UNDECIDED for verdict in family.values())
-    assert family[1].why_undecided().startswith("7 textiles: a signed-rank test cannot go below p = 0.016")
-    assert "at least 8 textiles" in family[1].why_undecided()
+    assert all(verdict.kind == v.UNDECIDED and verdict.too_few and verdict.p is None for verdict in family.values())
+    assert family[1].why_undecided() == ("7 textiles: too few to decide (a signed-rank test on 7 cannot go below "
+                                         "p = 0.016; 8 could decide it)")
     assert v.smallest_p(4) == 0.125 and v.textiles_needed(0.05) == 6
+    # the same textiles alone reach α = 0.05: tested, and decided
+    assert v.compare(*pair, alpha=0.05).kind == v.BETTER
 
 
 def test_holm_steps_down_and_stops_at_the_first_failure():
@@ -123,10 +125,56 @@ def test_per_textile_averages_the_runs_that_tested_a_textile():
     assert v.per_textile([("a", 1.0), ("b", 4.0), ("a", 3.0)]) == {"a": 2.0, "b": 4.0}
 
 
-def test_the_family_sentence_states_each_verdict_with_its_test_n_and_p():
+def test_the_family_sentence_states_each_verdict_once_and_leaves_the_p_values_to_the_table():
     better = (textiles([1.0] * 16), textiles([2.0 + 0.1 * i for i in range(16)]))
     open_ = (textiles([1.0] * 16), textiles([0.5, 2.0] * 8))
     sentence = v.family_sentence("EC curve", v.compare_family({1: better, 2: open_}, 0.05), "the cubic")
-    assert sentence.startswith("EC curve beats the cubic at n_EC = 1 (1: p = 3.1e-05); is undecided against the "
-                               "cubic at n_EC = 2 (2: p = ")
-    assert "signed-rank, two-sided, Holm over 2 on 16 textiles" in sentence
+    assert sentence == ("EC curve beats the cubic at n_EC = 1; is undecided against the cubic at n_EC = 2 "
+                        "(16 textiles; p-values in the table).")
+    few = (textiles([1.0] * 4), textiles([2.0, 3.0, 1.5, 4.0]))
+    assert v.family_sentence("EC curve", v.compare_family({1: few}, 0.05), "the cubic") == (
+        "EC curve against the cubic: 4 textiles: too few to decide (a signed-rank test on 4 cannot go below p = 0.12; "
+        "6 could decide it).")
+
+
+# The words of the results at a glance: one comparison each way, none, and too few textiles.
+SHIFTS = [0.55, 0.6, 0.5, 0.7, 0.45, 0.65, 0.52, 0.58, 0.62, 0.48, 0.57, 0.66, 0.53, 0.61, 0.59, 0.5]
+
+
+def test_a_claim_confirmed_by_its_test_is_reproduced():
+    lower = v.compare(textiles(SHIFTS), textiles([1.0] * 16), 0.05, 1.25)
+    assert lower.kind == v.BETTER and v.claim_word(lower, v.LOWER) == v.REPRODUCED
+    assert v.claim_word(v.compare(textiles([1.0] * 16), textiles(SHIFTS), 0.05, 1.25), v.HIGHER) == v.REPRODUCED
+
+
+def test_no_difference_found_is_not_reproduced():
+    # a's error 2× b's on half the textiles and half of it on the others: no difference, no equivalence
+    none = v.compare(textiles([2.0, 0.5] * 8), textiles([1.0] * 16), 0.05, 1.25)
+    assert none.kind == v.UNDECIDED and not none.too_few and v.claim_word(none, v.LOWER) == v.NOT_REPRODUCED
+    alike = v.compare(textiles([1.0 + 0.01 * (-1) ** i for i in range(16)]), textiles([1.0] * 16), 0.05, 1.25)
+    assert alike.kind == v.EQUIVALENT and v.claim_word(alike, v.LOWER) == v.NOT_REPRODUCED
+    assert v.claim_word(alike, v.ALIKE) == v.REPRODUCED and v.claim_word(none, v.ALIKE) == v.UNDECIDED
+
+
+def test_a_difference_decided_the_other_way_contradicts_the_claim():
+    worse = v.compare(textiles([1 / x for x in SHIFTS]), textiles([1.0] * 16), 0.05, 1.25)
+    assert worse.kind == v.WORSE and v.claim_word(worse, v.LOWER) == v.CONTRADICTED
+    assert v.claim_word(worse, v.ALIKE) == v.CONTRADICTED
+    assert v.family_word({2: worse, 3: v.compare(textiles(SHIFTS), textiles([1.0] * 16), 0.05)}, v.LOWER) == v.CONTRADICTED
+
+
+def test_two_textiles_are_too_few_to_decide_and_carry_no_p_value():
+    two = v.compare(textiles([0.5, 0.6]), textiles([1.0, 1.0]), 0.05, 1.25)
+    assert two.too_few and two.p is None and v.claim_word(two, v.LOWER) == v.UNDECIDED
+    assert two.why_undecided().startswith("2 textiles: too few to decide (a signed-rank test on 2 cannot go below p = 0.5")
+    assert v.family_word({1: two}, v.LOWER) == v.UNDECIDED
+    assert v.no_worse(textiles([0.5, 0.6]), textiles([1.0, 1.0]), 0.05, 1.25).p is None
+
+
+def test_a_rate_is_reproduced_only_when_shown_below_its_target():
+    assert v.rate_word(v.violation_rate(rows({f"t{i}": (0, 10) for i in range(20)}), 0.05, 0.05)) == v.REPRODUCED
+    consistent = v.violation_rate(rows({f"t{i}": (1 if i < 4 else 0, 5) for i in range(20)}), 0.05, 0.05)
+    assert consistent.kind == v.CONSISTENT and not consistent.below and v.rate_word(consistent) == v.UNDECIDED
+    exceeds = v.violation_rate(rows({f"t{i}": (1 if i < 14 else 0, 5) for i in range(20)}), 0.05, 0.05)
+    assert v.rate_word(exceeds) == v.CONTRADICTED
+    assert v.efficiency_word(v.median_efficiency([(f"t{i // 5}", 0.5) for i in range(100)], 0.9)) == v.CONTRADICTED

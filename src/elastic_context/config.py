@@ -219,6 +219,12 @@ class VerdictsConfig(Section):
     margin_ratio: Annotated[float, Strict(), Field(gt=1.0)] = 1.25  # "equivalent" / "no worse": an error ratio within this factor
 
 
+class ReportConfig(Section):
+    """`report:` — what the reports say of the run itself."""
+
+    profile: Text = DEFAULT_PROFILE  # the profile's name, in the results' provenance line (each profile sets its own)
+
+
 class Params(Section):
     real: RealConfig = Field(default_factory=RealConfig)
     train_real: TrainRealConfig = Field(default_factory=TrainRealConfig)
@@ -226,6 +232,7 @@ class Params(Section):
     train_sim: TrainSimConfig = Field(default_factory=TrainSimConfig)
     pull: PullConfig = Field(default_factory=PullConfig)
     verdicts: VerdictsConfig = Field(default_factory=VerdictsConfig)
+    report: ReportConfig = Field(default_factory=ReportConfig)
 
     @field_validator("real", "train_real", "simulate", "train_sim", "pull", "verdicts", mode="before")
     @classmethod

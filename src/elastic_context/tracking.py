@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from elastic_context import machine
 from elastic_context.errors import TrackingError
 
 
@@ -96,7 +97,8 @@ def package_versions() -> dict[str, str]:
 
 def provenance_tags() -> dict[str, str]:
     """Tags that trace a run to its code, package versions and DVC experiment."""
-    tags = {"git_commit": git_commit(), **package_versions()}
+    tags = {"git_commit": git_commit(), "cpu": machine.cpu_name(), "cpu_instruction_set": machine.instruction_set(),
+            **package_versions()}
     for variable, tag in (("DVC_EXP_NAME", "dvc_exp_name"), ("DVC_EXP_BASELINE_REV", "dvc_exp_baseline_rev")):
         if os.environ.get(variable):
             tags[tag] = os.environ[variable]

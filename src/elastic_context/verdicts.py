@@ -19,7 +19,15 @@ The convention (docs/statistics.md says it once for readers):
   a normality assumption never settles what the textiles cannot.
 - Rates against a bar: a violation rate *exceeds* α only when the exact one-sided binomial test
   (plans as trials) and a bootstrap that resamples textiles (plans of one textile share it) both put
-  it above α; otherwise it is *consistent with* α, shown with its Clopper–Pearson interval.
+  it above α; otherwise it is *consistent with* α, shown with its Clopper–Pearson interval. It is
+  shown *below* α only when both put it under α (the one-sided binomial test the other way, and the
+  bootstrap's upper bound).
+- Too few textiles: a family whose textiles cannot reach Holm's first level (the signed-rank floor
+  2/2ⁿ above α/m) is not tested at all: its verdicts are undecided, carry no p-value and say so.
+- The words of a claim (the results at a glance, README.md): *reproduced* (the claim's direction,
+  confirmed by its test), *not reproduced* (no difference found, or equivalence, where the claim is a
+  difference), *contradicted* (a decided difference against the claim), *undecided* (too few
+  textiles to decide, or, for a claim of equivalence or of a rate, neither side shown).
 """
 
 from __future__ import annotations
@@ -32,6 +40,8 @@ from scipy import stats
 
 BETTER, WORSE, EQUIVALENT, NO_WORSE, UNDECIDED = "better", "worse", "equivalent", "no worse", "undecided"
 EXCEEDS, CONSISTENT = "exceeds", "consistent"
+REPRODUCED, NOT_REPRODUCED, CONTRADICTED = "reproduced", "not reproduced", "contradicted"  # and UNDECIDED
+LOWER, HIGHER, ALIKE = "lower", "higher", "alike"  # what a claim says of a's error against b's
 BOOTSTRAP_SEED = 0
 
 
@@ -59,16 +69,20 @@ class Verdict:
                                                        and self.threshold < self.detail.get("alpha", 1) else ""))
         return "(" + ", ".join(parts) + ")"
 
+    @property
+    def too_few(self) -> bool:
+        """Whether the test was not run: too few textiles to decide anything at its level."""
+        return bool(self.detail.get("too_few"))
+
     def why_undecided(self) -> str:
         """What was measured and what could decide it, for an undecided verdict."""
         floor = smallest_p(self.n)
+        if self.too_few or (self.threshold and floor > self.threshold):
+            level = self.detail.get("first_level") or self.threshold
+            return (f"{self.n} textile{'s' * (self.n != 1)}: too few to decide (a signed-rank test on {self.n} cannot "
+                    f"go below p = {format_p(floor)}; {textiles_needed(level)} could decide it)")
         if self.threshold == 0:
-            return (f"p = {format_p(self.p)} on {self.n} textiles, not tested: Holm's step-down stopped at a "
-                    "smaller p of its family")
-        if self.threshold is not None and floor > self.threshold:
-            return (f"{self.n} textiles: a signed-rank test cannot go below p = {format_p(floor)}, above "
-                    f"{format_p(self.threshold)}: not decidable; at least {textiles_needed(self.threshold)} textiles "
-                    "could decide it")
+            return f"not tested on {self.n} textiles: Holm's step-down stopped at a smaller p of its family"
         if self.test.startswith("non-inferiority"):
             return (f"not shown to be within {self.detail['margin']:g}× on {self.n} textiles: more test textiles "
                     "would decide it")
@@ -138,15 +152,20 @@ def compare_family(pairs: dict, alpha: float, margin: float | None = None, log: 
     difference and a margin (a ratio > 1) is given, equivalent by TOST; else undecided."""
     differences = {key: _differences(a, b, log) for key, (a, b) in pairs.items()}
     test = "signed-rank, two-sided" + (f", Holm over {len(pairs)}" if len(pairs) > 1 else "")
-    p_diff = {key: _signed_rank(d, "two-sided") for key, d in differences.items()}
+    first_level = alpha / max(len(pairs), 1)  # Holm's first step: nothing passes where the floor is above it
+    too_few = {key: not decidable(int(d.size), first_level) for key, d in differences.items()}
+    p_diff = {key: None if too_few[key] else _signed_rank(d, "two-sided") for key, d in differences.items()}
     levels = dict(zip(p_diff, holm_thresholds(list(p_diff.values()), alpha)))
     verdicts = {}
     for key, d in differences.items():
         effect = (float(np.exp(d.mean())) if log else float(d.mean())) if d.size else None
         p = p_diff[key]
         wins = int(np.sum(d < 0)) if log else int(np.sum(d > 0))  # the first's: lower error, or more efficiency
-        detail = {"alpha": alpha, "margin": margin, "nonzero": int(np.sum(d != 0)), "wins": wins}
-        if p is not None and p <= levels[key]:
+        detail = {"alpha": alpha, "margin": margin, "nonzero": int(np.sum(d != 0)), "wins": wins,
+                  "first_level": first_level, "too_few": too_few[key]}
+        if too_few[key]:
+            verdicts[key] = Verdict(UNDECIDED, test, int(d.size), None, None, effect, detail)
+        elif p is not None and p <= levels[key]:
             kind = BETTER if d.mean() < 0 else WORSE
             if not log:  # differences of a quantity where more is better (efficiency)
                 kind = BETTER if d.mean() > 0 else WORSE
@@ -155,7 +174,7 @@ def compare_family(pairs: dict, alpha: float, margin: float | None = None, log: 
             verdicts[key] = Verdict(UNDECIDED, test, int(d.size), p, levels[key], effect, detail)
     if margin is None or not log:
         return verdicts
-    undecided = [key for key, v in verdicts.items() if not v.decided]
+    undecided = [key for key, v in verdicts.items() if not v.decided and not v.too_few]
     p_tost = {key: tost_p(differences[key], margin) for key in undecided}
     tost_levels = dict(zip(p_tost, holm_thresholds(list(p_tost.values()), alpha)))
     for key, p in p_tost.items():
@@ -188,12 +207,13 @@ def no_worse(a: dict[str, float], b: dict[str, float], alpha: float, margin: flo
     """Non-inferiority of a's error against b's: the one-sided t-test that the mean per-textile log
     ratio log(a/b) lies below log(margin); undecided otherwise."""
     d = _differences(a, b, True)
+    too_few = not decidable(int(d.size), alpha)
     p = (float(stats.ttest_1samp(d, math.log(margin), alternative="less").pvalue)
-         if d.size > 1 and np.ptp(d) > 0 else None)
+         if d.size > 1 and np.ptp(d) > 0 and not too_few else None)
     effect = float(np.exp(d.mean())) if d.size else None
-    kind = NO_WORSE if p is not None and p <= alpha and decidable(int(d.size), alpha) else UNDECIDED
-    return Verdict(kind, f"non-inferiority t-test within {margin:g}×", int(d.size), p, alpha, effect,
-                   {"alpha": alpha, "margin": margin})
+    kind = NO_WORSE if p is not None and p <= alpha else UNDECIDED
+    return Verdict(kind, f"non-inferiority t-test within {margin:g}×", int(d.size), p, None if too_few else alpha,
+                   effect, {"alpha": alpha, "margin": margin, "first_level": alpha, "too_few": too_few})
 
 
 @dataclass(frozen=True)
@@ -210,6 +230,13 @@ class RateVerdict:
     cluster_low: float | None  # the textile bootstrap's one-sided lower bound (level 1 − alpha)
     worst_textile: tuple[str, int] | None  # the textile with the most violations, and how many
     alpha: float  # the level both tests are held to
+    p_below: float  # the exact one-sided binomial p that the rate is below the target
+    cluster_high: float | None  # the textile bootstrap's one-sided upper bound (level 1 − alpha)
+
+    @property
+    def below(self) -> bool:
+        """Shown below the target: the binomial test and the textile bootstrap both put it under."""
+        return self.p_below <= self.alpha and (self.cluster_high is None or self.cluster_high < self.target)
 
     def evidence(self) -> str:
         low, high = self.clopper_pearson
@@ -248,17 +275,19 @@ def violation_rate(rows, target: float, alpha: float, resamples: int = 2000) -> 
     plans = sum(len(v) for v in by_textile.values())
     violations = sum(sum(v) for v in by_textile.values())
     binomial = stats.binomtest(violations, plans, target, alternative="greater")
+    p_below = float(stats.binomtest(violations, plans, target, alternative="less").pvalue)
     interval = stats.binomtest(violations, plans, target).proportion_ci(confidence_level=0.95, method="exact")
     clusters = [np.asarray(v, dtype=float) for v in by_textile.values()]
-    cluster_low = None
+    cluster_low = cluster_high = None
     if len(clusters) > 1 and 0 < violations < plans:
         pooled = lambda chosen: float(sum(c.sum() for c in chosen) / sum(c.size for c in chosen))  # noqa: E731
         cluster_low = float(_cluster_bootstrap(pooled, clusters, resamples, 1 - alpha, "greater").low)
+        cluster_high = float(_cluster_bootstrap(pooled, clusters, resamples, 1 - alpha, "less").high)
     exceeds = binomial.pvalue <= alpha and (cluster_low is None or cluster_low > target)
     worst = max(by_textile.items(), key=lambda item: sum(item[1]), default=None)
     return RateVerdict(EXCEEDS if exceeds else CONSISTENT, target, violations, plans, len(by_textile),
                        float(binomial.pvalue), (float(interval.low), float(interval.high)), cluster_low,
-                       None if worst is None else (worst[0], int(sum(worst[1]))), alpha)
+                       None if worst is None else (worst[0], int(sum(worst[1]))), alpha, p_below, cluster_high)
 
 
 @dataclass(frozen=True)
@@ -306,25 +335,64 @@ def n_ec_list(values) -> str:
 
 
 def family_sentence(subject: str, verdicts: dict[int, Verdict], against: str) -> str:
-    """`subject` against `against` at every n_EC of a family, grouped by verdict, each n_EC with its
-    p-value; the test and the number of textiles said once."""
+    """`subject` against `against` at every n_EC of a family, grouped by verdict; the test and the
+    number of textiles said once, and the p-values left to the table beside it."""
     groups: dict[str, list[int]] = {}
     for n_ec, verdict in sorted(verdicts.items()):
         groups.setdefault(verdict.kind, []).append(n_ec)
     any_verdict = next(iter(verdicts.values()))
+    if all(v.too_few for v in verdicts.values()):
+        return f"{subject} against {against}: {any_verdict.why_undecided()}."
     words = {BETTER: f"beats {against}", WORSE: f"is worse than {against}",
              EQUIVALENT: f"is equivalent to {against} within {any_verdict.detail.get('margin') or 0:g}×",
              UNDECIDED: f"is undecided against {against}"}
-    clauses = []
-    for kind in (BETTER, WORSE, EQUIVALENT, UNDECIDED):
-        if kind in groups:
-            ps = ", ".join(f"{n}: p = {format_p(verdicts[n].p)}" for n in groups[kind])
-            clauses.append(f"{words[kind]} at {n_ec_list(groups[kind])} ({ps})")
-    n = any_verdict.n
-    tail = f" — {any_verdict.test} on {n} textiles"
-    if UNDECIDED in groups:
-        tail += "; undecided: " + verdicts[groups[UNDECIDED][0]].why_undecided()
-    return f"{subject} " + "; ".join(clauses) + tail + "."
+    clauses = [f"{words[kind]} at {n_ec_list(groups[kind])}" for kind in (BETTER, WORSE, EQUIVALENT, UNDECIDED)
+               if kind in groups]
+    return f"{subject} " + "; ".join(clauses) + f" ({any_verdict.n} textiles; p-values in the table)."
+
+
+def claim_word(verdict: Verdict, claim: str) -> str:
+    """The word of one comparison of a against b for a claim that a's error is LOWER or HIGHER than
+    b's, or ALIKE (within the margin): see the module's convention."""
+    if verdict.too_few:
+        return UNDECIDED
+    if claim == ALIKE:
+        return {EQUIVALENT: REPRODUCED, BETTER: CONTRADICTED, WORSE: CONTRADICTED}.get(verdict.kind, UNDECIDED)
+    confirming, opposing = (BETTER, WORSE) if claim == LOWER else (WORSE, BETTER)
+    return {confirming: REPRODUCED, opposing: CONTRADICTED}.get(verdict.kind, NOT_REPRODUCED)
+
+
+def family_word(verdicts: dict[int, Verdict], claim: str) -> str:
+    """One word for a claim made at every n_EC of a family: reproduced only where each n_EC confirms
+    it, contradicted where any opposes it, undecided where any has too few textiles."""
+    words = [claim_word(verdict, claim) for verdict in verdicts.values()]
+    if CONTRADICTED in words:
+        return CONTRADICTED
+    if words and all(word == REPRODUCED for word in words):
+        return REPRODUCED
+    return UNDECIDED if UNDECIDED in words else NOT_REPRODUCED
+
+
+def rate_word(rate: RateVerdict) -> str:
+    """The claim that the plans violate at most the target rate."""
+    return CONTRADICTED if rate.kind == EXCEEDS else REPRODUCED if rate.below else UNDECIDED
+
+
+def efficiency_word(efficiency: EfficiencyVerdict) -> str:
+    """The claim that the median efficiency reaches its bar."""
+    return {"meets": REPRODUCED, "below": CONTRADICTED}.get(efficiency.kind, UNDECIDED)
+
+
+def geometric_ratio_interval(a: dict[str, float], b: dict[str, float], confidence: float = 0.95,
+                             resamples: int = 2000) -> tuple[float, float, float]:
+    """The geometric-mean ratio a/b over the textiles both have, and its percentile-bootstrap interval
+    resampling textiles."""
+    d = _differences(a, b, True)
+    effect = float(np.exp(d.mean()))
+    if d.size < 2 or np.ptp(d) == 0:
+        return effect, effect, effect
+    ci = _cluster_bootstrap(lambda chosen: float(np.mean(chosen)), list(d), resamples, confidence, "two-sided")
+    return effect, float(np.exp(ci.low)), float(np.exp(ci.high))
 
 
 def as_json(value):

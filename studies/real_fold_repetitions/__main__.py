@@ -50,12 +50,14 @@ def compare(first: dict, second: dict) -> tuple[list[str], dict[str, int]]:
 
 
 def pull_paragraph(path: Path) -> str:
-    """The real-textile sentence of a pull report's README paragraph ("—" where there is none)."""
+    """The real-textile sentences of a pull report's brief ("—" where there are none)."""
     if not path.is_file():
         return "—"
-    text = path.read_text(encoding="utf-8")
-    start = text.find("On real textiles")
-    return text[start:].split("\n", 1)[0] if start >= 0 else "—"
+    lines = path.read_text(encoding="utf-8").splitlines()
+    real = [line.removeprefix("- ") for index, line in enumerate(lines)
+            if line.startswith("- On unseen real textiles") or (line.startswith("- Their median efficiency there")
+                                                               and index > 0)]
+    return " ".join(real) or "—"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,9 +10,11 @@ from elastic_context.plots.figure import plt, save_figure
 MARKERS = "osD^vP*X"
 
 
-def plot_violation_efficiency(path: str | Path, panels: dict[str, dict[str, dict]], labels: dict[str, str]) -> None:
-    """`panels`: {title: {model: {plan: {violation_rate, efficiency}}}}; `labels`: plan → legend text.
-    The dotted line marks 5 % of plans violated."""
+def plot_violation_efficiency(path: str | Path, panels: dict[str, dict[str, dict]], labels: dict[str, str],
+                              targets: dict[str, tuple[float, float]]) -> None:
+    """`panels`: {title: {model: {plan: {violation_rate, efficiency}}}}; `labels`: plan → legend text;
+    `targets`: {title: (target violation rate, efficiency bar)}, drawn as dotted lines: a plan that
+    holds both lies left of the vertical one and above the horizontal one."""
     fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.2), squeeze=False)
     for axis, (title, models) in zip(axes[0], panels.items()):
         plans = list(dict.fromkeys(plan for by_plan in models.values() for plan in by_plan))
@@ -25,7 +27,11 @@ def plot_violation_efficiency(path: str | Path, panels: dict[str, dict[str, dict
                    for c, m in zip(colours, models)]
         handles += [plt.Line2D([], [], color="black", marker=MARKERS[i % len(MARKERS)], linestyle="", markerfacecolor="none",
                                label=labels.get(plan, plan)) for i, plan in enumerate(plans)]
-        axis.axvline(5, color="grey", linestyle=":", linewidth=1)
+        rate, efficiency = targets[title]
+        axis.axvline(100 * rate, color="grey", linestyle=":", linewidth=1)
+        axis.axhline(100 * efficiency, color="grey", linestyle=":", linewidth=1)
+        handles.append(plt.Line2D([], [], color="grey", linestyle=":",
+                                  label=f"targets: ≤ {100 * rate:g} % violated, ≥ {100 * efficiency:g} % efficiency"))
         axis.set(xlabel="violation rate [% of plans]", ylabel="median efficiency a*/a_opt [%]", title=title, ylim=(-5, 105))
         axis.legend(handles=handles, fontsize=7, loc="lower right")
     save_figure(fig, path, dpi=110)

@@ -15,19 +15,26 @@ REFERENCES = (  # (key in a run's detail, label): no learning, from the EC point
 
 
 def plot_mse_vs_nec(path: str | Path, summary: dict) -> None:
-    """Paper Fig. 6b: force MSE against n_EC for every model (mean ± std over seeds), the no-learning
-    references and the floor, from a split family's summary (reports/real.summarize)."""
-    rows = summary["rows"]
-    fig, axis = plt.subplots(figsize=(6.5, 4.2))
-    for model, style in zip(summary["models"], ("o-", "D-", "^-")):
-        n = [r["n_ec"] for r in rows]
-        axis.errorbar(n, [r[f"{model}_mse_mean"] for r in rows], yerr=[r[f"{model}_mse_std"] for r in rows],
-                      fmt=style, capsize=3, label=f"{MODEL_LABELS.get(model, model)}, mean ± std over seeds")
-    for (key, label), style in zip(REFERENCES, ("s:", "v:")):
-        with_ref = [r for r in rows if r[f"{key}_mse_mean"] is not None]
-        axis.plot([r["n_ec"] for r in with_ref], [r[f"{key}_mse_mean"] for r in with_ref], style, label=f"{label} (no learning)")
-    axis.plot([r["n_ec"] for r in rows], [r["floor_mse_mean"] for r in rows], "-", color="grey", label="floor (own curve)")
-    axis.set(yscale="log", xlabel="n_EC", ylabel="force MSE [N²]", title="Unseen real textiles")
+    """Paper Fig. 6b's form: force MSE against n_EC on the unseen test textiles, one dot per textile
+    and a line through their means, for both models and the no-learning monotone cubic; each model's
+    n_EC = 1 mean as a dashed line, the level a larger EC has to beat (reports/real.summarize)."""
+    series = [(MODEL_LABELS.get(m, m), summary["textile_mse"][m], marker) for m, marker in zip(summary["models"], "oD")]
+    series.append(("monotone cubic through the EC points (no learning)", summary["cubic_textile_mse"], "v"))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axis = plt.subplots(figsize=(7, 4.4))
+    offsets = [(i - (len(series) - 1) / 2) * 0.18 for i in range(len(series))]
+    for (label, by_n, marker), colour, offset in zip(series, colours, offsets):
+        n_ecs = sorted(int(n) for n in by_n)
+        for n in n_ecs:
+            values = list(by_n[n].values())
+            axis.plot([n + offset] * len(values), values, marker, color=colour, alpha=0.35, markersize=4)
+        means = [sum(by_n[n].values()) / len(by_n[n]) for n in n_ecs]
+        axis.plot([n + offset for n in n_ecs], means, "-" + marker, color=colour, label=f"{label}: mean over textiles")
+        if 1 in by_n and label != series[-1][0]:
+            axis.axhline(means[n_ecs.index(1)], color=colour, linestyle="--", linewidth=1)
+    textiles = len({t for by_n in summary["textile_mse"].values() for scores in by_n.values() for t in scores})
+    axis.set(yscale="log", xlabel="n_EC", ylabel="force MSE [N²]", xticks=sorted({int(n) for _, by_n, _ in series for n in by_n}),
+             title=f"Unseen real textiles ({textiles}; one dot each); dashed: each model at n_EC = 1")
     axis.legend(fontsize=7)
     save_figure(fig, path, dpi=110)
 

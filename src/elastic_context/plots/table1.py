@@ -43,3 +43,20 @@ def plot_error_by_k(path: str | Path, runs: dict[str, dict[int, dict]]) -> None:
              title="Unseen textiles: every (seed, textile); line: geometric mean per k")
     axis.legend(fontsize=8)
     save_figure(fig, path, dpi=100)
+
+
+def plot_ratios(path: str | Path, ratios: list[tuple[str, dict, float]]) -> None:
+    """Table I's ratios: ours with its 95 % interval (a dot and a bar) beside the paper's (a cross),
+    on a log axis with 1 (no difference) marked. `ratios`: (label, interval record, paper's ratio)."""
+    fig, axis = plt.subplots(figsize=(6.5, 0.8 + 0.7 * len(ratios)))
+    for row, (label, interval, paper) in enumerate(reversed(ratios)):
+        axis.errorbar([interval["ratio"]], [row], xerr=[[interval["ratio"] - interval["ci95_low"]],
+                                                        [interval["ci95_high"] - interval["ratio"]]],
+                      fmt="o", color="C0", capsize=4, label="ours, 95 % interval" if row == 0 else None)
+        axis.plot([paper], [row], "x", color="C3", markersize=9, mew=2, label="paper" if row == 0 else None)
+    axis.axvline(1, color="grey", linestyle=":", linewidth=1)
+    axis.set(xscale="log", yticks=range(len(ratios)), yticklabels=[label for label, _, _ in reversed(ratios)],
+             xlabel="ratio of mean rollout errors (log scale)", ylim=(-0.6, len(ratios) - 0.4),
+             title="Table I: ratios on unseen simulated textiles")
+    axis.legend(fontsize=8, loc="lower right")
+    save_figure(fig, path, dpi=110)

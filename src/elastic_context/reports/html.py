@@ -50,10 +50,14 @@ def inline(text: str) -> str:
     return renderer(Path(".")).renderInline(text)
 
 
-def write_index(destination: Path, title: str, intro: str, documents: list[Path],
-                figures: list[tuple[str, Path]]) -> None:
-    """One page: the intro, every Markdown document, then the extra captioned figures."""
-    body = [f"<h1>{inline(title)}</h1>", f"<p>{inline(intro)}</p>"]
+def write_index(destination: Path, title: str, intro: str, lead: Path, headline_figures: list[tuple[str, Path]],
+                documents: list[Path], figures: list[tuple[str, Path]]) -> None:
+    """One page: the title, the `lead` document (the results at a glance) and its headline figures,
+    the intro, every Markdown document, then the extra captioned figures."""
+    body = [f"<h1>{inline(title)}</h1>", markdown_to_html(lead.read_text(encoding="utf-8"), lead.parent)]
+    body += [f"<figure>{embedded_image(path, caption)}<figcaption>{inline(caption)}</figcaption></figure>"
+             for caption, path in headline_figures]
+    body.append(f"<p>{inline(intro)}</p>")
     for document in documents:
         body.append(markdown_to_html(document.read_text(encoding="utf-8"), document.parent))
     if figures:

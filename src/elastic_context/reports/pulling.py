@@ -1,4 +1,4 @@
-"""The words of force-limited pulling (the pull stage's reports/pull.md and the README's paragraph):
+"""The words of force-limited pulling (the pull stage's reports/pull.md and its brief):
 tables of every model's plans and the sentences their verdicts choose. The pulls, margins, plans
 and verdicts themselves are evaluation/pulling.py's.
 """
@@ -40,6 +40,8 @@ def bar_words(rate: verdicts.RateVerdict, efficiency: verdicts.EfficiencyVerdict
 
 
 def reach_words(verdict: verdicts.Verdict, a: str, b: str) -> str:
+    if verdict.too_few:
+        return f"whether {a}'s plans reach further than {b}'s is undecided: {verdict.why_undecided()}"
     if verdict.kind == verdicts.BETTER:
         return f"{a}'s plans reach further than {b}'s {verdict.evidence()}"
     if verdict.kind == verdicts.WORSE:
@@ -178,58 +180,28 @@ def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown, alphas, bar_
     return lines
 
 
-README_LEAD = "**Force-limited pulling**"
-
-
-def readme_paragraph(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_rate: float,
-                     bar_efficiency: float, n_ecs_shown, real_bar_rate: float, real_bar_efficiency: float,
-                     compare: tuple[str, str] = ("ec1", "baseline"), alpha: float = 0.05) -> str:
-    """The README's summary of the pull stage, each clause chosen by a test of `reports/pull.md` (the
-    stage writes both), with the test and its textiles named; the p-values are in the report."""
+def brief(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_rate: float, bar_efficiency: float,
+          n_ecs_shown, real_bar_rate: float, real_bar_efficiency: float,
+          compare: tuple[str, str] = ("ec1", "baseline"), alpha: float = 0.05) -> list[str]:
+    """The section's answer in short sentences, one claim each, every word chosen by a verdict of
+    the tables below (the tests: docs/statistics.md)."""
     a, b = compare
     limits = list(sim[a])
     facts = headline(sim, a, b, alphas, bar_rate, bar_efficiency, alpha)
-    target = ("its target violation rate" if facts.key != "alpha_min"
-              else "the smallest violation rate its calibration pulls certify")
-    rate = facts.rate
-    verdict = (f"violate more often than {pct(bar_rate)}" if rate.kind == verdicts.EXCEEDS
-               else f"violate at a rate consistent with {pct(bar_rate)}"
-               + (" at the textile level, though not plan by plan" if rate.p_binomial <= alpha else ""))
-    verdict += {"meets": ", at an efficiency that reaches its bar", "below": ", at an efficiency below its bar",
-                verdicts.UNDECIDED: ", at an efficiency undecided against its bar"}[facts.efficiency.kind]
+    rate, efficiency = facts.rate, facts.efficiency
     wider = facts.wider
     margin = ("at every limit" if wider == len(limits) else "at no limit" if wider == 0
               else "at most limits" if 2 * wider > len(limits) else "at some limits")
-    reach = {verdicts.BETTER: f"{a}'s plans reach further", verdicts.WORSE: f"{b}'s plans reach further"}.get(
-        facts.reach.kind, f"whether {a}'s plans reach further is undecided")
-    sentences = [f"{README_LEAD} (beyond the paper, `docs/pulling.md`): how far may a robot pull "
-                 f"an unseen textile before the force exceeds a limit? On the simulated textiles, with a safety margin "
-                 f"calibrated for {target} on the other runs' forecasts of textiles they never trained on, {a}'s plans "
-                 f"{verdict} ({rate.violations} of {rate.plans} plans on {rate.textiles} textiles, exact binomial p = "
-                 f"{verdicts.format_p(rate.p_binomial)}, textile bootstrap; median efficiency "
-                 f"{pct(facts.efficiency.median)}, interval {pct(facts.efficiency.interval[0])}–"
-                 f"{pct(facts.efficiency.interval[1])}); {b}'s calibrated margin is wider {margin}, and {reach} "
-                 f"(signed-rank test on {facts.reach.n} textiles, p = {verdicts.format_p(facts.reach.p)})."]
+    lines = [f"- On unseen simulated textiles, {a}'s calibrated plans let the force exceed its limit in "
+             f"{pct(rate.violations / rate.plans)} of plans: that rate {rate.claim()}, the target.",
+             f"- Their median efficiency is {pct(efficiency.median)}: it {efficiency.claim()}.",
+             f"- {b}'s calibrated margin is wider {margin}, and {reach_words(facts.reach, a, b)}."]
+    if facts.key == "alpha_min":
+        lines.insert(0, f"- The calibration pulls cannot certify {pct(min(alphas))}: the plans below are calibrated for "
+                        "the smallest violation rate they certify.")
     shown = [n for n in n_ecs_shown if LEARNED in real and n in real[LEARNED]]
-    if shown:
-        facts = real_facts(real, shown, alphas, real_bar_rate, real_bar_efficiency, alpha)
-        calibrated = not facts[0].key.startswith("uncalibrated")
-        held = [f.n_ec for f in facts if f.meets_bar]
-        where = (f"no textile-level test puts {LEARNED}'s plans outside their bar at any n_EC shown"
-                 if len(held) == len(shown) else f"tests put {LEARNED}'s plans outside their bar at every n_EC shown"
-                 if not held else f"{LEARNED}'s plans stay within their bar at n_EC = " + ", ".join(map(str, held))
-                 + " only")
-        further = [f.n_ec for f in facts if f.against_cubic is not None and f.against_cubic.kind == verdicts.BETTER]
-        reach = ("reach further than the monotone cubic's at every n_EC shown" if len(further) == len(shown)
-                 else "are undecided or behind against the monotone cubic's at every n_EC shown" if not further
-                 else "reach further than the monotone cubic's at n_EC = " + ", ".join(map(str, further)))
-        margin = ("with margins calibrated on an inner cross-validation over each run's training textiles and the range "
-                  "guard" if calibrated else "planned without a margin")
-        textiles = facts[0].rate.textiles
-        rates = ", ".join(f"n_EC = {f.n_ec}: {f.rate.violations} of {f.rate.plans}, p = {verdicts.format_p(f.rate.p_binomial)}"
-                          for f in facts)
-        ps = ", ".join(f"{f.n_ec}: p = {verdicts.format_p(f.against_cubic.p)}" for f in facts if f.against_cubic is not None)
-        sentences.append(f"On real textiles, {margin}, {where} (violations {rates}), and "
-                         f"they {reach} (signed-rank tests on {textiles} textiles, Holm over n_EC"
-                         + (f"; {ps}" if ps else "") + ").")
-    return " ".join(sentences)
+    for facts in real_facts(real, shown, alphas, real_bar_rate, real_bar_efficiency, alpha) if shown else []:
+        lines += [f"- On unseen real textiles at n_EC = {facts.n_ec}, {LEARNED}'s plans exceed the limit in "
+                  f"{pct(facts.rate.violations / facts.rate.plans)} of plans: that rate {facts.rate.claim()}.",
+                  f"- Their median efficiency there is {pct(facts.efficiency.median)}: it {facts.efficiency.claim()}."]
+    return lines

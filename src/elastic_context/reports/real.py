@@ -20,8 +20,9 @@ from elastic_context.io import write_text_atomic
 from elastic_context.plots.real_nec import MODEL_LABELS, REFERENCES, plot_beyond, plot_mse_vs_nec
 from elastic_context.describe import sample_std
 from elastic_context.training.records import read_run_detail
-from elastic_context.verdicts import (UNDECIDED, as_json, compare_family, family_sentence, format_p, n_ec_list, no_worse,
-                                      per_textile)
+from elastic_context.verdicts import (BETTER, LOWER, NOT_REPRODUCED, REPRODUCED, UNDECIDED, as_json, compare_family,
+                                      family_sentence, family_word, format_p, geometric_ratio_interval, n_ec_list,
+                                      no_worse, per_textile)
 
 SPLIT_TITLES = {"stitch": "Stitch-stratified cross-validation ({n} unseen textiles per seed, stratified by stitch pattern; "
                           "{tested} distinct textiles tested)",
@@ -37,10 +38,11 @@ def collect(results_dir: str | Path, split: str, models, n_ecs, seeds) -> dict[s
 
 
 def _mean_std(values) -> tuple[float | None, float | None]:
+    """(mean, std over the values); the std is None for a single value: one seed has no spread to show."""
     values = np.asarray([v for v in values if v is not None], dtype=float)
     if values.size == 0:
         return None, None
-    return float(values.mean()), sample_std(values)
+    return float(values.mean()), (sample_std(values) if values.size > 1 else None)
 
 
 def _per_seed(runs: dict[int, dict], key: str = "force_mse") -> list[float]:
@@ -80,13 +82,16 @@ def families(runs: dict[str, dict[int, dict[int, dict]]], alpha: float, margin: 
             pairs = {n: (textile_scores(by_n[n]), textile_scores(by_n[1])) for n in sorted(by_n) if n != 1}
             if pairs:
                 out[f"{model}/vs_nec1"] = {"label": f"{label}: n_EC = n vs n_EC = 1",
-                                           "verdicts": compare_family(pairs, alpha, margin)}
+                                           "verdicts": compare_family(pairs, alpha, margin),
+                                           "intervals": {n: geometric_ratio_interval(*pair) for n, pair in pairs.items()}}
         pairs = {n: (textile_scores(by_n[n], side="within"), textile_scores(first[n], **CUBIC_WITHIN))
                  for n in sorted(by_n) if n >= 1}
         pairs = {n: pair for n, pair in pairs.items() if pair[0] and pair[1]}
         if pairs:
             out[f"{model}/within_vs_pchip_reference"] = {"label": f"{label} vs monotone cubic, within the training range",
-                                                         "verdicts": compare_family(pairs, alpha, margin)}
+                                                         "verdicts": compare_family(pairs, alpha, margin),
+                                                         "intervals": {n: geometric_ratio_interval(*pair)
+                                                                       for n, pair in pairs.items()}}
         if model != "mlp" and "mlp" in runs:
             pairs = {n: (textile_scores(by_n[n]), textile_scores(runs["mlp"][n])) for n in sorted(by_n)}
             out[f"{model}/vs_mlp"] = {"label": f"{label} vs paper MLP", "verdicts": compare_family(pairs, alpha, margin)}
@@ -126,7 +131,10 @@ def summarize(runs: dict[str, dict[int, dict[int, dict]]], alpha: float = 0.05, 
     splits = {str(s): first[lowest][s]["test_textiles"] for s in sorted(first[lowest])}
     found = families(runs, alpha, margin)
     beyond = {model: beyond_verdicts(runs, model, alpha, margin) for model in models}
+    textile_mse = {model: {n: textile_scores(runs[model][n]) for n in sorted(runs[model])} for model in models}
+    cubic_mse = {n: textile_scores(first[n], key="pchip_reference_per_textile") for n in sorted(first) if n >= 1}
     return {"models": models, "rows": rows, "nec0_over_nec1": ratios, "splits": splits,
+            "textile_mse": textile_mse, "cubic_textile_mse": cubic_mse,
             "tested_textiles": sorted({t for ids in splits.values() for t in ids}),
             "alpha": alpha, "margin": margin, "families": found, "beyond": beyond, "range_rows": range_rows(runs)}
 
@@ -183,22 +191,32 @@ def declared_metrics(summary: dict) -> dict:
 
 
 def _fmt(mean, std, digits=2) -> str:
-    return "—" if mean is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
+    """mean ± std; the mean alone where there is no spread to show (one seed), or none (the same each seed)."""
+    if mean is None:
+        return "—"
+    if std == 0.0:  # seeds that only change a learned model's weights leave a reference as it was
+        return f"{mean:.{digits}f} (each seed)"
+    return f"{mean:.{digits}f}" + ("" if std is None else f" ± {std:.{digits}f}")
 
 
 def _verdict_row(label: str, n_ec: int, verdict) -> str:
     effect = "—" if verdict.effect is None else f"{verdict.effect:.3f}"
+    level = format_p(verdict.threshold or None, 3)  # 0: Holm stopped before it; None: not tested
     return (f"| {label} | {n_ec} | {verdict.n} | {verdict.detail.get('wins', '—')} | {effect} | {format_p(verdict.p, 3)} | "
-            f"{format_p(verdict.threshold, 3)} | {verdict.kind} |")
+            f"{level} | {verdict.kind} |")
+
+
+LEVEL_LEGEND = ("*level* —: not tested, because Holm's step-down stopped at a smaller p of its family, or because "
+                "the comparison has too few textiles to decide (then its p is — too).")
 
 
 def markdown(summaries: dict[str, dict]) -> str:
     lines = [
         "# Real textiles: force MSE vs EC dimension (paper Fig. 6b)",
         "",
-        "In a paragraph (the README's):",
+        "In brief (the first split family):",
         "",
-        readme_paragraph(summaries),
+        *brief(summaries),
         "",
         "Force-forecasting MSE [N²] on unseen stitch-by-stitch textiles, mean ± std over seeds (ddof = 1).",
         "Learned: *paper MLP*, the paper's 2×8 MLP on [strain, log EC]; *EC curve*, the monotone cubic",
@@ -238,6 +256,7 @@ def _split_markdown(summary: dict) -> list[str]:
     for family in summary["families"].values():
         for n_ec, verdict in family["verdicts"].items():
             lines.append(_verdict_row(family["label"], n_ec, verdict))
+    lines += ["", LEVEL_LEGEND]
     for model, ratio in summary["nec0_over_nec1"].items():
         text = ", ".join(f"seed {s}: {r:.1f}×" for s, r in ratio["per_seed"].items())
         lines += ["", f"{MODEL_LABELS.get(model, model)}, n_EC = 0 over n_EC = 1 MSE ratio per seed: {text} "
@@ -296,58 +315,52 @@ def beyond_sentence(model: str, summary: dict) -> str:
     held = [n for n, v in verdicts.items() if v.decided]
     open_ = [n for n, v in verdicts.items() if not v.decided]
     any_verdict = next(iter(verdicts.values()))
-    ps = ", ".join(f"{n}: p = {format_p(v.p)}" for n, v in verdicts.items())
     text = f"{_label(model)} beyond its training range"
+    if all(v.too_few for v in verdicts.values()):
+        return f"{text}, against the monotone cubic: {any_verdict.why_undecided()}."
     if held:
         text += f" is no worse than the monotone cubic within {summary['margin']:g}× at {n_ec_list(held)}"
     if open_:
         text += (" and" if held else "") + f" is undecided against it at {n_ec_list(open_)}"
-    text += (f" ({ps}; {any_verdict.test} on {any_verdict.n} textiles, each n_EC at α/{len(verdicts)})")
+    text += f" ({any_verdict.test} on {any_verdict.n} textiles, each n_EC at α/{len(verdicts)})"
     if open_:
         text += ": " + verdicts[open_[0]].why_undecided()
     return text + "."
 
 
-README_LEAD = "**Real textiles**"
+def larger_ec_family(summary: dict, model: str) -> dict[int, object]:
+    """`model`'s verdicts at n_EC ≥ 2 against n_EC = 1 (paper Fig. 6b's claim), from its family."""
+    family = summary["families"].get(f"{model}/vs_nec1", {"verdicts": {}})
+    return {n: verdict for n, verdict in family["verdicts"].items() if n >= 2}
 
 
-def _clause(verdicts: dict) -> str:
-    """`at n_EC = …` clauses of a family, grouped by verdict, for the README."""
-    groups: dict[str, list[int]] = {}
-    for n_ec, verdict in sorted(verdicts.items()):
-        groups.setdefault(verdict.kind, []).append(n_ec)
-    words = {"better": "better", "worse": "worse", "equivalent": "equivalent within the margin",
-             UNDECIDED: "undecided"}
-    return ", ".join(f"{words[kind]} at {n_ec_list(ns)} (p = {', '.join(format_p(verdicts[n].p) for n in ns)})"
-                     for kind, ns in groups.items())
+def fig6b_sentence(summary: dict, model: str) -> str:
+    """Whether `model` reproduces Fig. 6b (n_EC > 1 beats n_EC = 1), in one sentence its tests choose."""
+    verdicts = larger_ec_family(summary, model)
+    name = "the paper's MLP" if model == "mlp" else f"`{model}`"
+    if not verdicts:
+        return f"{name[0].upper()}{name[1:]}: no run at n_EC > 1 and n_EC = 1 to compare."
+    word, n = family_word(verdicts, LOWER), next(iter(verdicts.values())).n
+    better = [k for k, v in verdicts.items() if v.kind == BETTER]
+    lead = f"{name[0].upper()}{name[1:]}"
+    if word == REPRODUCED:
+        return f"{lead} reproduces Fig. 6b: on {n} unseen textiles it beats n_EC = 1 at every n_EC from 2 to {max(verdicts)}."
+    if word == NOT_REPRODUCED:
+        where = f"it beats n_EC = 1 only at {n_ec_list(better)}" if better else "it beats n_EC = 1 at no n_EC above 1"
+        return f"{lead} does not reproduce Fig. 6b here: on {n} unseen textiles {where}."
+    if word == UNDECIDED:
+        return f"{lead} against Fig. 6b is undecided: {next(iter(verdicts.values())).why_undecided()}."
+    return f"{lead} contradicts Fig. 6b: a larger EC makes its forecasts worse at some n_EC, on {n} unseen textiles."
 
 
-def readme_paragraph(summaries: dict[str, dict], model: str = "ec_curve") -> str:
-    """The README's words on the real textiles, each clause chosen by a test of the report: per split,
-    `model` against the monotone cubic within its training range, n_EC by n_EC, and past it."""
-    clauses = []
-    for split, summary in summaries.items():
-        family = summary["families"].get(f"{model}/within_vs_pchip_reference")
-        if family is None:
-            continue
-        verdicts = family["verdicts"]
-        n = next(iter(verdicts.values())).n
-        clause = f"on the {split} split ({n} textiles) {_clause(verdicts)}"
-        beyond = summary["beyond"].get(model, {})
-        if beyond:
-            held = [k for k, v in beyond.items() if v.decided]
-            textiles = next(iter(beyond.values())).n
-            clause += ("; past its training range no worse than the cubic at every n_EC" if len(held) == len(beyond)
-                       else "; past its training range undecided against the cubic" if not held
-                       else f"; past its training range no worse than the cubic at {n_ec_list(held)} only")
-            clause += f" ({textiles} textiles with such frames, non-inferiority t-test)"
-        clauses.append(clause)
-    if not clauses:
-        return f"{README_LEAD}: no {model} run."
-    return (f"{README_LEAD} (paper Fig. 6b, `reports/real_nec.md`): within its training range, against the monotone "
-            f"cubic through the same EC points, `{model}`'s force forecasts of unseen textiles are "
-            + "; ".join(clauses) + " (exact signed-rank tests on the test textiles, Holm over n_EC; "
-            "docs/statistics.md).")
+def brief(summaries: dict[str, dict]) -> list[str]:
+    """The section's answer in a few sentences, on the first split family (its tests named once)."""
+    summary = next(iter(summaries.values()))
+    lines = [f"- {fig6b_sentence(summary, model)}" for model in summary["models"]]
+    if "ec_curve" in summary["models"]:
+        lines.append(f"- {within_sentence('ec_curve', summary)}")
+    return lines + ["", "Each verdict: the exact signed-rank test on the distinct test textiles, Holm over n_EC "
+                        "(docs/statistics.md); the p-values are in the tables below."]
 
 
 def plot_csv(summary: dict) -> str:

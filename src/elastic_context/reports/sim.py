@@ -13,7 +13,7 @@ import numpy as np
 
 from elastic_context.errors import DataError
 from elastic_context.io import write_text_atomic
-from elastic_context.plots.table1 import plot_error_by_k, plot_forecasts
+from elastic_context.plots.table1 import plot_error_by_k, plot_forecasts, plot_ratios
 from elastic_context.describe import sample_std
 from elastic_context.reports.stats import ratio_of_means
 from elastic_context.training.records import MM2_PER_M2, read_run_detail
@@ -33,6 +33,7 @@ ORDER = ["oracle", "baseline", "ec1", "ec2", "ec5"]
 
 COMPARISONS = (("ec1", "baseline"), ("ec1", "oracle"), ("ec2", "ec1"), ("ec5", "ec1"))
 RATIOS = (("baseline", "ec1"), ("ec1", "oracle"))  # (numerator, denominator) of the headline ratios
+GRAPH_RATIOS = (("ec1", "baseline"),)  # the graph error the paper calls comparable across variants
 
 
 def collect(results_dir: str | Path, variants, seeds) -> dict[str, dict[int, dict]]:
@@ -41,9 +42,10 @@ def collect(results_dir: str | Path, variants, seeds) -> dict[str, dict[int, dic
             for variant in variants}
 
 
-def textile_pairs(runs: dict[str, dict[int, dict]], a: str, b: str) -> list[tuple[int, str, float, float]]:
-    """(seed, k, force MSE of a, force MSE of b) for every (seed, test textile) both runs share."""
-    return [(s, k, runs[a][s]["per_textile"][k]["force_mse"], runs[b][s]["per_textile"][k]["force_mse"])
+def textile_pairs(runs: dict[str, dict[int, dict]], a: str, b: str,
+                  key: str = "force_mse") -> list[tuple[int, str, float, float]]:
+    """(seed, k, `key` of a, `key` of b) for every (seed, test textile) both runs share."""
+    return [(s, k, runs[a][s]["per_textile"][k][key], runs[b][s]["per_textile"][k][key])
             for s in sorted(set(runs[a]) & set(runs[b])) for k in runs[a][s]["per_textile"]]
 
 
@@ -58,12 +60,14 @@ def compare(runs: dict[str, dict[int, dict]], a: str, b: str, alpha: float = 0.0
     return compare_textiles(textile_errors(runs, a, key), textile_errors(runs, b, key), alpha, margin)
 
 
-def ratio_interval(runs: dict[str, dict[int, dict]], numerator: str, denominator: str, reading: str = "mse") -> dict:
-    """Ratio of mean force errors over the (seed, test textile) pairs with its bootstrap interval,
-    and the same ratio within each seed. `reading`: "mse" compares mean MSEs [N²]; "rms" compares
-    mean root-MSEs [N] (each pair's rollout RMS force error), the paper's [N] read literally."""
+def ratio_interval(runs: dict[str, dict[int, dict]], numerator: str, denominator: str, reading: str = "mse",
+                   key: str = "force_mse") -> dict:
+    """Ratio of mean errors (`key`: force or graph MSE) over the (seed, test textile) pairs with its
+    bootstrap interval, and the same ratio within each seed. `reading`: "mse" compares mean MSEs;
+    "rms" compares mean root-MSEs (each pair's rollout RMS error), the paper's [N] read literally."""
     transform = {"mse": np.asarray, "rms": np.sqrt}[reading]
-    pairs = [(s, k, float(transform(x)), float(transform(y))) for s, k, x, y in textile_pairs(runs, numerator, denominator)]
+    pairs = [(s, k, float(transform(x)), float(transform(y)))
+             for s, k, x, y in textile_pairs(runs, numerator, denominator, key)]
     result = ratio_of_means([x for _, _, x, _ in pairs], [y for _, _, _, y in pairs])
     result["per_seed"] = {str(seed): float(np.mean([x for s, _, x, _ in pairs if s == seed])
                                            / np.mean([y for s, _, _, y in pairs if s == seed]))
@@ -133,12 +137,17 @@ def summarize(runs: dict[str, dict[int, dict]], alpha: float = 0.05, margin: flo
     graph_comparisons = {f"{a}_vs_{b}": compare(runs, a, b, alpha, margin, "graph_mse") for a, b in present}
     intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b) for a, b in RATIOS if a in runs and b in runs}
     rms_intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b, "rms") for a, b in RATIOS if a in runs and b in runs}
+    graph_intervals = {f"{a}_over_{b}": ratio_interval(runs, a, b, key="graph_mse")
+                       for a, b in GRAPH_RATIOS if a in runs and b in runs}
     ratios = {key: interval["ratio"] for key, interval in intervals.items()}
     extra = {"baseline_error_by_k": error_by_k_extremes(runs, alpha)} if "baseline" in runs else {}
     return {"rows": rows, "ratios": ratios, "ratio_intervals": intervals, "rms_ratio_intervals": rms_intervals,
+            "graph_ratio_intervals": graph_intervals,
             "units_reading": units_reading(runs), "comparisons": comparisons, "graph_comparisons": graph_comparisons,
             "alpha": alpha, "margin": margin, **extra,
-            "paper_ratios": {f"{a}_over_{b}": PAPER_TABLE_1[a][0][0] / PAPER_TABLE_1[b][0][0] for a, b in RATIOS}}
+            "paper_ratios": {f"{a}_over_{b}": PAPER_TABLE_1[a][0][0] / PAPER_TABLE_1[b][0][0] for a, b in RATIOS},
+            "paper_graph_ratios": {f"{a}_over_{b}": PAPER_TABLE_1[a][1][0] / PAPER_TABLE_1[b][1][0]
+                                   for a, b in GRAPH_RATIOS}}
 
 
 def declared_metrics(summary: dict) -> dict:
@@ -157,6 +166,10 @@ def declared_metrics(summary: dict) -> dict:
                          "p_signed_rank": verdict.p, "textiles": verdict.n}
     for key, interval in summary.get("rms_ratio_intervals", {}).items():
         declared[f"{key}_rms"] = {"ratio": interval["ratio"], "ci_low": interval["ci95_low"], "ci_high": interval["ci95_high"]}
+    for key, interval in summary.get("graph_ratio_intervals", {}).items():
+        verdict = summary["graph_comparisons"][key.replace("_over_", "_vs_")]
+        declared[f"{key}_graph"] = {"ratio": interval["ratio"], "ci_low": interval["ci95_low"],
+                                    "ci_high": interval["ci95_high"], "p_signed_rank": verdict.p, "textiles": verdict.n}
     return declared
 
 
@@ -165,8 +178,11 @@ def markdown(summary: dict) -> str:
              f"Rollout from the first graph of each test textile over the {summary['n_actions']} actions, predictions "
              "fed back.",
              "Ours: mean ± std (ddof = 1) over test textiles and seeds; force MSE [N²], graph MSE [m²] (mean squared",
-             "node-position error). Paper: its Table I, whose columns are printed with the units [N] and [m].", "",
-             "| model | force MSE [N²] (ours) | graph MSE [m²] (ours) | force error [N] (paper) | graph error [m] (paper) |",
+             "node-position error). The paper's Table I as printed: its text calls both columns MSEs, its header gives",
+             "them the units [N] and [m], so its values and ours are not in one unit; compare the ratios between",
+             "variants (next section), which carry no unit.", "",
+             "| model | ours: force MSE [N²] | ours: graph MSE [m²] | paper, as printed: force error [N] | "
+             "paper, as printed: graph error [m] |",
              "|---|---:|---:|---:|---:|"]
     rows = summary["rows"]
     for variant in [v for v in ORDER if v in rows] + sorted(set(rows) - set(ORDER)):
@@ -201,6 +217,8 @@ def markdown(summary: dict) -> str:
                              f"{verdict.effect:.3f} | {format_p(verdict.p, 3)} | {verdict.kind} |")
     seeds = sorted({s for row in rows.values() for s in row["seeds"]})
     lines += ["", f"Seeds: {seeds}; test textiles per run: see results/train_sim/<variant>/<seed>.json.", ""]
+    if summary.get("ratios_figure"):
+        lines += [f"![Table I's ratios beside the paper's]({summary['ratios_figure']})", ""]
     if summary.get("error_by_k_figure"):
         lines += [f"![Rollout force MSE against k]({summary['error_by_k_figure']})", ""]
     if summary.get("forecast_figure"):
@@ -209,11 +227,13 @@ def markdown(summary: dict) -> str:
 
 
 def _verdict_clause(verdict, a: str, b: str, noun: str = "error") -> str:
-    """`a`'s `noun` against `b`'s in the words its test chose, with the test, n and p."""
+    """`a`'s `noun` against `b`'s in the words its test chose, with its p (the test is named once, above)."""
     words = {BETTER: f"{a}'s {noun} is lower than {b}'s", WORSE: f"{a}'s {noun} is higher than {b}'s",
              EQUIVALENT: f"{a}'s and {b}'s {noun}s are equivalent within {verdict.detail.get('margin'):g}×",
              UNDECIDED: f"whether {a}'s {noun} differs from {b}'s is undecided"}
-    return f"{words[verdict.kind]} {verdict.evidence()}"
+    if verdict.too_few:
+        return f"{words[UNDECIDED]} ({verdict.why_undecided()})"
+    return f"{words[verdict.kind]} (p = {format_p(verdict.p)})"
 
 
 def reading(summary: dict) -> list[str]:
@@ -224,37 +244,38 @@ def reading(summary: dict) -> list[str]:
         return []
     ratio, test = intervals["baseline_over_ec1"], comparisons["ec1_vs_baseline"]
     lines = ["", "## What the numbers say", "",
+             f"Each comparison: the exact two-sided signed-rank test on the {test.n} test textiles, and TOST within "
+             f"{summary['margin']:g}× for *equivalent* (docs/statistics.md).", "",
              f"- Without elastic information the rollout force error is {ratio['ratio']:.1f}× that of ec1 "
-             f"(95 % interval {ratio['ci95_low']:.1f}–{ratio['ci95_high']:.1f}×, resampling {ratio['pairs']} unseen "
-             f"textiles); ec1 wins on {test.detail['wins']} of {test.n}: "
-             + _verdict_clause(test, "ec1", "baseline") + f". Within a seed the ratio is at least "
-             f"{ratio['min_per_seed']:.1f}×."]
+             f"(95 % interval {ratio['ci95_low']:.1f}–{ratio['ci95_high']:.1f}×; the paper: "
+             f"{summary['paper_ratios']['baseline_over_ec1']:.2f}×).",
+             f"- {_verdict_clause(test, 'ec1', 'baseline')}; ec1 wins on {test.detail['wins']} of {test.n} textiles."]
     if "ec1_over_oracle" in intervals and "ec1_vs_oracle" in comparisons:
         oracle, verdict = intervals["ec1_over_oracle"], comparisons["ec1_vs_oracle"]
-        numbers = (f"- ec1's error is {oracle['ratio']:.2f}× that of the oracle, which is given the simulator's "
-                   f"true k (interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×); the paper reports "
-                   f"{summary['paper_ratios']['ec1_over_oracle']:.2f}×: " + _verdict_clause(verdict, "ec1", "the oracle"))
+        lines.append(f"- ec1's error is {oracle['ratio']:.2f}× that of the oracle, which is given the simulator's true k "
+                     f"(interval {oracle['ci95_low']:.2f}–{oracle['ci95_high']:.2f}×; the paper: "
+                     f"{summary['paper_ratios']['ec1_over_oracle']:.2f}×).")
+        clause = "- " + _verdict_clause(verdict, "ec1", "the oracle")
         if verdict.kind == EQUIVALENT:
-            numbers += ": one EC value, measured by stretching the textile, tells the model as much as the true stiffness does."
-        elif verdict.kind == UNDECIDED:
-            numbers += "; " + verdict.why_undecided() + "."
+            clause += ": one EC value, measured by stretching the textile, tells the model as much as the true stiffness does."
+        elif verdict.kind == UNDECIDED and not verdict.too_few:
+            clause += ": " + verdict.why_undecided() + "."
         else:
-            numbers += "."
-        lines.append(numbers)
+            clause += "."
+        lines.append(clause)
     graphs = summary.get("graph_comparisons", {})
     if graphs:
-        clauses = [_verdict_clause(v, *key.split("_vs_"), noun="graph error") for key, v in graphs.items()]
+        lines += [f"- Node positions: {_verdict_clause(v, *key.split('_vs_'), noun='graph error')}."
+                  for key, v in graphs.items()]
         alike = all(v.kind == EQUIVALENT for v in graphs.values())
-        lines.append("- Node positions: " + "; ".join(clauses) + (
-            ": the variants move the cloth alike; what EC changes is the force." if alike
-            else ": so no claim that the variants move the cloth alike."))
+        lines.append("- So the variants move the cloth alike; what EC changes is the force." if alike
+                     else "- So no claim that the variants move the cloth alike.")
     extremes = summary.get("baseline_error_by_k")
     if extremes:
         verdict = extremes["verdict"]
         numbers = (f"- Where the baseline fails (figure of error against k): its error on the softest and stiffest "
                    f"fifths of the tested k is {extremes['outer_over_inner']:.1f}× its error on the middle three "
-                   f"fifths (means {extremes['outer_mean']:.3f} vs {extremes['inner_mean']:.3f} N²; "
-                   f"{verdict.test}, p = {format_p(verdict.p)})")
+                   f"fifths ({verdict.test}, p = {format_p(verdict.p)})")
         if verdict.kind == WORSE:
             lines.append(numbers + ": it forecasts one average textile.")
         elif verdict.kind == BETTER:
@@ -317,6 +338,15 @@ def read_forecast(path: Path) -> dict[float, np.ndarray]:
     return {k: np.asarray(values) for k, values in rows.items()}
 
 
+def ratio_figure_rows(summary: dict) -> list[tuple[str, dict, float]]:
+    """(label, our interval, the paper's ratio) for each of Table I's ratios, force first."""
+    rows = [(f"force {key.replace('_over_', ' / ')}", interval, summary["paper_ratios"][key])
+            for key, interval in summary["ratio_intervals"].items()]
+    rows += [(f"graph {key.replace('_over_', ' / ')}", interval, summary["paper_graph_ratios"][key])
+             for key, interval in summary.get("graph_ratio_intervals", {}).items()]
+    return rows
+
+
 def write_report(results_dir: str | Path, forecasts_dir: str | Path, out_dir: str | Path, variants, seeds,
                  n_actions: int, alpha: float = 0.05, margin: float = 1.25) -> dict:
     runs = collect(results_dir, variants, seeds)
@@ -330,6 +360,9 @@ def write_report(results_dir: str | Path, forecasts_dir: str | Path, out_dir: st
     by_k = Path(out_dir) / "figures" / "sim_error_by_k.png"
     plot_error_by_k(by_k, runs)
     summary["error_by_k_figure"] = str(by_k.relative_to(out_dir))
+    ratios = Path(out_dir) / "figures" / "table1_ratios.png"
+    plot_ratios(ratios, ratio_figure_rows(summary))
+    summary["ratios_figure"] = str(ratios.relative_to(out_dir))
     write_text_atomic(Path(out_dir) / "table1.md", markdown(summary))
     write_text_atomic(Path(out_dir) / "table1_detail.json", json.dumps(as_json(summary), indent=2) + "\n")
     write_text_atomic(Path(out_dir) / "table1.json", json.dumps(declared_metrics(summary), indent=2) + "\n")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,12 +46,13 @@ def config_hash(cfg: EpisodeConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def simulate_one(k: float, cfg: EpisodeConfig) -> tuple[float, Episode | None, str | None]:
-    """(k, episode, None), or (k, None, reason) when the textile failed the stability check."""
+def simulate_one(k: float, cfg: EpisodeConfig) -> tuple[float, Episode | None, str | None, float]:
+    """(k, episode, None, wall s), or (k, None, reason, wall s) when the textile failed the stability check."""
+    started = time.perf_counter()
     try:
-        return k, simulate_textile(k, cfg), None
+        return k, simulate_textile(k, cfg), None, time.perf_counter() - started
     except SimulationError as error:
-        return k, None, str(error)
+        return k, None, str(error), time.perf_counter() - started
 
 
 @dataclass
@@ -58,6 +60,7 @@ class SimulationRun:
     episodes: dict[float, Episode] = field(default_factory=dict)
     failures: dict[float, str] = field(default_factory=dict)
     reused: list[float] = field(default_factory=list)
+    wall_s: dict[float, float] = field(default_factory=dict)  # the textiles simulated by this run
 
 
 def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, workers: int) -> SimulationRun:
@@ -83,7 +86,8 @@ def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, worke
             tqdm.write(f"simulate: {len(todo)} textile(s) on {pool.where}")
             futures = [pool.submit(simulate_one, k, cfg) for k in todo]
             for future in tqdm(pool.as_completed(futures), total=len(futures), desc="simulate textiles", unit="textile"):
-                k, episode, failure = future.result()
+                k, episode, failure, wall_s = future.result()
+                run.wall_s[k] = wall_s
                 if failure:
                     run.failures[k] = failure
                     tqdm.write(f"simulate: FAILED {failure}")
@@ -96,15 +100,21 @@ def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, worke
 
 
 def summarize(run: SimulationRun) -> dict:
+    """What the physics gave (data/sim/summary.json): the same episodes give the same summary."""
     textiles = [{"k": k, "force_at_amax_n": float(e.force[-1]), "ec1_pa": float(e.ec[1][0]) if 1 in e.ec else None,
-                 "steps": e.steps, "wall_s": e.wall_s} for k, e in sorted(run.episodes.items())]
+                 "steps": e.steps} for k, e in sorted(run.episodes.items())]
     ks = np.array([t["k"] for t in textiles], dtype=float)
     summary = {"textiles": textiles, "n_textiles": len(textiles),
-               "failures": [{"k": k, "reason": why} for k, why in sorted(run.failures.items())],
-               "reused": sorted(run.reused)}
+               "failures": [{"k": k, "reason": why} for k, why in sorted(run.failures.items())]}
     if len(textiles) >= 3:
         summary["spearman_k_force_at_amax"] = float(spearmanr(ks, [t["force_at_amax_n"] for t in textiles]).statistic)
         if all(t["ec1_pa"] is not None for t in textiles):
             summary["spearman_k_ec1"] = float(spearmanr(ks, [t["ec1_pa"] for t in textiles]).statistic)
-    summary["wall_s_total"] = float(sum(t["wall_s"] for t in textiles))
     return summary
+
+
+def timings(run: SimulationRun) -> dict:
+    """How this run went (data/sim/timings.json, declared variable in docs/reliability.md): the wall
+    time of each textile it simulated, and the textiles it reused from an earlier run."""
+    return {"simulated": [{"k": k, "wall_s": wall} for k, wall in sorted(run.wall_s.items())],
+            "reused": sorted(run.reused), "wall_s_total": float(sum(run.wall_s.values()))}

@@ -19,7 +19,6 @@ before subsampling.
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
@@ -117,7 +116,6 @@ def dressing_task(k: float, cfg: EpisodeConfig):
 
 
 def simulate_textile(k: float, cfg: EpisodeConfig) -> Episode:
-    started = time.perf_counter()
     strain, stress, raw, steps_1 = context_stretch(k, cfg)
     try:
         contexts = {n: ec.elastic_context(strain, stress, n, cfg.sigma_max_pa) for n in cfg.n_ec}
@@ -126,4 +124,4 @@ def simulate_textile(k: float, cfg: EpisodeConfig) -> Episode:
     positions, actions, force_vectors, force, steps_2 = dressing_task(k, cfg)
     return Episode(k=k, stretch_strain=strain, stretch_stress=stress, stretch_force_raw=raw, ec=contexts,
                    positions=positions, actions=actions, force_vectors=force_vectors, force=force,
-                   steps=steps_1 + steps_2, wall_s=time.perf_counter() - started)
+                   steps=steps_1 + steps_2)

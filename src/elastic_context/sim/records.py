@@ -69,4 +69,3 @@ class Episode:
     force_vectors: np.ndarray  # (n_actions + 1, 2, 3) [N], smoothed
     force: np.ndarray  # (n_actions + 1,) [N] mean gripper force magnitude, smoothed
     steps: int
-    wall_s: float

@@ -1,8 +1,8 @@
 """One HDF5 file per simulated textile: data/sim/episodes/k<k>.h5.
 
 Layout (units in each dataset's `units` attribute):
-- `/` attrs: k, config_hash (the simulate params that produced it), steps, wall_s,
-  sigma_max_pa, area_m2, l0_m, a_max_m.
+- `/` attrs: k, config_hash (the simulate params that produced it), steps, sigma_max_pa, area_m2,
+  l0_m, a_max_m.
 - `positions` (n_actions + 1, 144, 3) [m]: the 12×12 graph G^t, t = 0 at first contact.
 - `actions` (n_actions, 3) [m]: a^t, mean displacement of the grasped nodes from G^t to G^t+1.
 - `force_vectors` (n_actions + 1, 2, 3) [N]: smoothed force of the cloth on each gripper.
@@ -10,6 +10,10 @@ Layout (units in each dataset's `units` attribute):
 - `edges` (2, E): directed 12×12 grid edges; `grasped` (G,): graph nodes that carry the action.
 - `stretch/strain`, `stretch/stress` [Pa] (smoothed), `stretch/force_raw` [N]: the stage-1 curve,
   so any n_ec can be derived later without re-simulating; `ec/<n>` (n,) [Pa].
+
+A file holds only what the physics computed, written in a fixed layout with no object timestamps:
+the same params give the same bytes, so DVC's md5 of the folder names the data (the simulator's
+wall times go to data/sim/timings.json).
 """
 
 from __future__ import annotations
@@ -33,21 +37,27 @@ def write_episode(path: Path, episode: Episode, cfg: EpisodeConfig, config_hash:
     n_coarse = cfg.n_coarse
     graph_grasp = np.concatenate(mesh.coarse_grasped_nodes(cfg.scene.n_vertices, n_coarse, cfg.scene.grasp_count))
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as handle:
-        handle.attrs.update(k=episode.k, config_hash=config_hash, steps=episode.steps, wall_s=episode.wall_s,
-                            sigma_max_pa=cfg.sigma_max_pa, area_m2=cfg.area_m2, l0_m=cfg.scene.side_m,
-                            a_max_m=cfg.a_max_m)
+        handle.attrs.update(k=episode.k, config_hash=config_hash, steps=episode.steps, sigma_max_pa=cfg.sigma_max_pa,
+                            area_m2=cfg.area_m2, l0_m=cfg.scene.side_m, a_max_m=cfg.a_max_m)
         for name, data, units in (("positions", episode.positions, "m"), ("actions", episode.actions, "m"),
                                   ("force_vectors", episode.force_vectors, "N"), ("force", episode.force, "N")):
-            handle.create_dataset(name, data=data).attrs["units"] = units
-        handle.create_dataset("edges", data=mesh.grid_edges(n_coarse))
-        handle.create_dataset("grasped", data=graph_grasp)
+            _dataset(handle, name, data, units)
+        _dataset(handle, "edges", mesh.grid_edges(n_coarse))
+        _dataset(handle, "grasped", graph_grasp)
         stretch = handle.create_group("stretch")
-        stretch.create_dataset("strain", data=episode.stretch_strain).attrs["units"] = "1"
-        stretch.create_dataset("stress", data=episode.stretch_stress).attrs["units"] = "Pa"
-        stretch.create_dataset("force_raw", data=episode.stretch_force_raw).attrs["units"] = "N"
+        _dataset(stretch, "strain", episode.stretch_strain, "1")
+        _dataset(stretch, "stress", episode.stretch_stress, "Pa")
+        _dataset(stretch, "force_raw", episode.stretch_force_raw, "N")
         contexts = handle.create_group("ec")
         for n, vector in episode.ec.items():
-            contexts.create_dataset(str(n), data=vector).attrs["units"] = "Pa"
+            _dataset(contexts, str(n), vector, "Pa")
+
+
+def _dataset(group, name: str, data, units: str | None = None) -> None:
+    """A dataset without a creation timestamp (the bytes depend on the data alone)."""
+    dataset = group.create_dataset(name, data=data, track_times=False)
+    if units is not None:
+        dataset.attrs["units"] = units
 
 
 def read_episode(path: Path) -> Episode:
@@ -58,7 +68,7 @@ def read_episode(path: Path) -> Episode:
                 stretch_stress=handle["stretch/stress"][()], stretch_force_raw=handle["stretch/force_raw"][()],
                 ec={int(n): handle["ec"][n][()] for n in handle["ec"]}, positions=handle["positions"][()],
                 actions=handle["actions"][()], force_vectors=handle["force_vectors"][()], force=handle["force"][()],
-                steps=int(handle.attrs["steps"]), wall_s=float(handle.attrs["wall_s"]))
+                steps=int(handle.attrs["steps"]))
     except (OSError, KeyError) as error:
         raise DataError(f"{path}: not a valid episode file ({error})") from None
 

@@ -19,7 +19,7 @@ import os
 import sys
 from pathlib import Path
 
-from elastic_context import tracking
+from elastic_context import tracking, verdicts
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.data.sim_graphs import load_textiles
@@ -144,10 +144,10 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
              "decides: a *violation* when a true force at or before the stop exceeds F_lim, else the *efficiency* "
              "a*/a_opt against the furthest safe stop. δ is a conformal margin: cross-conformal on the simulated "
              "textiles, split conformal over an inner cross-validation on the real ones (docs/pulling.md).", "",
-             "In a paragraph (the README's):", "",
-             pull_report.readme_paragraph(sim, real, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
-                                      pull.real_n_ec_shown, pull.real_target_violation_rate,
-                                      pull.real_target_efficiency, alpha=alpha), "",
+             "In brief:", "",
+             *pull_report.brief(sim, real, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
+                                pull.real_n_ec_shown, pull.real_target_violation_rate, pull.real_target_efficiency,
+                                alpha=alpha), "",
              *pull_report.sim_markdown(sim, pull.alphas, pull.target_violation_rate, pull.target_efficiency,
                                    calibrated_on=calibration_sources(params), alpha=alpha), "",
              f"![violation rate against median efficiency]({FIGURE})", "",
@@ -162,12 +162,35 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
             if n_ec in by_nec:
                 key = pulling.real_headline_key(next(iter(by_nec[n_ec].values())), pull.alphas)
                 real_panel.setdefault(model, {})[f"n_EC = {n_ec}"] = declared_real[model][f"nec{n_ec}"][key]
-    plot_violation_efficiency(out / FIGURE, {"simulated textiles (unseen), margins calibrated": declared_sim,
-                                             "real textiles (unseen), calibrated, range guard": real_panel}, labels)
+    sim_title, real_title = "simulated textiles (unseen), margins calibrated", "real textiles (unseen), calibrated, range guard"
+    plot_violation_efficiency(out / FIGURE, {sim_title: declared_sim, real_title: real_panel}, labels,
+                              {sim_title: (pull.target_violation_rate, pull.target_efficiency),
+                               real_title: (pull.real_target_violation_rate, pull.real_target_efficiency)})
     write_json_atomic(out / "pull_detail.json", pulling.json_ready({"sim": sim, **sim_extra, "real": real}))
     metrics = {"sim": declared_sim, "real": declared_real}
     write_json_atomic(out / "pull.json", metrics)
+    write_json_atomic(out / "pull_headline.json", headline_record(sim, real, params))
     return metrics
+
+
+def headline_record(sim: dict, real: dict, params) -> dict:
+    """The verdicts the results at a glance state (reports/glance.md): the simulated headline plan of
+    ec1, and ec_curve's at each real n_EC shown, each its violation rate and efficiency verdict."""
+    pull, alpha = params.pull, params.verdicts.alpha
+    record = {}
+    if "ec1" in sim and "baseline" in sim:
+        facts = pulling.headline(sim, "ec1", "baseline", pull.alphas, pull.target_violation_rate,
+                                 pull.target_efficiency, alpha)
+        record["sim"] = {"model": "ec1", "plan": facts.key, "violation_rate": facts.rate.violations / facts.rate.plans,
+                         "rate": verdicts.as_json(facts.rate), "efficiency": verdicts.as_json(facts.efficiency)}
+    shown = [n for n in pull.real_n_ec_shown if n in real.get(pulling.LEARNED, {})]
+    facts = pulling.real_facts(real, shown, pull.alphas, pull.real_target_violation_rate, pull.real_target_efficiency,
+                               alpha) if shown else []
+    record["real"] = {f"nec{f.n_ec}": {"model": pulling.LEARNED, "n_ec": f.n_ec, "plan": f.key,
+                                       "violation_rate": f.rate.violations / f.rate.plans,
+                                       "rate": verdicts.as_json(f.rate), "efficiency": verdicts.as_json(f.efficiency)}
+                      for f in facts}
+    return record
 
 
 def main(argv: list[str] | None = None) -> int:

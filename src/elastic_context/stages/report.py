@@ -9,14 +9,17 @@ is an error naming it.
 from __future__ import annotations
 
 import argparse
+import datetime
+import json
 import shutil
 import sys
 from pathlib import Path
 
+from elastic_context import machine, tracking
 from elastic_context.config import load_params
-from elastic_context.errors import ElasticContextError
+from elastic_context.errors import DataError, ElasticContextError
 from elastic_context.io import atomic_path, remove_stale_temporaries
-from elastic_context.reports import html, real, sim
+from elastic_context.reports import glance, html, real, sim
 from elastic_context.stages.entry import add_path_options, stage_main
 
 COPIED_FIGURES = (  # (source written by a data stage, name under reports/figures, caption)
@@ -27,8 +30,26 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 )
 
 
-def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts: Path, out: Path) -> tuple[dict, dict]:
+HEADLINE_FIGURES = (  # (name under reports/figures, caption): one per question of the glance
+    ("table1_ratios.png", "Table I: our ratios with their 95 % intervals (dots) beside the paper's (crosses)."),
+    ("real_mse_vs_nec.png", "Fig. 6b's form: force MSE against n_EC on unseen real textiles, one dot per textile; "
+                            "dashed: each model at n_EC = 1."),
+    ("pull_violation_efficiency.png", "Force-limited pulling: violation rate against median efficiency, the targets "
+                                      "dotted."),
+)
+
+
+def read_headline(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
+        raise DataError(f"{path}: unreadable ({error}); run the pull stage (dvc repro)") from None
+
+
+def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts: Path, pull_headline: Path,
+        out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
+    headline = read_headline(pull_headline)
     remove_stale_temporaries(out, out / "figures")
     alpha, margin = params.verdicts.alpha, params.verdicts.margin_ratio
     summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
@@ -42,8 +63,14 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
         with atomic_path(out / "figures" / name) as tmp:
             shutil.copyfile(source, tmp)
         figures.append((caption, out / "figures" / name))
-    html.write_index(out / "index.html", "Elastic Context: results",
-                     "Every table and figure of this pipeline run, produced by `dvc repro` (see README.md).",
+    record = glance.provenance(params.report.profile, tracking.git_commit()[:7],
+                               datetime.datetime.now(datetime.timezone.utc).date().isoformat(), machine.cpu_description(),
+                               table, summary, params.train_sim.variants, params.train_sim.seeds)
+    rows = glance.sim_rows(table) + glance.real_rows(summary) + glance.pull_rows(headline)
+    glance.write(out, rows, record, glance.answers(rows, summary))
+    html.write_index(out / "index.html", "Elastic Context: results at a glance", "Below: every table and figure of "
+                     "this pipeline run, produced by `dvc repro` (see README.md).", out / "glance.md",
+                     [(caption, out / "figures" / name) for name, caption in HEADLINE_FIGURES],
                      [out / "table1.md", out / "real_nec.md", out / "pull.md"], figures)
     return summary, table
 
@@ -52,10 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_path_options(parser, params="params.yaml", real_results_dir="results/train_real",
                      sim_results_dir="results/train_sim", sim_forecasts_dir="results/train_sim_forecasts",
-                     out="reports")
+                     pull_headline="reports/pull_headline.json", out="reports")
 
     def work(args) -> str:
-        summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.sim_forecasts_dir, args.out)
+        summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.sim_forecasts_dir,
+                             args.pull_headline, args.out)
         n_ecs = len(next(iter(summary.values()))["rows"])
         return (f"report: {len(summary)} split families × {n_ecs} n_EC values → {args.out}/real_nec.md; "
                 f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")
