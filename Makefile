@@ -10,6 +10,7 @@ LOCK := requirements.lock
 PYPROJECT_HASH := $(shell cat pyproject.toml $(LOCK) | sha256sum | cut -c1-16)
 STAMP := $(VENV)/.installed-$(PYPROJECT_HASH)
 TEST_STAMP := $(VENV)/.installed-test-$(PYPROJECT_HASH)
+TEAM_STAMP := $(VENV)/.installed-team-$(PYPROJECT_HASH)
 export MLFLOW_TRACKING_URI ?= sqlite:///$(CURDIR)/mlflow.db
 PROFILE ?= default
 JOBS ?= 2
@@ -42,6 +43,11 @@ lock:
 	  .venv-lock/bin/pip freeze --exclude-editable | LC_ALL=C sort -f; } > $(LOCK).tmp
 	mv $(LOCK).tmp $(LOCK)
 	rm -rf .venv-lock
+
+# The team server's extra (the basic-auth app, the PostgreSQL driver) on top of the base install.
+$(TEAM_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -c $(LOCK) -e '.[team]'
+	touch $@
 
 install: $(STAMP)
 
@@ -110,19 +116,22 @@ ui: $(STAMP)
 # The team's shared MLflow server, with users (docs/cluster.md): every request needs a member's
 # credentials, over HTTPS with a certificate from the project's CA (TEAM_TLS_DIR, written where
 # missing; clients trust its ca.pem through MLFLOW_TRACKING_SERVER_CERT_PATH). Its state (runs,
-# artifacts, users) lives in TEAM_DIR, outside git. Needs MLFLOW_FLASK_SERVER_SECRET_KEY and, on
-# first start, MLFLOW_AUTH_ADMIN_PASSWORD in the environment. TEAM_PLAIN_HTTP=local serves plain
-# HTTP on 127.0.0.1 only; TEAM_PLAIN_HTTP=proxy behind a TLS-terminating proxy.
+# artifacts, users) lives in TEAM_DIR, outside git; TEAM_DB=postgresql://user:password@host/db puts
+# the runs and users in a PostgreSQL database instead (a team logging at once; docs/cluster.md). Needs
+# MLFLOW_FLASK_SERVER_SECRET_KEY and, on first start, MLFLOW_AUTH_ADMIN_PASSWORD in the environment.
+# TEAM_PLAIN_HTTP=local serves plain HTTP on 127.0.0.1 only; TEAM_PLAIN_HTTP=proxy behind a
+# TLS-terminating proxy. It installs the team extra first, as `make test` installs the test extras.
 TEAM_DIR ?= $(HOME)/.cache/elastic-context/team-server
 TEAM_HOST ?= 0.0.0.0
 TEAM_PORT ?= 5000
 TEAM_TLS_DIR ?= $(TEAM_DIR)/tls
 TEAM_PLAIN_HTTP ?=
-team-server: $(STAMP)
+TEAM_DB ?=
+team-server: $(TEAM_STAMP)
 	@test -n "$$MLFLOW_FLASK_SERVER_SECRET_KEY" || { echo "team-server: MLFLOW_FLASK_SERVER_SECRET_KEY is not set (a long random string: it signs the server's sessions)" >&2; exit 2; }
-	@test -f "$(TEAM_DIR)/users.db" || test -n "$$MLFLOW_AUTH_ADMIN_PASSWORD" || { echo "team-server: MLFLOW_AUTH_ADMIN_PASSWORD is not set (the admin's password, needed on the first start)" >&2; exit 2; }
-	$(BIN)/elastic-context team-server "$(TEAM_DIR)" --host $(TEAM_HOST) --port $(TEAM_PORT) --tls-dir "$(TEAM_TLS_DIR)" \
-	  $(if $(TEAM_PLAIN_HTTP),--plain-http $(TEAM_PLAIN_HTTP))
+	@test -n "$(TEAM_DB)" || test -f "$(TEAM_DIR)/users.db" || test -n "$$MLFLOW_AUTH_ADMIN_PASSWORD" || { echo "team-server: MLFLOW_AUTH_ADMIN_PASSWORD is not set (the admin's password, needed on the first start)" >&2; exit 2; }
+	@$(BIN)/elastic-context team-server "$(TEAM_DIR)" --host $(TEAM_HOST) --port $(TEAM_PORT) --tls-dir "$(TEAM_TLS_DIR)" \
+	  $(if $(TEAM_PLAIN_HTTP),--plain-http $(TEAM_PLAIN_HTTP)) $(if $(TEAM_DB),--database "$(TEAM_DB)")
 
 clean-venv:
 	rm -rf $(VENV)

@@ -46,23 +46,105 @@ def wait_until_healthy(url: str, process: subprocess.Popen, log: Path, timeout_s
         time.sleep(0.5)
 
 
+class TeamServer:
+    """`elastic-context team-server` on 127.0.0.1, what `make team-server` runs (basic-auth with its
+    credential cache, SQLite files or the PostgreSQL database `database_uri`, served artifacts, HTTPS
+    with a certificate from a new project CA), its state in `directory`; `restart()` stops it and
+    starts the same command again, on the same port and store."""
+
+    def __init__(self, directory: Path, database_uri: str | None = None, auth_cache_ttl_s: int | None = None,
+                 workers: int | None = 1):
+        self.directory, self.port, self.admin_password = directory, free_port(), secrets.token_urlsafe(12)
+        self.env = {k: v for k, v in os.environ.items() if k not in MLFLOW_CLIENT_ENV}
+        self.env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=self.admin_password)
+        self.command = [sys.executable, "-m", "elastic_context", "team-server", str(directory / "state"), "--host",
+                        "127.0.0.1", "--port", str(self.port)] + (["--workers", str(workers)] if workers else [])
+        self.command += ["--database", database_uri] if database_uri else []
+        self.command += ["--auth-cache-ttl", str(auth_cache_ttl_s)] if auth_cache_ttl_s is not None else []
+        self.url, self.ca = f"https://127.0.0.1:{self.port}", directory / "state" / "tls" / "ca.pem"
+        self.log, self.starts, self.process = directory / "team-server.log", 0, None
+
+    def start(self) -> None:
+        self.starts += 1
+        self.directory.mkdir(parents=True, exist_ok=True)
+        log = self.log.with_name(f"team-server-{self.starts}.log") if self.starts > 1 else self.log
+        self.process = start(self.command, log, cwd=self.directory, env=self.env)
+        wait_until_healthy(f"{self.url}/health", self.process, log, context=lambda: ssl.create_default_context(cafile=self.ca))
+
+    def stop(self) -> None:
+        if self.process is not None:
+            stop(self.process)
+
+    def restart(self) -> None:
+        self.stop()
+        self.start()
+
+
 @contextlib.contextmanager
-def team_server(directory: Path):
-    """(https url, admin password, the CA's certificate, the server's log) of `elastic-context
-    team-server` on 127.0.0.1, what `make team-server` runs (basic-auth, SQLite, served artifacts,
-    HTTPS with a certificate from a new project CA), its state in `directory`."""
-    port, admin_password = free_port(), secrets.token_urlsafe(12)
-    env = {k: v for k, v in os.environ.items() if k not in MLFLOW_CLIENT_ENV}
-    env.update(MLFLOW_FLASK_SERVER_SECRET_KEY=secrets.token_hex(16), MLFLOW_AUTH_ADMIN_PASSWORD=admin_password)
-    log = directory / "team-server.log"
-    process = start([sys.executable, "-m", "elastic_context", "team-server", str(directory / "state"), "--host",
-                     "127.0.0.1", "--port", str(port), "--workers", "1"], log, cwd=directory, env=env)
-    url, ca = f"https://127.0.0.1:{port}", directory / "state" / "tls" / "ca.pem"
+def team_server(directory: Path, database_uri: str | None = None, auth_cache_ttl_s: int | None = None):
+    """(https url, admin password, the CA's certificate, the server's log) of a started `TeamServer`."""
+    server = TeamServer(directory, database_uri, auth_cache_ttl_s)
+    server.start()
     try:
-        wait_until_healthy(f"{url}/health", process, log, context=lambda: ssl.create_default_context(cafile=ca))
-        yield url, admin_password, ca, log
+        yield server.url, server.admin_password, server.ca, server.log
     finally:
-        stop(process)
+        server.stop()
+
+
+STORES = ("sqlite", "postgresql")  # the team server's stores: its SQLite files, or a PostgreSQL database
+
+
+@contextlib.contextmanager
+def team_server_on(store: str, directory: Path, auth_cache_ttl_s: int | None = None):
+    """`team_server` on `store`: its SQLite files, or a new PostgreSQL server's database."""
+    with contextlib.ExitStack() as stack:
+        database = stack.enter_context(postgres_server()) if store == "postgresql" else None
+        yield stack.enter_context(team_server(directory, database, auth_cache_ttl_s))
+
+
+def postgres_bin() -> Path:
+    """Debian's PostgreSQL programs (apt-get install postgresql; .ci/run does it)."""
+    versions = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"), key=lambda p: int(p.parent.parent.name))
+    assert versions, "the PostgreSQL tests need Debian's server: apt-get install postgresql (.ci/run does)"
+    return versions[-1].parent
+
+
+@contextlib.contextmanager
+def postgres_server():
+    """The URI (postgresql://…@127.0.0.1:port/mlflow, with a password) of a new PostgreSQL cluster of
+    Debian's server, listening on 127.0.0.1 only; stopped and removed afterwards. As root it runs as
+    the `postgres` user (PostgreSQL refuses root), in a folder that user owns."""
+    import pwd
+    import shutil
+    import tempfile
+
+    binaries, port, password = postgres_bin(), free_port(), secrets.token_urlsafe(12)
+    root = Path(tempfile.mkdtemp(prefix="elastic-context-pg-"))
+    as_owner: list[str] = []
+    if os.geteuid() == 0:
+        owner = pwd.getpwnam("postgres")
+        os.chown(root, owner.pw_uid, owner.pw_gid)
+        as_owner = ["runuser", "-u", "postgres", "--"]
+    (root / "password").write_text(password)
+    os.chmod(root / "password", 0o644)
+    data, log = root / "data", root / "server.log"
+
+    def run(*command: str) -> None:
+        subprocess.run([*as_owner, *command], check=True, capture_output=True, text=True, timeout=120)
+
+    try:
+        run(str(binaries / "initdb"), "-D", str(data), "-U", "elastic", "--auth=scram-sha-256",
+            f"--pwfile={root / 'password'}", "--no-sync")
+        run(str(binaries / "pg_ctl"), "-D", str(data), "-l", str(log), "-w", "-o",
+            f"-p {port} -k {root} -c listen_addresses=127.0.0.1", "start")
+        env = {**os.environ, "PGPASSWORD": password}
+        subprocess.run([str(binaries / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "elastic", "mlflow"],
+                       check=True, capture_output=True, text=True, env=env, timeout=60)
+        yield f"postgresql://elastic:{password}@127.0.0.1:{port}/mlflow"
+    finally:
+        with contextlib.suppress(subprocess.SubprocessError, OSError):
+            run(str(binaries / "pg_ctl"), "-D", str(data), "-m", "fast", "-w", "stop")
+        shutil.rmtree(root, ignore_errors=True)
 
 
 def stop(process: subprocess.Popen, timeout_s: float = 20) -> None:

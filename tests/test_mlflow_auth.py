@@ -21,7 +21,7 @@ import yaml
 from elastic_context import mlflow_users
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_real as stage
-from servers import MLFLOW_CLIENT_ENV, team_server
+from servers import MLFLOW_CLIENT_ENV, STORES, team_server_on
 from test_mlflow_server import one_run_stage_command
 from test_train_real import tiny_project  # noqa: F401  (the fixture)
 
@@ -31,11 +31,11 @@ CREDENTIALS = MLFLOW_CLIENT_ENV
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def auth_server(tmp_path_factory):
+@pytest.fixture(scope="module", params=STORES)
+def auth_server(request, tmp_path_factory):
     """(url, admin password, the CA's certificate) of the team's server as `make team-server` starts
-    it (HTTPS), shared by this module's tests (each adds members of its own names)."""
-    with team_server(tmp_path_factory.mktemp("team")) as (url, admin_password, ca, _log):
+    it (HTTPS), on SQLite and on PostgreSQL, shared by this module's tests (each adds members of its own names)."""
+    with team_server_on(request.param, tmp_path_factory.mktemp("team")) as (url, admin_password, ca, _log):
         yield url, admin_password, ca
 
 
@@ -59,10 +59,13 @@ def as_user(monkeypatch, url: str, name: str, password: str, ca: Path) -> None:
     monkeypatch.setenv("MLFLOW_TRACKING_PASSWORD", password)
 
 
-def test_the_auth_config_holds_no_password(tmp_path):
+def test_the_auth_config_holds_no_password_and_caches_checked_ones_for_its_ttl(tmp_path):
     text = mlflow_users.write_auth_config(tmp_path).read_text()
     assert "default_permission = NO_PERMISSIONS" in text and f"sqlite:///{tmp_path.resolve() / 'users.db'}" in text
     assert "password" not in text
+    assert f"auth_cache_ttl_seconds = {mlflow_users.AUTH_CACHE_TTL_S}" in text and "auth_cache_max_size = 1000" in text
+    shared = mlflow_users.write_auth_config(tmp_path, "postgresql://team@db.example/mlflow", 0).read_text()
+    assert "database_uri = postgresql://team@db.example/mlflow" in shared and "auth_cache_ttl_seconds = 0" in shared
 
 
 def test_a_request_without_a_members_credentials_is_refused(auth_server):

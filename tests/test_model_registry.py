@@ -1,5 +1,5 @@
 """Trained runs as MLflow models on the team's server, over HTTPS (`make team-server`'s own command
-line: basic-auth, SQLite store, served artifacts): logged models, summary runs, `promote`, loading
+line: basic-auth, SQLite or PostgreSQL store, served artifacts): logged models, summary runs, `promote`, loading
 by alias as a reader with pickle refused, and who may move an alias."""
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ from test_train_real import tiny_project  # noqa: F401  (the fixture)
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def team_server(tmp_path_factory):
-    with servers.team_server(tmp_path_factory.mktemp("team")) as server:
+@pytest.fixture(scope="module", params=servers.STORES)
+def team_server(request, tmp_path_factory):
+    """The team's server on SQLite (the default) and on PostgreSQL (a team's store): every test here runs on both."""
+    with servers.team_server_on(request.param, tmp_path_factory.mktemp("team")) as server:
         yield server
 
 

@@ -20,6 +20,8 @@ EXCEPTIONS = {
     "stages/entry.EXIT_STAGE_ERROR": "an exit code",
     "compute.CONNECT_TIMEOUT_S": "how long to wait for a Dask scheduler: no result depends on it",
     "cluster_tls.VALID_DAYS": "how long the cluster's certificates are valid: security set-up, no result depends on it",
+    "mlflow_users.AUTH_CACHE_TTL_S": "how long the team server trusts a checked password: security set-up, no result depends on it",
+    "mlflow_users.AUTH_CACHE_SIZE": "the team server's credential-cache size: security set-up, no result depends on it",
     "sim/scene.GRAVITY": "a physical constant, not a choice",
     "models/fused.MAX_HIDDEN": "the compiled kernels' tile limit; wider models run the same algebra eagerly",
     "models/gnn.NODE_INPUT": "the width of the node features the episode format defines",

@@ -11,6 +11,16 @@ permission allows (403). A user the admin created has no permission by default
 (`grant_model`), and whoever registers a model manages it. Clients, the pipeline's stages included, send the credentials of
 `MLFLOW_TRACKING_USERNAME` / `MLFLOW_TRACKING_PASSWORD` or of `~/.mlflow/credentials`, which MLflow
 reads itself: no password passes through params, tags, logs or dvc.lock.
+
+Authentication costs one password-hash check per (member, password) and worker per
+`AUTH_CACHE_TTL_S`, not one per request: MLflow's credential cache (`auth_cache_ttl_seconds`) is on.
+Its staleness window: a password changed or a member deleted through the API is refused at once by
+the worker that handled the change, and by the server's other workers once the TTL has passed; a
+change made in the database directly, on every worker once it has passed (docs/cluster.md).
+
+The store: SQLite files in the server's directory (the embedded default, for one person or a
+small team), or a PostgreSQL database (`database_uri`, `make team-server TEAM_DB=postgresql://…`)
+that holds both the runs and the auth app's users, for a team whose members log at once.
 """
 
 from __future__ import annotations
@@ -28,17 +38,41 @@ from elastic_context.errors import ConfigError, TrackingError
 from elastic_context.io import write_text_atomic
 
 ROLES = ("edit", "read")  # what a team member may do with the project's experiments
+# How long a worker trusts a checked password: the window in which a deleted member or an old
+# password still works on the workers that did not handle the change. Short enough that an admin's
+# removal holds within half a minute; long enough that a member's hash is checked about twice a minute.
+AUTH_CACHE_TTL_S = 30
+AUTH_CACHE_SIZE = 1000  # (member, password) entries a worker keeps: far above any team's size
+DATABASE_SCHEMES = ("sqlite:///", "postgresql://", "postgresql+psycopg://")
 
 
-def write_auth_config(directory: Path) -> Path:
-    """`directory`/basic_auth.ini (outside git): users in `directory`/users.db, READ for everyone by
-    default. It holds no password: the admin's comes from MLFLOW_AUTH_ADMIN_PASSWORD when the server
-    first starts, and MLflow ships no default one. A user has no permission until one is granted."""
+def check_database_uri(uri: str) -> str:
+    """`uri` if it names a store the team server can use (SQLite, or PostgreSQL with its driver
+    installed: the `team` extra); a ConfigError naming it and what is wrong otherwise."""
+    shown = uri.split("@", 1)[-1] if "@" in uri else uri  # never the password
+    if not uri.startswith(DATABASE_SCHEMES):
+        raise ConfigError(f"TEAM_DB {shown}: not a database URI the team server takes (allowed: "
+                          f"{', '.join(DATABASE_SCHEMES)}…)")
+    if uri.startswith("postgresql"):
+        try:
+            import psycopg  # noqa: F401  (SQLAlchemy 2.1's PostgreSQL driver)
+        except ImportError:
+            raise ConfigError(f"TEAM_DB {shown}: PostgreSQL needs its driver: pip install -e '.[team]' "
+                              "(make team-server installs it)") from None
+    return uri
+
+
+def write_auth_config(directory: Path, database_uri: str | None = None, cache_ttl_s: int = AUTH_CACHE_TTL_S) -> Path:
+    """`directory`/basic_auth.ini (outside git): users in `database_uri` (default `directory`/users.db),
+    no permission for anyone by default, checked passwords cached for `cache_ttl_s` per worker. It holds
+    no password: the admin's comes from MLFLOW_AUTH_ADMIN_PASSWORD when the server first starts, and
+    MLflow ships no default one. A user has no permission until one is granted."""
     config = configparser.ConfigParser()
     config["mlflow"] = {"default_permission": "NO_PERMISSIONS",
-                        "database_uri": f"sqlite:///{(Path(directory) / 'users.db').resolve()}",
+                        "database_uri": database_uri or f"sqlite:///{(Path(directory) / 'users.db').resolve()}",
                         "admin_username": "admin",
-                        "authorization_function": "mlflow.server.auth:authenticate_request_basic_auth"}
+                        "authorization_function": "mlflow.server.auth:authenticate_request_basic_auth",
+                        "auth_cache_ttl_seconds": str(cache_ttl_s), "auth_cache_max_size": str(AUTH_CACHE_SIZE)}
     text = io.StringIO()
     config.write(text)
     path = Path(directory) / "basic_auth.ini"
@@ -94,17 +128,21 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 def team_server_command(mlflow: str, directory: Path, host: str, port: int, tls_dir: Path | None = None,
                         cert_hosts: list[str] | None = None, plain_http: str | None = None,
-                        workers: int | None = None) -> tuple[list[str], dict[str, str]]:
+                        workers: int | None = None, database_uri: str | None = None,
+                        auth_cache_ttl_s: int = AUTH_CACHE_TTL_S) -> tuple[list[str], dict[str, str]]:
     """(the `mlflow server` command line of the team's server, the environment it adds): the
-    basic-auth app, a SQLite store and served artifacts in `directory`, HTTPS with the certificate
-    in `tls_dir` (default `directory`/tls; written from the project's CA where missing, for
-    `cert_hosts`). `plain_http` serves HTTP instead: `local` only on a loopback host, `proxy` behind a
+    basic-auth app with its credential cache, the runs and users in `database_uri` (default: SQLite
+    files in `directory`), served artifacts in `directory`, HTTPS with the certificate in `tls_dir`
+    (default `directory`/tls; written from the project's CA where missing, for `cert_hosts`).
+    `plain_http` serves HTTP instead: `local` only on a loopback host, `proxy` behind a
     TLS-terminating proxy (`PLAIN_HTTP`)."""
     directory = Path(directory)
+    if database_uri is not None:
+        check_database_uri(database_uri)
     (directory / "artifacts").mkdir(parents=True, exist_ok=True)
-    config = write_auth_config(directory)
+    config = write_auth_config(directory, database_uri, auth_cache_ttl_s)
     command = [mlflow, "server", "--app-name", "basic-auth", "--host", host, "--port", str(port),
-               "--backend-store-uri", f"sqlite:///{directory.resolve() / 'mlflow.db'}",
+               "--backend-store-uri", database_uri or f"sqlite:///{directory.resolve() / 'mlflow.db'}",
                "--artifacts-destination", str((directory / "artifacts").resolve()), "--serve-artifacts"]
     if workers:
         command += ["--workers", str(workers)]

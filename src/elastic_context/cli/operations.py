@@ -76,8 +76,9 @@ def _cmd_team_server(args: argparse.Namespace) -> int:
     from elastic_context import mlflow_users
 
     mlflow = shutil.which("mlflow", path=str(Path(sys.executable).parent)) or "mlflow"
+    ttl = mlflow_users.AUTH_CACHE_TTL_S if args.auth_cache_ttl is None else args.auth_cache_ttl
     command, env = mlflow_users.team_server_command(mlflow, Path(args.directory), args.host, args.port, args.tls_dir,
-                                                    args.cert_host, args.plain_http, args.workers)
+                                                    args.cert_host, args.plain_http, args.workers, args.database, ttl)
     scheme = "http" if args.plain_http else "https"
     print(f"team-server: {scheme}://{args.host}:{args.port}"
           + ("" if args.plain_http else f"; clients trust {Path(args.tls_dir or Path(args.directory) / 'tls') / 'ca.pem'} "
@@ -149,6 +150,11 @@ def add_commands(commands) -> None:
     server.add_argument("--host", default="0.0.0.0")
     server.add_argument("--port", type=int, default=5000)
     server.add_argument("--workers", type=int, help="uvicorn workers (MLflow's default: 4)")
+    server.add_argument("--database", help="the runs' and users' store: postgresql://user:password@host/db for a team "
+                                           "(default: SQLite files in DIR); or set TEAM_DB for make team-server")
+    server.add_argument("--auth-cache-ttl", type=int, default=None,
+                        help="seconds a worker trusts a checked password (default "
+                             "mlflow_users.AUTH_CACHE_TTL_S; 0 checks every request)")
     server.add_argument("--tls-dir", type=Path, help="its CA and certificate (default DIR/tls; a cluster-certs folder "
                                                      "lends its CA; written where missing)")
     server.add_argument("--cert-host", action="append", help="a name or IP the server is reached at, for a new "

@@ -1,0 +1,269 @@
+"""The team server under a team's load: K members logging at once, each with their own credentials.
+
+    python benchmarks/team_server_load.py [--members 1 4 8] [--epochs 30] [--out benchmarks/records/team_server_load.json]
+
+For each store (SQLite files; a PostgreSQL server of Debian's on 127.0.0.1) and each credential-cache
+setting (off: every request checks its password hash; on: `mlflow_users.AUTH_CACHE_TTL_S`), starts
+`elastic-context team-server` as `make team-server` does (basic-auth, HTTPS, MLflow's default
+workers; tests/servers.py, as the tests start it), adds K members (EDIT on one experiment), and runs
+K member processes side by side. Each member, with MLflow's own client, does what a training stage
+does and the chatty calls around it:
+- starts a run and logs its params and tags;
+- logs one metric point per epoch, one `log_metric` request each, for `--epochs` epochs, and the
+  same epochs again in one `log_batch` (as the stages batch them);
+- logs a model (create, upload its weights, finalize), registers a version of it and moves its
+  model's `champion` alias to that version;
+- ends the run.
+Every request is timed at MLflow's HTTP layer (`mlflow.utils.rest_utils.http_request`). Afterwards
+the admin counts each run's points: one missing is *lost*. Prints a Markdown table (store, cache, K,
+requests, wall, requests/s of all members together, p50 and p95 latency, client errors, lost points)
+and writes every row as JSON. The traffic stays on 127.0.0.1 and every loop is bounded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+
+EXPERIMENT = "team-load"
+
+
+def member(spec: dict) -> dict:
+    """One member's session (in its own process): the calls above, each timed; errors counted."""
+    os.environ.update(MLFLOW_TRACKING_URI=spec["url"], MLFLOW_TRACKING_SERVER_CERT_PATH=spec["ca"],
+                      MLFLOW_TRACKING_USERNAME=spec["name"], MLFLOW_TRACKING_PASSWORD=spec["password"])
+    from mlflow import MlflowClient
+    from mlflow.entities import LoggedModelStatus, Metric
+    from mlflow.utils import rest_utils
+
+    latencies, endpoints, spans, errors = [], [], [], []
+    sent = rest_utils.http_request
+
+    def timed(host_creds, endpoint, *args, **kwargs):
+        started, at = time.perf_counter(), time.time()
+        try:
+            return sent(host_creds, endpoint, *args, **kwargs)
+        finally:
+            latencies.append(time.perf_counter() - started)
+            endpoints.append(endpoint.split("/mlflow/", 1)[-1].split("/mlflow-artifacts/", 1)[-1][:60])
+            spans.append((at, time.time()))
+
+    rest_utils.http_request = timed
+    client = MlflowClient()
+    ready, go = Path(spec["ready"]), Path(spec["go"])
+    ready.write_text("imported")  # then wait for every member: the load starts for all at once
+    deadline = time.monotonic() + 300
+    while not go.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+    def attempt(call, *args, **kwargs):
+        try:
+            return call(*args, **kwargs)
+        except Exception as error:  # a client error is what this benchmark counts
+            errors.append(f"{getattr(call, '__name__', call)}: {str(error).splitlines()[0][:200]}")
+            return None
+
+    started, cpu_started = time.perf_counter(), time.process_time()
+    run = attempt(client.create_run, spec["experiment_id"], run_name=spec["name"], tags={"member": spec["name"]})
+    if run is not None:
+        run_id = run.info.run_id
+        for key, value in (("epochs", spec["epochs"]), ("lr", 0.01), ("hidden", 8)):
+            attempt(client.log_param, run_id, key, value)
+        for epoch in range(spec["epochs"]):
+            attempt(client.log_metric, run_id, "epoch_loss", 1.0 / (epoch + 1), step=epoch)
+        stamp = int(time.time() * 1000)
+        attempt(client.log_batch, run_id, metrics=[Metric("batch_loss", 1.0 / (e + 1), stamp, e)
+                                                   for e in range(spec["epochs"])])
+        model = attempt(client.create_logged_model, spec["experiment_id"], name="net", source_run_id=run_id)
+        if model is not None:
+            weights = Path(tempfile.mkdtemp()) / "weights"
+            weights.mkdir()
+            (weights / "net.pt").write_bytes(os.urandom(20_000))
+            attempt(client.log_model_artifacts, model.model_id, str(weights))
+            attempt(client.finalize_logged_model, model.model_id, LoggedModelStatus.READY)
+            name = f"load-{spec['name']}"
+            attempt(client.create_registered_model, name)
+            version = attempt(client.create_model_version, name, f"models:/{model.model_id}", run_id=run_id,
+                              model_id=model.model_id)
+            if version is not None:
+                attempt(client.set_registered_model_alias, name, "champion", version.version)
+        attempt(client.set_terminated, run_id)
+    return {"member": spec["name"], "run_id": None if run is None else run.info.run_id, "latencies_s": latencies,
+            "endpoints": endpoints,
+            "first_s": min(a for a, _ in spans), "last_s": max(b for _, b in spans), "errors": errors,
+            "wall_s": time.perf_counter() - started, "cpu_s": time.process_time() - cpu_started}
+
+
+def add_members(url: str, ca: Path, admin_password: str, count: int) -> tuple[str, list[dict]]:
+    """The experiment's id and `count` members (name, password) with EDIT on it, added by the admin."""
+    import secrets
+
+    os.environ.update(MLFLOW_TRACKING_URI=url, MLFLOW_TRACKING_SERVER_CERT_PATH=str(ca),
+                      MLFLOW_TRACKING_USERNAME="admin", MLFLOW_TRACKING_PASSWORD=admin_password)
+    from mlflow import MlflowClient
+    from mlflow.server import get_app_client
+
+    client, auth = MlflowClient(), get_app_client("basic-auth", tracking_uri=url)
+    experiment = client.get_experiment_by_name(EXPERIMENT)
+    experiment_id = experiment.experiment_id if experiment else client.create_experiment(EXPERIMENT)
+    members = []
+    for index in range(count):
+        name, password = f"member{index}-{secrets.token_hex(3)}", secrets.token_urlsafe(12)
+        auth.create_user(name, password)
+        auth.grant_user_permission(name, "experiment", experiment_id, "EDIT")
+        members.append({"name": name, "password": password})
+    return experiment_id, members
+
+
+def lost_points(results: list[dict], epochs: int) -> int:
+    """Points the admin does not find: per run, `epochs` of each metric are expected."""
+    from mlflow import MlflowClient
+
+    client, lost = MlflowClient(), 0
+    for result in results:
+        if result["run_id"] is None:
+            lost += 2 * epochs
+            continue
+        for key in ("epoch_loss", "batch_loss"):
+            steps = {m.step for m in client.get_metric_history(result["run_id"], key)}
+            lost += epochs - len(steps & set(range(epochs)))
+    return lost
+
+
+def tree_cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) of a process and all its children so far."""
+    import psutil
+
+    root = psutil.Process(pid)
+    return sum(sum(p.cpu_times()[:2]) for p in [root, *root.children(recursive=True)] if p.is_running())
+
+
+def one_load(url: str, ca: Path, admin_password: str, count: int, epochs: int, scratch: Path, server_pid: int) -> dict:
+    """`count` member processes at once; their requests, latencies, errors and lost points, and the
+    CPU the server and the members spent (they share this machine's cores)."""
+    experiment_id, members = add_members(url, ca, admin_password, count)
+    go = scratch / f"go-{count}"
+    specs = [{**m, "url": url, "ca": str(ca), "experiment_id": experiment_id, "epochs": epochs,
+              "ready": str(scratch / f"{m['name']}.ready"), "go": str(go)} for m in members]
+    outputs = [scratch / f"{m['name']}.json" for m in members]
+    processes = [subprocess.Popen([sys.executable, __file__, "--member", json.dumps(spec), "--member-out", str(out)])
+                 for spec, out in zip(specs, outputs)]
+    deadline = time.monotonic() + 300
+    while not all(Path(spec["ready"]).exists() for spec in specs) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    server_cpu = tree_cpu_s(server_pid)
+    go.write_text("go")
+    for process in processes:
+        process.wait(timeout=1800)
+    server_cpu = tree_cpu_s(server_pid) - server_cpu
+    results = [json.loads(out.read_text()) for out in outputs]
+    # from the first request of any member to the last one's answer: the members' imports do not count
+    wall = max(r["last_s"] for r in results) - min(r["first_s"] for r in results)
+    latencies = np.concatenate([r["latencies_s"] for r in results]) * 1000
+    endpoints = [e for r in results for e in r["endpoints"]]
+    by_endpoint = {}
+    for endpoint in sorted(set(endpoints)):
+        mine = latencies[[e == endpoint for e in endpoints]]
+        by_endpoint[endpoint] = {"requests": int(mine.size), "p50_ms": float(np.percentile(mine, 50)),
+                                 "p95_ms": float(np.percentile(mine, 95))}
+    return {"members": count, "requests": int(latencies.size), "wall_s": wall,
+            "requests_per_s": float(latencies.size / wall), "p50_ms": float(np.percentile(latencies, 50)),
+            "p95_ms": float(np.percentile(latencies, 95)), "client_errors": sum(len(r["errors"]) for r in results),
+            "errors": [e for r in results for e in r["errors"]][:5], "lost_points": lost_points(results, epochs),
+            "server_cpu_s": server_cpu, "members_cpu_s": sum(r["cpu_s"] for r in results),
+            "server_cpu_ms_per_request": 1000 * server_cpu / latencies.size, "by_endpoint": by_endpoint}
+
+
+def settled(server, window_s: float = 2.0, idle_share: float = 0.1, timeout_s: float = 120) -> float:
+    """Seconds until the server's processes (its workers, MLflow's job consumers) use under `idle_share`
+    of a core over `window_s`: their start-up imports are done, so the load meets a server, not its start."""
+    import psutil
+
+    started = time.monotonic()
+    root = psutil.Process(server.process.pid)
+    while time.monotonic() - started < timeout_s:
+        processes = [root, *root.children(recursive=True)]
+        before = sum(sum(p.cpu_times()[:2]) for p in processes if p.is_running())
+        time.sleep(window_s)
+        after = sum(sum(p.cpu_times()[:2]) for p in processes if p.is_running())
+        if after - before < idle_share * window_s:
+            break
+    return time.monotonic() - started
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--members", type=int, nargs="+", default=[1, 4, 8])
+    parser.add_argument("--epochs", type=int, default=None,
+                        help="metric points per member, one request each (default: params.yaml's train_sim.epochs)")
+    parser.add_argument("--workers", type=int, default=None, help="the server's workers (default: the team server's)")
+    parser.add_argument("--caches", type=int, nargs="+", help="credential-cache TTLs [s] to measure (default: 0 and "
+                                                               "mlflow_users.AUTH_CACHE_TTL_S)")
+    parser.add_argument("--stores", nargs="+", default=["sqlite", "postgresql"], choices=["sqlite", "postgresql"])
+    parser.add_argument("--out", type=Path, default=HERE / "records" / "team_server_load.json")
+    parser.add_argument("--member", help=argparse.SUPPRESS)
+    parser.add_argument("--member-out", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.member:
+        args.member_out.write_text(json.dumps(member(json.loads(args.member))))
+        return 0
+
+    from elastic_context import machine, mlflow_users
+    from elastic_context.config import load_params
+    from servers import TeamServer, postgres_server
+
+    if args.epochs is None:
+        args.epochs = load_params(HERE.parent / "params.yaml").train_sim.epochs
+
+    rows = []
+    for store in args.stores:
+        for cache_s in args.caches or (0, mlflow_users.AUTH_CACHE_TTL_S):
+            # a new database for each server: each creates its own admin
+            with (postgres_server() if store == "postgresql" else contextlib.nullcontext(None)) as database:
+                scratch = Path(tempfile.mkdtemp(prefix="team-load-"))
+                server = TeamServer(scratch, database, cache_s, workers=args.workers)
+                server.start()
+                print(f"{store} server, cache {cache_s} s: settled {settled(server):.0f} s after it answered", flush=True)
+                try:
+                    for count in args.members:
+                        row = {"store": store, "cache_ttl_s": cache_s,
+                               **one_load(server.url, server.ca, server.admin_password, count, args.epochs, scratch,
+                                           server.process.pid)}
+                        rows.append(row)
+                        print(f"{store:>10} cache {cache_s:>2} s  K = {count}: {row['requests_per_s']:6.1f} req/s, p50 "
+                              f"{row['p50_ms']:6.1f} ms, p95 {row['p95_ms']:6.1f} ms, errors {row['client_errors']}, "
+                              f"lost {row['lost_points']}; CPU: server {row['server_cpu_ms_per_request']:.0f} ms a request, members "
+                              f"{row['members_cpu_s']:.0f} s, server {row['server_cpu_s']:.0f} s", flush=True)
+                finally:
+                    server.stop()
+    print("\n| store | credential cache | members | requests | wall [s] | requests/s | p50 [ms] | p95 [ms] | "
+          "client errors | lost points |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for row in rows:
+        cache = "off" if row["cache_ttl_s"] == 0 else f"{row['cache_ttl_s']} s"
+        print(f"| {row['store']} | {cache} | {row['members']} | {row['requests']} | {row['wall_s']:.1f} | "
+              f"{row['requests_per_s']:.1f} | {row['p50_ms']:.0f} | {row['p95_ms']:.0f} | {row['client_errors']} | "
+              f"{row['lost_points']} |")
+    record = {"machine": f"{machine.cpu_description()}, {os.cpu_count()} cores", "python": platform.python_version(),
+              "server_workers": args.workers or "MLflow's default",
+              "epochs": args.epochs, "rows": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"\n{record['machine']}; written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
