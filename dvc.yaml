@@ -35,9 +35,6 @@ stages:
     metrics:
       - data/sim/summary.json:
           cache: false
-      # the simulator's wall times and which textiles were reused: new with every run (docs/reliability.md)
-      - data/sim/timings.json:
-          cache: false
 
   load_real:
     cmd: PYTHONPATH=src python -m elastic_context.stages.load_real
@@ -121,7 +118,7 @@ stages:
       - results/train_real:
           cache: false
           persist: true
-      # per run, its MLflow id, experiment and name and the key of its inputs (new with every training)
+      # per run, the experiment, name and inputs key that name its MLflow run (no id: the same inputs, the same bytes)
       - results/mlflow_runs/train_real:
           cache: false
           persist: true
@@ -209,7 +206,7 @@ stages:
       - data/models/sim
       - data/real/dataset.h5  # the input examples: one of each run's test textiles
       - data/sim/episodes
-      - results/mlflow_runs  # each run's MLflow id
+      - results/mlflow_runs  # each run's record: which MLflow run is its
       - results/train_real  # each run's per-textile test scores, for the summaries
       - results/train_sim
       - src/elastic_context/config.py
@@ -247,9 +244,9 @@ stages:
       - src/elastic_context/training/sim.py
       - src/elastic_context/verdicts.py
     outs:
-      # per run: <stage>/<run>.json, its model id and the md5 of its weights
+      # per run: <stage>/<run>.json, which weights (path, md5) its model holds. DVC-cached, not in git:
+      # a fresh clone has a new MLflow store, and its missing output makes this stage log the models there
       - results/logged_models:
-          cache: false
           persist: true
 
   pull:
@@ -260,7 +257,7 @@ stages:
       - data/real/dataset.h5
       - data/models/real
       - results/train_real  # each real run's split (its training and test textiles)
-      - results/mlflow_runs  # each training run's MLflow id: the run gets its share of the plans as metrics
+      - results/mlflow_runs  # each training run's record: that MLflow run gets its share of the plans as metrics
       - src/elastic_context/stages/entry.py
       - src/elastic_context/stages/pull.py
       - src/elastic_context/config.py

@@ -54,7 +54,7 @@ def test_docs_holds_only_guides_and_benchmarks_only_timing_scripts():
     assert sorted(p.suffix for p in (ROOT / "docs").iterdir()) == [".md"] * len(list((ROOT / "docs").iterdir()))
     scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
     assert scripts == {"cluster_scaling.py", "cluster_training.py", "epoch_loop.py", "gnn_throughput.py", "live_logging.py",
-                       "pipeline_breakdown.py", "real_calibration_cost.py", "sim_throughput.py"}
+                       "pipeline_breakdown.py", "real_calibration_cost.py", "sim_throughput.py", "team_server_load.py"}
 
 
 def test_every_study_is_a_folder_with_its_readme_script_and_an_index_line():
@@ -64,3 +64,21 @@ def test_every_study_is_a_folder_with_its_readme_script_and_an_index_line():
         assert f"]({folder.name}/README.md)" in index, folder.name
         readme = (folder / "README.md").read_text(encoding="utf-8")
         assert "**Question.**" in readme and "**Rerun.**" in readme, folder.name
+
+
+def test_the_declared_variable_files_are_listed_in_the_docs_ignored_by_git_and_no_dvc_output():
+    """What may differ between two runs of the same inputs (tools/compare_outputs.py) is named in
+    docs/reliability.md, kept out of git, and kept out of dvc.lock (no stage declares it)."""
+    import subprocess
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    import compare_outputs
+
+    section = (ROOT / "docs" / "reliability.md").read_text(encoding="utf-8").split("## Same inputs, same bytes")[1]
+    listed = re.findall(r"^- `([^`]+)`", section, flags=re.M)
+    assert list(compare_outputs.VARIABLE) == listed[:len(compare_outputs.VARIABLE)]
+    dvc_yaml = (ROOT / "dvc.yaml").read_text(encoding="utf-8")
+    for name in compare_outputs.VARIABLE:
+        assert subprocess.run(["git", "check-ignore", "-q", name], cwd=ROOT).returncode == 0, name
+        assert name not in dvc_yaml

@@ -22,10 +22,15 @@ import pytest
 import yaml
 from mlflow.tracking import MlflowClient
 
-from elastic_context import cluster_tls, compute
+from elastic_context import cluster_tls, compute, tracking
 from elastic_context.config import profile_params
 from elastic_context.sim import storage
 from servers import free_port, start, stop, wait_until_healthy
+from study_helpers import study
+
+ROOT_TOOLS = Path(__file__).resolve().parents[1] / "tools"
+sys.path.insert(0, str(ROOT_TOOLS))
+import compare_outputs  # noqa: E402  (tools/compare_outputs.py: a maintainer's script, not a package module)
 
 pytestmark = pytest.mark.slow
 
@@ -215,11 +220,13 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
             # each run names the data version it read: dvc.lock's md5 of that output
             assert {(d.dataset.name, d.dataset.digest) for d in run.inputs.dataset_inputs} == \
                    {(path, lock_md5[path]) for path in DATASET_OF[experiment]}
-            # and the other way: the run's record under results/ names its MLflow id
+            # and the other way: the run's record under results/ names this run (no id: by name and inputs key)
             tags = run.data.tags
             record = (f"train_sim/{tags['variant']}/{tags['seed']}" if experiment.startswith("sim")
                       else f"train_real/{tags['split']}/{tags['model']}/{tags['n_ec']}/{tags['seed']}")
-            assert json.loads((repo / f"results/mlflow_runs/{record}.json").read_text())["run_id"] == run.info.run_id
+            written = json.loads((repo / f"results/mlflow_runs/{record}.json").read_text())
+            assert written == {"experiment": experiment, "run_name": run.info.run_name, "inputs_key": tags["inputs_key"]}
+            assert tracking.find_run(client, written).info.run_id == run.info.run_id
 
 
 def dvc_manifest(repo: Path, output: str) -> dict[str, str]:
@@ -241,7 +248,7 @@ def test_every_run_is_one_ready_logged_model_of_its_dvc_weights_and_each_variant
                                         ("train_real", "data/models/real", "data/real/dataset.h5")):
         manifest, records = dvc_manifest(repo, weights_dir), repo / "results/mlflow_runs" / stage
         for record in sorted(records.rglob("*.json")):
-            run = client.get_run(json.loads(record.read_text())["run_id"])
+            run = tracking.find_run(client, json.loads(record.read_text()))
             (found,) = client.search_logged_models([run.info.experiment_id],
                                                    filter_string=f"source_run_id = '{run.info.run_id}'")
             model = client.get_logged_model(found.model_id)
@@ -256,7 +263,9 @@ def test_every_run_is_one_ready_logged_model_of_its_dvc_weights_and_each_variant
                 declared = json.loads((repo / "metrics" / stage / record.relative_to(records)).read_text())
                 assert {f"test/{k}": v for k, v in declared.items()} == {f"test/{k}": linked[f"test/{k}"] for k in declared}
             logged = json.loads((repo / "results/logged_models" / stage / record.relative_to(records)).read_text())
-            assert logged["model_id"] == model.model_id and logged["weights_md5"] == manifest[relative]
+            assert logged == {"experiment": tracking.STAGE_EXPERIMENTS[stage],
+                              "run_name": run.info.run_name, "weights": f"{weights_dir}/{relative}",
+                              "weights_md5": manifest[relative]}
     assert list(client.search_registered_models()) == []  # make repro registers nothing: promote does
     for experiment, groups in (("sim-force-forecasting", {"baseline", "ec1"}),
                                ("real-force-forecasting", {f"stitch-{m}-nec{n}" for m in ("mlp", "ec_curve") for n in (0, 1)})):
@@ -303,16 +312,46 @@ def test_second_repro_does_nothing_and_a_forced_rerun_gives_identical_metrics(pi
     outputs = ("metrics/train_sim/ec1/0.json", "results/train_sim/ec1/0.json", "results/train_sim_forecasts/ec1/0.csv",
                "data/models/sim/ec1/0.pt")
     before = {name: md5(repo / name) for name in outputs}
-    (repo / "results/mlflow_runs/train_sim/ec1/0.json").unlink()  # docs/experiments.md: how to retrain one run
-    retrained = sh(repo, "dvc", "repro", "train_sim")
+    record = repo / "results/mlflow_runs/train_sim/ec1/0.json"
+    written = record.read_text()
+    record.unlink()  # docs/experiments.md: how to retrain one run
+    retrained = sh(repo, "dvc", "repro", "--force-downstream")
     assert "train_sim: 1 of 4 run(s) to train" in retrained
-    assert {name: md5(repo / name) for name in outputs} == before
-    # the retrained run is a new MLflow run, whose id its record holds: only the stages that log into the
-    # runs (its model, its share of the plans) have to rerun, and their outputs are the same, so the report does not
-    assert set(json.loads(sh(repo, "dvc", "status", "--json", stdout_only=True))) == {"log_models", "pull"}
-    reran = sh(repo, "dvc", "repro")
-    assert "Running stage 'pull'" in reran and "Running stage 'report'" not in reran
+    assert {name: md5(repo / name) for name in outputs} == before and record.read_text() == written
+    # the retrained run is a new MLflow run with the same record: the stages that log into the runs
+    # rerun only because they were told to, and give it its model (the other runs keep theirs)
+    assert "train_sim 1 model(s) logged, 3 kept" in retrained and "Running stage 'pull'" in retrained
     assert UP_TO_DATE in sh(repo, "dvc", "status")
+
+
+def test_a_deleted_episode_is_simulated_again_to_the_same_bytes_and_nothing_after_it_reruns(pipeline):
+    repo, _, _ = pipeline
+    lock = (repo / "dvc.lock").read_text()
+    episode = episode_files(repo)[0]
+    before = md5(episode)
+    episode.unlink()
+    log = sh(repo, "dvc", "repro")
+    assert "simulate: 4 textiles (3 reused)" in log and md5(episode) == before
+    assert "Running stage 'train_sim'" not in log and "Running stage 'pull'" not in log
+    assert (repo / "dvc.lock").read_text() == lock and UP_TO_DATE in sh(repo, "dvc", "status")
+
+
+def test_the_studies_that_read_a_pipelines_outputs_run_on_the_tiny_one(pipeline, tmp_path):
+    """studies/sim_calibration_schemes, sim_calibration_repetitions and table1_repetition, each by its
+    README's command, on the tiny pipeline's reports (the same run on both sides)."""
+    repo, _, _ = pipeline
+    detail = str(repo / "reports/pull_detail.json")
+    done = study("studies.sim_calibration_schemes", "--inner-cv", detail, "--cross", detail,
+                 "--markdown", str(tmp_path / "schemes.md"))
+    assert done.returncode == 0, done.stderr[-3000:]
+    table = (tmp_path / "schemes.md").read_text().splitlines()
+    assert table[0].startswith("| variant | plan |") and len(table) >= 2 + 2  # a row per variant and plan at least
+    done = study("studies.sim_calibration_repetitions", "--one", detail, "--two", detail)
+    assert done.returncode == 0, done.stderr[-3000:]
+    done = study("studies.table1_repetition", "--reports", str(repo / "reports"), "--into", str(tmp_path))
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert (tmp_path / "table1_seeds5-9.md").read_text().startswith("#")
+    assert (tmp_path / "table1_seeds5-9_forecasts.png").read_bytes() == (repo / "reports/figures/sim_forecasts.png").read_bytes()
 
 
 def test_a_params_edit_makes_stale_exactly_the_stages_that_read_it(pipeline):
@@ -709,19 +748,19 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
 
     episodes = [p.relative_to(repo) for p in episode_files(repo)]
     assert len(episodes) == 4 and [p.relative_to(copy) for p in episode_files(copy)] == episodes
-    for relative in episodes:  # the same data (an episode file also records its wall time)
-        local, clustered = storage.read_episode(repo / relative), storage.read_episode(copy / relative)
-        for field in ("positions", "actions", "force_vectors", "force", "stretch_strain", "stretch_stress"):
-            assert (getattr(local, field) == getattr(clustered, field)).all(), f"{relative}: {field}"
-    records_of_runs = {"mlflow_runs", "logged_models"}  # MLflow ids, new with every training: not compared
+    assert {str(p): md5(copy / p) for p in episodes} == {str(p): md5(repo / p) for p in episodes}  # the same bytes
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
-                if p.is_file() and p.suffix in (".json", ".csv", ".pt") and not records_of_runs & set(p.parts)]
-    assert len(produced) == 8 + 8 + 4 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models
+                if p.is_file() and p.suffix in (".json", ".csv", ".pt")]
+    assert len(produced) == 8 + 8 + 4 + 8 + 8 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models, records, logged
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
+    # a second fresh directory, the same machine: every DVC output and dvc.lock as a whole are the same bytes,
+    # and what differs is only what docs/reliability.md declares variable
+    assert (copy / "dvc.lock").read_text() == (repo / "dvc.lock").read_text()
+    differences = compare_outputs.compare(compare_outputs.digests(repo), compare_outputs.digests(copy))
+    assert differences["changed"] == [] and differences["only_before"] == differences["only_after"] == []
+    assert compare_outputs.variable_in(copy) == ["data/sim/timings.json"]
     records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
-    assert len(records) == 8  # each run's MLflow id (new with every training, so not compared)
-    for report in ("reports/table1.json", "reports/real_nec.json"):
-        assert md5(copy / report) == md5(repo / report)
+    assert len(records) == 8
 
     # every run trained on one of the 2 workers (which one is the scheduler's choice: with the tiny
     # profile's sub-second runs it may keep a whole matrix on one), timed by its own training
@@ -732,4 +771,4 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     workers = {run.data.tags["ran_on"] for run in runs}
     assert len(runs) == 8 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tls://127.0.0.1:") for w in workers)
     assert all(0 < run.info.end_time - run.info.start_time for run in runs)
-    assert {record["run_id"] for record in records} == {run.info.run_id for run in runs}  # opened on the workers
+    assert {tracking.find_run(client, record).info.run_id for record in records} == {run.info.run_id for run in runs}

@@ -79,6 +79,16 @@ def git_commit(root: Path | None = None) -> str:
         return "unknown"
 
 
+def git_commit_date(root: Path | None = None) -> str:
+    """HEAD's commit date (YYYY-MM-DD): a date that names the code, not the clock, so that a report
+    made again from the same commit and inputs has the same bytes."""
+    try:
+        return subprocess.run(["git", "show", "-s", "--format=%cs", "HEAD"], cwd=root or repo_root(),
+                              capture_output=True, text=True, check=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
 RECORDED_PACKAGES = ("torch", "pytorch-lightning", "torch-geometric", "pybullet", "mlflow", "dvc")
 
 
@@ -188,6 +198,24 @@ def start_run(client, experiment_id: str, run_name: str, tags: dict[str, str]):
         client.set_tag(old.info.run_id, "superseded", "true")
         client.set_tag(old.info.run_id, "superseded_by", run.info.run_id)
     return run
+
+
+INPUTS_KEY_TAG = "inputs_key"  # the tag a training run carries: the key of the inputs it was trained with
+
+
+def find_run(client, record: dict, this_experiment_only: bool = False):
+    """The MLflow run a training run's record names (results/mlflow_runs/: its experiment, run name and
+    inputs key, no id, so that the same inputs give the same record): the newest run of that name
+    tagged with that key in this DVC experiment (`DVC_EXP_NAME`; none under a plain `dvc repro`),
+    else, unless `this_experiment_only`, the newest of any. None where the store holds no such run."""
+    experiment = client.get_experiment_by_name(record["experiment"])
+    if experiment is None:
+        return None
+    found = client.search_runs(
+        [experiment.experiment_id], max_results=1000, order_by=["attributes.start_time DESC"],
+        filter_string=f"tags.`mlflow.runName` = '{record['run_name']}' and tags.{INPUTS_KEY_TAG} = '{record['inputs_key']}'")
+    mine = [run for run in found if run.data.tags.get("dvc_exp_name") == os.environ.get("DVC_EXP_NAME")]
+    return (mine or ([] if this_experiment_only else found) or [None])[0]
 
 
 def dataset_inputs(datasets: dict[str, str]) -> list:

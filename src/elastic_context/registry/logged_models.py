@@ -33,7 +33,7 @@ class Family:
     stage: str  # train_real, train_sim
     code: Path  # the model-from-code file
     weights_dir: str  # the DVC output of the weights: <run>.pt
-    records_dir: str  # the runs' records (training/stage_runs.py): <run>.json, with run_id
+    records_dir: str  # the runs' records (training/records.py): <run>.json, naming the MLflow run
     results_dir: str  # the runs' results: <run>.json, with their per-textile test scores
     dataset: str  # the DVC path of the data the runs were trained and tested on
 

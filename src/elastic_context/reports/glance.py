@@ -189,7 +189,7 @@ def _span(values) -> str:
 
 def provenance(profile: str, commit: str, date: str, cpu: str, table: dict, real_summaries: dict[str, dict],
                variants, sim_seeds) -> dict:
-    """Which run the glance describes: the profile, the commit the report ran at, the date, the CPU,
+    """Which run the glance describes: the profile, the commit the report ran at and its date, the CPU,
     and the textiles and seeds behind the simulated and the real rows."""
     sim_textiles = max((v.n for v in table["comparisons"].values()), default=0)
     real = {split: {"textiles": len(summary["tested_textiles"]),

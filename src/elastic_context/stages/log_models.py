@@ -3,8 +3,10 @@ per variant (registry/).
 
 For each run a training stage recorded (results/mlflow_runs/<stage>/<run>.json), the run's .pt
 becomes a pyfunc model from code in its MLflow run (`registry.logged_models`), with an input example
-drawn from one of the run's test textiles; results/logged_models/<stage>/<run>.json records its
-model id and the md5 of its weights. A run whose READY model already holds these weights is kept,
+drawn from one of the run's test textiles; results/logged_models/<stage>/<run>.json records which
+run (experiment, name) got a model of which weights (path, md5): no MLflow id, so the same weights
+give the same record; the output is DVC-cached rather than in git, so a fresh clone, whose MLflow
+store is new, logs its models again. A run whose READY model already holds these weights is kept,
 so a rerun logs only what changed. Then each variant's runs get their summary run
 (`registry.summaries`). Nothing is registered: `elastic-context promote` does that, deliberately.
 """
@@ -61,22 +63,25 @@ class Examples:
         return example, forecasts.sim_forces(module, str(payload["variant"]), example)
 
 
-def log_family(client, family: Family, out_dir: Path, examples: Examples) -> tuple[int, int]:
-    """(logged, kept) over the family's runs; records of runs no longer listed are removed."""
+def log_family(client, family: Family, out_dir: Path, examples: Examples) -> tuple[int, int, dict[Path, str]]:
+    """(logged, kept, each record's MLflow run id) over the family's runs; records of runs no longer
+    listed are removed."""
     records = records_of(family)
     listed = {out_dir / r.relative_to(family.records_dir) for r in records}
     for stale in (p for p in out_dir.rglob("*.json") if p not in listed) if out_dir.is_dir() else []:
         stale.unlink()
     digest = tracking.dvc_out_hash(family.dataset)
     logged = kept = 0
+    run_ids = {}
     for record in tqdm(records, desc=f"log_models {family.stage}", unit="run", disable=None):
-        run_id = json.loads(record.read_text(encoding="utf-8"))["run_id"]
+        entry = json.loads(record.read_text(encoding="utf-8"))
         weights = family.weights_of(record)
-        try:
-            run = client.get_run(run_id)
-        except Exception as error:  # MLflow raises per store (REST, SQLAlchemy)
-            raise TrackingError(f"{record}: its run {run_id} is not in the tracking store {tracking.tracking_uri()} "
-                                f"({str(error).splitlines()[0][:120]}); retrain it: dvc repro --force {family.stage}") from None
+        run = tracking.find_run(client, entry)
+        if run is None:
+            raise TrackingError(f"{record}: the tracking store {tracking.tracking_uri()} holds no run "
+                                f"{entry['run_name']} of inputs key {entry['inputs_key']}; retrain it: "
+                                f"dvc repro --force {family.stage}")
+        run_ids[record] = run.info.run_id
         md5 = md5_of(weights)
         model = current_model(client, run, md5)
         if model is None:
@@ -86,13 +91,14 @@ def log_family(client, family: Family, out_dir: Path, examples: Examples) -> tup
         else:
             kept += 1
         write_text_atomic(out_dir / record.relative_to(family.records_dir), json.dumps(
-            {"run_id": run_id, "model_id": model.model_id, "model_uri": f"models:/{model.model_id}",
-             "weights": str(weights), "weights_md5": md5}, indent=2) + "\n")
-    return logged, kept
+            {"experiment": entry["experiment"], "run_name": entry["run_name"], "weights": str(weights),
+             "weights_md5": md5}, indent=2) + "\n")
+    return logged, kept, run_ids
 
 
-def groups_of(family: Family) -> tuple[str, list[summaries.Group]]:
-    """(experiment, the variants' groups) from the runs' records and per-textile results."""
+def groups_of(family: Family, run_ids: dict[Path, str]) -> tuple[str, list[summaries.Group]]:
+    """(experiment, the variants' groups) from the runs' records (their MLflow ids: `run_ids`) and
+    per-textile results."""
     grouped: dict[tuple, list] = {}
     experiment = None
     for record in records_of(family):
@@ -105,7 +111,7 @@ def groups_of(family: Family) -> tuple[str, list[summaries.Group]]:
         else:
             key = (detail["variant"],)
             scores = {textile: value["force_mse"] for textile, value in detail["per_textile"].items()}
-        grouped.setdefault(key, []).append((entry["run_id"], scores))
+        grouped.setdefault(key, []).append((run_ids[record], scores))
     groups = []
     for key, runs in sorted(grouped.items()):
         if family.stage == "train_real":
@@ -125,8 +131,8 @@ def run(out_dir: Path, families: dict[str, Family]) -> dict[str, tuple[int, int,
             done[stage] = (0, 0, 0)
             continue
         client, experiment_id = tracking.open_experiment(tracking.STAGE_EXPERIMENTS[stage])
-        logged, kept = log_family(client, family, out_dir / stage, examples)
-        _, groups = groups_of(family)
+        logged, kept, run_ids = log_family(client, family, out_dir / stage, examples)
+        _, groups = groups_of(family, run_ids)
         provenance = tracking.provenance_tags()
         for group in groups:
             summaries.log_summary(client, experiment_id, group, provenance)

@@ -15,7 +15,6 @@ gets its own share of the plans as metrics `pull/<plan>/violation_rate` and `pul
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -104,10 +103,10 @@ def real_calibration_sources(params) -> str:
 
 
 def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
-    """Each training run's share of the plans as MLflow metrics of that run (its id from
-    results/mlflow_runs/), where that run belongs to the same DVC experiment as this stage (a queued
-    experiment that retrained nothing holds the workspace's records, whose runs are not its own);
-    returns how many runs were given theirs."""
+    """Each training run's share of the plans as MLflow metrics of that run (the one its record in
+    results/mlflow_runs/ names: `tracking.find_run`), where that run belongs to the same DVC
+    experiment as this stage (a queued experiment that retrained nothing holds the workspace's
+    records, whose runs are not its own); returns how many runs were given theirs."""
     from mlflow.tracking import MlflowClient
     from mlflow.entities import Metric
 
@@ -118,10 +117,10 @@ def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
                 for model, by_nec in real.items() if model in params.train_real.models for n_ec in by_nec
                 for seed in params.train_real.seeds]
     for record, metrics in targets:
-        run_id = read_run_detail(record)["run_id"]
-        if client.get_run(run_id).data.tags.get("dvc_exp_name") != os.environ.get("DVC_EXP_NAME"):
+        run = tracking.find_run(client, read_run_detail(record), this_experiment_only=True)
+        if run is None:
             continue
-        client.log_batch(run_id, metrics=[Metric(name, value, stamp, 0) for name, value in metrics.items()])
+        client.log_batch(run.info.run_id, metrics=[Metric(name, value, stamp, 0) for name, value in metrics.items()])
         logged += 1
     return logged
 

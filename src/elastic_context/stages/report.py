@@ -9,7 +9,6 @@ is an error naming it.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import shutil
 import sys
@@ -63,8 +62,8 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
         with atomic_path(out / "figures" / name) as tmp:
             shutil.copyfile(source, tmp)
         figures.append((caption, out / "figures" / name))
-    record = glance.provenance(params.report.profile, tracking.git_commit()[:7],
-                               datetime.datetime.now(datetime.timezone.utc).date().isoformat(), machine.cpu_description(),
+    record = glance.provenance(params.report.profile, tracking.git_commit()[:7], tracking.git_commit_date(),
+                               machine.cpu_description(),
                                table, summary, params.train_sim.variants, params.train_sim.seeds)
     rows = glance.sim_rows(table) + glance.real_rows(summary) + glance.pull_rows(headline)
     glance.write(out, rows, record, glance.answers(rows, summary))

@@ -124,7 +124,7 @@ def write_outputs(item: dict, outcome: stage_runs.Outcome, layout: Layout, cfg, 
     payload = real_detail(result)
     save_model(model, result, cfg)
     write_run(metrics, real_scalars(payload), detail, payload, record,
-              {"run_id": outcome.run_id, "experiment": EXPERIMENT, "run_name": run_name(**item), stage_runs.INPUTS_KEY: key})
+              client, outcome.run_id, EXPERIMENT, run_name(**item), key)
     tqdm.write(summary_line(payload), file=sys.stderr)
 
 

@@ -88,7 +88,7 @@ def write_outputs(item: dict, outcome: stage_runs.Outcome, layout: Layout, cfg, 
     payload = sim_detail(result)
     write_text_atomic(forecasts, sim_forecast_csv(result, a_max_m))
     write_run(metrics, sim_scalars(payload), detail, payload, record,
-              {"run_id": outcome.run_id, "experiment": EXPERIMENT, "run_name": run_name(**item), stage_runs.INPUTS_KEY: key})
+              client, outcome.run_id, EXPERIMENT, run_name(**item), key)
     tqdm.write(f"train_sim {item['variant']} seed={item['seed']}: rollout force MSE {payload['force_mse_mean']:.3f} ± "
                f"{payload['force_mse_std']:.3f} N², graph MSE {payload['graph_mse_mean']:.2e} m²", file=sys.stderr)
 

@@ -9,7 +9,9 @@
 
 Also the CSV files a run adds: its per-textile table (an MLflow artifact) and train_sim's rollouts.
 No run id goes into any of them: the same inputs give the same files. The run's record
-(results/mlflow_runs/<stage>/<run>/<seed>.json) holds its MLflow id and inputs key.
+(results/mlflow_runs/<stage>/<run>/<seed>.json) names its MLflow run by experiment, run name and
+inputs key, which the run carries as a tag (`tracking.find_run` finds it): no id either, so the
+record, and dvc.lock with it, is the same wherever and whenever the same inputs are trained.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from elastic_context import tracking
 from elastic_context.errors import DataError
 from elastic_context.io import csv_text, write_json_atomic
 
@@ -24,16 +27,16 @@ MM2_PER_M2 = 1e6
 
 
 def write_run(metrics_path: Path, scalars: dict, detail_path: Path, detail: dict, record_path: Path,
-              record: dict) -> None:
-    """The detail and the metrics first, the run's record last (`record`: its MLflow id, experiment
-    and name, and the key of the inputs it was trained with, at `record_path`): a run whose record
-    holds the current key has all its files (training/stage_runs.py). The record is a file of its
-    own, under results/mlflow_runs/, so that the detail stays byte-identical between reruns, clones
-    and executors (a run id is new every time), and the report, which reads the details, does not
-    depend on it."""
+              client, run_id: str, experiment: str, run_name: str, key: str) -> None:
+    """The detail and the metrics first, then the key tagged on MLflow run `run_id`, the run's record
+    last (its experiment, name and the key of the inputs it was trained with, at `record_path`): a
+    run whose record holds the current key has all its files (training/stage_runs.py), and its
+    MLflow run can be found by it. The record is a file of its own, under results/mlflow_runs/, so
+    that the report, which reads the details, does not depend on it."""
     write_json_atomic(detail_path, detail)
     write_json_atomic(metrics_path, scalars)
-    write_json_atomic(record_path, record)
+    client.set_tag(run_id, tracking.INPUTS_KEY_TAG, key)
+    write_json_atomic(record_path, {"experiment": experiment, "run_name": run_name, tracking.INPUTS_KEY_TAG: key})
 
 
 def sim_detail(result) -> dict:

@@ -43,7 +43,6 @@ from elastic_context import compute, tracking
 from elastic_context.io import remove_stale_temporaries
 
 REPO = Path(__file__).resolve().parents[3]  # dvc.yaml and the stages' declared modules (src/…)
-INPUTS_KEY = "inputs_key"  # the record field that holds the key a run was trained with
 
 
 @dataclass(frozen=True)
@@ -115,7 +114,7 @@ def dotted(tree: dict, name: str) -> Any:
 
 def recorded_key(record: Path) -> str | None:
     try:
-        return json.loads(record.read_text(encoding="utf-8")).get(INPUTS_KEY)
+        return json.loads(record.read_text(encoding="utf-8")).get(tracking.INPUTS_KEY_TAG)
     except (OSError, ValueError, AttributeError):
         return None
 
