@@ -29,6 +29,7 @@ HERE = Path(__file__).resolve().parent  # this study's folder: its records
 ROOT = HERE.parents[1]
 
 from studies.real_pulling.__main__ import split_results, train_all
+from studies.tasks import main_guard
 
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
@@ -94,4 +95,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main_guard("real_calibration_folds", main))

@@ -42,9 +42,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -53,83 +51,15 @@ HERE = Path(__file__).resolve().parent  # this study's folder: its records
 ROOT = HERE.parents[1]
 
 from elastic_context.config import load_params
-from elastic_context.data import real_samples as rs
-from elastic_context.data.real_dataset import read_dataset
 from elastic_context.io import write_text_atomic
+from studies.real_extrapolation import work
+from studies.tasks import main_guard, read_rows, run_tasks
 
 TAILS = ("tangent", "curvature")
-BEYOND = (("free", None), ("hold", None), ("fade", 0.1), ("fade", 0.25), ("fade", 0.5), ("base", None), ("plateau", None))  # (ec_curve_beyond, fade width)
-_STATE: dict = {}
-
-
-def _init(dataset: str, params: str) -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    textiles, meta = read_dataset(dataset)
-    _STATE.update(textiles=textiles, sigma_max=float(meta["sigma_max"]), cfg=load_params(params).train_real)
-
-
-def _select_run(task: dict) -> list[dict]:
-    from elastic_context.training.real import train_and_evaluate
-
-    cfg = _STATE["cfg"].model_copy(update={"ec_curve_tail": task["tail"], "ec_curve_beyond": "free"})
-    textiles, sigma_max = _STATE["textiles"], _STATE["sigma_max"]
-    cut, split = task["cut"], task["split"]
-    if split == "inner_stretch":  # the stretch protocol on the textiles the reported stretch split trains on
-        reported_test = set(rs.stretch_split(textiles, cfg.stretch_test_textiles, sigma_max)[1])
-        textiles, split = [t for t in textiles if t.sample_id not in reported_test], "stretch"
-    result = train_and_evaluate(textiles, sigma_max, cfg, task["model"], task["n_ec"], task["seed"], split, cut)
-    test = [t for t in textiles if t.sample_id in result.test_textiles]
-    u_max = result.train_range[1]
-    reference = result.range_scores["pchip_reference"]
-    rows = []
-    for beyond, width in (BEYOND if task["model"] == "ec_curve" else (("free", None),)):
-        module = result.forecaster.module
-        module.beyond, module.fade_width = beyond, width or 1.0
-        forecasts = []
-
-        def predict(x, c, t):
-            forecasts.append(force := result.forecaster.predict(x, c, t.step_strain))
-            return force
-
-        _, u, errors = rs.frame_errors(test, predict, task["n_ec"], sigma_max)
-        rows.append({**task, "beyond": beyond if width is None else f"{beyond}{width:g}", "train_u_max": u_max,
-                     "model_scores": rs.range_scores(u, errors, u_max), "pchip_scores": reference,
-                     "softening_forecasts": sum(bool(np.any(np.diff(f) < 0)) for f in forecasts),
-                     "forecasts": len(forecasts)})
-    return rows
-
-
-def _report_run(task: dict) -> dict:
-    from elastic_context.training.records import real_detail
-    from elastic_context.training.real import train_and_evaluate
-
-    result = train_and_evaluate(_STATE["textiles"], _STATE["sigma_max"], _STATE["cfg"], task["model"], task["n_ec"],
-                                task["seed"], task["split"])
-    return {**task, "detail": real_detail(result)}
-
-
 def _run_all(tasks: list[dict], worker, out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
-    """Runs the tasks not yet in `out` (JSONL, one line per finished task), `jobs` at a time."""
-    done = [json.loads(line) for line in out.read_text().splitlines()] if out.is_file() else []
-    keys = {json.dumps(_key(row), sort_keys=True) for row in done}
-    todo = [t for t in tasks if json.dumps(_key(t), sort_keys=True) not in keys]
-    print(f"{len(tasks) - len(todo)} of {len(tasks)} runs already in {out}; {len(todo)} to go", flush=True)
-    start = time.monotonic()
-    with multiprocessing.get_context("spawn").Pool(jobs, _init, (dataset, params)) as pool, open(out, "a") as handle:
-        for index, rows in enumerate(pool.imap_unordered(worker, todo), start=1):
-            for row in rows if isinstance(rows, list) else [rows]:
-                handle.write(json.dumps(row) + "\n")
-            handle.flush()
-            elapsed = time.monotonic() - start
-            print(f"  {index}/{len(todo)} runs, {elapsed:.0f} s, ETA {elapsed / index * (len(todo) - index):.0f} s",
-                  flush=True)
-    return [json.loads(line) for line in out.read_text().splitlines()]
-
-
-def _key(task: dict) -> dict:
-    return {k: task.get(k, "stitch" if k == "split" else None) for k in ("protocol", "model", "tail", "n_ec", "seed", "split")}
+    """Runs the tasks not yet in `out` (JSONL, one line per finished task), `jobs` at a time; every row of `out`."""
+    run_tasks(tasks, worker, out, jobs, work.key, work.init, (dataset, params))
+    return read_rows(out)
 
 
 def _mean_std(values) -> str:
@@ -187,8 +117,8 @@ def select(args) -> None:
              for protocol in args.protocols for model in ("ec_curve", "mlp") for tail in (TAILS if model == "ec_curve" else ("tangent",))
              for n_ec in args.n_ec for seed in args.seeds]
     name = "selection" if args.split == "stitch" else f"{args.split}_seeds{args.seeds[0]}-{args.seeds[-1]}"
-    out = HERE / f"real_extrapolation_{name}.jsonl"
-    rows = _run_all(tasks, _select_run, out, args.jobs, args.dataset, args.params)
+    out = args.records / f"real_extrapolation_{name}.jsonl"
+    rows = _run_all(tasks, work.select_run, out, args.jobs, args.dataset, args.params)
     text = selection_markdown(rows, args.seeds, args.cut, args.split)
     write_text_atomic(out.with_suffix(".md"), text)
     print(text)
@@ -220,7 +150,7 @@ def worst_case(args) -> None:
     case over all protocols and n_EC; ties by the smaller mean over the same cells."""
     tables, softening = {}, {}
     for name, protocol, label, _ in PROTOCOLS:
-        path = HERE / f"real_extrapolation_{name}"
+        path = args.records / f"real_extrapolation_{name}"
         rows = [r for r in map(json.loads, path.read_text().splitlines()) if r["protocol"] == protocol]
         tables[label] = beyond_ratios(rows)
         for row in rows:
@@ -262,7 +192,7 @@ def worst_case(args) -> None:
     lines += ["", "Protocols: " + "; ".join(f"*{label}*: {text}" for _, _, label, text in PROTOCOLS) + ".", "",
               f"Chosen: tail `{chosen[0]}`, beyond `{chosen[1]}`: its worst case is {worst:.2f}× the cubic ({tie})."]
     text = "\n".join(lines) + "\n"
-    write_text_atomic(HERE / "real_extrapolation_worst_case.md", text)
+    write_text_atomic(args.records / "real_extrapolation_worst_case.md", text)
     print(text)
 
 
@@ -271,11 +201,11 @@ def report(args) -> None:
     from elastic_context.reports import real as real_report
 
     cfg = load_params(args.params).train_real
-    out_dir = HERE / f"real_nec_seeds{args.seeds[0]}-{args.seeds[-1]}"
+    out_dir = args.records / f"real_nec_seeds{args.seeds[0]}-{args.seeds[-1]}"
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = [{"split": split, "model": model, "n_ec": n_ec, "seed": seed}
              for split in cfg.splits for model in cfg.models for n_ec in cfg.n_ec for seed in args.seeds]
-    rows = _run_all(tasks, _report_run, out_dir / "runs.jsonl", args.jobs, args.dataset, args.params)
+    rows = _run_all(tasks, work.report_run, out_dir / "runs.jsonl", args.jobs, args.dataset, args.params)
     with tempfile.TemporaryDirectory() as scratch:  # the stage's results layout, which the report reads
         results = Path(scratch)
         for row in rows:
@@ -285,7 +215,7 @@ def report(args) -> None:
     print((out_dir / "real_nec.md").read_text())
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
     for name, default_seeds in (("select", list(range(6, 12))), ("report", list(range(0, 6)))):
@@ -294,14 +224,17 @@ def main() -> None:
         sub.add_argument("--params", default="params.yaml")
         sub.add_argument("--seeds", type=int, nargs="+", default=default_seeds)
         sub.add_argument("--jobs", type=int, default=2)
+        sub.add_argument("--records", type=Path, default=HERE, help="where its JSONL and tables go (default: this folder)")
     commands.choices["select"].add_argument("--n-ec", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     commands.choices["select"].add_argument("--cut", type=float, default=1.0)
     commands.choices["select"].add_argument("--split", choices=("stitch", "stretch", "inner_stretch"), default="stitch")
     commands.choices["select"].add_argument("--protocols", nargs="+", choices=("cut", "full"), default=["cut", "full"])
-    commands.add_parser("worst-case", help="choose ec_curve's extension by its worst case over every protocol")
+    commands.add_parser("worst-case", help="choose ec_curve's extension by its worst case over every protocol").add_argument(
+        "--records", type=Path, default=HERE, help="where the JSONLs of select are and its table goes (default: this folder)")
     args = parser.parse_args()
     {"select": select, "report": report, "worst-case": worst_case}[args.command](args)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main_guard("real_extrapolation", main))

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,58 +30,12 @@ from elastic_context.data.real_dataset import read_dataset
 from elastic_context.io import write_text_atomic
 from elastic_context.evaluation import pulling
 from elastic_context.reports import pulling as pull_report
-
-_STATE: dict = {}
-
-
-def _init(dataset: str, params: str) -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    textiles, meta = read_dataset(dataset)
-    _STATE.update(textiles=textiles, sigma_max=float(meta["sigma_max"]), cfg=load_params(params).train_real)
-
-
-def _pull_row(pull: pulling.Pull) -> dict:
-    return {"textile": pull.textile, "actions": pull.actions.tolist(), "forecast": pull.forecast.tolist(),
-            "truth": pull.truth.tolist(), "reach": pull.reach}
-
-
-def _run(task: dict) -> dict:
-    from elastic_context.training.real import train_and_evaluate
-
-    cfg, textiles = _STATE["cfg"], _STATE["textiles"]
-    result = train_and_evaluate(textiles, _STATE["sigma_max"], cfg, task["model"], task["n_ec"], task["seed"],
-                                task["split"], calibration_folds=task["folds"], calibration_contexts=task["contexts"])
-    test = pulling.real_pulls(result.forecaster.predict, textiles, result.test_textiles, task["seed"],
-                              pulling.forecaster_range(result.forecaster))
-    calibration = pulling.stored_calibration({"calibration_pulls": result.calibration}, task["seed"])
-    return {**task, "train_textiles": result.train_textiles, "test_textiles": result.test_textiles,
-            "test": [_pull_row(p) for p in test], "calibration": [_pull_row(p) for p in calibration]}
-
-
-def _key(task: dict) -> str:
-    return json.dumps({k: task[k] for k in ("split", "model", "n_ec", "seed", "folds", "contexts")}, sort_keys=True)
-
+from studies.real_pulling import work
+from studies.tasks import main_guard, run_tasks
 
 def train_all(tasks: list[dict], out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
-    """Each task's row (`_run`), trained where `out` (JSONL) does not hold it yet, `jobs` at a time."""
-    done = [json.loads(line) for line in out.read_text().splitlines()] if out.is_file() else []
-    keys = {_key(row) for row in done}
-    todo = [t for t in tasks if _key(t) not in keys]
-    print(f"{len(tasks) - len(todo)} of {len(tasks)} runs already in {out}; {len(todo)} to go", flush=True)
-    start = time.monotonic()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if todo:
-        with multiprocessing.get_context("spawn").Pool(jobs, _init, (dataset, params)) as pool, open(out, "a") as handle:
-            for index, row in enumerate(pool.imap_unordered(_run, todo), start=1):
-                handle.write(json.dumps(row) + "\n")
-                handle.flush()
-                elapsed = time.monotonic() - start
-                print(f"  {index}/{len(todo)} runs, {elapsed:.0f} s, ETA {elapsed / index * (len(todo) - index):.0f} s",
-                      flush=True)
-    wanted = {_key(t) for t in tasks}
-    return [row for row in (json.loads(line) for line in out.read_text().splitlines()) if _key(row) in wanted]
+    """Each task's row (`work.run`), trained where `out` (JSONL) does not hold it yet, `jobs` at a time."""
+    return run_tasks(tasks, work.run, out, jobs, work.key, work.init, (dataset, params))
 
 
 def _pulls(rows: list[dict], seed: int) -> list[pulling.Pull]:
@@ -180,4 +132,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main_guard("real_pulling", main))

@@ -20,49 +20,19 @@ from __future__ import annotations
 
 import argparse
 import collections
-import functools
 import json
-import multiprocessing
-import time
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from elastic_context.reports.stats import paired, ratio_of_means
-from studies.sim_design.lever_module import LeverModule
+from studies.sim_design import work
+from studies.sim_design.work import LEVER_DEFAULTS
+from studies.tasks import main_guard, read_rows, run_tasks
 
 
 REFERENCE = "{}"  # the setting with no --set and no --lever: today's training
-LEVER_DEFAULTS = {"noise_gamma": 1.0, "pushforward": 1, "unroll": 1}
-
-
-def run(job: tuple[str, int, dict, dict, str, str]) -> dict:
-    variant, seed, overrides, levers, episodes, params = job
-    from unittest import mock
-
-    import torch
-
-    from elastic_context.config import load_params
-    from elastic_context.data.sim_graphs import load_textiles
-    from elastic_context.training import sim as training_sim
-
-    torch.set_num_threads(1)
-    cfg = load_params(params).train_sim.model_copy(update=overrides)
-    textiles = load_textiles(episodes)
-    module = functools.partial(LeverModule, steps_per_textile=textiles[0].actions.shape[0],
-                               **{**LEVER_DEFAULTS, **levers})
-    started = time.perf_counter()
-    with mock.patch.object(training_sim, "SimForceModule", module):
-        fitted = training_sim.fit(textiles, cfg, variant, seed)
-    result = training_sim.evaluate(fitted, variant, seed)
-    setting = {**overrides, **{f"lever.{k}": v for k, v in levers.items()}}
-    return {"variant": variant, "seed": seed, "set": setting, "wall_s": time.perf_counter() - started,
-            "best_epoch": result.best_epoch, "force_mse": {f"{k:g}": v for k, v in result.force_mse.items()},
-            "graph_mse": {f"{k:g}": v for k, v in result.graph_mse.items()},
-            "val_rollout_force_mse": [row.get("val/rollout_force_mse") for row in fitted.best.history]}
-
-
 def kept_validation(row: dict) -> float:
     """The validation rollout force MSE of the kept epoch (selection by rollout keeps the lowest)."""
     return min(value for value in row["val_rollout_force_mse"] if value is not None)
@@ -141,7 +111,7 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", default="data/sim/episodes")
     parser.add_argument("--params", default="params.yaml")
@@ -157,19 +127,13 @@ def main() -> None:
     levers = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.lever)}
     if unknown := set(levers) - set(LEVER_DEFAULTS):
         parser.error(f"--lever: unknown {sorted(unknown)}; known: {', '.join(LEVER_DEFAULTS)}")
-    setting = json.dumps({**overrides, **{f"lever.{k}": v for k, v in levers.items()}}, sort_keys=True)
-    rows = [json.loads(line) for line in args.out.read_text().splitlines()] if args.out.is_file() else []
-    done = {(r["variant"], r["seed"], json.dumps(r["set"], sort_keys=True)) for r in rows}
-    jobs = [(v, s, overrides, levers, args.episodes, args.params) for s in args.seeds for v in args.variants
-            if (v, s, setting) not in done]
-    if jobs:
-        with multiprocessing.get_context("spawn").Pool(min(args.workers, len(jobs))) as pool, open(args.out, "a") as out:
-            for row in pool.imap_unordered(run, jobs):
-                out.write(json.dumps(row) + "\n")
-                out.flush()
-                rows.append(row)
-                print(f"{row['variant']} seed {row['seed']}: force MSE "
-                      f"{np.mean(list(row['force_mse'].values())):.3f} N², kept epoch {row['best_epoch']}", flush=True)
+    setting = {**overrides, **{f"lever.{k}": v for k, v in levers.items()}}
+    tasks = [{"variant": v, "seed": s, "set": setting, "overrides": overrides, "levers": levers,
+              "episodes": args.episodes, "params": args.params} for s in args.seeds for v in args.variants]
+    for row in run_tasks(tasks, work.run, args.out, args.workers, work.key):
+        print(f"{row['variant']} seed {row['seed']}: force MSE "
+              f"{np.mean(list(row['force_mse'].values())):.3f} N², kept epoch {row['best_epoch']}", flush=True)
+    rows = read_rows(args.out)  # every setting run so far: the summary compares them
     summary = summarize(rows)
     for key, entry in summary.items():
         print(f"== train_sim {key}")
@@ -184,7 +148,8 @@ def main() -> None:
             print(f"  ec1/oracle {entry['ec1_over_oracle']:.2f}×")
     print(markdown(summary))
     print(json.dumps(summary))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main_guard("sim_design", main))

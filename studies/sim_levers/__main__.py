@@ -14,49 +14,25 @@ from __future__ import annotations
 
 import argparse
 import collections
-import dataclasses
 import json
-import multiprocessing
 import os
 import platform
 import re
 import tempfile
-import time
 from pathlib import Path
 
 import pybullet as pb
 
-from elastic_context.config import SimulateConfig
-from elastic_context.errors import SimulationError
 from elastic_context.io import write_json_atomic
 from elastic_context.sim.dataset import episode_config
-from elastic_context.sim.episode import dressing_task
 from elastic_context.sim.scene import ClothScene
+from studies.sim_levers import work
+from studies.sim_levers.work import CURRENT, LEVERS
+from studies.tasks import main_guard, run_tasks
 
-CURRENT = "current"
-LEVERS = {  # name → EpisodeConfig changes
-    CURRENT: {},
-    "task_speed 0.2 m/s (2x fewer approach and action steps)": {"task_speed": 0.2},
-    "task_speed 0.3 m/s (3x fewer)": {"task_speed": 0.3},
-    "task_dt 1/480 s (2x fewer steps)": {"task_dt": 1.0 / 480.0},
-    "task settle 0.1 s instead of 0.25 s": {"task_settle_s": 0.1},
-}
-
-
-def measure(job: tuple[float, str]) -> dict:
-    k, lever = job
-    cfg = dataclasses.replace(episode_config(SimulateConfig()), **LEVERS[lever])
-    started = time.perf_counter()
-    try:
-        _, _, _, force, steps = dressing_task(k, cfg)
-    except SimulationError as error:
-        return {"k": k, "lever": lever, "failed": str(error)}
-    return {"k": k, "lever": lever, "steps": steps, "wall_s": time.perf_counter() - started, "force_at_amax_n": float(force[-1])}
-
-
-def step_profile(steps: int = 50) -> dict[str, float]:
+def step_profile(params: str | None, steps: int = 50) -> dict[str, float]:
     """ms per step inside Bullet's timers for a cloth draped on the sphere (k = 70)."""
-    cfg = episode_config(SimulateConfig())
+    cfg = episode_config(work.simulate_config(params))
     with tempfile.TemporaryDirectory() as scratch, \
             ClothScene(70.0, cfg.scene, cfg.task_dt, with_sphere=True, cloth_height=cfg.scene.cloth_height_m) as scene:
         for _ in range(int(round(cfg.task_settle_s / cfg.task_dt))):
@@ -85,15 +61,16 @@ def step_profile(steps: int = 50) -> dict[str, float]:
     return {name: totals[name] / 1000 / steps for name in keep}
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--k", type=float, nargs="+", default=[20.0, 70.0, 119.0])
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "sim_levers.json")
+    parser.add_argument("--params", help="a params file whose simulate settings are the current ones (default: "
+                                         "SimulateConfig's built-in defaults)")
     args = parser.parse_args()
-    jobs = [(k, lever) for k in args.k for lever in LEVERS]
-    with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-        rows = pool.map(measure, jobs)
+    tasks = [{"k": k, "lever": lever, "params": args.params} for k in args.k for lever in LEVERS]
+    rows = run_tasks(tasks, work.measure, None, args.workers, work.key, unit="textiles")  # side by side: no resume
     current = {row["k"]: row for row in rows if row["lever"] == CURRENT}
     print(f"{'k':>5}  {'lever':<58}{'steps':>7}{'s':>7}{'F(a_max) N':>12}{'change':>9}")
     for row in rows:
@@ -105,7 +82,7 @@ def main() -> None:
         row["step_ratio"] = base["steps"] / row["steps"]
         print(f"{row['k']:>5g}  {row['lever']:<58}{row['steps']:>7}{row['wall_s']:>7.1f}"
               f"{row['force_at_amax_n']:>12.3f}{row['force_change']:>+9.1%}")
-    profile = step_profile()
+    profile = step_profile(args.params)
     step = profile["internalSingleStepSimulation"]
     print(f"one contact step: {step:.1f} ms in Bullet; the implicit solve (CRSolve) {profile['CRSolve']:.1f} ms "
           f"({profile['CRSolve'] / step:.0%}), collision detection {profile['performDiscreteCollisionDetection']:.1f} ms")
@@ -113,7 +90,8 @@ def main() -> None:
               "rows": rows, "bullet_profile_ms_per_step": profile}
     write_json_atomic(args.out, result)
     print(json.dumps(result))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main_guard("sim_levers", main))

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import platform
 from pathlib import Path
@@ -23,45 +22,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elastic_context.config import load_params
-from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.io import atomic_path, write_json_atomic
-from elastic_context.training.sim import evaluate, fit
-
-PLATEAU_TOLERANCE = 0.05
-
-
-def plateau_epoch(val_loss: list[float], tolerance: float = PLATEAU_TOLERANCE) -> int:
-    """First epoch (1-based count) whose best-so-far validation loss is within `tolerance` of the best."""
-    best_so_far = np.minimum.accumulate(np.asarray(val_loss))
-    return int(np.argmax(best_so_far <= (1 + tolerance) * best_so_far[-1])) + 1
-
-
-def milestones_up_to(epochs: int) -> tuple[int, ...]:
-    marks, mark = [], 25
-    while mark < epochs:
-        marks.append(mark)
-        mark *= 2
-    return tuple(marks + [epochs])
-
-
-def measure(job: tuple[str, int, int, str, str]) -> dict:
-    variant, seed, epochs, params_path, episodes = job
-    torch.set_num_threads(1)
-    cfg = load_params(Path(params_path)).train_sim.model_copy(update={"epochs": epochs})
-    milestones = milestones_up_to(epochs)
-    fitted = fit(load_textiles(episodes), cfg, variant, seed, milestones)
-    schedule = {}
-    for mark in milestones:
-        best_epoch, state = fitted.best.at_milestone[mark]
-        fitted.module.load_state_dict(state)
-        result = evaluate(fitted, variant, seed)
-        schedule[str(mark)] = {"best_epoch": best_epoch + 1, **result.aggregate()}
-    val_loss = [row["val/loss"] for row in fitted.best.history]
-    return {"variant": variant, "seed": seed, "test_ks": fitted.test_ks, "plateau_epoch": plateau_epoch(val_loss),
-            "val_loss": val_loss, "train_loss": [row["train/loss"] for row in fitted.best.history],
-            "by_schedule": schedule}
-
+from studies.sim_schedule import work
+from studies.sim_schedule.work import PLATEAU_TOLERANCE
+from studies.tasks import main_guard, run_tasks
 
 def plot(path: Path, runs: list[dict]) -> None:
     import matplotlib
@@ -86,7 +50,7 @@ def plot(path: Path, runs: list[dict]) -> None:
     plt.close(fig)
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--epochs", type=int, default=400)
     parser.add_argument("--variants", nargs="+", default=["baseline", "oracle", "ec1"])
@@ -97,9 +61,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent)
     args = parser.parse_args()
 
-    jobs = [(variant, args.seed, args.epochs, args.params, args.episodes) for variant in args.variants]
-    with multiprocessing.get_context("spawn").Pool(min(args.workers, len(jobs))) as pool:
-        runs = pool.map(measure, jobs)
+    tasks = [{"variant": variant, "seed": args.seed, "epochs": args.epochs, "params": args.params,
+              "episodes": args.episodes} for variant in args.variants]
+    runs = run_tasks(tasks, work.measure, None, args.workers, work.key)  # side by side in one run: no resume
 
     print(f"{'variant':<10}{'flattens at':>12}" + "".join(f"{'F MSE @' + m:>13}" for m in runs[0]["by_schedule"]))
     for run in runs:
@@ -113,7 +77,8 @@ def main() -> None:
         run["variant"]: {"val_loss": run["val_loss"], "train_loss": run["train_loss"]} for run in runs}})
     plot(args.out / "sim_schedule.png", runs)
     print(json.dumps(summary))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main_guard("sim_schedule", main))

@@ -27,16 +27,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import signal
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from elastic_context.io import atomic_path
 from elastic_context.reports.stats import paired, ratio_of_means
+from studies.table1_paper import work
+from studies.tasks import main_guard, read_rows, run_tasks
 
 PAPER_RATIO = 3.169 / 0.269  # the paper's Table I: baseline over ec1, force error
 EC1_BAR = 0.015  # N²: the ec1 rollout force MSE that issue #22 asks of the paper-scale training
@@ -45,37 +45,6 @@ HERE = Path(__file__).resolve().parent  # this study's folder: its records
 SECTION_BEGIN = "<!-- from here to its end marker: written by `python -m studies.table1_paper --docs` -->"
 SECTION_END = "<!-- end of what `python -m studies.table1_paper --docs` writes -->"
 README_LEAD = "**At the paper's scale**"
-
-
-def train(job: tuple[str, int, list[int], str, str, int]) -> dict:
-    variant, seed, budgets, params, episodes, threads = job
-    import torch
-
-    from elastic_context.config import load_params
-    from elastic_context.data.sim_graphs import load_textiles
-    from elastic_context.training.sim import evaluate, fit
-
-    cfg = load_params(params).train_sim.model_copy(update={"epochs": max(budgets)})
-    torch.set_num_threads(threads)
-    started = time.perf_counter()
-
-    def report(epoch: int, metrics: dict, _ended_ms: int) -> None:
-        if (epoch + 1) % 50 == 0:
-            done = epoch + 1
-            elapsed = time.perf_counter() - started
-            print(f"  {variant} seed {seed}: epoch {done}/{cfg.epochs}, {elapsed / 60:.1f} min, "
-                  f"ETA {elapsed / done * (cfg.epochs - done) / 60:.1f} min", flush=True)
-
-    fitted = fit(load_textiles(episodes), cfg, variant, seed, milestones=tuple(budgets), on_epoch=report)
-    by_budget = {}
-    for budget in budgets:
-        best_epoch, state = fitted.best.at_milestone[budget]
-        fitted.module.load_state_dict(state)
-        result = evaluate(fitted, variant, seed)
-        by_budget[str(budget)] = {"best_epoch": best_epoch, "force_mse": {f"{k:g}": v for k, v in result.force_mse.items()},
-                                  "graph_mse": {f"{k:g}": v for k, v in result.graph_mse.items()}}
-    return {"variant": variant, "seed": seed, "threads": threads, "wall_s": time.perf_counter() - started,
-            "by_budget": by_budget, "val_rollout_force_mse": [row.get("val/rollout_force_mse") for row in fitted.best.history]}
 
 
 def pairs(rows: list[dict], variant: str, budget: str) -> dict[tuple[int, str], float]:
@@ -245,11 +214,11 @@ def write_docs(doc: Path, readme: Path, rows: list[dict], summary: list[dict], p
 
 def exit_on_sigterm() -> None:
     """SIGTERM (`kill`, a session's end) exits through Python as Ctrl-C does, so that the pool's
-    `with` block terminates its spawned workers instead of leaving them training."""
+    clean-up (studies/tasks.py) terminates its spawned workers instead of leaving them training."""
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", required=True, help="a params file, e.g. from `elastic-context profile paper --write`")
     parser.add_argument("--episodes", required=True)
@@ -266,23 +235,13 @@ def main() -> None:
     args = parser.parse_args()
     budgets = sorted(args.budgets)
 
-    stored = [json.loads(line) for line in args.out.read_text().splitlines()] if args.out.is_file() else []
-    rows = [row for row in stored if sorted(map(int, row["by_budget"])) == budgets]
-    done = {(row["variant"], row["seed"]) for row in rows}
-    todo = [] if args.no_train else [(v, seed) for seed in args.seeds for v in args.variants if (v, seed) not in done]
-    started = time.perf_counter()
-    jobs = [(variant, seed, budgets, args.params, args.episodes, args.threads) for variant, seed in todo]
-    if jobs:
+    tasks = [] if args.no_train else [{"variant": v, "seed": seed, "budgets": budgets, "params": args.params,
+                                        "episodes": args.episodes, "threads": args.threads}
+                                       for seed in args.seeds for v in args.variants]
+    if tasks:
         exit_on_sigterm()
-        with multiprocessing.get_context("spawn").Pool(max(1, min(args.workers, len(jobs)))) as pool:
-            for position, row in enumerate(pool.imap_unordered(train, jobs), 1):
-                stored.append(row)
-                rows.append(row)
-                with atomic_path(args.out) as tmp:
-                    Path(tmp).write_text("".join(json.dumps(r) + "\n" for r in stored))
-                elapsed = time.perf_counter() - started
-                print(f"run {position}/{len(todo)} ({row['variant']} seed {row['seed']}) done in {row['wall_s'] / 60:.1f} min; "
-                      f"ETA {elapsed / position * (len(todo) - position) / 60:.0f} min", flush=True)
+        run_tasks(tasks, work.train, args.out, args.workers, work.key)
+    rows = [row for row in read_rows(args.out) if sorted(map(int, row["by_budget"])) == budgets]
     summary = summarize(rows, budgets)
     print(markdown(summary))
     if summary:
@@ -295,7 +254,8 @@ def main() -> None:
 
         planned = list(load_params(args.params).train_sim.seeds)  # the profile's seeds, whichever ran so far
         write_docs(HERE / "table1_paper.md", HERE / "README.md", rows, summary, planned)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main_guard("table1_paper", main))

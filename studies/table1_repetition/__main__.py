@@ -21,6 +21,7 @@ FILES = {"table1.md": "table1_seeds5-9.md", "figures/sim_error_by_k.png": "table
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reports", type=Path, required=True, help="the reports/ of the run with train_sim seeds 5-9")
+    parser.add_argument("--into", type=Path, default=HERE, help="where the copies go (default: this folder)")
     args = parser.parse_args(argv)
     missing = [name for name in FILES if not (args.reports / name).is_file()]
     if missing:
@@ -31,10 +32,10 @@ def main(argv: list[str] | None = None) -> int:
         if source == "table1.md":
             text = text.replace(b"(figures/sim_error_by_k.png)", f"({FILES['figures/sim_error_by_k.png']})".encode())
             text = text.replace(b"(figures/sim_forecasts.png)", f"({FILES['figures/sim_forecasts.png']})".encode())
-        tmp = HERE / f".{target}.tmp"
+        tmp = args.into / f".{target}.tmp"
         tmp.write_bytes(text)
-        tmp.replace(HERE / target)
-    section = (HERE / FILES["table1.md"]).read_text(encoding="utf-8").split("## What the numbers say", 1)
+        tmp.replace(args.into / target)
+    section = (args.into / FILES["table1.md"]).read_text(encoding="utf-8").split("## What the numbers say", 1)
     print(section[1].split("\n## ", 1)[0].strip() if len(section) == 2 else "(no verdict section)")
     return 0
 
