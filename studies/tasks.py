@@ -15,8 +15,9 @@ from __future__ import annotations
 import contextlib
 import json
 import multiprocessing
+import sys
 import time
-from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
@@ -83,14 +84,21 @@ def run_tasks(tasks: list[dict], work: Callable[[dict], Any], out: Path | None, 
     return sorted((row for row in rows if key(row) in order), key=lambda row: order[key(row)])
 
 
+# A worker killed mid-task leaves its queues' semaphores to multiprocessing's resource tracker, which
+# removes them at exit and warns that it did: the tracker takes this process's -W options when it starts.
+QUIET_TRACKER = "ignore::UserWarning:multiprocessing.resource_tracker"
+
+
 def _in_pool(todo, work, jobs, key, initializer, initargs, keep) -> None:
+    if QUIET_TRACKER not in sys.warnoptions:
+        sys.warnoptions.append(QUIET_TRACKER)
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=initializer,
                                initargs=initargs)
     try:
         pending = {pool.submit(work, task): task for task in todo}
         index = 0
         while pending:
-            finished, _ = wait(pending, return_when=FIRST_EXCEPTION)
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)  # each row is written as it arrives
             failed = None
             for future in sorted(finished, key=lambda f: f.exception() is not None):  # the good rows first
                 task = pending.pop(future)
@@ -107,10 +115,15 @@ def _in_pool(todo, work, jobs, key, initializer, initargs, keep) -> None:
                                      f"({first_line(error)})") from error
                 raise StudyError(f"task {key(task)} failed: {type(error).__name__}: {first_line(error)}") from error
     finally:
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in list(getattr(pool, "_processes", {}).values()):  # the others: stop them, do not wait
+        # the other workers: stopped rather than waited for (Python 3.11's executor has no public
+        # terminate), then the executor closed, so that nothing is left to warn about at exit
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        for process in processes:
             if process.is_alive():
                 process.terminate()
+        for process in processes:
+            process.join(timeout=10)
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def first_line(error: BaseException) -> str:
@@ -120,8 +133,6 @@ def first_line(error: BaseException) -> str:
 
 def main_guard(name: str, main: Callable[[], int]) -> int:
     """`main()`, with a StudyError as one line on stderr and exit status 1."""
-    import sys
-
     try:
         return main()
     except StudyError as error:

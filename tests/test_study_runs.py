@@ -131,7 +131,7 @@ def test_real_extrapolation_select_report_and_worst_case_complete_at_two_jobs(ti
     assert (tmp_path / "real_extrapolation_selection.md").is_file()
     done = study("studies.real_extrapolation", "report", *common)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert len(read_rows(tmp_path / "real_nec_seeds0-0" / "runs.jsonl")) == 4  # 2 models × n_EC 0, 1 × the stitch split
+    assert len(read_rows(tmp_path / "real_nec_seeds0-0" / "runs.jsonl")) == 8  # 2 models × n_EC 0, 1 × 2 splits
     assert (tmp_path / "real_nec_seeds0-0" / "real_nec.md").is_file()
 
 
