@@ -337,8 +337,9 @@ def test_a_deleted_episode_is_simulated_again_to_the_same_bytes_and_nothing_afte
 
 
 def test_the_studies_that_read_a_pipelines_outputs_run_on_the_tiny_one(pipeline, tmp_path):
-    """studies/sim_calibration_schemes, sim_calibration_repetitions and table1_repetition, each by its
-    README's command, on the tiny pipeline's reports (the same run on both sides)."""
+    """studies/sim_calibration_schemes and table1_repetition, each by its README's command, on the tiny
+    pipeline's reports (the same run on both sides). sim_calibration_repetitions needs a run at
+    α = 2.5 % (its README): tests/test_sim_calibration_repetitions.py runs its code on hand-made details."""
     repo, _, _ = pipeline
     detail = str(repo / "reports/pull_detail.json")
     done = study("studies.sim_calibration_schemes", "--inner-cv", detail, "--cross", detail,
@@ -346,8 +347,6 @@ def test_the_studies_that_read_a_pipelines_outputs_run_on_the_tiny_one(pipeline,
     assert done.returncode == 0, done.stderr[-3000:]
     table = (tmp_path / "schemes.md").read_text().splitlines()
     assert table[0].startswith("| variant | plan |") and len(table) >= 2 + 2  # a row per variant and plan at least
-    done = study("studies.sim_calibration_repetitions", "--one", detail, "--two", detail)
-    assert done.returncode == 0, done.stderr[-3000:]
     done = study("studies.table1_repetition", "--reports", str(repo / "reports"), "--into", str(tmp_path))
     assert done.returncode == 0, done.stderr[-3000:]
     assert (tmp_path / "table1_seeds5-9.md").read_text().startswith("#")
@@ -666,7 +665,12 @@ def test_documented_comparison_commands_print_readable_tables_at_120_columns(pip
         if command.startswith("dvc exp show"):
             header = next(line for line in lines if "Experiment" in line).split()
             keep = command.split("--keep '")[1].split("'")[0].removeprefix("Experiment|")
-            assert header[0] == "Experiment" and header[1:] and all(re.search(keep, name) for name in header[1:]), command
+            # the columns the tiny profile has: a p that too few textiles cannot bring below α is not declared
+            declared = set().union(*(flat_keys(json.loads((repo / f"reports/{name}.json").read_text()))
+                                     for name in ("table1", "real_nec")))
+            expected = any(re.search(keep, name) for name in declared)
+            assert header[0] == "Experiment" and bool(header[1:]) == expected, command
+            assert all(re.search(keep, name) for name in header[1:]), command
             assert "epochs2" in completed.stdout and "real-epochs500" in completed.stdout
         elif command.startswith("dvc metrics show"):
             files = list((repo / command.split()[3]).rglob("*.json"))
@@ -753,11 +757,16 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
                 if p.is_file() and p.suffix in (".json", ".csv", ".pt")]
     assert len(produced) == 8 + 8 + 4 + 8 + 8 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models, records, logged
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
-    # a second fresh directory, the same machine: every DVC output and dvc.lock as a whole are the same bytes,
-    # and what differs is only what docs/reliability.md declares variable
-    assert (copy / "dvc.lock").read_text() == (repo / "dvc.lock").read_text()
+    # a second fresh directory, the same machine: every DVC output is the same bytes, and what differs is only
+    # what docs/reliability.md declares variable, and the glance, which names the commit it was made at (this
+    # copy is a repository of its own: another commit)
+    named_commit = {"reports/glance.md", "reports/glance.json", "reports/index.html"}
+    lock_md5 = lambda root: {out["path"]: out["md5"] for stage in yaml.safe_load((root / "dvc.lock").read_text())["stages"].values()  # noqa: E731
+                             for out in stage.get("outs", []) if out["path"] not in named_commit}
+    assert lock_md5(copy) == lock_md5(repo)
     differences = compare_outputs.compare(compare_outputs.digests(repo), compare_outputs.digests(copy))
-    assert differences["changed"] == [] and differences["only_before"] == differences["only_after"] == []
+    assert set(differences["changed"]) <= named_commit | {"dvc.lock"}
+    assert differences["only_before"] == differences["only_after"] == []
     assert compare_outputs.variable_in(copy) == ["data/sim/timings.json"]
     records = [json.loads(p.read_text()) for p in (copy / "results/mlflow_runs").rglob("*.json")]
     assert len(records) == 8
