@@ -53,39 +53,36 @@ def number(spec: str, value: float) -> str:
     return f"{100 * value:.0f} %" if spec == "%" else format(value, spec)
 
 
+def _ratio_row(key: str, claim: str, paper: tuple[float, float], unit: str, ratio: dict, verdict, word: str,
+               detail_key: str) -> Row:
+    """A Table I row: our ratio of means with its interval against the paper's ratio of the two printed
+    numbers (`paper`, in `unit`), its verdict in the claim's words and its sources in table1.json."""
+    detail = "reports/table1.json"
+    return Row(key, claim, f"{paper[0] / paper[1]:.2f}× (as printed: {paper[0]:g} / {paper[1]:g} {unit})",
+               f"{ratio['ratio']:.2f}×", f"{ratio['ci95_low']:.2f}–{ratio['ci95_high']:.2f}", verdict.n,
+               claim_word(verdict, word), "table1.md",
+               [*(_source(detail, [detail_key, part], ".2f") for part in ("ratio", "ci_low", "ci_high")),
+                _source(detail, [detail_key, "textiles"], "d")])
+
+
 def sim_rows(table: dict) -> list[Row]:
     """Table I's rows from the report's summary (reports/sim.summarize)."""
     rows = []
     comparisons, intervals = table["comparisons"], table["ratio_intervals"]
-    detail = "reports/table1.json"
     if "ec1_vs_baseline" in comparisons and "baseline_over_ec1" in intervals:
-        ratio, verdict = intervals["baseline_over_ec1"], comparisons["ec1_vs_baseline"]
-        paper = PAPER_TABLE_1["baseline"][0][0], PAPER_TABLE_1["ec1"][0][0]
-        rows.append(Row("table1_force", "Table I: force error without the EC (baseline) over GNN + EC (ec1)",
-                        f"{paper[0] / paper[1]:.2f}× (as printed: {paper[0]:g} / {paper[1]:g} N)",
-                        f"{ratio['ratio']:.2f}×", f"{ratio['ci95_low']:.2f}–{ratio['ci95_high']:.2f}", verdict.n,
-                        claim_word(verdict, LOWER), "table1.md",
-                        [*(_source(detail, ["baseline_over_ec1", key], ".2f") for key in ("ratio", "ci_low", "ci_high")),
-                         _source(detail, ["baseline_over_ec1", "textiles"], "d")]))
+        rows.append(_ratio_row("table1_force", "Table I: force error without the EC (baseline) over GNN + EC (ec1)",
+                               (PAPER_TABLE_1["baseline"][0][0], PAPER_TABLE_1["ec1"][0][0]), "N",
+                               intervals["baseline_over_ec1"], comparisons["ec1_vs_baseline"], LOWER, "baseline_over_ec1"))
     if "ec1_vs_oracle" in comparisons and "ec1_over_oracle" in intervals:
-        ratio, verdict = intervals["ec1_over_oracle"], comparisons["ec1_vs_oracle"]
-        paper = PAPER_TABLE_1["ec1"][0][0], PAPER_TABLE_1["oracle"][0][0]
-        rows.append(Row("table1_oracle", "Table I: ec1's force error comparable to the oracle's (given the true k)",
-                        f"{paper[0] / paper[1]:.2f}× (as printed: {paper[0]:g} / {paper[1]:g} N)",
-                        f"{ratio['ratio']:.2f}×", f"{ratio['ci95_low']:.2f}–{ratio['ci95_high']:.2f}", verdict.n,
-                        claim_word(verdict, ALIKE), "table1.md",
-                        [*(_source(detail, ["ec1_over_oracle", key], ".2f") for key in ("ratio", "ci_low", "ci_high")),
-                         _source(detail, ["ec1_over_oracle", "textiles"], "d")]))
+        rows.append(_ratio_row("table1_oracle", "Table I: ec1's force error comparable to the oracle's (given the true k)",
+                               (PAPER_TABLE_1["ec1"][0][0], PAPER_TABLE_1["oracle"][0][0]), "N",
+                               intervals["ec1_over_oracle"], comparisons["ec1_vs_oracle"], ALIKE, "ec1_over_oracle"))
     graphs, graph_intervals = table.get("graph_comparisons", {}), table.get("graph_ratio_intervals", {})
     if "ec1_vs_baseline" in graphs and "ec1_over_baseline" in graph_intervals:
-        ratio, verdict = graph_intervals["ec1_over_baseline"], graphs["ec1_vs_baseline"]
-        paper = PAPER_TABLE_1["ec1"][1][0], PAPER_TABLE_1["baseline"][1][0]
-        rows.append(Row("table1_graph", "Table I: ec1's graph error comparable to the baseline's",
-                        f"{paper[0] / paper[1]:.2f}× (as printed: {paper[0]:g} / {paper[1]:g} m)",
-                        f"{ratio['ratio']:.2f}×", f"{ratio['ci95_low']:.2f}–{ratio['ci95_high']:.2f}", verdict.n,
-                        claim_word(verdict, ALIKE), "table1.md",
-                        [*(_source(detail, ["ec1_over_baseline_graph", key], ".2f") for key in ("ratio", "ci_low", "ci_high")),
-                         _source(detail, ["ec1_over_baseline_graph", "textiles"], "d")]))
+        rows.append(_ratio_row("table1_graph", "Table I: ec1's graph error comparable to the baseline's",
+                               (PAPER_TABLE_1["ec1"][1][0], PAPER_TABLE_1["baseline"][1][0]), "m",
+                               graph_intervals["ec1_over_baseline"], graphs["ec1_vs_baseline"], ALIKE,
+                               "ec1_over_baseline_graph"))
     return rows
 
 
