@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from elastic_context import mlflow_users
+from elastic_context import mlflow_users, tracking
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_real as stage
 from servers import MLFLOW_CLIENT_ENV, STORES, team_server_on
@@ -114,7 +114,7 @@ def test_a_member_logs_the_stages_runs_live_and_a_reader_cannot_create_one(tiny_
     assert run.info.status == "FINISHED"
     assert len(client.get_metric_history(run.info.run_id, "train/loss")) == epochs  # logged epoch by epoch
     record = json.loads((root / "runs/stitch/mlp/1/0.json").read_text())
-    assert record["run_id"] == run.info.run_id
+    assert tracking.find_run(client, record).info.run_id == run.info.run_id  # the record names this run
 
     # no password anywhere: the workspace's files, the stage's output, the run's params, tags and artifacts
     secrets_used = [*passwords.values(), admin_password]

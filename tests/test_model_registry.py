@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from elastic_context import mlflow_users
+from elastic_context import mlflow_users, tracking
 from elastic_context.cli import main as cli_main
 from elastic_context.registry.forecasts import real_example
 from elastic_context.stages import log_models
@@ -92,7 +92,7 @@ def assert_one_ready_model_per_run(client, root: Path, records: Path, models: Pa
     from mlflow.entities import LoggedModelStatus
 
     for record in sorted(records.rglob("*.json")):
-        run = client.get_run(json.loads(record.read_text())["run_id"])
+        run = tracking.find_run(client, json.loads(record.read_text()))
         (found,) = client.search_logged_models([run.info.experiment_id], filter_string=f"source_run_id = '{run.info.run_id}'")
         model = client.get_logged_model(found.model_id)
         assert model.status == LoggedModelStatus.READY
