@@ -138,10 +138,13 @@ def test_make_team_server_installs_the_team_extra_and_keeps_its_one_line_errors(
     env = {k: v for k, v in os.environ.items() if k not in ("MLFLOW_FLASK_SERVER_SECRET_KEY", "MLFLOW_AUTH_ADMIN_PASSWORD")}
     done = subprocess.run(["make", "-s", "team-server", f"TEAM_DIR={tmp_path}"], cwd=ROOT, capture_output=True, text=True,
                           env=env, timeout=600)
-    own = [line for line in done.stderr.splitlines() if not line.startswith("make: ***")]  # make adds its own line
-    assert done.returncode == 2 and len(own) == 1 and own[0].startswith("team-server: MLFLOW_FLASK_SERVER_SECRET_KEY is not set")
+    # its own line, beside make's and whatever pip said while it installed the extra; no traceback
+    own = [line for line in done.stderr.splitlines() if line.startswith("team-server:")]
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert len(own) == 1 and own[0].startswith("team-server: MLFLOW_FLASK_SERVER_SECRET_KEY is not set")
     done = subprocess.run(["make", "-s", "team-server", f"TEAM_DIR={tmp_path}"], cwd=ROOT, capture_output=True, text=True,
                           env={**env, "MLFLOW_FLASK_SERVER_SECRET_KEY": "x"}, timeout=600)
-    own = [line for line in done.stderr.splitlines() if not line.startswith("make: ***")]
-    assert done.returncode == 2 and len(own) == 1 and own[0].startswith("team-server: MLFLOW_AUTH_ADMIN_PASSWORD is not set")
+    own = [line for line in done.stderr.splitlines() if line.startswith("team-server:")]
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert len(own) == 1 and own[0].startswith("team-server: MLFLOW_AUTH_ADMIN_PASSWORD is not set")
     assert any((ROOT / ".venv").glob(".installed-team-*"))  # the extra was installed before the checks
