@@ -643,10 +643,14 @@ def documented_comparison_commands() -> list[str]:
     return [line.split("  #")[0].strip() for line in block.splitlines() if line.startswith("dvc ")]
 
 
-def flat_keys(tree: dict, prefix: str = "") -> set[str]:
+def flat_keys(tree: dict, prefix: str = "", with_value: bool = False) -> set[str]:
+    """The dotted names of a metrics file's leaves (`with_value`: only those that hold a value, not null)."""
     keys = set()
     for key, value in tree.items():
-        keys |= flat_keys(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}"}
+        if isinstance(value, dict):
+            keys |= flat_keys(value, f"{prefix}{key}.", with_value)
+        elif value is not None or not with_value:
+            keys.add(f"{prefix}{key}")
     return keys
 
 
@@ -665,8 +669,8 @@ def test_documented_comparison_commands_print_readable_tables_at_120_columns(pip
         if command.startswith("dvc exp show"):
             header = next(line for line in lines if "Experiment" in line).split()
             keep = command.split("--keep '")[1].split("'")[0].removeprefix("Experiment|")
-            # the columns the tiny profile has: a p that too few textiles cannot bring below α is not declared
-            declared = set().union(*(flat_keys(json.loads((repo / f"reports/{name}.json").read_text()))
+            # the columns the tiny profile has: a p that too few textiles cannot bring below α is null, no column
+            declared = set().union(*(flat_keys(json.loads((repo / f"reports/{name}.json").read_text()), with_value=True)
                                      for name in ("table1", "real_nec")))
             expected = any(re.search(keep, name) for name in declared)
             assert header[0] == "Experiment" and bool(header[1:]) == expected, command
