@@ -111,7 +111,7 @@ test-fast: $(TEST_STAMP)
 ui: $(STAMP)
 	@echo "MLflow UI on http://127.0.0.1:5000 (store: $(MLFLOW_TRACKING_URI)); the runs and their charts:"
 	@$(BIN)/elastic-context ui-urls --store "$(MLFLOW_TRACKING_URI)"
-	$(BIN)/mlflow ui --backend-store-uri "$(MLFLOW_TRACKING_URI)" --host 127.0.0.1 --port 5000
+	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow ui --backend-store-uri "$(MLFLOW_TRACKING_URI)" --host 127.0.0.1 --port 5000
 
 # The team's shared MLflow server, with users (docs/cluster.md): every request needs a member's
 # credentials, over HTTPS with a certificate from the project's CA (TEAM_TLS_DIR, written where

@@ -1,6 +1,6 @@
 """The team server under a team's load: K members logging at once, each with their own credentials.
 
-    python benchmarks/team_server_load.py [--members 1 4 8] [--epochs 30] [--out benchmarks/records/team_server_load.json]
+    python benchmarks/team_server_load.py [--members 1 4 8] [--rates 0 45] [--epochs 40] [--out benchmarks/records/team_server_load.json]
 
 For each store (SQLite files; a PostgreSQL server of Debian's on 127.0.0.1) and each credential-cache
 setting (off: every request checks its password hash; on: `mlflow_users.AUTH_CACHE_TTL_S`), starts
@@ -14,9 +14,15 @@ does and the chatty calls around it:
 - logs a model (create, upload its weights, finalize), registers a version of it and moves its
   model's `champion` alias to that version;
 - ends the run.
-Every request is timed at MLflow's HTTP layer (`mlflow.utils.rest_utils.http_request`). Afterwards
+Each member sends its requests as fast as its answers come (rate 0: the server's capacity, every member
+always waiting on it), or paced, the team offering `--rates` requests per second in all: each member
+sends its i-th request at i·K/rate seconds, the members' schedules evenly staggered, and a request
+that falls behind its slot goes as soon as the member's previous one is answered. Every request is
+timed at MLflow's HTTP layer (`mlflow.utils.rest_utils.http_request`), from its slot where paced (so a
+server that falls behind shows in the latencies, not only in the rate). Afterwards
 the admin counts each run's points: one missing is *lost*. Prints a Markdown table (store, cache, K,
-requests, wall, requests/s of all members together, p50 and p95 latency, client errors, lost points)
+offered rate, requests, wall, requests/s of all members together, p50 and p95 latency, client
+errors, lost points)
 and writes every row as JSON. The traffic stays on 127.0.0.1 and every loop is bounded.
 """
 
@@ -43,17 +49,25 @@ EXPERIMENT = "team-load"
 
 def member(spec: dict) -> dict:
     """One member's session (in its own process): the calls above, each timed; errors counted."""
+    # Telemetry off: offline, MLflow's telemetry thread unsets its session variable in os.environ while
+    # `requests` iterates it, which fails a request now and then (a KeyError) on this machine only.
     os.environ.update(MLFLOW_TRACKING_URI=spec["url"], MLFLOW_TRACKING_SERVER_CERT_PATH=spec["ca"],
-                      MLFLOW_TRACKING_USERNAME=spec["name"], MLFLOW_TRACKING_PASSWORD=spec["password"])
+                      MLFLOW_TRACKING_USERNAME=spec["name"], MLFLOW_TRACKING_PASSWORD=spec["password"],
+                      MLFLOW_DISABLE_TELEMETRY="true")
     from mlflow import MlflowClient
     from mlflow.entities import LoggedModelStatus, Metric
     from mlflow.utils import rest_utils
 
     latencies, endpoints, spans, errors = [], [], [], []
     sent = rest_utils.http_request
+    interval, schedule = spec["interval_s"], {}
 
     def timed(host_creds, endpoint, *args, **kwargs):
-        started, at = time.perf_counter(), time.time()
+        started = time.perf_counter()
+        if interval:  # paced: wait for this request's slot; one behind its slot is timed from the slot
+            started = schedule["start"] + len(latencies) * interval
+            time.sleep(max(0.0, started - time.perf_counter()))
+        at = time.time() - (time.perf_counter() - started)
         try:
             return sent(host_creds, endpoint, *args, **kwargs)
         finally:
@@ -61,8 +75,9 @@ def member(spec: dict) -> dict:
             endpoints.append(endpoint.split("/mlflow/", 1)[-1].split("/mlflow-artifacts/", 1)[-1][:60])
             spans.append((at, time.time()))
 
-    rest_utils.http_request = timed
     client = MlflowClient()
+    client.get_experiment(spec["experiment_id"])  # signed in: the server has checked this member's password
+    rest_utils.http_request = timed
     ready, go = Path(spec["ready"]), Path(spec["go"])
     ready.write_text("imported")  # then wait for every member: the load starts for all at once
     deadline = time.monotonic() + 300
@@ -77,6 +92,7 @@ def member(spec: dict) -> dict:
             return None
 
     started, cpu_started = time.perf_counter(), time.process_time()
+    schedule["start"] = started + spec["phase"] * interval
     run = attempt(client.create_run, spec["experiment_id"], run_name=spec["name"], tags={"member": spec["name"]})
     if run is not None:
         run_id = run.info.run_id
@@ -151,13 +167,16 @@ def tree_cpu_s(pid: int) -> float:
     return sum(sum(p.cpu_times()[:2]) for p in [root, *root.children(recursive=True)] if p.is_running())
 
 
-def one_load(url: str, ca: Path, admin_password: str, count: int, epochs: int, scratch: Path, server_pid: int) -> dict:
-    """`count` member processes at once; their requests, latencies, errors and lost points, and the
-    CPU the server and the members spent (they share this machine's cores)."""
+def one_load(url: str, ca: Path, admin_password: str, count: int, epochs: int, scratch: Path, server_pid: int,
+             rate: float = 0) -> dict:
+    """`count` member processes at once, offering `rate` requests/s in all (0: as fast as answered); their
+    requests, latencies, errors and lost points, and the CPU the server and the members spent (they
+    share this machine's cores)."""
     experiment_id, members = add_members(url, ca, admin_password, count)
-    go = scratch / f"go-{count}"
+    go = scratch / f"go-{count}-{rate}"
     specs = [{**m, "url": url, "ca": str(ca), "experiment_id": experiment_id, "epochs": epochs,
-              "ready": str(scratch / f"{m['name']}.ready"), "go": str(go)} for m in members]
+              "interval_s": count / rate if rate else 0.0, "phase": index / count,
+              "ready": str(scratch / f"{m['name']}.ready"), "go": str(go)} for index, m in enumerate(members)]
     outputs = [scratch / f"{m['name']}.json" for m in members]
     processes = [subprocess.Popen([sys.executable, __file__, "--member", json.dumps(spec), "--member-out", str(out)])
                  for spec, out in zip(specs, outputs)]
@@ -179,7 +198,7 @@ def one_load(url: str, ca: Path, admin_password: str, count: int, epochs: int, s
         mine = latencies[[e == endpoint for e in endpoints]]
         by_endpoint[endpoint] = {"requests": int(mine.size), "p50_ms": float(np.percentile(mine, 50)),
                                  "p95_ms": float(np.percentile(mine, 95))}
-    return {"members": count, "requests": int(latencies.size), "wall_s": wall,
+    return {"members": count, "offered_per_s": rate or None, "requests": int(latencies.size), "wall_s": wall,
             "requests_per_s": float(latencies.size / wall), "p50_ms": float(np.percentile(latencies, 50)),
             "p95_ms": float(np.percentile(latencies, 95)), "client_errors": sum(len(r["errors"]) for r in results),
             "errors": [e for r in results for e in r["errors"]][:5], "lost_points": lost_points(results, epochs),
@@ -207,6 +226,9 @@ def settled(server, window_s: float = 2.0, idle_share: float = 0.1, timeout_s: f
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, nargs="+", default=[1, 4, 8])
+    parser.add_argument("--rates", type=float, nargs="+", default=[0, 45],
+                        help="requests/s the team offers in all; 0: each member as fast as answered (default: 0 and "
+                             "45, the issue's bar: 10 x the 4.5 requests/s of 8 members before the cache)")
     parser.add_argument("--epochs", type=int, default=None,
                         help="metric points per member, one request each (default: params.yaml's train_sim.epochs)")
     parser.add_argument("--workers", type=int, default=None, help="the server's workers (default: the team server's)")
@@ -238,22 +260,25 @@ def main(argv: list[str] | None = None) -> int:
                 server.start()
                 print(f"{store} server, cache {cache_s} s: settled {settled(server):.0f} s after it answered", flush=True)
                 try:
-                    for count in args.members:
+                    for count, rate in [(count, rate) for rate in args.rates for count in args.members]:
                         row = {"store": store, "cache_ttl_s": cache_s,
                                **one_load(server.url, server.ca, server.admin_password, count, args.epochs, scratch,
-                                           server.process.pid)}
+                                           server.process.pid, rate)}
                         rows.append(row)
-                        print(f"{store:>10} cache {cache_s:>2} s  K = {count}: {row['requests_per_s']:6.1f} req/s, p50 "
+                        offered = f"{rate:g}/s" if rate else "max"
+                        print(f"{store:>10} cache {cache_s:>2} s  K = {count}, offered {offered}: "
+                              f"{row['requests_per_s']:6.1f} req/s, p50 "
                               f"{row['p50_ms']:6.1f} ms, p95 {row['p95_ms']:6.1f} ms, errors {row['client_errors']}, "
                               f"lost {row['lost_points']}; CPU: server {row['server_cpu_ms_per_request']:.0f} ms a request, members "
                               f"{row['members_cpu_s']:.0f} s, server {row['server_cpu_s']:.0f} s", flush=True)
                 finally:
                     server.stop()
-    print("\n| store | credential cache | members | requests | wall [s] | requests/s | p50 [ms] | p95 [ms] | "
-          "client errors | lost points |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("\n| store | credential cache | members | offered [req/s] | requests | wall [s] | requests/s | p50 [ms] | "
+          "p95 [ms] | client errors | lost points |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for row in rows:
         cache = "off" if row["cache_ttl_s"] == 0 else f"{row['cache_ttl_s']} s"
-        print(f"| {row['store']} | {cache} | {row['members']} | {row['requests']} | {row['wall_s']:.1f} | "
+        offered = f"{row['offered_per_s']:g}" if row["offered_per_s"] else "as answered"
+        print(f"| {row['store']} | {cache} | {row['members']} | {offered} | {row['requests']} | {row['wall_s']:.1f} | "
               f"{row['requests_per_s']:.1f} | {row['p50_ms']:.0f} | {row['p95_ms']:.0f} | {row['client_errors']} | "
               f"{row['lost_points']} |")
     record = {"machine": f"{machine.cpu_description()}, {os.cpu_count()} cores", "python": platform.python_version(),

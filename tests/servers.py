@@ -19,6 +19,12 @@ MLFLOW_CLIENT_ENV = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_
                      "MLFLOW_TRACKING_TOKEN", "MLFLOW_TRACKING_SERVER_CERT_PATH")
 
 
+def without_job_runners() -> dict[str, str]:
+    """This environment for a plain `mlflow server` or `mlflow ui`, without MLflow's GenAI job runners
+    (as the team server's command sets it: mlflow_users.SERVER_ENV): nine processes fewer a start."""
+    return {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+
+
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))

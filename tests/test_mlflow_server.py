@@ -17,7 +17,7 @@ import yaml
 from mlflow.tracking import MlflowClient
 
 from elastic_context.stages import train_real as stage
-from servers import free_port, start, stop, wait_until_healthy
+from servers import free_port, start, stop, wait_until_healthy, without_job_runners
 from test_train_real import run_stage, tiny_project  # noqa: F401  (the fixture)
 
 MLFLOW = Path(sys.executable).parent / "mlflow"
@@ -34,7 +34,8 @@ def mlflow_server(tmp_path):
     process = start(
         [str(MLFLOW), "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
          "--backend-store-uri", f"sqlite:///{server_dir / 'mlflow.db'}",
-         "--artifacts-destination", str(server_dir / "artifacts"), "--serve-artifacts"], log, cwd=server_dir)
+         "--artifacts-destination", str(server_dir / "artifacts"), "--serve-artifacts"], log, cwd=server_dir,
+        env=without_job_runners())
     url = f"http://127.0.0.1:{port}"
     wait_until_healthy(f"{url}/health", process, log)
     yield url, server_dir

@@ -20,7 +20,7 @@ from elastic_context.cli import main as cli_main
 from elastic_context.stages import log_models
 from elastic_context.stages import train_real as real_stage
 from elastic_context.stages import train_sim as stage
-from servers import free_port, start, stop, wait_until_healthy
+from servers import free_port, start, stop, wait_until_healthy, without_job_runners
 from test_train_real import write_tiny_project
 from test_train_sim import write_fake_episodes
 
@@ -71,7 +71,7 @@ def mlflow_ui(tmp_path_factory):
     port = free_port()
     log = root / "mlflow-ui.log"
     process = start([str(MLFLOW), "ui", "--backend-store-uri", store, "--host", "127.0.0.1", "--port", str(port),
-                     "--workers", "1"], log)
+                     "--workers", "1"], log, env=without_job_runners())
     base = f"http://127.0.0.1:{port}"
     wait_until_healthy(f"{base}/health", process, log)
     yield base, store

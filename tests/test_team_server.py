@@ -130,6 +130,20 @@ def test_a_database_the_server_cannot_use_is_one_line_naming_it_without_its_pass
     assert "database_uri = postgresql://u:pw@db.example/mlflow" in (tmp_path / "basic_auth.ini").read_text()
 
 
+def test_the_sqlite_store_keeps_a_write_ahead_log_and_mlflow_starts_no_job_runners(tmp_path):
+    import sqlite3
+
+    command, env = mlflow_users.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, plain_http="local")
+    for name in ("mlflow.db", "users.db"):  # the mode the file keeps, read by a new connection
+        assert sqlite3.connect(tmp_path / name).execute("PRAGMA journal_mode").fetchone() == ("wal",)
+    assert env["MLFLOW_SERVER_ENABLE_JOB_EXECUTION"] == "false"
+    elsewhere = tmp_path / "elsewhere" / "runs.db"
+    elsewhere.parent.mkdir()
+    mlflow_users.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, plain_http="local",
+                                     database_uri=f"sqlite:///{elsewhere}")
+    assert sqlite3.connect(elsewhere).execute("PRAGMA journal_mode").fetchone() == ("wal",)
+
+
 def test_make_team_server_installs_the_team_extra_and_keeps_its_one_line_errors(tmp_path):
     plan = subprocess.run(["make", "-n", "-B", "team-server", "TEAM_DB=postgresql://u:pw@db/x"], cwd=ROOT,
                           capture_output=True, text=True, env={**os.environ, "MLFLOW_FLASK_SERVER_SECRET_KEY": "x"})

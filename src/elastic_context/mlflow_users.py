@@ -19,14 +19,16 @@ the worker that handled the change, and by the server's other workers once the T
 change made in the database directly, on every worker once it has passed (docs/cluster.md).
 
 The store: SQLite files in the server's directory (the embedded default, for one person or a
-small team), or a PostgreSQL database (`database_uri`, `make team-server TEAM_DB=postgresql://…`)
-that holds both the runs and the auth app's users, for a team whose members log at once.
+small team; in write-ahead-log mode, so the workers' reads do not wait for a member's write), or a
+PostgreSQL database (`database_uri`, `make team-server TEAM_DB=postgresql://…`) that holds both the
+runs and the auth app's users, for a team whose members log at once.
 """
 
 from __future__ import annotations
 
 import configparser
 import io
+import sqlite3
 from pathlib import Path
 
 import shlex
@@ -60,6 +62,22 @@ def check_database_uri(uri: str) -> str:
             raise ConfigError(f"TEAM_DB {shown}: PostgreSQL needs its driver: pip install -e '.[team]' "
                               "(make team-server installs it)") from None
     return uri
+
+
+# MLflow's job runner and its task consumers serve GenAI jobs (scorers, prompt optimisation) this
+# project never submits; left on, they are nine more processes that take half a minute of CPU to start.
+SERVER_ENV = {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+
+
+def use_write_ahead_log(database: Path) -> None:
+    """Put the SQLite file `database` (created where missing) in write-ahead-log mode, which the file
+    keeps: readers and one writer proceed at once instead of locking the whole file per write, and a
+    commit appends to the log instead of rewriting pages. It needs the file on a local disk (docs/cluster.md)."""
+    connection = sqlite3.connect(database)
+    try:
+        connection.execute("PRAGMA journal_mode=WAL")
+    finally:
+        connection.close()
 
 
 def write_auth_config(directory: Path, database_uri: str | None = None, cache_ttl_s: int = AUTH_CACHE_TTL_S) -> Path:
@@ -141,6 +159,11 @@ def team_server_command(mlflow: str, directory: Path, host: str, port: int, tls_
         check_database_uri(database_uri)
     (directory / "artifacts").mkdir(parents=True, exist_ok=True)
     config = write_auth_config(directory, database_uri, auth_cache_ttl_s)
+    if database_uri is None:
+        for database in ("mlflow.db", "users.db"):
+            use_write_ahead_log(directory / database)
+    elif database_uri.startswith("sqlite:///"):
+        use_write_ahead_log(Path(database_uri.removeprefix("sqlite:///")))
     command = [mlflow, "server", "--app-name", "basic-auth", "--host", host, "--port", str(port),
                "--backend-store-uri", database_uri or f"sqlite:///{directory.resolve() / 'mlflow.db'}",
                "--artifacts-destination", str((directory / "artifacts").resolve()), "--serve-artifacts"]
@@ -158,4 +181,4 @@ def team_server_command(mlflow: str, directory: Path, host: str, port: int, tls_
     elif plain_http == "local" and host not in LOOPBACK:
         raise ConfigError(f"--host {host}: plain HTTP `local` serves 127.0.0.1 only, since every request carries a "
                           "member's password; serve HTTPS (the default), or `proxy` behind a TLS-terminating proxy")
-    return command, {"MLFLOW_AUTH_CONFIG_PATH": str(config)}
+    return command, {"MLFLOW_AUTH_CONFIG_PATH": str(config), **SERVER_ENV}
