@@ -56,6 +56,14 @@ def tiny_real(tmp_path_factory):
     return write_tiny_project(tmp_path_factory.mktemp("tiny-real"))
 
 
+def test_real_pulling_on_other_seeds_writes_beside_the_committed_record_not_over_it():
+    from studies.real_pulling.__main__ import default_out
+
+    assert default_out([0, 1, 2, 3, 4, 5]).name == "pulling_real_seeds0-5.md"  # the committed record
+    assert default_out([24, 25, 26, 27, 28, 29, 30, 31]).name == "pulling_real_seeds24-31.md"
+    assert default_out([7, 3]).name == "pulling_real_seeds3_7.md" and default_out([4]).name == "pulling_real_seeds4.md"
+
+
 def test_real_pulling_completes_at_two_jobs_with_the_rows_of_one(tiny_real, tmp_path):
     common = ["studies.real_pulling", "--seeds", "0", "1", "--n-ec", "1", "--splits", "stitch", "--folds", "2",
               "--params", str(tiny_real / "params.yaml"), "--dataset", str(tiny_real / "dataset.h5")]

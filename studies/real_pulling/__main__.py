@@ -90,6 +90,15 @@ def guard_table(results: dict, n_ecs, alphas) -> list[str]:
     return lines
 
 
+def default_out(seeds: list[int]) -> Path:
+    """The write-up's file for `seeds`, named after them (seeds 0–5: the committed record), so a run on
+    other seeds writes beside the record instead of over it."""
+    ordered = sorted(seeds)
+    contiguous = ordered == list(range(ordered[0], ordered[-1] + 1))
+    label = f"{ordered[0]}-{ordered[-1]}" if contiguous and len(ordered) > 1 else "_".join(map(str, ordered))
+    return HERE / f"pulling_real_seeds{label}.md"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
@@ -99,8 +108,10 @@ def main() -> int:
     parser.add_argument("--dataset", default="data/real/dataset.h5")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--folds", type=int, help="inner folds of the calibration (default train_real.calibration_folds)")
-    parser.add_argument("--out", type=Path, default=HERE / "pulling_real_seeds0-5.md")
+    parser.add_argument("--out", type=Path, help="the write-up; its rows go beside it as .jsonl (default: named "
+                                                  "after the seeds, pulling_real_seeds0-5.md for the default ones)")
     args = parser.parse_args()
+    args.out = args.out or default_out(args.seeds)
     params = load_params(args.params)
     textiles, meta = read_dataset(Path(args.dataset))
     sigma_max = float(meta["sigma_max"])
