@@ -1,6 +1,8 @@
 """The team server under a team's load: K members logging at once, each with their own credentials.
 
     python benchmarks/team_server_load.py [--members 1 4 8] [--rates 0 45] [--epochs 40] [--out benchmarks/records/team_server_load.json]
+    python benchmarks/team_server_load.py --reference   # the same load on a plain `mlflow server`, no auth app
+    python benchmarks/team_server_load.py --gunicorn-threads 4 --caches 30   # the team server under gunicorn
 
 For each store (SQLite files; a PostgreSQL server of Debian's on 127.0.0.1) and each credential-cache
 setting (off: every request checks its password hash; on: `mlflow_users.AUTH_CACHE_TTL_S`), starts
@@ -23,7 +25,11 @@ server that falls behind shows in the latencies, not only in the rate). Afterwar
 the admin counts each run's points: one missing is *lost*. Prints a Markdown table (store, cache, K,
 offered rate, requests, wall, requests/s of all members together, p50 and p95 latency, client
 errors, lost points)
-and writes every row as JSON. The traffic stays on 127.0.0.1 and every loop is bounded.
+and writes every row as JSON. `--reference` puts the same load on MLflow's own server without the
+auth app (`mlflow server`, HTTPS with the same kind of certificate, SQLite in write-ahead-log mode,
+4 workers, no job runners; members send no password): what MLflow itself costs on this machine,
+before any authentication (records/team_server_reference.json). The traffic stays on 127.0.0.1 and
+every loop is bounded.
 """
 
 from __future__ import annotations
@@ -123,23 +129,26 @@ def member(spec: dict) -> dict:
             "wall_s": time.perf_counter() - started, "cpu_s": time.process_time() - cpu_started}
 
 
-def add_members(url: str, ca: Path, admin_password: str, count: int) -> tuple[str, list[dict]]:
-    """The experiment's id and `count` members (name, password) with EDIT on it, added by the admin."""
+def add_members(url: str, ca: Path, admin_password: str | None, count: int) -> tuple[str, list[dict]]:
+    """The experiment's id and `count` members (name, password) with EDIT on it, added by the admin
+    (`admin_password` None: a server without users, whose members' passwords go unread)."""
     import secrets
 
     os.environ.update(MLFLOW_TRACKING_URI=url, MLFLOW_TRACKING_SERVER_CERT_PATH=str(ca),
-                      MLFLOW_TRACKING_USERNAME="admin", MLFLOW_TRACKING_PASSWORD=admin_password)
+                      MLFLOW_TRACKING_USERNAME="admin", MLFLOW_TRACKING_PASSWORD=admin_password or "")
     from mlflow import MlflowClient
     from mlflow.server import get_app_client
 
-    client, auth = MlflowClient(), get_app_client("basic-auth", tracking_uri=url)
+    client = MlflowClient()
     experiment = client.get_experiment_by_name(EXPERIMENT)
     experiment_id = experiment.experiment_id if experiment else client.create_experiment(EXPERIMENT)
     members = []
     for index in range(count):
         name, password = f"member{index}-{secrets.token_hex(3)}", secrets.token_urlsafe(12)
-        auth.create_user(name, password)
-        auth.grant_user_permission(name, "experiment", experiment_id, "EDIT")
+        if admin_password is not None:
+            auth = get_app_client("basic-auth", tracking_uri=url)
+            auth.create_user(name, password)
+            auth.grant_user_permission(name, "experiment", experiment_id, "EDIT")
         members.append({"name": name, "password": password})
     return experiment_id, members
 
@@ -223,6 +232,81 @@ def settled(server, window_s: float = 2.0, idle_share: float = 0.1, timeout_s: f
     return time.monotonic() - started
 
 
+class CommandServer:
+    """A server this benchmark starts from its own command line (`command`, `env`), at `url`, trusting `ca`."""
+
+    admin_password: str | None = None  # None: a server without users
+    command: list[str]
+    env: dict[str, str]
+
+    def __init__(self, directory: Path):
+        from servers import free_port
+
+        self.directory, port = directory, free_port()
+        self.port, self.url = port, f"https://127.0.0.1:{port}"
+
+    def start(self) -> None:
+        import ssl
+
+        from servers import start, wait_until_healthy
+
+        log = self.directory / "server.log"
+        self.process = start(self.command, log, env=self.env)
+        wait_until_healthy(f"{self.url}/health", self.process, log,
+                           context=lambda: ssl.create_default_context(cafile=self.ca))
+
+    def stop(self) -> None:
+        from servers import stop
+
+        stop(self.process)
+
+
+class ReferenceServer(CommandServer):
+    """MLflow's own `mlflow server` without the auth app, otherwise as the team server runs: HTTPS with a
+    certificate from a new project CA, SQLite in write-ahead-log mode, 4 workers, no job runners."""
+
+    def __init__(self, directory: Path):
+        from elastic_context import mlflow_users
+        from elastic_context.team_tls import SERVER_CERT, SERVER_KEY, write_server_certificate
+
+        super().__init__(directory)
+        tls = directory / "tls"
+        write_server_certificate(tls, ["127.0.0.1", "localhost"])
+        (directory / "artifacts").mkdir(parents=True, exist_ok=True)
+        mlflow_users.use_write_ahead_log(directory / "mlflow.db")
+        self.ca = tls / "ca.pem"
+        self.command = [str(Path(sys.executable).with_name("mlflow")), "server", "--host", "127.0.0.1", "--port",
+                        str(self.port), "--backend-store-uri", f"sqlite:///{directory / 'mlflow.db'}",
+                        "--artifacts-destination", str(directory / "artifacts"), "--serve-artifacts",
+                        "--uvicorn-opts", f"--ssl-certfile {tls / SERVER_CERT} --ssl-keyfile {tls / SERVER_KEY}"]
+        self.env = {**os.environ, **mlflow_users.SERVER_ENV}
+
+
+class GunicornTeamServer(CommandServer):
+    """The team server's own command (`mlflow_users.team_server_command`: basic-auth, its cache, the store,
+    HTTPS), served by gunicorn's threaded workers, which keep a connection open between requests,
+    instead of uvicorn's: MLflow's other way to serve the same Flask app."""
+
+    def __init__(self, directory: Path, database_uri: str | None, cache_s: int, workers: int | None, threads: int):
+        import secrets
+
+        from elastic_context import mlflow_users
+        from elastic_context.team_tls import SERVER_CERT, SERVER_KEY
+
+        super().__init__(directory)
+        state = directory / "state"
+        state.mkdir(parents=True, exist_ok=True)
+        command, env = mlflow_users.team_server_command(str(Path(sys.executable).with_name("mlflow")), state,
+                                                        "127.0.0.1", self.port, workers=workers,
+                                                        database_uri=database_uri, auth_cache_ttl_s=cache_s)
+        tls, at = state / "tls", command.index("--uvicorn-opts")
+        command[at:at + 2] = ["--gunicorn-opts", f"--certfile {tls / SERVER_CERT} --keyfile {tls / SERVER_KEY} "
+                                                 f"--worker-class gthread --threads {threads} --keep-alive 30"]
+        self.command, self.ca, self.admin_password = command, tls / "ca.pem", secrets.token_urlsafe(12)
+        self.env = {**os.environ, **env, "MLFLOW_FLASK_SERVER_SECRET_KEY": secrets.token_hex(16),
+                    "MLFLOW_AUTH_ADMIN_PASSWORD": self.admin_password}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, nargs="+", default=[1, 4, 8])
@@ -235,7 +319,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--caches", type=int, nargs="+", help="credential-cache TTLs [s] to measure (default: 0 and "
                                                                "mlflow_users.AUTH_CACHE_TTL_S)")
     parser.add_argument("--stores", nargs="+", default=["sqlite", "postgresql"], choices=["sqlite", "postgresql"])
-    parser.add_argument("--out", type=Path, default=HERE / "records" / "team_server_load.json")
+    parser.add_argument("--gunicorn-threads", type=int, help="serve the team server by gunicorn's threaded workers "
+                                                             "(this many threads each) instead of uvicorn's")
+    parser.add_argument("--reference", action="store_true",
+                        help="the same load on a plain `mlflow server` without the auth app, instead of the team server")
+    parser.add_argument("--out", type=Path, help="default: records/team_server_load.json; with --reference "
+                                                 "records/team_server_reference.json; with --gunicorn-threads "
+                                                 "records/team_server_gunicorn.json")
     parser.add_argument("--member", help=argparse.SUPPRESS)
     parser.add_argument("--member-out", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -249,6 +339,10 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.epochs is None:
         args.epochs = load_params(HERE.parent / "params.yaml").train_sim.epochs
+    variant = "reference" if args.reference else "gunicorn" if args.gunicorn_threads else "load"
+    args.out = args.out or HERE / "records" / f"team_server_{variant}.json"
+    if args.reference:  # one server, no users: its store is SQLite and there is no credential cache
+        args.stores, args.caches = ["sqlite"], [None]
 
     rows = []
     for store in args.stores:
@@ -256,17 +350,20 @@ def main(argv: list[str] | None = None) -> int:
             # a new database for each server: each creates its own admin
             with (postgres_server() if store == "postgresql" else contextlib.nullcontext(None)) as database:
                 scratch = Path(tempfile.mkdtemp(prefix="team-load-"))
-                server = TeamServer(scratch, database, cache_s, workers=args.workers)
+                server = (ReferenceServer(scratch) if args.reference
+                          else GunicornTeamServer(scratch, database, cache_s, args.workers, args.gunicorn_threads)
+                          if args.gunicorn_threads else TeamServer(scratch, database, cache_s, workers=args.workers))
                 server.start()
-                print(f"{store} server, cache {cache_s} s: settled {settled(server):.0f} s after it answered", flush=True)
+                label = "no auth app" if args.reference else f"cache {cache_s} s"
+                print(f"{store} server, {label}: settled {settled(server):.0f} s after it answered", flush=True)
                 try:
                     for count, rate in [(count, rate) for rate in args.rates for count in args.members]:
-                        row = {"store": store, "cache_ttl_s": cache_s,
+                        row = {"store": store, "auth": not args.reference, "cache_ttl_s": cache_s,
                                **one_load(server.url, server.ca, server.admin_password, count, args.epochs, scratch,
                                            server.process.pid, rate)}
                         rows.append(row)
                         offered = f"{rate:g}/s" if rate else "max"
-                        print(f"{store:>10} cache {cache_s:>2} s  K = {count}, offered {offered}: "
+                        print(f"{store:>10} {label}  K = {count}, offered {offered}: "
                               f"{row['requests_per_s']:6.1f} req/s, p50 "
                               f"{row['p50_ms']:6.1f} ms, p95 {row['p95_ms']:6.1f} ms, errors {row['client_errors']}, "
                               f"lost {row['lost_points']}; CPU: server {row['server_cpu_ms_per_request']:.0f} ms a request, members "
@@ -276,12 +373,15 @@ def main(argv: list[str] | None = None) -> int:
     print("\n| store | credential cache | members | offered [req/s] | requests | wall [s] | requests/s | p50 [ms] | "
           "p95 [ms] | client errors | lost points |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for row in rows:
-        cache = "off" if row["cache_ttl_s"] == 0 else f"{row['cache_ttl_s']} s"
+        cache = {0: "off", None: "no auth app"}.get(row["cache_ttl_s"], f"{row['cache_ttl_s']} s")
         offered = f"{row['offered_per_s']:g}" if row["offered_per_s"] else "as answered"
         print(f"| {row['store']} | {cache} | {row['members']} | {offered} | {row['requests']} | {row['wall_s']:.1f} | "
               f"{row['requests_per_s']:.1f} | {row['p50_ms']:.0f} | {row['p95_ms']:.0f} | {row['client_errors']} | "
               f"{row['lost_points']} |")
     record = {"machine": f"{machine.cpu_description()}, {os.cpu_count()} cores", "python": platform.python_version(),
+              "server": {"reference": "mlflow server, no auth app",
+                         "gunicorn": f"the team server's command, gunicorn gthread x {args.gunicorn_threads} threads",
+                         "load": "elastic-context team-server"}[variant],
               "server_workers": args.workers or "MLflow's default",
               "epochs": args.epochs, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
