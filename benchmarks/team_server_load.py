@@ -24,8 +24,7 @@ timed at MLflow's HTTP layer (`mlflow.utils.rest_utils.http_request`), from its 
 server that falls behind shows in the latencies, not only in the rate). Afterwards
 the admin counts each run's points: one missing is *lost*. Prints a Markdown table (store, cache, K,
 offered rate, requests, wall, requests/s of all members together, p50 and p95 latency, client
-errors, lost points)
-and writes every row as JSON. `--reference` puts the same load on MLflow's own server without the
+errors, lost points) and writes every row as JSON. `--reference` puts the same load on MLflow's own server without the
 auth app (`mlflow server`, HTTPS with the same kind of certificate, SQLite in write-ahead-log mode,
 4 workers, no job runners; members send no password): what MLflow itself costs on this machine,
 before any authentication (records/team_server_reference.json). The traffic stays on 127.0.0.1 and
@@ -140,13 +139,13 @@ def add_members(url: str, ca: Path, admin_password: str | None, count: int) -> t
     from mlflow.server import get_app_client
 
     client = MlflowClient()
+    auth = None if admin_password is None else get_app_client("basic-auth", tracking_uri=url)
     experiment = client.get_experiment_by_name(EXPERIMENT)
     experiment_id = experiment.experiment_id if experiment else client.create_experiment(EXPERIMENT)
     members = []
     for index in range(count):
         name, password = f"member{index}-{secrets.token_hex(3)}", secrets.token_urlsafe(12)
-        if admin_password is not None:
-            auth = get_app_client("basic-auth", tracking_uri=url)
+        if auth is not None:
             auth.create_user(name, password)
             auth.grant_user_permission(name, "experiment", experiment_id, "EDIT")
         members.append({"name": name, "password": password})
