@@ -1,5 +1,6 @@
 # simulate (PyBullet textiles) → train_sim (variant × seed runs); raw recordings → load_real → train_real (split × model ×
-# n_ec × seed runs); both → pull (force-limited pulling on the forecasts) → report
+# n_ec × seed runs); both → pull (force-limited pulling on the forecasts) and sim_to_real (the real models trained on the
+# simulated stretches) → report
 # Every stage lists the modules it imports, the params keys it reads and its data. PYTHONPATH=src:
 # a stage runs the code of its own workspace (a queued experiment's copy too), not the installed one.
 # A training stage trains all its runs in one process (or pool, or Dask cluster) and keeps its output folders between
@@ -322,6 +323,81 @@ stages:
       - reports/pull.json:
           cache: false
 
+  # the real-world force models trained on the simulated stretches, tested on the real textiles against the
+  # real-trained runs, and the reverse (reports/sim_to_real.md): 60 runs of about 1 s
+  sim_to_real:
+    cmd: PYTHONPATH=src python -m elastic_context.stages.sim_to_real
+    deps:
+      - data/sim/episodes
+      - data/real/dataset.h5
+      - data/models/real
+      - results/train_real  # the real-trained runs' per-textile errors
+      - src/elastic_context/config.py
+      - src/elastic_context/data/real_dataset.py
+      - src/elastic_context/data/real_records.py
+      - src/elastic_context/data/real_samples.py
+      - src/elastic_context/data/sim_graphs.py
+      - src/elastic_context/data/sim_stretch.py
+      - src/elastic_context/describe.py
+      - src/elastic_context/ec.py
+      - src/elastic_context/errors.py
+      - src/elastic_context/io.py
+      - src/elastic_context/machine.py
+      - src/elastic_context/models/csrc/fused.cpp
+      - src/elastic_context/models/fused.py
+      - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/mlp.py
+      - src/elastic_context/models/real_module.py
+      - src/elastic_context/plots/figure.py
+      - src/elastic_context/plots/real_nec.py
+      - src/elastic_context/plots/sim_to_real.py
+      - src/elastic_context/reports/real.py
+      - src/elastic_context/reports/sim_to_real.py
+      - src/elastic_context/sim/mesh.py
+      - src/elastic_context/sim/records.py
+      - src/elastic_context/sim/storage.py
+      - src/elastic_context/stages/entry.py
+      - src/elastic_context/stages/sim_to_real.py
+      - src/elastic_context/tracking.py
+      - src/elastic_context/training/batches.py
+      - src/elastic_context/training/epoch_loop.py
+      - src/elastic_context/training/progress.py
+      - src/elastic_context/training/real.py
+      - src/elastic_context/training/records.py
+      - src/elastic_context/training/sim_to_real.py
+      - src/elastic_context/verdicts.py
+    params:
+      - real.sigma_max
+      - real.n_ec_max
+      - real.n_steps
+      - simulate.sigma_max_pa
+      - simulate.side_m
+      - simulate.area_m2
+      - train_sim.folds
+      - train_real.models
+      - train_real.n_ec
+      - train_real.seeds
+      - train_real.splits
+      - train_real.hidden
+      - train_real.epochs
+      - train_real.lr
+      - train_real.batch_size
+      - train_real.ec_curve_tail
+      - train_real.ec_curve_beyond
+      - train_real.ec_curve_fade_width
+      - train_real.threads
+      - train_real.accelerator
+      - verdicts
+    outs:
+      - results/sim_to_real.json:
+          cache: false
+      - reports/sim_to_real.md:
+          cache: false
+      - reports/sim_to_real.json:
+          cache: false
+      - reports/figures/sim_to_real_mse_vs_nec.png:
+          cache: false
+
   report:
     cmd: PYTHONPATH=src python -m elastic_context.stages.report
     deps:
@@ -331,6 +407,9 @@ stages:
       - reports/pull.md
       - reports/pull_headline.json
       - reports/figures/pull_violation_efficiency.png
+      - reports/sim_to_real.md
+      - reports/sim_to_real.json
+      - reports/figures/sim_to_real_mse_vs_nec.png
       - data/sim/stress_strain.png
       - data/real/curves.png
       - src/elastic_context/stages/report.py

@@ -67,7 +67,7 @@ def test_not_yaml_and_missing_files(tmp_path):
         load_params(tmp_path / "nope.yaml")
 
 
-@pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "pull", "report"])
+@pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "pull", "sim_to_real", "report"])
 def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stage):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
     completed = subprocess.run([sys.executable, "-m", f"elastic_context.stages.{stage}", "--params", "params.yaml"], cwd=tmp_path, capture_output=True, text=True,

@@ -14,7 +14,7 @@ import pytest
 from browser import Browser
 from elastic_context import verdicts as v
 from elastic_context.config import load_params
-from elastic_context.reports import glance, real, sim
+from elastic_context.reports import glance, real, sim, sim_to_real
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORTS = ROOT / "reports"
@@ -75,7 +75,7 @@ def test_the_readme_carries_the_reports_glance_in_its_first_40_lines_with_the_pr
     assert glance.END in first and glance.provenance_line(GLANCE["provenance"]) in first
     keys = [row["key"] for row in GLANCE["rows"]]
     for needed in ("table1_force", "table1_oracle", "fig6b_mlp", "fig6b_ec_curve", "fig6b_no_ec", "pull_sim_rate",
-                   "pull_real_rate"):
+                   "pull_real_rate", "sim_to_real_mlp", "sim_to_real_ec_curve"):
         assert needed in keys, needed
     assert "The paper's MLP does not reproduce Fig. 6b here" in first or "The paper's MLP reproduces Fig. 6b" in first
 
@@ -106,6 +106,10 @@ def recomputed_words() -> dict[str, str]:
               for model in ("mlp", "ec_curve")}
     headline = json.loads((REPORTS / "pull_headline.json").read_text(encoding="utf-8"))
     real_key = max(headline["real"], key=lambda name: headline["real"][name]["n_ec"])
+    transfer = sim_to_real.summarize(json.loads((ROOT / "results/sim_to_real.json").read_text(encoding="utf-8")),
+                                     real.collect(ROOT / "results/train_real", "stitch", params.train_real.models,
+                                                  params.train_real.n_ec, params.train_real.seeds_of("stitch")),
+                                     alpha, margin)["families"]
     return {
         "table1_force": v.claim_word(sim.compare(runs, "ec1", "baseline", alpha, margin), v.LOWER),
         "table1_oracle": v.claim_word(sim.compare(runs, "ec1", "oracle", alpha, margin), v.ALIKE),
@@ -118,6 +122,8 @@ def recomputed_words() -> dict[str, str]:
         "pull_sim_efficiency": v.efficiency_word(glance.efficiency_from_json(headline["sim"]["efficiency"])),
         "pull_real_rate": v.rate_word(glance.rate_from_json(headline["real"][real_key]["rate"])),
         "pull_real_efficiency": v.efficiency_word(glance.efficiency_from_json(headline["real"][real_key]["efficiency"])),
+        **{f"sim_to_real_{model}": v.family_word(transfer[f"{model}/sim_vs_real_trained"]["verdicts"], v.HIGHER)
+           for model in ("mlp", "ec_curve")},
     }
 
 

@@ -178,13 +178,14 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     assert all(math.isfinite(row[f"{m}_mse_mean"]) and row[f"{m}_mse_mean"] > 0 for row in real["rows"] for m in ("mlp", "ec_curve"))
     for name in ("index.html", "table1.md", "real_nec.md", "figures/real_mse_vs_nec.png", "figures/sim_forecasts.png",
                  "figures/sim_error_by_k.png", "figures/real_beyond_range.png",
-                 "figures/fig3_sim_stress_strain.png", "figures/fig6a_real_force_profiles.png"):
+                 "figures/fig3_sim_stress_strain.png", "figures/fig6a_real_force_profiles.png", "sim_to_real.md",
+                 "figures/sim_to_real_mse_vs_nec.png"):
         assert (repo / "reports" / name).stat().st_size > 500, name
-    # the results at a glance lead the page, with its three headline figures; then 8 figures of the reports
-    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 11
+    # the results at a glance lead the page, with its four headline figures; then 9 figures of the reports
+    assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 13
     assert (repo / "reports/glance.md").read_text().startswith("**Run:** profile `tiny`")
     assert {row["key"] for row in json.loads((repo / "reports/glance.json").read_text())["rows"]} >= {
-        "table1_force", "fig6b_no_ec", "pull_sim_rate", "pull_sim_efficiency"}
+        "table1_force", "fig6b_no_ec", "pull_sim_rate", "pull_sim_efficiency", "sim_to_real_mlp", "sim_to_real_ec_curve"}
     pull = json.loads((repo / "reports/pull.json").read_text())
     assert set(pull["sim"]) == {"baseline", "ec1"} and all(0 <= plans["uncalibrated"]["violation_rate"] <= 1
                                                            for plans in pull["sim"].values())
@@ -354,8 +355,9 @@ def test_the_studies_that_read_a_pipelines_outputs_run_on_the_tiny_one(pipeline,
 
 
 def test_a_params_edit_makes_stale_exactly_the_stages_that_read_it(pipeline):
-    """A new seed: train_sim (and the pull and report stages); a run's lr: train_real alone; a pull key: the pull
-    stage alone; how many processes train at once: nothing (no result depends on it)."""
+    """A new seed: train_sim (and the pull and report stages); a run's lr: train_real and sim_to_real (whose
+    sim-trained runs follow train_real's recipe); a pull key: the pull stage alone; how many processes train at
+    once: nothing (no result depends on it)."""
     repo, _, _ = pipeline
     original = (repo / "params.yaml").read_text()
 
@@ -370,7 +372,7 @@ def test_a_params_edit_makes_stale_exactly_the_stages_that_read_it(pipeline):
 
     seeds = yaml.safe_load(original)["train_sim"]["seeds"]
     assert stale_after(lambda p: p["train_sim"].update(seeds=[*seeds, max(seeds) + 1])) == {"train_sim", "pull", "report"}
-    assert stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2)) == {"train_real"}
+    assert stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2)) == {"train_real", "sim_to_real"}
     assert stale_after(lambda p: p["pull"].update(alphas=[0.2])) == {"pull"}
     assert stale_after(lambda p: p["train_real"].update(workers=1)) == set()
     assert UP_TO_DATE in sh(repo, "dvc", "status")
@@ -391,9 +393,10 @@ def test_a_report_only_edit_leaves_every_training_stage_up_to_date(pipeline):
             path.write_text(original)
 
     assert stale_after("reports/stats.py") == {"report"}
-    assert stale_after("reports/real.py") == {"report"}
+    assert stale_after("reports/real.py") == {"sim_to_real", "report"}
     assert stale_after("reports/pulling.py") == {"pull"}
-    assert stale_after("verdicts.py") == {"log_models", "pull", "report"}
+    assert stale_after("reports/sim_to_real.py") == {"sim_to_real"}
+    assert stale_after("verdicts.py") == {"log_models", "pull", "sim_to_real", "report"}
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 

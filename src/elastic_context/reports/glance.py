@@ -3,7 +3,8 @@ row per claim, the paper's number beside ours, and one word per claim that its t
 
 The rows are fixed here, in the order a reader asks: Table I (does the EC help a GNN forecast the
 force on unseen simulated textiles?), Fig. 6b (does a larger EC help on real textiles?), and beyond
-the paper (does the EC-curve model beat no learning; can a robot pull safely on the forecasts?).
+the paper (does the EC-curve model beat no learning; can a robot pull safely on the forecasts; do models
+trained on simulated textiles forecast real ones?).
 Every number comes from a report JSON, named in the row's `sources` (reports/glance.json), and every
 word from verdicts.py (`claim_word`, `family_word`, `rate_word`, `efficiency_word`); the vocabulary is
 defined once, in docs/statistics.md.
@@ -19,8 +20,8 @@ from pathlib import Path
 from elastic_context.io import write_text_atomic
 from elastic_context.reports import real as real_report
 from elastic_context.reports.sim import PAPER_TABLE_1
-from elastic_context.verdicts import (ALIKE, BETTER, EfficiencyVerdict, HIGHER, LOWER, RateVerdict, as_json,
-                                      claim_word, efficiency_word, family_word, n_ec_list, rate_word)
+from elastic_context.verdicts import (ALIKE, BETTER, WORSE, EfficiencyVerdict, HIGHER, LOWER, RateVerdict, Verdict,
+                                      as_json, claim_word, efficiency_word, family_word, n_ec_list, rate_word)
 
 VOCABULARY = ("*reproduced*: the claim's direction, confirmed by its test; *not reproduced*: no difference found, "
               "or equivalence; *contradicted*: a decided difference the other way; *undecided*: too few textiles to "
@@ -176,6 +177,40 @@ def pull_rows(headline: dict) -> list[Row]:
     return rows
 
 
+def verdict_from_json(record: dict) -> Verdict:
+    return Verdict(**record)
+
+
+SIM_TO_REAL_PAPER = ("— (its draft planned it: \"the elastic range in real world is more complex than what is currently "
+                     "possible to generate in simulation\")")
+
+
+def sim_to_real_rows(record: dict) -> list[Row]:
+    """Per real-world model: trained on the simulated textiles, is its error on unseen real textiles
+    higher than trained on real ones, at every n_EC (reports/sim_to_real.json, its family
+    `<model>/sim_vs_real_trained`)? The ratio shown is at the largest n_EC."""
+    rows, file = [], "reports/sim_to_real.json"
+    for model in record.get("models", []):
+        family = record["families"].get(f"{model}/sim_vs_real_trained")
+        if family is None:
+            continue
+        verdicts = {int(n): verdict_from_json(v) for n, v in family["verdicts"].items()}
+        shown = max(verdicts)
+        effect, low, high = family["intervals"][str(shown)]
+        worse = [n for n, v in verdicts.items() if v.kind == WORSE]
+        name = "the paper's MLP" if model == "mlp" else "the EC-curve model"
+        path = ["families", f"{model}/sim_vs_real_trained"]
+        rows.append(Row(f"sim_to_real_{model}", f"Beyond the paper: {name} trained on simulated textiles forecasts unseen "
+                        f"real ones worse than trained on real ones, at every n_EC {min(verdicts)}–{shown}",
+                        SIM_TO_REAL_PAPER,
+                        f"{effect:.2f}× at n_EC = {shown} (worse at "
+                        f"{n_ec_list(worse).removeprefix('n_EC = ') if worse else 'none'})",
+                        f"{low:.2f}–{high:.2f}", verdicts[shown].n, family_word(verdicts, HIGHER), "sim_to_real.md",
+                        [*(_source(file, [*path, "intervals", shown, i], ".2f") for i in range(3)),
+                         _source(file, [*path, "verdicts", shown, "n"], "d")]))
+    return rows
+
+
 def _span(values) -> str:
     values = sorted(values)
     if not values:
@@ -217,8 +252,9 @@ def markdown(rows: list[Row], record: dict, answers: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def answers(rows: list[Row], real_summaries: dict[str, dict]) -> list[str]:
-    """The three questions a reader comes with, answered in a sentence each from the rows' words."""
+def answers(rows: list[Row], real_summaries: dict[str, dict], transfer: list[str] = ()) -> list[str]:
+    """The questions a reader comes with, answered in a sentence each from the rows' words; `transfer`:
+    the sim-to-real sentences (reports/sim_to_real.json's `brief`)."""
     by_key = {r.key: r for r in rows}
     out = []
     if "table1_force" in by_key:
@@ -241,6 +277,8 @@ def answers(rows: list[Row], real_summaries: dict[str, dict]) -> list[str]:
                           f"{efficiency.word}."]
     if sentences:
         out.append("- **Can a robot pull safely on those forecasts?** " + " ".join(sentences))
+    if transfer:
+        out.append("- **Do models trained on simulated textiles forecast real ones?** " + " ".join(transfer))
     return out
 
 

@@ -1,5 +1,5 @@
 """Stage report: the runs of the params → reports/ (Table I, real n_EC table, figures, index.html with
-the pull stage's force-limited pulling section).
+the pull stage's force-limited pulling and the sim_to_real stage's sections).
 
 Reads exactly the runs that params.yaml lists (train_real.n_ec × seeds, train_sim.variants ×
 seeds): a metrics file left over from an earlier params set is not mixed in, and a missing one
@@ -35,20 +35,23 @@ HEADLINE_FIGURES = (  # (name under reports/figures, caption): one per question 
                             "dashed: each model at n_EC = 1."),
     ("pull_violation_efficiency.png", "Force-limited pulling: violation rate against median efficiency, the targets "
                                       "dotted."),
+    ("sim_to_real_mse_vs_nec.png", "Sim-to-real: force MSE against n_EC of the models trained on simulated (solid) and "
+                                   "on real (dashed) textiles, tested on real textiles (left) and simulated ones (right)."),
 )
 
 
-def read_headline(path: Path) -> dict:
+def read_record(path: Path, stage: str) -> dict:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
-        raise DataError(f"{path}: unreadable ({error}); run the pull stage (dvc repro)") from None
+        raise DataError(f"{path}: unreadable ({error}); run the {stage} stage (dvc repro)") from None
 
 
 def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts: Path, pull_headline: Path,
-        out: Path) -> tuple[dict, dict]:
+        sim_to_real: Path, out: Path) -> tuple[dict, dict]:
     params = load_params(params_path)
-    headline = read_headline(pull_headline)
+    headline = read_record(pull_headline, "pull")
+    transfer = read_record(sim_to_real, "sim_to_real")
     remove_stale_temporaries(out, out / "figures")
     alpha, margin = params.verdicts.alpha, params.verdicts.margin_ratio
     summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
@@ -65,12 +68,13 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
     record = glance.provenance(params.report.profile, tracking.git_commit()[:7], tracking.git_commit_date(),
                                machine.cpu_description(),
                                table, summary, params.train_sim.variants, params.train_sim.seeds)
-    rows = glance.sim_rows(table) + glance.real_rows(summary) + glance.pull_rows(headline)
-    glance.write(out, rows, record, glance.answers(rows, summary))
+    rows = (glance.sim_rows(table) + glance.real_rows(summary) + glance.pull_rows(headline)
+            + glance.sim_to_real_rows(transfer))
+    glance.write(out, rows, record, glance.answers(rows, summary, transfer.get("brief", [])))
     html.write_index(out / "index.html", "Elastic Context: results at a glance", "Below: every table and figure of "
                      "this pipeline run, produced by `dvc repro` (see README.md).", out / "glance.md",
                      [(caption, out / "figures" / name) for name, caption in HEADLINE_FIGURES],
-                     [out / "table1.md", out / "real_nec.md", out / "pull.md"], figures)
+                     [out / "table1.md", out / "real_nec.md", out / "pull.md", out / "sim_to_real.md"], figures)
     return summary, table
 
 
@@ -78,11 +82,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_path_options(parser, params="params.yaml", real_results_dir="results/train_real",
                      sim_results_dir="results/train_sim", sim_forecasts_dir="results/train_sim_forecasts",
-                     pull_headline="reports/pull_headline.json", out="reports")
+                     pull_headline="reports/pull_headline.json", sim_to_real="reports/sim_to_real.json", out="reports")
 
     def work(args) -> str:
         summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.sim_forecasts_dir,
-                             args.pull_headline, args.out)
+                             args.pull_headline, args.sim_to_real, args.out)
         n_ecs = len(next(iter(summary.values()))["rows"])
         return (f"report: {len(summary)} split families × {n_ecs} n_EC values → {args.out}/real_nec.md; "
                 f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")
