@@ -338,8 +338,8 @@ def test_a_deleted_episode_is_simulated_again_to_the_same_bytes_and_nothing_afte
 
 
 def test_the_studies_that_read_a_pipelines_outputs_run_on_the_tiny_one(pipeline, tmp_path):
-    """studies/sim_calibration_schemes and table1_repetition, each by its README's command, on the tiny
-    pipeline's reports (the same run on both sides). sim_calibration_repetitions needs a run at
+    """studies/sim_calibration_schemes, table1_repetition and sim_to_real_paper (on 4 of the paper
+    profile's k), each by its README's command, on the tiny pipeline's outputs (the same run on both sides). sim_calibration_repetitions needs a run at
     α = 2.5 % (its README): tests/test_sim_calibration_repetitions.py runs its code on hand-made details."""
     repo, _, _ = pipeline
     detail = str(repo / "reports/pull_detail.json")
@@ -351,6 +351,15 @@ def test_the_studies_that_read_a_pipelines_outputs_run_on_the_tiny_one(pipeline,
     done = study("studies.table1_repetition", "--reports", str(repo / "reports"), "--into", str(tmp_path))
     assert done.returncode == 0, done.stderr[-3000:]
     assert (tmp_path / "table1_seeds5-9.md").read_text().startswith("#")
+    done = study("studies.sim_to_real_paper", "--jobs", "2", "--params", str(repo / "params.yaml"), "--k", "20", "53", "86",
+                 "119", "--dataset", str(repo / "data/real/dataset.h5"), "--real-models", str(repo / "data/models/real"),
+                 "--real-results", str(repo / "results/train_real"), "--stretches", str(tmp_path / "stretches.jsonl"),
+                 "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert len((tmp_path / "stretches.jsonl").read_text().splitlines()) == 4
+    paper = json.loads((tmp_path / "sim_to_real_paper.json").read_text())
+    assert len(paper["sim_textiles"]) == 4 and set(paper["models"]) == {"mlp", "ec_curve"}
+    assert (tmp_path / "sim_to_real_paper_mse_vs_nec.png").stat().st_size > 1000
     assert (tmp_path / "table1_seeds5-9_forecasts.png").read_bytes() == (repo / "reports/figures/sim_forecasts.png").read_bytes()
 
 

@@ -206,3 +206,27 @@ def test_sim_levers_completes_at_two_workers_on_the_tiny_scene(tmp_path):
     result = json.loads(out.read_text())
     assert [row["lever"] for row in result["rows"]][0] == "current" and len(result["rows"]) == 5
     assert result["bullet_profile_ms_per_step"]["internalSingleStepSimulation"] > 0
+
+
+def test_sim_stiffening_fits_and_simulates_at_two_jobs_on_the_tiny_scene_and_writes_its_verdict(tmp_path):
+    params = tmp_path / "tiny.yaml"
+    profile = yaml.safe_load((ROOT / "profiles" / "tiny.yaml").read_text())
+    params.write_text(yaml.safe_dump({"simulate": profile["simulate"]}))
+    out = tmp_path / "stiffening.jsonl"
+    textiles = ["Acrylic Yarn Seed Y", "Pearlized Cotton Rib X"]
+    done = study("studies.sim_stiffening", "--jobs", "2", "--evaluations", "4", "--reference-k", "70", "--params",
+                 str(params), "--out", str(out), "--textiles", *textiles)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = read_rows(out)
+    assert sorted((row["kind"], row["name"]) for row in rows) == sorted(
+        [("reference", "70")] + [(kind, name) for name in textiles for kind in ("fit", "fit_flat")])
+    for row in rows:
+        if row["kind"] == "fit":
+            assert len(row["attempts"]) == 4 and row["episode"] is not None
+            assert row["best"]["rms_of_peak"] == min(a["rms_of_peak"] for a in row["attempts"] if a["rms_of_peak"])
+        if row["kind"] == "fit_flat":
+            assert len(row["attempts"]) == 2 and {a["crimp"] for a in row["attempts"]} == {0.0}
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["word"] in ("go", "no-go")
+    text = out.with_suffix(".md").read_text()
+    assert f"**Verdict: {summary['word']}.**" in text and out.with_name("stiffening_curves.png").stat().st_size > 1000

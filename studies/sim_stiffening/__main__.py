@@ -67,6 +67,21 @@ def markdown(fits: list[dict], flat: dict[str, dict], references: list[dict], ou
         lines.append(f"| {row['name']} | {row['strain_range']:.2f} | {row['peak_pa'] / 1000:.1f} | "
                      f"{row['start']['k']:.1f}, {row['start']['crimp']:.2f}, {row['start']['damping']:g} | {fitted} | "
                      f"{len(row['attempts'])} | {rms} | {state} | {wall} | {plain_cells} |")
+    lines += ["", "How far each attempt got:", ""]
+    for label, rows in (("the crimped cloth, fitted over k, crimp and damping", fits),
+                        ("today's flat cloth, fitted over k and damping alone", list(flat.values()))):
+        scores = sorted(100 * r["best"]["rms_of_peak"] for r in rows if r["best"])
+        within = sum(score <= 100 * PASSING_RMS for score in scores)
+        if scores:
+            lines.append(f"- {label[0].upper()}{label[1:]}: {within} of {len(rows)} curves within "
+                         f"{100 * PASSING_RMS:.0f} %; RMS / peak median {np.median(scores):.1f} %, worst {scores[-1]:.1f} %.")
+    paired = [(r["best"]["rms_of_peak"], flat[r["name"]]["best"]["rms_of_peak"]) for r in fits
+              if r["best"] and (flat.get(r["name"]) or {}).get("best")]
+    if paired:
+        lines.append(f"- The crimp lowers the RMS on {sum(a < b for a, b in paired)} of {len(paired)} textiles.")
+    unstable = [f"{r['name']} ({r['episode']['reason']})" for r in fits if r["episode"] and not r["episode"]["stable"]]
+    if unstable:
+        lines.append(f"- The episodes the guard stopped: {'; '.join(unstable)}.")
     failed = [(row["name"], a["failed"]) for row in fits for a in row["attempts"] if "failed" in a]
     lines += ["", f"Fitting stretches the guard stopped: {len(failed)} of {sum(len(r['attempts']) for r in fits)}"
               + (" (" + "; ".join(f"{name}: {reason}" for name, reason in failed[:6]) + (" …" if len(failed) > 6 else "")
@@ -74,12 +89,12 @@ def markdown(fits: list[dict], flat: dict[str, dict], references: list[dict], ou
     return "\n".join(lines)
 
 
-def plot(path: Path, fits: list[dict], flat: dict[str, dict]) -> None:
+def plot(path: Path, fits: list[dict], flat: dict[str, dict], real: dict[str, tuple]) -> None:
     columns = 4
     rows = -(-len(fits) // columns)
     fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 2.6 * rows), squeeze=False)
     for axis, row in zip(axes.ravel(), fits):
-        strain, stress = row["real_curve"]
+        strain, stress = real[row["name"]]
         axis.plot(strain, np.asarray(stress) / 1000, "k-", label="real (mapped)")
         if row["best"]:
             sim_strain, sim_stress = row["best"]["curve"]
@@ -111,8 +126,9 @@ def main() -> int:
     references = run_tasks([{"kind": "reference", "name": f"{k:g}", "params": args.params} for k in args.reference_k],
                            work.run, args.out, args.jobs, work.key, unit="flat textiles")
     modulus = float(np.mean([r["secant_modulus_per_k"] for r in references]))
+    scale = work.scale_of(args.params)
     rows = run_tasks([{"kind": kind, "name": name, "params": args.params, "dataset": args.dataset,
-                       "scale": work.scale_of(args.params), "flat_modulus_per_k": modulus,
+                       "scale": scale, "flat_modulus_per_k": modulus,
                        "evaluations": args.evaluations if kind == "fit" else args.evaluations // 2}
                       for name in names for kind in ("fit", "fit_flat")],
                      work.run, args.out, args.jobs, work.key, unit="fits")
@@ -120,7 +136,7 @@ def main() -> int:
     flat = {row["name"]: row for row in rows if row["kind"] == "fit_flat"}
     outcome = verdict(fits, references, len(names))
     figure = args.out.with_name(args.out.stem + "_curves.png")
-    plot(figure, fits, flat)
+    plot(figure, fits, flat, {name: work.real_curve(args.dataset, name, scale) for name in names})
     write_text_atomic(args.out.with_suffix(".md"), markdown(fits, flat, references, outcome, figure.name))
     print(json.dumps({key: outcome[key] for key in ("word", "cost_ratio")} | {"close": len(outcome["close"]),
                                                                               "stable": len(outcome["stable"])}))

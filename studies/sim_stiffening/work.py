@@ -48,19 +48,19 @@ def zigzag_amplitude(crimp: float, spacing: float) -> float:
     return 0.5 * spacing * math.sqrt((1.0 + crimp) ** 2 - 1.0)
 
 
+FLAT_WRITER = mesh.write_obj  # the pipeline's own: its faces, and its vertices' x and y
+
+
 def zigzag_writer(crimp: float):
-    """mesh.write_obj's signature and faces, with the rows at alternating heights ±A."""
+    """mesh.write_obj's signature and file, with the rows of vertices at alternating heights ±A."""
 
     def write(path: str | Path, n: int, side: float) -> Path:
-        path = Path(path)
-        vertices = mesh.grid_vertices(n, side)
-        rows = np.arange(n * n) // n
-        vertices[:, 2] = np.where(rows % 2 == 0, 1.0, -1.0) * zigzag_amplitude(crimp, side / (n - 1))
-        lines = [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in vertices]
-        for j in range(n - 1):
-            for i in range(n - 1):
-                a = j * n + i + 1
-                lines += [f"f {a} {a + 1} {a + n + 1}", f"f {a} {a + n + 1} {a + n}"]
+        path = FLAT_WRITER(path, n, side)
+        lines = path.read_text().splitlines()
+        amplitude = zigzag_amplitude(crimp, side / (n - 1))
+        for index in range(n * n):  # the vertex lines come first, row-major (index j·n + i)
+            _v, x, y, _z = lines[index].split()
+            lines[index] = f"v {x} {y} {(amplitude if (index // n) % 2 == 0 else -amplitude):.7f}"
         path.write_text("\n".join(lines) + "\n")
         return path
 
@@ -127,7 +127,7 @@ def fit_textile(task: dict) -> dict:
     cfg = base_config(task["params"])
     strain, stress = real_curve(task["dataset"], task["name"], task["scale"])
     k0, crimp0 = starting_point(strain, stress, task["flat_modulus_per_k"])
-    attempts = []
+    attempts, curves = [], {}
 
     zigzag = task["kind"] == "fit"  # "fit_flat": today's flat cloth, crimp 0, the same search over k and damping
 
@@ -138,7 +138,8 @@ def fit_textile(task: dict) -> dict:
         try:
             sim_strain, sim_stress = fitting_stretch(k, crimp, damping, cfg, float(stress[-1]), float(strain[-1]))
             rms = rms_of_peak(sim_strain, sim_stress, strain, stress)
-            attempts.append({**tried, "rms_of_peak": rms, "curve": [sim_strain[::4].tolist(), sim_stress[::4].tolist()]})
+            curves[len(attempts)] = [sim_strain[::4].tolist(), sim_stress[::4].tolist()]
+            attempts.append({**tried, "rms_of_peak": rms})
         except SimulationError as error:
             rms = FAILED_FIT
             attempts.append({**tried, "rms_of_peak": None, "failed": str(error)})
@@ -153,13 +154,13 @@ def fit_textile(task: dict) -> dict:
         simplex = np.array([start, start + [0.5, 0.0], start + [0.0, -1.5]])
     minimize(objective, start, method="Nelder-Mead",
              options={"maxfev": task["evaluations"], "initial_simplex": simplex, "xatol": 0.02, "fatol": 0.002})
-    fitted = [a for a in attempts if a["rms_of_peak"] is not None]
+    fitted = [index for index, a in enumerate(attempts) if a["rms_of_peak"] is not None]
     row = {"kind": task["kind"], "name": task["name"], "strain_range": float(strain[-1]), "peak_pa": float(stress[-1]),
-           "real_curve": [strain.tolist(), stress.tolist()], "start": {"k": k0, "crimp": crimp0, "damping": cfg.scene.damping},
-           "attempts": attempts}
+           "start": {"k": k0, "crimp": crimp0, "damping": cfg.scene.damping}, "attempts": attempts}
     if not fitted:
         return {**row, "best": None, "episode": None}
-    best = min(fitted, key=lambda a: a["rms_of_peak"])
+    index = min(fitted, key=lambda i: attempts[i]["rms_of_peak"])
+    best = {**attempts[index], "curve": curves[index]}  # the one simulated curve kept: the figure's
     if not zigzag:
         return {**row, "best": best, "episode": None}
     return {**row, "best": best, "episode": timed_episode(best["k"], best["crimp"], with_damping(cfg, best["damping"]),

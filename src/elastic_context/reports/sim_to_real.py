@@ -131,7 +131,7 @@ def transfer_sentence(summary: dict, model: str) -> str:
     return f"{lead} " + "; ".join(f"{words[kind]} at {n_ec_list(groups[kind])}" for kind in words if kind in groups) + "."
 
 
-def markdown(summary: dict) -> str:
+def markdown(summary: dict, figure: str = "figures/sim_to_real_mse_vs_nec.png") -> str:
     mapping = summary["mapping"]
     lines = [
         "# Sim-to-real: the real-world force models trained on simulated textiles",
@@ -196,7 +196,7 @@ def markdown(summary: dict) -> str:
         lines += ["", "A simulated stretch stops near σ_max, so the sim-trained runs' training range ends there, while a "
                       "real trial runs on past it: the share of real test frames beyond that range, mean over the runs, "
                       "is " + ", ".join(f"{100 * value:.0f} % at n_EC = {n}" for n, value in sorted(shares.items())) + "."]
-    lines += ["", "![MSE vs n_EC, sim-trained and real-trained](figures/sim_to_real_mse_vs_nec.png)", ""]
+    lines += ["", f"![MSE vs n_EC, sim-trained and real-trained]({figure})", ""]
     return "\n".join(lines)
 
 
@@ -205,12 +205,13 @@ def _mean_cell(scores: dict[str, float] | None) -> str:
 
 
 def write_report(runs: dict, real_runs: dict[str, dict[int, dict[int, dict]]], out_dir: str | Path, alpha: float,
-                 margin: float) -> dict:
-    """reports/sim_to_real.md, its figure and reports/sim_to_real.json (the summary, every verdict)."""
+                 margin: float, stem: str = "sim_to_real", figure: str = "figures/sim_to_real_mse_vs_nec.png") -> dict:
+    """<out_dir>/<stem>.md, its figure (at `figure`, relative to out_dir) and <stem>.json (the summary,
+    every verdict): reports/sim_to_real.* for the stage."""
     out_dir = Path(out_dir)
     summary = summarize(runs, real_runs, alpha, margin)
     summary["brief"] = [transfer_sentence(summary, model) for model in summary["models"]]
-    plot_mse_vs_nec(out_dir / "figures" / "sim_to_real_mse_vs_nec.png", summary)
-    write_text_atomic(out_dir / "sim_to_real.md", markdown(summary))
-    write_text_atomic(out_dir / "sim_to_real.json", json.dumps(as_json(summary), indent=2) + "\n")
+    plot_mse_vs_nec(out_dir / figure, summary)
+    write_text_atomic(out_dir / f"{stem}.md", markdown(summary, figure))
+    write_text_atomic(out_dir / f"{stem}.json", json.dumps(as_json(summary), indent=2) + "\n")
     return summary

@@ -13,12 +13,11 @@ import sys
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.errors import ConfigError
-from elastic_context.data.sim_stretch import load_stretch_textiles, stress_scale
+from elastic_context.data.sim_stretch import load_stretch_textiles
 from elastic_context.io import remove_stale_temporaries, write_json_atomic
 from elastic_context.reports import real as real_report
 from elastic_context.reports import sim_to_real as report
@@ -37,22 +36,13 @@ def run(params_path: Path, episodes: Path, dataset: Path, real_models: Path, rea
     real, _meta = read_dataset(dataset)
     sim, ks = load_stretch_textiles(episodes, sigma_max, params.simulate.sigma_max_pa, params.simulate.side_m,
                                     params.real.n_ec_max, params.real.n_steps)
-    folds = transfer.sim_folds(sim, ks, params.train_sim.folds)
-    seeds = cfg.seeds_of("stitch")
-    tasks = [(model, n_ec, fold) for model in cfg.models for n_ec in cfg.n_ec for fold in range(params.train_sim.folds)]
-    sim_trained = [transfer.train_on_sim(sim, folds, real, sigma_max, cfg, model, n_ec, fold).as_dict()
-                   for model, n_ec, fold in tqdm(tasks, desc="sim_to_real: sim-trained runs", unit="run")]
-    on_sim = {model: {str(n_ec): {str(seed): transfer.real_trained_on_sim(real_models, sim, model, n_ec, seed)
-                                  for seed in seeds} for n_ec in cfg.n_ec} for model in cfg.models}
-    scale = stress_scale(sigma_max, params.simulate.sigma_max_pa)
-    runs = {"mapping": {"real_sigma_max": sigma_max, "sim_sigma_max_pa": params.simulate.sigma_max_pa, "scale": scale,
-                        "side_m": params.simulate.side_m,
-                        "physical_line_stress_at_sigma_max": params.simulate.sigma_max_pa * params.simulate.area_m2
-                        / params.simulate.side_m},
-            "sim_folds": folds, "real_seeds": list(seeds), "sim_trained": sim_trained, "real_trained_on_sim": on_sim,
-            "cubic_on_sim": {str(n): transfer.cubic_mse(sim, n, sigma_max) for n in cfg.n_ec if n >= 1}}
+    simulate = params.simulate
+    runs = transfer.transfer_runs(sim, ks, real, sigma_max, cfg, params.train_sim.folds, real_models,
+                                  cfg.seeds_of("stitch"),
+                                  transfer.mapping_record(sigma_max, simulate.sigma_max_pa, simulate.side_m,
+                                                          simulate.area_m2))
     write_json_atomic(results, runs)
-    real_runs = real_report.collect(real_results, "stitch", cfg.models, cfg.n_ec, seeds)
+    real_runs = real_report.collect(real_results, "stitch", cfg.models, cfg.n_ec, cfg.seeds_of("stitch"))
     return report.write_report(runs, real_runs, out, params.verdicts.alpha, params.verdicts.margin_ratio)
 
 

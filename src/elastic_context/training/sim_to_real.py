@@ -19,11 +19,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from elastic_context.config import TrainRealConfig
 from elastic_context.data import real_samples as rs
 from elastic_context.data.real_records import Textile
 from elastic_context.data.sim_graphs import fold_of
+from elastic_context.data.sim_stretch import stress_scale
 from elastic_context.errors import DataError
 from elastic_context.training.real import RealForecaster, fit, load_model
 
@@ -88,3 +90,26 @@ def cubic_mse(textiles: list[Textile], n_ec: int, sigma_max: float) -> dict[str,
     """The no-learning monotone cubic through the EC points on `textiles`: force MSE [N²]."""
     return rs.per_textile_mse(textiles, lambda x, c, t: rs.pchip_reference_force(t.step_strain, c, x.width_m, n_ec,
                                                                                  sigma_max))
+
+
+def mapping_record(real_sigma_max: float, sim_sigma_max_pa: float, side_m: float, area_m2: float) -> dict:
+    """The stress mapping's numbers, as the report states them (data/sim_stretch.py)."""
+    return {"real_sigma_max": real_sigma_max, "sim_sigma_max_pa": sim_sigma_max_pa,
+            "scale": stress_scale(real_sigma_max, sim_sigma_max_pa), "side_m": side_m,
+            "physical_line_stress_at_sigma_max": sim_sigma_max_pa * area_m2 / side_m}
+
+
+def transfer_runs(sim: list[Textile], ks: list[float], real: list[Textile], sigma_max: float, cfg: TrainRealConfig,
+                  folds: int, real_models: str | Path, real_seeds, mapping: dict) -> dict:
+    """Every run of the comparison (module docstring) as the record results/sim_to_real.json holds:
+    the sim-trained runs of every model, n_EC and fold, the saved real-trained runs on the simulated
+    textiles, and the no-learning cubic on them."""
+    fold_of_textile = sim_folds(sim, ks, folds)
+    tasks = [(model, n_ec, fold) for model in cfg.models for n_ec in cfg.n_ec for fold in range(folds)]
+    sim_trained = [train_on_sim(sim, fold_of_textile, real, sigma_max, cfg, model, n_ec, fold).as_dict()
+                   for model, n_ec, fold in tqdm(tasks, desc="sim_to_real: sim-trained runs", unit="run")]
+    on_sim = {model: {str(n_ec): {str(seed): real_trained_on_sim(real_models, sim, model, n_ec, seed)
+                                  for seed in real_seeds} for n_ec in cfg.n_ec} for model in cfg.models}
+    return {"mapping": mapping, "sim_folds": fold_of_textile, "real_seeds": list(real_seeds),
+            "sim_trained": sim_trained, "real_trained_on_sim": on_sim,
+            "cubic_on_sim": {str(n): cubic_mse(sim, n, sigma_max) for n in cfg.n_ec if n >= 1}}
