@@ -771,7 +771,8 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     assert {str(p): md5(copy / p) for p in episodes} == {str(p): md5(repo / p) for p in episodes}  # the same bytes
     produced = [p.relative_to(repo) for top in ("metrics", "results", "data/models") for p in (repo / top).rglob("*")
                 if p.is_file() and p.suffix in (".json", ".csv", ".pt")]
-    assert len(produced) == 8 + 8 + 4 + 8 + 8 + 8  # 8 runs' metrics and results, 4 rollout CSVs, 8 models, records, logged
+    # 8 runs' metrics and results, 4 rollout CSVs, 8 models, records, logged, and the sim_to_real record
+    assert len(produced) == 8 + 8 + 4 + 8 + 8 + 8 + 1
     assert {str(p): md5(copy / p) for p in produced} == {str(p): md5(repo / p) for p in produced}
     # a second fresh directory, the same machine: every DVC output is the same bytes, and what differs is only
     # what docs/reliability.md declares variable, and the glance, which names the commit it was made at (this

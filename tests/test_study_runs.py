@@ -213,9 +213,11 @@ def test_sim_stiffening_fits_and_simulates_at_two_jobs_on_the_tiny_scene_and_wri
     profile = yaml.safe_load((ROOT / "profiles" / "tiny.yaml").read_text())
     params.write_text(yaml.safe_dump({"simulate": profile["simulate"]}))
     out = tmp_path / "stiffening.jsonl"
-    textiles = ["Acrylic Yarn Seed Y", "Pearlized Cotton Rib X"]
+    (tmp_path / "real").mkdir()
+    dataset = write_tiny_project(tmp_path / "real") / "dataset.h5"
+    textiles = ["Yarn Rib X", "Yarn Seed Y"]
     done = study("studies.sim_stiffening", "--jobs", "2", "--evaluations", "4", "--reference-k", "70", "--params",
-                 str(params), "--out", str(out), "--textiles", *textiles)
+                 str(params), "--dataset", str(dataset), "--out", str(out), "--textiles", *textiles)
     assert done.returncode == 0, done.stderr[-3000:]
     rows = read_rows(out)
     assert sorted((row["kind"], row["name"]) for row in rows) == sorted(

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.data.sim_stretch import stretch_textile, stress_scale
 from elastic_context.reports import real as real_report
@@ -41,16 +40,16 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=HERE)
     args = parser.parse_args()
     params = work.paper_params(args.params)
+    cfg, sigma_max, simulate = params.train_real, params.real.sigma_max, params.simulate
     ks = args.k or [float(k) for k in params.simulate.k_values()]
     rows = run_tasks([{"k": k, "params": args.params} for k in ks], work.stretch, args.stretches, args.jobs, work.key,
                      unit="stretches")
-    cfg, sigma_max, simulate = params.train_real, params.real.sigma_max, params.simulate
     torch.set_num_threads(cfg.threads)
     scale = stress_scale(sigma_max, simulate.sigma_max_pa)
     sim = [stretch_textile(row["k"], np.asarray(row["strain"]), np.asarray(row["stress_pa"]), scale, simulate.side_m,
                            sigma_max, params.real.n_ec_max, params.real.n_steps) for row in rows]
     real, _ = read_dataset(args.dataset)
-    seeds = load_params(args.params).train_real.seeds_of("stitch")  # the default run's, whose runs are on disk
+    seeds = cfg.seeds_of("stitch")  # the default run's, whose runs are on disk
     runs = transfer.transfer_runs(sim, [row["k"] for row in rows], real, sigma_max, cfg, params.train_sim.folds,
                                   args.real_models, seeds,
                                   transfer.mapping_record(sigma_max, simulate.sigma_max_pa, simulate.side_m,

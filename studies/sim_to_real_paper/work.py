@@ -4,7 +4,7 @@ studies/tasks.run_tasks."""
 
 from __future__ import annotations
 
-from elastic_context.config import profile_params
+from elastic_context.config import apply_overrides, load_raw_params, parse_params, profile_overrides
 from elastic_context.sim.dataset import episode_config
 from elastic_context.sim.episode import context_stretch
 
@@ -14,7 +14,10 @@ def key(row: dict) -> str:
 
 
 def paper_params(params: str):
-    return profile_params("paper", params)[1]
+    """`params` with the paper profile's simulate values (its 100 textiles): the only ones a stretch and
+    this comparison read from the profile; training and tests keep `params`' own."""
+    simulate = {key: value for key, value in profile_overrides("paper").items() if key.startswith("simulate.")}
+    return parse_params(apply_overrides(load_raw_params(params), simulate))
 
 
 def stretch(task: dict) -> dict:
