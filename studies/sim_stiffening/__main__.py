@@ -29,6 +29,11 @@ NEEDED_SHARE = 12 / 16  # of the real textiles: the issue's 12 of 16
 COST_BAR = 2.0  # × today's cost per textile
 
 
+def flat_best(flat: dict[str, dict], name: str) -> dict | None:
+    """The flat cloth's best stretch for the textile `name`, where it has one."""
+    return (flat.get(name) or {}).get("best")
+
+
 def verdict(fits: list[dict], references: list[dict], total: int) -> dict:
     """The rule's three conditions and the word they give."""
     close = [r["name"] for r in fits if r["best"] and r["best"]["rms_of_peak"] <= PASSING_RMS]
@@ -61,7 +66,7 @@ def markdown(fits: list[dict], flat: dict[str, dict], references: list[dict], ou
         rms = f"{100 * best['rms_of_peak']:.1f} %" if best else "—"
         state = "—" if ep is None else ("stable" if ep["stable"] else f"unstable: {ep['reason']}")
         wall = "—" if ep is None else f"{ep['wall_s']:.1f}"
-        plain = (flat.get(row["name"]) or {}).get("best")
+        plain = flat_best(flat, row["name"])
         plain_cells = (f"{plain['k']:.1f}, {plain['damping']:.3g} | {100 * plain['rms_of_peak']:.1f} %" if plain
                        else "— | —")
         lines.append(f"| {row['name']} | {row['strain_range']:.2f} | {row['peak_pa'] / 1000:.1f} | "
@@ -75,8 +80,8 @@ def markdown(fits: list[dict], flat: dict[str, dict], references: list[dict], ou
         if scores:
             lines.append(f"- {label[0].upper()}{label[1:]}: {within} of {len(rows)} curves within "
                          f"{100 * PASSING_RMS:.0f} %; RMS / peak median {np.median(scores):.1f} %, worst {scores[-1]:.1f} %.")
-    paired = [(r["best"]["rms_of_peak"], flat[r["name"]]["best"]["rms_of_peak"]) for r in fits
-              if r["best"] and (flat.get(r["name"]) or {}).get("best")]
+    paired = [(r["best"]["rms_of_peak"], flat_best(flat, r["name"])["rms_of_peak"]) for r in fits
+              if r["best"] and flat_best(flat, r["name"])]
     if paired:
         lines.append(f"- The crimp lowers the RMS on {sum(a < b for a, b in paired)} of {len(paired)} textiles.")
     unstable = [f"{r['name']} ({r['episode']['reason']})" for r in fits if r["episode"] and not r["episode"]["stable"]]
@@ -100,7 +105,7 @@ def plot(path: Path, fits: list[dict], flat: dict[str, dict], real: dict[str, tu
             sim_strain, sim_stress = row["best"]["curve"]
             axis.plot(sim_strain, np.asarray(sim_stress) / 1000, "C1--",
                       label=f"crimped cloth, {100 * row['best']['rms_of_peak']:.0f} % RMS")
-        plain = (flat.get(row["name"]) or {}).get("best")
+        plain = flat_best(flat, row["name"])
         if plain:
             axis.plot(*(np.asarray(c) / d for c, d in zip(plain["curve"], (1, 1000))), "C0:",
                       label=f"flat cloth, {100 * plain['rms_of_peak']:.0f} % RMS")

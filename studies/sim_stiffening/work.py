@@ -126,10 +126,9 @@ def fit_textile(task: dict) -> dict:
     for Pearlized Cotton Rib X); the bending stiffness is the scene's."""
     cfg = base_config(task["params"])
     strain, stress = real_curve(task["dataset"], task["name"], task["scale"])
-    k0, crimp0 = starting_point(strain, stress, task["flat_modulus_per_k"])
-    attempts, curves = [], {}
-
     zigzag = task["kind"] == "fit"  # "fit_flat": today's flat cloth, crimp 0, the same search over k and damping
+    k0, crimp0 = starting_point(strain, stress, task["flat_modulus_per_k"], with_crimp=zigzag)
+    attempts, curves = [], {}
 
     def objective(point) -> float:
         k, damping = float(math.exp(point[0])), float(math.exp(point[-1]))
@@ -149,7 +148,6 @@ def fit_textile(task: dict) -> dict:
         start = np.array([math.log(k0), crimp0, math.log(cfg.scene.damping)])
         simplex = np.array([start, start + [0.5, 0.0, 0.0], start + [0.0, 0.15, 0.0], start + [0.0, 0.0, -1.5]])
     else:
-        k0, crimp0 = starting_point(strain, stress, task["flat_modulus_per_k"], with_crimp=False)
         start = np.array([math.log(k0), math.log(cfg.scene.damping)])
         simplex = np.array([start, start + [0.5, 0.0], start + [0.0, -1.5]])
     minimize(objective, start, method="Nelder-Mead",
