@@ -75,6 +75,8 @@ repro: recordings
 	@echo
 	@echo "Results: reports/index.html (every table and figure), reports/*.md, metrics/ (per-run scalars), results/ (per-run detail)."
 	@echo "MLflow runs: $(MLFLOW_TRACKING_URI)  (browse them with: make ui)"
+	@echo
+	@$(BIN)/elastic-context glance
 
 # One DVC experiment with a profile's params (default = params.yaml as it is; others: profiles/*.yaml)
 # and any further values in SET:

@@ -282,6 +282,7 @@ stages:
       - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/pulling.py
       - src/elastic_context/reports/pulling.py
+      - src/elastic_context/reports/words.py
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
@@ -353,6 +354,7 @@ stages:
       - src/elastic_context/plots/sim_to_real.py
       - src/elastic_context/reports/real.py
       - src/elastic_context/reports/sim_to_real.py
+      - src/elastic_context/reports/words.py
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
@@ -426,6 +428,7 @@ stages:
       - src/elastic_context/reports/real.py
       - src/elastic_context/reports/sim.py
       - src/elastic_context/reports/stats.py
+      - src/elastic_context/reports/words.py
       - src/elastic_context/training/records.py
       - src/elastic_context/tracking.py
       - src/elastic_context/machine.py
@@ -439,6 +442,7 @@ stages:
       - train_real.n_ec
       - train_real.seeds
       - train_real.stretch_seeds
+      - train_real.stitch_folds
       - train_sim.variants
       - train_sim.seeds
       - verdicts

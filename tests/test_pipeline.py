@@ -25,6 +25,7 @@ from mlflow.tracking import MlflowClient
 from elastic_context import cluster_tls, compute, tracking
 from elastic_context.config import profile_params
 from elastic_context.sim import storage
+from elastic_context.reports import glance
 from servers import free_port, start, stop, wait_until_healthy
 from study_helpers import study
 
@@ -402,6 +403,8 @@ def test_a_report_only_edit_leaves_every_training_stage_up_to_date(pipeline):
             path.write_text(original)
 
     assert stale_after("reports/stats.py") == {"report"}
+    assert stale_after("reports/glance.py") == {"report"}
+    assert stale_after("reports/words.py") == {"pull", "sim_to_real", "report"}
     assert stale_after("reports/real.py") == {"sim_to_real", "report"}
     assert stale_after("reports/pulling.py") == {"pull"}
     assert stale_after("reports/sim_to_real.py") == {"sim_to_real"}
@@ -758,6 +761,8 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
                                    text=True, timeout=900)
         log = completed.stdout + completed.stderr
         assert completed.returncode == 0, log[-4000:]
+        # its last screen is the run's own glance, as reports/glance.json holds it
+        assert completed.stdout.endswith(glance.terminal(json.loads((copy / "reports/glance.json").read_text())))
     finally:
         for process in processes:
             stop(process)

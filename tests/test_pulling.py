@@ -65,7 +65,7 @@ def test_the_sentences_follow_the_numbers():
     assert "whether ec1's plans reach further than baseline's is undecided" in text and "too few to decide" in text
     flipped = "\n".join(pull_report.sim_markdown({"ec1": bad, "baseline": good}, [0.05], 0.05, 0.9))
     assert "its violation rate exceeds 5 % (3 of 3 plans on 3 textiles" in flipped
-    assert "its efficiency falls below the 90 % efficiency bar" in flipped
+    assert "its efficiency falls short of the 90 % efficiency bar" in flipped
     assert "ec1's margin is wider than baseline's" not in flipped and "baseline's margin is wider than ec1's at 0 of 1" in flipped
     assert "Where ec1's plan fails: t0 (seed 0, 3.5 N); t1 (seed 1, 3.5 N); t2 (seed 2, 3.5 N)." in flipped
 
@@ -94,7 +94,7 @@ def test_the_brief_follows_the_numbers_in_words_only_one_claim_a_sentence():
     assert not any("(p = " in line for line in lines)  # the tables carry the p-values
     flipped = pull_report.brief({"ec1": bad, "baseline": good}, real(1.0, 0.0), [0.05], 0.05, 0.9, [1, 5], 0.08, 0.85)
     assert "100 % of plans: that rate exceeds 5 %, the target" in flipped[0]
-    assert flipped[1].endswith("it falls below the 90 % efficiency bar.")
+    assert flipped[1].endswith("it falls short of the 90 % efficiency bar.")
     few = pulling.evaluate_model(each_seed(small[:15]), [pull(0, "t0", 0.2)], LIMITS, [0.05])
     assert "cannot certify 5 %" in pull_report.brief({"ec1": few, "baseline": few}, {}, [0.05], 0.05, 0.9, [1, 5],
                                                      0.08, 0.85)[0]

@@ -236,8 +236,8 @@ def test_the_real_sentences_are_the_verdicts_of_per_textile_tests():
     summary = {"models": ["ec_curve"], "margin": 1.25, "families": {"ec_curve/within_vs_pchip_reference": family},
                "beyond": {"ec_curve": {}}}
     sentence = within_sentence("ec_curve", summary)
-    assert sentence == ("EC curve within its training range beats the monotone cubic at n_EC = 1; is undecided "
-                        "against the monotone cubic at n_EC = 2 (16 textiles; p-values in the table).")
+    assert sentence == ("EC curve within its training range against the monotone cubic, on 16 textiles: better at 1; "
+                        "no difference shown at 2 (p-values in the table).")
     assert "nothing is said about it there" in beyond_sentence("ec_curve", summary)
     four = {n: no_worse(scores([0.6, 1.8, 0.9, 1.5]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
     stretch = {**summary, "beyond": {"ec_curve": four}}
@@ -252,12 +252,16 @@ def test_the_real_sentences_are_the_verdicts_of_per_textile_tests():
     # the same tight ratios on 4 textiles: a t-test would pass, but 4 textiles decide nothing at 0.025
     four_tight = {n: no_worse(scores([1.0, 1.01, 0.99, 1.0]), scores([1.0] * 4), 0.025, 1.25) for n in (1, 2)}
     assert "4 textiles: too few to decide" in beyond_sentence("ec_curve", {**summary, "beyond": {"ec_curve": four_tight}})
-    # Fig. 6b in words: a larger EC that beats n_EC = 1 everywhere reproduces it, one that never does does not
+    # Fig. 6b in words: the paper's word for the paper's MLP, the tests' own for the EC-curve model (ours)
     larger = {"models": ["mlp", "ec_curve"], "families": {
         "ec_curve/vs_nec1": {"verdicts": compare_family({2: better, 3: better}, 0.05, 1.25)},
         "mlp/vs_nec1": {"verdicts": compare_family({2: mixed, 3: mixed}, 0.05, 1.25)}}}
-    assert fig6b_sentence(larger, "ec_curve") == ("`ec_curve` reproduces Fig. 6b: on 16 unseen textiles it beats "
-                                                  "n_EC = 1 at every n_EC from 2 to 3.")
-    assert fig6b_sentence(larger, "mlp") == ("The paper's MLP does not reproduce Fig. 6b here: on 16 unseen textiles "
-                                             "it beats n_EC = 1 at no n_EC above 1.")
+    assert fig6b_sentence(larger, "ec_curve") == ("`ec_curve` (ours) against n_EC = 1, on 16 unseen textiles: better "
+                                                  "at every n_EC (2 and 3).")
+    assert fig6b_sentence(larger, "mlp") == ("The paper's MLP, Fig. 6b's claim that n_EC = 2 and 3 beat n_EC = 1: not "
+                                             "reproduced on 16 unseen textiles (no difference shown at every n_EC (2 and "
+                                             "3)).")
+    partly = {**larger, "families": {"mlp/vs_nec1": {"verdicts": compare_family({2: better, 3: mixed}, 0.05, 1.25)}}}
+    assert fig6b_sentence(partly, "mlp") == ("The paper's MLP, Fig. 6b's claim that n_EC = 2 and 3 beat n_EC = 1: partly "
+                                             "on 16 unseen textiles (at 2; no difference shown at 3).")
 

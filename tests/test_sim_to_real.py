@@ -84,17 +84,33 @@ def test_the_report_averages_a_textile_over_the_runs_that_tested_it_and_tests_ea
     assert families["mlp/real_vs_sim_trained_on_sim"]["intervals"][1] == pytest.approx((3.0, 3.0, 3.0))
     assert summary["beyond_fraction"] == {"mlp": {1: pytest.approx(0.125)}}
     assert report.transfer_sentence(summary, "mlp") == (
-        "Trained on simulated textiles, the paper's MLP forecasts 6 unseen real textiles worse than trained on real "
-        "ones, at n_EC = 1.")
+        "Trained on simulated textiles, the paper's MLP against itself trained on real ones, on 6 unseen real "
+        "textiles: worse at 1.")
 
 
-def test_the_glance_row_states_the_claim_the_family_confirms_with_its_ratio_and_sources():
+def test_the_glance_row_states_what_is_tested_in_the_tests_words_with_its_ratio_and_sources():
     runs, real_runs = hand_made()
     summary = report.summarize(runs, real_runs, alpha=0.05, margin=1.25)
     rows = glance.sim_to_real_rows(v.as_json(summary))
-    assert [(r.key, r.ours, r.interval, r.textiles, r.word) for r in rows] == [
-        ("sim_to_real_mlp", "4.00× at n_EC = 1 (worse at 1)", "4.00–4.00", 6, v.REPRODUCED)]
+    assert [(r.key, r.table, r.ours, r.interval, r.textiles, r.word) for r in rows] == [
+        ("sim_to_real_mlp", glance.BEYOND, "4.00× at n_EC = 1", "4.00–4.00 (95 %)", 6, "worse at 1")]
+    assert rows[0].cells == {1: {"ratio": pytest.approx(4.0), "word": "worse"}}
     assert [s["path"] for s in rows[0].sources][-1] == ["families", "mlp/sim_vs_real_trained", "verdicts", "1", "n"]
+
+
+def test_which_model_transfers_best_is_a_family_of_the_two_sim_trained_models_on_the_real_textiles():
+    runs, real_runs = hand_made()
+    runs["sim_trained"] += [{**run, "model": "ec_curve", "real_per_textile": {t: m / 2 for t, m in
+                                                                            run["real_per_textile"].items()}}
+                            for run in runs["sim_trained"]]
+    runs["real_trained_on_sim"]["ec_curve"] = runs["real_trained_on_sim"]["mlp"]
+    real_runs["ec_curve"] = real_runs["mlp"]
+    summary = report.summarize(runs, real_runs, alpha=0.05, margin=1.25)
+    best = summary["families"]["sim_trained/ec_curve_vs_mlp"]  # half the MLP's MSE on each of 6 textiles
+    assert best["verdicts"][1].kind == v.BETTER and best["intervals"][1] == pytest.approx((0.5, 0.5, 0.5))
+    assert report.best_sentence(summary) == ("Both trained on simulated textiles, `ec_curve` against the paper's MLP on "
+                                             "6 unseen real textiles: better at 1: `ec_curve` transfers best at n_EC = 1.")
+    assert glance.sim_to_real_rows(v.as_json(summary))[-1].key == "sim_to_real_best"
 
 
 def test_on_too_few_textiles_the_sentence_says_so_and_the_word_is_undecided():
@@ -103,5 +119,6 @@ def test_on_too_few_textiles_the_sentence_says_so_and_the_word_is_undecided():
                                              if t in REAL[:3]}
     summary = report.summarize(runs, real_runs, alpha=0.05, margin=1.25)
     assert report.transfer_sentence(summary, "mlp").startswith(
-        "Trained on simulated textiles, the paper's MLP forecasts 3 unseen real textiles: 3 textiles: too few to decide")
-    assert glance.sim_to_real_rows(v.as_json(summary))[0].word == v.UNDECIDED
+        "Trained on simulated textiles, the paper's MLP against itself trained on real ones, on 3 unseen real "
+        "textiles: 3 textiles: too few to decide")
+    assert glance.sim_to_real_rows(v.as_json(summary))[0].word == "too few textiles at 1"

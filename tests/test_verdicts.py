@@ -90,7 +90,6 @@ def test_six_violations_of_one_hundred_are_consistent_with_five_percent():
     assert verdict.p_binomial == pytest.approx(stats.binom.sf(5, 100, 0.05))  # P(X ≥ 6) ≈ 0.38
     low, high = verdict.clopper_pearson
     assert low < 0.05 < high and (verdict.violations, verdict.plans, verdict.textiles) == (6, 100, 20)
-    assert verdict.claim() == "is consistent with 5 %"
 
 
 def test_fourteen_violations_of_one_hundred_spread_over_textiles_exceed_five_percent():
@@ -107,7 +106,6 @@ def test_the_clustered_test_sees_violations_that_one_textile_holds():
     clustered = v.violation_rate(rows({"t0": (8, 10), **{f"t{i}": (1 if i <= 4 else 0, 10) for i in range(1, 10)}}),
                                  0.05, 0.05)
     assert clustered.p_binomial < 0.05 and clustered.cluster_low <= 0.05 and clustered.kind == v.CONSISTENT
-    assert clustered.claim().startswith("is consistent with 5 % at the textile level, though not plan by plan")
     spread = v.violation_rate(rows({f"t{i}": (1 if i < 12 else 0, 5) for i in range(20)}), 0.05, 0.05)
     assert spread.kind == v.EXCEEDS
 
@@ -123,58 +121,3 @@ def test_a_median_efficiency_is_held_to_its_bar_by_an_interval_over_textiles():
 
 def test_per_textile_averages_the_runs_that_tested_a_textile():
     assert v.per_textile([("a", 1.0), ("b", 4.0), ("a", 3.0)]) == {"a": 2.0, "b": 4.0}
-
-
-def test_the_family_sentence_states_each_verdict_once_and_leaves_the_p_values_to_the_table():
-    better = (textiles([1.0] * 16), textiles([2.0 + 0.1 * i for i in range(16)]))
-    open_ = (textiles([1.0] * 16), textiles([0.5, 2.0] * 8))
-    sentence = v.family_sentence("EC curve", v.compare_family({1: better, 2: open_}, 0.05), "the cubic")
-    assert sentence == ("EC curve beats the cubic at n_EC = 1; is undecided against the cubic at n_EC = 2 "
-                        "(16 textiles; p-values in the table).")
-    few = (textiles([1.0] * 4), textiles([2.0, 3.0, 1.5, 4.0]))
-    assert v.family_sentence("EC curve", v.compare_family({1: few}, 0.05), "the cubic") == (
-        "EC curve against the cubic: 4 textiles: too few to decide (a signed-rank test on 4 cannot go below p = 0.12; "
-        "6 could decide it).")
-
-
-# The words of the results at a glance: one comparison each way, none, and too few textiles.
-SHIFTS = [0.55, 0.6, 0.5, 0.7, 0.45, 0.65, 0.52, 0.58, 0.62, 0.48, 0.57, 0.66, 0.53, 0.61, 0.59, 0.5]
-
-
-def test_a_claim_confirmed_by_its_test_is_reproduced():
-    lower = v.compare(textiles(SHIFTS), textiles([1.0] * 16), 0.05, 1.25)
-    assert lower.kind == v.BETTER and v.claim_word(lower, v.LOWER) == v.REPRODUCED
-    assert v.claim_word(v.compare(textiles([1.0] * 16), textiles(SHIFTS), 0.05, 1.25), v.HIGHER) == v.REPRODUCED
-
-
-def test_no_difference_found_is_not_reproduced():
-    # a's error 2× b's on half the textiles and half of it on the others: no difference, no equivalence
-    none = v.compare(textiles([2.0, 0.5] * 8), textiles([1.0] * 16), 0.05, 1.25)
-    assert none.kind == v.UNDECIDED and not none.too_few and v.claim_word(none, v.LOWER) == v.NOT_REPRODUCED
-    alike = v.compare(textiles([1.0 + 0.01 * (-1) ** i for i in range(16)]), textiles([1.0] * 16), 0.05, 1.25)
-    assert alike.kind == v.EQUIVALENT and v.claim_word(alike, v.LOWER) == v.NOT_REPRODUCED
-    assert v.claim_word(alike, v.ALIKE) == v.REPRODUCED and v.claim_word(none, v.ALIKE) == v.UNDECIDED
-
-
-def test_a_difference_decided_the_other_way_contradicts_the_claim():
-    worse = v.compare(textiles([1 / x for x in SHIFTS]), textiles([1.0] * 16), 0.05, 1.25)
-    assert worse.kind == v.WORSE and v.claim_word(worse, v.LOWER) == v.CONTRADICTED
-    assert v.claim_word(worse, v.ALIKE) == v.CONTRADICTED
-    assert v.family_word({2: worse, 3: v.compare(textiles(SHIFTS), textiles([1.0] * 16), 0.05)}, v.LOWER) == v.CONTRADICTED
-
-
-def test_two_textiles_are_too_few_to_decide_and_carry_no_p_value():
-    two = v.compare(textiles([0.5, 0.6]), textiles([1.0, 1.0]), 0.05, 1.25)
-    assert two.too_few and two.p is None and v.claim_word(two, v.LOWER) == v.UNDECIDED
-    assert two.why_undecided().startswith("2 textiles: too few to decide (a signed-rank test on 2 cannot go below p = 0.5")
-    assert v.family_word({1: two}, v.LOWER) == v.UNDECIDED
-    assert v.no_worse(textiles([0.5, 0.6]), textiles([1.0, 1.0]), 0.05, 1.25).p is None
-
-
-def test_a_rate_is_reproduced_only_when_shown_below_its_target():
-    assert v.rate_word(v.violation_rate(rows({f"t{i}": (0, 10) for i in range(20)}), 0.05, 0.05)) == v.REPRODUCED
-    consistent = v.violation_rate(rows({f"t{i}": (1 if i < 4 else 0, 5) for i in range(20)}), 0.05, 0.05)
-    assert consistent.kind == v.CONSISTENT and not consistent.below and v.rate_word(consistent) == v.UNDECIDED
-    exceeds = v.violation_rate(rows({f"t{i}": (1 if i < 14 else 0, 5) for i in range(20)}), 0.05, 0.05)
-    assert v.rate_word(exceeds) == v.CONTRADICTED
-    assert v.efficiency_word(v.median_efficiency([(f"t{i // 5}", 0.5) for i in range(100)], 0.9)) == v.CONTRADICTED

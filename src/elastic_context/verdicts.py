@@ -24,10 +24,7 @@ The convention (docs/statistics.md says it once for readers):
   bootstrap's upper bound).
 - Too few textiles: a family whose textiles cannot reach Holm's first level (the signed-rank floor
   2/2ⁿ above α/m) is not tested at all: its verdicts are undecided, carry no p-value and say so.
-- The words of a claim (the results at a glance, README.md): *reproduced* (the claim's direction,
-  confirmed by its test), *not reproduced* (no difference found, or equivalence, where the claim is a
-  difference), *contradicted* (a decided difference against the claim), *undecided* (too few
-  textiles to decide, or, for a claim of equivalence or of a rate, neither side shown).
+- What a verdict is called in the reports, and the words of a claim, are reports/words.py's.
 """
 
 from __future__ import annotations
@@ -40,8 +37,6 @@ from scipy import stats
 
 BETTER, WORSE, EQUIVALENT, NO_WORSE, UNDECIDED = "better", "worse", "equivalent", "no worse", "undecided"
 EXCEEDS, CONSISTENT = "exceeds", "consistent"
-REPRODUCED, NOT_REPRODUCED, CONTRADICTED = "reproduced", "not reproduced", "contradicted"  # and UNDECIDED
-LOWER, HIGHER, ALIKE = "lower", "higher", "alike"  # what a claim says of a's error against b's
 BOOTSTRAP_SEED = 0
 
 
@@ -247,15 +242,6 @@ class RateVerdict:
             text += f"; {self.worst_textile[1]} of the {self.violations} on one textile ({self.worst_textile[0]})"
         return "(" + text + ")"
 
-    def claim(self) -> str:
-        target = f"{100 * self.target:g} %"
-        if self.kind == EXCEEDS:
-            return f"exceeds {target}"
-        if self.p_binomial <= self.alpha:
-            return (f"is consistent with {target} at the textile level, though not plan by plan (the binomial test "
-                    "alone would put it above; its violations concentrate on few textiles)")
-        return f"is consistent with {target}"
-
 
 def _cluster_bootstrap(statistic, clusters: list, resamples: int, confidence: float, alternative: str):
     """scipy's percentile bootstrap over the clusters (textiles): each resample draws whole textiles."""
@@ -305,11 +291,6 @@ class EfficiencyVerdict:
         return (f"(median {100 * self.median:.0f} %, 95 % interval {100 * low:.0f}–{100 * high:.0f} % "
                 f"resampling {self.textiles} textiles)")
 
-    def claim(self) -> str:
-        bar = f"{100 * self.bar:.0f} %"
-        return {"meets": f"reaches the {bar} efficiency bar", "below": f"falls below the {bar} efficiency bar",
-                UNDECIDED: f"is undecided against the {bar} efficiency bar"}[self.kind]
-
 
 def median_efficiency(rows, bar: float, resamples: int = 2000) -> EfficiencyVerdict:
     """`rows`: (textile, efficiency) per plan: meets the bar when the interval's lower end reaches it,
@@ -332,55 +313,6 @@ def median_efficiency(rows, bar: float, resamples: int = 2000) -> EfficiencyVerd
 def n_ec_list(values) -> str:
     values = list(values)
     return "n_EC = " + (", ".join(map(str, values[:-1])) + " and " if len(values) > 1 else "") + str(values[-1])
-
-
-def family_sentence(subject: str, verdicts: dict[int, Verdict], against: str) -> str:
-    """`subject` against `against` at every n_EC of a family, grouped by verdict; the test and the
-    number of textiles said once, and the p-values left to the table beside it."""
-    groups: dict[str, list[int]] = {}
-    for n_ec, verdict in sorted(verdicts.items()):
-        groups.setdefault(verdict.kind, []).append(n_ec)
-    any_verdict = next(iter(verdicts.values()))
-    if all(v.too_few for v in verdicts.values()):
-        return f"{subject} against {against}: {any_verdict.why_undecided()}."
-    words = {BETTER: f"beats {against}", WORSE: f"is worse than {against}",
-             EQUIVALENT: f"is equivalent to {against} within {any_verdict.detail.get('margin') or 0:g}×",
-             UNDECIDED: f"is undecided against {against}"}
-    clauses = [f"{words[kind]} at {n_ec_list(groups[kind])}" for kind in (BETTER, WORSE, EQUIVALENT, UNDECIDED)
-               if kind in groups]
-    return f"{subject} " + "; ".join(clauses) + f" ({any_verdict.n} textiles; p-values in the table)."
-
-
-def claim_word(verdict: Verdict, claim: str) -> str:
-    """The word of one comparison of a against b for a claim that a's error is LOWER or HIGHER than
-    b's, or ALIKE (within the margin): see the module's convention."""
-    if verdict.too_few:
-        return UNDECIDED
-    if claim == ALIKE:
-        return {EQUIVALENT: REPRODUCED, BETTER: CONTRADICTED, WORSE: CONTRADICTED}.get(verdict.kind, UNDECIDED)
-    confirming, opposing = (BETTER, WORSE) if claim == LOWER else (WORSE, BETTER)
-    return {confirming: REPRODUCED, opposing: CONTRADICTED}.get(verdict.kind, NOT_REPRODUCED)
-
-
-def family_word(verdicts: dict[int, Verdict], claim: str) -> str:
-    """One word for a claim made at every n_EC of a family: reproduced only where each n_EC confirms
-    it, contradicted where any opposes it, undecided where any has too few textiles."""
-    words = [claim_word(verdict, claim) for verdict in verdicts.values()]
-    if CONTRADICTED in words:
-        return CONTRADICTED
-    if words and all(word == REPRODUCED for word in words):
-        return REPRODUCED
-    return UNDECIDED if UNDECIDED in words else NOT_REPRODUCED
-
-
-def rate_word(rate: RateVerdict) -> str:
-    """The claim that the plans violate at most the target rate."""
-    return CONTRADICTED if rate.kind == EXCEEDS else REPRODUCED if rate.below else UNDECIDED
-
-
-def efficiency_word(efficiency: EfficiencyVerdict) -> str:
-    """The claim that the median efficiency reaches its bar."""
-    return {"meets": REPRODUCED, "below": CONTRADICTED}.get(efficiency.kind, UNDECIDED)
 
 
 def geometric_ratio_interval(a: dict[str, float], b: dict[str, float], confidence: float = 0.95,

@@ -1,7 +1,7 @@
 """The operations commands, for running the project as a team: `team-server` (the shared MLflow
 server, HTTPS), `team-user`, `team-grant`, `team-auth-config` (its users and their permissions),
 `cluster-certs` (the Dask cluster's TLS), `ui-urls` and `runs` (from a `dvc exp show` row to its
-MLflow runs)."""
+MLflow runs), and `glance` (the run's answers, as `make repro` ends)."""
 
 from __future__ import annotations
 
@@ -127,7 +127,27 @@ def _cmd_runs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_glance(args: argparse.Namespace) -> int:
+    from elastic_context.reports import glance
+
+    path = Path(args.reports) / "glance.json"
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        text = glance.terminal(record)
+    except OSError as error:
+        raise DataError(f"{path}: {error.strerror}; run the pipeline first (make repro)") from None
+    except (ValueError, KeyError, TypeError) as error:
+        raise DataError(f"{path}: not the report stage's glance ({type(error).__name__}: {error})") from None
+    print(text, end="")
+    return 0
+
+
 def add_commands(commands) -> None:
+    glance_command = commands.add_parser("glance", help="the results at a glance of the pipeline's last run: each "
+                                                        "claim's numbers and word, a line each")
+    glance_command.add_argument("--reports", default="reports", help="the report stage's folder (default: reports)")
+    glance_command.set_defaults(handler=_cmd_glance)
+
     member = commands.add_parser("team-user", help="add a team member to the shared MLflow server (basic-auth), as its "
                                                    "admin (MLFLOW_TRACKING_USERNAME/_PASSWORD)")
     member.add_argument("name", help="the member's user name")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 from elastic_context import verdicts
+from elastic_context.reports import words
 from elastic_context.evaluation.pulling import (GUARDED, LEARNED, Headline, all_rows, declared, efficiency_verdict,
                                                 headline, real_facts, real_headline_key)
 
@@ -35,7 +36,7 @@ def pct(value: float) -> str:
 
 def bar_words(rate: verdicts.RateVerdict, efficiency: verdicts.EfficiencyVerdict) -> str:
     """The plan against its bar, as the two tests say it, with their evidence."""
-    return (f"its violation rate {rate.claim()} {rate.evidence()}, and its efficiency {efficiency.claim()} "
+    return (f"its violation rate {words.rate_clause(rate)} {rate.evidence()}, and its efficiency {words.efficiency_phrase(efficiency)} "
             f"{efficiency.evidence()}")
 
 
@@ -193,8 +194,8 @@ def brief(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_ra
     margin = ("at every limit" if wider == len(limits) else "at no limit" if wider == 0
               else "at most limits" if 2 * wider > len(limits) else "at some limits")
     lines = [f"- On unseen simulated textiles, {a}'s calibrated plans let the force exceed its limit in "
-             f"{pct(rate.violations / rate.plans)} of plans: that rate {rate.claim()}, the target.",
-             f"- Their median efficiency is {pct(efficiency.median)}: it {efficiency.claim()}.",
+             f"{pct(rate.violations / rate.plans)} of plans: that rate {words.rate_clause(rate)}, the target.",
+             f"- Their median efficiency is {pct(efficiency.median)}: it {words.efficiency_phrase(efficiency)}.",
              f"- {b}'s calibrated margin is wider {margin}, and {reach_words(facts.reach, a, b)}."]
     if facts.key == "alpha_min":
         lines.insert(0, f"- The calibration pulls cannot certify {pct(min(alphas))}: the plans below are calibrated for "
@@ -202,6 +203,6 @@ def brief(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_ra
     shown = [n for n in n_ecs_shown if LEARNED in real and n in real[LEARNED]]
     for facts in real_facts(real, shown, alphas, real_bar_rate, real_bar_efficiency, alpha) if shown else []:
         lines += [f"- On unseen real textiles at n_EC = {facts.n_ec}, {LEARNED}'s plans exceed the limit in "
-                  f"{pct(facts.rate.violations / facts.rate.plans)} of plans: that rate {facts.rate.claim()}.",
-                  f"- Their median efficiency there is {pct(facts.efficiency.median)}: it {facts.efficiency.claim()}."]
+                  f"{pct(facts.rate.violations / facts.rate.plans)} of plans: that rate {words.rate_clause(facts.rate)}.",
+                  f"- Their median efficiency there is {pct(facts.efficiency.median)}: it {words.efficiency_phrase(facts.efficiency)}."]
     return lines

@@ -20,9 +20,9 @@ from elastic_context.io import write_text_atomic
 from elastic_context.plots.real_nec import MODEL_LABELS, REFERENCES, plot_beyond, plot_mse_vs_nec
 from elastic_context.describe import sample_std
 from elastic_context.training.records import read_run_detail
-from elastic_context.verdicts import (BETTER, LOWER, NOT_REPRODUCED, REPRODUCED, UNDECIDED, as_json, compare_family,
-                                      family_sentence, family_word, format_p, geometric_ratio_interval, n_ec_list,
-                                      no_worse, per_textile)
+from elastic_context.reports import words
+from elastic_context.verdicts import (as_json, compare_family, format_p, geometric_ratio_interval, n_ec_list, no_worse,
+                                      per_textile)
 
 SPLIT_TITLES = {"stitch": "Stitch-stratified cross-validation ({n} unseen textiles per seed, stratified by stitch pattern; "
                           "{tested} distinct textiles tested)",
@@ -203,7 +203,7 @@ def _verdict_row(label: str, n_ec: int, verdict) -> str:
     effect = "—" if verdict.effect is None else f"{verdict.effect:.3f}"
     level = format_p(verdict.threshold or None, 3)  # 0: Holm stopped before it; None: not tested
     return (f"| {label} | {n_ec} | {verdict.n} | {verdict.detail.get('wins', '—')} | {effect} | {format_p(verdict.p, 3)} | "
-            f"{level} | {verdict.kind} |")
+            f"{level} | {words.test_word(verdict)} |")
 
 
 LEVEL_LEGEND = ("*level* —: not tested, because Holm's step-down stopped at a smaller p of its family, or because "
@@ -303,7 +303,10 @@ def within_sentence(model: str, summary: dict) -> str:
     family = summary["families"].get(f"{model}/within_vs_pchip_reference")
     if family is None:
         return f"{_label(model)}: no run with an EC."
-    return family_sentence(f"{_label(model)} within its training range", family["verdicts"], "the monotone cubic")
+    verdicts = family["verdicts"]
+    return (f"{_label(model)} within its training range against the monotone cubic, on "
+            f"{next(iter(verdicts.values())).n} textiles: "
+            f"{words.clauses({n: words.test_word(v) for n, v in verdicts.items()})} (p-values in the table).")
 
 
 def beyond_sentence(model: str, summary: dict) -> str:
@@ -335,22 +338,20 @@ def larger_ec_family(summary: dict, model: str) -> dict[int, object]:
 
 
 def fig6b_sentence(summary: dict, model: str) -> str:
-    """Whether `model` reproduces Fig. 6b (n_EC > 1 beats n_EC = 1), in one sentence its tests choose."""
+    """Fig. 6b's question (does n_EC > 1 beat n_EC = 1?) for `model`, in the words its tests choose: the
+    paper's word for the paper's MLP (the claim is the paper's), the tests' own for the EC-curve model (ours)."""
     verdicts = larger_ec_family(summary, model)
-    name = "the paper's MLP" if model == "mlp" else f"`{model}`"
+    lead = "The paper's MLP" if model == "mlp" else f"`{model}` (ours)"
     if not verdicts:
-        return f"{name[0].upper()}{name[1:]}: no run at n_EC > 1 and n_EC = 1 to compare."
-    word, n = family_word(verdicts, LOWER), next(iter(verdicts.values())).n
-    better = [k for k, v in verdicts.items() if v.kind == BETTER]
-    lead = f"{name[0].upper()}{name[1:]}"
-    if word == REPRODUCED:
-        return f"{lead} reproduces Fig. 6b: on {n} unseen textiles it beats n_EC = 1 at every n_EC from 2 to {max(verdicts)}."
-    if word == NOT_REPRODUCED:
-        where = f"it beats n_EC = 1 only at {n_ec_list(better)}" if better else "it beats n_EC = 1 at no n_EC above 1"
-        return f"{lead} does not reproduce Fig. 6b here: on {n} unseen textiles {where}."
-    if word == UNDECIDED:
-        return f"{lead} against Fig. 6b is undecided: {next(iter(verdicts.values())).why_undecided()}."
-    return f"{lead} contradicts Fig. 6b: a larger EC makes its forecasts worse at some n_EC, on {n} unseen textiles."
+        return f"{lead}: no run at n_EC > 1 and n_EC = 1 to compare."
+    any_verdict = next(iter(verdicts.values()))
+    test_words = {n: words.test_word(v) for n, v in verdicts.items()}
+    why = f" ({any_verdict.why_undecided()})" if all(v.too_few for v in verdicts.values()) else ""
+    if model != "mlp":
+        return f"{lead} against n_EC = 1, on {any_verdict.n} unseen textiles: {words.clauses(test_words)}{why}."
+    word, because = words.claim_summary(test_words, words.LOWER)
+    return (f"{lead}, Fig. 6b's claim that n_EC = {words.span(verdicts)} beat n_EC = 1: {word} on {any_verdict.n} unseen "
+            f"textiles ({because}){why}.")
 
 
 def brief(summaries: dict[str, dict]) -> list[str]:

@@ -16,6 +16,7 @@ from elastic_context.io import write_text_atomic
 from elastic_context.plots.table1 import plot_error_by_k, plot_forecasts, plot_ratios
 from elastic_context.describe import sample_std
 from elastic_context.reports.stats import ratio_of_means
+from elastic_context.reports import words
 from elastic_context.training.records import MM2_PER_M2, read_run_detail
 from elastic_context.verdicts import (BETTER, EQUIVALENT, UNDECIDED, WORSE, as_json, format_p, per_textile,
                                       unpaired)
@@ -214,7 +215,7 @@ def markdown(summary: dict) -> str:
         for name, table in (("force MSE", summary["comparisons"]), ("graph MSE", summary["graph_comparisons"])):
             for key, verdict in table.items():
                 lines.append(f"| {key.replace('_vs_', ' vs ')} | {name} | {verdict.n} | {verdict.detail['wins']} | "
-                             f"{verdict.effect:.3f} | {format_p(verdict.p, 3)} | {verdict.kind} |")
+                             f"{verdict.effect:.3f} | {format_p(verdict.p, 3)} | {words.test_word(verdict)} |")
     seeds = sorted({s for row in rows.values() for s in row["seeds"]})
     lines += ["", f"Seeds: {seeds}; test textiles per run: see results/train_sim/<variant>/<seed>.json.", ""]
     if summary.get("ratios_figure"):

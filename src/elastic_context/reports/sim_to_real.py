@@ -11,6 +11,10 @@ The comparisons, fixed before their numbers were read (2026-12-22):
   cubic through the EC points (does simulation teach anything the EC points do not say?);
 - the reverse, on the simulated textiles: the real-trained runs against the sim-trained runs that
   held each one out (claim: HIGHER, the same expectation seen from the other side).
+
+Added on 2026-12-24, after the MSE table above had been read (the glance asks which model transfers
+best): on the real textiles, at every n_EC, the sim-trained EC-curve model against the sim-trained
+paper MLP (`sim_trained/ec_curve_vs_mlp`).
 """
 
 from __future__ import annotations
@@ -24,20 +28,20 @@ from elastic_context.io import write_text_atomic
 from elastic_context.plots.real_nec import MODEL_LABELS
 from elastic_context.plots.sim_to_real import plot_mse_vs_nec
 from elastic_context.reports import real as real_report
-from elastic_context.verdicts import (BETTER, EQUIVALENT, HIGHER, REPRODUCED, UNDECIDED, WORSE, as_json, compare_family,
-                                      family_sentence, family_word, format_p, geometric_ratio_interval, n_ec_list,
-                                      per_textile)
+from elastic_context.reports import words
+from elastic_context.verdicts import as_json, compare_family, format_p, geometric_ratio_interval, per_textile
 
 FAMILIES = {  # key suffix → (label, side tested on, first, second, claim or None, the first and second in words)
     "sim_vs_real_trained": ("trained on simulated vs on real textiles, tested on real ones", "real", "sim_trained",
-                            "real_trained", HIGHER, "trained on simulated textiles", "trained on real ones"),
+                            "real_trained", words.HIGHER, "trained on simulated textiles", "trained on real ones"),
     "sim_trained_vs_cubic": ("trained on simulated textiles vs the monotone cubic, tested on real ones", "real",
                              "sim_trained", "cubic", None, "trained on simulated textiles", "the no-learning monotone cubic"),
     "real_vs_sim_trained_on_sim": ("trained on real vs on simulated textiles, tested on simulated ones", "sim",
-                                   "real_trained", "sim_trained", HIGHER, "trained on real textiles",
+                                   "real_trained", "sim_trained", words.HIGHER, "trained on real textiles",
                                    "trained on simulated ones"),
 }
 SIDES = {"real": "On the real textiles", "sim": "On the simulated textiles"}
+BEST = ("sim_trained/ec_curve_vs_mlp", "ec_curve", "mlp")  # which model, trained on simulated textiles, forecasts real ones best
 
 
 def scores(runs: dict, real_runs: dict[str, dict[int, dict[int, dict]]]) -> dict:
@@ -79,6 +83,15 @@ def summarize(runs: dict, real_runs: dict[str, dict[int, dict[int, dict]]], alph
                 "label": f"{MODEL_LABELS.get(model, model).split(' (')[0]}: {label}", "model": model, "side": side,
                 "suffix": suffix, "first": first, "second": second, "claim": claim, "verdicts": compare_family(pairs, alpha, margin),
                 "intervals": {n: geometric_ratio_interval(*pair) for n, pair in pairs.items()}}
+    key, first, second = BEST
+    if first in models and second in models:
+        a, b = table["real"]["sim_trained"][first], table["real"]["sim_trained"][second]
+        pairs = {n: (a[n], b[n]) for n in sorted(a) if n in b and set(a[n]) & set(b[n])}
+        families[key] = {
+            "label": f"trained on simulated textiles: {_name(first)} vs {_name(second)}, tested on real ones",
+            "model": first, "side": "real", "suffix": key, "first": first, "second": second, "claim": None,
+            "verdicts": compare_family(pairs, alpha, margin),
+            "intervals": {n: geometric_ratio_interval(*pair) for n, pair in pairs.items()}}
     return {"models": models, "scores": table, "families": families, "alpha": alpha, "margin": margin,
             "mapping": runs["mapping"], "sim_textiles": sorted(runs["sim_folds"]),
             "real_textiles": sorted({t for by_n in table["real"]["real_trained"].values() for s in by_n.values()
@@ -95,12 +108,25 @@ def beyond_fraction(runs: dict) -> dict[str, dict[int, float]]:
     return {model: {n: float(np.mean(values)) for n, values in by_n.items()} for model, by_n in shares.items()}
 
 
+def _name(model: str) -> str:
+    return MODEL_LABELS.get(model, model).split(" (")[0]
+
+
 def family_in_words(family: dict) -> str:
-    """One family's verdicts as a sentence: where it was tested, the model, and what against what."""
-    *_, first, second = FAMILIES[family["suffix"]]
-    name = MODEL_LABELS.get(family["model"], family["model"]).split(" (")[0]
-    return family_sentence(f"{SIDES[family['side']]}, the {name} {first}", family["verdicts"],
-                           f"the {name} {second}" if family["second"] != "cubic" else second)
+    """One family's verdicts as a sentence: where it was tested, the model, and what against what, each
+    n_EC under its test's word."""
+    verdicts = family["verdicts"]
+    if family["suffix"] in FAMILIES:
+        *_, first, second = FAMILIES[family["suffix"]]
+        name = _name(family["model"])
+        subject = f"{SIDES[family['side']]}, the {name} {first}"
+        against = f"the {name} {second}" if family["second"] != "cubic" else second
+    else:
+        subject = f"{SIDES[family['side']]}, trained on simulated textiles, the {_name(family['first'])}"
+        against = f"the {_name(family['second'])}"
+    any_verdict = next(iter(verdicts.values()))
+    return (f"{subject} against {against}, on {any_verdict.n} textiles: "
+            f"{words.clauses({n: words.test_word(v) for n, v in verdicts.items()})}.")
 
 
 def _label(model: str) -> str:
@@ -108,27 +134,34 @@ def _label(model: str) -> str:
 
 
 def transfer_sentence(summary: dict, model: str) -> str:
-    """Whether `model` trained on simulated textiles forecasts real ones worse than trained on real
-    ones, in one sentence its family's verdicts choose (each n_EC named under its verdict)."""
+    """`model`'s error on unseen real textiles, trained on simulated textiles against trained on real
+    ones, in one sentence its family's verdicts choose (each n_EC under its test's word)."""
     family = summary["families"].get(f"{model}/sim_vs_real_trained")
     name = _label(model)
     if family is None:
         return f"{name[0].upper()}{name[1:]}: no sim-trained and real-trained runs on the same real textiles."
     verdicts = family["verdicts"]
     any_verdict = next(iter(verdicts.values()))
-    lead = f"Trained on simulated textiles, {name} forecasts {any_verdict.n} unseen real textiles"
+    lead = f"Trained on simulated textiles, {name} against itself trained on real ones, on {any_verdict.n} unseen real textiles"
     if all(v.too_few for v in verdicts.values()):
         return f"{lead}: {any_verdict.why_undecided()}."
-    if family_word(verdicts, HIGHER) == REPRODUCED:
-        where = f"every n_EC from {min(verdicts)} to {max(verdicts)}" if len(verdicts) > 1 else n_ec_list(verdicts)
-        return f"{lead} worse than trained on real ones, at {where}."
-    words = {WORSE: "worse than trained on real ones", BETTER: "better than trained on real ones",
-             EQUIVALENT: f"as well as trained on real ones (within {summary['margin']:g}×)",
-             UNDECIDED: "with no difference shown"}
-    groups: dict[str, list[int]] = {}
-    for n_ec, verdict in sorted(verdicts.items()):
-        groups.setdefault(verdict.kind, []).append(n_ec)
-    return f"{lead} " + "; ".join(f"{words[kind]} at {n_ec_list(groups[kind])}" for kind in words if kind in groups) + "."
+    return f"{lead}: {words.clauses({n: words.test_word(v) for n, v in verdicts.items()})}."
+
+
+def best_sentence(summary: dict) -> str | None:
+    """Which model, trained on simulated textiles, forecasts the real ones best, as its family's tests say."""
+    family = summary["families"].get(BEST[0])
+    if family is None:
+        return None
+    verdicts = family["verdicts"]
+    test_words = {n: words.test_word(v) for n, v in verdicts.items()}
+    first, second = _label(BEST[1]), _label(BEST[2])
+    lead = f"Both trained on simulated textiles, {first} against {second} on {next(iter(verdicts.values())).n} unseen real textiles"
+    confirmed = [n for n, w in test_words.items() if w == words.BETTER]
+    opposed = [n for n, w in test_words.items() if w == words.WORSE]
+    verdict = (f": {first} transfers best at n_EC = {words.span(confirmed)}" if confirmed and not opposed
+               else f": {second} transfers best at n_EC = {words.span(opposed)}" if opposed and not confirmed else "")
+    return f"{lead}: {words.clauses(test_words)}{verdict}."
 
 
 def markdown(summary: dict, figure: str = "figures/sim_to_real_mse_vs_nec.png") -> str:
@@ -188,7 +221,7 @@ def markdown(summary: dict, figure: str = "figures/sim_to_real_mse_vs_nec.png") 
             level = format_p(verdict.threshold or None, 3)
             lines.append(f"| {family['label']} | {n} | {verdict.n} | {verdict.detail.get('wins', '—')} | "
                          f"{verdict.effect:.2f}× | {low:.2f}–{high:.2f} | {format_p(verdict.p, 3)} | {level} | "
-                         f"{verdict.kind} |")
+                         f"{words.test_word(verdict)} |")
     lines += ["", real_report.LEVEL_LEGEND, "", "In words:", ""]
     lines += [f"- {family_in_words(family)}" for family in summary["families"].values()]
     shares = summary["beyond_fraction"].get(summary["models"][0], {})
@@ -211,6 +244,9 @@ def write_report(runs: dict, real_runs: dict[str, dict[int, dict[int, dict]]], o
     out_dir = Path(out_dir)
     summary = summarize(runs, real_runs, alpha, margin)
     summary["brief"] = [transfer_sentence(summary, model) for model in summary["models"]]
+    best = best_sentence(summary)
+    if best:
+        summary["brief"].append(best)
     plot_mse_vs_nec(out_dir / figure, summary)
     write_text_atomic(out_dir / f"{stem}.md", markdown(summary, figure))
     write_text_atomic(out_dir / f"{stem}.json", json.dumps(as_json(summary), indent=2) + "\n")

@@ -67,10 +67,12 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
         figures.append((caption, out / "figures" / name))
     record = glance.provenance(params.report.profile, tracking.git_commit()[:7], tracking.git_commit_date(),
                                machine.cpu_description(),
-                               table, summary, params.train_sim.variants, params.train_sim.seeds)
+                               table, summary, params.train_sim.variants, params.train_sim.seeds,
+                               params.train_real.stitch_folds)
     rows = (glance.sim_rows(table) + glance.real_rows(summary) + glance.pull_rows(headline)
             + glance.sim_to_real_rows(transfer))
-    glance.write(out, rows, record, glance.answers(rows, summary, transfer.get("brief", [])))
+    glance.write(out, rows, record, glance.answers(rows, summary, transfer.get("brief", [])),
+                 glance.mse_columns(summary, transfer), glance.caveats(table, record, headline))
     html.write_index(out / "index.html", "Elastic Context: results at a glance", "Below: every table and figure of "
                      "this pipeline run, produced by `dvc repro` (see README.md).", out / "glance.md",
                      [(caption, out / "figures" / name) for name, caption in HEADLINE_FIGURES],
