@@ -127,7 +127,9 @@ def test_every_number_and_word_of_the_glance_is_the_one_its_report_json_holds(wh
         assert len(tables[kind]) == len(rows)
         for cells, row in zip(tables[kind], rows):
             expected = shown_cells(row)
-            if where != "README.md":
+            if where == "README.md":  # its links relative to the repository root
+                expected[-1] = expected[-1].replace("](", "](reports/")
+            else:
                 expected = [plain(cell) for cell in expected]
             assert cells == expected, (where, row["key"])
             numbers = " ".join(expected[1:-2])
