@@ -165,7 +165,8 @@ def recomputed() -> dict[str, tuple[str, dict]]:
                                                   params.train_real.n_ec, params.train_real.seeds_of("stitch")),
                                      alpha, margin)["families"]
     sim_rate, real_rate = (glance.rate_from_json(r["rate"]) for r in (headline["sim"], headline["real"][real_key]))
-    sim_eff, real_eff = (glance.efficiency_from_json(r["efficiency"]) for r in (headline["sim"], headline["real"][real_key]))
+    textile = {side: (glance.rate_from_json(r["textile"]["rate"]), glance.efficiency_from_json(r["textile"]["efficiency"]))
+               for side, r in (("sim", headline["sim"]), ("real", headline["real"][real_key]))}
     return {
         "table1_force": (w.single_claim_word(w.test_word(sim.compare(runs, "ec1", "baseline", alpha, margin)), w.LOWER), {}),
         "table1_oracle": (w.single_claim_word(w.test_word(sim.compare(runs, "ec1", "oracle", alpha, margin)), w.ALIKE), {}),
@@ -176,9 +177,10 @@ def recomputed() -> dict[str, tuple[str, dict]]:
         "fig6b_ec_curve": beyond(families["ec_curve/vs_nec1"]["verdicts"], lambda n: n >= 2),
         "ec_curve_vs_cubic": beyond(families["ec_curve/within_vs_pchip_reference"]["verdicts"]),
         "pull_sim_rate": (w.rate_phrase(sim_rate), {}),
-        "pull_sim_efficiency": (f"{w.efficiency_word(sim_eff)} {100 * sim_eff.bar:g} %", {}),
         "pull_real_rate": (w.rate_phrase(real_rate), {}),
-        "pull_real_efficiency": (f"{w.efficiency_word(real_eff)} {100 * real_eff.bar:g} %", {}),
+        **{f"pull_{side}_textile_rate": (w.rate_phrase(rate), {}) for side, (rate, _e) in textile.items()},
+        **{f"pull_{side}_textile_efficiency": (f"{w.efficiency_word(e)} {100 * e.bar:g} %", {})
+           for side, (_r, e) in textile.items()},
         **{f"sim_to_real_{model}": beyond(transfer[f"{model}/sim_vs_real_trained"]["verdicts"])
            for model in ("mlp", "ec_curve")},
         "sim_to_real_best": beyond(transfer["sim_trained/ec_curve_vs_mlp"]["verdicts"]),
@@ -250,18 +252,24 @@ def test_each_result_has_one_word_in_the_readme_the_page_and_the_report_that_sta
     assert f"{fig6b['word']} on" in brief and fig6b["because"] in brief
 
 
-def test_a_rate_row_counts_plans_and_textiles_names_its_worst_textile_and_resamples_textiles():
+def test_a_rate_row_names_its_guarantee_counts_its_units_names_its_worst_textile_and_resamples_textiles():
     headline = json.loads((REPORTS / "pull_headline.json").read_text(encoding="utf-8"))
-    for row in (r for r in ROWS if r["key"].endswith("_rate")):
-        record = headline["sim"] if row["key"] == "pull_sim_rate" else headline["real"][max(
+    rates = [r for r in ROWS if r["key"].endswith("_rate")]
+    assert {r["key"] for r in rates} == {"pull_sim_rate", "pull_sim_textile_rate", "pull_real_rate", "pull_real_textile_rate"}
+    for row in rates:
+        record = headline["sim"] if row["key"].startswith("pull_sim") else headline["real"][max(
             headline["real"], key=lambda k: headline["real"][k]["n_ec"])]
-        rate = glance.rate_from_json(record["rate"])
-        assert row["ours"] == (f"{rate.violations} of {rate.plans} plans ({glance.number('%', rate.violations / rate.plans)}) "
-                               f"on {rate.textiles} textiles; the worst textile holds {rate.worst_textile[1]}")
-        low, high = rate.cluster_low, rate.cluster_high  # the textile bootstrap's two one-sided 95 % bounds
+        by_textile = "_textile_" in row["key"]
+        rate = glance.rate_from_json(record["textile"]["rate"] if by_textile else record["rate"])
+        share = glance.number('%', rate.violations / rate.plans)
+        assert row["ours"] == (f"{rate.violations} of {rate.plans} test textiles ({share}), {rate.textiles} distinct; the "
+                               f"worst textile holds {rate.worst_textile[1] if rate.worst_textile else 0}" if by_textile else
+                               f"{rate.violations} of {rate.plans} plans ({share}) on {rate.textiles} textiles; the "
+                               f"worst textile holds {rate.worst_textile[1]}")
+        low, high = glance.textile_interval(rate)  # the textile bootstrap's two one-sided 95 % bounds
         assert row["interval"] == f"{glance.number('%', low)}–{glance.number('%', high)} (90 %)"
         assert row["because"] == w.rate_reason(rate) and len(row["because"].split()) <= 3
-        assert "a guarantee of plans" in row["claim"]
+        assert ("a guarantee of textiles" if by_textile else "a guarantee of plans") in row["claim"]
 
 
 def test_the_caveats_hold_at_most_five_lines_with_their_numbers_and_the_glossary_one():

@@ -186,7 +186,8 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
     assert (repo / "reports/index.html").read_text().count("data:image/png;base64,") == 13
     assert (repo / "reports/glance.md").read_text().startswith("**Run:** profile `tiny`")
     assert {row["key"] for row in json.loads((repo / "reports/glance.json").read_text())["rows"]} >= {
-        "table1_force", "fig6b_no_ec", "pull_sim_rate", "pull_sim_efficiency", "sim_to_real_mlp", "sim_to_real_ec_curve"}
+        "table1_force", "fig6b_no_ec", "pull_sim_rate", "pull_sim_textile_rate", "pull_sim_textile_efficiency",
+        "sim_to_real_mlp", "sim_to_real_ec_curve"}
     pull = json.loads((repo / "reports/pull.json").read_text())
     assert set(pull["sim"]) == {"baseline", "ec1"} and all(0 <= plans["uncalibrated"]["violation_rate"] <= 1
                                                            for plans in pull["sim"].values())

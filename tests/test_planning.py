@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from elastic_context import planning
+from elastic_context.errors import ConfigError
 
 ACTIONS = np.array([1.0, 2.0, 3.0, 4.0, 5.0])  # mm
 FORECAST = np.array([1.0, 2.0, 3.0, 4.0, 5.0])  # N
@@ -80,3 +81,31 @@ def test_the_range_guard_never_lets_a_plan_go_further_and_stops_it_at_its_reach(
     outcome = planning.judge(forecast, truth, actions, 3.0, reach=3)
     assert (outcome.stop, outcome.best, outcome.violation, outcome.efficiency) == (3, 3, False, 1.0)
     assert planning.judge(forecast, truth, actions, 3.0).violation
+
+
+def test_the_textile_margin_is_the_conformal_rank_over_one_score_a_textile():
+    # three calibration textiles, each the largest score of its pulls: 0.5, 1.0 and 2.0 N
+    pulls = {"a": [(FORECAST, TRUTH)],  # its one pull needs 3.5 − 3 = 0.5 at 3.5 N
+             "b": [(FORECAST - 0.5, TRUTH), (FORECAST, TRUTH - 3.0)],  # 3.5 − 2.5 = 1.0; and none needed (−inf)
+             "c": [(FORECAST - 1.5, TRUTH)]}  # 3.5 − 1.5 = 2.0
+    scores = [planning.textile_score(p, 3.5) for p in pulls.values()]
+    assert scores == [0.5, 1.0, 2.0]
+    # α = 0.25: rank ⌈4 · 0.75⌉ = 3, just above the largest; α = 0.5: rank 2, just above 1.0
+    assert planning.textile_margin(scores, 0.25) == pytest.approx(2.0) and planning.textile_margin(scores, 0.25) > 2.0
+    assert planning.textile_margin(scores[::-1], 0.5) == pytest.approx(1.0)
+    # the margin keeps the plans of a textile whose score lies below it under the limit, not those above
+    delta = planning.textile_margin(scores, 0.5)
+    assert not any(planning.judge(f, t, ACTIONS, 3.5, delta).violation for f, t in (*pulls["a"], pulls["b"][1]))
+    assert planning.judge(*pulls["c"][0], ACTIONS, 3.5, delta).violation
+    assert planning.smallest_level(3) == 0.25 and planning.textile_margin(scores, planning.smallest_level(3)) > 2.0
+    assert planning.textile_score([(FORECAST, TRUTH)], 10.0) == -math.inf
+
+
+def test_a_level_the_textiles_cannot_promise_is_a_clear_error_not_an_infinite_margin():
+    assert planning.textiles_needed(0.05) == 19 and planning.textiles_needed(1 / 13) == 12
+    assert planning.smallest_level(12) == pytest.approx(1 / 13) and planning.smallest_level(15) == pytest.approx(0.0625)
+    with pytest.raises(ConfigError, match=r"^α = 0\.05: 12 calibration textiles cannot promise it .* they promise 0\.0769 "
+                                          r"at best, and 19 textiles would promise 0\.05$"):
+        planning.textile_margin(np.arange(12.0), 0.05)
+    assert planning.textile_margin(np.arange(12.0), 1 / 13) == pytest.approx(11.0)  # the largest of the 12
+    assert planning.textile_margin(np.arange(19.0), 0.05) == pytest.approx(18.0)

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from elastic_context import planning
 from elastic_context.evaluation import pulling
 from elastic_context.reports import pulling as pull_report
 
@@ -151,3 +152,40 @@ def test_a_seeds_margin_does_not_move_with_its_own_test_textiles_data():
     # the other seeds calibrate on it (cross-conformal): their margins may move, and here they do
     assert again["alpha0.05"]["margins_n"][1] != results["alpha0.05"]["margins_n"][1]
     assert results["alpha0.05"]["calibration_pulls"] == 19 + 2
+
+
+def test_a_calibration_textile_keeps_the_pulls_a_test_textile_gets_its_first_trial_as_context():
+    named = [pull(0, name, 0.1) for name in ("a / t1 → t2", "a / t1 → t3", "a / t2 → t1", "a / t3 → t1", "b / u1 → u1",
+                                              "k20")]
+    kept = pulling.first_context(named)
+    assert {t: [p.textile for p in pulls] for t, pulls in kept.items()} == {
+        "a": ["a / t1 → t2", "a / t1 → t3"], "b": ["b / u1 → u1"], "k20": ["k20"]}
+
+
+def test_on_simulated_textiles_a_seeds_calibration_textiles_are_its_repetitions_other_test_textiles():
+    test = [pull(seed, f"k{seed}{i}", 0.1) for seed in range(4) for i in range(2)]  # 2 folds a repetition, 2 repetitions
+    by_seed = pulling.sim_textile_calibration(test, folds=2)
+    assert {s: sorted(t) for s, t in by_seed.items()} == {0: ["k10", "k11"], 1: ["k00", "k01"], 2: ["k30", "k31"],
+                                                          3: ["k20", "k21"]}
+    assert all(len(pulls) == 1 for textiles in by_seed.values() for pulls in textiles.values())
+
+
+def test_the_textile_plan_runs_at_the_smallest_level_its_textiles_promise_and_counts_textiles():
+    # 3 calibration textiles a seed; a pull short by s needs s − 0.5 at 3.5 N, so textile k (its pulls short by
+    # 0.5 + 0.1·k and 0.6 + 0.1·k) scores 0.1·k + 0.1: 0.2, 0.3 and 0.4
+    textiles = {f"c{k}": [pull(0, f"c{k} / x → y", 0.5 + 0.1 * k), pull(0, f"c{k} / x → z", 0.6 + 0.1 * k)]
+                for k in (1, 2, 3)}
+    test = [pull(0, "t0 / a", 0.2), pull(0, "t0 / b", 1.0), pull(1, "t1 / a", 0.0)]
+    results = pulling.evaluate_model(each_seed(calibration(19)), test, LIMITS, [0.05],
+                                     textile_calibration=dict.fromkeys(range(3), textiles))["3.5 N"]
+    plan = results[pulling.TEXTILE_MIN]
+    assert plan["alpha"] == 0.25 and plan["calibration_textiles"] == 3  # 5 % is out of reach of 3 textiles: 1/4
+    largest = max(planning.textile_score([(p.forecast, p.truth) for p in pulls], 3.5) for pulls in textiles.values())
+    assert largest == pytest.approx(0.4) and plan["margin_n"] == pytest.approx(0.4) and plan["margin_n"] > largest
+    # t0's second pull needs 0.5 (1.0 − 0.5): t0 is one violated textile for its two plans, t1 none
+    assert plan["violations"] == 1 and (plan["violated_textiles"], plan["textile_units"]) == (1, 2)
+    assert pulling.textile_units(plan["rows"]) == [("t0", True), ("t1", False)]
+    assert results["alpha0.05"]["calibration_textiles"] is None and "textile0.05" not in results
+    facts = pulling.textile_facts({"3.5 N": results}, [0.05], 0.9)
+    assert (facts.key, facts.level, facts.rate.violations, facts.rate.plans, facts.plans.plans) == (
+        pulling.TEXTILE_MIN, 0.25, 1, 2, 3)

@@ -81,6 +81,25 @@ def test_real_pulling_completes_at_two_jobs_with_the_rows_of_one(tiny_real, tmp_
     assert "## The stitch split" in (tmp_path / "two.md").read_text()
 
 
+def test_real_textile_calibration_judges_both_margins_on_the_same_plans_at_two_jobs(tiny_real, tmp_path):
+    out = tmp_path / "textile.md"
+    done = study("studies.real_textile_calibration", "--seeds", "0", "1", "2", "3", "--n-ec", "1", "--folds", "2",
+                 "--jobs", "2", "--params", str(tiny_real / "params.yaml"), "--dataset", str(tiny_real / "dataset.h5"),
+                 "--out", str(out))
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert len(read_rows(out.with_suffix(".jsonl"))) == 2 * 4  # models × seeds
+    verdicts = json.loads(done.stdout.strip().splitlines()[-1])
+    assert set(verdicts) == {"mlp/nec1", "ec_curve/nec1", "monotone cubic/nec1"}
+    # the tiny dataset's stitch runs calibrate on 4 textiles: the smallest level they promise is 1/5
+    assert all(v["level"] == pytest.approx(1 / 5) for v in verdicts.values())
+    text = out.read_text()
+    assert "| 1 | ec_curve | by textile | 20.0 % of textiles |" in text and "| 1 | ec_curve | by pull (today's) | 5.0 % of plans |" in text
+    for v in verdicts.values():
+        bound = v["textile_rate"] if v["textile_low"] is None else v["textile_low"]  # none or all violated: no spread
+        holds = bound <= v["level"] and v["textile_efficiency"] >= 0.6
+        assert v["holds"] == holds
+
+
 def test_real_calibration_folds_completes_at_two_jobs(tiny_real, tmp_path):
     out = tmp_path / "folds.md"
     done = study("studies.real_calibration_folds", "--folds", "2", "--contexts", "first", "--seeds", "0", "1", "--jobs", "2",

@@ -514,22 +514,48 @@ def test_real_plan_gives_each_recording_its_stop_strain_judged_by_the_recorded_f
             assert plan["judged_by_the_recorded_force"]["violation"] == plans[name].violation
         assert output["range_guard"].startswith("on" if guard else "off")
 
-    # by default the margin is calibrated on the model's own calibration pulls, at --alpha
-    assert cli_main([*command, "--alpha", "0.5"]) == 0
+    # --calibration pull: the margin is calibrated on the model's own calibration pulls, at --alpha
+    assert cli_main([*command, "--alpha", "0.5", "--calibration", "pull"]) == 0
     captured = capsys.readouterr()
     output = json.loads(captured.out)
     pulls = payload["calibration_pulls"]
     scores = [planning.margin_score(np.array(p["forecast_n"]), np.array(p["true_n"]), 1.5) for p in pulls]
     margin = planning.calibrated_margin(scores, 0.5)
     assert pulls and output["alpha"] == 0.5 and output["calibration_pulls"] == len(pulls)
-    assert output["margin_n"] == (None if math.isinf(margin) else margin)
+    assert output["margin_n"] == (None if math.isinf(margin) else margin) and output["guarantee"] == "of plans"
     assert "inner cross-validation (3 folds)" in output["margin_from"]
-    assert "real plan: margin δ = " in captured.err and "at α = 0.5, from split conformal over" in captured.err
+    assert "real plan: margin δ = " in captured.err and "at α = 0.5 of plans, from split conformal over" in captured.err
     assert {name: plan["stop_actions"] for name, plan in output["plans"].items()} == {
         name: outcome.stop for name, outcome in expected(margin, True).items()}
 
+    # by default by textile: one score a calibration textile (its first trial the context of each other),
+    # at the smallest level its textiles promise where --alpha is not given
+    first: dict[str, str] = {}
+    for p in pulls:
+        first.setdefault(p["textile"], p["trial"].split(" → ")[0])
+    textile_scores = [planning.textile_score([(np.array(p["forecast_n"]), np.array(p["true_n"])) for p in pulls
+                                              if p["textile"] == t and p["trial"].startswith(f"{c} → ")], 1.5)
+                      for t, c in first.items()]
+    assert len(textile_scores) == 4  # the tiny dataset's calibration textiles of this run
+    for extra, level in (([], 1 / 5), (["--alpha", "0.5"], 0.5)):
+        assert cli_main([*command, *extra]) == 0
+        captured = capsys.readouterr()
+        output = json.loads(captured.out)
+        by_textile = planning.textile_margin(textile_scores, level)
+        assert (output["guarantee"], output["calibration_textiles"]) == ("of textiles", 4)
+        assert output["alpha"] == pytest.approx(level) and output["margin_n"] == pytest.approx(by_textile)
+        assert f"at α = {level:.3g} of textiles, from split conformal over the 4 calibration textiles" in captured.err
+        assert {name: plan["stop_actions"] for name, plan in output["plans"].items()} == {
+            name: outcome.stop for name, outcome in expected(by_textile, True).items()}
+    # a level 4 textiles cannot promise: one line that says what they can, exit 2, no plans printed
+    assert cli_main([*command, "--alpha", "0.05"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and len(captured.err.splitlines()) == 1
+    assert "4 calibration textiles cannot promise it" in captured.err and "0.2 at best" in captured.err
+    assert "19 textiles would promise 0.05" in captured.err
+
     # by default a table: the margin, then one row per recording and trial with its stop
-    assert cli_main([*command[:-1], "--alpha", "0.5"]) == 0
+    assert cli_main([*command[:-1], "--alpha", "0.5", "--calibration", "pull"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("model stitch/ec_curve n_EC=1 seed 0: force limit 1.5 N, margin δ = ")
     rows = [re.split(r"  +", line) for line in lines[4:]]

@@ -18,6 +18,12 @@ and the true force f_i at each.
   exchangeable with them, a margin above the ⌈(n + 1)(1 − α)⌉-th smallest score is violated with
   probability at most α. Where that rank exceeds n, n pulls cannot certify α and δ is infinite
   (the plan never pulls). δ is never below 0: a negative margin would plan past the forecast.
+- `textile_margin`: the same quantile over calibration *textiles*, the unit a robot meets. A
+  textile's score (`textile_score`) is the largest of its pulls' scores: a margin above it keeps
+  every one of its plans under the limit. For m textile scores and a new textile exchangeable with
+  them, a margin above the ⌈(m + 1)(1 − α)⌉-th smallest leaves the new textile *violated* (any of its
+  plans over the limit) with probability at most α. m textiles promise no level below 1/(m + 1)
+  (`smallest_level`); a level they cannot promise is an error that says so, never an infinite margin.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from elastic_context.errors import ConfigError
 
 
 def planned_stop(forecast, limit: float, margin: float = 0.0, reach: int | None = None) -> int:
@@ -57,7 +65,48 @@ def calibrated_margin(scores, alpha: float) -> float:
     rank = math.ceil((scores.size + 1) * (1 - alpha))
     if rank > scores.size:
         return math.inf
-    return max(0.0, float(np.nextafter(scores[rank - 1], math.inf)))
+    return _above(scores, rank)
+
+
+def _above(sorted_scores: np.ndarray, rank: int) -> float:
+    return max(0.0, float(np.nextafter(sorted_scores[rank - 1], math.inf)))
+
+
+def conformal_rank(n: int, alpha: float) -> int:
+    """The rank of the split-conformal quantile over n textile scores at level α: ⌈(n + 1)(1 − α)⌉,
+    computed so that the level 1/(n + 1) itself lands on n (in floating point it can land above)."""
+    return math.ceil(round((n + 1) * (1 - alpha), 9))
+
+
+def smallest_level(textiles: int) -> float:
+    """The smallest violation level m calibration textiles can promise: 1/(m + 1)."""
+    return 1.0 / (textiles + 1)
+
+
+def textiles_needed(alpha: float) -> int:
+    """The fewest calibration textiles that can promise level α: the smallest m with
+    ⌈(m + 1)(1 − α)⌉ ≤ m."""
+    return next(m for m in range(1, 100_000) if conformal_rank(m, alpha) <= m)
+
+
+def textile_score(pulls, limit: float) -> float:
+    """One calibration textile's score at `limit`: the margin every one of its pulls ((forecast,
+    truth) pairs) needs, the largest of their scores (−inf: none needs one)."""
+    return max((margin_score(forecast, truth, limit) for forecast, truth in pulls), default=-math.inf)
+
+
+def textile_margin(scores, alpha: float) -> float:
+    """δ that keeps a new textile's plans under the limit with probability ≥ 1 − α, from one score per
+    calibration textile (module docstring); a ConfigError that names the level, the textiles and
+    what they can promise where the level is out of their reach."""
+    scores = np.sort(np.asarray(scores, dtype=float))
+    m = scores.size
+    rank = conformal_rank(m, alpha)
+    if rank > m:
+        raise ConfigError(f"α = {alpha:.3g}: {m} calibration textiles cannot promise it (a split-conformal bound needs "
+                          f"⌈(m + 1)(1 − α)⌉ ≤ m); they promise {smallest_level(m):.3g} at best, and "
+                          f"{textiles_needed(alpha)} textiles would promise {alpha:.3g}")
+    return _above(scores, rank)
 
 
 @dataclass(frozen=True)

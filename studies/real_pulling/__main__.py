@@ -20,8 +20,6 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 HERE = Path(__file__).resolve().parent  # this study's folder: its records
 ROOT = HERE.parents[1]
 
@@ -36,36 +34,6 @@ from studies.tasks import main_guard, run_tasks
 def train_all(tasks: list[dict], out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
     """Each task's row (`work.run`), trained where `out` (JSONL) does not hold it yet, `jobs` at a time."""
     return run_tasks(tasks, work.run, out, jobs, work.key, work.init, (dataset, params))
-
-
-def _pulls(rows: list[dict], seed: int) -> list[pulling.Pull]:
-    return [pulling.Pull(seed, r["textile"], np.asarray(r["actions"]), np.asarray(r["forecast"]), np.asarray(r["truth"]),
-                         r["reach"]) for r in rows]
-
-
-def split_results(rows: list[dict], split: str, n_ecs, params, textiles, sigma_max: float) -> dict:
-    """{model: {n_ec: evaluate_model(...)}} of one split, the pull stage's way."""
-    alphas = list(params.pull.alphas)
-    mine = [r for r in rows if r["split"] == split]
-    train_ids = {r["seed"]: r["train_textiles"] for r in mine}
-    limits = pulling.real_limits(textiles, train_ids, params.pull.limit_percentiles)
-    results: dict[str, dict[int, dict]] = {}
-    for model in params.train_real.models:
-        for n_ec in n_ecs:
-            runs = [r for r in mine if r["model"] == model and r["n_ec"] == n_ec]
-            test = [p for r in runs for p in _pulls(r["test"], r["seed"])]
-            calibration = {r["seed"]: _pulls(r["calibration"], r["seed"]) for r in runs}
-            results.setdefault(model, {})[n_ec] = pulling.evaluate_model(calibration, test, limits, alphas, guard=True)
-    for n_ec in n_ecs:
-        cubic = pulling.cubic_predictor(n_ec, sigma_max)
-        test_ids = {r["seed"]: r["test_textiles"] for r in mine if r["n_ec"] == n_ec}
-        test = [p for seed, ids in test_ids.items() for p in pulling.real_pulls(cubic, textiles, ids, seed)]
-        contexts = {r["contexts"] for r in mine}.pop()
-        calibration = {seed: pulling.reference_calibration(cubic, textiles, train_ids[seed], seed, contexts)
-                       for seed in test_ids}
-        results.setdefault(pulling.CUBIC, {})[n_ec] = pulling.evaluate_model(calibration, test, limits, alphas,
-                                                                             guard=True)
-    return results
 
 
 def guard_table(results: dict, n_ecs, alphas) -> list[str]:
@@ -127,7 +95,7 @@ def main() -> int:
              "range guard's rule was fixed before any plan was scored.", ""]
     declared = {}
     for split in args.splits:
-        results = split_results(rows, split, args.n_ec, params, textiles, sigma_max)
+        results = work.split_results(rows, split, args.n_ec, params, textiles, sigma_max)
         section = pull_report.real_markdown(results, args.n_ec, pull.alphas, pull.real_target_violation_rate,
                                         pull.real_target_efficiency,
                                         f"the run's calibration pulls (an inner cross-validation over its training "

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.evaluation import pulling
@@ -39,3 +41,37 @@ def run(task: dict) -> dict:
 
 def key(task: dict) -> str:
     return json.dumps({k: task[k] for k in ("split", "model", "n_ec", "seed", "folds", "contexts")}, sort_keys=True)
+
+
+def pulls_of(rows: list[dict], seed: int) -> list[pulling.Pull]:
+    return [pulling.Pull(seed, r["textile"], np.asarray(r["actions"]), np.asarray(r["forecast"]), np.asarray(r["truth"]),
+                         r["reach"]) for r in rows]
+
+
+def split_results(rows: list[dict], split: str, n_ecs, params, textiles, sigma_max: float) -> dict:
+    """{model: {n_ec: evaluate_model(...)}} of one split, the pull stage's way: pull-level and
+    textile-level margins, each with and without the range guard."""
+    alphas = list(params.pull.alphas)
+    mine = [r for r in rows if r["split"] == split]
+    train_ids = {r["seed"]: r["train_textiles"] for r in mine}
+    limits = pulling.real_limits(textiles, train_ids, params.pull.limit_percentiles)
+    results: dict[str, dict[int, dict]] = {}
+    for model in params.train_real.models:
+        for n_ec in n_ecs:
+            runs = [r for r in mine if r["model"] == model and r["n_ec"] == n_ec]
+            test = [p for r in runs for p in pulls_of(r["test"], r["seed"])]
+            calibration = {r["seed"]: pulls_of(r["calibration"], r["seed"]) for r in runs}
+            results.setdefault(model, {})[n_ec] = pulling.evaluate_model(
+                calibration, test, limits, alphas, guard=True,
+                textile_calibration={seed: pulling.first_context(pulls) for seed, pulls in calibration.items()})
+    for n_ec in n_ecs:
+        cubic = pulling.cubic_predictor(n_ec, sigma_max)
+        test_ids = {r["seed"]: r["test_textiles"] for r in mine if r["n_ec"] == n_ec}
+        test = [p for seed, ids in test_ids.items() for p in pulling.real_pulls(cubic, textiles, ids, seed)]
+        contexts = {r["contexts"] for r in mine}.pop()
+        calibration = {seed: pulling.reference_calibration(cubic, textiles, train_ids[seed], seed, contexts)
+                       for seed in test_ids}
+        results.setdefault(pulling.CUBIC, {})[n_ec] = pulling.evaluate_model(
+            calibration, test, limits, alphas, guard=True,
+            textile_calibration={seed: pulling.first_context(pulls) for seed, pulls in calibration.items()})
+    return results

@@ -90,13 +90,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from elastic_context.evaluation.saved_models import plan_real, real_margin
     from elastic_context.training.real import load_model
 
-    if not 0 < args.alpha < 1:
+    if args.alpha is not None and not 0 < args.alpha < 1:
         raise ConfigError(f"--alpha: {args.alpha!r} is not allowed; allowed: a rate strictly between 0 and 1")
     path = Path(args.models) / args.split / args.model / str(args.n_ec) / f"{args.seed}.pt"
     if not path.is_file():
         raise DataError(f"{path}: no such model (--models DIR holds <split>/<model>/<n_ec>/<seed>.pt)")
     forecaster, payload = load_model(path)
-    margin, source = real_margin(payload, path, args.force_limit, args.alpha, args.margin)
+    margin, source = real_margin(payload, path, args.force_limit, args.alpha, args.margin, args.calibration)
     args.dir = args.data_dir
     result, _cfg, settings = _recordings(args)
     plans = plan_real(forecaster, result.textiles, args.force_limit, margin, not args.no_range_guard)
@@ -108,8 +108,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     print(json.dumps(output, indent=2) if args.json else plan_table(output))
     margin_text = ("∞ (the calibration pulls cannot certify α: the plans never pull)" if np.isinf(margin)
                    else f"{margin:.3f} N")
-    print(f"real plan: margin δ = {margin_text}" + (f" at α = {args.alpha:g}" if source["alpha"] else "")
-          + f", from {source['margin_from']}; range guard {guard}", file=sys.stderr)
+    promise = "" if source["alpha"] is None else f" at α = {source['alpha']:.3g} {source['guarantee']}"
+    print(f"real plan: margin δ = {margin_text}{promise}, from {source['margin_from']}; range guard {guard}",
+          file=sys.stderr)
     print(settings, file=sys.stderr)
     return 0
 
@@ -118,7 +119,12 @@ def _add_plan(real_commands) -> argparse.ArgumentParser:
     plan = real_commands.add_parser(
         "plan", help="how far to stretch each recording in DIR so that one trained model's forecast force stays under "
                      "a limit (its context trial forecasting each other trial), judged by the recorded force")
-    add_plan_options(plan, "data/models/real", "<split>/<model>/<n_ec>/<seed>.pt", 0.05)
+    add_plan_options(plan, "data/models/real", "<split>/<model>/<n_ec>/<seed>.pt",
+                     "0.05 by pull; by textile, the smallest level the model's calibration textiles promise")
+    plan.add_argument("--calibration", choices=("textile", "pull"), default="textile",
+                      help="textile (default): the margin promises that a new textile's plans exceed the limit with "
+                           "probability at most α, one score a calibration textile; pull: a promise over plans, the "
+                           "calibration pulls ranked as if independent (docs/pulling.md)")
     plan.add_argument("--data-dir", required=True, help="directory of *.h5 recordings")
     plan.add_argument("--model", default="ec_curve", help="model (default ec_curve)")
     plan.add_argument("--n-ec", type=int, default=5, help="n_EC of the model (default 5)")

@@ -15,6 +15,15 @@ textiles. That is the dependence of cross-conformal prediction and CV+ (Vovk 201
 2021), whose guarantee is a violation rate of at most 2α rather than α; the report tests the
 measured rate against the bar.
 
+Two guarantees, on the same test plans. *Of plans* (the pull-level margin, `alpha<α>`): the
+conformal rank is taken over calibration pulls as if a textile's pulls were independent. *Of
+textiles* (`textile<α>`, `textile_min`): one score per calibration textile, over the pulls a test
+textile gets (its first trial as the context of each other: `first_context`), and the conformal
+rank over textiles (planning.textile_margin), so that a new textile is *violated*, any of its
+plans at a limit over it, with probability at most α. m calibration textiles promise no level
+below 1/(m + 1): where every α asked for is out of reach, the plan runs at that smallest level
+(`textile_min`) and says so.
+
 Every verdict is a test on the distinct test textiles (elastic_context/verdicts.py): a violation
 rate exceeds its bar only when the exact binomial test and a bootstrap over textiles both say so;
 a median efficiency carries an interval that resamples textiles; one model reaches further than
@@ -44,10 +53,53 @@ class Pull:
 
 
 GUARDED = "_guarded"  # the suffix of a plan's key with the range guard
+TEXTILE_MIN = "textile_min"  # the textile-level plan at the smallest level its calibration textiles promise
 
 
 def alpha_key(alpha: float) -> str:
     return f"alpha{alpha:g}"
+
+
+def textile_key(alpha: float) -> str:
+    return f"textile{alpha:g}"
+
+
+def is_textile_plan(key: str) -> bool:
+    return key.startswith("textile")
+
+
+def first_context(pulls: list[Pull]) -> dict[str, list[Pull]]:
+    """{calibration textile: its pulls as a test textile gets them}: a real pull is named "<textile> /
+    <context> → <target>", and a textile keeps those whose context is its first pull's (its first
+    trial: `real_samples.calibration_pairs` lists that trial's pairs first), one a target trial as
+    `real_pulls` makes of a test textile; a simulated pull (one a run and textile) is kept as it is."""
+    grouped: dict[str, list[tuple[str, Pull]]] = {}
+    for pull in pulls:
+        textile, _, trials = pull.textile.partition(" / ")
+        grouped.setdefault(textile, []).append((trials.split(" → ")[0], pull))
+    return {textile: [pull for context, pull in items if context == items[0][0]] for textile, items in grouped.items()}
+
+
+def sim_textile_calibration(test: list[Pull], folds: int) -> dict[int, dict[str, list[Pull]]]:
+    """Per seed s, its calibration textiles on the simulated side: the other seeds of its fold
+    repetition (s // folds) test every other textile once, and that out-of-fold test pull, the one a
+    test textile gets, is the textile's (cross-conformal, as the pull-level margin's)."""
+    out: dict[int, dict[str, list[Pull]]] = {}
+    for seed in sorted({p.seed for p in test}):
+        own = {p.textile for p in test if p.seed == seed}
+        out[seed] = {p.textile: [p] for p in test
+                     if p.seed // folds == seed // folds and p.seed != seed and p.textile not in own}
+    return out
+
+
+def textile_units(rows: list[dict]) -> list[tuple[str, bool]]:
+    """(textile, violated) per seed, limit and test textile: the unit of the textile guarantee, violated
+    when any of the textile's plans there exceeds the limit."""
+    units: dict[tuple, bool] = {}
+    for row in rows:
+        key = (row["seed"], row["limit_n"], textile_of(row))
+        units[key] = units.get(key, False) or bool(row["violation"])
+    return [(textile, violated) for (_seed, _limit, textile), violated in units.items()]
 
 
 def plan_rows(test: list[Pull], limit_of, margin_of, guard: bool = False) -> list[dict]:
@@ -68,26 +120,44 @@ def plan_rows(test: list[Pull], limit_of, margin_of, guard: bool = False) -> lis
 
 def summarise(rows: list[dict]) -> dict:
     violations = sum(row["violation"] for row in rows)
+    units = textile_units(rows)
     return {"pairs": len(rows), "violations": violations, "violation_rate": violations / len(rows),
-            "median_efficiency": float(np.median([row["efficiency"] for row in rows]))}
+            "median_efficiency": float(np.median([row["efficiency"] for row in rows])),
+            "textile_units": len(units), "violated_textiles": sum(violated for _t, violated in units)}
+
+
+def textile_levels(textile_calibration: dict[int, dict[str, list[Pull]]], seeds, alphas) -> tuple[dict, int]:
+    """({plan key: level} of the textile guarantee, the fewest calibration textiles of a seed): each α
+    the fewest promise, and `textile_min` at 1/(m + 1) where the smallest α asked for is out of reach."""
+    m = min(len(textile_calibration.get(seed, {})) for seed in seeds)
+    if not m:
+        return {}, 0
+    levels = {textile_key(alpha): alpha for alpha in alphas if planning.textiles_needed(alpha) <= m}
+    if min(alphas) < planning.smallest_level(m):
+        levels[TEXTILE_MIN] = planning.smallest_level(m)
+    return levels, m
 
 
 def evaluate_model(calibration: dict[int, list[Pull]], test: list[Pull], limits: dict[str, dict[int, float]],
-                   alphas: list[float], guard: bool = False) -> dict:
-    """{limit name: {"uncalibrated" | alpha key | "alpha_min": {margins_n, margin_n, rows, summary…}}} for
-    one model; `calibration` holds each seed's calibration pulls (none: uncalibrated plans only).
-    `guard` adds each plan with the range guard as `<key>_guarded`.
+                   alphas: list[float], guard: bool = False,
+                   textile_calibration: dict[int, dict[str, list[Pull]]] | None = None) -> dict:
+    """{limit name: {"uncalibrated" | alpha key | "alpha_min" | textile key: {margins_n, margin_n, rows,
+    summary…}}} for one model; `calibration` holds each seed's calibration pulls (none: uncalibrated
+    plans only), `textile_calibration` each seed's calibration textiles ({textile: its pulls}; none:
+    no textile-level plans). `guard` adds each plan with the range guard as `<key>_guarded`.
 
-    Seed s's margin is split conformal over its calibration pulls' scores at seed s's limit
+    Seed s's pull-level margin is split conformal over its calibration pulls' scores at seed s's limit
     (`margins_n`, per seed; `margin_n`, their median, is what the tables show). `alpha_min` is the
     smallest rate the calibration pulls certify, 1 / (n + 1) with n the fewest pulls of a seed,
     where that is above the smallest α asked for (n pulls certify no α below it: their margin is
-    infinite)."""
+    infinite). Its textile-level margin is the conformal quantile over its calibration textiles'
+    scores (module docstring), at the levels `textile_levels` gives."""
     seeds = sorted({pull.seed for pull in test})
     n = min((len(calibration.get(seed, [])) for seed in seeds), default=0) if calibration else 0
     levels = {alpha_key(alpha): alpha for alpha in alphas} if calibration else {}
     if levels and n and 1 / (n + 1) > min(alphas):
         levels["alpha_min"] = 1 / (n + 1)
+    by_textile, m = textile_levels(textile_calibration, seeds, alphas) if textile_calibration and alphas else ({}, 0)
     out = {}
     for name, by_seed in limits.items():
         scores = {seed: [planning.margin_score(p.forecast, p.truth, by_seed[seed]) for p in calibration.get(seed, [])]
@@ -95,14 +165,19 @@ def evaluate_model(calibration: dict[int, list[Pull]], test: list[Pull], limits:
         plans = {"uncalibrated": (dict.fromkeys(seeds, 0.0), None)} | {
             key: ({seed: planning.calibrated_margin(scores[seed], alpha) for seed in seeds}, alpha)
             for key, alpha in levels.items()}
+        if by_textile:
+            textile_scores = {seed: [planning.textile_score([(p.forecast, p.truth) for p in pulls], by_seed[seed])
+                                     for pulls in textile_calibration[seed].values()] for seed in seeds}
+            plans |= {key: ({seed: planning.textile_margin(textile_scores[seed], level) for seed in seeds}, level)
+                      for key, level in by_textile.items()}
         out[name] = {}
         for guarded in (False, True) if guard else (False,):
             for key, (margins, alpha) in plans.items():
                 rows = plan_rows(test, by_seed.__getitem__, margins.__getitem__, guarded)
                 out[name][key + GUARDED * guarded] = {
                     "alpha": alpha, "guarded": guarded, "margin_n": float(np.median(list(margins.values()))),
-                    "margins_n": margins, "calibration_pulls": n, **summarise(rows),
-                    "stopped_at_edge": sum(row["edge"] for row in rows), "rows": rows}
+                    "margins_n": margins, "calibration_pulls": n, "calibration_textiles": m if is_textile_plan(key) else None,
+                    **summarise(rows), "stopped_at_edge": sum(row["edge"] for row in rows), "rows": rows}
     return out
 
 
@@ -123,7 +198,13 @@ def efficiency_verdict(a_rows: list[dict], b_rows: list[dict], alpha: float) -> 
 
 
 def rate_verdict(rows: list[dict], target: float, alpha: float) -> verdicts.RateVerdict:
+    """The plans' violation rate against `target`, plans as its trials (clustered by textile)."""
     return verdicts.violation_rate([(textile_of(row), row["violation"]) for row in rows], target, alpha)
+
+
+def textile_rate_verdict(rows: list[dict], target: float, alpha: float) -> verdicts.RateVerdict:
+    """The share of violated test textiles (per seed and limit: `textile_units`) against `target`."""
+    return verdicts.violation_rate(textile_units(rows), target, alpha)
 
 
 def efficiency_bar(rows: list[dict], bar: float) -> verdicts.EfficiencyVerdict:
@@ -141,7 +222,8 @@ def declared(results: dict[str, dict]) -> dict:
             summary = summarise(rows)
             out[model][key] = {"violation_rate": summary["violation_rate"], "efficiency": summary["median_efficiency"],
                                "violations": summary["violations"], "plans": summary["pairs"],
-                               "textiles": len({textile_of(row) for row in rows})}
+                               "textiles": len({textile_of(row) for row in rows}),
+                               "violated_textiles": summary["violated_textiles"], "textile_units": summary["textile_units"]}
     return out
 
 
@@ -265,6 +347,41 @@ def headline(results: dict[str, dict], a: str, b: str, alphas, bar_rate: float, 
     wider = sum(results[b][name][key]["margin_n"] > results[a][name][key]["margin_n"] for name in limits)
     return Headline(key, rate_verdict(rows, bar_rate, alpha), efficiency_bar(rows, bar_efficiency), wider,
                     efficiency_verdict(rows, all_rows(results[b], key), alpha))
+
+
+@dataclass(frozen=True)
+class TextileFacts:
+    """One model's textile-level plan at its headline: the level it promises, on how many calibration
+    textiles, the share of violated test textiles against that level, the plans' own violation rate
+    against it, and the median efficiency against the bar."""
+
+    key: str
+    level: float
+    calibration_textiles: int
+    rate: verdicts.RateVerdict  # violated (seed, limit, test textile) units against the level
+    plans: verdicts.RateVerdict  # the same plans counted as plans
+    efficiency: verdicts.EfficiencyVerdict
+
+
+def textile_headline_key(plans_of_a_limit: dict, alphas, guarded: bool = False) -> str | None:
+    """The textile-level plan a table leads with: the smallest α asked for where its calibration
+    textiles promise it, else the smallest level they promise; None where there is none."""
+    suffix = GUARDED * guarded
+    for key in (textile_key(min(alphas)) + suffix, TEXTILE_MIN + suffix):
+        if key in plans_of_a_limit:
+            return key
+    return None
+
+
+def textile_facts(by_limit: dict, alphas, bar_efficiency: float, alpha: float = 0.05,
+                  guarded: bool = False) -> TextileFacts | None:
+    key = textile_headline_key(next(iter(by_limit.values())), alphas, guarded)
+    if key is None:
+        return None
+    first = next(iter(by_limit.values()))[key]
+    rows = all_rows(by_limit, key)
+    return TextileFacts(key, first["alpha"], first["calibration_textiles"], textile_rate_verdict(rows, first["alpha"], alpha),
+                        rate_verdict(rows, first["alpha"], alpha), efficiency_bar(rows, bar_efficiency))
 
 
 LEARNED = "ec_curve"  # the model the real section's comparisons and sentences are about

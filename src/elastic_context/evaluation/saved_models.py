@@ -11,8 +11,8 @@ import numpy as np
 
 from elastic_context import planning
 from elastic_context.data import real_samples as rs
-from elastic_context.errors import DataError
-from elastic_context.evaluation.pulling import forecaster_range, reach_of
+from elastic_context.errors import ConfigError, DataError
+from elastic_context.evaluation.pulling import first_context, forecaster_range, reach_of, stored_calibration
 
 MOST = 0.5  # "most of a recording": the share of its frames beyond a model's training range that warns
 
@@ -163,22 +163,36 @@ def sim_calibration_margin(path: Path, variant: str, seed: int, limit: float, al
     return planning.calibrated_margin(scores, alpha), len(pulls)
 
 
-def real_margin(payload: dict, path: Path, force_limit: float, alpha: float, margin: float | None
-                ) -> tuple[float, dict]:
+def real_margin(payload: dict, path: Path, force_limit: float, alpha: float | None, margin: float | None,
+                calibration: str = "pull") -> tuple[float, dict]:
     """(δ, where it came from) for a real plan: `margin` as given, else split conformal at `alpha` and
-    the limit over the calibration pulls the model file holds."""
+    the limit over the calibration the model file holds: its pulls (`calibration="pull"`, α 0.05 where
+    None), or one score a calibration textile over the pulls a test textile gets (`"textile"`, α the
+    smallest level those textiles promise where None; a level they cannot promise is a ConfigError)."""
     if margin is not None:
-        return margin, {"alpha": None, "margin_from": "--margin"}
+        return margin, {"alpha": None, "guarantee": None, "margin_from": "--margin"}
     pulls = payload["calibration_pulls"]
     if not pulls:
         raise DataError(f"{path}: holds no calibration pulls (train_real.calibrated_splits and calibrated_n_ec list "
                         "the calibrated runs); add this run to them, or plan with --margin")
-    scores = [planning.margin_score(np.asarray(p["forecast_n"]), np.asarray(p["true_n"]), force_limit) for p in pulls]
     textiles = len({p["textile"] for p in pulls})
-    return planning.calibrated_margin(scores, alpha), {
-        "alpha": alpha, "calibration_pulls": len(pulls),
-        "margin_from": f"split conformal over {len(pulls)} calibration pulls of {path}: an inner cross-validation "
-                       f"({payload['calibration_folds']} folds) over its {textiles} training textiles"}
+    inner = f"an inner cross-validation ({payload['calibration_folds']} folds) over its {textiles} training textiles"
+    if calibration == "textile":
+        by_textile = first_context(stored_calibration(payload, 0))
+        level = planning.smallest_level(len(by_textile)) if alpha is None else alpha
+        scores = [planning.textile_score([(p.forecast, p.truth) for p in group], force_limit) for group in by_textile.values()]
+        try:
+            delta = planning.textile_margin(scores, level)
+        except ConfigError as error:
+            raise ConfigError(f"--alpha: {error}; omit --alpha for the smallest, or plan with --calibration pull") from None
+        return delta, {"alpha": level, "guarantee": "of textiles", "calibration_textiles": len(by_textile),
+                       "margin_from": f"split conformal over the {len(by_textile)} calibration textiles of {path} (one "
+                                      f"score a textile, its first trial as context): {inner}"}
+    level = 0.05 if alpha is None else alpha
+    scores = [planning.margin_score(np.asarray(p["forecast_n"]), np.asarray(p["true_n"]), force_limit) for p in pulls]
+    return planning.calibrated_margin(scores, level), {
+        "alpha": level, "guarantee": "of plans", "calibration_pulls": len(pulls),
+        "margin_from": f"split conformal over {len(pulls)} calibration pulls of {path}: {inner}"}
 
 
 def plan_real(forecaster, textiles, force_limit: float, margin: float, guard: bool) -> dict[str, dict]:

@@ -195,8 +195,8 @@ def _pull_rows(key: str, where: str, record: dict, path: list) -> list[Row]:
     target, bar = f"{100 * rate.target:g} %", f"{100 * efficiency.bar:g} %"
     worst = rate.worst_textile[1] if rate.worst_textile else 0
     return [
-        Row(f"{key}_rate", BEYOND, f"{where}: the share of plans whose force exceeds its limit (a guarantee of plans), "
-            f"against at most {target}", "—",
+        Row(f"{key}_rate", BEYOND, f"{where}, margin calibrated by pull (today's): the share of plans whose force "
+            f"exceeds its limit (a guarantee of plans), against at most {target}", "—",
             f"{rate.violations} of {rate.plans} plans ({number('%', rate.violations / rate.plans)}) on {rate.textiles} "
             f"textiles; the worst textile holds {worst}",
             f"{number('%', low)}–{number('%', high)} (90 %)", rate.textiles, words.rate_phrase(rate), "pull.md",
@@ -217,17 +217,60 @@ def _pull_rows(key: str, where: str, record: dict, path: list) -> list[Row]:
     ]
 
 
+def _textile_pull_rows(key: str, where: str, record: dict, path: list) -> list[Row]:
+    """The textile-level plan: the share of violated test textiles against the level its calibration
+    textiles promise (a guarantee of textiles), and its median efficiency beside the pull-level plan's."""
+    textile = record["textile"]
+    rate, efficiency = rate_from_json(textile["rate"]), efficiency_from_json(textile["efficiency"])
+    today = efficiency_from_json(record["efficiency"])
+    file, here = "reports/pull_headline.json", [*path, "textile"]
+    low, high = textile_interval(rate)
+    level = f"{100 * rate.target:.3g} %"
+    worst = rate.worst_textile[1] if rate.worst_textile else 0
+    bar = f"{100 * efficiency.bar:g} %"
+    return [
+        Row(f"{key}_textile_rate", BEYOND, f"{where}, margin calibrated by textile: the share of test textiles (seed × "
+            f"limit) with a plan over the limit (a guarantee of textiles), against at most {level}, the smallest level "
+            f"{textile['calibration_textiles']} calibration textiles promise" if textile["plan"].startswith("textile_min")
+            else f"{where}, margin calibrated by textile: the share of test textiles with a plan over the limit (a "
+            f"guarantee of textiles), against at most {level}", "—",
+            f"{rate.violations} of {rate.plans} test textiles ({number('%', rate.violations / rate.plans)}), "
+            f"{rate.textiles} distinct; the worst textile holds {worst}", f"{number('%', low)}–{number('%', high)} (90 %)", rate.textiles,
+            words.rate_phrase(rate), "pull.md",
+            [_source(file, [*here, "rate", "violations"], "d"), _source(file, [*here, "rate", "plans"], "d"),
+             _source(file, [*here, "rate", "textiles"], "d"),
+             *([_source(file, [*here, "rate", "worst_textile", 1], "d")] if rate.worst_textile else []),
+             *([_source(file, [*here, "rate", bound], "%") for bound in ("cluster_low", "cluster_high")]
+               if rate.cluster_low is not None else [])],
+            level, because=words.rate_reason(rate), phrases=[f"that share {words.rate_clause(rate)}"]),
+        Row(f"{key}_textile_efficiency", BEYOND, f"{where}, margin calibrated by textile: the median efficiency against "
+            f"its {bar} bar (beside the pull-level margin's)", "—",
+            f"{number('%', efficiency.median)} (pull-level: {number('%', today.median)})",
+            f"{number('%', efficiency.interval[0])}–{number('%', efficiency.interval[1])} (95 %)", efficiency.textiles,
+            f"{words.efficiency_word(efficiency)} {bar}", "pull.md",
+            [_source(file, [*here, "efficiency", "median"], "%"), _source(file, [*path, "efficiency", "median"], "%"),
+             *(_source(file, [*here, "efficiency", "interval", i], "%") for i in range(2)),
+             _source(file, [*here, "efficiency", "textiles"], "d")], bar,
+            phrases=[f"it {words.efficiency_phrase(efficiency)}"]),
+    ]
+
+
 def pull_rows(headline: dict) -> list[Row]:
     """Force-limited pulling: ec1's calibrated plans on simulated textiles, and ec_curve's at the
     largest n_EC the pull stage shows on real ones (its range guard on), from reports/pull_headline.json."""
     rows = []
     if "sim" in headline:
-        rows += _pull_rows("pull_sim", "Simulated pulling, ec1's calibrated plans", headline["sim"], ["sim"])
+        where = "Simulated pulling, ec1's calibrated plans"
+        if "textile" in headline["sim"]:
+            rows += _textile_pull_rows("pull_sim", where, headline["sim"], ["sim"])
+        rows += _pull_rows("pull_sim", where, headline["sim"], ["sim"])[:1 if "textile" in headline["sim"] else 2]
     if headline.get("real"):
         key = max(headline["real"], key=lambda name: headline["real"][name]["n_ec"])
         record = headline["real"][key]
-        rows += _pull_rows("pull_real", f"Real pulling, the EC-curve model's calibrated plans (n_EC = {record['n_ec']}, "
-                           "range guard)", record, ["real", key])
+        where = f"Real pulling, the EC-curve model's calibrated plans (n_EC = {record['n_ec']}, range guard)"
+        if "textile" in record:
+            rows += _textile_pull_rows("pull_real", where, record, ["real", key])
+        rows += _pull_rows("pull_real", where, record, ["real", key])[:1 if "textile" in record else 2]
     return rows
 
 
@@ -426,10 +469,18 @@ def answers(rows: list[Row], real_summaries: dict[str, dict], transfer: list[str
         out.append("- **Does a larger EC help on real textiles (Fig. 6b)?** " + " ".join(sentences))
     sentences = []
     for setting, label in (("pull_sim", "On simulated textiles"), ("pull_real", "On real textiles")):
+        if f"{setting}_textile_rate" in by_key:
+            textile, efficiency = by_key[f"{setting}_textile_rate"], by_key[f"{setting}_textile_efficiency"]
+            sentences.append(f"{label}, with the margin calibrated by textile, {textile.ours.split(' (')[0]} (seed × "
+                             f"limit) have a plan over the limit: {textile.word} of textiles "
+                             f"({textile.because}); their median efficiency, {efficiency.ours}, {efficiency.word}.")
         if f"{setting}_rate" in by_key:
-            rate, efficiency = by_key[f"{setting}_rate"], by_key[f"{setting}_efficiency"]
-            sentences += [f"{label} the force exceeds its limit in {rate.ours}: {rate.word} of plans ({rate.because}). "
-                          f"Their median efficiency, {efficiency.ours}, {efficiency.word}."]
+            rate = by_key[f"{setting}_rate"]
+            sentences.append(f"{'Calibrated by pull' if f'{setting}_textile_rate' in by_key else label}, the force "
+                             f"exceeds its limit in {rate.ours.split(' on ')[0]}: {rate.word} of plans ({rate.because}).")
+        if f"{setting}_efficiency" in by_key:
+            efficiency = by_key[f"{setting}_efficiency"]
+            sentences.append(f"Their median efficiency, {efficiency.ours}, {efficiency.word}.")
     if sentences:
         out.append("- **Can a robot pull safely on those forecasts?** " + " ".join(sentences))
     if transfer:

@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import math
 
-from elastic_context import verdicts
+import numpy as np
+
+from elastic_context import planning, verdicts
 from elastic_context.reports import words
-from elastic_context.evaluation.pulling import (GUARDED, LEARNED, Headline, all_rows, declared, efficiency_verdict,
+from elastic_context.evaluation.pulling import (GUARDED, LEARNED, TEXTILE_MIN, Headline, TextileFacts, all_rows, declared,
+                                                efficiency_verdict, is_textile_plan, textile_facts, textile_units,
                                                 headline, real_facts, real_headline_key)
 
 
@@ -26,8 +29,17 @@ def fmt_margins(margins: list[float]) -> str:
 def plan_label(key: str, plans_of_a_limit: dict) -> str:
     if key == "uncalibrated":
         return "δ = 0 (uncalibrated)"
-    alpha = plans_of_a_limit[key]["alpha"]
-    return f"α = {100 * alpha:.3g} %" + (" (the smallest certifiable)" if key == "alpha_min" else "")
+    plan = plans_of_a_limit[key]
+    if is_textile_plan(key):
+        smallest = key.removesuffix(GUARDED) == TEXTILE_MIN
+        return (f"α = {100 * plan['alpha']:.3g} % of textiles"
+                + (f" (the smallest {plan['calibration_textiles']} textiles promise)" if smallest else ""))
+    return f"α = {100 * plan['alpha']:.3g} %" + (" (the smallest certifiable)" if key == "alpha_min" else "")
+
+
+def guarantee(key: str) -> str:
+    """Which unit a plan's promise is about: "of textiles" or "of plans" (none for an uncalibrated plan)."""
+    return "of textiles" if is_textile_plan(key) else "" if key.startswith("uncalibrated") else "of plans"
 
 
 def pct(value: float) -> str:
@@ -67,8 +79,9 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
              f"Each variant's margin δ is calibrated per seed on {calibrated_on} (at least {n} pulls a seed), "
              f"per limit (the tables show the median δ over the seeds), and its plans are judged on the {pairs} (seed, unseen test textile) pairs at each of these "
              f"limits: {', '.join(limits)}. Efficiency a*/a_opt is 0 for a plan that violates.", "",
-             "| variant | plan | median δ per limit [N] | violations | violation rate | median efficiency |",
-             "|---|---|---|---:|---:|---:|"]
+             "| variant | plan | median δ per limit [N] | violations | violation rate | violated textiles (seed × limit) | "
+             "median efficiency |",
+             "|---|---|---|---:|---:|---:|---:|"]
     summary = declared(results)
     for model, by_limit in results.items():
         for key in plans:
@@ -76,6 +89,7 @@ def sim_markdown(results: dict[str, dict], alphas, bar_rate: float, bar_efficien
             violations = sum(by_limit[name][key]["violations"] for name in limits)
             lines.append(f"| {model} | {plan_label(key, by_limit[limits[0]])} | {margins} | {violations} / "
                          f"{pairs * len(limits)} | {pct(summary[model][key]['violation_rate'])} | "
+                         f"{summary[model][key]['violated_textiles']} / {summary[model][key]['textile_units']} | "
                          f"{pct(summary[model][key]['efficiency'])} |")
     a, b = compare
     if a not in results or b not in results:
@@ -143,8 +157,8 @@ def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown, alphas, bar_
               f"limit over {calibrated_on}; no test textile enters any margin, and the seeds are not pooled "
               "(docs/pulling.md). With the *range guard* a plan stops at the largest u = ε/ε(σ_max) its model "
               "trained on (the monotone cubic has no training range, so the guard leaves it unchanged).", "",
-              "| n_EC | model | plan | median δ per limit [N] | violations | violation rate | median efficiency | "
-              "stopped at the range edge |", "|---:|---|---|---|---:|---:|---:|---:|"]
+              "| n_EC | model | plan | median δ per limit [N] | violations | violation rate | violated textiles (seed × "
+              "limit) | median efficiency | stopped at the range edge |", "|---:|---|---|---|---:|---:|---:|---:|---:|"]
     for n_ec in n_ecs:
         for model, by_nec in results.items():
             if n_ec not in by_nec:
@@ -155,6 +169,7 @@ def real_markdown(results: dict[str, dict[int, dict]], n_ecs_shown, alphas, bar_
                 lines.append(f"| {n_ec} | {model} | {real_plan_label(key, by_nec[n_ec][limits[0]])} | "
                              f"{fmt_margins([p['margin_n'] for p in plans])} | {sum(p['violations'] for p in plans)} / "
                              f"{sum(p['pairs'] for p in plans)} | {pct(summary[key]['violation_rate'])} | "
+                             f"{summary[key]['violated_textiles']} / {summary[key]['textile_units']} | "
                              f"{pct(summary[key]['efficiency'])} | {sum(p['stopped_at_edge'] for p in plans)} |")
     if LEARNED not in results:
         return lines
@@ -205,4 +220,74 @@ def brief(sim: dict[str, dict], real: dict[str, dict[int, dict]], alphas, bar_ra
         lines += [f"- On unseen real textiles at n_EC = {facts.n_ec}, {LEARNED}'s plans exceed the limit in "
                   f"{pct(facts.rate.violations / facts.rate.plans)} of plans: that rate {words.rate_clause(facts.rate)}.",
                   f"- Their median efficiency there is {pct(facts.efficiency.median)}: it {words.efficiency_phrase(facts.efficiency)}."]
+    by_textile = [(f"On unseen simulated textiles, {a}'s plans", textile_facts(sim[a], alphas, bar_efficiency, alpha))]
+    by_textile += [(f"On unseen real textiles at n_EC = {n}, {LEARNED}'s plans",
+                    textile_facts(real[LEARNED][n], alphas, real_bar_efficiency, alpha, guarded=True)) for n in shown]
+    lines += [f"- {textile_sentence(where, facts)}" for where, facts in by_textile if facts is not None]
+    return lines
+
+
+def textile_sentence(where: str, facts: TextileFacts) -> str:
+    """The textile-level plan in one sentence: its promise, the violated textiles against it, its efficiency."""
+    rate = facts.rate
+    return (f"{where}, with the margin calibrated by textile (a promise about the next textile: at most "
+            f"{100 * facts.level:.3g} %, the smallest level {facts.calibration_textiles} calibration textiles promise"
+            + (")" if facts.key.removesuffix(GUARDED) == TEXTILE_MIN else " they promise it)")
+            + f", {rate.violations} of {rate.plans} test textiles (seed × limit) are violated: that share "
+            f"{words.rate_clause(rate)}; their median efficiency is {pct(facts.efficiency.median)}: it "
+            f"{words.efficiency_phrase(facts.efficiency)}.")
+
+
+def guarantees_markdown(rows_of: list[tuple[str, dict, str]], alphas, bar_of, alpha: float = 0.05) -> list[str]:
+    """The two guarantees on the same plans, per model: the pull-level margin at the smallest α (today's,
+    a promise of plans) and the textile-level one (a promise of textiles), each counted both ways,
+    with the efficiency the textile guarantee costs (each textile's mean efficiency paired across the
+    two; exact signed-rank, two-sided). `rows_of`: (label, {limit: plans}, plan-key suffix)."""
+    lines = ["### Two guarantees on the same plans: of plans, of textiles", "",
+             "A robot meets a new textile. The pull-level margin ranks calibration pulls as if a textile's pulls were "
+             "independent: its promise is about plans. The textile-level margin takes one score a calibration textile "
+             "(the largest its pulls need, over the pulls a test textile gets: its first trial as context) and ranks "
+             "the textiles: its promise is that a new textile's plans at a limit all stay under it (docs/pulling.md). "
+             "Both are counted both ways: violated plans, and violated test textiles (a textile at a seed and limit "
+             "with any plan over it).", "",
+             "| model | plan | guarantee | violated textiles (seed × limit) | violated plans | median efficiency | "
+             "textiles more / less efficient (textile vs pull) | p |", "|---|---|---|---:|---:|---:|---|---:|"]
+    for label, by_limit, suffix in rows_of:
+        first = next(iter(by_limit.values()))
+        facts = textile_facts(by_limit, alphas, bar_of(label), alpha, guarded=bool(suffix))
+        pull_key = pull_plan_key(first, alphas, suffix)
+        if facts is None or pull_key is None:
+            continue
+        for key in (pull_key, facts.key):
+            rows = all_rows(by_limit, key)
+            units = [violated for _t, violated in textile_units(rows)]
+            cells = [f"{sum(units)} / {len(units)}", f"{sum(r['violation'] for r in rows)} / {len(rows)}",
+                     pct(float(np.median([r['efficiency'] for r in rows])))]
+            if key == facts.key:
+                cost = efficiency_verdict(rows, all_rows(by_limit, pull_key), alpha)
+                losses = cost.detail.get("nonzero", 0) - cost.detail.get("wins", 0)
+                cells += [f"{cost.detail.get('wins', 0)} / {losses}", verdicts.format_p(cost.p, 3)]
+            else:
+                cells += ["", ""]
+            lines.append(f"| {label} | {real_plan_label(key, first)} | {guarantee(key)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def pull_plan_key(plans_of_a_limit: dict, alphas, suffix: str) -> str | None:
+    key = f"alpha{min(alphas):g}{suffix}"
+    return key if key in plans_of_a_limit else None
+
+
+def promise_table(settings: list[tuple[str, int, str]], alpha: float) -> list[str]:
+    """What a count of calibration textiles can promise: (setting, textiles a seed calibrates on, note)."""
+    lines = ["### What a textile count can promise", "",
+             f"A split-conformal bound at level α over m calibration textiles needs ⌈(m + 1)(1 − α)⌉ ≤ m, so m textiles "
+             f"promise no level below 1/(m + 1), and {100 * alpha:g} % needs {planning.textiles_needed(alpha)} textiles "
+             "(planning.textiles_needed). The plans above run at the smallest level their textiles promise where "
+             f"{100 * alpha:g} % is out of reach; no seed's textiles are pooled with another's.", "",
+             f"| setting | calibration textiles a seed | the smallest level promised | textiles {100 * alpha:g} % needs |",
+             "|---|---:|---:|---:|"]
+    for setting, m, note in settings:
+        lines.append(f"| {setting} | {m} | {100 * planning.smallest_level(m):.3g} %{note} | "
+                     f"{planning.textiles_needed(alpha)} |")
     return lines

@@ -130,7 +130,7 @@ def efficiency_phrase(efficiency: EfficiencyVerdict) -> str:
 
 
 def rate_phrase(rate: RateVerdict) -> str:
-    return f"{rate_word(rate)} {100 * rate.target:g} %"
+    return f"{rate_word(rate)} {100 * rate.target:.3g} %"
 
 
 def rate_clause(rate: RateVerdict) -> str:

@@ -43,7 +43,8 @@ def sim_results(params, episodes: Path, models: Path) -> tuple[dict, dict]:
         validation, test = rollouts.sim_pulls(textiles, models, variant, cfg.seeds, cfg.folds, cfg.val_textiles,
                                              params.simulate.a_max_m)
         by_seed = pulling.cross_calibration(validation, test)
-        results[variant] = pulling.evaluate_model(by_seed, test, limits, list(pull.alphas))
+        results[variant] = pulling.evaluate_model(by_seed, test, limits, list(pull.alphas),
+                                                  textile_calibration=pulling.sim_textile_calibration(test, cfg.folds))
         calibration[variant] = {seed: [{"seed": p.seed, "textile": p.textile, "forecast_n": p.forecast.tolist(),
                                         "true_n": p.truth.tolist()} for p in pulls] for seed, pulls in by_seed.items()}
     return results, {"limits_n": limits, "calibration": calibration}
@@ -80,8 +81,9 @@ def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
                                            pulling.forecaster_range(forecaster))
                 if calibrated:
                     calibration[seed] = pulling.stored_calibration(payload, seed)
-            results.setdefault(model, {})[n_ec] = pulling.evaluate_model(calibration, test, limits,
-                                                                         alphas if calibrated else [], guard=True)
+            results.setdefault(model, {})[n_ec] = pulling.evaluate_model(
+                calibration, test, limits, alphas if calibrated else [], guard=True,
+                textile_calibration={seed: pulling.first_context(pulls) for seed, pulls in calibration.items()})
         if n_ec > 0:  # the no-learning reference: every training textile calibrates it as it is
             cubic = pulling.cubic_predictor(n_ec, sigma_max)
             test = [p for seed in cfg.seeds for p in pulling.real_pulls(cubic, textiles, test_ids[seed], seed)]
@@ -89,7 +91,8 @@ def real_results(params, dataset: Path, models: Path, runs: Path) -> dict:
                                                                  cfg.calibration_contexts) for seed in cfg.seeds}
                            if calibrated else {})
             results.setdefault(pulling.CUBIC, {})[n_ec] = pulling.evaluate_model(
-                calibration, test, limits, alphas if calibrated else [], guard=True)
+                calibration, test, limits, alphas if calibrated else [], guard=True,
+                textile_calibration={seed: pulling.first_context(pulls) for seed, pulls in calibration.items()})
     return results
 
 
@@ -151,7 +154,8 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
                                    calibrated_on=calibration_sources(params), alpha=alpha), "",
              f"![violation rate against median efficiency]({FIGURE})", "",
              *pull_report.real_markdown(real, pull.real_n_ec_shown, pull.alphas, pull.real_target_violation_rate,
-                                    pull.real_target_efficiency, real_calibration_sources(params), alpha), ""]
+                                    pull.real_target_efficiency, real_calibration_sources(params), alpha), "",
+             *guarantees(sim, real, params), ""]
     write_text_atomic(out / "pull.md", "\n".join(lines))
     first_limit = next(iter(next(iter(sim.values())).values()))
     labels = {key: pull_report.plan_label(key, first_limit) for key in first_limit}
@@ -172,6 +176,31 @@ def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real
     return metrics
 
 
+def guarantees(sim: dict, real: dict, params) -> list[str]:
+    """The two guarantees side by side on the same plans, and what each setting's textile count promises."""
+    pull, alpha = params.pull, params.verdicts.alpha
+    shown = [n for n in pull.real_n_ec_shown if n in real.get(pulling.LEARNED, {})]
+    rows_of = [(f"{variant} (simulated)", by_limit, "") for variant, by_limit in sim.items()]
+    rows_of += [(f"{model}, n_EC = {n_ec} (real)", real[model][n_ec], pulling.GUARDED)
+                for n_ec in shown for model in real if n_ec in real[model]]
+    bar_of = lambda label: pull.target_efficiency if label.endswith("(simulated)") else pull.real_target_efficiency  # noqa: E731
+    settings = []
+    sim_facts = pulling.textile_facts(next(iter(sim.values())), pull.alphas, pull.target_efficiency, alpha) if sim else None
+    if sim_facts:
+        settings.append(("simulated textiles (cross-conformal: the guarantee is twice the level)",
+                         sim_facts.calibration_textiles,
+                         f" (cross-conformal: {200 * sim_facts.level:.3g} %)"))
+    real_facts = pulling.textile_facts(real[pulling.LEARNED][shown[0]], pull.alphas, pull.real_target_efficiency, alpha,
+                                       guarded=True) if shown else None
+    if real_facts:
+        m = real_facts.calibration_textiles
+        every = real_facts.rate.textiles  # the distinct test textiles: every real textile, over one fold repetition
+        settings += [(f"real textiles, the {REAL_SPLIT} split (a run's training textiles)", m, ""),
+                     (f"real textiles, leave one out over the {every}", every - 1, "")]
+    return [*pull_report.guarantees_markdown(rows_of, pull.alphas, bar_of, alpha), "",
+            *pull_report.promise_table(settings, min(pull.alphas))]
+
+
 def headline_record(sim: dict, real: dict, params) -> dict:
     """The verdicts the results at a glance state (reports/glance.md): the simulated headline plan of
     ec1, and ec_curve's at each real n_EC shown, each its violation rate and efficiency verdict."""
@@ -189,6 +218,20 @@ def headline_record(sim: dict, real: dict, params) -> dict:
                                        "violation_rate": f.rate.violations / f.rate.plans,
                                        "rate": verdicts.as_json(f.rate), "efficiency": verdicts.as_json(f.efficiency)}
                       for f in facts}
+    # the textile-level plans: a promise about the next textile (docs/pulling.md)
+    textile = {}
+    if "ec1" in sim:
+        textile["sim"] = pulling.textile_facts(sim["ec1"], pull.alphas, pull.target_efficiency, alpha)
+    for n_ec in shown:
+        textile[f"real/nec{n_ec}"] = pulling.textile_facts(real[pulling.LEARNED][n_ec], pull.alphas,
+                                                          pull.real_target_efficiency, alpha, guarded=True)
+    for where, f in textile.items():
+        if f is not None:
+            side, _, key = where.partition("/")
+            target = record[side][key] if key else record[side]
+            target["textile"] = {"plan": f.key, "level": f.level, "calibration_textiles": f.calibration_textiles,
+                                 "rate": verdicts.as_json(f.rate), "plans": verdicts.as_json(f.plans),
+                                 "efficiency": verdicts.as_json(f.efficiency)}
     return record
 
 
