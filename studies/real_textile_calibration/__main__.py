@@ -83,7 +83,9 @@ def markdown(verdicts: dict, seeds: list[int], folds: int, n_ecs, command: str) 
              f"`{command}`: {len(seeds)} seeds, {len(repetitions)} repetitions of the {folds}-fold stitch "
              f"cross-validation (repetitions {', '.join(map(str, repetitions))}); the rule is the README's, fixed "
              "before these runs. A unit is a test textile at a seed and a limit, violated when any of its plans there "
-             "exceeds the limit; intervals resample the 16 textiles (the repetitions reuse them).", "",
+             "exceeds the limit; intervals resample the 16 textiles (the repetitions reuse them). Today's margin "
+             "promises plans, so its violated textiles are held to its 5 % as a reader of \"α = 5 %\" would hold them; "
+             "its plans' own rate is the violated-plans column.", "",
              "## The promise, over every repetition", "",
              "| n_EC | model | margin | promise | violated textiles (units) | one-sided 95 % bounds (textiles) | word | "
              "violated plans | median efficiency | holds |",
