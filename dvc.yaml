@@ -309,6 +309,7 @@ stages:
       - train_real.calibration_contexts
       - train_real.calibrated_splits
       - train_real.calibrated_n_ec
+      - train_real.stretch_test_textiles
       - pull
       - verdicts
     outs:

@@ -278,16 +278,17 @@ def pull_plan_key(plans_of_a_limit: dict, alphas, suffix: str) -> str | None:
     return key if key in plans_of_a_limit else None
 
 
-def promise_table(settings: list[tuple[str, int, str]], alpha: float) -> list[str]:
-    """What a count of calibration textiles can promise: (setting, textiles a seed calibrates on, note)."""
+def promise_table(settings: list[tuple[str, int, str, str]], alpha: float) -> list[str]:
+    """What a count of calibration textiles can promise: (setting, textiles a seed calibrates on, a note
+    to the level, the median efficiency of its textile-level plans or why there is none)."""
     lines = ["### What a textile count can promise", "",
              f"A split-conformal bound at level α over m calibration textiles needs ⌈(m + 1)(1 − α)⌉ ≤ m, so m textiles "
              f"promise no level below 1/(m + 1), and {100 * alpha:g} % needs {planning.textiles_needed(alpha)} textiles "
              "(planning.textiles_needed). The plans above run at the smallest level their textiles promise where "
              f"{100 * alpha:g} % is out of reach; no seed's textiles are pooled with another's.", "",
-             f"| setting | calibration textiles a seed | the smallest level promised | textiles {100 * alpha:g} % needs |",
-             "|---|---:|---:|---:|"]
-    for setting, m, note in settings:
+             f"| setting | calibration textiles a seed | the smallest level promised | textiles {100 * alpha:g} % needs | "
+             "median efficiency there |", "|---|---:|---:|---:|---|"]
+    for setting, m, note, efficiency in settings:
         lines.append(f"| {setting} | {m} | {100 * planning.smallest_level(m):.3g} %{note} | "
-                     f"{planning.textiles_needed(alpha)} |")
+                     f"{planning.textiles_needed(alpha)} | {efficiency} |")
     return lines

@@ -185,18 +185,25 @@ def guarantees(sim: dict, real: dict, params) -> list[str]:
                 for n_ec in shown for model in real if n_ec in real[model]]
     bar_of = lambda label: pull.target_efficiency if label.endswith("(simulated)") else pull.real_target_efficiency  # noqa: E731
     settings = []
-    sim_facts = pulling.textile_facts(next(iter(sim.values())), pull.alphas, pull.target_efficiency, alpha) if sim else None
+    shown_sim = "ec1" if "ec1" in sim else next(iter(sim), None)
+    sim_facts = pulling.textile_facts(sim[shown_sim], pull.alphas, pull.target_efficiency, alpha) if sim else None
     if sim_facts:
         settings.append(("simulated textiles (cross-conformal: the guarantee is twice the level)",
-                         sim_facts.calibration_textiles,
-                         f" (cross-conformal: {200 * sim_facts.level:.3g} %)"))
-    real_facts = pulling.textile_facts(real[pulling.LEARNED][shown[0]], pull.alphas, pull.real_target_efficiency, alpha,
-                                       guarded=True) if shown else None
+                         sim_facts.calibration_textiles, f" (cross-conformal: {200 * sim_facts.level:.3g} %)",
+                         f"{shown_sim}: {pull_report.pct(sim_facts.efficiency.median)}"))
+    by_nec = {n: pulling.textile_facts(real[pulling.LEARNED][n], pull.alphas, pull.real_target_efficiency, alpha,
+                                       guarded=True) for n in shown}
+    real_facts = next((f for f in by_nec.values() if f is not None), None)
     if real_facts:
         m = real_facts.calibration_textiles
         every = real_facts.rate.textiles  # the distinct test textiles: every real textile, over one fold repetition
-        settings += [(f"real textiles, the {REAL_SPLIT} split (a run's training textiles)", m, ""),
-                     (f"real textiles, leave one out over the {every}", every - 1, "")]
+        measured = ", ".join(f"{pulling.LEARNED} n_EC {n}: {pull_report.pct(f.efficiency.median)}"
+                             for n, f in by_nec.items() if f is not None)
+        held_out = params.train_real.stretch_test_textiles
+        settings += [(f"real textiles, the {REAL_SPLIT} split (a run's training textiles)", m, "", measured),
+                     (f"real textiles, the stretch split ({every - held_out} training textiles)", every - held_out, "",
+                      "not calibrated (train_real.calibrated_splits)"),
+                     (f"real textiles, leave one out over the {every}", every - 1, "", "not run")]
     return [*pull_report.guarantees_markdown(rows_of, pull.alphas, bar_of, alpha), "",
             *pull_report.promise_table(settings, min(pull.alphas))]
 
