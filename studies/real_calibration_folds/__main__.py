@@ -28,7 +28,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent  # this study's folder: its records
 ROOT = HERE.parents[1]
 
-from studies.real_pulling.__main__ import split_results, train_all
+from studies.real_pulling.__main__ import train_all
+from studies.real_pulling.work import split_results
 from studies.tasks import main_guard
 
 from elastic_context.config import load_params
