@@ -762,8 +762,10 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
                                    text=True, timeout=900)
         log = completed.stdout + completed.stderr
         assert completed.returncode == 0, log[-4000:]
-        # its last screen is the run's own glance, as reports/glance.json holds it
-        assert completed.stdout.endswith(glance.terminal(json.loads((copy / "reports/glance.json").read_text())))
+        # its last screen is the run's own glance, as reports/glance.json holds it (make's own lines aside: under
+        # `make test` this make is a sub-make, which names the directories it enters and leaves)
+        said = "".join(line for line in completed.stdout.splitlines(keepends=True) if not line.startswith("make["))
+        assert said.endswith(glance.terminal(json.loads((copy / "reports/glance.json").read_text())))
     finally:
         for process in processes:
             stop(process)
