@@ -41,12 +41,18 @@ def plan_keys(by_limit: dict, alphas) -> tuple[str, str]:
     return f"{pulling.alpha_key(min(alphas))}{pulling.GUARDED}", pulling.textile_headline_key(first, alphas, guarded=True)
 
 
+def count_units(rows: list[dict]) -> tuple[int, int]:
+    """(violated units, units) over `rows`' (seed, limit, textile) units."""
+    units = pulling.textile_units(rows)
+    return sum(violated for _t, violated in units), len(units)
+
+
 def units_by(rows: list[dict], group) -> dict:
-    """{group value: (violated units, units)} over `rows`' (seed, limit, textile) units."""
+    """{group value: count_units} of `rows` grouped by `group(row)`."""
     out: dict = {}
     for row in rows:
         out.setdefault(group(row), []).append(row)
-    return {g: (sum(v for _t, v in pulling.textile_units(rs)), len(pulling.textile_units(rs))) for g, rs in sorted(out.items())}
+    return {g: count_units(rs) for g, rs in sorted(out.items())}
 
 
 def judge(by_limit: dict, alphas, folds: int, alpha: float) -> dict:
@@ -62,7 +68,7 @@ def judge(by_limit: dict, alphas, folds: int, alpha: float) -> dict:
                      "worst": rate.worst_textile, "plans_violated": int(sum(r["violation"] for r in rows)),
                      "plans": len(rows), "median_efficiency": float(np.median([r["efficiency"] for r in rows])),
                      "by_repetition": units_by(rows, lambda r: r["seed"] // folds),
-                     "by_limit": {limit: units_by(plans[key]["rows"], lambda r: 0)[0] for limit, plans in by_limit.items()}}
+                     "by_limit": {limit: count_units(plans[key]["rows"]) for limit, plans in by_limit.items()}}
     cost = pulling.efficiency_verdict(pulling.all_rows(by_limit, textile_key), pulling.all_rows(by_limit, pull_key), alpha)
     out["cost"] = {"word": words.test_word(cost), "p": cost.p, "mean_difference": cost.effect,
                    "wins": cost.detail.get("wins", 0), "losses": cost.detail.get("nonzero", 0) - cost.detail.get("wins", 0)}
