@@ -22,6 +22,8 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
+from elastic_context.errors import ElasticContextError
+
 
 class StudyError(RuntimeError):
     """A study that cannot finish: its message is the one line the user sees."""
@@ -132,9 +134,10 @@ def first_line(error: BaseException) -> str:
 
 
 def main_guard(name: str, main: Callable[[], int]) -> int:
-    """`main()`, with a StudyError as one line on stderr and exit status 1."""
+    """`main()`, with a StudyError, or a project error a user can fix (a missing dataset, a bad params
+    value), as one line on stderr and exit status 1."""
     try:
         return main()
-    except StudyError as error:
+    except (StudyError, ElasticContextError) as error:
         print(f"{name}: error: {error}", file=sys.stderr)
         return 1

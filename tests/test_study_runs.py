@@ -100,6 +100,14 @@ def test_real_textile_calibration_judges_both_margins_on_the_same_plans_at_two_j
         assert v["holds"] == holds
 
 
+def test_a_study_given_a_missing_dataset_says_so_in_one_line(tmp_path):
+    done = study("studies.real_textile_calibration", "--dataset", str(tmp_path / "absent.h5"), "--out",
+                 str(tmp_path / "out.md"))
+    assert done.returncode == 1 and done.stdout == ""
+    assert done.stderr.strip().splitlines() == [
+        f"real_textile_calibration: error: {tmp_path / 'absent.h5'}: no such dataset (run the load_real stage first)"]
+
+
 def test_real_calibration_folds_completes_at_two_jobs(tiny_real, tmp_path):
     out = tmp_path / "folds.md"
     done = study("studies.real_calibration_folds", "--folds", "2", "--contexts", "first", "--seeds", "0", "1", "--jobs", "2",
