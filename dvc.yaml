@@ -12,8 +12,9 @@ stages:
     deps:
       - src/elastic_context/stages/simulate.py
       - src/elastic_context/stages/entry.py
-      - src/elastic_context/cluster_tls.py
-      - src/elastic_context/compute.py
+      - src/elastic_context/cluster/certificates.py
+      - src/elastic_context/cluster/dask_tls.py
+      - src/elastic_context/cluster/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
@@ -67,8 +68,9 @@ stages:
       - data/real/dataset.h5
       - src/elastic_context/stages/train_real.py
       - src/elastic_context/stages/entry.py
-      - src/elastic_context/cluster_tls.py
-      - src/elastic_context/compute.py
+      - src/elastic_context/cluster/certificates.py
+      - src/elastic_context/cluster/dask_tls.py
+      - src/elastic_context/cluster/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/real_dataset.py
       - src/elastic_context/data/real_records.py
@@ -82,8 +84,8 @@ stages:
       - src/elastic_context/models/real_module.py
       - src/elastic_context/plots/figure.py
       - src/elastic_context/plots/forecast.py
-      - src/elastic_context/tracking.py
-      - src/elastic_context/machine.py
+      - src/elastic_context/tracking/mlflow_runs.py
+      - src/elastic_context/tracking/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/progress.py
@@ -134,11 +136,12 @@ stages:
       - data/sim/episodes
       - src/elastic_context/stages/train_sim.py
       - src/elastic_context/stages/entry.py
-      - src/elastic_context/cluster_tls.py
-      - src/elastic_context/compute.py
+      - src/elastic_context/cluster/certificates.py
+      - src/elastic_context/cluster/dask_tls.py
+      - src/elastic_context/cluster/compute.py
       - src/elastic_context/config.py
       - src/elastic_context/data/sim_graphs.py
-      - src/elastic_context/describe.py
+      - src/elastic_context/stats/describe.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
       - src/elastic_context/models/csrc/fused.cpp
@@ -151,8 +154,8 @@ stages:
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
-      - src/elastic_context/tracking.py
-      - src/elastic_context/machine.py
+      - src/elastic_context/tracking/mlflow_runs.py
+      - src/elastic_context/tracking/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/progress.py
@@ -215,7 +218,7 @@ stages:
       - src/elastic_context/data/real_records.py
       - src/elastic_context/data/real_samples.py
       - src/elastic_context/data/sim_graphs.py
-      - src/elastic_context/describe.py
+      - src/elastic_context/stats/describe.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
@@ -235,15 +238,15 @@ stages:
       - src/elastic_context/sim/storage.py
       - src/elastic_context/stages/entry.py
       - src/elastic_context/stages/log_models.py
-      - src/elastic_context/tracking.py
-      - src/elastic_context/machine.py
+      - src/elastic_context/tracking/mlflow_runs.py
+      - src/elastic_context/tracking/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/flat_parameters.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
       - src/elastic_context/training/sim.py
-      - src/elastic_context/verdicts.py
+      - src/elastic_context/stats/verdicts.py
     outs:
       # per run: <stage>/<run>.json, which weights (path, md5) its model holds. DVC-cached, not in git:
       # a fresh clone has a new MLflow store, and its missing output makes this stage log the models there
@@ -266,7 +269,7 @@ stages:
       - src/elastic_context/data/real_records.py
       - src/elastic_context/data/real_samples.py
       - src/elastic_context/data/sim_graphs.py
-      - src/elastic_context/describe.py
+      - src/elastic_context/stats/describe.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/evaluation/pulling.py
@@ -286,8 +289,8 @@ stages:
       - src/elastic_context/sim/mesh.py
       - src/elastic_context/sim/records.py
       - src/elastic_context/sim/storage.py
-      - src/elastic_context/tracking.py
-      - src/elastic_context/machine.py
+      - src/elastic_context/tracking/mlflow_runs.py
+      - src/elastic_context/tracking/machine.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/flat_parameters.py
@@ -295,7 +298,7 @@ stages:
       - src/elastic_context/training/real.py
       - src/elastic_context/training/records.py
       - src/elastic_context/training/sim.py
-      - src/elastic_context/verdicts.py
+      - src/elastic_context/stats/verdicts.py
     params:
       - simulate.a_max_m
       - train_sim.variants
@@ -340,11 +343,11 @@ stages:
       - src/elastic_context/data/real_samples.py
       - src/elastic_context/data/sim_graphs.py
       - src/elastic_context/data/sim_stretch.py
-      - src/elastic_context/describe.py
+      - src/elastic_context/stats/describe.py
       - src/elastic_context/ec.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
-      - src/elastic_context/machine.py
+      - src/elastic_context/tracking/machine.py
       - src/elastic_context/models/csrc/fused.cpp
       - src/elastic_context/models/fused.py
       - src/elastic_context/models/gnn.py
@@ -361,14 +364,14 @@ stages:
       - src/elastic_context/sim/storage.py
       - src/elastic_context/stages/entry.py
       - src/elastic_context/stages/sim_to_real.py
-      - src/elastic_context/tracking.py
+      - src/elastic_context/tracking/mlflow_runs.py
       - src/elastic_context/training/batches.py
       - src/elastic_context/training/epoch_loop.py
       - src/elastic_context/training/progress.py
       - src/elastic_context/training/real.py
       - src/elastic_context/training/records.py
       - src/elastic_context/training/sim_to_real.py
-      - src/elastic_context/verdicts.py
+      - src/elastic_context/stats/verdicts.py
     params:
       - real.sigma_max
       - real.n_ec_max
@@ -418,7 +421,7 @@ stages:
       - src/elastic_context/stages/report.py
       - src/elastic_context/stages/entry.py
       - src/elastic_context/config.py
-      - src/elastic_context/describe.py
+      - src/elastic_context/stats/describe.py
       - src/elastic_context/errors.py
       - src/elastic_context/io.py
       - src/elastic_context/plots/figure.py
@@ -428,12 +431,12 @@ stages:
       - src/elastic_context/reports/html.py
       - src/elastic_context/reports/real.py
       - src/elastic_context/reports/sim.py
-      - src/elastic_context/reports/stats.py
+      - src/elastic_context/stats/comparisons.py
       - src/elastic_context/reports/words.py
       - src/elastic_context/training/records.py
-      - src/elastic_context/tracking.py
-      - src/elastic_context/machine.py
-      - src/elastic_context/verdicts.py
+      - src/elastic_context/tracking/mlflow_runs.py
+      - src/elastic_context/tracking/machine.py
+      - src/elastic_context/stats/verdicts.py
     params:
       - report
       # which runs make up the tables (a metrics file of an earlier params set is not read)

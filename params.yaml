@@ -61,6 +61,10 @@ simulate:
   damping: 1.5                # paper
   stretch_dt: 0.004166666666666667   # 1/240 s: no contact in the stretch
   task_dt: 0.0010416666666666667     # 1/960 s: cloth–sphere contact under tension, k up to 119
+  task_stable_k: 119.0        # a stiffer textile's task step gets ceil(k / 119) physics substeps (studies/sim_stiffening_stable)
+  # textiles that stiffen (a crimped cloth: sim/mesh.py); 0 and null: today's flat cloth at the scene's damping
+  crimp_max: 0.0              # textile i's crimp: crimp_max x the i-th Halton point (base 2)
+  damping_min: null           # its spring damping: log-uniform from `damping` down to this (Halton base 3)
   stretch_speed: 0.1          # m/s per gripper
   task_speed: 0.3             # m/s: the 25-min default (studies/sim_levers, "The default's task speed"); the paper profile keeps 0.1
   a_max_m: 0.12               # paper

@@ -21,8 +21,8 @@ MLFLOW_CLIENT_ENV = ("MLFLOW_TRACKING_URI", "MLFLOW_TRACKING_USERNAME", "MLFLOW_
 
 def without_job_runners() -> dict[str, str]:
     """This environment for a plain `mlflow server` or `mlflow ui`, without MLflow's GenAI job runners
-    (as the team server's command sets it: mlflow_users.SERVER_ENV): nine processes fewer a start."""
-    from elastic_context.mlflow_users import SERVER_ENV
+    (as the team server's command sets it: mlflow_server.SERVER_ENV): nine processes fewer a start."""
+    from elastic_context.team.mlflow_server import SERVER_ENV
 
     return {**os.environ, **SERVER_ENV}
 

@@ -2,13 +2,13 @@
 
 import pytest
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.cli import main
 
 
 def record(client, experiment_id: str, name: str, dvc_exp: str | None) -> str:
     tags = {"dvc_exp_name": dvc_exp} if dvc_exp else {}
-    run_id = tracking.start_run(client, experiment_id, name, tags).info.run_id
+    run_id = mlflow_runs.start_run(client, experiment_id, name, tags).info.run_id
     client.set_terminated(run_id, "FINISHED")
     return run_id
 
@@ -16,8 +16,8 @@ def record(client, experiment_id: str, name: str, dvc_exp: str | None) -> str:
 def test_runs_lists_the_current_runs_of_one_dvc_experiment_with_their_ui_links(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("DVC_EXP_NAME", raising=False)
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    client, sim = tracking.open_experiment(tracking.STAGE_EXPERIMENTS["train_sim"], uri)
-    _, real = tracking.open_experiment(tracking.STAGE_EXPERIMENTS["train_real"], uri)
+    client, sim = mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS["train_sim"], uri)
+    _, real = mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS["train_real"], uri)
     record(client, sim, "ec1-seed0", "epochs2")
     replaced = record(client, sim, "ec1-seed1", "epochs2")
     current = record(client, sim, "ec1-seed1", "epochs2")  # a rerun: the first one is superseded
@@ -39,7 +39,7 @@ def test_runs_lists_the_current_runs_of_one_dvc_experiment_with_their_ui_links(t
 
 def test_an_experiment_with_no_runs_is_one_line_and_exit_2(tmp_path, capsys):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    tracking.open_experiment(tracking.STAGE_EXPERIMENTS["train_sim"], uri)  # a store that exists, with no such run
+    mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS["train_sim"], uri)  # a store that exists, with no such run
     capsys.readouterr()
     assert main(["runs", "--exp", "nope", "--store", uri]) == 2
     assert capsys.readouterr().err == f"error: no current MLflow run with dvc_exp_name = 'nope' in {uri}\n"

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from elastic_context import cluster_tls, compute
+from elastic_context.cluster import dask_tls
+from elastic_context.cluster import compute
 from elastic_context.errors import ComputeError
 from elastic_context.sim import storage
 from elastic_context.sim.dataset import simulate_all
@@ -34,7 +35,7 @@ pytestmark = pytest.mark.slow
 
 class LocalCluster:
     """`dask scheduler` and `dask worker` processes on 127.0.0.1 (no nanny: a killed worker stays dead);
-    with `certificates` (cluster_tls.write_certificates' directory), over mutual TLS."""
+    with `certificates` (dask_tls.write_certificates' directory), over mutual TLS."""
 
     def __init__(self, directory: Path, certificates: Path | None = None):
         self.directory, self.certificates = directory, certificates
@@ -63,7 +64,7 @@ class LocalCluster:
                         *self._tls("worker"))
         from distributed import Client
 
-        security = None if self.certificates is None else cluster_tls.security(self.certificates)
+        security = None if self.certificates is None else dask_tls.security(self.certificates)
         with Client(self.address, timeout=60, security=security) as client:
             client.wait_for_workers(workers, timeout=60)
         return self
@@ -158,10 +159,10 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch):
 @pytest.fixture()
 def tls_cluster(tmp_path, monkeypatch):
     certificates = tmp_path / "certs"
-    cluster_tls.write_certificates(certificates)
+    dask_tls.write_certificates(certificates)
     running = LocalCluster(tmp_path, certificates).start(workers=2)
     monkeypatch.setenv(compute.SCHEDULER_ENV, running.address)
-    monkeypatch.setenv(cluster_tls.TLS_DIR_ENV, str(certificates))
+    monkeypatch.setenv(dask_tls.TLS_DIR_ENV, str(certificates))
     yield running
     running.stop()
 
@@ -178,25 +179,25 @@ def test_over_mutual_tls_textiles_run_bit_identically_and_other_clients_are_refu
     with pytest.raises((OSError, TimeoutError)):  # plain TCP to the TLS scheduler: no handshake, no client
         Client(f"tcp://127.0.0.1:{port}", timeout=5)
     stranger = tmp_path / "other-ca"
-    cluster_tls.write_certificates(stranger)  # a client whose certificate another CA signed
+    dask_tls.write_certificates(stranger)  # a client whose certificate another CA signed
     with pytest.raises((OSError, TimeoutError)):
-        Client(tls_cluster.address, timeout=5, security=cluster_tls.security(stranger))
+        Client(tls_cluster.address, timeout=5, security=dask_tls.security(stranger))
     from distributed.security import Security
 
     trusting = Security(tls_ca_file=str(tls_cluster.certificates / "ca.pem"), tls_client_cert=str(stranger / "client.pem"),
                         tls_client_key=str(stranger / "client-key.pem"), require_encryption=True)
     with pytest.raises((OSError, TimeoutError)):  # it trusts the scheduler, but the scheduler does not trust it
         Client(tls_cluster.address, timeout=5, security=trusting)
-    with Client(tls_cluster.address, timeout=20, security=cluster_tls.security(tls_cluster.certificates)) as client:
+    with Client(tls_cluster.address, timeout=20, security=dask_tls.security(tls_cluster.certificates)) as client:
         assert len(client.scheduler_info()["workers"]) == 2  # the cluster still serves its own clients
 
 
 def test_a_tls_scheduler_without_the_certificates_is_one_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv(compute.SCHEDULER_ENV, f"tls://127.0.0.1:{free_port()}")
-    monkeypatch.delenv(cluster_tls.TLS_DIR_ENV, raising=False)
+    monkeypatch.delenv(dask_tls.TLS_DIR_ENV, raising=False)
     with pytest.raises(ComputeError, match="ELASTIC_CONTEXT_TLS_DIR: not set"):
         simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
-    monkeypatch.setenv(cluster_tls.TLS_DIR_ENV, str(tmp_path / "nothing"))
+    monkeypatch.setenv(dask_tls.TLS_DIR_ENV, str(tmp_path / "nothing"))
     with pytest.raises(ComputeError, match="missing .*ca.pem"):
         simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
     assert not list((tmp_path / "episodes").glob("*.h5"))

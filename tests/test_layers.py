@@ -15,8 +15,8 @@ LAYERS = (
     ("registry (trained runs as MLflow models: logged, summarised, promoted)", {"registry"}),
     ("training and plots", {"training", "plots"}),
     ("data and simulation", {"data", "sim"}),
-    ("models and foundations", {"models", "ec", "planning", "verdicts", "describe", "io", "config", "errors", "compute",
-                                "tracking", "mlflow_users", "cluster_tls", "team_tls", "machine"}),
+    ("models and foundations", {"models", "ec", "planning", "io", "config", "errors",
+                                "stats", "tracking", "cluster", "team"}),
 )
 SIMULATOR = {"elastic_context/sim/scene.py", "elastic_context/sim/episode.py"}
 

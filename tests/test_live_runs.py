@@ -1,4 +1,4 @@
-"""Live MLflow runs (tracking.LiveRun through stage_runs.run_pinned): RUNNING from the start of
+"""Live MLflow runs (mlflow_runs.LiveRun through stage_runs.run_pinned): RUNNING from the start of
 training with the epochs so far, FINISHED or FAILED at its end, KILLED by the next run of its name
 when its process died; in a SQLite store under tmp_path."""
 
@@ -12,7 +12,7 @@ import textwrap
 
 import pytest
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.training.stage_runs import run_pinned
 
 EPOCHS = 4
@@ -25,8 +25,8 @@ def summary(result: dict) -> tuple[dict, dict, dict]:
 @pytest.fixture()
 def target(tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    client, experiment_id = tracking.open_experiment("live", uri)
-    return client, tracking.RunTarget(uri, experiment_id, {"git_commit": "abc"}, {"data/x": "md5x"})
+    client, experiment_id = mlflow_runs.open_experiment("live", uri)
+    return client, mlflow_runs.RunTarget(uri, experiment_id, {"git_commit": "abc"}, {"data/x": "md5x"})
 
 
 def runs_named(client, target, name: str):
@@ -35,7 +35,7 @@ def runs_named(client, target, name: str):
 
 def test_a_run_is_running_with_its_epochs_so_far_and_ends_finished_with_its_finals(target, monkeypatch):
     client, run_target = target
-    monkeypatch.setattr(tracking.LiveRun, "FLUSH_SECONDS", 0.0)  # every epoch written at once
+    monkeypatch.setattr(mlflow_runs.LiveRun, "FLUSH_SECONDS", 0.0)  # every epoch written at once
     seen = []
 
     def training(data, seed, on_epoch):
@@ -76,18 +76,18 @@ class Clock:
 def test_while_training_the_newest_epoch_is_written_once_a_second_and_every_epoch_by_the_end(target, monkeypatch):
     client, run_target = target
     writes = []
-    original = tracking.log_metrics
-    monkeypatch.setattr(tracking, "log_metrics", lambda c, run_id, metrics: (writes.append([m.step for m in metrics]),
+    original = mlflow_runs.log_metrics
+    monkeypatch.setattr(mlflow_runs, "log_metrics", lambda c, run_id, metrics: (writes.append([m.step for m in metrics]),
                                                                               original(c, run_id, metrics)))
     clock = Clock()
-    run = tracking.start_run(client, run_target.experiment_id, "fast-epochs", {})
-    live = tracking.LiveRun(client, run.info.run_id, clock)
+    run = mlflow_runs.start_run(client, run_target.experiment_id, "fast-epochs", {})
+    live = mlflow_runs.LiveRun(client, run.info.run_id, clock)
     for epoch in range(10):  # epoch e ends at 0.3·(e + 1) s: flushes fall due at epoch 3 (1.2 s) and 7 (2.4 s)
         clock.now += 0.3
-        live.log_epoch(epoch, {"train/loss": float(epoch)}, tracking.now_ms())
+        live.log_epoch(epoch, {"train/loss": float(epoch)}, mlflow_runs.now_ms())
     assert writes == [[3], [7]]  # the newest epoch, not the ones between
     assert [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")] == [3, 7]
-    live.finish({"test/force_mse": 1.0}, {}, {}, tracking.now_ms())
+    live.finish({"test/force_mse": 1.0}, {}, {}, mlflow_runs.now_ms())
     assert writes[2] == [0, 1, 2, 4, 5, 6, 8, 9]  # the rest in one write at the end
     history = client.get_metric_history(run.info.run_id, "train/loss")
     assert sorted(m.step for m in history) == list(range(10)) and client.get_run(run.info.run_id).info.status == "FINISHED"
@@ -97,8 +97,8 @@ def test_a_failing_training_ends_its_run_failed_with_the_error_and_the_epochs_it
     client, run_target = target
 
     def training(data, seed, on_epoch):
-        on_epoch(0, {"train/loss": 2.0}, tracking.now_ms())
-        on_epoch(1, {"train/loss": float("nan")}, tracking.now_ms())
+        on_epoch(0, {"train/loss": 2.0}, mlflow_runs.now_ms())
+        on_epoch(1, {"train/loss": float("nan")}, mlflow_runs.now_ms())
         raise FloatingPointError("train/loss is nan at epoch 1")
 
     with pytest.raises(FloatingPointError):
@@ -111,12 +111,12 @@ def test_a_failing_training_ends_its_run_failed_with_the_error_and_the_epochs_it
 
 KILLED_CHILD = textwrap.dedent("""
     import os, signal, sys
-    from elastic_context import tracking
+    from elastic_context.tracking import mlflow_runs
     uri, experiment_id, exp_name = sys.argv[1:4]
-    spec = tracking.RunTarget(uri, experiment_id, {"dvc_exp_name": exp_name} if exp_name else {}, {}).spec(
+    spec = mlflow_runs.RunTarget(uri, experiment_id, {"dvc_exp_name": exp_name} if exp_name else {}, {}).spec(
         "ec1-seed0", {}, {}, None)
-    live = tracking.LiveRun.begin(spec)
-    live.log_epoch(0, {"train/loss": 1.0}, tracking.now_ms())
+    live = mlflow_runs.LiveRun.begin(spec)
+    live.log_epoch(0, {"train/loss": 1.0}, mlflow_runs.now_ms())
     live.flush()
     os.kill(os.getpid(), signal.SIGKILL)  # as `kill -9` of a dvc repro: nothing can end the run
 """)
@@ -132,21 +132,21 @@ def test_a_run_whose_process_was_killed_is_marked_killed_by_the_next_run_of_its_
     client, run_target = target
     killed_run(run_target)
     killed_run(run_target, exp_name="queued-other")  # another DVC experiment's: not this run's to judge
-    alive = tracking.start_run(client, run_target.experiment_id, "ec1-seed0", {})  # this process: alive
+    alive = mlflow_runs.start_run(client, run_target.experiment_id, "ec1-seed0", {})  # this process: alive
     statuses = {(r.data.tags.get("dvc_exp_name", ""), r.data.tags["pid"]): r.info.status
                 for r in runs_named(client, run_target, "ec1-seed0")}
     assert sorted(statuses.values()) == ["KILLED", "RUNNING", "RUNNING"]
     assert statuses[("queued-other", next(p for e, p in statuses if e == "queued-other"))] == "RUNNING"
 
-    newest = tracking.start_run(client, run_target.experiment_id, "ec1-seed0", {})
+    newest = mlflow_runs.start_run(client, run_target.experiment_id, "ec1-seed0", {})
     assert client.get_run(alive.info.run_id).info.status == "RUNNING"  # its process (this one) still runs
     assert client.get_run(alive.info.run_id).data.tags["superseded_by"] == newest.info.run_id
 
 
 OPEN_STORE = textwrap.dedent("""
     import sys
-    from elastic_context import tracking
-    print(tracking.open_experiment("sim-force-forecasting", sys.argv[1])[1])
+    from elastic_context.tracking import mlflow_runs
+    print(mlflow_runs.open_experiment("sim-force-forecasting", sys.argv[1])[1])
 """)
 
 
@@ -174,14 +174,14 @@ def test_a_run_that_loses_the_race_to_insert_its_dataset_links_the_one_another_r
     def losing_the_race_once(self, run_id, datasets=None, models=None):
         tries.append(run_id)
         if len(tries) == 1:  # the other run inserts the dataset between this run's lookup and insert
-            other = tracking.start_run(client, run_target.experiment_id, "ec1-seed1", {})
+            other = mlflow_runs.start_run(client, run_target.experiment_id, "ec1-seed1", {})
             log_inputs(client, other.info.run_id, datasets=datasets)
             raise sqlalchemy.exc.IntegrityError("INSERT INTO datasets", {}, Exception(
                 "UNIQUE constraint failed: datasets.experiment_id, datasets.name, datasets.digest"))
         return log_inputs(self, run_id, datasets=datasets, models=models)
 
     monkeypatch.setattr(MlflowClient, "log_inputs", losing_the_race_once)
-    live = tracking.LiveRun.begin(run_target.spec("ec1-seed0", {"seed": "0"}, {"lr": 0.01}, summary))
+    live = mlflow_runs.LiveRun.begin(run_target.spec("ec1-seed0", {"seed": "0"}, {"lr": 0.01}, summary))
 
     assert len(tries) == 2 and tries[0] == tries[1] == live.run_id
     linked = {name: [(d.dataset.name, d.dataset.digest) for d in client.get_run(run.info.run_id).inputs.dataset_inputs]

@@ -18,7 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from elastic_context import mlflow_users, tracking
+from elastic_context.team import mlflow_server
+from elastic_context.tracking import mlflow_runs
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_real as stage
 from servers import MLFLOW_CLIENT_ENV, STORES, team_server_on
@@ -60,11 +61,11 @@ def as_user(monkeypatch, url: str, name: str, password: str, ca: Path) -> None:
 
 
 def test_the_auth_config_holds_no_password_and_caches_checked_ones_for_its_ttl(tmp_path):
-    text = mlflow_users.write_auth_config(tmp_path).read_text()
+    text = mlflow_server.write_auth_config(tmp_path).read_text()
     assert "default_permission = NO_PERMISSIONS" in text and f"sqlite:///{tmp_path.resolve() / 'users.db'}" in text
     assert "password" not in text
-    assert f"auth_cache_ttl_seconds = {mlflow_users.AUTH_CACHE_TTL_S}" in text and "auth_cache_max_size = 1000" in text
-    shared = mlflow_users.write_auth_config(tmp_path, "postgresql://team@db.example/mlflow", 0).read_text()
+    assert f"auth_cache_ttl_seconds = {mlflow_server.AUTH_CACHE_TTL_S}" in text and "auth_cache_max_size = 1000" in text
+    shared = mlflow_server.write_auth_config(tmp_path, "postgresql://team@db.example/mlflow", 0).read_text()
     assert "database_uri = postgresql://team@db.example/mlflow" in shared and "auth_cache_ttl_seconds = 0" in shared
 
 
@@ -114,7 +115,7 @@ def test_a_member_logs_the_stages_runs_live_and_a_reader_cannot_create_one(tiny_
     assert run.info.status == "FINISHED"
     assert len(client.get_metric_history(run.info.run_id, "train/loss")) == epochs  # logged epoch by epoch
     record = json.loads((root / "runs/stitch/mlp/1/0.json").read_text())
-    assert tracking.find_run(client, record).info.run_id == run.info.run_id  # the record names this run
+    assert mlflow_runs.find_run(client, record).info.run_id == run.info.run_id  # the record names this run
 
     # no password anywhere: the workspace's files, the stage's output, the run's params, tags and artifacts
     secrets_used = [*passwords.values(), admin_password]
@@ -140,7 +141,7 @@ def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(ti
     url, admin_password, ca = auth_server
     password = secrets.token_urlsafe(12)
     as_user(monkeypatch, url, "admin", admin_password, ca)
-    mlflow_users.add_member(url, "dana", password, "edit")
+    mlflow_server.add_member(url, "dana", password, "edit")
 
     command = one_run_stage_command(root, epochs=5)
     command[:1] = ["PYTHONPATH=" + str(Path(stage.__file__).parents[2]), "python"]  # as dvc.yaml spells it

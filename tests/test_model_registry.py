@@ -8,6 +8,7 @@ import base64
 import hashlib
 import http.client
 import json
+import warnings
 import secrets
 import ssl
 import urllib.error
@@ -18,7 +19,8 @@ import numpy as np
 import pytest
 import yaml
 
-from elastic_context import mlflow_users, tracking
+from elastic_context.team import mlflow_server
+from elastic_context.tracking import mlflow_runs
 from elastic_context.cli import main as cli_main
 from elastic_context.registry.forecasts import real_example
 from elastic_context.stages import log_models
@@ -66,10 +68,10 @@ def test_plain_http_is_refused_off_the_loopback_unless_behind_a_named_proxy_flag
     from elastic_context.errors import ConfigError
 
     with pytest.raises(ConfigError, match="127.0.0.1 only"):
-        mlflow_users.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="local")
-    command, _ = mlflow_users.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="proxy")
+        mlflow_server.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="local")
+    command, _ = mlflow_server.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="proxy")
     assert "--uvicorn-opts" not in command
-    command, _ = mlflow_users.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000)
+    command, _ = mlflow_server.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000)
     opts = command[command.index("--uvicorn-opts") + 1]
     assert "--ssl-certfile" in opts and "--ssl-keyfile" in opts and (tmp_path / "tls/ca.pem").is_file()
 
@@ -92,7 +94,7 @@ def assert_one_ready_model_per_run(client, root: Path, records: Path, models: Pa
     from mlflow.entities import LoggedModelStatus
 
     for record in sorted(records.rglob("*.json")):
-        run = tracking.find_run(client, json.loads(record.read_text()))
+        run = mlflow_runs.find_run(client, json.loads(record.read_text()))
         (found,) = client.search_logged_models([run.info.experiment_id], filter_string=f"source_run_id = '{run.info.run_id}'")
         model = client.get_logged_model(found.model_id)
         assert model.status == LoggedModelStatus.READY
@@ -117,7 +119,7 @@ def test_runs_become_logged_models_a_reader_loads_by_alias_and_only_an_editor_mo
     passwords = {name: secrets.token_urlsafe(12) for name in ("alice", "bob", "carol")}
     as_user(monkeypatch, url, ca, "admin", admin_password)
     for name, role in (("alice", "edit"), ("bob", "read"), ("carol", "read")):
-        mlflow_users.add_member(url, name, passwords[name], role)
+        mlflow_server.add_member(url, name, passwords[name], role)
 
     # alice trains two real folds and logs their models
     as_user(monkeypatch, url, ca, "alice", passwords["alice"])
@@ -159,7 +161,7 @@ def test_runs_become_logged_models_a_reader_loads_by_alias_and_only_an_editor_mo
     assert "those with runs: stitch mlp n_EC 1" in capsys.readouterr().err
     assert cli_main(["promote", "real", "mlp", "--n-ec", "1", "--split", "nosuch"]) == 2
     capsys.readouterr()
-    mlflow_users.grant_model(url, "bob", name, "READ")
+    mlflow_server.grant_model(url, "bob", name, "READ")
 
     # bob (READ on the models) loads both by alias with pickle refused: the project's own forecasts, exactly
     as_user(monkeypatch, url, ca, "bob", passwords["bob"])
@@ -174,8 +176,12 @@ def test_runs_become_logged_models_a_reader_loads_by_alias_and_only_an_editor_mo
     own = forecaster.predict(textile, context, targets[0].step_strain)
     request = real_example(textile, 1, points=len(targets[0].step_strain))
     request["strain"] = targets[0].step_strain
-    loaded = mlflow.pyfunc.load_model(f"models:/{name}@champion")
-    assert np.array_equal(loaded.predict(request)["force_n"].to_numpy(), own)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # every warning recorded, MLflow's UserWarnings included
+        loaded = mlflow.pyfunc.load_model(f"models:/{name}@champion")
+        answer = loaded.predict(request)
+    assert [str(w.message) for w in caught if issubclass(w.category, UserWarning)] == []  # loading says nothing
+    assert np.array_equal(answer["force_n"].to_numpy(), own)
 
     with pytest.raises(MlflowException, match="PERMISSION_DENIED|403|Permission denied"):
         MlflowClient().set_registered_model_alias(name, "champion", "1")  # READ may not move it

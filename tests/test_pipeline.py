@@ -15,14 +15,19 @@ import subprocess
 import sys
 import time
 import urllib.request
+import warnings
 from pathlib import Path
 
 import h5py
+import mlflow
+import numpy as np
 import pytest
 import yaml
 from mlflow.tracking import MlflowClient
 
-from elastic_context import cluster_tls, compute, tracking
+from elastic_context.cluster import dask_tls
+from elastic_context.cluster import compute
+from elastic_context.tracking import mlflow_runs
 from elastic_context.config import profile_params
 from elastic_context.sim import storage
 from elastic_context.reports import glance
@@ -229,7 +234,7 @@ def test_reports_and_mlflow_runs_hold_finite_non_trivial_values(pipeline):
                       else f"train_real/{tags['split']}/{tags['model']}/{tags['n_ec']}/{tags['seed']}")
             written = json.loads((repo / f"results/mlflow_runs/{record}.json").read_text())
             assert written == {"experiment": experiment, "run_name": run.info.run_name, "inputs_key": tags["inputs_key"]}
-            assert tracking.find_run(client, written).info.run_id == run.info.run_id
+            assert mlflow_runs.find_run(client, written).info.run_id == run.info.run_id
 
 
 def dvc_manifest(repo: Path, output: str) -> dict[str, str]:
@@ -251,7 +256,7 @@ def test_every_run_is_one_ready_logged_model_of_its_dvc_weights_and_each_variant
                                         ("train_real", "data/models/real", "data/real/dataset.h5")):
         manifest, records = dvc_manifest(repo, weights_dir), repo / "results/mlflow_runs" / stage
         for record in sorted(records.rglob("*.json")):
-            run = tracking.find_run(client, json.loads(record.read_text()))
+            run = mlflow_runs.find_run(client, json.loads(record.read_text()))
             (found,) = client.search_logged_models([run.info.experiment_id],
                                                    filter_string=f"source_run_id = '{run.info.run_id}'")
             model = client.get_logged_model(found.model_id)
@@ -266,7 +271,7 @@ def test_every_run_is_one_ready_logged_model_of_its_dvc_weights_and_each_variant
                 declared = json.loads((repo / "metrics" / stage / record.relative_to(records)).read_text())
                 assert {f"test/{k}": v for k, v in declared.items()} == {f"test/{k}": linked[f"test/{k}"] for k in declared}
             logged = json.loads((repo / "results/logged_models" / stage / record.relative_to(records)).read_text())
-            assert logged == {"experiment": tracking.STAGE_EXPERIMENTS[stage],
+            assert logged == {"experiment": mlflow_runs.STAGE_EXPERIMENTS[stage],
                               "run_name": run.info.run_name, "weights": f"{weights_dir}/{relative}",
                               "weights_md5": manifest[relative]}
     assert list(client.search_registered_models()) == []  # make repro registers nothing: promote does
@@ -293,6 +298,17 @@ def test_a_promoted_model_served_by_mlflow_answers_with_the_projects_own_forecas
     module, payload = load_model(repo / version.tags["weights"])
     episode = load_textile(repo / f"data/sim/episodes/k{payload['test_ks'][0]:g}.h5")
     request = {"inputs": {k: v.tolist() for k, v in sim_example(episode, "ec1").items()}}
+    previous = mlflow.get_tracking_uri()
+    mlflow.set_tracking_uri(f"sqlite:///{repo / 'mlflow.db'}")
+    try:
+        with warnings.catch_warnings(record=True) as caught:  # loaded in this process: it says nothing
+            warnings.simplefilter("always")
+            loaded = mlflow.pyfunc.load_model("models:/elastic-context-sim-ec1@champion")
+            in_process = loaded.predict(sim_example(episode, "ec1"))
+    finally:
+        mlflow.set_tracking_uri(previous)
+    assert [str(w.message) for w in caught if issubclass(w.category, UserWarning)] == []
+    assert np.allclose(in_process, rollout(module, episode, "ec1")[1], rtol=1e-6, atol=1e-9)
     port, log = free_port(), directory / "models-serve.log"
     env = {**environment(repo), "MLFLOW_ALLOW_PICKLE_DESERIALIZATION": "false"}
     process = start([str(Path(sys.executable).parent / "mlflow"), "models", "serve", "-m",
@@ -403,13 +419,13 @@ def test_a_report_only_edit_leaves_every_training_stage_up_to_date(pipeline):
         finally:
             path.write_text(original)
 
-    assert stale_after("reports/stats.py") == {"report"}
+    assert stale_after("stats/comparisons.py") == {"report"}
     assert stale_after("reports/glance.py") == {"report"}
     assert stale_after("reports/words.py") == {"pull", "sim_to_real", "report"}
     assert stale_after("reports/real.py") == {"sim_to_real", "report"}
     assert stale_after("reports/pulling.py") == {"pull"}
     assert stale_after("reports/sim_to_real.py") == {"sim_to_real"}
-    assert stale_after("verdicts.py") == {"log_models", "pull", "sim_to_real", "report"}
+    assert stale_after("stats/verdicts.py") == {"log_models", "pull", "sim_to_real", "report"}
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
@@ -752,10 +768,10 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     try:
         exported = dict(pair.split("=", 1) for pair in on_this_machine(steps[3], port, certificates).split()[1:])
         value = exported[compute.SCHEDULER_ENV]
-        assert value.startswith("tls://") and exported[cluster_tls.TLS_DIR_ENV] == str(certificates)
+        assert value.startswith("tls://") and exported[dask_tls.TLS_DIR_ENV] == str(certificates)
         from distributed import Client
 
-        with Client(value, timeout=60, security=cluster_tls.security(certificates)) as client:
+        with Client(value, timeout=60, security=dask_tls.security(certificates)) as client:
             client.wait_for_workers(2, timeout=90)
         # the install stamp is the venv's, which this test shares (`make` checks it, here unchanged)
         completed = subprocess.run(["make", "repro", "STAMP="], cwd=copy, env={**env, **exported}, capture_output=True,
@@ -805,4 +821,4 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     workers = {run.data.tags["ran_on"] for run in runs}
     assert len(runs) == 8 and 1 <= len(workers) <= 2 and all(w.startswith("dask worker tls://127.0.0.1:") for w in workers)
     assert all(0 < run.info.end_time - run.info.start_time for run in runs)
-    assert {tracking.find_run(client, record).info.run_id for record in records} == {run.info.run_id for run in runs}
+    assert {mlflow_runs.find_run(client, record).info.run_id for record in records} == {run.info.run_id for run in runs}

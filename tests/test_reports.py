@@ -8,8 +8,8 @@ import pytest
 
 from elastic_context.errors import DataError
 from elastic_context.reports import html, sim
-from elastic_context.reports.stats import paired, ratio_of_means
-from elastic_context.verdicts import Verdict
+from elastic_context.stats.comparisons import paired, ratio_of_means
+from elastic_context.stats.verdicts import Verdict
 
 # per (variant, seed): force MSE of the two test textiles k = 30 and k = 90
 FORCE_MSE = {("baseline", 0): (4.0, 1.0), ("baseline", 1): (9.0, 4.0),
@@ -156,7 +156,7 @@ def test_index_html_is_self_contained(metrics, tmp_path):
 def test_a_p_value_that_cannot_be_computed_is_null_with_its_reason_never_nan():
     import json as json_module
 
-    from elastic_context.reports.stats import format_p
+    from elastic_context.stats.comparisons import format_p
 
     single = paired([1.0], [2.0])
     assert single["wins"] == 1 and single["p_value_log_paired_t"] is None and "1 pair(s)" in single["p_value_note"]
@@ -221,7 +221,7 @@ def test_protocol_facts_come_from_the_params_not_from_literals(metrics, tmp_path
 
 def test_the_real_sentences_are_the_verdicts_of_per_textile_tests():
     from elastic_context.reports.real import beyond_sentence, fig6b_sentence, within_sentence
-    from elastic_context.verdicts import compare_family, no_worse
+    from elastic_context.stats.verdicts import compare_family, no_worse
 
     def scores(values):
         return {f"t{i:02d}": float(x) for i, x in enumerate(values)}

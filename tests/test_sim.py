@@ -32,6 +32,32 @@ def test_grid_edges_and_grasped_nodes():
     assert graph_low.tolist() == [5, 6] and graph_high.tolist() == [137, 138]
 
 
+def test_a_crimped_mesh_is_a_zigzag_whose_springs_are_one_plus_crimp_times_the_row_spacing():
+    flat, crimped = mesh.grid_vertices(3, 0.2), mesh.grid_vertices(3, 0.2, crimp=0.25)
+    np.testing.assert_allclose(crimped[:, :2], flat[:, :2])  # the same (u, v) layout
+    amplitude = 0.5 * 0.1 * np.sqrt(1.25 ** 2 - 1.0)  # rows 0.1 m apart: 0.0375 m
+    np.testing.assert_allclose(crimped[:, 2], [amplitude] * 3 + [-amplitude] * 3 + [amplitude] * 3)
+    np.testing.assert_allclose(np.linalg.norm(crimped[3] - crimped[0]), 0.125)  # h·(1 + c)
+    np.testing.assert_allclose(np.linalg.norm(crimped[1] - crimped[0]), 0.1)  # along u: as the flat cloth
+    assert mesh.grid_vertices(3, 0.2, crimp=0.0).tolist() == flat.tolist()
+
+
+def test_a_flat_mesh_file_is_as_before_crimps_existed(tmp_path):
+    text = mesh.write_obj(tmp_path / "flat.obj", 2, 1.0).read_text()
+    assert text.splitlines()[:2] == ["v -0.5000000 -0.5000000 0.0000000", "v 0.5000000 -0.5000000 0.0000000"]
+
+
+def test_stretch_strain_counts_the_unfolding_not_the_zigzag():
+    crimped = mesh.grid_vertices(5, 0.4, crimp=0.5)
+    assert mesh.stretch_strain(crimped, 5, 0.4) == pytest.approx(0.0, abs=1e-12)  # at rest
+    straight = mesh.grid_vertices(5, 0.4)
+    straight[:, 1] *= 1.5  # every row pulled apart along v by the crimp: the zigzag is straight
+    assert mesh.stretch_strain(straight, 5, 0.4) == pytest.approx(0.5)
+    one_column = mesh.grid_vertices(5, 0.4)
+    one_column[one_column[:, 0] == 0.2, 1] *= 1.2  # the largest column's strain counts
+    assert mesh.stretch_strain(one_column, 5, 0.4) == pytest.approx(0.2)
+
+
 DEFAULT = episode_config(SimulateConfig())
 TINY = dataclasses.replace(
     DEFAULT, scene=dataclasses.replace(DEFAULT.scene, n_vertices=9, grasp_count=3), n_coarse=4, n_actions=6,

@@ -4,7 +4,7 @@ folds over the simulated textiles, and the comparisons and words the report draw
 import numpy as np
 import pytest
 
-from elastic_context import verdicts as v
+from elastic_context.stats import verdicts as v
 from elastic_context.data.sim_stretch import stress_scale, stretch_textile
 from elastic_context.errors import DataError
 from elastic_context.reports import glance

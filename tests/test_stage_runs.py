@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from elastic_context import compute, tracking
+from elastic_context.cluster import compute
+from elastic_context.tracking import mlflow_runs
 from elastic_context.config import load_params
 from elastic_context.stages import train_real as train_real_stage
 from elastic_context.stages import train_sim as train_sim_stage
@@ -111,11 +112,11 @@ def test_a_run_is_stale_until_its_record_holds_its_key_and_all_its_files_exist(t
     assert runs.stale(files, record) == list(runs.items)
     for item in runs.items:
         files(item)[0].write_bytes(b"weights")
-        record(item).write_text(json.dumps({tracking.INPUTS_KEY_TAG: runs.key(item)}))
+        record(item).write_text(json.dumps({mlflow_runs.INPUTS_KEY_TAG: runs.key(item)}))
     assert runs.stale(files, record) == []
     (tmp_path / "1.pt").unlink()
     assert runs.stale(files, record) == [{"seed": 1}]
-    record({"seed": 0}).write_text(json.dumps({tracking.INPUTS_KEY_TAG: "an older key"}))
+    record({"seed": 0}).write_text(json.dumps({mlflow_runs.INPUTS_KEY_TAG: "an older key"}))
     assert runs.stale(files, record) == [{"seed": 0}, {"seed": 1}]
     record({"seed": 0}).write_text("{not json")
     assert runs.stale(files, record) == [{"seed": 0}, {"seed": 1}]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from elastic_context import mlflow_users
+from elastic_context.team import mlflow_server
 from elastic_context.errors import ConfigError
 from servers import TeamServer, postgres_server
 
@@ -122,9 +122,9 @@ def test_members_logging_through_a_restart_lose_no_point_and_a_killed_member_har
 
 def test_a_database_the_server_cannot_use_is_one_line_naming_it_without_its_password(tmp_path):
     with pytest.raises(ConfigError, match="not a database URI") as refused:
-        mlflow_users.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, database_uri="mysql://u:secret@db/x")
+        mlflow_server.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, database_uri="mysql://u:secret@db/x")
     assert "secret" not in str(refused.value)
-    command, _ = mlflow_users.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000,
+    command, _ = mlflow_server.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000,
                                                   database_uri="postgresql://u:pw@db.example/mlflow")
     assert command[command.index("--backend-store-uri") + 1] == "postgresql://u:pw@db.example/mlflow"
     assert "database_uri = postgresql://u:pw@db.example/mlflow" in (tmp_path / "basic_auth.ini").read_text()
@@ -133,13 +133,13 @@ def test_a_database_the_server_cannot_use_is_one_line_naming_it_without_its_pass
 def test_the_sqlite_store_keeps_a_write_ahead_log_and_mlflow_starts_no_job_runners(tmp_path):
     import sqlite3
 
-    command, env = mlflow_users.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, plain_http="local")
+    command, env = mlflow_server.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, plain_http="local")
     for name in ("mlflow.db", "users.db"):  # the mode the file keeps, read by a new connection
         assert sqlite3.connect(tmp_path / name).execute("PRAGMA journal_mode").fetchone() == ("wal",)
     assert env["MLFLOW_SERVER_ENABLE_JOB_EXECUTION"] == "false"
     elsewhere = tmp_path / "elsewhere" / "runs.db"
     elsewhere.parent.mkdir()
-    mlflow_users.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, plain_http="local",
+    mlflow_server.team_server_command("mlflow", tmp_path, "127.0.0.1", 5000, plain_http="local",
                                      database_uri=f"sqlite:///{elsewhere}")
     assert sqlite3.connect(elsewhere).execute("PRAGMA journal_mode").fetchone() == ("wal",)
 

@@ -13,7 +13,7 @@ import torch
 import yaml
 from mlflow.tracking import MlflowClient
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.cli import main as cli_main
 from elastic_context.config import RealConfig
 from elastic_context.data import real
@@ -182,7 +182,7 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     written = json.loads(record.read_text())
     assert written == {"experiment": stage.EXPERIMENT, "run_name": "stitch-mlp-nec1-seed0",
                        "inputs_key": written["inputs_key"]} and len(written["inputs_key"]) == 24
-    assert tracking.find_run(client, written).info.run_id == run.info.run_id  # the run carries its key as a tag
+    assert mlflow_runs.find_run(client, written).info.run_id == run.info.run_id  # the run carries its key as a tag
 
     others = {p: p.read_text() for p in (root / "runs").rglob("*.json") if p != record}
     record.unlink()  # a run whose record is gone retrains, alone; the older MLflow run is tagged, not duplicated silently
@@ -193,7 +193,7 @@ def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsy
     assert sorted(r.data.tags["superseded"] for r in again) == ["false", "true"]
     current = next(r for r in again if r.data.tags["superseded"] == "false")
     assert json.loads(record.read_text()) == written  # the same inputs: the same record
-    assert tracking.find_run(client, written).info.run_id == current.info.run_id != run.info.run_id
+    assert mlflow_runs.find_run(client, written).info.run_id == current.info.run_id != run.info.run_id
 
     summaries = write_report(root / "results", root / "reports", splits=("stitch", "stretch"), models=("mlp", "ec_curve"),
                              n_ecs=(0, 1), seeds=(0, 1))

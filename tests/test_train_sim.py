@@ -151,10 +151,10 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
     assert {"per_textile.csv", "0_forecast.png", "0.pt"} <= {a.path for a in client.list_artifacts(runs["ec1-seed0"].info.run_id)}
     assert runs["ec1-seed0"].data.params["variant"] == "ec1" and "dataset_dvc_md5" in runs["ec1-seed0"].data.params
     # the episodes as an MLflow dataset input, its digest the version dvc.lock records (the UI's Datasets column)
-    from elastic_context import tracking
+    from elastic_context.tracking import mlflow_runs
     (dataset,) = [d.dataset for d in runs["ec1-seed0"].inputs.dataset_inputs]
     assert dataset.name == "data/sim/episodes" and dataset.source_type == "dvc"
-    assert dataset.digest == tracking.dvc_out_hash("data/sim/episodes") == runs["ec1-seed0"].data.params["dataset_dvc_md5"]
+    assert dataset.digest == mlflow_runs.dvc_out_hash("data/sim/episodes") == runs["ec1-seed0"].data.params["dataset_dvc_md5"]
     assert runs["ec1-seed0"].data.tags["version.pybullet"] and runs["ec1-seed0"].data.tags["version.torch-geometric"]
     # the numerics path the run took: fused kernels (with their build flags) or eager, and its threads
     from elastic_context.models import fused

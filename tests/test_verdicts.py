@@ -1,4 +1,4 @@
-"""The one place verdicts are decided (elastic_context/verdicts.py): fed numbers where the mean and the
+"""The one place verdicts are decided (elastic_context/stats/verdicts.py): fed numbers where the mean and the
 test disagree, equivalence inside and outside the margin, and rate bars on exact counts."""
 
 import math
@@ -6,7 +6,7 @@ import math
 import pytest
 from scipy import stats
 
-from elastic_context import verdicts as v
+from elastic_context.stats import verdicts as v
 
 
 def textiles(values) -> dict[str, float]:

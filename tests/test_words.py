@@ -4,7 +4,7 @@ rate and an efficiency against their bars. Fed verdicts of hand-made textiles an
 
 import pytest
 
-from elastic_context import verdicts as v
+from elastic_context.stats import verdicts as v
 from elastic_context.reports import words as w
 
 SHIFTS = [0.55, 0.6, 0.5, 0.7, 0.45, 0.65, 0.52, 0.58, 0.62, 0.48, 0.57, 0.66, 0.53, 0.61, 0.59, 0.5]

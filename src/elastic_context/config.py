@@ -144,6 +144,10 @@ class SimulateConfig(Section):
     damping: Positive = 1.5
     stretch_dt: Positive = 1.0 / 240.0
     task_dt: Positive = 1.0 / 960.0
+    task_stable_k: Positive = 119.0  # the stiffest k task_dt holds; a stiffer textile's task step gets ceil(k / it) physics substeps
+    # textiles that stiffen (sim/mesh.py's crimp): 0 and no damping_min give today's flat cloth at the scene's damping
+    crimp_max: NonNegative = 0.0  # textile i's crimp: crimp_max × the i-th Halton point (base 2)
+    damping_min: Positive | None = None  # its spring damping: log-uniform from damping down to this (Halton base 3)
     stretch_speed: Positive = 0.1
     task_speed: Positive = 0.3
     a_max_m: Positive = 0.12
@@ -208,12 +212,12 @@ class PullConfig(Section):
     real_n_ec_shown: tuple[Seed, ...] = _non_empty_list((1, 5))  # n_EC values of the real-textile table
     target_violation_rate: Rate = 0.05  # the bar the report's sentences hold the calibrated plans to ...
     target_efficiency: Rate = 0.9       # ... at this median efficiency a*/a_opt
-    real_target_violation_rate: Rate = 0.05  # the real plans' bar (a rate is tested against it: verdicts.py) ...
+    real_target_violation_rate: Rate = 0.05  # the real plans' bar (a rate is tested against it: stats/verdicts.py) ...
     real_target_efficiency: Rate = 0.85      # ... at this median efficiency
 
 
 class VerdictsConfig(Section):
-    """`verdicts:` — how every conclusion is tested (elastic_context/verdicts.py, docs/statistics.md)."""
+    """`verdicts:` — how every conclusion is tested (elastic_context/stats/verdicts.py, docs/statistics.md)."""
 
     alpha: Rate = 0.05  # level of every test (two-sided for differences), Holm-corrected over a comparison's n_EC values
     margin_ratio: Annotated[float, Strict(), Field(gt=1.0)] = 1.25  # "equivalent" / "no worse": an error ratio within this factor
@@ -292,6 +296,9 @@ def _check_across_keys(params: Params) -> Params:
     if sim.k_stop < sim.k_start:
         raise ConfigError(f"simulate.k_stop: {sim.k_stop!r} is not allowed; allowed: >= simulate.k_start ({sim.k_start}), "
                           "so that the list of elasticities is not empty")
+    if sim.damping_min is not None and sim.damping_min > sim.damping:
+        raise ConfigError(f"simulate.damping_min: {sim.damping_min!r} is not allowed; allowed: at most simulate.damping "
+                          f"({sim.damping}), the top of the textiles' damping range")
     for key in ("n_ec", "calibrated_n_ec"):
         for n in getattr(params.train_real, key):
             if not 0 <= n <= n_ec_max:

@@ -30,7 +30,7 @@ from elastic_context.evaluation import pulling  # noqa: E402
 from elastic_context.io import write_text_atomic  # noqa: E402
 from elastic_context.reports import pulling as pull_report  # noqa: E402
 from elastic_context.reports import words  # noqa: E402
-from elastic_context.verdicts import format_p  # noqa: E402
+from elastic_context.stats.verdicts import format_p  # noqa: E402
 from studies.real_pulling import work  # noqa: E402
 from studies.tasks import main_guard, run_tasks  # noqa: E402
 

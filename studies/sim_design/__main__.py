@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from elastic_context.reports.stats import paired, ratio_of_means
+from elastic_context.stats.comparisons import paired, ratio_of_means
 from studies.sim_design import work
 from studies.sim_design.work import LEVER_DEFAULTS
 from studies.tasks import main_guard, read_rows, run_tasks

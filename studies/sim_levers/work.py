@@ -35,7 +35,8 @@ def measure(task: dict) -> dict:
     cfg = dataclasses.replace(episode_config(simulate_config(task["params"])), **LEVERS[lever])
     started = time.perf_counter()
     try:
-        _, _, _, force, steps = dressing_task(k, cfg)
+        dressed = dressing_task(k, cfg)
+        force, steps = dressed.force, dressed.steps
     except SimulationError as error:
         return {"k": k, "lever": lever, "failed": str(error)}
     return {"k": k, "lever": lever, "steps": steps, "wall_s": time.perf_counter() - started, "force_at_amax_n": float(force[-1])}

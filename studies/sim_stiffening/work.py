@@ -3,13 +3,8 @@ curve, then simulate that textile's whole episode (stretch and dressing task) un
 guard; or simulate today's flat cloth at one k, the cost reference. Importable by name, so that the
 spawned workers of studies/tasks.run_tasks can run it.
 
-The crimp. The mass–spring cloth is loaded from a mesh whose rest shape is a zigzag across the
-stretch direction: row j of vertices sits at height (−1)^j·A, so a structural spring between two
-rows is h·(1 + c) long against its projected spacing h. Stretching first unfolds the zigzag, which
-the bending springs (straight between rows j and j + 2) resist, and from the strain c on it stretches
-the structural springs: the cloth stiffens, as a knit does when its loops straighten. It stays inside
-PyBullet: only the mesh given to loadSoftBody changes. The pipeline's own mesh writer is swapped for
-the zigzag one in this process only, so the pipeline's episodes and their md5s are untouched.
+The crimp is sim/mesh.py's (a zigzag rest shape across the stretch direction): it stays inside
+PyBullet, only the mesh given to loadSoftBody changes.
 """
 
 from __future__ import annotations
@@ -18,7 +13,6 @@ import dataclasses
 import math
 import time
 from pathlib import Path
-from unittest import mock
 
 import numpy as np
 from scipy.optimize import minimize
@@ -29,7 +23,7 @@ from elastic_context.data.real_dataset import read_dataset
 from elastic_context.data.real_samples import extrapolating_interp
 from elastic_context.data.sim_stretch import stress_scale
 from elastic_context.errors import SimulationError
-from elastic_context.sim import episode, mesh
+from elastic_context.sim import episode
 from elastic_context.sim.dataset import episode_config
 from elastic_context.sim.records import EpisodeConfig
 
@@ -41,30 +35,6 @@ FAILED_FIT = 10.0  # the fit's objective for an unstable cloth: far above any st
 
 def key(row: dict) -> str:
     return f"{row['kind']}:{row['name']}"
-
-
-def zigzag_amplitude(crimp: float, spacing: float) -> float:
-    """A such that a spring between rows at ±A spans h·(1 + crimp) over the row spacing h."""
-    return 0.5 * spacing * math.sqrt((1.0 + crimp) ** 2 - 1.0)
-
-
-FLAT_WRITER = mesh.write_obj  # the pipeline's own: its faces, and its vertices' x and y
-
-
-def zigzag_writer(crimp: float):
-    """mesh.write_obj's signature and file, with the rows of vertices at alternating heights ±A."""
-
-    def write(path: str | Path, n: int, side: float) -> Path:
-        path = FLAT_WRITER(path, n, side)
-        lines = path.read_text().splitlines()
-        amplitude = zigzag_amplitude(crimp, side / (n - 1))
-        for index in range(n * n):  # the vertex lines come first, row-major (index j·n + i)
-            _v, x, y, _z = lines[index].split()
-            lines[index] = f"v {x} {y} {(amplitude if (index // n) % 2 == 0 else -amplitude):.7f}"
-        path.write_text("\n".join(lines) + "\n")
-        return path
-
-    return write
 
 
 def base_config(params: str | None) -> EpisodeConfig:
@@ -87,11 +57,6 @@ def rms_of_peak(sim_strain, sim_stress, strain, stress) -> float:
     return float(np.sqrt(np.mean((sim - real) ** 2)) / float(stress[-1]))
 
 
-def crimped(crimp: float):
-    """A context in which every new ClothScene loads the zigzag mesh of this crimp."""
-    return mock.patch.object(mesh, "write_obj", zigzag_writer(crimp))
-
-
 def with_damping(cfg: EpisodeConfig, damping: float) -> EpisodeConfig:
     return dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, damping=damping))
 
@@ -100,8 +65,7 @@ def fitting_stretch(k: float, crimp: float, damping: float, cfg: EpisodeConfig, 
     """(strain, stress [Pa]) of a context stretch of the crimped cloth up to STRETCH_CAP × the real peak."""
     stretch_cfg = dataclasses.replace(with_damping(cfg, damping), sigma_max_pa=STRETCH_CAP * peak_pa / 1.1,
                                       max_stretch_strain=STRAIN_ALLOWANCE * strain_range + 0.3)
-    with crimped(crimp):
-        strain, stress, _raw, _steps = episode.context_stretch(k, stretch_cfg)
+    strain, stress, _raw, _steps = episode.context_stretch(k, stretch_cfg, crimp)
     return strain, stress
 
 
@@ -172,8 +136,7 @@ def timed_episode(k: float, crimp: float, cfg: EpisodeConfig, strain_range: floa
                                                                   STRAIN_ALLOWANCE * strain_range + 0.3))
     started = time.perf_counter()
     try:
-        with crimped(crimp):
-            result = episode.simulate_textile(k, episode_cfg)
+        result = episode.simulate_textile(k, episode_cfg, crimp)
     except SimulationError as error:
         return {"stable": False, "reason": str(error), "wall_s": time.perf_counter() - started}
     return {"stable": True, "steps": result.steps, "wall_s": time.perf_counter() - started,

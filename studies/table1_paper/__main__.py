@@ -16,7 +16,7 @@ not redone, so a killed sweep resumes at its next run.
 
 Then, per budget, over every (seed, test textile) pair: each variant's mean force MSE [N²],
 baseline/ec1 as a ratio of mean MSEs and as a ratio of mean root-MSEs [N] (the two readings of the
-paper's units), each with the 95 % bootstrap interval of reports/stats.py, and the one-sided paired
+paper's units), each with the 95 % bootstrap interval of stats/comparisons.py, and the one-sided paired
 t-test on log MSE (ec1 lower). A markdown table on stdout, the figure at `--figure`; with `--docs`,
 the table, the findings chosen by its numbers and the README's one-paragraph summary are written
 into table1_paper.md (between its markers) and this study's README.md, beside this script
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from elastic_context.io import atomic_path
-from elastic_context.reports.stats import paired, ratio_of_means
+from elastic_context.stats.comparisons import paired, ratio_of_means
 from studies.table1_paper import work
 from studies.tasks import main_guard, read_rows, run_tasks
 

@@ -22,7 +22,7 @@ def _project_experiments(store: str | None):
     """(MLflow client, [(name, experiment)] of the training stages' experiments that exist, the store's URI)."""
     from mlflow.tracking import MlflowClient
 
-    from elastic_context.tracking import STAGE_EXPERIMENTS, tracking_uri
+    from elastic_context.tracking.mlflow_runs import STAGE_EXPERIMENTS, tracking_uri
 
     uri = store or tracking_uri()
     client = MlflowClient(tracking_uri=uri)
@@ -34,25 +34,25 @@ MEMBER_PASSWORD_ENV = "ELASTIC_CONTEXT_MEMBER_PASSWORD"
 
 
 def _cmd_team_user(args: argparse.Namespace) -> int:
-    """A team member on the shared MLflow server (mlflow_users.add_member), as the admin whose
+    """A team member on the shared MLflow server (mlflow_server.add_member), as the admin whose
     credentials MLFLOW_TRACKING_USERNAME / _PASSWORD hold; the new password comes from an
     environment variable, never from the command line (shell history, process lists)."""
     import os
 
-    from elastic_context import mlflow_users
+    from elastic_context.team import mlflow_server
 
     password = os.environ.get(args.password_env)
     if not password:
         raise ConfigError(f"{args.password_env}: not set; export the new member's password in it (never on the "
                           "command line)")
-    print(json.dumps(mlflow_users.add_member(_server_uri(args.tracking_uri), args.name, password, args.role), indent=2))
+    print(json.dumps(mlflow_server.add_member(_server_uri(args.tracking_uri), args.name, password, args.role), indent=2))
     return 0
 
 
 def _server_uri(given: str | None) -> str:
-    from elastic_context import tracking
+    from elastic_context.tracking import mlflow_runs
 
-    uri = given or tracking.tracking_uri()
+    uri = given or mlflow_runs.tracking_uri()
     if not uri.startswith(("http://", "https://")):
         raise ConfigError(f"--tracking-uri {uri}: not a server; users live on `mlflow server --app-name basic-auth` "
                           "(make team-server)")
@@ -60,24 +60,24 @@ def _server_uri(given: str | None) -> str:
 
 
 def _cmd_team_grant(args: argparse.Namespace) -> int:
-    from elastic_context import mlflow_users
+    from elastic_context.team import mlflow_server
 
-    print(json.dumps(mlflow_users.grant_model(_server_uri(args.tracking_uri), args.name, args.model, args.permission),
+    print(json.dumps(mlflow_server.grant_model(_server_uri(args.tracking_uri), args.name, args.model, args.permission),
                      indent=2))
     return 0
 
 
 def _cmd_team_server(args: argparse.Namespace) -> int:
-    """Replace this process by the team's `mlflow server` (mlflow_users.team_server_command)."""
+    """Replace this process by the team's `mlflow server` (mlflow_server.team_server_command)."""
     import os
     import shutil
     import sys
 
-    from elastic_context import mlflow_users
+    from elastic_context.team import mlflow_server
 
     mlflow = shutil.which("mlflow", path=str(Path(sys.executable).parent)) or "mlflow"
-    ttl = mlflow_users.AUTH_CACHE_TTL_S if args.auth_cache_ttl is None else args.auth_cache_ttl
-    command, env = mlflow_users.team_server_command(mlflow, Path(args.directory), args.host, args.port, args.tls_dir,
+    ttl = mlflow_server.AUTH_CACHE_TTL_S if args.auth_cache_ttl is None else args.auth_cache_ttl
+    command, env = mlflow_server.team_server_command(mlflow, Path(args.directory), args.host, args.port, args.tls_dir,
                                                     args.cert_host, args.plain_http, args.workers, args.database, ttl)
     scheme = "http" if args.plain_http else "https"
     print(f"team-server: {scheme}://{args.host}:{args.port}"
@@ -87,17 +87,17 @@ def _cmd_team_server(args: argparse.Namespace) -> int:
 
 
 def _cmd_cluster_certs(args: argparse.Namespace) -> int:
-    from elastic_context import cluster_tls
+    from elastic_context.cluster import dask_tls
 
-    for path in cluster_tls.write_certificates(Path(args.directory), args.host).values():
+    for path in dask_tls.write_certificates(Path(args.directory), args.host).values():
         print(path)
     return 0
 
 
 def _cmd_team_auth_config(args: argparse.Namespace) -> int:
-    from elastic_context import mlflow_users
+    from elastic_context.team import mlflow_server
 
-    print(mlflow_users.write_auth_config(Path(args.directory)))
+    print(mlflow_server.write_auth_config(Path(args.directory)))
     return 0
 
 
@@ -174,7 +174,7 @@ def add_commands(commands) -> None:
                                            "(default: SQLite files in DIR); or set TEAM_DB for make team-server")
     server.add_argument("--auth-cache-ttl", type=int, default=None,
                         help="seconds a worker trusts a checked password (default "
-                             "mlflow_users.AUTH_CACHE_TTL_S; 0 checks every request)")
+                             "mlflow_server.AUTH_CACHE_TTL_S; 0 checks every request)")
     server.add_argument("--tls-dir", type=Path, help="its CA and certificate (default DIR/tls; a cluster-certs folder "
                                                      "lends its CA; written where missing)")
     server.add_argument("--cert-host", action="append", help="a name or IP the server is reached at, for a new "

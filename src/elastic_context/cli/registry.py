@@ -14,9 +14,9 @@ from elastic_context.errors import DataError
 def _client(uri: str | None):
     from mlflow.tracking import MlflowClient
 
-    from elastic_context import tracking
+    from elastic_context.tracking import mlflow_runs
 
-    return MlflowClient(tracking_uri=uri or tracking.tracking_uri())
+    return MlflowClient(tracking_uri=uri or mlflow_runs.tracking_uri())
 
 
 def _cmd_promote(args: argparse.Namespace) -> int:

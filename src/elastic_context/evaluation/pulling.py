@@ -24,7 +24,7 @@ plans at a limit over it, with probability at most α. m calibration textiles pr
 below 1/(m + 1): where every α asked for is out of reach, the plan runs at that smallest level
 (`textile_min`) and says so.
 
-Every verdict is a test on the distinct test textiles (elastic_context/verdicts.py): a violation
+Every verdict is a test on the distinct test textiles (elastic_context/stats/verdicts.py): a violation
 rate exceeds its bar only when the exact binomial test and a bootstrap over textiles both say so;
 a median efficiency carries an interval that resamples textiles; one model reaches further than
 another when the signed-rank test on per-textile mean efficiencies says so. The plans of one
@@ -38,7 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from elastic_context import planning, verdicts
+from elastic_context import planning
+from elastic_context.stats import verdicts
 from elastic_context.data import real_samples as rs
 
 

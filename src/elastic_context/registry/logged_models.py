@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import tempfile
-import warnings
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -92,9 +91,7 @@ def log_run_model(client, family: Family, run, weights: Path, weights_path: str,
     model = client.create_logged_model(run.info.experiment_id, name=run.info.run_name, source_run_id=run_id,
                                        tags=tags, model_type=family.stage)
     try:
-        with tempfile.TemporaryDirectory() as scratch, warnings.catch_warnings():
-            # its advice to add type hints to `predict`: the signature is given, from the run's own example
-            warnings.filterwarnings("ignore", ".*type hints to the `predict` method", UserWarning)
+        with tempfile.TemporaryDirectory() as scratch:
             local = Path(scratch) / "model"
             mlflow.pyfunc.save_model(
                 path=str(local), python_model=str(family.code), artifacts={"weights": str(weights)},

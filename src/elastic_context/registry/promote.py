@@ -35,7 +35,7 @@ class Variant:
 
     @property
     def experiment(self) -> str:
-        from elastic_context.tracking import STAGE_EXPERIMENTS
+        from elastic_context.tracking.mlflow_runs import STAGE_EXPERIMENTS
 
         return STAGE_EXPERIMENTS["train_sim" if self.family == "sim" else "train_real"]
 

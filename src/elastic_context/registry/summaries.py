@@ -7,7 +7,7 @@ variant's test force MSE over the textiles its runs tested: each textile's MSE a
 runs that tested it, the mean over textiles with a 95 % percentile-bootstrap interval that
 resamples textiles (`verdicts.mean_interval`), the number of textiles and runs, and the mean over
 runs. Its tag `summary_of` lists the runs it summarises; a new set of runs gives a new summary
-run, and the older one of that name is marked superseded (`tracking.start_run`).
+run, and the older one of that name is marked superseded (`mlflow_runs.start_run`).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import hashlib
 import json
 from dataclasses import dataclass
 
-from elastic_context import tracking
-from elastic_context.verdicts import mean_interval, per_textile
+from elastic_context.tracking import mlflow_runs
+from elastic_context.stats.verdicts import mean_interval, per_textile
 
 SUMMARY_TAG = "summary"
 
@@ -56,8 +56,8 @@ def log_summary(client, experiment_id: str, group: Group, provenance: dict[str, 
 
     tags = {**provenance, **group.tags, SUMMARY_TAG: "true", "summary_of_key": group.key(),
             "summary_of": ";".join(sorted(r for r, _ in group.runs))}
-    run = tracking.start_run(client, experiment_id, name, tags)
-    ended = tracking.now_ms()
+    run = mlflow_runs.start_run(client, experiment_id, name, tags)
+    ended = mlflow_runs.now_ms()
     client.log_batch(run.info.run_id, metrics=[Metric(k, v, ended, 0) for k, v in summary_metrics(group).items()])
     client.set_terminated(run.info.run_id, "FINISHED", end_time=ended)
     return run.info.run_id

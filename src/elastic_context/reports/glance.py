@@ -27,7 +27,7 @@ from elastic_context.io import write_text_atomic
 from elastic_context.reports import real as real_report
 from elastic_context.reports import words
 from elastic_context.reports.sim import PAPER_TABLE_1
-from elastic_context.verdicts import EfficiencyVerdict, RateVerdict, Verdict, as_json, smallest_p
+from elastic_context.stats.verdicts import EfficiencyVerdict, RateVerdict, Verdict, as_json, smallest_p
 
 PAPER, BEYOND = "paper", "beyond"
 BEGIN, END = "<!-- results at a glance: written by the report stage (reports/glance.md) -->", "<!-- end of the results at a glance -->"

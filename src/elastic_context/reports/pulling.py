@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-from elastic_context import planning, verdicts
+from elastic_context import planning
+from elastic_context.stats import verdicts
 from elastic_context.reports import words
 from elastic_context.evaluation.pulling import (GUARDED, LEARNED, TEXTILE_MIN, Headline, TextileFacts, all_rows, declared,
                                                 efficiency_verdict, is_textile_plan, textile_facts, textile_units,

@@ -1,6 +1,6 @@
 """The real-textile comparison (paper Fig. 6b): force MSE vs n_EC for every model family, beside the
 no-learning references, per split family (`train_real.splits`), within and beyond each run's
-training range; every comparison a test on the distinct test textiles (elastic_context/verdicts.py).
+training range; every comparison a test on the distinct test textiles (elastic_context/stats/verdicts.py).
 
 Conventions: means ± standard deviations over seeds use ddof = 1 (a description, not a test). A
 comparison pairs each test textile's MSE, averaged over the runs that tested it, across two models;
@@ -18,10 +18,10 @@ import numpy as np
 
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.real_nec import MODEL_LABELS, REFERENCES, plot_beyond, plot_mse_vs_nec
-from elastic_context.describe import sample_std
+from elastic_context.stats.describe import sample_std
 from elastic_context.training.records import read_run_detail
 from elastic_context.reports import words
-from elastic_context.verdicts import (as_json, compare_family, format_p, geometric_ratio_interval, n_ec_list, no_worse,
+from elastic_context.stats.verdicts import (as_json, compare_family, format_p, geometric_ratio_interval, n_ec_list, no_worse,
                                       per_textile)
 
 SPLIT_TITLES = {"stitch": "Stitch-stratified cross-validation ({n} unseen textiles per seed, stratified by stitch pattern; "

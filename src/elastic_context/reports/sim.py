@@ -14,13 +14,13 @@ import numpy as np
 from elastic_context.errors import DataError
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.table1 import plot_error_by_k, plot_forecasts, plot_ratios
-from elastic_context.describe import sample_std
-from elastic_context.reports.stats import ratio_of_means
+from elastic_context.stats.describe import sample_std
+from elastic_context.stats.comparisons import ratio_of_means
 from elastic_context.reports import words
 from elastic_context.training.records import MM2_PER_M2, read_run_detail
-from elastic_context.verdicts import (BETTER, EQUIVALENT, UNDECIDED, WORSE, as_json, format_p, per_textile,
+from elastic_context.stats.verdicts import (BETTER, EQUIVALENT, UNDECIDED, WORSE, as_json, format_p, per_textile,
                                       unpaired)
-from elastic_context.verdicts import compare as compare_textiles
+from elastic_context.stats.verdicts import compare as compare_textiles
 
 PAPER_TABLE_1 = {  # force error [N], graph error [m], mean ± std over 20 test textiles (paper Table I)
     "oracle": ((0.207, 0.239), (0.885, 0.301)),
@@ -239,7 +239,7 @@ def _verdict_clause(verdict, a: str, b: str, noun: str = "error") -> str:
 
 def reading(summary: dict) -> list[str]:
     """What the headline numbers say, in words, with the numbers they rest on; each conclusion is
-    chosen by the test it states (elastic_context/verdicts.py)."""
+    chosen by the test it states (elastic_context/stats/verdicts.py)."""
     intervals, comparisons = summary.get("ratio_intervals", {}), summary["comparisons"]
     if "baseline_over_ec1" not in intervals or "ec1_vs_baseline" not in comparisons:
         return []

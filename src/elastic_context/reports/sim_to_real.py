@@ -1,6 +1,6 @@
 """Sim-to-real (beyond the paper; its draft planned it): do the real-world force models trained on the
 simulated stretches forecast unseen real textiles as those trained on real textiles do, and the
-reverse? Every comparison is a test on the distinct test textiles (elastic_context/verdicts.py).
+reverse? Every comparison is a test on the distinct test textiles (elastic_context/stats/verdicts.py).
 
 The comparisons, fixed before their numbers were read (2026-12-22):
 - on the real textiles, per model, at every n_EC of train_real: the sim-trained runs' MSE against the
@@ -29,7 +29,7 @@ from elastic_context.plots.real_nec import MODEL_LABELS
 from elastic_context.plots.sim_to_real import plot_mse_vs_nec
 from elastic_context.reports import real as real_report
 from elastic_context.reports import words
-from elastic_context.verdicts import as_json, compare_family, format_p, geometric_ratio_interval, per_textile
+from elastic_context.stats.verdicts import as_json, compare_family, format_p, geometric_ratio_interval, per_textile
 
 FAMILIES = {  # key suffix → (label, side tested on, first, second, claim or None, the first and second in words)
     "sim_vs_real_trained": ("trained on simulated vs on real textiles, tested on real ones", "real", "sim_trained",

@@ -10,13 +10,13 @@ one word (docs/statistics.md states both for readers).
 - The paper's claims take one of four words, `REPRODUCED`, `NOT_REPRODUCED`, `CONTRADICTED`, `UNDECIDED`, and a claim
   over several n_EC `PARTLY` where some n_EC confirm it and none opposes it (`claim_summary`).
 
-The verdicts themselves are verdicts.py's; this module only names them, so that a report-only change
+The verdicts themselves are stats/verdicts.py's; this module only names them, so that a report-only change
 reruns only the stages that write reports.
 """
 
 from __future__ import annotations
 
-from elastic_context.verdicts import (BETTER, EQUIVALENT, EXCEEDS, NO_WORSE, UNDECIDED, WORSE, EfficiencyVerdict,
+from elastic_context.stats.verdicts import (BETTER, EQUIVALENT, EXCEEDS, NO_WORSE, UNDECIDED, WORSE, EfficiencyVerdict,
                                       RateVerdict, Verdict, n_ec_list)
 
 LOWER, HIGHER, ALIKE = "lower", "higher", "alike"  # what a claim says of the first's error against the second's

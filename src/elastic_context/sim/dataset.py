@@ -19,13 +19,13 @@ import numpy as np
 from scipy.stats import spearmanr
 from tqdm import tqdm
 
-from elastic_context import compute
+from elastic_context.cluster import compute
 from elastic_context.config import SimulateConfig
 from elastic_context.io import remove_stale_temporaries
 from elastic_context.sim import storage
 from elastic_context.errors import SimulationError
 from elastic_context.sim.episode import simulate_textile
-from elastic_context.sim.records import Episode, EpisodeConfig, SceneConfig
+from elastic_context.sim.records import Episode, EpisodeConfig, SceneConfig, TextileSpec, task_substeps
 
 
 def _fields_from(record, cfg: SimulateConfig, **given):
@@ -40,19 +40,52 @@ def episode_config(cfg: SimulateConfig) -> EpisodeConfig:
     return _fields_from(EpisodeConfig, cfg, scene=_fields_from(SceneConfig, cfg), n_ec=tuple(cfg.n_ec))
 
 
-def config_hash(cfg: EpisodeConfig) -> str:
-    """A stable digest of everything that shapes an episode except k."""
-    text = json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=list)
+def halton(index: int, base: int) -> float:
+    """The radical inverse of `index` in `base`: the index-th point of Halton's sequence in [0, 1)."""
+    point, scale = 0.0, 1.0 / base
+    while index:
+        index, digit = divmod(index, base)
+        point += digit * scale
+        scale /= base
+    return point
+
+
+def textile_specs(cfg: SimulateConfig) -> list[TextileSpec]:
+    """The textiles of the simulate stage, in k order. Textile i (from 0) has the grid's i-th k and,
+    when the params ask for stiffening textiles, its crimp and damping from the (i + 1)-th point of
+    Halton's sequence in bases 2 and 3: with k the points fill the (k, crimp, damping) box evenly,
+    and the same params give the same textiles."""
+    specs = []
+    for index, k in enumerate(cfg.k_values()):
+        crimp = cfg.crimp_max * halton(index + 1, 2)
+        damping = (None if cfg.damping_min is None
+                   else cfg.damping * (cfg.damping_min / cfg.damping) ** halton(index + 1, 3))
+        specs.append(TextileSpec(float(k), crimp, damping))
+    return specs
+
+
+def config_hash(cfg: EpisodeConfig, textile: TextileSpec | None = None) -> str:
+    """A stable digest of everything that shapes an episode except k. `task_stable_k` shapes one
+    only through its substep count, and a textile's crimp and damping only where it has them: those
+    enter the digest where the textile differs from today's (a flat cloth, one substep), so today's
+    textiles keep the digest their files were written with."""
+    values = dataclasses.asdict(cfg)
+    del values["task_stable_k"]
+    if textile is not None and (not textile.plain or task_substeps(textile.k, cfg) > 1):
+        values["textile"] = {"crimp": textile.crimp, "damping": textile.damping,
+                             "task_substeps": task_substeps(textile.k, cfg)}
+    text = json.dumps(values, sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def simulate_one(k: float, cfg: EpisodeConfig) -> tuple[float, Episode | None, str | None, float]:
+def simulate_one(textile: TextileSpec, cfg: EpisodeConfig) -> tuple[float, Episode | None, str | None, float]:
     """(k, episode, None, wall s), or (k, None, reason, wall s) when the textile failed the stability check."""
     started = time.perf_counter()
     try:
-        return k, simulate_textile(k, cfg), None, time.perf_counter() - started
+        episode = simulate_textile(textile.k, cfg, textile.crimp, textile.damping)
+        return textile.k, episode, None, time.perf_counter() - started
     except SimulationError as error:
-        return k, None, str(error), time.perf_counter() - started
+        return textile.k, None, str(error), time.perf_counter() - started
 
 
 @dataclass
@@ -63,28 +96,29 @@ class SimulationRun:
     wall_s: dict[float, float] = field(default_factory=dict)  # the textiles simulated by this run
 
 
-def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, workers: int) -> SimulationRun:
-    """Every k not already on disk with the same config hash is simulated; failures are collected
-    (their k and reason), the others are kept. Files for k outside `k_values` are removed."""
+def simulate_all(textiles: list[TextileSpec | float], cfg: EpisodeConfig, out_dir: Path, workers: int) -> SimulationRun:
+    """Every textile (a spec, or a k for today's flat cloth) not already on disk with the same
+    config hash is simulated; failures are collected (their k and reason), the others are kept.
+    Files for k outside `textiles` are removed."""
+    specs = [t if isinstance(t, TextileSpec) else TextileSpec(float(t)) for t in textiles]
     out_dir.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out_dir)  # left by a writer that was killed; never reused
-    digest = config_hash(cfg)
-    wanted = {storage.episode_path(out_dir, k).name for k in k_values}
+    digests = {spec.k: config_hash(cfg, spec) for spec in specs}
+    wanted = {storage.episode_path(out_dir, spec.k).name for spec in specs}
     for stale in out_dir.glob("*.h5"):
         if stale.name not in wanted:
             stale.unlink()
     run = SimulationRun()
     todo = []
-    for k in k_values:
-        path = storage.episode_path(out_dir, k)
-        if storage.stored_hash(path) == digest:
-            run.reused.append(k)
+    for spec in specs:
+        if storage.stored_hash(storage.episode_path(out_dir, spec.k)) == digests[spec.k]:
+            run.reused.append(spec.k)
         else:
-            todo.append(k)
+            todo.append(spec)
     if todo:
         with compute.executor(min(workers, len(todo))) as pool:
             tqdm.write(f"simulate: {len(todo)} textile(s) on {pool.where}")
-            futures = [pool.submit(simulate_one, k, cfg) for k in todo]
+            futures = [pool.submit(simulate_one, spec, cfg) for spec in todo]
             for future in tqdm(pool.as_completed(futures), total=len(futures), desc="simulate textiles", unit="textile"):
                 k, episode, failure, wall_s = future.result()
                 run.wall_s[k] = wall_s
@@ -92,10 +126,10 @@ def simulate_all(k_values: list[float], cfg: EpisodeConfig, out_dir: Path, worke
                     run.failures[k] = failure
                     tqdm.write(f"simulate: FAILED {failure}")
                 else:
-                    storage.write_episode(storage.episode_path(out_dir, k), episode, cfg, digest)
-    for k in k_values:
-        if k not in run.failures:
-            run.episodes[k] = storage.read_episode(storage.episode_path(out_dir, k))
+                    storage.write_episode(storage.episode_path(out_dir, k), episode, cfg, digests[k])
+    for spec in specs:
+        if spec.k not in run.failures:
+            run.episodes[spec.k] = storage.read_episode(storage.episode_path(out_dir, spec.k))
     return run
 
 

@@ -19,13 +19,15 @@ before subsampling.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
 from elastic_context import ec
 from elastic_context.sim import mesh
 from elastic_context.errors import SimulationError
-from elastic_context.sim.records import Episode, EpisodeConfig
+from elastic_context.sim.records import Episode, EpisodeConfig, task_substeps
 from elastic_context.sim.scene import ClothScene
 
 
@@ -34,11 +36,11 @@ def _settle(scene: ClothScene, steps: int) -> np.ndarray:
     return np.asarray([scene.checked_step() for _ in range(steps)])
 
 
-def context_stretch(k: float, cfg: EpisodeConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def context_stretch(k: float, cfg: EpisodeConfig, crimp: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(strain, smoothed stress [Pa], raw tension [N], steps) of the stage-1 stretch."""
     scene_cfg = cfg.scene
     f_max = cfg.sigma_max_pa * cfg.area_m2
-    with ClothScene(k, scene_cfg, cfg.stretch_dt, with_sphere=False) as scene:
+    with ClothScene(k, scene_cfg, cfg.stretch_dt, with_sphere=False, crimp=crimp) as scene:
         settle_steps = int(round(cfg.stretch_settle_s / cfg.stretch_dt))
         held = _settle(scene, settle_steps)
         # Tare, as with a real F/T sensor: the sag tension of the hanging cloth is the zero.
@@ -69,12 +71,24 @@ def context_stretch(k: float, cfg: EpisodeConfig) -> tuple[np.ndarray, np.ndarra
     return strain, stress, raw, steps
 
 
-def dressing_task(k: float, cfg: EpisodeConfig):
-    """Stage 2; returns positions, actions, force vectors, force, steps."""
+@dataclass(frozen=True)
+class DressingTask:
+    positions: np.ndarray  # (n_actions + 1, n_coarse², 3) [m]
+    actions: np.ndarray  # (n_actions, 3) [m]
+    force_vectors: np.ndarray  # (n_actions + 1, 2, 3) [N], smoothed
+    force: np.ndarray  # (n_actions + 1,) [N]
+    steps: int
+    strain: float  # the largest strain of the cloth at a recorded instant (mesh.stretch_strain)
+    approach_m: float  # the descent to first contact
+
+
+def dressing_task(k: float, cfg: EpisodeConfig, crimp: float = 0.0) -> DressingTask:
+    """Stage 2."""
     scene_cfg = cfg.scene
     weights = mesh.downsample_weights(scene_cfg.n_vertices, cfg.n_coarse)
     grasp = np.concatenate(mesh.grasped_nodes(scene_cfg.n_vertices, scene_cfg.grasp_count))
-    with ClothScene(k, scene_cfg, cfg.task_dt, with_sphere=True, cloth_height=scene_cfg.cloth_height_m) as scene:
+    with ClothScene(k, scene_cfg, cfg.task_dt, with_sphere=True, cloth_height=scene_cfg.cloth_height_m, crimp=crimp,
+                    substeps=task_substeps(k, cfg)) as scene:
         steps = int(round(cfg.task_settle_s / cfg.task_dt))
         _settle(scene, steps)
         step_length = cfg.task_speed * cfg.task_dt
@@ -112,16 +126,21 @@ def dressing_task(k: float, cfg: EpisodeConfig):
     grasp_mean = fine[:, grasp].mean(axis=1)
     actions = np.diff(grasp_mean, axis=0)
     force = np.linalg.norm(force_vectors, axis=-1).mean(axis=-1)
-    return positions, actions, force_vectors, force, steps
+    strain = max(mesh.stretch_strain(snapshot, scene_cfg.n_vertices, scene_cfg.side_m) for snapshot in fine)
+    return DressingTask(positions, actions, force_vectors, force, steps, strain, approached)
 
 
-def simulate_textile(k: float, cfg: EpisodeConfig) -> Episode:
-    strain, stress, raw, steps_1 = context_stretch(k, cfg)
+def simulate_textile(k: float, cfg: EpisodeConfig, crimp: float = 0.0, damping: float | None = None) -> Episode:
+    """One textile's episode; a crimp and a damping (TextileSpec's) other than the scene's when given."""
+    if damping is not None:
+        cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, damping=damping))
+    strain, stress, raw, steps_1 = context_stretch(k, cfg, crimp)
     try:
         contexts = {n: ec.elastic_context(strain, stress, n, cfg.sigma_max_pa) for n in cfg.n_ec}
     except ValueError as error:
         raise SimulationError(f"k={k:g}: EC failed ({error})") from None
-    positions, actions, force_vectors, force, steps_2 = dressing_task(k, cfg)
+    task = dressing_task(k, cfg, crimp)
     return Episode(k=k, stretch_strain=strain, stretch_stress=stress, stretch_force_raw=raw, ec=contexts,
-                   positions=positions, actions=actions, force_vectors=force_vectors, force=force,
-                   steps=steps_1 + steps_2)
+                   positions=task.positions, actions=task.actions, force_vectors=task.force_vectors, force=task.force,
+                   steps=steps_1 + task.steps, crimp=crimp, damping=damping, task_strain=task.strain,
+                   approach_m=task.approach_m)

@@ -2,26 +2,53 @@
 
 Vertices are row-major on an n×n grid in the cloth's (u, v) coordinates, u along x and v along y:
 vertex (i, j) has index j·n + i and rest position (u_i, v_j, 0), u, v ∈ [−side/2, side/2].
+
+A crimped cloth (crimp c > 0) has its rows at alternating heights: row j at (−1)^j·A, with A such
+that a structural spring between two rows is h·(1 + c) long over the row spacing h. A stretch along
+v first unfolds the zigzag, which only the bending springs (straight between rows j and j + 2)
+resist, and from the strain c on it stretches the structural springs: the cloth stiffens, as a
+knit does when its loops straighten before its yarn stretches.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 
-def grid_vertices(n: int, side: float) -> np.ndarray:
-    """(n·n, 3) rest positions, row-major (index j·n + i)."""
+def zigzag_amplitude(crimp: float, spacing: float) -> float:
+    """A such that a spring between rows at ±A spans spacing·(1 + crimp) over the row spacing."""
+    return 0.5 * spacing * math.sqrt((1.0 + crimp) ** 2 - 1.0)
+
+
+def grid_vertices(n: int, side: float, crimp: float = 0.0) -> np.ndarray:
+    """(n·n, 3) rest positions, row-major (index j·n + i); row j at height (−1)^j·A for a crimp."""
     coords = np.linspace(-side / 2, side / 2, n)
     u, v = np.meshgrid(coords, coords)  # (n, n) each, [j, i]
-    return np.column_stack([u.ravel(), v.ravel(), np.zeros(n * n)])
+    heights = np.zeros(n * n)
+    if crimp > 0:
+        rows = np.arange(n * n) // n
+        heights = np.where(rows % 2 == 0, 1.0, -1.0) * zigzag_amplitude(crimp, side / (n - 1))
+    return np.column_stack([u.ravel(), v.ravel(), heights])
 
 
-def write_obj(path: str | Path, n: int, side: float) -> Path:
+def stretch_strain(positions: np.ndarray, n: int, side: float) -> float:
+    """The largest strain along v of any column of vertices, in the stretch's sense (Δlength/l0):
+    its length through the midpoints of consecutive rows over their rest spacing, minus 1. The
+    midpoints of a crimped cloth's zigzag lie on its centre plane, so the unfolding counts and the
+    zigzag itself does not: 0 at rest, c once a crimp c is pulled straight."""
+    grid = np.asarray(positions, dtype=float).reshape(n, n, 3)  # [j, i]
+    midpoints = 0.5 * (grid[1:] + grid[:-1])
+    lengths = np.linalg.norm(np.diff(midpoints, axis=0), axis=-1).sum(axis=0)  # per column i
+    return float(lengths.max() / ((n - 2) * side / (n - 1)) - 1.0)
+
+
+def write_obj(path: str | Path, n: int, side: float, crimp: float = 0.0) -> Path:
     """A triangulated n×n grid as Wavefront OBJ (what loadSoftBody reads)."""
     path = Path(path)
-    lines = [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in grid_vertices(n, side)]
+    lines = [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in grid_vertices(n, side, crimp)]
     for j in range(n - 1):
         for i in range(n - 1):
             a = j * n + i + 1  # OBJ indices are 1-based

@@ -5,9 +5,25 @@ never PyBullet; the simulator (scene.py, episode.py) fills it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class TextileSpec:
+    """What makes one simulated textile: its spring stiffness k, its crimp (0: today's flat cloth;
+    sim/mesh.py) and its spring damping (None: the scene's)."""
+
+    k: float
+    crimp: float = 0.0
+    damping: float | None = None
+
+    @property
+    def plain(self) -> bool:
+        """Today's textile: a flat cloth with the scene's damping, set by k alone."""
+        return self.crimp == 0.0 and self.damping is None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -42,6 +58,7 @@ class EpisodeConfig:
     n_ec: tuple[int, ...]
     stretch_dt: float  # no contact in stage 1: stable at the coarser step
     task_dt: float  # cloth–sphere contact under tension needs it for k up to 119
+    task_stable_k: float  # a stiffer textile's task step is cut into physics substeps (`task_substeps`)
     stretch_speed: float  # m/s per gripper
     task_speed: float  # m/s
     a_max_m: float
@@ -57,6 +74,13 @@ class EpisodeConfig:
     smooth_polyorder: int
 
 
+def task_substeps(k: float, cfg: EpisodeConfig) -> int:
+    """PyBullet substeps of each task step: ceil(k / task_stable_k), so that the step each spring
+    sees shrinks with its stiffness while the task's time base (task_dt, and with it the time span
+    of smooth_window and the contact rule) stays as it is."""
+    return max(1, math.ceil(k / cfg.task_stable_k))
+
+
 @dataclass
 class Episode:
     k: float
@@ -69,3 +93,11 @@ class Episode:
     force_vectors: np.ndarray  # (n_actions + 1, 2, 3) [N], smoothed
     force: np.ndarray  # (n_actions + 1,) [N] mean gripper force magnitude, smoothed
     steps: int
+    crimp: float = 0.0  # the textile's (TextileSpec)
+    damping: float | None = None
+    task_strain: float = math.nan  # the largest strain the dressing task gave the cloth (mesh.stretch_strain)
+    approach_m: float = math.nan  # the descent to first contact
+
+    @property
+    def textile(self) -> TextileSpec:
+        return TextileSpec(self.k, self.crimp, self.damping)

@@ -28,14 +28,20 @@ GRAVITY = 9.81
 class ClothScene:
     """A live simulation; use as a context manager so the physics client is always closed."""
 
-    def __init__(self, k: float, cfg: SceneConfig, dt: float, with_sphere: bool, cloth_height: float = 0.0):
+    def __init__(self, k: float, cfg: SceneConfig, dt: float, with_sphere: bool, cloth_height: float = 0.0,
+                 crimp: float = 0.0, substeps: int = 1):
+        """`crimp`: the mesh's (sim/mesh.py); `substeps`: PyBullet substeps per step of `dt` (the
+        grippers' PD force and the force sensing still act per step: an external force holds over
+        a step's substeps)."""
         self.k, self.cfg, self.dt = k, cfg, dt
         self.client = pb.connect(pb.DIRECT)
         pb.resetSimulation(pb.RESET_USE_DEFORMABLE_WORLD, physicsClientId=self.client)
         pb.setGravity(0, 0, -GRAVITY, physicsClientId=self.client)
         pb.setTimeStep(dt, physicsClientId=self.client)
+        if substeps > 1:
+            pb.setPhysicsEngineParameter(numSubSteps=substeps, physicsClientId=self.client)
         with tempfile.TemporaryDirectory() as scratch:
-            obj = mesh.write_obj(Path(scratch) / "cloth.obj", cfg.n_vertices, cfg.side_m)
+            obj = mesh.write_obj(Path(scratch) / "cloth.obj", cfg.n_vertices, cfg.side_m, crimp)
             self.cloth = pb.loadSoftBody(
                 str(obj), basePosition=[0, 0, cloth_height], mass=cfg.cloth_mass_kg, useMassSpring=1,
                 useBendingSprings=1, springElasticStiffness=k, springDampingStiffness=cfg.damping,

@@ -10,6 +10,8 @@ Layout (units in each dataset's `units` attribute):
 - `edges` (2, E): directed 12×12 grid edges; `grasped` (G,): graph nodes that carry the action.
 - `stretch/strain`, `stretch/stress` [Pa] (smoothed), `stretch/force_raw` [N]: the stage-1 curve,
   so any n_ec can be derived later without re-simulating; `ec/<n>` (n,) [Pa].
+- `textile` attrs, only for a textile that stiffens (sim/records.py TextileSpec): crimp, damping,
+  task_strain (the largest strain of its dressing task) and approach_m (its descent to contact).
 
 A file holds only what the physics computed, written in a fixed layout with no object timestamps:
 the same params give the same bytes, so DVC's md5 of the folder names the data (the simulator's
@@ -51,6 +53,10 @@ def write_episode(path: Path, episode: Episode, cfg: EpisodeConfig, config_hash:
         contexts = handle.create_group("ec")
         for n, vector in episode.ec.items():
             _dataset(contexts, str(n), vector, "Pa")
+        if not episode.textile.plain:  # today's flat cloth's files are as they were before textiles stiffened
+            handle.create_group("textile").attrs.update(
+                crimp=episode.crimp, damping=cfg.scene.damping if episode.damping is None else episode.damping,
+                task_strain=episode.task_strain, approach_m=episode.approach_m)
 
 
 def _dataset(group, name: str, data, units: str | None = None) -> None:
@@ -68,9 +74,18 @@ def read_episode(path: Path) -> Episode:
                 stretch_stress=handle["stretch/stress"][()], stretch_force_raw=handle["stretch/force_raw"][()],
                 ec={int(n): handle["ec"][n][()] for n in handle["ec"]}, positions=handle["positions"][()],
                 actions=handle["actions"][()], force_vectors=handle["force_vectors"][()], force=handle["force"][()],
-                steps=int(handle.attrs["steps"]))
+                steps=int(handle.attrs["steps"]), **_textile(handle))
     except (OSError, KeyError) as error:
         raise DataError(f"{path}: not a valid episode file ({error})") from None
+
+
+def _textile(handle) -> dict:
+    """A stiffening textile's crimp, damping, task strain and approach; nothing for a flat cloth."""
+    if "textile" not in handle:
+        return {}
+    attrs = handle["textile"].attrs
+    return {"crimp": float(attrs["crimp"]), "damping": float(attrs["damping"]),
+            "task_strain": float(attrs["task_strain"]), "approach_m": float(attrs["approach_m"])}
 
 
 def stored_hash(path: Path) -> str | None:

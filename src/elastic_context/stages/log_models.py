@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.errors import TrackingError
 from elastic_context.io import write_text_atomic
 from elastic_context.registry import forecasts, summaries
@@ -70,15 +70,15 @@ def log_family(client, family: Family, out_dir: Path, examples: Examples) -> tup
     listed = {out_dir / r.relative_to(family.records_dir) for r in records}
     for stale in (p for p in out_dir.rglob("*.json") if p not in listed) if out_dir.is_dir() else []:
         stale.unlink()
-    digest = tracking.dvc_out_hash(family.dataset)
+    digest = mlflow_runs.dvc_out_hash(family.dataset)
     logged = kept = 0
     run_ids = {}
     for record in tqdm(records, desc=f"log_models {family.stage}", unit="run", disable=None):
         entry = json.loads(record.read_text(encoding="utf-8"))
         weights = family.weights_of(record)
-        run = tracking.find_run(client, entry)
+        run = mlflow_runs.find_run(client, entry)
         if run is None:
-            raise TrackingError(f"{record}: the tracking store {tracking.tracking_uri()} holds no run "
+            raise TrackingError(f"{record}: the tracking store {mlflow_runs.tracking_uri()} holds no run "
                                 f"{entry['run_name']} of inputs key {entry['inputs_key']}; retrain it: "
                                 f"dvc repro --force {family.stage}")
         run_ids[record] = run.info.run_id
@@ -130,10 +130,10 @@ def run(out_dir: Path, families: dict[str, Family]) -> dict[str, tuple[int, int,
         if not records_of(family):
             done[stage] = (0, 0, 0)
             continue
-        client, experiment_id = tracking.open_experiment(tracking.STAGE_EXPERIMENTS[stage])
+        client, experiment_id = mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS[stage])
         logged, kept, run_ids = log_family(client, family, out_dir / stage, examples)
         _, groups = groups_of(family, run_ids)
-        provenance = tracking.provenance_tags()
+        provenance = mlflow_runs.provenance_tags()
         for group in groups:
             summaries.log_summary(client, experiment_id, group, provenance)
         done[stage] = (logged, kept, len(groups))

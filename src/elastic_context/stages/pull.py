@@ -18,7 +18,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from elastic_context import tracking, verdicts
+from elastic_context.tracking import mlflow_runs
+from elastic_context.stats import verdicts
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.data.sim_graphs import load_textiles
@@ -107,20 +108,20 @@ def real_calibration_sources(params) -> str:
 
 def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
     """Each training run's share of the plans as MLflow metrics of that run (the one its record in
-    results/mlflow_runs/ names: `tracking.find_run`), where that run belongs to the same DVC
+    results/mlflow_runs/ names: `mlflow_runs.find_run`), where that run belongs to the same DVC
     experiment as this stage (a queued experiment that retrained nothing holds the workspace's
     records, whose runs are not its own); returns how many runs were given theirs."""
     from mlflow.tracking import MlflowClient
     from mlflow.entities import Metric
 
-    client, stamp, logged = MlflowClient(tracking_uri=tracking.tracking_uri()), tracking.now_ms(), 0
+    client, stamp, logged = MlflowClient(tracking_uri=mlflow_runs.tracking_uri()), mlflow_runs.now_ms(), 0
     targets = [(records / "train_sim" / variant / f"{seed}.json", pulling.per_run(sim[variant], seed))
                for variant in sim for seed in params.train_sim.seeds]
     targets += [(records / "train_real" / REAL_SPLIT / model / str(n_ec) / f"{seed}.json", pulling.per_run(by_nec[n_ec], seed))
                 for model, by_nec in real.items() if model in params.train_real.models for n_ec in by_nec
                 for seed in params.train_real.seeds]
     for record, metrics in targets:
-        run = tracking.find_run(client, read_run_detail(record), this_experiment_only=True)
+        run = mlflow_runs.find_run(client, read_run_detail(record), this_experiment_only=True)
         if run is None:
             continue
         client.log_batch(run.info.run_id, metrics=[Metric(name, value, stamp, 0) for name, value in metrics.items()])
@@ -131,7 +132,7 @@ def log_to_runs(sim: dict, real: dict, params, records: Path) -> int:
 def run(params_path: Path, episodes: Path, sim_models: Path, dataset: Path, real_models: Path, real_runs: Path,
         records: Path, out: Path) -> dict:
     params = load_params(params_path)
-    tracking.open_experiment(tracking.STAGE_EXPERIMENTS["train_sim"])  # fail before any work if unreachable
+    mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS["train_sim"])  # fail before any work if unreachable
     remove_stale_temporaries(out, out / "figures")
     sim, sim_extra = sim_results(params, episodes, sim_models)
     real = real_results(params, dataset, real_models, real_runs)

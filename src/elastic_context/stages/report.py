@@ -14,7 +14,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from elastic_context import machine, tracking
+from elastic_context.tracking import machine
+from elastic_context.tracking import mlflow_runs
 from elastic_context.config import load_params
 from elastic_context.errors import DataError, ElasticContextError
 from elastic_context.io import atomic_path, remove_stale_temporaries
@@ -65,7 +66,7 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
         with atomic_path(out / "figures" / name) as tmp:
             shutil.copyfile(source, tmp)
         figures.append((caption, out / "figures" / name))
-    record = glance.provenance(params.report.profile, tracking.git_commit()[:7], tracking.git_commit_date(),
+    record = glance.provenance(params.report.profile, mlflow_runs.git_commit()[:7], mlflow_runs.git_commit_date(),
                                machine.cpu_description(),
                                table, summary, params.train_sim.variants, params.train_sim.seeds,
                                params.train_real.stitch_folds)

@@ -13,14 +13,14 @@ from elastic_context.config import load_params
 from elastic_context.errors import SimulationError
 from elastic_context.io import write_json_atomic
 from elastic_context.plots.sim import plot_stress_strain
-from elastic_context.sim.dataset import episode_config, simulate_all, summarize, timings
+from elastic_context.sim.dataset import episode_config, simulate_all, summarize, textile_specs, timings
 from elastic_context.stages.entry import add_path_options, stage_main
 
 
 def run(params_path: Path, out_dir: Path) -> tuple[dict, dict]:
     cfg = load_params(params_path).simulate
     episode_cfg = episode_config(cfg)
-    result = simulate_all([float(k) for k in cfg.k_values()], episode_cfg, out_dir / "episodes", cfg.workers)
+    result = simulate_all(textile_specs(cfg), episode_cfg, out_dir / "episodes", cfg.workers)
     summary, timing = summarize(result), timings(result)
     write_json_atomic(out_dir / "summary.json", summary)
     write_json_atomic(out_dir / "timings.json", timing)

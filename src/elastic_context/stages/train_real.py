@@ -18,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.plots.forecast import plot_real_forecasts
@@ -27,7 +27,7 @@ from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 
-EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_real"]
+EXPERIMENT = mlflow_runs.STAGE_EXPERIMENTS["train_real"]
 DATASET = "data/real/dataset.h5"
 AXES = {"split": "train_real.splits", "model": "train_real.models", "n_ec": "train_real.n_ec",
         "seed": "train_real.seeds"}
@@ -50,7 +50,7 @@ SCORED = {"model": "force", "reference": "reference", "pchip_reference": "pchip_
 
 
 def run_summary(result: RealRunResult) -> tuple[dict[str, float], dict[str, str], dict[str, str]]:
-    """What a run logs once trained (`tracking.RunSpec.summary`): its test scores, within and beyond
+    """What a run logs once trained (`mlflow_runs.RunSpec.summary`): its test scores, within and beyond
     the training range, its test textiles and the arithmetic it ran on."""
     finals = {"test/force_mse": result.force_mse, "test/floor_mse": result.floor_mse}
     if result.reference_mse is not None:
@@ -72,7 +72,7 @@ def run_name(split: str, model: str, n_ec: int, seed: int, **_settings) -> str:
     return f"{split}-{model}-nec{n_ec}-seed{seed}"
 
 
-def run_spec(item: dict, cfg, sigma_max: float, target: tracking.RunTarget) -> tracking.RunSpec:
+def run_spec(item: dict, cfg, sigma_max: float, target: mlflow_runs.RunTarget) -> mlflow_runs.RunSpec:
     """The MLflow run of one item, created where it trains."""
     tags = {"split": item["split"], "model": item["model"], "n_ec": str(item["n_ec"]), "seed": str(item["seed"])}
     params = {**item, "hidden": list(cfg.hidden), "epochs": cfg.epochs, "lr": cfg.lr, "batch_size": cfg.batch_size,
@@ -120,7 +120,7 @@ def write_outputs(item: dict, outcome: stage_runs.Outcome, layout: Layout, cfg, 
     result = outcome.result
     model, figure, detail, metrics, record = layout.files(item)
     plot_real_forecasts(figure, result)
-    tracking.log_artifacts(client, outcome.run_id, [figure], {"per_textile.csv": real_per_textile_csv(result)})
+    mlflow_runs.log_artifacts(client, outcome.run_id, [figure], {"per_textile.csv": real_per_textile_csv(result)})
     payload = real_detail(result)
     save_model(model, result, cfg)
     write_run(metrics, real_scalars(payload), detail, payload, record,
@@ -132,13 +132,13 @@ def run(params_path: Path, dataset: Path, layout: Layout) -> dict:
     """Train the stale runs; {"trained": [...items], "kept": count}."""
     params = load_params(params_path)
     cfg = params.train_real
-    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    client, experiment_id = mlflow_runs.open_experiment(EXPERIMENT)  # fail before training if unreachable
     runs, todo = stage_runs.prepare("train_real", params, AXES, dataset, layout, derived=calibration_of(cfg),
                                     keep=stage_runs.Selection(("train_real.stretch_seeds",),
                                                               lambda item: item["seed"] in cfg.seeds_of(item["split"])))
     if todo:
         textiles, meta = read_dataset(dataset)
-        target = tracking.RunTarget.of(experiment_id, {DATASET: tracking.dvc_out_hash(DATASET)})
+        target = mlflow_runs.RunTarget.of(experiment_id, {DATASET: mlflow_runs.dvc_out_hash(DATASET)})
         task = partial(train_and_evaluate, sigma_max=float(meta["sigma_max"]), cfg=cfg)
         finish = lambda item, outcome: write_outputs(item, outcome, layout, cfg, client, runs.key(item))  # noqa: E731
         stage_runs.train("train_real", todo, task, textiles, cfg.threads, cfg.workers, finish,

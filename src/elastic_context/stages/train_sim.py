@@ -18,7 +18,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.config import load_params, variant_n_ec
 from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.io import write_text_atomic
@@ -28,13 +28,13 @@ from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.sim import SimRunResult, save_model, train_and_evaluate
 
-EXPERIMENT = tracking.STAGE_EXPERIMENTS["train_sim"]
+EXPERIMENT = mlflow_runs.STAGE_EXPERIMENTS["train_sim"]
 EPISODES = "data/sim/episodes"
 AXES = {"variant": "train_sim.variants", "seed": "train_sim.seeds"}
 
 
 def run_summary(result: SimRunResult) -> tuple[dict[str, float], dict[str, str], dict[str, str]]:
-    """What a run logs once trained (`tracking.RunSpec.summary`): its test scores, its splits, the
+    """What a run logs once trained (`mlflow_runs.RunSpec.summary`): its test scores, its splits, the
     epoch it kept and the arithmetic it ran on."""
     finals = {f"test/{name}": value for name, value in result.aggregate().items()}
     params = {"test_ks": ";".join(f"{k:g}" for k in result.test_ks), "val_ks": ";".join(f"{k:g}" for k in result.val_ks),
@@ -46,7 +46,7 @@ def run_name(variant: str, seed: int) -> str:
     return f"{variant}-seed{seed}"
 
 
-def run_spec(item: dict, cfg, target: tracking.RunTarget) -> tracking.RunSpec:
+def run_spec(item: dict, cfg, target: mlflow_runs.RunTarget) -> mlflow_runs.RunSpec:
     """The MLflow run of one item, created where it trains."""
     n_ec = variant_n_ec(item["variant"])
     params = {**{k: getattr(cfg, k) for k in ("epochs", "lr", "batch_size", "hidden", "message_steps", "folds",
@@ -84,7 +84,7 @@ def write_outputs(item: dict, outcome: stage_runs.Outcome, layout: Layout, cfg, 
     checkpoint, figure, forecasts, detail, metrics, record = layout.files(item)
     plot_sim_forecasts(figure, result, a_max_m)
     save_model(checkpoint, result, cfg)
-    tracking.log_artifacts(client, outcome.run_id, [figure, checkpoint], {"per_textile.csv": sim_per_textile_csv(result)})
+    mlflow_runs.log_artifacts(client, outcome.run_id, [figure, checkpoint], {"per_textile.csv": sim_per_textile_csv(result)})
     payload = sim_detail(result)
     write_text_atomic(forecasts, sim_forecast_csv(result, a_max_m))
     write_run(metrics, sim_scalars(payload), detail, payload, record,
@@ -97,11 +97,11 @@ def run(params_path: Path, episodes: Path, layout: Layout) -> dict:
     """Train the stale runs; {"trained": [...items], "kept": count}."""
     params = load_params(params_path)
     cfg = params.train_sim
-    client, experiment_id = tracking.open_experiment(EXPERIMENT)  # fail before training if unreachable
+    client, experiment_id = mlflow_runs.open_experiment(EXPERIMENT)  # fail before training if unreachable
     runs, todo = stage_runs.prepare("train_sim", params, AXES, episodes, layout)
     if todo:
         textiles = load_textiles(episodes)
-        target = tracking.RunTarget.of(experiment_id, {EPISODES: tracking.dvc_out_hash(EPISODES)})  # parses dvc.lock once
+        target = mlflow_runs.RunTarget.of(experiment_id, {EPISODES: mlflow_runs.dvc_out_hash(EPISODES)})  # parses dvc.lock once
         finish = lambda item, outcome: write_outputs(item, outcome, layout, cfg, params.simulate.a_max_m,  # noqa: E731
                                                      client, runs.key(item))
         stage_runs.train("train_sim", todo, partial(train_and_evaluate, cfg=cfg), textiles, cfg.threads, cfg.workers,

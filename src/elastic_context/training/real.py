@@ -18,7 +18,7 @@ from elastic_context.io import load_state_dict_or_fail, load_torch_payload, save
 from elastic_context.models.fused import numerics
 from elastic_context.models.mlp import mlp
 from elastic_context.models.real_module import RealForceModule
-from elastic_context.tracking import now_ms
+from elastic_context.tracking.mlflow_runs import now_ms
 from elastic_context.training.batches import EpochSink, batch_loader, float32_tensors
 from elastic_context.training.epoch_loop import device_for, fit_epochs
 from elastic_context.training.progress import EpochProgress

@@ -10,7 +10,7 @@
 Also the CSV files a run adds: its per-textile table (an MLflow artifact) and train_sim's rollouts.
 No run id goes into any of them: the same inputs give the same files. The run's record
 (results/mlflow_runs/<stage>/<run>/<seed>.json) names its MLflow run by experiment, run name and
-inputs key, which the run carries as a tag (`tracking.find_run` finds it): no id either, so the
+inputs key, which the run carries as a tag (`mlflow_runs.find_run` finds it): no id either, so the
 record, and dvc.lock with it, is the same wherever and whenever the same inputs are trained.
 """
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.errors import DataError
 from elastic_context.io import csv_text, write_json_atomic
 
@@ -35,8 +35,8 @@ def write_run(metrics_path: Path, scalars: dict, detail_path: Path, detail: dict
     that the report, which reads the details, does not depend on it."""
     write_json_atomic(detail_path, detail)
     write_json_atomic(metrics_path, scalars)
-    client.set_tag(run_id, tracking.INPUTS_KEY_TAG, key)
-    write_json_atomic(record_path, {"experiment": experiment, "run_name": run_name, tracking.INPUTS_KEY_TAG: key})
+    client.set_tag(run_id, mlflow_runs.INPUTS_KEY_TAG, key)
+    write_json_atomic(record_path, {"experiment": experiment, "run_name": run_name, mlflow_runs.INPUTS_KEY_TAG: key})
 
 
 def sim_detail(result) -> dict:

@@ -28,8 +28,8 @@ from elastic_context.io import load_state_dict_or_fail, load_torch_payload, save
 from elastic_context.models.fused import numerics
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.sim_module import SimForceModule
-from elastic_context.describe import sample_std
-from elastic_context.tracking import now_ms
+from elastic_context.stats.describe import sample_std
+from elastic_context.tracking.mlflow_runs import now_ms
 from elastic_context.training.batches import EpochSink, batch_loader, float32_tensors, make_trainer, quiet_lightning
 from elastic_context.training.flat_parameters import FlatAdam
 from elastic_context.training.progress import EpochProgress

@@ -15,9 +15,9 @@ finished: the next `dvc repro` trains the rest.
 
 Where the stale runs train (`compute.executor`): without a cluster, one after another in the
 stage's own process where one run is stale or `workers` is 1, else in `workers` local processes;
-with a cluster (`compute.SCHEDULER_ENV`), on the Dask workers, one run per worker thread. Each run is tracked where it trains: given a `tracking.RunSpec`,
+with a cluster (`compute.SCHEDULER_ENV`), on the Dask workers, one run per worker thread. Each run is tracked where it trains: given a `mlflow_runs.RunSpec`,
 the training process opens the run's MLflow record when training starts and logs its epochs as they
-end (`tracking.LiveRun`). The stage writes each run's files as its result arrives. A run is
+end (`mlflow_runs.LiveRun`). The stage writes each run's files as its result arrives. A run is
 deterministic at a fixed thread count, pinned per run (`threads`), so its files are bit-identical
 wherever it trained.
 """
@@ -39,7 +39,8 @@ import torch
 import yaml
 from tqdm import tqdm
 
-from elastic_context import compute, tracking
+from elastic_context.cluster import compute
+from elastic_context.tracking import mlflow_runs
 from elastic_context.io import remove_stale_temporaries
 
 REPO = Path(__file__).resolve().parents[3]  # dvc.yaml and the stages' declared modules (src/…)
@@ -114,7 +115,7 @@ def dotted(tree: dict, name: str) -> Any:
 
 def recorded_key(record: Path) -> str | None:
     try:
-        return json.loads(record.read_text(encoding="utf-8")).get(tracking.INPUTS_KEY_TAG)
+        return json.loads(record.read_text(encoding="utf-8")).get(mlflow_runs.INPUTS_KEY_TAG)
     except (OSError, ValueError, AttributeError):
         return None
 
@@ -172,12 +173,12 @@ class Outcome:
 
 
 def run_pinned(threads: int, task: Callable, data: Any, item: dict[str, Any],
-               spec: tracking.RunSpec | None = None) -> Outcome:
+               spec: mlflow_runs.RunSpec | None = None) -> Outcome:
     """`task(data, **item)` at `threads` torch threads (a module-level function: workers import it);
     with a `spec`, as the live MLflow run it describes (`task` then also gets `on_epoch`)."""
     torch.set_num_threads(threads)
-    live = None if spec is None else tracking.LiveRun.begin(spec)
-    started_ms = tracking.now_ms()
+    live = None if spec is None else mlflow_runs.LiveRun.begin(spec)
+    started_ms = mlflow_runs.now_ms()
     try:
         result = task(data, **item) if live is None else task(data, **item, on_epoch=live.log_epoch)
     except BaseException as error:
@@ -192,7 +193,7 @@ def run_pinned(threads: int, task: Callable, data: Any, item: dict[str, Any],
 
 
 def run_on_worker(threads: int, task: Callable, data: Any, item: dict[str, Any],
-                  spec: tracking.RunSpec | None = None) -> Outcome:
+                  spec: mlflow_runs.RunSpec | None = None) -> Outcome:
     """`run_pinned` with the result as `torch.save` bytes: torch keeps tensors that share one
     storage (the EC-GNN's flat parameters) sharing it, which Dask's own tensor serialisation does
     not, and a checkpoint written from the result would then differ in its bytes."""
@@ -211,7 +212,7 @@ def from_worker(outcome: Outcome) -> Outcome:
 
 def train(stage: str, todo: list[dict[str, Any]], task: Callable, data: Any, threads: int, workers: int,
           finish: Callable[[dict[str, Any], Outcome], None],
-          spec_for: Callable[[dict[str, Any]], tracking.RunSpec] | None = None) -> None:
+          spec_for: Callable[[dict[str, Any]], mlflow_runs.RunSpec] | None = None) -> None:
     """Train every item of `todo` as `task(data, **item)`, tracked as `spec_for(item)` where that is
     given, and call `finish(item, outcome)` as each ends (module docstring: where). In a pool, a run
     that fails leaves the others to finish and write their files; then the first failure is raised."""

@@ -10,7 +10,7 @@ outputs on either.
   them from the same checkout and environment (README, "Running on a cluster"); a worker running
   other simulator code is refused (`code_digest`).
 - `tls://host:8786`: the same over mutual TLS, with the client certificate of
-  `ELASTIC_CONTEXT_TLS_DIR` (`cluster_tls`).
+  `ELASTIC_CONTEXT_TLS_DIR` (`dask_tls`).
 
 Both are `concurrent.futures`-style executors: `submit(fn, *args)` → future, `as_completed`,
 `future.result()`. A Dask task whose worker dies is rerun on another worker by the scheduler.
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from elastic_context import cluster_tls
+from elastic_context.cluster import dask_tls
 from elastic_context.errors import ComputeError
 
 SCHEDULER_ENV = "ELASTIC_CONTEXT_SCHEDULER"
@@ -57,7 +57,7 @@ def code_digest(package_dir: Path | None = None) -> str:
     """A digest of every source of this package that changes a result: the Python modules and the
     C++ kernels (their build flags are in models/fused.py). Equal on a client and a worker that run
     the same code. Read once per process: the code a process runs does not change under it."""
-    root = package_dir or Path(__file__).resolve().parent
+    root = package_dir or Path(__file__).resolve().parents[1]  # the package, above cluster/
     digest = hashlib.sha256()
     for path in sorted([*root.rglob("*.py"), *root.rglob("*.cpp")]):
         digest.update(path.relative_to(root).as_posix().encode())
@@ -93,7 +93,7 @@ def executor(workers: int) -> Iterator[Executor]:
     from distributed import Client
     from distributed import as_completed as dask_as_completed
 
-    security = cluster_tls.security() if address.startswith("tls://") else None
+    security = dask_tls.security() if address.startswith("tls://") else None
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT_S, security=security)
     except (OSError, TimeoutError) as error:

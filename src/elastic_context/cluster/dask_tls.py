@@ -11,56 +11,16 @@ certificate are refused: only the holders of this CA's certificates can send the
 
 from __future__ import annotations
 
-import datetime
-import ipaddress
 import os
 import socket
 from pathlib import Path
 
+from elastic_context.cluster.certificates import certificate, key_pem, new_key
 from elastic_context.errors import ComputeError
 from elastic_context.io import write_text_atomic
 
 TLS_DIR_ENV = "ELASTIC_CONTEXT_TLS_DIR"
 ROLES = ("scheduler", "worker", "client")
-VALID_DAYS = 365
-
-
-def _key():
-    from cryptography.hazmat.primitives.asymmetric import ec
-
-    return ec.generate_private_key(ec.SECP256R1())
-
-
-def _pem(key) -> str:
-    from cryptography.hazmat.primitives import serialization
-
-    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                             serialization.NoEncryption()).decode()
-
-
-def _certificate(subject: str, key, issuer_name, issuer_key, hosts: list[str], is_ca: bool):
-    from cryptography import x509
-    from cryptography.hazmat.primitives import hashes
-    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
-
-    now = datetime.datetime.now(datetime.timezone.utc)
-    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, subject)])
-    builder = (x509.CertificateBuilder().subject_name(name).issuer_name(issuer_name or name)
-               .public_key(key.public_key()).serial_number(x509.random_serial_number())
-               .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(days=VALID_DAYS))
-               .add_extension(x509.BasicConstraints(ca=is_ca, path_length=None), critical=True))
-    if not is_ca:
-        names = []
-        for host in hosts:
-            try:
-                names.append(x509.IPAddress(ipaddress.ip_address(host)))
-            except ValueError:
-                names.append(x509.DNSName(host))
-        # a worker both serves (the scheduler and peers connect to it) and connects: both usages
-        builder = (builder.add_extension(x509.SubjectAlternativeName(names), critical=False)
-                   .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                                         ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False))
-    return builder.sign(issuer_key or key, hashes.SHA256())
 
 
 def write_certificates(directory: Path, hosts: list[str] | None = None) -> dict[str, Path]:
@@ -72,14 +32,14 @@ def write_certificates(directory: Path, hosts: list[str] | None = None) -> dict[
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     hosts = list(dict.fromkeys(hosts or ["127.0.0.1", "localhost", socket.gethostname()]))
-    ca_key = _key()
-    ca = _certificate("elastic-context cluster CA", ca_key, None, None, hosts, is_ca=True)
-    files = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM).decode(), "ca-key.pem": _pem(ca_key)}
+    ca_key = new_key()
+    ca = certificate("elastic-context cluster CA", ca_key, None, None, hosts, is_ca=True)
+    files = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM).decode(), "ca-key.pem": key_pem(ca_key)}
     for role in ROLES:
-        key = _key()
-        certificate = _certificate(f"elastic-context {role}", key, ca.subject, ca_key, hosts, is_ca=False)
-        files[f"{role}.pem"] = certificate.public_bytes(serialization.Encoding.PEM).decode()
-        files[f"{role}-key.pem"] = _pem(key)
+        key = new_key()
+        signed = certificate(f"elastic-context {role}", key, ca.subject, ca_key, hosts, is_ca=False)
+        files[f"{role}.pem"] = signed.public_bytes(serialization.Encoding.PEM).decode()
+        files[f"{role}-key.pem"] = key_pem(key)
     paths = {}
     for name, text in files.items():
         path = directory / name

@@ -1,9 +1,9 @@
 """HTTPS for the team's MLflow server: its certificate, signed by the project's own CA (docs/cluster.md).
 
-The CA is the one `elastic-context cluster-certs` makes for the Dask cluster (`cluster_tls`) where
-the folder holds it, else a new one written there. This lives apart from `cluster_tls` so that the
-server's certificate can change without touching what the training stages import (the Dask
-client's TLS), which would retrain every run.
+The CA is the one `elastic-context cluster-certs` makes for the Dask cluster (cluster/dask_tls.py)
+where the folder holds it, else a new one written there; both are built by cluster/certificates.py.
+This lives apart from the cluster's TLS so that the server's certificate can change without
+touching what the training stages import (the Dask client's TLS), which would retrain every run.
 """
 
 from __future__ import annotations
@@ -11,8 +11,7 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
-# the CA's own key and certificate builders: one CA format for the cluster and the server
-from elastic_context.cluster_tls import _certificate, _key, _pem
+from elastic_context.cluster.certificates import certificate, key_pem, new_key
 from elastic_context.io import write_text_atomic
 
 SERVER_CERT, SERVER_KEY = "mlflow-server.pem", "mlflow-server-key.pem"
@@ -35,16 +34,16 @@ def write_server_certificate(directory: Path, hosts: list[str] | None = None) ->
     ca_path, ca_key_path = directory / "ca.pem", directory / "ca-key.pem"
     files = {}
     if ca_path.is_file() and ca_key_path.is_file():
-        ca = x509.load_pem_x509_certificate(ca_path.read_bytes())
+        ca = x509.load_pem_x509certificate(ca_path.read_bytes())
         ca_key = serialization.load_pem_private_key(ca_key_path.read_bytes(), password=None)
     else:
-        ca_key = _key()
-        ca = _certificate("elastic-context CA", ca_key, None, None, hosts, is_ca=True)
-        files = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM).decode(), "ca-key.pem": _pem(ca_key)}
-    key = _key()
-    certificate = _certificate("elastic-context MLflow server", key, ca.subject, ca_key, hosts, is_ca=False)
-    files[SERVER_CERT] = certificate.public_bytes(serialization.Encoding.PEM).decode()
-    files[SERVER_KEY] = _pem(key)
+        ca_key = new_key()
+        ca = certificate("elastic-context CA", ca_key, None, None, hosts, is_ca=True)
+        files = {"ca.pem": ca.public_bytes(serialization.Encoding.PEM).decode(), "ca-key.pem": key_pem(ca_key)}
+    key = new_key()
+    signed = certificate("elastic-context MLflow server", key, ca.subject, ca_key, hosts, is_ca=False)
+    files[SERVER_CERT] = signed.public_bytes(serialization.Encoding.PEM).decode()
+    files[SERVER_KEY] = key_pem(key)
     for name, text in files.items():
         write_text_atomic(directory / name, text)
     for key_file in (name for name in files if name.endswith("-key.pem")):

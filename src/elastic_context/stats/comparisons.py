@@ -1,6 +1,6 @@
 """Paired comparisons of two models evaluated on the same splits (same seed → same test textiles).
 
-Conventions: standard deviations are describe.py's (ddof = 1). p-values come from a paired t-test on log MSE (MSEs are skewed; their logs are closer
+Conventions: standard deviations are stats/describe.py's (ddof = 1). p-values come from a paired t-test on log MSE (MSEs are skewed; their logs are closer
 to normal), two-sided, and one-sided for "a has the lower error"; the Wilcoxon signed-rank test on
 the same log ratios is given as a check that does not assume normality. A ratio of mean errors
 carries a 95 % percentile bootstrap interval that resamples the pairs (so both models are always

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from elastic_context import machine
+from elastic_context.tracking import machine
 from elastic_context.errors import TrackingError
 
 

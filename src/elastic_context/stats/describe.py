@@ -1,7 +1,7 @@
 """Descriptive statistics every table and metric of the project shares (training and reports alike).
 
 A standard deviation is the sample one (ddof = 1; 0 for a single value). Tests and verdicts live in
-verdicts.py; this module is what training may import without depending on the reports' prose.
+stats/verdicts.py; this module is what training may import without depending on the reports' prose.
 """
 
 from __future__ import annotations

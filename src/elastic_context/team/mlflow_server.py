@@ -2,7 +2,7 @@
 with EDIT or READ rights on the project's experiments (docs/cluster.md).
 
 The server runs `mlflow server --app-name basic-auth` (`make team-server`, `team_server_command`)
-over HTTPS, with a certificate from the project's CA (`cluster_tls.write_server_certificate`);
+over HTTPS, with a certificate from the project's CA (`dask_tls.write_server_certificate`);
 clients trust that CA through MLFLOW_TRACKING_SERVER_CERT_PATH. Every request needs a
 user's credentials (401 without, or with a wrong password), and a user may change only what their
 permission allows (403). A user the admin created has no permission by default
@@ -34,8 +34,8 @@ from pathlib import Path
 import shlex
 import socket
 
-from elastic_context import tracking
-from elastic_context.team_tls import SERVER_CERT, SERVER_KEY, write_server_certificate
+from elastic_context.tracking import mlflow_runs
+from elastic_context.team.https import SERVER_CERT, SERVER_KEY, write_server_certificate
 from elastic_context.errors import ConfigError, TrackingError
 from elastic_context.io import write_text_atomic
 
@@ -110,8 +110,8 @@ def add_member(tracking_uri: str, username: str, password: str, role: str) -> di
     try:
         auth.create_user(username, password)
         granted = []
-        for name in sorted(set(tracking.STAGE_EXPERIMENTS.values())):
-            _, experiment_id = tracking.open_experiment(name, tracking_uri)
+        for name in sorted(set(mlflow_runs.STAGE_EXPERIMENTS.values())):
+            _, experiment_id = mlflow_runs.open_experiment(name, tracking_uri)
             auth.grant_user_permission(username, "experiment", experiment_id, role.upper())
             granted.append(name)
     except TrackingError:
