@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from elastic_context import compute
+from elastic_context.cluster import compute
 from elastic_context.config import profile_params
 from elastic_context.sim.dataset import episode_config, simulate_all
 

@@ -5,9 +5,9 @@
 One default-profile run (train_real: stitch, ec_curve, n_EC 5, seed 0 on data/real/dataset.h5;
 train_sim: ec1 seed 0 on data/sim/episodes) is trained `--rounds` times each way, alternating, in
 this process at the stage's thread count, through `stage_runs.run_pinned` as the stages call it:
-- *live*: with a `tracking.RunSpec`, into a fresh SQLite store in a scratch directory: the run is
+- *live*: with a `mlflow_runs.RunSpec`, into a fresh SQLite store in a scratch directory: the run is
   opened when training starts, its newest epoch is written once a second and the others when it
-  ends (`tracking.LiveRun`);
+  ends (`mlflow_runs.LiveRun`);
 - *untracked*: without one (no MLflow at all).
 Per round it times the training itself (the task, `train_and_evaluate`) and the whole call, so the
 fixed cost of opening and closing the run shows apart from the throughput. The claim is the ratio
@@ -30,7 +30,7 @@ from pathlib import Path
 import torch
 from scipy import stats
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 from elastic_context.config import load_params
 from elastic_context.training.stage_runs import run_pinned
 
@@ -86,9 +86,9 @@ def main() -> int:
     rows = {"live": [], "untracked": []}
     results = {}
     with tempfile.TemporaryDirectory() as scratch:
-        client, experiment_id = tracking.open_experiment("live-logging-benchmark", f"sqlite:///{scratch}/mlflow.db")
-        datasets = {"data/sim/episodes": tracking.dvc_out_hash("data/sim/episodes")} if args.stage == "sim" else {}
-        target = tracking.RunTarget(f"sqlite:///{scratch}/mlflow.db", experiment_id, {}, datasets)
+        client, experiment_id = mlflow_runs.open_experiment("live-logging-benchmark", f"sqlite:///{scratch}/mlflow.db")
+        datasets = {"data/sim/episodes": mlflow_runs.dvc_out_hash("data/sim/episodes")} if args.stage == "sim" else {}
+        target = mlflow_runs.RunTarget(f"sqlite:///{scratch}/mlflow.db", experiment_id, {}, datasets)
         run_pinned(threads, task, data, item)  # warm-up: imports, kernels, caches
         live_run = None
         for round_ in range(args.rounds):

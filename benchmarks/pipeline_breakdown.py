@@ -7,7 +7,7 @@ Runs `make repro` in CLONE (a fresh `git clone` beside `shared/`: its install is
 `make repro` again (the no-op rerun) and `dvc status`. While the first runs, each line DVC prints is
 stamped as it arrives, so a stage's wall is the time from its `Running stage '<name>'` line to the
 next stage's (or the end); what comes before the first stage is the install and the recordings'
-import. *Training* is the union of the MLflow runs' spans (start → end, `tracking.LiveRun`) inside
+import. *Training* is the union of the MLflow runs' spans (start → end, `mlflow_runs.LiveRun`) inside
 the stage's window: time in which some model of the stage was training. The rest of a stage's
 wall is process start, imports, reading data, writing outputs, plots, logging and DVC's own work.
 Prints a Markdown table per stage and a summary, and writes them as JSON.
@@ -29,7 +29,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from elastic_context import tracking
+from elastic_context.tracking import mlflow_runs
 
 STAGE_LINE = "Running stage '"
 
@@ -79,7 +79,7 @@ def run_spans(store: str) -> list[tuple[float, float]]:
 
     client = MlflowClient(tracking_uri=store)
     spans = []
-    for name in tracking.STAGE_EXPERIMENTS.values():
+    for name in mlflow_runs.STAGE_EXPERIMENTS.values():
         experiment = client.get_experiment_by_name(name)
         if experiment is not None:
             spans += [(r.info.start_time / 1000, r.info.end_time / 1000)

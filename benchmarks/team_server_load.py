@@ -5,7 +5,7 @@
     python benchmarks/team_server_load.py --gunicorn-threads 4 --caches 30   # the team server under gunicorn
 
 For each store (SQLite files; a PostgreSQL server of Debian's on 127.0.0.1) and each credential-cache
-setting (off: every request checks its password hash; on: `mlflow_users.AUTH_CACHE_TTL_S`), starts
+setting (off: every request checks its password hash; on: `mlflow_server.AUTH_CACHE_TTL_S`), starts
 `elastic-context team-server` as `make team-server` does (basic-auth, HTTPS, MLflow's default
 workers; tests/servers.py, as the tests start it), adds K members (EDIT on one experiment), and runs
 K member processes side by side. Each member, with MLflow's own client, does what a training stage
@@ -265,37 +265,37 @@ class ReferenceServer(CommandServer):
     certificate from a new project CA, SQLite in write-ahead-log mode, 4 workers, no job runners."""
 
     def __init__(self, directory: Path):
-        from elastic_context import mlflow_users
-        from elastic_context.team_tls import SERVER_CERT, SERVER_KEY, write_server_certificate
+        from elastic_context.team import mlflow_server
+        from elastic_context.team.https import SERVER_CERT, SERVER_KEY, write_server_certificate
 
         super().__init__(directory)
         tls = directory / "tls"
         write_server_certificate(tls, ["127.0.0.1", "localhost"])
         (directory / "artifacts").mkdir(parents=True, exist_ok=True)
-        mlflow_users.use_write_ahead_log(directory / "mlflow.db")
+        mlflow_server.use_write_ahead_log(directory / "mlflow.db")
         self.ca = tls / "ca.pem"
         self.command = [str(Path(sys.executable).with_name("mlflow")), "server", "--host", "127.0.0.1", "--port",
                         str(self.port), "--backend-store-uri", f"sqlite:///{directory / 'mlflow.db'}",
                         "--artifacts-destination", str(directory / "artifacts"), "--serve-artifacts",
                         "--uvicorn-opts", f"--ssl-certfile {tls / SERVER_CERT} --ssl-keyfile {tls / SERVER_KEY}"]
-        self.env = {**os.environ, **mlflow_users.SERVER_ENV}
+        self.env = {**os.environ, **mlflow_server.SERVER_ENV}
 
 
 class GunicornTeamServer(CommandServer):
-    """The team server's own command (`mlflow_users.team_server_command`: basic-auth, its cache, the store,
+    """The team server's own command (`mlflow_server.team_server_command`: basic-auth, its cache, the store,
     HTTPS), served by gunicorn's threaded workers, which keep a connection open between requests,
     instead of uvicorn's: MLflow's other way to serve the same Flask app."""
 
     def __init__(self, directory: Path, database_uri: str | None, cache_s: int, workers: int | None, threads: int):
         import secrets
 
-        from elastic_context import mlflow_users
-        from elastic_context.team_tls import SERVER_CERT, SERVER_KEY
+        from elastic_context.team import mlflow_server
+        from elastic_context.team.https import SERVER_CERT, SERVER_KEY
 
         super().__init__(directory)
         state = directory / "state"
         state.mkdir(parents=True, exist_ok=True)
-        command, env = mlflow_users.team_server_command(str(Path(sys.executable).with_name("mlflow")), state,
+        command, env = mlflow_server.team_server_command(str(Path(sys.executable).with_name("mlflow")), state,
                                                         "127.0.0.1", self.port, workers=workers,
                                                         database_uri=database_uri, auth_cache_ttl_s=cache_s)
         tls, at = state / "tls", command.index("--uvicorn-opts")
@@ -316,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="metric points per member, one request each (default: params.yaml's train_sim.epochs)")
     parser.add_argument("--workers", type=int, default=None, help="the server's workers (default: the team server's)")
     parser.add_argument("--caches", type=int, nargs="+", help="credential-cache TTLs [s] to measure (default: 0 and "
-                                                               "mlflow_users.AUTH_CACHE_TTL_S)")
+                                                               "mlflow_server.AUTH_CACHE_TTL_S)")
     parser.add_argument("--stores", nargs="+", default=["sqlite", "postgresql"], choices=["sqlite", "postgresql"])
     parser.add_argument("--gunicorn-threads", type=int, help="serve the team server by gunicorn's threaded workers "
                                                              "(this many threads each) instead of uvicorn's")
@@ -332,7 +332,8 @@ def main(argv: list[str] | None = None) -> int:
         args.member_out.write_text(json.dumps(member(json.loads(args.member))))
         return 0
 
-    from elastic_context import machine, mlflow_users
+    from elastic_context.tracking import machine
+    from elastic_context.team import mlflow_server
     from elastic_context.config import load_params
     from servers import TeamServer, postgres_server
 
@@ -345,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = []
     for store in args.stores:
-        for cache_s in args.caches or (0, mlflow_users.AUTH_CACHE_TTL_S):
+        for cache_s in args.caches or (0, mlflow_server.AUTH_CACHE_TTL_S):
             # a new database for each server: each creates its own admin
             with (postgres_server() if store == "postgresql" else contextlib.nullcontext(None)) as database:
                 scratch = Path(tempfile.mkdtemp(prefix="team-load-"))
