@@ -8,8 +8,9 @@ import pytest
 from elastic_context.config import SimulateConfig
 from elastic_context.errors import SimulationError
 from elastic_context.sim import mesh, storage
-from elastic_context.sim.dataset import config_hash, episode_config, simulate_all, summarize, timings
+from elastic_context.sim.dataset import SimulationRun, config_hash, episode_config, simulate_all, summarize, timings
 from elastic_context.sim.episode import context_stretch, simulate_textile
+from elastic_context.sim.records import TextileSpec
 
 
 def test_downsampling_weights_are_a_partition_of_unity_and_keep_corners():
@@ -145,3 +146,19 @@ def test_a_failing_textile_is_reported_with_its_k_and_the_others_are_kept(tmp_pa
     assert not storage.episode_path(tmp_path, 20.0).exists()
     summary = summarize(run)
     assert summary["n_textiles"] == 1 and summary["failures"][0]["k"] == 20.0
+
+
+def test_a_crimped_textile_is_simulated_stored_and_summarised_with_its_stiffening(tmp_path, tiny_episodes):
+    crimped = TextileSpec(60.0, crimp=0.5, damping=0.8)
+    assert config_hash(TINY, TextileSpec(60.0)) == config_hash(TINY)  # today's textiles keep their digest
+    assert config_hash(TINY, crimped) != config_hash(TINY)
+    assert config_hash(TINY, TextileSpec(150.0)) != config_hash(TINY)  # stiffer than task_stable_k: 2 substeps
+    run = simulate_all([crimped], TINY, tmp_path, workers=1)
+    episode = run.episodes[60.0]
+    assert (episode.crimp, episode.damping) == (0.5, 0.8) and episode.task_strain > 0 and episode.approach_m > 0
+    entry = summarize(run)["textiles"][0]
+    assert entry["crimp"] == 0.5 and entry["ec_rises"] is True and entry["ec_last_over_first"] > 1.2
+    assert np.all(np.diff(episode.ec[5]) > 0)  # e_1 < … < e_5: it stiffens, as a knit does
+    flat = SimulationRun(episodes={60.0: tiny_episodes[60.0]})
+    assert set(summarize(flat)["textiles"][0]) == {"k", "force_at_amax_n", "ec1_pa", "steps"}  # as before
+    assert simulate_all([crimped], TINY, tmp_path, workers=1).reused == [60.0]

@@ -1,5 +1,6 @@
 """EC-GNN training on simulated textiles: splits, rollout feedback, a fast stage run into SQLite MLflow."""
 
+import dataclasses
 import json
 import math
 from functools import partial
@@ -13,7 +14,7 @@ from mlflow.tracking import MlflowClient
 
 from elastic_context.cli import main as cli_main
 from elastic_context.config import SimulateConfig, variant_n_ec
-from elastic_context.errors import ConfigError
+from elastic_context.errors import ConfigError, DataError
 from elastic_context.data import sim_graphs as sg
 from elastic_context.sim import mesh, storage
 from elastic_context.sim.dataset import episode_config
@@ -106,6 +107,35 @@ def test_variant_contexts(episodes):
     np.testing.assert_allclose(sg.context(textile, "ec2"), np.log([6000.0, 6000.0]))
     with pytest.raises(ConfigError, match="variant 'ec0' is not allowed"):
         variant_n_ec("ec0")
+
+
+def test_the_oracle_of_a_textile_that_stiffens_is_given_k_crimp_and_damping(tmp_path):
+    stiff = dataclasses.replace(fake_episode(40.0), crimp=0.5, damping=0.3, task_strain=0.8, approach_m=0.1)
+    storage.write_episode(tmp_path / "k40.h5", stiff, episode_config(SimulateConfig()), "test")
+    textile = sg.load_textile(tmp_path / "k40.h5")
+    assert sg.context(textile, "oracle").tolist() == [40.0, 0.5, 0.3]
+    assert sg.context_width("oracle", len(textile.oracle_values())) == 3 and sg.context_width("oracle") == 1
+    assert sg.context_width("ec5", 3) == 5 and sg.context_width("baseline", 3) == 1  # only the oracle widens
+
+
+def test_an_oracle_trained_on_textiles_that_stiffen_saves_loads_and_answers_with_three_values(tmp_path):
+    from elastic_context.registry.forecasts import sim_example, sim_forces
+    from elastic_context.training.sim import load_model
+
+    episodes = tmp_path / "episodes"
+    for index, k in enumerate((20.0, 40.0, 60.0, 80.0, 100.0, 119.0)):
+        stiff = dataclasses.replace(fake_episode(k), crimp=0.1 * (index + 1), damping=1.5 / (index + 1),
+                                    task_strain=0.9, approach_m=0.1)
+        storage.write_episode(storage.episode_path(episodes, k), stiff, episode_config(SimulateConfig()), "test")
+    train(tmp_path, episodes, variants=("oracle",))
+    module, _ = load_model(tmp_path / "models" / "oracle" / "0.pt")
+    assert module.network.context_width == 3
+    textile = sg.load_textile(episodes / "k60.h5")
+    request = sim_example(textile, "oracle")
+    assert request["context"].tolist() == [60.0, pytest.approx(0.3), pytest.approx(0.5)]
+    assert np.array_equal(sim_forces(module, "oracle", request), rollout(module, textile, "oracle")[1])
+    with pytest.raises(DataError, match="context must hold 3 value"):
+        sim_forces(module, "oracle", {**request, "context": np.array([60.0])})
 
 
 def test_rollout_feeds_back_its_own_predictions(episodes):

@@ -1,7 +1,8 @@
 """Graph samples of the simulated textiles: splits by textile, node inputs, per-variant contexts.
 
 Variants: `baseline` (no elastic information: a constant 1 on every edge), `oracle` (the
-simulator's k), `ec<n>` (log of the n-dimensional EC, from the context stretch). Node input:
+simulator's parameters of the textile: k, and for a textile that stiffens also its crimp and
+damping), `ec<n>` (log of the n-dimensional EC, from the context stretch). Node input:
 position (3) ‖ action (3, zeros on non-grasped nodes) ‖ grasped flag (1). Targets: per-node
 displacement x^{t+1} − x^t [m] and the force F^{t+1} [N].
 """
@@ -30,6 +31,10 @@ class SimTextile:
     ec: dict[int, np.ndarray]  # n → (n,) [Pa]
     grasped: np.ndarray  # (G,) node indices carrying the action
     edges: np.ndarray  # (2, E)
+    oracle: tuple[float, ...] = ()  # what the oracle is given: (k,), or (k, crimp, damping) for a textile that stiffens
+
+    def oracle_values(self) -> tuple[float, ...]:
+        return self.oracle or (self.k,)
 
 
 def load_textiles(episode_dir: str | Path) -> list[SimTextile]:
@@ -44,7 +49,8 @@ def load_textile(path: str | Path) -> SimTextile:
     episode = storage.read_episode(Path(path))
     with h5py.File(path, "r") as handle:
         grasped, edges = handle["grasped"][()], handle["edges"][()]
-    return SimTextile(episode.k, episode.positions, episode.actions, episode.force, episode.ec, grasped, edges)
+    oracle = (episode.k,) if episode.textile.plain else (episode.k, episode.crimp, episode.damping)
+    return SimTextile(episode.k, episode.positions, episode.actions, episode.force, episode.ec, grasped, edges, oracle)
 
 
 def fold_of(ks: list[float], repetition: int, folds: int) -> dict[float, int]:
@@ -86,19 +92,23 @@ def split_textiles(ks: list[float], seed: int, folds: int, val_textiles: int):
     return train, val, test
 
 
-def context_width(variant: str) -> int:
-    """How many values `context` gives a textile of `variant`: its network's edge-input width."""
+def context_width(variant: str, oracle_width: int = 1) -> int:
+    """How many values `context` gives a textile of `variant`: its network's edge-input width
+    (`oracle_width`: how many parameters make the dataset's textiles, `SimTextile.oracle`)."""
     n_ec = variant_n_ec(variant)
-    return 1 if n_ec is None else n_ec  # baseline: a constant 1; oracle: the stiffness k
+    if variant == "oracle":
+        return oracle_width
+    return 1 if n_ec is None else n_ec  # baseline: a constant 1
 
 
 def context(textile: SimTextile, variant: str) -> np.ndarray:
-    """The per-graph context the network sees: log EC (ec<n>), k (oracle) or a constant 1 (baseline)."""
+    """The per-graph context the network sees: log EC (ec<n>), the textile's parameters (oracle) or
+    a constant 1 (baseline)."""
     n_ec = variant_n_ec(variant)
     if variant == "baseline":
         return np.ones(1)
     if variant == "oracle":
-        return np.array([textile.k])
+        return np.array(textile.oracle_values())
     if n_ec not in textile.ec:
         raise DataError(f"variant {variant}: the episodes hold EC for n in {sorted(textile.ec)} only (simulate.n_ec)")
     return np.log(textile.ec[n_ec])

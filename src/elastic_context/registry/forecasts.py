@@ -10,7 +10,8 @@ The EC-GNN (train_sim): one episode as named arrays,
     positions (V, 3) [m]: the mesh nodes' initial positions, in the mesh's node order;
     actions (T, 3) [m]: the grasped nodes' displacement at each step;
     grasped (G,): the indices of the grasped nodes;
-    context: ec<n>: the textile's n EC values [Pa]; oracle: [k]; baseline: [] (nothing).
+    context: ec<n>: the textile's n EC values [Pa]; oracle: [k], or [k, crimp, damping] for a
+             model trained on textiles that stiffen; baseline: [] (nothing).
 The answer is the rollout's force at each of the T steps [N], the model fed back on its own predictions.
 """
 
@@ -77,9 +78,9 @@ def real_example(textile: Textile, n_ec: int, points: int = 5) -> pd.DataFrame:
     return pd.DataFrame(table)
 
 
-def sim_episode(inputs: dict, variant: str, nodes: int) -> sg.SimTextile:
+def sim_episode(inputs: dict, variant: str, nodes: int, width: int) -> sg.SimTextile:
     """The episode of a request (module docstring) as the rollout reads one, checked against the
-    model's mesh (`nodes` vertices) and context width."""
+    model's mesh (`nodes` vertices) and context width (`width`: what its network's edges take)."""
     missing = [name for name in SIM_INPUTS if name not in inputs]
     if missing:
         raise DataError(f"input: missing {', '.join(missing)}; the EC-GNN takes {', '.join(SIM_INPUTS)}")
@@ -93,14 +94,16 @@ def sim_episode(inputs: dict, variant: str, nodes: int) -> sg.SimTextile:
     if grasped.size == 0 or grasped.min() < 0 or grasped.max() >= nodes:
         raise DataError(f"input: grasped must name node indices in 0 … {nodes - 1}")
     context = np.asarray(inputs["context"], dtype=float).reshape(-1)
-    width = 0 if variant == "baseline" else sg.context_width(variant)
+    width = 0 if variant == "baseline" else width
+    given = "k" if width == 1 else "k, crimp and damping"
     if context.size != width:
         raise DataError(f"input: context must hold {width} value(s) for variant {variant} "
-                        f"({'nothing' if width == 0 else 'k' if variant == 'oracle' else 'its EC [Pa]'}); got {context.size}")
+                        f"({'nothing' if width == 0 else given if variant == 'oracle' else 'its EC [Pa]'}); got {context.size}")
     n_ec = variant_n_ec(variant)
     ec = {n_ec: context} if n_ec else {}
-    k = float(context[0]) if variant == "oracle" else math.nan
-    return sg.SimTextile(k, positions[None], actions, np.empty(0), ec, grasped, np.empty((2, 0), dtype=np.int64))
+    oracle = tuple(float(value) for value in context) if variant == "oracle" else ()
+    k = oracle[0] if oracle else math.nan
+    return sg.SimTextile(k, positions[None], actions, np.empty(0), ec, grasped, np.empty((2, 0), dtype=np.int64), oracle)
 
 
 def sim_forces(module, variant: str, inputs: dict) -> np.ndarray:
@@ -108,12 +111,12 @@ def sim_forces(module, variant: str, inputs: dict) -> np.ndarray:
     from elastic_context.training.sim import rollout
 
     nodes = int(module.edge_index.max()) + 1
-    return rollout(module, sim_episode(inputs, variant, nodes), variant)[1]
+    return rollout(module, sim_episode(inputs, variant, nodes, module.network.context_width), variant)[1]
 
 
 def sim_example(textile: sg.SimTextile, variant: str) -> dict:
     """An input: a simulated textile's own first state, actions and context."""
     n_ec = variant_n_ec(variant)
-    context = [] if variant == "baseline" else [textile.k] if variant == "oracle" else list(textile.ec[n_ec])
+    context = [] if variant == "baseline" else list(textile.oracle_values()) if variant == "oracle" else list(textile.ec[n_ec])
     return {"positions": np.asarray(textile.positions[0], dtype=float), "actions": np.asarray(textile.actions, dtype=float),
             "grasped": np.asarray(textile.grasped, dtype=np.int64), "context": np.asarray(context, dtype=float)}

@@ -137,14 +137,32 @@ def summarize(run: SimulationRun) -> dict:
     """What the physics gave (data/sim/summary.json): the same episodes give the same summary."""
     textiles = [{"k": k, "force_at_amax_n": float(e.force[-1]), "ec1_pa": float(e.ec[1][0]) if 1 in e.ec else None,
                  "steps": e.steps} for k, e in sorted(run.episodes.items())]
+    stiffening = {k: e for k, e in run.episodes.items() if not e.textile.plain}
+    for entry in textiles:
+        if entry["k"] in stiffening:  # today's flat textiles' entries stay as they were
+            entry.update(stiffening_facts(stiffening[entry["k"]]))
     ks = np.array([t["k"] for t in textiles], dtype=float)
     summary = {"textiles": textiles, "n_textiles": len(textiles),
                "failures": [{"k": k, "reason": why} for k, why in sorted(run.failures.items())]}
+    if stiffening:
+        summary["ec_rises"] = sum(t["ec_rises"] for t in textiles if "ec_rises" in t)
+        summary["past_the_crimp"] = sum(t["task_strain"] > t["crimp"] for t in textiles if "crimp" in t)
     if len(textiles) >= 3:
         summary["spearman_k_force_at_amax"] = float(spearmanr(ks, [t["force_at_amax_n"] for t in textiles]).statistic)
         if all(t["ec1_pa"] is not None for t in textiles):
             summary["spearman_k_ec1"] = float(spearmanr(ks, [t["ec1_pa"] for t in textiles]).statistic)
     return summary
+
+
+def stiffening_facts(episode: Episode) -> dict:
+    """A textile that stiffens, as the summary shows it: its parameters, whether its EC rises with
+    stress (e_1 < e_2 < … < e_n at its largest n, as a knit's: `ec_rises`), by how much (e_n / e_1),
+    and whether its dressing task strains it past its crimp."""
+    n = max(episode.ec)
+    contexts = np.asarray(episode.ec[n], dtype=float)
+    return {"crimp": episode.crimp, "damping": episode.damping, "task_strain": episode.task_strain,
+            "approach_m": episode.approach_m, "ec_rises": bool(np.all(np.diff(contexts) > 0)),
+            "ec_last_over_first": float(contexts[-1] / contexts[0])}
 
 
 def timings(run: SimulationRun) -> dict:

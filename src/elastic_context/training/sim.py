@@ -163,7 +163,8 @@ def fit(textiles: list[sg.SimTextile], cfg: TrainSimConfig, variant: str, seed: 
     train = float32_tensors(*sg.one_step_arrays([by_k[k] for k in train_ks], variant))
     val = float32_tensors(*sg.one_step_arrays([by_k[k] for k in val_ks], variant))
 
-    network = ECGraphNet(sg.context_width(variant), hidden=cfg.hidden, steps=cfg.message_steps)
+    oracle_width = len(textiles[0].oracle_values())
+    network = ECGraphNet(sg.context_width(variant, oracle_width), hidden=cfg.hidden, steps=cfg.message_steps)
     edge_index = torch.as_tensor(textiles[0].edges)
     # FlatAdam: one buffer and one kernel per step, the same numbers as Adam
     module = SimForceModule(network, edge_index, context_dim=train[1].shape[1], optimizer=partial(FlatAdam, lr=cfg.lr),
@@ -226,9 +227,9 @@ def load_model(path) -> tuple[SimForceModule, dict]:
     state = payload["state_dict"]
     if "edge_index" not in state or "context_norm.mean" not in state:
         raise DataError(f"{path}: not a model of this version (its weights lack the mesh or the context normaliser); {RERUN}")
-    network = ECGraphNet(sg.context_width(payload["variant"]), hidden=int(payload["hidden"]),
-                         steps=int(payload["message_steps"]))
-    module = SimForceModule(network, state["edge_index"], context_dim=state["context_norm.mean"].numel())
+    width = state["context_norm.mean"].numel()  # what the run's textiles gave (sg.context_width)
+    network = ECGraphNet(width, hidden=int(payload["hidden"]), steps=int(payload["message_steps"]))
+    module = SimForceModule(network, state["edge_index"], context_dim=width)
     load_state_dict_or_fail(module, state, path, RERUN)
     module.eval()
     return module, payload
