@@ -62,3 +62,59 @@ def test_stable_go_needs_every_episode_finished_at_most_twice_the_cost_and_repor
     assert stable_verdict([episode("a", True, 30.0), episode("b", True, 51.0)], flat)["word"] == "no-go"  # 2.025×
     assert stable_verdict([episode("a", True, 30.0), {**episode("b", False, 5.0), "reason": "x"}], flat)["word"] == "no-go"
     assert stable_verdict(fits, [*flat, {**episode("70", False, 1.0, 0.0), "reason": "x"}])["word"] == "no-go"
+
+
+def table1_records(stiff_factor: float, linear_factor: float) -> dict:
+    """Hand-made records over 20 textiles: ec2 and ec5 at `factor` × ec1's error on each dataset."""
+    ks = [f"{20 + 5 * i:g}" for i in range(20)]
+    rng = np.random.default_rng(0)
+
+    def runs(factor):
+        ec1 = {k: float(m) for k, m in zip(ks, rng.uniform(0.05, 0.2, size=20))}
+        scale = {k: float(f) for k, f in zip(ks, rng.uniform(0.9, 1.1, size=20))}  # each textile its own effect
+        by_variant = {"ec1": ec1, "baseline": {k: 8 * v for k, v in ec1.items()}, "oracle": dict(ec1)}
+        for variant in ("ec2", "ec5"):
+            by_variant[variant] = {k: v * factor * scale[k] for k, v in ec1.items()}
+        return {v: {"0": by_k} for v, by_k in by_variant.items()}
+
+    facts = {k: {"crimp": 0.5, "damping": 0.3, "task_strain": 1.0, "ec5_pa": [1.0, 1.2, 1.4, 1.6, 1.8]} for k in ks}
+    return {"stiffening": {"runs": runs(stiff_factor), "textiles": facts},
+            "linear": {"runs": runs(linear_factor), "textiles": facts}}
+
+
+def test_table1_across_n_ec_reads_each_dataset_and_tests_the_contrast_as_one():
+    from studies.sim_stiffening_table1.__main__ import ec_shape, verdicts as table1_verdicts
+
+    outcome = table1_verdicts(table1_records(0.5, 1.0))  # a longer context halves the error where textiles stiffen
+    assert {v.kind for v in outcome["stiffening"]["longer_vs_ec1"].values()} == {"better"}
+    assert outcome["stiffening"]["longer_vs_ec1"]["ec2"].effect == pytest.approx(0.5, rel=0.05)
+    assert {v.kind for v in outcome["linear"]["longer_vs_ec1"].values()} == {"equivalent"}
+    assert outcome["stiffening"]["ec1_vs_baseline"].kind == "better"
+    assert {v.kind for v in outcome["contrast"].values()} == {"better"}  # the difference of effects, shown
+    alike = table1_verdicts(table1_records(1.0, 1.0))["contrast"]
+    assert {v.kind for v in alike.values()} != {"better"}
+    assert ec_shape(table1_records(1.0, 1.0), "linear") == {"textiles": 20, "rising": 20, "median_last_over_first": 1.8,
+                                                            "min_last_over_first": 1.8, "max_last_over_first": 1.8,
+                                                            "task_past_the_crimp": 20}  # 1.0 past a crimp of 0.5
+
+
+def test_sim_to_real_goal_needs_equivalence_to_real_at_2_to_5_and_a_win_over_linear_at_1_to_5():
+    from studies.sim_stiffening_to_real.__main__ import verdicts as to_real_verdicts
+
+    knits = [f"knit {i}" for i in range(16)]
+    rng = np.random.default_rng(1)
+    real = {str(n): {t: float(v) for t, v in zip(knits, rng.uniform(2, 6, size=16))} for n in range(6)}
+    jitter = {t: float(j) for t, j in zip(knits, rng.uniform(0.97, 1.03, size=16))}
+
+    def trained(factor):
+        return {model: {n: {t: v * factor * jitter[t] for t, v in by_t.items()} for n, by_t in real.items()}
+                for model in ("mlp", "ec_curve")}
+
+    real_trained = {model: real for model in ("mlp", "ec_curve")}
+    records = {"stiffening": {"sim_trained": trained(1.0), "real_trained": real_trained},
+               "linear": {"sim_trained": trained(8.0), "real_trained": real_trained}}
+    goal = to_real_verdicts(records)["goal"]
+    assert goal == {"equivalent_to_real_at_2_5": True, "better_than_linear_at_1_5": True}
+    records["stiffening"]["sim_trained"] = trained(3.0)  # closer than linear, but not the real-trained's
+    goal = to_real_verdicts(records)["goal"]
+    assert goal == {"equivalent_to_real_at_2_5": False, "better_than_linear_at_1_5": True}
