@@ -93,7 +93,7 @@ def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):
             if f"{section}.{key}" not in overrides:
                 assert merged[section][key] == value, f"{section}.{key}"
     assert len(params.simulate.k_values()) == 100 and params.train_sim.folds == 5  # the paper: 100 textiles, 80/20
-    with pytest.raises(ConfigError, match="profile: 'papr' does not exist; allowed: default, paper, tiny"):
+    with pytest.raises(ConfigError, match="profile: 'papr' does not exist; allowed: default, paper, stiffening, tiny"):
         profile_overrides("papr", PROFILES)
     (tmp_path / "broken.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
     with pytest.raises(ConfigError, match="train_sim.seeds: empty list"):

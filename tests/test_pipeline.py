@@ -15,12 +15,9 @@ import subprocess
 import sys
 import time
 import urllib.request
-import warnings
 from pathlib import Path
 
 import h5py
-import mlflow
-import numpy as np
 import pytest
 import yaml
 from mlflow.tracking import MlflowClient
@@ -284,6 +281,22 @@ def test_every_run_is_one_ready_logged_model_of_its_dvc_weights_and_each_variant
                    <= r.data.metrics["test/force_mse_ci_high"] for r in summaries)
 
 
+QUIET_LOAD = """
+import json, sys, warnings
+import mlflow.pyfunc
+import numpy as np
+from elastic_context.data.sim_graphs import load_textile
+from elastic_context.registry.forecasts import sim_example
+episode = load_textile(sys.argv[1])
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")  # every warning recorded, MLflow's UserWarnings included
+    model = mlflow.pyfunc.load_model("models:/elastic-context-sim-ec1@champion")
+    forces = model.predict(sim_example(episode, "ec1"))
+print(json.dumps({"warnings": [str(w.message) for w in caught if issubclass(w.category, UserWarning)],
+                  "forces": np.asarray(forces).tolist()}))
+"""
+
+
 def test_a_promoted_model_served_by_mlflow_answers_with_the_projects_own_forecast(pipeline):
     """`elastic-context promote`, then `mlflow models serve -m models:/…@champion --env-manager local`,
     pickle refused: POST /invocations gives the rollout the project's own code computes."""
@@ -298,17 +311,11 @@ def test_a_promoted_model_served_by_mlflow_answers_with_the_projects_own_forecas
     module, payload = load_model(repo / version.tags["weights"])
     episode = load_textile(repo / f"data/sim/episodes/k{payload['test_ks'][0]:g}.h5")
     request = {"inputs": {k: v.tolist() for k, v in sim_example(episode, "ec1").items()}}
-    previous = mlflow.get_tracking_uri()
-    mlflow.set_tracking_uri(f"sqlite:///{repo / 'mlflow.db'}")
-    try:
-        with warnings.catch_warnings(record=True) as caught:  # loaded in this process: it says nothing
-            warnings.simplefilter("always")
-            loaded = mlflow.pyfunc.load_model("models:/elastic-context-sim-ec1@champion")
-            in_process = loaded.predict(sim_example(episode, "ec1"))
-    finally:
-        mlflow.set_tracking_uri(previous)
-    assert [str(w.message) for w in caught if issubclass(w.category, UserWarning)] == []
-    assert np.allclose(in_process, rollout(module, episode, "ec1")[1], rtol=1e-6, atol=1e-9)
+    # loaded as a user's notebook would (its own process: no tracking URI of this one's changes), it says nothing
+    episode_file = repo / f"data/sim/episodes/k{payload['test_ks'][0]:g}.h5"
+    loaded = json.loads(sh(repo, sys.executable, "-c", QUIET_LOAD, str(episode_file), stdout_only=True).splitlines()[-1])
+    assert loaded["warnings"] == []
+    assert loaded["forces"] == rollout(module, episode, "ec1")[1].tolist()
     port, log = free_port(), directory / "models-serve.log"
     env = {**environment(repo), "MLFLOW_ALLOW_PICKLE_DESERIALIZATION": "false"}
     process = start([str(Path(sys.executable).parent / "mlflow"), "models", "serve", "-m",

@@ -162,3 +162,28 @@ def test_a_crimped_textile_is_simulated_stored_and_summarised_with_its_stiffenin
     flat = SimulationRun(episodes={60.0: tiny_episodes[60.0]})
     assert set(summarize(flat)["textiles"][0]) == {"k", "force_at_amax_n", "ec1_pa", "steps"}  # as before
     assert simulate_all([crimped], TINY, tmp_path, workers=1).reused == [60.0]
+
+
+@pytest.mark.slow
+def test_a_tiny_profile_that_stiffens_simulates_end_to_end_and_its_crimped_textiles_ec_rises(tmp_path):
+    """The simulate stage on the tiny profile with profiles/stiffening.yaml's crimp settings: every
+    textile a crimped cloth, stable, its EC rising with stress (e_1 < … < e_5), as the summary says;
+    a flat cloth at k = 119 on this file's tiny scene, by contrast, has an EC that falls (today's
+    default cloth at k = 20 rises 1.5×: studies/sim_stiffening_table1)."""
+    import json
+
+    import yaml
+
+    from elastic_context.config import profile_params
+    from elastic_context.stages import simulate as stage
+
+    merged, _ = profile_params("tiny")
+    merged["simulate"].update(n_ec=[1, 2, 5], crimp_max=1.0, max_approach_m=0.4, max_stretch_strain=3.0)
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(merged))
+    summary, _ = stage.run(tmp_path / "params.yaml", tmp_path / "sim")
+    assert summary["failures"] == [] and summary["n_textiles"] == 4
+    assert [round(t["crimp"], 3) for t in summary["textiles"]] == [0.5, 0.25, 0.75, 0.125]  # Halton base 2
+    assert summary["ec_rises"] == 4 and all(t["ec_last_over_first"] > 1 for t in summary["textiles"])
+    assert json.loads((tmp_path / "sim" / "summary.json").read_text()) == summary
+    flat = simulate_textile(119.0, TINY)  # today's flat cloth on the tiny scene, at its stiffest k
+    assert flat.ec[5][-1] < flat.ec[5][0]
