@@ -418,6 +418,9 @@ stages:
       - reports/figures/sim_to_real_mse_vs_nec.png
       - data/sim/stress_strain.png
       - data/real/curves.png
+      # the studies' findings the glance shows (stages/report.py's FINDINGS)
+      - studies/sim_stiffening_table1/findings.json
+      - studies/sim_stiffening_to_real/findings.json
       - src/elastic_context/stages/report.py
       - src/elastic_context/stages/entry.py
       - src/elastic_context/config.py

@@ -6,6 +6,7 @@ README.md, index.html and the report that states it."""
 
 import asyncio
 import base64
+import importlib
 import json
 import re
 import subprocess
@@ -19,6 +20,7 @@ from browser import Browser
 from elastic_context.config import load_params
 from elastic_context.reports import glance, real, sim, sim_to_real
 from elastic_context.reports import words as w
+from elastic_context.stages import report as report_stage
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORTS = ROOT / "reports"
@@ -90,7 +92,8 @@ def plain(text: str) -> str:
 def shown_cells(row: dict) -> list[str]:
     paper = [row["paper"]] if row["table"] == glance.PAPER else []
     verdict = f"**{row['word']}**" + (f": {row['because']}" if row["because"] else "")
-    return [row["claim"], *paper, row["ours"], row["interval"], str(row["textiles"]), verdict, f"[{row['link']}]({row['link']})"]
+    return [row["claim"], *paper, row["ours"], row["interval"], str(row["textiles"]), verdict,
+            f"[{Path(row['link']).name}]({row['link']})"]
 
 
 def value_at(source: dict):
@@ -128,7 +131,8 @@ def test_every_number_and_word_of_the_glance_is_the_one_its_report_json_holds(wh
         for cells, row in zip(tables[kind], rows):
             expected = shown_cells(row)
             if where == "README.md":  # its links relative to the repository root
-                expected[-1] = expected[-1].replace("](", "](reports/")
+                link = row["link"]
+                expected[-1] = expected[-1].replace(f"]({link})", f"]({link[3:] if link.startswith('../') else 'reports/' + link})")
             else:
                 expected = [plain(cell) for cell in expected]
             assert cells == expected, (where, row["key"])
@@ -184,7 +188,19 @@ def recomputed() -> dict[str, tuple[str, dict]]:
         **{f"sim_to_real_{model}": beyond(transfer[f"{model}/sim_vs_real_trained"]["verdicts"])
            for model in ("mlp", "ec_curve")},
         "sim_to_real_best": beyond(transfer["sim_trained/ec_curve_vs_mlp"]["verdicts"]),
+        **{f"{study}:{name}": beyond(verdicts) for study, name, verdicts in study_verdicts()},
     }
+
+
+def study_verdicts():
+    """(study, family, {n_ec: verdict}) of every study the glance shows, recomputed from its records.json
+    by the study's own tests."""
+    for file in report_stage.FINDINGS:
+        study = Path(file).parent.name
+        module = importlib.import_module(f"studies.{study}.__main__")
+        families = module.families(json.loads((ROOT / file).with_name("records.json").read_text(encoding="utf-8")))
+        for name in json.loads((ROOT / file).read_text(encoding="utf-8"))["shown"]:
+            yield study, name, families[name]["verdicts"]
 
 
 def test_every_word_of_the_glance_is_what_reports_words_gives_its_recomputed_verdicts():
@@ -339,3 +355,31 @@ def test_a_chromium_screenshot_of_the_page_shows_both_tables_above_the_first_fig
     assert boxes["rows"] == [sum(r["table"] == kind for r in ROWS) + 1 for kind in (glance.PAPER, glance.BEYOND)]
     assert 0 <= boxes["top"] < 1200  # the first table on the first screen of a 1600 × 1200 window
     assert boxes["bottom"] <= boxes["figureTop"]
+
+
+def test_a_studys_findings_become_rows_beyond_the_paper_with_their_runs_provenance(tmp_path):
+    """studies/findings.py's record of a hand-made family over 10 textiles (the first half the second's
+    error at n_EC 2, the same but for ±1 % at 5) as the report stage turns it into a glance row."""
+    from studies import findings
+
+    second = {f"t{i}": 1.0 + i for i in range(10)}
+    first = {t: v / 2 for t, v in second.items()}
+    near = {t: v * (1.01 if i % 2 else 0.99) for i, (t, v) in enumerate(second.items())}
+    families = {"a/b": findings.family({2: (first, second), 5: (near, second)}, "A finding", "a vs b", 0.05, 1.25, w.LOWER)}
+    runs = {"x": {"profile": "p", "commit": "abc1234", "cpu": "CPU (AVX2)", "date": "2026-12-24"},
+            "y": {"profile": "default", "commit": "abc1234", "cpu": "CPU (AVX2)", "date": "2026-12-24"}}
+    findings.write(tmp_path / "findings.json", families, ["a/b"], runs, "studies/s/s.md")
+    with pytest.raises(KeyError, match="not computed"):
+        findings.write(tmp_path / "other.json", families, ["c/d"], runs, "studies/s/s.md")
+    assert not (tmp_path / "other.json").exists()
+    [row] = glance.findings_rows(json.loads((tmp_path / "findings.json").read_text()), "studies/s/findings.json")
+    assert row.claim == "A finding (profiles `p` and `default`, commit `abc1234`, CPU (AVX2), 2026-12-24)"
+    assert row.table == glance.BEYOND and row.textiles == 10 and row.link == "../studies/s/s.md"
+    assert {n: c["word"] for n, c in row.cells.items()} == {2: w.BETTER, 5: w.EQUIVALENT}
+    assert row.cells[2]["ratio"] == pytest.approx(0.5) and row.cells[5]["ratio"] == pytest.approx(1.0, abs=1e-3)
+    assert row.word == "better at 2; equivalent at 5" and row.comparison == "a vs b"
+    assert row.sources[0] == {"file": "studies/s/findings.json", "path": ["families", "a/b", "intervals", "2", "0"],
+                              "format": ".2f"}
+    lines = findings.table_lines(families, ["a/b"])
+    assert [line.split(" | ")[-1] for line in lines[2:]] == ["better |", "equivalent |"]
+    assert all(line.startswith(phrase) for line, phrase in zip(lines[2:], row.phrases))

@@ -530,7 +530,7 @@ def s3_server(tmp_path_factory):
 
 
 def add_s3_remote(repo: Path, name: str, bucket: str, endpoint: str) -> None:
-    """README's "Working as a team" commands, with the test server in place of a real bucket."""
+    """docs/data.md's S3 remote commands, with the test server in place of a real bucket."""
     sh(repo, "dvc", "remote", "add", "-f", name, f"s3://{bucket}/elastic-context")
     sh(repo, "dvc", "remote", "modify", name, "endpointurl", endpoint)
     sh(repo, "dvc", "remote", "modify", "--local", name, "access_key_id", S3_ENV["AWS_ACCESS_KEY_ID"])

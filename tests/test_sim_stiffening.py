@@ -83,15 +83,19 @@ def table1_records(stiff_factor: float, linear_factor: float) -> dict:
 
 
 def test_table1_across_n_ec_reads_each_dataset_and_tests_the_contrast_as_one():
-    from studies.sim_stiffening_table1.__main__ import ec_shape, verdicts as table1_verdicts
+    from studies.sim_stiffening_table1.__main__ import ec_shape, families, verdicts as table1_verdicts
 
-    outcome = table1_verdicts(table1_records(0.5, 1.0))  # a longer context halves the error where textiles stiffen
-    assert {v.kind for v in outcome["stiffening"]["longer_vs_ec1"].values()} == {"better"}
-    assert outcome["stiffening"]["longer_vs_ec1"]["ec2"].effect == pytest.approx(0.5, rel=0.05)
-    assert {v.kind for v in outcome["linear"]["longer_vs_ec1"].values()} == {"equivalent"}
-    assert outcome["stiffening"]["ec1_vs_baseline"].kind == "better"
-    assert {v.kind for v in outcome["contrast"].values()} == {"better"}  # the difference of effects, shown
-    alike = table1_verdicts(table1_records(1.0, 1.0))["contrast"]
+    records = table1_records(0.5, 1.0)  # a longer context halves the error where textiles stiffen
+    shown = families(records)
+    assert {v.kind for v in shown["stiffening/longer_vs_ec1"]["verdicts"].values()} == {"better"}
+    assert shown["stiffening/longer_vs_ec1"]["verdicts"][2].effect == pytest.approx(0.5, rel=0.05)
+    assert shown["stiffening/longer_vs_ec1"]["intervals"][2][0] == pytest.approx(0.5, rel=0.05)
+    assert {v.kind for v in shown["linear/longer_vs_ec1"]["verdicts"].values()} == {"equivalent"}
+    assert table1_verdicts(records)["stiffening"]["ec1_vs_baseline"].kind == "better"
+    contrast = shown["contrast"]["verdicts"]  # the difference of effects, shown: crimped's ratio half of linear's
+    assert {v.kind for v in contrast.values()} == {"better"}
+    assert contrast[5].effect == pytest.approx(0.5, rel=0.05)
+    alike = families(table1_records(1.0, 1.0))["contrast"]["verdicts"]
     assert {v.kind for v in alike.values()} != {"better"}
     assert ec_shape(table1_records(1.0, 1.0), "linear") == {"textiles": 20, "rising": 20, "median_last_over_first": 1.8,
                                                             "min_last_over_first": 1.8, "max_last_over_first": 1.8,
@@ -99,7 +103,7 @@ def test_table1_across_n_ec_reads_each_dataset_and_tests_the_contrast_as_one():
 
 
 def test_sim_to_real_goal_needs_equivalence_to_real_at_2_to_5_and_a_win_over_linear_at_1_to_5():
-    from studies.sim_stiffening_to_real.__main__ import verdicts as to_real_verdicts
+    from studies.sim_stiffening_to_real.__main__ import families, goal
 
     knits = [f"knit {i}" for i in range(16)]
     rng = np.random.default_rng(1)
@@ -113,8 +117,6 @@ def test_sim_to_real_goal_needs_equivalence_to_real_at_2_to_5_and_a_win_over_lin
     real_trained = {model: real for model in ("mlp", "ec_curve")}
     records = {"stiffening": {"sim_trained": trained(1.0), "real_trained": real_trained},
                "linear": {"sim_trained": trained(8.0), "real_trained": real_trained}}
-    goal = to_real_verdicts(records)["goal"]
-    assert goal == {"equivalent_to_real_at_2_5": True, "better_than_linear_at_1_5": True}
+    assert goal(families(records)) == {"equivalent_to_real_at_2_5": True, "better_than_linear_at_1_5": True}
     records["stiffening"]["sim_trained"] = trained(3.0)  # closer than linear, but not the real-trained's
-    goal = to_real_verdicts(records)["goal"]
-    assert goal == {"equivalent_to_real_at_2_5": False, "better_than_linear_at_1_5": True}
+    assert goal(families(records)) == {"equivalent_to_real_at_2_5": False, "better_than_linear_at_1_5": True}

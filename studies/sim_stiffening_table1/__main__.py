@@ -18,15 +18,19 @@ from pathlib import Path
 
 import numpy as np
 
-from elastic_context.data.sim_graphs import load_textiles
+from elastic_context.config import load_params
 from elastic_context.io import write_json_atomic, write_text_atomic
 from elastic_context.reports.words import test_word
 from elastic_context.sim import storage
-from elastic_context.stats.verdicts import compare, compare_family, per_textile
+from elastic_context.reports.words import LOWER
+from elastic_context.stats.verdicts import compare, per_textile
+from studies import findings
 from studies.tasks import StudyError, main_guard
 
 HERE = Path(__file__).resolve().parent
-RECORDS = HERE / "records.json"
+RECORDS, FINDINGS = HERE / "records.json", HERE / "findings.json"
+WRITE_UP = "studies/sim_stiffening_table1/sim_stiffening_table1.md"
+PARAMS = Path("params.yaml")  # the workspace's: the profile its experiment ran
 VARIANTS = ("baseline", "oracle", "ec1", "ec2", "ec5")
 LONGER = ("ec2", "ec5")
 ALPHA, MARGIN = 0.05, 1.25  # the project's verdicts (params.yaml verdicts:), fixed before these runs
@@ -51,7 +55,7 @@ def record(dataset: str, results: Path, episodes: Path, seeds: list[int]) -> dic
                                       "ec5_pa": [float(e) for e in episode.ec[5]]}
     if not textiles:
         raise StudyError(f"{episodes}: no episodes")
-    return {"runs": runs, "textiles": textiles}
+    return {"runs": runs, "textiles": textiles, "provenance": findings.provenance(load_params(PARAMS).report.profile)}
 
 
 def record_knits(dataset: Path) -> dict:
@@ -67,30 +71,47 @@ def errors(runs: dict, variant: str) -> dict[str, float]:
     return per_textile((k, mse) for by_k in runs[variant].values() for k, mse in by_k.items())
 
 
-def log_effect(runs: dict, variant: str) -> dict[str, float]:
-    """{k: log(MSE of `variant` / MSE of ec1)}: below 0 where the longer context forecast better."""
-    longer, ec1 = errors(runs, variant), errors(runs, "ec1")
-    return {k: float(np.log(longer[k] / ec1[k])) for k in sorted(set(longer) & set(ec1))}
-
-
 def verdicts(records: dict) -> dict:
-    """The rule's tests (README.md), on the distinct test textiles."""
+    """ec1 against the baseline and the oracle on each dataset, as Table I's rule (README.md)."""
     out = {}
     for dataset in ("stiffening", "linear"):
         runs = records[dataset]["runs"]
         out[dataset] = {
-            "longer_vs_ec1": compare_family({v: (errors(runs, v), errors(runs, "ec1")) for v in LONGER}, ALPHA, MARGIN),
             "ec1_vs_baseline": compare(errors(runs, "ec1"), errors(runs, "baseline"), ALPHA, MARGIN),
             "ec1_vs_oracle": compare(errors(runs, "ec1"), errors(runs, "oracle"), ALPHA, MARGIN),
         }
-    # the difference of effects, paired by k (both datasets hold the same k grid): linear's effect
-    # minus stiffening's, so above 0 where the longer context helps more on the stiffening textiles
-    pairs = {}
-    for variant in LONGER:
-        stiff, linear = log_effect(records["stiffening"]["runs"], variant), log_effect(records["linear"]["runs"], variant)
-        pairs[variant] = (linear, stiff)
-    out["contrast"] = compare_family(pairs, ALPHA, log=False)
     return out
+
+
+def effect_ratios(runs: dict, variant: str) -> dict[str, float]:
+    """{k: MSE of `variant` / MSE of ec1}: below 1 where the longer context forecast better."""
+    longer, ec1 = errors(runs, variant), errors(runs, "ec1")
+    return {k: longer[k] / ec1[k] for k in sorted(set(longer) & set(ec1))}
+
+
+def families(records: dict) -> dict:
+    """The families the glance shows (studies/findings.py), by n_EC: ec2 and ec5 against ec1 on each
+    dataset, and the difference of effects, paired by k (both datasets hold the same k grid): ec_n/ec1
+    on the stiffening textile over ec_n/ec1 on the linear one, below 1 where the longer context helps
+    more where the textiles stiffen (signed-rank on its log, Holm over n_EC 2 and 5, no margin)."""
+    out = {}
+    for dataset, finding, label in (
+            ("stiffening", "Simulated textiles that stiffen (crimped cloths): the EC-GNN's force error at n_EC 2 and 5 "
+             "over ec1's (Table I across n_EC)", "crimped cloths: ec_n vs ec1"),
+            ("linear", "Today's linear simulated textiles, in the same run: the EC-GNN's force error at n_EC 2 and 5 "
+             "over ec1's", "linear cloths, same run: ec_n vs ec1")):
+        runs = records[dataset]["runs"]
+        out[f"{dataset}/longer_vs_ec1"] = findings.family(
+            {int(v[2:]): (errors(runs, v), errors(runs, "ec1")) for v in LONGER}, finding, label, ALPHA, MARGIN, LOWER)
+    out["contrast"] = findings.family(
+        {int(v[2:]): (effect_ratios(records["stiffening"]["runs"], v), effect_ratios(records["linear"]["runs"], v))
+         for v in LONGER}, "Does a longer EC help more where textiles stiffen: ec_n/ec1 on a crimped cloth over "
+        "ec_n/ec1 on the linear cloth of the same k (a difference of effects)",
+        "ec_n/ec1: crimped over linear, paired by k", ALPHA, None, LOWER)
+    return out
+
+
+SHOWN = ["stiffening/longer_vs_ec1", "linear/longer_vs_ec1", "contrast"]
 
 
 def ec_shape(records: dict, dataset: str) -> dict:
@@ -127,11 +148,12 @@ def main() -> int:
     missing = [name for name in ("stiffening", "linear", "knits") if name not in records]
     if missing:
         raise StudyError(f"{RECORDS}: no {' or '.join(missing)} records yet (README.md: Rerun)")
-    outcome = verdicts(records)
+    outcome, shown = verdicts(records), families(records)
     shapes = {dataset: ec_shape(records, dataset) for dataset in ("stiffening", "linear", "knits")}
-    write_text_atomic(HERE / "sim_stiffening_table1.md", markdown(records, outcome, shapes))
-    print(json.dumps({d: {k: test_word(v) for k, v in outcome[d]["longer_vs_ec1"].items()} for d in ("stiffening", "linear")}
-                     | {"contrast": {k: test_word(v) for k, v in outcome["contrast"].items()}}))
+    write_text_atomic(HERE / "sim_stiffening_table1.md", markdown(records, outcome, shown, shapes))
+    findings.write(FINDINGS, shown, SHOWN, {d: records[d]["provenance"] for d in ("stiffening", "linear")},
+                   WRITE_UP)
+    print(json.dumps({name: {n: test_word(v) for n, v in shown[name]["verdicts"].items()} for name in SHOWN}))
     return 0
 
 
@@ -141,10 +163,11 @@ def cell(verdict) -> str:
     return f"{test_word(verdict)}, {ratio} {verdict.evidence()}"
 
 
-def markdown(records: dict, outcome: dict, shapes: dict) -> str:
+def markdown(records: dict, outcome: dict, shown: dict, shapes: dict) -> str:
     lines = ["# Table I across n_EC on textiles that stiffen — `python -m studies.sim_stiffening_table1`", "",
-             "Rollout force MSE [N²] per test textile (mean over the seeds that tested it), the tests on the "
-             "distinct test textiles (stats/verdicts.py).", "",
+             f"Runs: {findings.runs_line({d: records[d]['provenance'] for d in ('stiffening', 'linear')})}. Rollout "
+             "force MSE [N²] per test textile (mean over the seeds that tested it), the tests on the distinct test "
+             "textiles (stats/verdicts.py).", "",
              "| textiles | e₅/e₁ median (range) | rising e₁<…<e₅ | task past the crimp | "
              + " | ".join(f"{v} mean MSE" for v in VARIANTS) + " |",
              "|---|---|---:|---:|" + "---:|" * len(VARIANTS)]
@@ -158,20 +181,16 @@ def markdown(records: dict, outcome: dict, shapes: dict) -> str:
     knits = shapes["knits"]
     lines += ["", f"The real knits' EC, for the shape (each knit's context trial): e₅/e₁ median "
               f"{knits['median_last_over_first']:.2f} ({knits['min_last_over_first']:.2f}–{knits['max_last_over_first']:.2f}), "
-              f"rising on {knits['rising']} of {knits['textiles']}.", ""]
-    lines += ["| comparison | stiffening textiles | linear textiles |", "|---|---|---|"]
-    for variant in LONGER:
-        cells = [outcome[d]["longer_vs_ec1"][variant] for d in ("stiffening", "linear")]
-        lines.append(f"| {variant} vs ec1 | " + " | ".join(cell(v) for v in cells) + " |")
+              f"rising on {knits['rising']} of {knits['textiles']}.", "",
+              "A longer context against ec1 on each dataset, and the difference of effects, paired by k: ec_n/ec1 on "
+              "the crimped cloth over ec_n/ec1 on the linear cloth of the same k (below 1: the longer context helps "
+              "more where the textiles stiffen; no margin, so no equivalence). The front page's rows:", "",
+              *findings.table_lines(shown, SHOWN), "",
+              "ec1 against the baseline and the oracle, as Table I's rule:", "",
+              "| comparison | stiffening textiles | linear textiles |", "|---|---|---|"]
     for key in ("ec1_vs_baseline", "ec1_vs_oracle"):
         cells = [outcome[d][key] for d in ("stiffening", "linear")]
         lines.append(f"| {key.replace('_vs_', ' vs ')} | " + " | ".join(cell(v) for v in cells) + " |")
-    lines += ["", "The difference of effects, paired by k: log(ec_n/ec1) on the linear textile minus on the "
-              "stiffening textile of the same k (above 0: the longer context helps more where textiles stiffen).", "",
-              "| n_EC | verdict |", "|---|---|"]
-    for variant, verdict in outcome["contrast"].items():
-        ratio = "—" if verdict.effect is None else f"{np.exp(verdict.effect):.2f}"
-        lines.append(f"| {variant} | {test_word(verdict)}, ratio of ratios {ratio} {verdict.evidence()} |")
     return "\n".join(lines) + "\n"
 
 

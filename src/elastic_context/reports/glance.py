@@ -5,7 +5,8 @@ Two tables, in the order a reader asks:
   paper vocabulary's words (reports/words.py: reproduced, partly, not reproduced, contradicted,
   undecided);
 - *Beyond the paper*: what this project found (the EC-curve model, force-limited pulling,
-  sim-to-real), in the tests' own words (better, worse, equivalent, no difference shown, too few
+  sim-to-real, and the studies that params.yaml's report.findings names, each with its runs'
+  provenance), in the tests' own words (better, worse, equivalent, no difference shown, too few
   textiles; below, consistent with, exceeds; reaches, straddles, falls short of), never "reproduced".
 
 A row over several n_EC shows a cell per n_EC (its ratio and its test's word) in the n_EC table
@@ -309,6 +310,20 @@ def sim_to_real_rows(record: dict) -> list[Row]:
     return rows
 
 
+def findings_rows(record: dict, file: str) -> list[Row]:
+    """A study's shown families (its findings.json at `file`, studies/findings.py) as rows beyond the
+    paper: a cell per n_EC, the tests' words grouped, the runs' provenance in the finding, and the
+    study's write-up as its details."""
+    rows = []
+    for name in record["shown"]:
+        family = record["families"][name]
+        verdicts, intervals = _json_family(record, name)
+        rows.append(_family_row(f"{Path(file).parent.name}:{name}", BEYOND, f"{family['finding']} ({record['runs']})",
+                                "—", f"../{record['write_up']}", file, ["families", name], verdicts, intervals,
+                                family["direction"], family["label"]))
+    return rows
+
+
 def mse_columns(real_summaries: dict[str, dict], transfer: dict) -> list[tuple[str, dict, dict]]:
     """(model, {n_ec: force MSE [N²] on the unseen real textiles}, its source) at n_EC 1 and 5 where run:
     the real-trained models and the cubic (mean over seeds, reports/real_nec_detail.json), and the
@@ -404,7 +419,7 @@ def _table(rows: list[Row], paper: bool) -> list[str]:
     lines = [head, "|---|---|---:|---:|---:|---|---|" if paper else "|---|---:|---:|---:|---|---|"]
     for r in rows:
         cells = [r.claim, *([r.paper] if paper else []), r.ours, r.interval, str(r.textiles), r.verdict(),
-                 f"[{r.link}]({r.link})"]
+                 f"[{Path(r.link).name}]({r.link})"]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 

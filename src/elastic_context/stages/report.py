@@ -30,6 +30,10 @@ COPIED_FIGURES = (  # (source written by a data stage, name under reports/figure
 )
 
 
+# the studies whose verdicts the glance shows beyond the paper, each row with its runs' provenance
+# (studies/findings.py; paths from the repository root, as dvc.yaml declares them)
+FINDINGS = ("studies/sim_stiffening_table1/findings.json", "studies/sim_stiffening_to_real/findings.json")
+
 HEADLINE_FIGURES = (  # (name under reports/figures, caption): one per question of the glance
     ("table1_ratios.png", "Table I: our ratios with their 95 % intervals (dots) beside the paper's (crosses)."),
     ("real_mse_vs_nec.png", "Fig. 6b's form: force MSE against n_EC on unseen real textiles, one dot per textile; "
@@ -41,18 +45,18 @@ HEADLINE_FIGURES = (  # (name under reports/figures, caption): one per question 
 )
 
 
-def read_record(path: Path, stage: str) -> dict:
+def read_record(path: Path, remedy: str) -> dict:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
-        raise DataError(f"{path}: unreadable ({error}); run the {stage} stage (dvc repro)") from None
+        raise DataError(f"{path}: unreadable ({error}); {remedy}") from None
 
 
 def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts: Path, pull_headline: Path,
-        sim_to_real: Path, out: Path) -> tuple[dict, dict]:
+        sim_to_real: Path, out: Path, findings: list[Path] = ()) -> tuple[dict, dict]:
     params = load_params(params_path)
-    headline = read_record(pull_headline, "pull")
-    transfer = read_record(sim_to_real, "sim_to_real")
+    headline = read_record(pull_headline, "run the pull stage (dvc repro)")
+    transfer = read_record(sim_to_real, "run the sim_to_real stage (dvc repro)")
     remove_stale_temporaries(out, out / "figures")
     alpha, margin = params.verdicts.alpha, params.verdicts.margin_ratio
     summary = real.write_report(real_results, out, params.train_real.splits, params.train_real.models,
@@ -70,8 +74,10 @@ def run(params_path: Path, real_results: Path, sim_results: Path, sim_forecasts:
                                machine.cpu_description(),
                                table, summary, params.train_sim.variants, params.train_sim.seeds,
                                params.train_real.stitch_folds)
+    findings = {str(file): read_record(file, "run its study's verdict (its README.md: Rerun)") for file in findings}
     rows = (glance.sim_rows(table) + glance.real_rows(summary) + glance.pull_rows(headline)
-            + glance.sim_to_real_rows(transfer))
+            + glance.sim_to_real_rows(transfer)
+            + [row for file, finding in findings.items() for row in glance.findings_rows(finding, file)])
     glance.write(out, rows, record, glance.answers(rows, summary, transfer.get("brief", [])),
                  glance.mse_columns(summary, transfer), glance.caveats(table, record, headline))
     html.write_index(out / "index.html", "Elastic Context: results at a glance", "Below: every table and figure of "
@@ -86,10 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     add_path_options(parser, params="params.yaml", real_results_dir="results/train_real",
                      sim_results_dir="results/train_sim", sim_forecasts_dir="results/train_sim_forecasts",
                      pull_headline="reports/pull_headline.json", sim_to_real="reports/sim_to_real.json", out="reports")
+    parser.add_argument("--findings", type=Path, nargs="*", default=[Path(file) for file in FINDINGS],
+                        help="studies' findings.json to show beyond the paper (none: --findings with no path)")
 
     def work(args) -> str:
         summary, table = run(args.params, args.real_results_dir, args.sim_results_dir, args.sim_forecasts_dir,
-                             args.pull_headline, args.sim_to_real, args.out)
+                             args.pull_headline, args.sim_to_real, args.out, args.findings)
         n_ecs = len(next(iter(summary.values()))["rows"])
         return (f"report: {len(summary)} split families × {n_ecs} n_EC values → {args.out}/real_nec.md; "
                 f"{len(table['rows'])} GNN variants → {args.out}/table1.md; {args.out}/index.html")
