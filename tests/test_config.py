@@ -1,5 +1,7 @@
 """params.yaml faults: one line naming the key, the value and what is allowed, before any work."""
 
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -67,15 +69,53 @@ def test_not_yaml_and_missing_files(tmp_path):
         load_params(tmp_path / "nope.yaml")
 
 
-@pytest.mark.parametrize("stage", ["simulate", "load_real", "train_real", "train_sim", "pull", "sim_to_real", "report"])
-def test_every_stage_refuses_bad_params_with_one_line_before_work(tmp_path, stage):
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
-    completed = subprocess.run([sys.executable, "-m", f"elastic_context.stages.{stage}", "--params", "params.yaml"], cwd=tmp_path, capture_output=True, text=True,
-                               env={"MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}", "PATH": ""})
-    assert completed.returncode == 1
-    errors = [line for line in completed.stderr.splitlines() if "error" in line]
+STAGES = ["simulate", "load_real", "train_real", "train_sim", "pull", "sim_to_real", "report"]
+# Every stage's main() in one process, each in its own folder with its stderr (file descriptor 2, so
+# that logging and warnings are caught too) in a file: one interpreter start and torch import for all.
+RUN_STAGES = """
+import importlib, json, os, sys
+results = {}
+for stage, folder in json.loads(sys.argv[1]).items():
+    os.chdir(folder)
+    os.environ["MLFLOW_TRACKING_URI"] = f"sqlite:///{folder}/mlflow.db"
+    with open(os.path.join(os.path.dirname(folder), stage + ".stderr"), "w") as err:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(err.fileno(), 2)
+        try:
+            code = importlib.import_module(f"elastic_context.stages.{stage}").main(["--params", "params.yaml"])
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+    results[stage] = code
+print(json.dumps(results))
+"""
+
+
+@pytest.fixture(scope="module")
+def refused_stages(tmp_path_factory):
+    """{stage: (exit code, its stderr, the files in its folder)} of every stage given params with an empty list."""
+    root = tmp_path_factory.mktemp("refused")
+    folders = {}
+    for stage in STAGES:
+        (root / stage).mkdir()
+        (root / stage / "params.yaml").write_text(yaml.safe_dump({"train_sim": {"seeds": []}}))
+        folders[stage] = str(root / stage)
+    completed = subprocess.run([sys.executable, "-c", RUN_STAGES, json.dumps(folders)], capture_output=True, text=True,
+                               env={"PATH": "", "PYTHONPATH": os.environ.get("PYTHONPATH", "")}, timeout=300)
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    codes = json.loads(completed.stdout.splitlines()[-1])
+    return {stage: (codes[stage], (root / f"{stage}.stderr").read_text(), sorted(p.name for p in (root / stage).iterdir()))
+            for stage in STAGES}
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_every_stage_refuses_bad_params_with_one_line_before_work(refused_stages, stage):
+    code, stderr, files = refused_stages[stage]
+    assert code == 1
+    errors = [line for line in stderr.splitlines() if "error" in line]
     assert errors == [f"{stage}: error: train_sim.seeds: empty list; allowed: at least one value"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml"]  # nothing written, no store created
+    assert files == ["params.yaml"]  # nothing written, no store created
 
 
 def test_profiles_overlay_params_and_unknown_profiles_are_refused(tmp_path):

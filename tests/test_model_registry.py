@@ -70,10 +70,12 @@ def test_plain_http_is_refused_off_the_loopback_unless_behind_a_named_proxy_flag
     with pytest.raises(ConfigError, match="127.0.0.1 only"):
         mlflow_server.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="local")
     command, _ = mlflow_server.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000, plain_http="proxy")
-    assert "--uvicorn-opts" not in command
+    opts = command[command.index("--uvicorn-opts") + 1]
+    assert "--ssl" not in opts and f"--timeout-graceful-shutdown {mlflow_server.SHUTDOWN_GRACE_S}" in opts
     command, _ = mlflow_server.team_server_command("mlflow", tmp_path, "0.0.0.0", 5000)
     opts = command[command.index("--uvicorn-opts") + 1]
     assert "--ssl-certfile" in opts and "--ssl-keyfile" in opts and (tmp_path / "tls/ca.pem").is_file()
+    assert f"--timeout-graceful-shutdown {mlflow_server.SHUTDOWN_GRACE_S}" in opts
 
 
 def as_user(monkeypatch, url: str, ca: Path, name: str, password: str) -> None:

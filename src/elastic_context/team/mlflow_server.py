@@ -45,6 +45,10 @@ ROLES = ("edit", "read")  # what a team member may do with the project's experim
 # removal holds within half a minute; long enough that a member's hash is checked about twice a minute.
 AUTH_CACHE_TTL_S = 30
 AUTH_CACHE_SIZE = 1000  # (member, password) entries a worker keeps: far above any team's size
+# How long a stopping server waits for open connections: a member's MLflow client keeps its
+# connection open between requests, and uvicorn would wait on it for good; the client retries what
+# was cut, so a restart takes seconds (tests/test_team_server.py: no logged point is lost).
+SHUTDOWN_GRACE_S = 3
 DATABASE_SCHEMES = ("sqlite:///", "postgresql://", "postgresql+psycopg://")
 
 
@@ -169,16 +173,18 @@ def team_server_command(mlflow: str, directory: Path, host: str, port: int, tls_
                "--artifacts-destination", str((directory / "artifacts").resolve()), "--serve-artifacts"]
     if workers:
         command += ["--workers", str(workers)]
+    uvicorn = f"--timeout-graceful-shutdown {SHUTDOWN_GRACE_S}"
     if plain_http is None:
         tls = Path(tls_dir) if tls_dir else directory / "tls"
         if not (tls / SERVER_CERT).is_file():
             named = [] if host in ("0.0.0.0", "::") else [host]
             write_server_certificate(tls, [*LOOPBACK[:2], socket.gethostname(), *named, *(cert_hosts or [])])
-        command += ["--uvicorn-opts", f"--ssl-certfile {shlex.quote(str((tls / SERVER_CERT).resolve()))} "
-                                      f"--ssl-keyfile {shlex.quote(str((tls / SERVER_KEY).resolve()))}"]
+        uvicorn += (f" --ssl-certfile {shlex.quote(str((tls / SERVER_CERT).resolve()))}"
+                    f" --ssl-keyfile {shlex.quote(str((tls / SERVER_KEY).resolve()))}")
     elif plain_http not in PLAIN_HTTP:
         raise ConfigError(f"plain HTTP {plain_http!r}: allowed {', '.join(PLAIN_HTTP)}")
     elif plain_http == "local" and host not in LOOPBACK:
         raise ConfigError(f"--host {host}: plain HTTP `local` serves 127.0.0.1 only, since every request carries a "
                           "member's password; serve HTTPS (the default), or `proxy` behind a TLS-terminating proxy")
+    command += ["--uvicorn-opts", uvicorn]
     return command, {"MLFLOW_AUTH_CONFIG_PATH": str(config), **SERVER_ENV}
