@@ -103,11 +103,12 @@ STORES = ("sqlite", "postgresql")  # the team server's stores: its SQLite files,
 
 
 @contextlib.contextmanager
-def team_server_on(store: str, directory: Path, auth_cache_ttl_s: int | None = None):
-    """`team_server` on `store`: its SQLite files, or a new PostgreSQL server's database."""
-    with contextlib.ExitStack() as stack:
-        database = stack.enter_context(postgres_server()) if store == "postgresql" else None
-        yield stack.enter_context(team_server(directory, database, auth_cache_ttl_s))
+def team_server_on(store: str, directory: Path, postgres: PostgresCluster | None = None,
+                   auth_cache_ttl_s: int | None = None):
+    """`team_server` on `store`: its SQLite files, or a new database of the `postgres` cluster."""
+    database = postgres.new_database() if store == "postgresql" else None
+    with team_server(directory, database, auth_cache_ttl_s) as started:
+        yield started
 
 
 def postgres_bin() -> Path:
@@ -117,11 +118,54 @@ def postgres_bin() -> Path:
     return versions[-1].parent
 
 
+# MLflow's tracking and basic-auth schemas and its Default experiment, as a team server's first start
+# creates them (a server that serves artifacts roots the Default experiment at mlflow-artifacts:/)
+MLFLOW_SCHEMAS = """
+import sys
+from mlflow.server.auth.sqlalchemy_store import SqlAlchemyStore as UserStore
+from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
+SqlAlchemyStore(sys.argv[1], sys.argv[2])
+UserStore().init_db(sys.argv[1])
+"""
+
+
+class PostgresCluster:
+    """A running PostgreSQL cluster of Debian's server on 127.0.0.1 (`postgres_cluster`). Each
+    `new_database()` is a database of its own, copied from a template that holds what a team server's
+    first start migrates and no user: every team server on one creates its own admin, as on a new
+    team's database, without waiting for MLflow's migrations each time."""
+
+    TEMPLATE = "mlflow_schemas"
+
+    def __init__(self, binaries: Path, port: int, password: str, root: Path):
+        self.binaries, self.port, self.password, self.root, self.databases = binaries, port, password, root, 0
+
+    def uri(self, database: str) -> str:
+        return f"postgresql://elastic:{self.password}@127.0.0.1:{self.port}/{database}"
+
+    def createdb(self, *arguments: str) -> None:
+        subprocess.run([str(self.binaries / "createdb"), "-h", "127.0.0.1", "-p", str(self.port), "-U", "elastic",
+                        *arguments], check=True, capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "PGPASSWORD": self.password})
+
+    def migrate_template(self) -> None:
+        self.createdb(self.TEMPLATE)
+        done = subprocess.run([sys.executable, "-c", MLFLOW_SCHEMAS, self.uri(self.TEMPLATE), "mlflow-artifacts:/"],
+                              capture_output=True, text=True, timeout=300, env=without_job_runners())
+        assert done.returncode == 0, done.stderr[-3000:]
+
+    def new_database(self) -> str:
+        """The URI (with its password) of a new database holding MLflow's empty schemas."""
+        self.databases += 1
+        name = f"mlflow{self.databases}"
+        self.createdb("-T", self.TEMPLATE, name)
+        return self.uri(name)
+
+
 @contextlib.contextmanager
-def postgres_server():
-    """The URI (postgresql://…@127.0.0.1:port/mlflow, with a password) of a new PostgreSQL cluster of
-    Debian's server, listening on 127.0.0.1 only; stopped and removed afterwards. As root it runs as
-    the `postgres` user (PostgreSQL refuses root), in a folder that user owns."""
+def postgres_cluster():
+    """A new `PostgresCluster`, listening on 127.0.0.1 only; stopped and removed afterwards. As root it
+    runs as the `postgres` user (PostgreSQL refuses root), in a folder that user owns."""
     import pwd
     import shutil
     import tempfile
@@ -145,10 +189,9 @@ def postgres_server():
             f"--pwfile={root / 'password'}", "--no-sync")
         run(str(binaries / "pg_ctl"), "-D", str(data), "-l", str(log), "-w", "-o",
             f"-p {port} -k {root} -c listen_addresses=127.0.0.1", "start")
-        env = {**os.environ, "PGPASSWORD": password}
-        subprocess.run([str(binaries / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "elastic", "mlflow"],
-                       check=True, capture_output=True, text=True, env=env, timeout=60)
-        yield f"postgresql://elastic:{password}@127.0.0.1:{port}/mlflow"
+        cluster = PostgresCluster(binaries, port, password, root)
+        cluster.migrate_template()
+        yield cluster
     finally:
         with contextlib.suppress(subprocess.SubprocessError, OSError):
             run(str(binaries / "pg_ctl"), "-D", str(data), "-m", "fast", "-w", "stop")

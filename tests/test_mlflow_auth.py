@@ -33,10 +33,10 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module", params=STORES)
-def auth_server(request, tmp_path_factory):
+def auth_server(request, tmp_path_factory, postgres):
     """(url, admin password, the CA's certificate) of the team's server as `make team-server` starts
     it (HTTPS), on SQLite and on PostgreSQL, shared by this module's tests (each adds members of its own names)."""
-    with team_server_on(request.param, tmp_path_factory.mktemp("team")) as (url, admin_password, ca, _log):
+    with team_server_on(request.param, tmp_path_factory.mktemp("team"), postgres) as (url, admin_password, ca, _log):
         yield url, admin_password, ca
 
 

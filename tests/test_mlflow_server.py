@@ -25,12 +25,14 @@ MLFLOW = Path(sys.executable).parent / "mlflow"
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture()
-def mlflow_server(tmp_path):
+@pytest.fixture(scope="module")
+def mlflow_server(tmp_path_factory):
+    """An `mlflow server` shared by this module's tests; each finds its own run by its name."""
+    root = tmp_path_factory.mktemp("mlflow-server")
     port = free_port()
-    server_dir = tmp_path / "server"
+    server_dir = root / "server"
     server_dir.mkdir()
-    log = tmp_path / "mlflow-server.log"
+    log = root / "mlflow-server.log"
     process = start(
         [str(MLFLOW), "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
          "--backend-store-uri", f"sqlite:///{server_dir / 'mlflow.db'}",
@@ -51,12 +53,12 @@ def test_runs_and_artifacts_go_to_a_shared_tracking_server(tiny_project, mlflow_
     client = MlflowClient(tracking_uri=url)
     experiment = client.get_experiment_by_name(stage.EXPERIMENT)
     assert experiment.artifact_location.startswith("mlflow-artifacts:")  # the server's store, not this machine's
-    (run,) = client.search_runs([experiment.experiment_id])
+    (run,) = client.search_runs([experiment.experiment_id], filter_string="tags.mlflow.runName = 'stitch-ec_curve-nec1-seed0'")
     assert run.info.run_name == "stitch-ec_curve-nec1-seed0" and run.info.status == "FINISHED"
     assert run.data.metrics["test/force_mse"] == pytest.approx(payload["force_mse"])
     downloaded = Path(client.download_artifacts(run.info.run_id, "per_textile.csv", str(tmp_path)))
     assert downloaded.read_text().splitlines()[0].startswith("textile,force_mse_n2")
-    stored = list((server_dir / "artifacts").rglob("per_textile.csv"))
+    stored = list((server_dir / "artifacts").rglob(f"{run.info.run_id}/**/per_textile.csv"))
     assert len(stored) == 1 and stored[0].read_bytes() == downloaded.read_bytes()  # held by the server
     assert not (root / "mlartifacts").exists() and not (server_dir / "mlruns").exists()
 
@@ -98,7 +100,7 @@ def one_run_stage_command(root: Path, epochs: int) -> list[str]:
 def test_while_a_run_trains_the_server_lists_it_running_with_its_epochs_so_far(tiny_project, mlflow_server):  # noqa: F811
     root, _sqlite = tiny_project
     url, _ = mlflow_server
-    epochs = 400
+    epochs = 1500  # a run of seconds on a fast machine: longer than one live flush (LiveRun.FLUSH_SECONDS) and a poll
     command = one_run_stage_command(root, epochs)
     env = {**os.environ, "MLFLOW_TRACKING_URI": url, "PYTHONPATH": str(Path(stage.__file__).parents[2])}
     process = subprocess.Popen(command, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -115,7 +117,8 @@ def test_while_a_run_trains_the_server_lists_it_running_with_its_epochs_so_far(t
     assert process.returncode == 0, output[-3000:]
     assert any(0 < n < epochs for n in seen), seen  # RUNNING, with some epochs and not yet all
 
-    (run,) = rest(url, "runs/search", {"experiment_ids": [experiment_id_of(url, stage.EXPERIMENT)]})["runs"]
+    (run,) = rest(url, "runs/search", {"experiment_ids": [experiment_id_of(url, stage.EXPERIMENT)],
+                                       "filter": "tags.mlflow.runName = 'stitch-mlp-nec1-seed0'"})["runs"]
     assert run["info"]["status"] == "FINISHED"
     history = rest(url, f"metrics/get-history?run_id={run['info']['run_id']}&metric_key=train/loss")["metrics"]
     assert sorted(int(m["step"]) for m in history) == list(range(epochs))

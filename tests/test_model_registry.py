@@ -32,9 +32,9 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module", params=servers.STORES)
-def team_server(request, tmp_path_factory):
+def team_server(request, tmp_path_factory, postgres):
     """The team's server on SQLite (the default) and on PostgreSQL (a team's store): every test here runs on both."""
-    with servers.team_server_on(request.param, tmp_path_factory.mktemp("team")) as server:
+    with servers.team_server_on(request.param, tmp_path_factory.mktemp("team"), postgres) as server:
         yield server
 
 

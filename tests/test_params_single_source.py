@@ -22,6 +22,7 @@ EXCEPTIONS = {
     "cluster/certificates.VALID_DAYS": "how long the cluster's certificates are valid: security set-up, no result depends on it",
     "team/mlflow_server.AUTH_CACHE_TTL_S": "how long the team server trusts a checked password: security set-up, no result depends on it",
     "team/mlflow_server.AUTH_CACHE_SIZE": "the team server's credential-cache size: security set-up, no result depends on it",
+    "team/mlflow_server.SHUTDOWN_GRACE_S": "how long a stopping team server waits for open connections: no result depends on it",
     "sim/scene.GRAVITY": "a physical constant, not a choice",
     "sim/records.TextileSpec.crimp": "0 is what a flat cloth is; a textile's crimp comes from simulate.crimp_max",
     "sim/records.Episode.crimp": "0 is what a flat cloth is; a textile's crimp comes from simulate.crimp_max",

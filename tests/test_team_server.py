@@ -19,7 +19,7 @@ import pytest
 
 from elastic_context.team import mlflow_server
 from elastic_context.errors import ConfigError
-from servers import TeamServer, postgres_server
+from servers import TeamServer
 
 ROOT = Path(__file__).resolve().parents[1]
 TTL_S = 2  # the tests' credential cache: short, so that its window can be waited out
@@ -28,10 +28,9 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture
-def postgres():
-    """A new PostgreSQL server per test: each team server creates its own admin in its database."""
-    with postgres_server() as uri:
-        yield uri
+def database(postgres):
+    """A new database of the run's PostgreSQL cluster per test: each team server creates its own admin in it."""
+    return postgres.new_database()
 
 
 def status(server: TeamServer, user: tuple[str, str]) -> int:
@@ -56,8 +55,8 @@ def admin_client(server: TeamServer, monkeypatch):
 
 
 def test_a_cached_password_never_lets_a_wrong_one_in_and_a_deleted_member_is_out_once_the_ttl_has_passed(
-        postgres, tmp_path, monkeypatch):
-    server = TeamServer(tmp_path, postgres, auth_cache_ttl_s=TTL_S, workers=2)  # two workers: two caches
+        database, tmp_path, monkeypatch):
+    server = TeamServer(tmp_path, database, auth_cache_ttl_s=TTL_S, workers=2)  # two workers: two caches
     server.start()
     try:
         _client, auth = admin_client(server, monkeypatch)
@@ -87,8 +86,8 @@ client.set_terminated(run.info.run_id)
 
 
 def test_members_logging_through_a_restart_lose_no_point_and_a_killed_member_harms_no_other(
-        postgres, tmp_path, monkeypatch):
-    server = TeamServer(tmp_path, postgres, workers=1)
+        database, tmp_path, monkeypatch):
+    server = TeamServer(tmp_path, database, workers=1)
     server.start()
     try:
         client, auth = admin_client(server, monkeypatch)
