@@ -95,15 +95,17 @@ queue-start: $(STAMP)
 	$(DVC) queue start -j $(JOBS)
 	@echo "Follow with: $(BIN)/dvc queue status; results: $(BIN)/dvc exp show"
 
-# The whole suite in two pytest processes side by side: DVC runs the end-to-end pipeline tests'
-# stages one at a time, mostly on one core, so the rest of the suite runs on the other. Each has its
-# own temporary root (kept when a test fails); the pipeline tests' output follows the rest's. The
-# rest, the shorter, runs at nice 5, so the pipeline tests keep their core when both want more.
+# The whole suite in two pytest processes side by side, of about equal length (each file's time:
+# docs/development.md): DVC runs the end-to-end pipeline tests' stages one at a time, mostly on one
+# core, beside them run the tests that start a team server; the rest of the suite runs on the other
+# core. Each has its own temporary root (kept when a test fails); the first half's output follows
+# the rest's. The rest runs at nice 5, so the pipeline's stages keep their core when both want more.
+BESIDE := tests/test_pipeline.py tests/test_model_registry.py tests/test_team_server.py tests/test_mlflow_server.py
 test: $(TEST_STAMP)
 	@root=$$(mktemp -d /tmp/elastic-context-tests.XXXX); \
-	$(BIN)/python -m pytest tests/test_pipeline.py tests/test_model_registry.py --basetemp=$$root/pipeline > $$root/pipeline.log 2>&1 & pipeline=$$!; \
-	nice -n 5 $(BIN)/python -m pytest --ignore=tests/test_pipeline.py --ignore=tests/test_model_registry.py --basetemp=$$root/rest; rest=$$?; \
-	wait $$pipeline; ended=$$?; echo '--- tests/test_pipeline.py and tests/test_model_registry.py, run beside the rest:'; cat $$root/pipeline.log; \
+	$(BIN)/python -m pytest $(BESIDE) --basetemp=$$root/pipeline > $$root/pipeline.log 2>&1 & pipeline=$$!; \
+	nice -n 5 $(BIN)/python -m pytest $(addprefix --ignore=,$(BESIDE)) --basetemp=$$root/rest; rest=$$?; \
+	wait $$pipeline; ended=$$?; echo '--- $(BESIDE), run beside the rest:'; cat $$root/pipeline.log; \
 	if test $$rest -eq 0 && test $$ended -eq 0; then rm -rf $$root; else echo "test files kept in $$root"; exit 1; fi
 
 # The inner loop: everything but the `slow` end-to-end tests (CI runs them all: make test).

@@ -150,6 +150,7 @@ OPEN_STORE = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # four processes importing MLflow: CI runs it, the inner loop does not
 def test_processes_that_open_a_new_store_together_all_succeed(tmp_path):
     """What queued experiments and a stage's worker processes do on a fresh SQLite store: without the store
     lock, MLflow's migrations race and all but one fail ("table latest_metrics already exists")."""

@@ -165,6 +165,7 @@ def test_one_stale_run_or_one_worker_trains_in_this_process_at_its_thread_count(
     assert "stage: 2 run(s) in this process" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a pool of processes importing torch: CI runs it, the inner loop does not
 def test_several_stale_runs_train_in_local_processes_bit_identically_to_one_here(monkeypatch):
     monkeypatch.delenv(compute.SCHEDULER_ENV, raising=False)
     finished = collect("stage", [{"seed": seed} for seed in range(3)], seeded_training, "d")

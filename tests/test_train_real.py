@@ -132,6 +132,7 @@ def run_stage(root, model, n_ec, seed, split="stitch"):
     return json.loads((root / "results" / split / model / str(n_ec) / f"{seed}.json").read_text())
 
 
+@pytest.mark.slow  # the whole stage, 16 runs: CI runs it, the inner loop does not
 def test_stage_end_to_end_metrics_mlflow_report_and_evaluate(tiny_project, capsys):
     root, uri = tiny_project
     payloads = run_all(root)
