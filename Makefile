@@ -1,7 +1,9 @@
 # Two commands for a new user: `make repro` and `make test`. Both create .venv on first use and
 # reinstall only when pyproject.toml or requirements.lock changed (the stamp is keyed on their hash).
 # Installs are constrained by requirements.lock, the exact versions behind the committed results;
-# `make lock` resolves pyproject.toml's ranges afresh and rewrites it.
+# `make lock` resolves pyproject.toml's ranges afresh and rewrites it. pip installs without byte-compiling
+# every module of every package (--no-compile: 117 -> 32 s on a 2-core machine); Python compiles what
+# is imported, once, on first use.
 SHELL := /bin/bash
 PYTHON ?= python3.11
 VENV := .venv
@@ -25,12 +27,12 @@ $(BIN)/python:
 
 $(STAMP): | $(BIN)/python
 	rm -f $(VENV)/.installed-*
-	$(BIN)/pip install --quiet -c $(LOCK) -e .
+	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e .
 	touch $@
 
 $(TEST_STAMP): | $(BIN)/python
 	rm -f $(VENV)/.installed-*
-	$(BIN)/pip install --quiet -c $(LOCK) -e '.[test]'
+	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e '.[test]'
 	touch $@ $(STAMP)
 
 # A fresh resolve of pyproject.toml (test extras included) in a scratch venv, frozen atomically.
@@ -46,7 +48,7 @@ lock:
 
 # The team server's extra (the basic-auth app, the PostgreSQL driver) on top of the base install.
 $(TEAM_STAMP): $(STAMP)
-	$(BIN)/pip install --quiet -c $(LOCK) -e '.[team]'
+	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e '.[team]'
 	touch $@
 
 install: $(STAMP)
@@ -97,10 +99,10 @@ queue-start: $(STAMP)
 
 # The whole suite in two pytest processes side by side, of about equal length (each file's time:
 # docs/development.md): DVC runs the end-to-end pipeline tests' stages one at a time, mostly on one
-# core, beside them run the tests that start a team server; the rest of the suite runs on the other
+# core, beside them the registry's and the mlflow server's tests; the rest of the suite runs on the other
 # core. Each has its own temporary root (kept when a test fails); the first half's output follows
 # the rest's. The rest runs at nice 5, so the pipeline's stages keep their core when both want more.
-BESIDE := tests/test_pipeline.py tests/test_model_registry.py tests/test_team_server.py tests/test_mlflow_server.py
+BESIDE := tests/test_pipeline.py tests/test_model_registry.py tests/test_mlflow_server.py
 test: $(TEST_STAMP)
 	@root=$$(mktemp -d /tmp/elastic-context-tests.XXXX); \
 	$(BIN)/python -m pytest $(BESIDE) --basetemp=$$root/pipeline > $$root/pipeline.log 2>&1 & pipeline=$$!; \
