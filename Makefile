@@ -1,9 +1,11 @@
 # Two commands for a new user: `make repro` and `make test`. Both create .venv on first use and
 # reinstall only when pyproject.toml or requirements.lock changed (the stamp is keyed on their hash).
 # Installs are constrained by requirements.lock, the exact versions behind the committed results;
-# `make lock` resolves pyproject.toml's ranges afresh and rewrites it. pip installs without byte-compiling
-# every module of every package (--no-compile: 117 -> 32 s on a 2-core machine); Python compiles what
-# is imported, once, on first use.
+# `make lock` resolves pyproject.toml's ranges afresh and rewrites it. pip's byte-compiling of every
+# installed module runs on one core; compileall does the same on all of them (a new venv's test
+# install 117 -> 68 s on 2 cores: benchmarks/records/install_no_compile.txt). Like pip, it leaves
+# uncompiled what a package ships for a newer Python.
+COMPILE := $(BIN)/python -m compileall -qq -j 0 $(VENV)/lib || true
 SHELL := /bin/bash
 PYTHON ?= python3.11
 VENV := .venv
@@ -28,11 +30,13 @@ $(BIN)/python:
 $(STAMP): | $(BIN)/python
 	rm -f $(VENV)/.installed-*
 	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e .
+	$(COMPILE)
 	touch $@
 
 $(TEST_STAMP): | $(BIN)/python
 	rm -f $(VENV)/.installed-*
 	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e '.[test]'
+	$(COMPILE)
 	touch $@ $(STAMP)
 
 # A fresh resolve of pyproject.toml (test extras included) in a scratch venv, frozen atomically.
@@ -49,6 +53,7 @@ lock:
 # The team server's extra (the basic-auth app, the PostgreSQL driver) on top of the base install.
 $(TEAM_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e '.[team]'
+	$(COMPILE)
 	touch $@
 
 install: $(STAMP)
