@@ -5,7 +5,7 @@
 # installed module runs on one core; compileall does the same on all of them (a new venv's test
 # install 117 -> 68 s on 2 cores: benchmarks/records/install_no_compile.txt). Like pip, it leaves
 # uncompiled what a package ships for a newer Python.
-COMPILE := $(BIN)/python -m compileall -qq -j 0 $(VENV)/lib || true
+COMPILE = $(BIN)/python -c 'import compileall, sys; compileall.compile_dir(sys.argv[1], quiet=2, workers=0)' $(VENV)/lib
 SHELL := /bin/bash
 PYTHON ?= python3.11
 VENV := .venv
