@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 import pytest
 
 import servers
+
+# The tests start hundreds of Python processes (DVC stages, their pool workers, servers), many in
+# copies of the project whose sources have never been compiled. Where a machine sets
+# PYTHONDONTWRITEBYTECODE, each of them would compile every module it imports (about a second a
+# stage process); written once, the bytecode is read by the rest.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
 
 
 @pytest.fixture(scope="session")
