@@ -3,7 +3,7 @@
 `run_tasks` runs `work(task)` for every task whose key the JSONL does not hold yet, appends each
 row as it arrives (so a rerun resumes), prints progress with an ETA and returns the rows of the
 tasks asked for, in their order. `work` and `initializer` must be importable by name (a module of
-the study, never its `__main__.py`: a spawned process imports what it runs by its qualified name,
+the study, never its `__main__.py`: a worker process imports what it runs by its qualified name,
 and `python -m studies.<name>` runs `__main__.py` under a name no child can import). With one job,
 or one task, it runs in this process. A task that raises, or a worker that dies or cannot start,
 stops the study with one line naming the task and the cause (`StudyError`); the rows already
@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import contextlib
 import json
-import multiprocessing
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable
 
+from elastic_context.cluster import compute
 from elastic_context.errors import ElasticContextError
 
 
@@ -94,8 +94,8 @@ QUIET_TRACKER = "ignore::UserWarning:multiprocessing.resource_tracker"
 def _in_pool(todo, work, jobs, key, initializer, initargs, keep) -> None:
     if QUIET_TRACKER not in sys.warnoptions:
         sys.warnoptions.append(QUIET_TRACKER)
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=initializer,
-                               initargs=initargs)
+    imports = tuple(compute.module_of(f) for f in (work, initializer) if f is not None)
+    pool = compute.local_pool(jobs, imports, initializer, initargs)
     try:
         pending = {pool.submit(work, task): task for task in todo}
         index = 0

@@ -181,7 +181,7 @@ def test_several_stale_runs_train_in_local_processes_bit_identically_to_one_here
 
 
 @contextmanager
-def in_process_executor(workers):
+def in_process_executor(workers, imports=()):
     with ThreadPoolExecutor(max_workers=1) as pool:
         yield compute.Executor(pool.submit, as_completed, "an in-process pool")
 

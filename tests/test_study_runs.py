@@ -140,7 +140,9 @@ def test_a_worker_killed_mid_run_stops_the_study_within_seconds_with_one_line_an
     while time.monotonic() < deadline and process.poll() is None and len(read_rows(rows)) < 1:
         time.sleep(0.2)
     assert process.poll() is None, process.communicate()[1][-3000:]
-    workers = [child for child in psutil.Process(process.pid).children() if "spawn_main" in " ".join(child.cmdline())]
+    servers = [child for child in psutil.Process(process.pid).children() if "forkserver" in " ".join(child.cmdline())]
+    assert len(servers) == 1  # the pool's workers are forked from it (elastic_context.cluster.compute.local_pool)
+    workers = servers[0].children()
     assert len(workers) == 2
     finished = len(read_rows(rows))
     workers[0].send_signal(signal.SIGKILL)

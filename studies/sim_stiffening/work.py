@@ -1,7 +1,7 @@
 """The work of one task of studies/sim_stiffening: fit a crimped PyBullet cloth to one real loading
 curve, then simulate that textile's whole episode (stretch and dressing task) under the stability
 guard; or simulate today's flat cloth at one k, the cost reference. Importable by name, so that the
-spawned workers of studies/tasks.run_tasks can run it.
+worker processes of studies/tasks.run_tasks can run it.
 
 The crimp is sim/mesh.py's (a zigzag rest shape across the stretch direction): it stays inside
 PyBullet, only the mesh given to loadSoftBody changes.

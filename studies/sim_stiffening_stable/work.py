@@ -1,7 +1,7 @@
 """The work of one task of studies/sim_stiffening_stable: the whole episode (stretch and dressing
 task) of one crimped textile fitted by studies/sim_stiffening, or of today's flat cloth at one k,
 under the stability guard with the step-1 settings; its outcome, cost, largest task strain and
-approach. Importable by name, so that the spawned workers of studies/tasks.run_tasks can run it.
+approach. Importable by name, so that the worker processes of studies/tasks.run_tasks can run it.
 """
 
 from __future__ import annotations

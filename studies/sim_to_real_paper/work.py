@@ -1,5 +1,5 @@
 """One task of studies/sim_to_real_paper: the context stretch (the simulate stage's stage 1, alone) of
-one simulated textile of the paper profile. Importable by name, for the spawned workers of
+one simulated textile of the paper profile. Importable by name, for the worker processes of
 studies/tasks.run_tasks."""
 
 from __future__ import annotations

@@ -214,7 +214,7 @@ def write_docs(doc: Path, readme: Path, rows: list[dict], summary: list[dict], p
 
 def exit_on_sigterm() -> None:
     """SIGTERM (`kill`, a session's end) exits through Python as Ctrl-C does, so that the pool's
-    clean-up (studies/tasks.py) terminates its spawned workers instead of leaving them training."""
+    clean-up (studies/tasks.py) terminates its worker processes instead of leaving them training."""
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
 
 

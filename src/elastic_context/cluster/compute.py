@@ -3,8 +3,9 @@
 The compute setting is the environment variable `ELASTIC_CONTEXT_SCHEDULER`, not a param: an
 address says where a cluster lives, not what is computed, and the same params must give the same
 outputs on either.
-- unset or empty: a local process pool (`spawn`: a fresh interpreter per worker, no shared state),
-  with the stage's own worker count. Nothing to start.
+- unset or empty: a local process pool (`local_pool`: a fresh interpreter imports what the tasks
+  run once, and each worker is forked from it; no state is shared with the caller), with the
+  stage's own worker count. Nothing to start.
 - `tcp://host:8786`: that Dask scheduler. Its workers run the tasks (their number is the
   cluster's; the stage's worker count is not used). Workers must run this project's code: start
   them from the same checkout and environment (README, "Running on a cluster"); a worker running
@@ -82,12 +83,42 @@ def worker_code_digest() -> str:
     return code_digest()
 
 
+def module_of(function: Callable) -> str:
+    """The module that defines `function` (through `functools.partial`), for `local_pool`'s `imports`."""
+    while isinstance(function, functools.partial):
+        function = function.func
+    return function.__module__
+
+
+def _start_worker(environment: dict[str, str], initializer: Callable | None, initargs: tuple) -> None:
+    os.environ.clear()
+    os.environ.update(environment)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def local_pool(workers: int, imports: tuple[str, ...], initializer: Callable | None = None,
+               initargs: tuple = ()) -> ProcessPoolExecutor:
+    """`workers` local processes that start with `imports` (the modules the tasks run) imported.
+
+    A fresh interpreter per worker (`spawn`) would import torch, PyG and Lightning once per worker,
+    several seconds each; here one server process (multiprocessing's `forkserver`, started once per
+    process) imports them and forks each worker from itself. It never computes, so a worker starts
+    with no thread pool, no open file and nothing of the caller's state: what `spawn` guaranteed. A
+    worker takes the caller's environment as it is at the pool's creation, as a spawned one would
+    (the server's is that of its start), then runs `initializer(*initargs)`."""
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([name for name in imports if name != "__main__"])
+    return ProcessPoolExecutor(max_workers=max(workers, 1), mp_context=context, initializer=_start_worker,
+                               initargs=(dict(os.environ), initializer, initargs))
+
+
 @contextmanager
-def executor(workers: int) -> Iterator[Executor]:
+def executor(workers: int, imports: tuple[str, ...] = ()) -> Iterator[Executor]:
+    """Local processes (`local_pool`, started with `imports`) or the Dask cluster's workers."""
     address = scheduler_address()
     if address is None:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=max(workers, 1), mp_context=context) as pool:
+        with local_pool(workers, imports) as pool:
             yield Executor(pool.submit, local_as_completed, f"{workers} local process(es)")
         return
     from distributed import Client

@@ -116,7 +116,7 @@ def simulate_all(textiles: list[TextileSpec | float], cfg: EpisodeConfig, out_di
         else:
             todo.append(spec)
     if todo:
-        with compute.executor(min(workers, len(todo))) as pool:
+        with compute.executor(min(workers, len(todo)), imports=(__name__,)) as pool:
             tqdm.write(f"simulate: {len(todo)} textile(s) on {pool.where}")
             futures = [pool.submit(simulate_one, spec, cfg) for spec in todo]
             for future in tqdm(pool.as_completed(futures), total=len(futures), desc="simulate textiles", unit="textile"):

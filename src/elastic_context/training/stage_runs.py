@@ -225,7 +225,7 @@ def train(stage: str, todo: list[dict[str, Any]], task: Callable, data: Any, thr
             finish(run, run_pinned(threads, task, data, run, spec(run)))
         return
     failures: list[tuple[dict[str, Any], BaseException]] = []
-    with compute.executor(min(workers, len(todo))) as pool:
+    with compute.executor(min(workers, len(todo)), imports=(__name__, compute.module_of(task))) as pool:
         tqdm.write(f"{stage}: {len(todo)} run(s) on {pool.where}", file=sys.stderr)
         shared = pool.scatter(data)
         futures = {pool.submit(run_on_worker, threads, task, shared, run, spec(run)): run for run in todo}
