@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -201,3 +202,24 @@ def test_a_tls_scheduler_without_the_certificates_is_one_clear_error(tmp_path, m
     with pytest.raises(ComputeError, match="missing .*ca.pem"):
         simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
     assert not list((tmp_path / "episodes").glob("*.h5"))
+
+
+
+IMPORTED = "__import__('sys').modules.keys() >= {'elastic_context.sim.storage', 'h5py'}"  # eval'd in a worker
+
+
+def test_a_local_pools_workers_start_with_its_imports_and_the_callers_environment_of_its_creation(monkeypatch):
+    """Workers fork from one server per process, which imports the modules its first pool names;
+    each pool's workers see the environment as the caller has it when the pool is made."""
+    script = ("from elastic_context.cluster import compute\n"
+              "with compute.local_pool(1, ('elastic_context.sim.storage',)) as pool:\n"
+              f"    print(pool.submit(eval, {IMPORTED!r}).result())")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.stdout.strip() == "True", done.stderr[-2000:]  # a fresh interpreter has imported neither
+    monkeypatch.setenv("ELASTIC_CONTEXT_POOL_PROBE", "first")
+    with compute.local_pool(1, ()) as pool:
+        assert pool.submit(os.getenv, "ELASTIC_CONTEXT_POOL_PROBE").result() == "first"
+    monkeypatch.setenv("ELASTIC_CONTEXT_POOL_PROBE", "second")
+    with compute.local_pool(2, ()) as pool:
+        assert [pool.submit(os.getenv, "ELASTIC_CONTEXT_POOL_PROBE").result() for _ in range(2)] == ["second"] * 2
+        assert pool.submit(os.getppid).result() != os.getpid()  # forked from the server, not from this process

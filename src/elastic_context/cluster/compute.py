@@ -101,12 +101,12 @@ def local_pool(workers: int, imports: tuple[str, ...], initializer: Callable | N
                initargs: tuple = ()) -> ProcessPoolExecutor:
     """`workers` local processes that start with `imports` (the modules the tasks run) imported.
 
-    A fresh interpreter per worker (`spawn`) would import torch, PyG and Lightning once per worker,
-    several seconds each; here one server process (multiprocessing's `forkserver`, started once per
-    process) imports them and forks each worker from itself. It never computes, so a worker starts
-    with no thread pool, no open file and nothing of the caller's state: what `spawn` guaranteed. A
-    worker takes the caller's environment as it is at the pool's creation, as a spawned one would
-    (the server's is that of its start), then runs `initializer(*initargs)`."""
+    A fresh interpreter per worker would import torch, PyG and Lightning once per worker, several
+    seconds each; here one server process (multiprocessing's `forkserver`, started once per process,
+    with the imports of its first pool) imports them and forks each worker from itself. The server never computes, so a worker starts as
+    a fresh interpreter would: no thread pool, no open file, nothing of the caller's state. It takes
+    the caller's environment as it is at the pool's creation (the server's is that of its own
+    start), then runs `initializer(*initargs)`."""
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([name for name in imports if name != "__main__"])
     return ProcessPoolExecutor(max_workers=max(workers, 1), mp_context=context, initializer=_start_worker,

@@ -245,10 +245,19 @@ class RateVerdict:
 
 def _cluster_bootstrap(statistic, clusters: list, resamples: int, confidence: float, alternative: str):
     """scipy's percentile bootstrap over the clusters (textiles): each resample draws whole textiles."""
-    indices = np.arange(len(clusters))
-    result = stats.bootstrap((indices,), lambda idx: statistic([clusters[i] for i in idx]), vectorized=False,
-                             n_resamples=resamples, confidence_level=confidence, method="percentile",
-                             alternative=alternative, rng=np.random.default_rng(BOOTSTRAP_SEED))
+    return _textile_bootstrap(lambda idx: statistic([clusters[i] for i in idx]), len(clusters), resamples, confidence,
+                              alternative, vectorized=False)
+
+
+def _textile_bootstrap(of_indices, count: int, resamples: int, confidence: float, alternative: str,
+                       vectorized: bool = True):
+    """The same bootstrap with the statistic given on the drawn textiles' indices: `vectorized`, of a
+    stack of resamples at once (indices on the last axis), rather than one Python call per resample.
+    The draws are the same either way (one array of indices from the seeded generator)."""
+    statistic = (lambda idx, axis=-1: of_indices(np.moveaxis(idx, axis, -1))) if vectorized else of_indices
+    result = stats.bootstrap((np.arange(count),), statistic, vectorized=vectorized, n_resamples=resamples,
+                             confidence_level=confidence, method="percentile", alternative=alternative,
+                             rng=np.random.default_rng(BOOTSTRAP_SEED))
     return result.confidence_interval
 
 
@@ -263,12 +272,14 @@ def violation_rate(rows, target: float, alpha: float, resamples: int = 2000) -> 
     binomial = stats.binomtest(violations, plans, target, alternative="greater")
     p_below = float(stats.binomtest(violations, plans, target, alternative="less").pvalue)
     interval = stats.binomtest(violations, plans, target).proportion_ci(confidence_level=0.95, method="exact")
-    clusters = [np.asarray(v, dtype=float) for v in by_textile.values()]
     cluster_low = cluster_high = None
-    if len(clusters) > 1 and 0 < violations < plans:
-        pooled = lambda chosen: float(sum(c.sum() for c in chosen) / sum(c.size for c in chosen))  # noqa: E731
-        cluster_low = float(_cluster_bootstrap(pooled, clusters, resamples, 1 - alpha, "greater").low)
-        cluster_high = float(_cluster_bootstrap(pooled, clusters, resamples, 1 - alpha, "less").high)
+    if len(by_textile) > 1 and 0 < violations < plans:
+        # the pooled rate of the drawn textiles: their violations over their plans (whole numbers, so exact)
+        violated = np.array([sum(v) for v in by_textile.values()], dtype=float)
+        planned = np.array([len(v) for v in by_textile.values()], dtype=float)
+        pooled = lambda idx: violated[idx].sum(axis=-1) / planned[idx].sum(axis=-1)  # noqa: E731
+        cluster_low = float(_textile_bootstrap(pooled, len(by_textile), resamples, 1 - alpha, "greater").low)
+        cluster_high = float(_textile_bootstrap(pooled, len(by_textile), resamples, 1 - alpha, "less").high)
     exceeds = binomial.pvalue <= alpha and (cluster_low is None or cluster_low > target)
     worst = max(by_textile.items(), key=lambda item: sum(item[1]), default=None)
     return RateVerdict(EXCEEDS if exceeds else CONSISTENT, target, violations, plans, len(by_textile),
@@ -301,8 +312,13 @@ def median_efficiency(rows, bar: float, resamples: int = 2000) -> EfficiencyVerd
     clusters = [np.asarray(v) for v in by_textile.values()]
     median = float(np.median(np.concatenate(clusters)))
     if len(clusters) > 1 and np.ptp(np.concatenate(clusters)) > 0:
-        ci = _cluster_bootstrap(lambda chosen: float(np.median(np.concatenate(chosen))), clusters, resamples, 0.95,
-                                "two-sided")
+        if len({c.size for c in clusters}) == 1:  # as many plans per textile: the drawn plans, a row per resample
+            table = np.stack(clusters)
+            ci = _textile_bootstrap(lambda idx: np.median(table[idx].reshape(*idx.shape[:-1], -1), axis=-1),
+                                    len(clusters), resamples, 0.95, "two-sided")
+        else:
+            ci = _cluster_bootstrap(lambda chosen: float(np.median(np.concatenate(chosen))), clusters, resamples,
+                                    0.95, "two-sided")
         low, high = float(ci.low), float(ci.high)
     else:
         low = high = median
