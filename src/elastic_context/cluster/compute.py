@@ -103,10 +103,10 @@ def local_pool(workers: int, imports: tuple[str, ...], initializer: Callable | N
 
     A fresh interpreter per worker would import torch, PyG and Lightning once per worker, several
     seconds each; here one server process (multiprocessing's `forkserver`, started once per process,
-    with the imports of its first pool) imports them and forks each worker from itself. The server never computes, so a worker starts as
-    a fresh interpreter would: no thread pool, no open file, nothing of the caller's state. It takes
-    the caller's environment as it is at the pool's creation (the server's is that of its own
-    start), then runs `initializer(*initargs)`."""
+    with the imports of its first pool) imports them and forks each worker from itself. The server
+    never computes, so a worker starts as a fresh interpreter would: no thread pool, no open file,
+    nothing of the caller's state. It takes the caller's environment as it is at the pool's creation
+    (the server's is that of its own start), then runs `initializer(*initargs)`."""
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([name for name in imports if name != "__main__"])
     return ProcessPoolExecutor(max_workers=max(workers, 1), mp_context=context, initializer=_start_worker,
