@@ -25,5 +25,6 @@ train_real:
   seeds: [0]
   stretch_seeds: [0]
   epochs: 100
+  workers: 1  # its 4 runs take under a second each: a pool's start costs more than it saves
 report:
   profile: tiny

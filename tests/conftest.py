@@ -15,6 +15,9 @@ import servers
 # stage process); written once, the bytecode is read by the rest.
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 sys.dont_write_bytecode = False
+# Each DVC command otherwise starts a daemon that imports DVC again to send a usage report (about a
+# hundred in a run, 30 s of CPU): the tests' commands are no one's usage.
+os.environ["DVC_NO_ANALYTICS"] = "1"
 
 
 @pytest.fixture(scope="session")

@@ -408,7 +408,7 @@ def test_a_params_edit_makes_stale_exactly_the_stages_that_read_it(pipeline):
     assert stale_after(lambda p: p["train_sim"].update(seeds=[*seeds, max(seeds) + 1])) == {"train_sim", "pull", "report"}
     assert stale_after(lambda p: p["train_real"].update(lr=p["train_real"]["lr"] * 2)) == {"train_real", "sim_to_real"}
     assert stale_after(lambda p: p["pull"].update(alphas=[0.2])) == {"pull"}
-    assert stale_after(lambda p: p["train_real"].update(workers=1)) == set()
+    assert stale_after(lambda p: p["train_real"].update(workers=p["train_real"]["workers"] + 1)) == set()
     assert UP_TO_DATE in sh(repo, "dvc", "status")
 
 
