@@ -137,8 +137,8 @@ class PostgresCluster:
 
     TEMPLATE = "mlflow_schemas"
 
-    def __init__(self, binaries: Path, port: int, password: str, root: Path):
-        self.binaries, self.port, self.password, self.root, self.databases = binaries, port, password, root, 0
+    def __init__(self, binaries: Path, port: int, password: str):
+        self.binaries, self.port, self.password, self.databases = binaries, port, password, 0
 
     def uri(self, database: str) -> str:
         return f"postgresql://elastic:{self.password}@127.0.0.1:{self.port}/{database}"
@@ -189,7 +189,7 @@ def postgres_cluster():
             f"--pwfile={root / 'password'}", "--no-sync")
         run(str(binaries / "pg_ctl"), "-D", str(data), "-l", str(log), "-w", "-o",
             f"-p {port} -k {root} -c listen_addresses=127.0.0.1", "start")
-        cluster = PostgresCluster(binaries, port, password, root)
+        cluster = PostgresCluster(binaries, port, password)
         cluster.migrate_template()
         yield cluster
     finally:
