@@ -4,8 +4,11 @@
 row as it arrives (so a rerun resumes), prints progress with an ETA and returns the rows of the
 tasks asked for, in their order. `work` and `initializer` must be importable by name (a module of
 the study, never its `__main__.py`: a worker process imports what it runs by its qualified name,
-and `python -m studies.<name>` runs `__main__.py` under a name no child can import). With one job,
-or one task, it runs in this process. A task that raises, or a worker that dies or cannot start,
+and `python -m studies.<name>` runs `__main__.py` under a name no child can import). `preload` names
+the modules the tasks import as they run (a work module imports torch and the training code only
+there, so that the study's own process, which only names the tasks, stays light): a pool's server
+imports them once and every worker starts with them, instead of each worker importing them again
+(several seconds each). With one job, or one task, it runs in this process. A task that raises, or a worker that dies or cannot start,
 stops the study with one line naming the task and the cause (`StudyError`); the rows already
 written stay.
 """
@@ -45,7 +48,8 @@ def read_rows(out: Path) -> list[dict]:
 
 
 def run_tasks(tasks: list[dict], work: Callable[[dict], Any], out: Path | None, jobs: int, key: Callable[[dict], str],
-              initializer: Callable | None = None, initargs: tuple = (), unit: str = "runs") -> list[dict]:
+              initializer: Callable | None = None, initargs: tuple = (), unit: str = "runs",
+              preload: tuple[str, ...] = ()) -> list[dict]:
     """The rows of `tasks` in their order (module docstring): `work(task)` gives one row (a dict) or
     a list of rows, each of which `key` maps to its task's key. `out` None: nothing is kept between
     runs (a study that measures its tasks side by side in one run)."""
@@ -80,7 +84,7 @@ def run_tasks(tasks: list[dict], work: Callable[[dict], Any], out: Path | None, 
                         raise StudyError(f"task {key(task)} failed: {type(error).__name__}: {first_line(error)}") from error
                     keep(index, result)
             else:
-                _in_pool(todo, work, min(jobs, len(todo)), key, initializer, initargs, keep)
+                _in_pool(todo, work, min(jobs, len(todo)), key, initializer, initargs, keep, preload)
     order = {key(task): index for index, task in enumerate(tasks)}
     rows = read_rows(out) if out is not None else new
     return sorted((row for row in rows if key(row) in order), key=lambda row: order[key(row)])
@@ -91,10 +95,10 @@ def run_tasks(tasks: list[dict], work: Callable[[dict], Any], out: Path | None, 
 QUIET_TRACKER = "ignore::UserWarning:multiprocessing.resource_tracker"
 
 
-def _in_pool(todo, work, jobs, key, initializer, initargs, keep) -> None:
+def _in_pool(todo, work, jobs, key, initializer, initargs, keep, preload) -> None:
     if QUIET_TRACKER not in sys.warnoptions:
         sys.warnoptions.append(QUIET_TRACKER)
-    imports = tuple(compute.module_of(f) for f in (work, initializer) if f is not None)
+    imports = (*preload, *(compute.module_of(f) for f in (work, initializer) if f is not None))
     pool = compute.local_pool(jobs, imports, initializer, initargs)
     try:
         pending = {pool.submit(work, task): task for task in todo}

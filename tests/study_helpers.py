@@ -17,6 +17,11 @@ def square(task: dict) -> dict:
     return {"n": task["n"], "square": task["n"] ** 2, "pid": os.getpid()}
 
 
+def loaded(task: dict) -> dict:
+    """Whether `task["module"]` was imported in this worker before its task began."""
+    return {"n": task["n"], "loaded": task["module"] in sys.modules}
+
+
 def key(row: dict) -> str:
     return str(row["n"])
 

@@ -43,6 +43,27 @@ def test_the_same_rows_on_one_and_two_processes_and_a_rerun_resumes(tmp_path):
     assert more[6]["square"] == 36 and len(read_rows(tmp_path / "two.jsonl")) == 7
 
 
+PRELOADED = """
+import json, sys
+from studies.tasks import run_tasks
+import study_helpers
+tasks = [{"n": n, "module": "tabnanny"} for n in range(4)]
+rows = run_tasks(tasks, study_helpers.loaded, None, 2, study_helpers.key, preload=tuple(sys.argv[1:]))
+print(json.dumps([row["loaded"] for row in rows]))
+"""
+
+
+@pytest.mark.parametrize("preload", [[], ["tabnanny"]])
+def test_a_pools_workers_start_with_the_modules_it_preloads_and_only_those(preload):
+    """`preload` names the modules the tasks import as they run: each worker starts with them (its pool's server imported
+    them once); without it the workers start with only the task's own module and what that imports."""
+    env = {**study_env(), "PYTHONPATH": os.pathsep.join([study_env()["PYTHONPATH"], str(ROOT / "tests")])}
+    done = subprocess.run([sys.executable, "-c", PRELOADED, *preload], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads(done.stdout.splitlines()[-1]) == [bool(preload)] * 4
+
+
 def test_a_failing_task_stops_the_study_with_one_line_and_the_finished_rows_stay(tmp_path):
     out = tmp_path / "rows.jsonl"
     with pytest.raises(StudyError, match=r"^task -1 failed: ValueError: negative: -1$"):

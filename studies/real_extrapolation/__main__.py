@@ -58,7 +58,7 @@ from studies.tasks import main_guard, read_rows, run_tasks
 TAILS = ("tangent", "curvature")
 def _run_all(tasks: list[dict], worker, out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
     """Runs the tasks not yet in `out` (JSONL, one line per finished task), `jobs` at a time; every row of `out`."""
-    run_tasks(tasks, worker, out, jobs, work.key, work.init, (dataset, params))
+    run_tasks(tasks, worker, out, jobs, work.key, work.init, (dataset, params), preload=work.PRELOAD)
     return read_rows(out)
 
 

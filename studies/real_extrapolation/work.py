@@ -11,6 +11,8 @@ from elastic_context.data import real_samples as rs
 from elastic_context.data.real_dataset import read_dataset
 
 BEYOND = (("free", None), ("hold", None), ("fade", 0.1), ("fade", 0.25), ("fade", 0.5), ("base", None), ("plateau", None))  # (ec_curve_beyond, fade width)
+# What the tasks import as they run: a pool's server imports it once for all its workers (studies/tasks.py)
+PRELOAD = ("torch", "elastic_context.training.real", "elastic_context.training.records")
 _STATE: dict = {}
 
 

@@ -33,7 +33,7 @@ from studies.tasks import main_guard, run_tasks
 
 def train_all(tasks: list[dict], out: Path, jobs: int, dataset: str, params: str) -> list[dict]:
     """Each task's row (`work.run`), trained where `out` (JSONL) does not hold it yet, `jobs` at a time."""
-    return run_tasks(tasks, work.run, out, jobs, work.key, work.init, (dataset, params))
+    return run_tasks(tasks, work.run, out, jobs, work.key, work.init, (dataset, params), preload=work.PRELOAD)
 
 
 def guard_table(results: dict, n_ecs, alphas) -> list[str]:

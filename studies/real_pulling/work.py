@@ -10,6 +10,8 @@ from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.evaluation import pulling
 
+# What the tasks import as they run: a pool's server imports it once for all its workers (studies/tasks.py)
+PRELOAD = ("torch", "elastic_context.training.real")
 _STATE: dict = {}
 
 

@@ -146,7 +146,7 @@ def main() -> int:
     tasks = [{"split": "stitch", "model": model, "n_ec": n_ec, "seed": seed, "folds": folds, "contexts": contexts}
              for model in params.train_real.models for n_ec in args.n_ec for seed in args.seeds]
     rows = run_tasks(tasks, work.run, args.out.with_suffix(".jsonl"), args.jobs, work.key, work.init,
-                     (args.dataset, args.params))
+                     (args.dataset, args.params), preload=work.PRELOAD)
     results = work.split_results(rows, "stitch", args.n_ec, params, textiles, float(meta["sigma_max"]))
     stitch_folds, alphas, alpha = params.train_real.stitch_folds, list(params.pull.alphas), params.verdicts.alpha
     verdicts = {(model, n_ec): judge(by_nec[n_ec], alphas, stitch_folds, alpha)

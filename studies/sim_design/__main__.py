@@ -130,7 +130,7 @@ def main() -> int:
     setting = {**overrides, **{f"lever.{k}": v for k, v in levers.items()}}
     tasks = [{"variant": v, "seed": s, "set": setting, "overrides": overrides, "levers": levers,
               "episodes": args.episodes, "params": args.params} for s in args.seeds for v in args.variants]
-    for row in run_tasks(tasks, work.run, args.out, args.workers, work.key):
+    for row in run_tasks(tasks, work.run, args.out, args.workers, work.key, preload=work.PRELOAD):
         print(f"{row['variant']} seed {row['seed']}: force MSE "
               f"{np.mean(list(row['force_mse'].values())):.3f} N², kept epoch {row['best_epoch']}", flush=True)
     rows = read_rows(args.out)  # every setting run so far: the summary compares them

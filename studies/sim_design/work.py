@@ -8,6 +8,8 @@ import time
 
 from studies.sim_design.lever_module import LeverModule
 
+# What the tasks import as they run: a pool's server imports it once for all its workers (studies/tasks.py)
+PRELOAD = ("elastic_context.data.sim_graphs", "elastic_context.training.sim")
 LEVER_DEFAULTS = {"noise_gamma": 1.0, "pushforward": 1, "unroll": 1}
 
 

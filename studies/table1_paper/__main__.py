@@ -240,7 +240,7 @@ def main() -> int:
                                        for seed in args.seeds for v in args.variants]
     if tasks:
         exit_on_sigterm()
-        run_tasks(tasks, work.train, args.out, args.workers, work.key)
+        run_tasks(tasks, work.train, args.out, args.workers, work.key, preload=work.PRELOAD)
     rows = [row for row in read_rows(args.out) if sorted(map(int, row["by_budget"])) == budgets]
     summary = summarize(rows, budgets)
     print(markdown(summary))

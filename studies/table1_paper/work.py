@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 import time
 
+# What the tasks import as they run: a pool's server imports it once for all its workers (studies/tasks.py)
+PRELOAD = ("torch", "elastic_context.data.sim_graphs", "elastic_context.training.sim")
+
 
 def train(task: dict) -> dict:
     variant, seed, budgets, params, episodes, threads = (task[k] for k in ("variant", "seed", "budgets", "params",
