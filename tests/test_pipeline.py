@@ -746,18 +746,29 @@ def on_this_machine(step: str, port: int, certificates: Path) -> str:
 def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identically(pipeline, tmp_path):
     """docs/cluster.md's guide, step by step, in a copy of the tiny project without its episodes
     and training outputs: the textiles simulate and the runs train on the workers, in parallel, and
-    give the local pipeline's files exactly."""
+    give the local pipeline's files exactly, so exactly that the stages after them find their inputs
+    unchanged and stay up to date (log_models, whose output is per store, logs the copy's new one)."""
     repo, _, _ = pipeline
     copy = repo.parent / "cluster-project"  # beside the project: real.source_dir is relative
     shutil.rmtree(copy, ignore_errors=True)
     for relative in project_files():
         (copy / relative).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(repo / relative, copy / relative)
-    for relative in ("params.yaml", "dvc.lock", "data/real"):  # load_real stays up to date; simulate reruns
+    # simulate and the training stages rerun; load_real and the stages after training stay up to date
+    for relative in ("params.yaml", "dvc.lock", "data/real", "reports", "results/sim_to_real.json"):
         if (repo / relative).is_dir():
             shutil.copytree(repo / relative, copy / relative, dirs_exist_ok=True)
         else:
+            (copy / relative).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(repo / relative, copy / relative)
+    # and their DVC-cached outputs in the copy's cache, as `dvc pull` leaves them (DVC reruns a stage
+    # whose outputs are not in its cache)
+    kept, lock = {"load_real", "pull", "sim_to_real", "report"}, yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
+    for out in (out for stage in sorted(kept) for out in lock[stage].get("outs", [])):
+        cached = Path(".dvc/cache/files/md5", out["md5"][:2], out["md5"][2:])
+        if (repo / cached).is_file():
+            (copy / cached).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(repo / cached, copy / cached)
     (copy / ".venv").symlink_to(Path(sys.executable).parents[1])
     sh(copy, "git", "init", "-q", "-b", "main")
     commit(copy, "the tiny profile, trained on a cluster")
@@ -796,6 +807,8 @@ def test_documented_cluster_steps_simulate_and_train_on_two_workers_bit_identica
     assert f"simulate: 4 textile(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_sim: 4 run(s) on Dask scheduler {value} (2 workers)" in log
     assert f"train_real: 4 run(s) on Dask scheduler {value} (2 workers)" in log
+    assert [stage for stage in sorted(kept) if f"Running stage '{stage}'" in log] == []
+    assert "Running stage 'log_models'" in log
 
     episodes = [p.relative_to(repo) for p in episode_files(repo)]
     assert len(episodes) == 4 and [p.relative_to(copy) for p in episode_files(copy)] == episodes
