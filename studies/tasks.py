@@ -8,9 +8,9 @@ and `python -m studies.<name>` runs `__main__.py` under a name no child can impo
 the modules the tasks import as they run (a work module imports torch and the training code only
 there, so that the study's own process, which only names the tasks, stays light): a pool's server
 imports them once and every worker starts with them, instead of each worker importing them again
-(several seconds each). With one job, or one task, it runs in this process. A task that raises, or a worker that dies or cannot start,
-stops the study with one line naming the task and the cause (`StudyError`); the rows already
-written stay.
+(several seconds each). With one job, or one task, it runs in this process. A task that raises, or
+a worker that dies or cannot start, stops the study with one line naming the task and the cause
+(`StudyError`); the rows already written stay.
 """
 
 from __future__ import annotations
