@@ -1,4 +1,5 @@
-"""Servers shared by the whole pytest run where the tests only add to them."""
+"""What the whole pytest run shares: servers where the tests only add to them, and a migrated empty
+MLflow store that each test's new store copies."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import sys
 import pytest
 
 import servers
+import stores
 
 # The tests start hundreds of Python processes (DVC stages, their pool workers, servers), many in
 # copies of the project whose sources have never been compiled. Where a machine sets
@@ -25,3 +27,15 @@ def postgres():
     """One PostgreSQL cluster for the run; each test or module takes a new database of it."""
     with servers.postgres_cluster() as cluster:
         yield cluster
+
+
+@pytest.fixture(scope="session")
+def empty_store_template(tmp_path_factory):
+    """One MLflow store migrated for the run, the template each test's new store copies."""
+    return stores.migrated_empty_store(tmp_path_factory.mktemp("empty-store"))
+
+
+@pytest.fixture()
+def mlflow_store(tmp_path, empty_store_template) -> str:
+    """A new, empty MLflow store at `tmp_path`/mlflow.db: its sqlite:/// URI."""
+    return stores.begin_store(empty_store_template, tmp_path)

@@ -13,9 +13,9 @@ def record(client, experiment_id: str, name: str, dvc_exp: str | None) -> str:
     return run_id
 
 
-def test_runs_lists_the_current_runs_of_one_dvc_experiment_with_their_ui_links(tmp_path, capsys, monkeypatch):
+def test_runs_lists_the_current_runs_of_one_dvc_experiment_with_their_ui_links(mlflow_store, capsys, monkeypatch):
     monkeypatch.delenv("DVC_EXP_NAME", raising=False)
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = mlflow_store
     client, sim = mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS["train_sim"], uri)
     _, real = mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS["train_real"], uri)
     record(client, sim, "ec1-seed0", "epochs2")
@@ -37,8 +37,8 @@ def test_runs_lists_the_current_runs_of_one_dvc_experiment_with_their_ui_links(t
     assert [line.split("\t")[1] for line in capsys.readouterr().out.splitlines()] == ["ec1-seed0"]
 
 
-def test_an_experiment_with_no_runs_is_one_line_and_exit_2(tmp_path, capsys):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def test_an_experiment_with_no_runs_is_one_line_and_exit_2(mlflow_store, capsys):
+    uri = mlflow_store
     mlflow_runs.open_experiment(mlflow_runs.STAGE_EXPERIMENTS["train_sim"], uri)  # a store that exists, with no such run
     capsys.readouterr()
     assert main(["runs", "--exp", "nope", "--store", uri]) == 2

@@ -23,8 +23,8 @@ def summary(result: dict) -> tuple[dict, dict, dict]:
 
 
 @pytest.fixture()
-def target(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def target(mlflow_store):
+    uri = mlflow_store
     client, experiment_id = mlflow_runs.open_experiment("live", uri)
     return client, mlflow_runs.RunTarget(uri, experiment_id, {"git_commit": "abc"}, {"data/x": "md5x"})
 

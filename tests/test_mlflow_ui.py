@@ -21,6 +21,7 @@ from elastic_context.stages import log_models
 from elastic_context.stages import train_real as real_stage
 from elastic_context.stages import train_sim as stage
 from servers import free_port, start, stop, wait_until_healthy, without_job_runners
+from stores import begin_store
 from test_train_real import write_tiny_project
 from test_train_sim import write_fake_episodes
 
@@ -42,7 +43,7 @@ def rendered_text(url: str, profile: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def mlflow_ui(tmp_path_factory):
+def mlflow_ui(tmp_path_factory, empty_store_template):
     """`mlflow ui` on 127.0.0.1 over a store the train_sim stage filled (baseline and ec1, seed 0), with
     one train_real run (stitch mlp n_EC 1, seed 0), their logged models, and the sim ec1 model
     promoted to `champion`."""
@@ -54,7 +55,7 @@ def mlflow_ui(tmp_path_factory):
     params["train_sim"] = {"epochs": 2, "batch_size": 16, "folds": 3, "val_textiles": 1, "variants": ["baseline", "ec1"],
                            "seeds": [0]}
     (root / "params.yaml").write_text(yaml.safe_dump(params))
-    store = f"sqlite:///{root / 'mlflow.db'}"
+    store = begin_store(empty_store_template, root)
     sim = root / "sim"
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("MLFLOW_TRACKING_URI", store)

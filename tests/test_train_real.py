@@ -98,9 +98,9 @@ def write_tiny_project(tmp_path: Path) -> Path:
 
 
 @pytest.fixture()
-def tiny_project(tmp_path, monkeypatch):
+def tiny_project(tmp_path, monkeypatch, mlflow_store):
     write_tiny_project(tmp_path)
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = mlflow_store
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     monkeypatch.chdir(tmp_path)
     return tmp_path, uri

@@ -65,6 +65,14 @@ def episodes(tmp_path):
     return write_fake_episodes(tmp_path / "episodes")
 
 
+@pytest.fixture()
+def store(mlflow_store, tmp_path, monkeypatch) -> str:
+    """The stage's runs go to a new store in `tmp_path`, the working directory: its URI."""
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", mlflow_store)
+    monkeypatch.chdir(tmp_path)
+    return mlflow_store
+
+
 def test_split_never_puts_a_test_textile_in_training():
     train, val, test = sg.split_textiles([float(k) for k in range(20, 120)], seed=0, folds=5, val_textiles=8)
     assert len(test) == 20 and len(val) == 8 and len(train) == 72
@@ -118,7 +126,7 @@ def test_the_oracle_of_a_textile_that_stiffens_is_given_k_crimp_and_damping(tmp_
     assert sg.context_width("ec5", 3) == 5 and sg.context_width("baseline", 3) == 1  # only the oracle widens
 
 
-def test_an_oracle_trained_on_textiles_that_stiffen_saves_loads_and_answers_with_three_values(tmp_path):
+def test_an_oracle_trained_on_textiles_that_stiffen_saves_loads_and_answers_with_three_values(tmp_path, store):
     from elastic_context.registry.forecasts import sim_example, sim_forces
     from elastic_context.training.sim import load_model
 
@@ -153,10 +161,8 @@ def test_rollout_feeds_back_its_own_predictions(episodes):
     assert not np.allclose(positions[-1], textile.positions[-1])
 
 
-def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-    monkeypatch.chdir(tmp_path)
+def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, store):
+    uri = store
     payloads = train(tmp_path, episodes, ("baseline", "ec1"))
     for payload in payloads.values():
         assert {"force_mse_mean", "force_mse_std", "graph_mse_mean", "graph_mse_std"} <= set(payload)
@@ -194,9 +200,7 @@ def test_stage_end_to_end_into_sqlite_mlflow(tmp_path, episodes, monkeypatch):
     assert tags["numerics.cflags"] == (" ".join(fused.CFLAGS) if expected_path == "fused" else "none")
 
 
-def test_a_saved_model_rolls_out_again_through_sim_evaluate(tmp_path, episodes, monkeypatch, capsys):
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
-    monkeypatch.chdir(tmp_path)
+def test_a_saved_model_rolls_out_again_through_sim_evaluate(tmp_path, episodes, store, capsys):
     payload = train(tmp_path, episodes)["ec1"]
     assert cli_main(["sim", "evaluate", "--episodes", str(episodes), "--models", str(tmp_path / "models")]) == 0
     scored = json.loads(capsys.readouterr().out)["ec1"]
@@ -213,9 +217,7 @@ def test_a_saved_model_rolls_out_again_through_sim_evaluate(tmp_path, episodes, 
     assert "no trained models" in capsys.readouterr().err
 
 
-def test_same_params_twice_give_identical_metrics(tmp_path, episodes, monkeypatch):
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
-    monkeypatch.chdir(tmp_path)
+def test_same_params_twice_give_identical_metrics(tmp_path, episodes, store):
     first, second = (train(tmp_path, episodes, root=tmp_path / f"run{i}")["ec1"] for i in (1, 2))
     assert first["per_textile"] == second["per_textile"] and first["force_mse_mean"] == second["force_mse_mean"]
     for name in ("forecasts/ec1/0.csv", "metrics/ec1/0.json", "models/ec1/0.pt"):
@@ -310,12 +312,10 @@ def test_training_and_rollouts_run_through_the_network_forward_which_equals_the_
     torch.testing.assert_close(force, ref_force, atol=1e-12, rtol=1e-12)
 
 
-def test_sim_plan_prints_the_stop_its_margin_and_the_forecast_for_one_episode(tmp_path, episodes, monkeypatch, capsys):
+def test_sim_plan_prints_the_stop_its_margin_and_the_forecast_for_one_episode(tmp_path, episodes, store, capsys):
     from elastic_context import planning
     from elastic_context.training.sim import load_model
 
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
-    monkeypatch.chdir(tmp_path)
     train(tmp_path, episodes)
     episode = storage.episode_path(episodes, 60.0)
     textile = sg.load_textile(episode)
