@@ -10,7 +10,6 @@ import secrets
 import ssl
 import subprocess
 import sys
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -22,6 +21,7 @@ from elastic_context.team import mlflow_server
 from elastic_context.tracking import mlflow_runs
 from elastic_context.cli import main as cli_main
 from elastic_context.stages import train_real as stage
+from queue_wait import wait_until_done
 from servers import MLFLOW_CLIENT_ENV, STORES, team_server_on
 from test_mlflow_server import one_run_stage_command
 from test_train_real import tiny_project  # noqa: F401  (the fixture)
@@ -163,12 +163,8 @@ def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(ti
 
     git_dvc(root, env, "dvc", "exp", "run", "--queue", "-n", "member-run", "-S", "train_real.epochs=6")
     logs = git_dvc(root, env, "dvc", "queue", "start", "-j", "1")
-    deadline = time.monotonic() + 300
+    wait_until_done(root, timeout_s=300)
     status = git_dvc(root, env, "dvc", "queue", "status")
-    while "Running" in status or "Queued" in status:
-        assert time.monotonic() < deadline, status
-        time.sleep(2)
-        status = git_dvc(root, env, "dvc", "queue", "status")
     logs += git_dvc(root, env, "dvc", "queue", "logs", "member-run")
     assert "Success" in status, status + logs[-3000:]
     git_dvc(root, env, "dvc", "exp", "apply", "member-run")  # the experiment's dvc.lock and outputs, here

@@ -28,6 +28,7 @@ from elastic_context.tracking import mlflow_runs
 from elastic_context.config import profile_params
 from elastic_context.sim import storage
 from elastic_context.reports import glance
+from queue_wait import wait_until_done
 from servers import free_port, start, stop, wait_until_healthy
 from study_helpers import study
 
@@ -622,12 +623,8 @@ def sweep(pipeline):
     for name, value in SWEEP.items():
         sh(repo, "dvc", "exp", "run", "--queue", "-n", name, "-S", value)
     started = sh(repo, "dvc", "queue", "start", "-j", "2", tracking_uri=False)
-    deadline = time.monotonic() + 500
+    wait_until_done(repo, timeout_s=500)
     status = sh(repo, "dvc", "queue", "status")
-    while "Running" in status or "Queued" in status:
-        assert time.monotonic() < deadline, status
-        time.sleep(5)
-        status = sh(repo, "dvc", "queue", "status")
     logs = started + "".join(sh(repo, "dvc", "queue", "logs", name) for name in SWEEP)
     assert status.count("Success") == 2, status + logs[-4000:]
     assert "database is locked" not in logs

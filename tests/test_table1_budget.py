@@ -80,18 +80,26 @@ def test_sigterm_stops_the_spawned_workers_with_the_sweep(tmp_path):
     import sys
     import time
 
+    # The SIGTERM comes once the worker is in its task: a pool terminated while its idle worker waits for
+    # a task not yet sent hangs in CPython (the worker holds the queue's lock that Pool.terminate takes).
     script = tmp_path / "sweep.py"
     script.write_text(
-        "import multiprocessing, sys, time\n"
+        "import multiprocessing, pathlib, sys, time\n"
         f"sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})\n"
         "import studies.table1_paper.__main__ as module\n"
+        "def sleep_once_started(marker):\n"
+        "    pathlib.Path(marker).touch()\n"
+        "    time.sleep(120)\n"
         "if __name__ == '__main__':\n"
         "    module.exit_on_sigterm()\n"
         "    with multiprocessing.get_context('spawn').Pool(1) as pool:\n"
-        "        waiting = pool.map_async(time.sleep, [120])\n"
+        "        waiting = pool.map_async(sleep_once_started, [sys.argv[1]])\n"
+        "        while not pathlib.Path(sys.argv[1]).exists():\n"
+        "            time.sleep(0.05)\n"
         "        print(' '.join(str(worker.pid) for worker in pool._pool), flush=True)\n"
         "        waiting.get()\n")
-    sweep = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    sweep = subprocess.Popen([sys.executable, str(script), str(tmp_path / "started")], stdout=subprocess.PIPE,
+                             text=True)
     workers = [int(pid) for pid in sweep.stdout.readline().split()]
     sweep.send_signal(signal.SIGTERM)
     assert sweep.wait(timeout=60) == 128 + signal.SIGTERM
