@@ -163,10 +163,11 @@ def test_a_queued_experiment_logs_as_a_member_and_no_password_is_written_down(ti
 
     git_dvc(root, env, "dvc", "exp", "run", "--queue", "-n", "member-run", "-S", "train_real.epochs=6")
     logs = git_dvc(root, env, "dvc", "queue", "start", "-j", "1")
-    wait_until_done(root, timeout_s=300)
+    states = wait_until_done(root, timeout_s=300)
     status = git_dvc(root, env, "dvc", "queue", "status")
     logs += git_dvc(root, env, "dvc", "queue", "logs", "member-run")
     assert "Success" in status, status + logs[-3000:]
+    assert states == ["Success"], states  # what the wait read is what the command says
     git_dvc(root, env, "dvc", "exp", "apply", "member-run")  # the experiment's dvc.lock and outputs, here
     assert "train_real" in (root / "dvc.lock").read_text()
 

@@ -623,10 +623,11 @@ def sweep(pipeline):
     for name, value in SWEEP.items():
         sh(repo, "dvc", "exp", "run", "--queue", "-n", name, "-S", value)
     started = sh(repo, "dvc", "queue", "start", "-j", "2", tracking_uri=False)
-    wait_until_done(repo, timeout_s=500)
+    states = wait_until_done(repo, timeout_s=500)
     status = sh(repo, "dvc", "queue", "status")
     logs = started + "".join(sh(repo, "dvc", "queue", "logs", name) for name in SWEEP)
     assert status.count("Success") == 2, status + logs[-4000:]
+    assert states == ["Success", "Success"], states  # what the wait read is what the command says
     assert "database is locked" not in logs
 
     results = {}
