@@ -3,6 +3,7 @@ MLflow store that each test's new store copies."""
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 
@@ -20,6 +21,12 @@ sys.dont_write_bytecode = False
 # Each DVC command otherwise starts a daemon that imports DVC again to send a usage report (about a
 # hundred in a run, 30 s of CPU): the tests' commands are no one's usage.
 os.environ["DVC_NO_ANALYTICS"] = "1"
+
+
+def pytest_collection_finish(session):
+    """The test modules' imports (torch, MLflow, DVC, Dask: about 600,000 objects) live as long as the
+    run: frozen, the collector's full passes during the tests and at exit leave them out."""
+    gc.freeze()
 
 
 @pytest.fixture(scope="session")

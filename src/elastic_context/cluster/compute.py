@@ -20,6 +20,7 @@ Both are `concurrent.futures`-style executors: `submit(fn, *args)` → future, `
 from __future__ import annotations
 
 import functools
+import gc
 import hashlib
 import multiprocessing
 import os
@@ -91,6 +92,8 @@ def module_of(function: Callable) -> str:
 
 
 def _start_worker(environment: dict[str, str], initializer: Callable | None, initargs: tuple) -> None:
+    # what the server imported lives as long as the worker: frozen, the collector's full passes leave it out
+    gc.freeze()
     os.environ.clear()
     os.environ.update(environment)
     if initializer is not None:
