@@ -1,16 +1,17 @@
-"""What a stage saves by freezing its imports: the tiny pipeline's stages as committed, and with `gc.freeze` a no-op.
+"""What a stage saves by holding and freezing its collector: the tiny pipeline's stages, as committed and not.
 
     python benchmarks/stage_gc.py [--rounds 3] [--out benchmarks/records/stage_gc.json]
 
 In a copy of the project with the tiny profile's params, every stage's command runs in the
 pipeline's order from no outputs (a round first removes what the stages write and the MLflow
-store), as the tests' tiny pipeline is first built: once with the code as it is (`stage_main` and a
-pool's workers freeze what their imports made) and once with `gc.freeze` made a no-op in every
-Python process of the stage (a `sitecustomize` on PYTHONPATH, which a pool's server and workers
-import too; the other way gets an empty one). The ways alternate over `--rounds`. Each stage gives
-its wall and the CPU the whole machine spent meanwhile (/proc/stat, so that a pool's workers count
-too); the claims are the ratios of the medians, no-op / as committed, per stage and for the
-pipeline. Prints a table and, as its last line, JSON.
+store), as the tests' tiny pipeline is first built: once with the code as it is (a stage's process
+holds the cyclic collector while it imports, `stage_main` and a pool's workers freeze what the
+imports made) and once with `gc.disable` and `gc.freeze` made no-ops in every Python process of the
+stage (a `sitecustomize` on PYTHONPATH, which a pool's server and workers import too; the other way
+gets an empty one), so that the collector runs as Python's default. The ways alternate over
+`--rounds`. Each stage gives its wall and the CPU the whole machine spent meanwhile (/proc/stat, so
+that a pool's workers count too); the claims are the ratios of the medians, left alone / as
+committed, per stage and for the pipeline. Prints a table and, as its last line, JSON.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from elastic_context.config import profile_params
 from elastic_context.tracking import machine
 
 ROOT = Path(__file__).resolve().parents[1]
-WAYS = {"as committed": "", "gc.freeze a no-op": "import gc\ngc.freeze = lambda: None\n"}
+WAYS = {"as committed": "", "collector left alone": "import gc\ngc.disable = gc.freeze = lambda: None\n"}
 
 
 def machine_cpu_s() -> float:
@@ -106,17 +107,18 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"round {number + 1}/{args.rounds}, {way}: CPU {spent:.1f} s", flush=True)
     median = {way: {stage: [statistics.median(r[stage][i] for r in values) for i in (0, 1)] for stage in outputs}
               for way, values in rounds.items()}
-    committed, no_op = median["as committed"], median["gc.freeze a no-op"]
-    print("| stage | CPU s, as committed | CPU s, gc.freeze a no-op | no-op / committed |\n|---|---:|---:|---:|")
+    committed, alone = median["as committed"], median["collector left alone"]
+    print("| stage | CPU s, as committed | CPU s, collector left alone | left alone / committed |")
+    print("|---|---:|---:|---:|")
     for stage in outputs:
-        ratio = no_op[stage][1] / committed[stage][1]
-        print(f"| {stage} | {committed[stage][1]:.2f} | {no_op[stage][1]:.2f} | {ratio:.2f}× |")
+        ratio = alone[stage][1] / committed[stage][1]
+        print(f"| {stage} | {committed[stage][1]:.2f} | {alone[stage][1]:.2f} | {ratio:.2f}× |")
     total = {way: [sum(m[stage][i] for stage in outputs) for i in (0, 1)] for way, m in median.items()}
     result = {"machine": machine.cpu_description(), "cores": os.cpu_count(), "rounds": rounds,
-              "cpu_ratio": {stage: no_op[stage][1] / committed[stage][1] for stage in outputs},
-              "pipeline_cpu_ratio": total["gc.freeze a no-op"][1] / total["as committed"][1],
-              "pipeline_wall_ratio": total["gc.freeze a no-op"][0] / total["as committed"][0]}
-    print(f"the pipeline's stages, no-op / as committed: CPU {result['pipeline_cpu_ratio']:.2f}×, "
+              "cpu_ratio": {stage: alone[stage][1] / committed[stage][1] for stage in outputs},
+              "pipeline_cpu_ratio": total["collector left alone"][1] / total["as committed"][1],
+              "pipeline_wall_ratio": total["collector left alone"][0] / total["as committed"][0]}
+    print(f"the pipeline's stages, left alone / as committed: CPU {result['pipeline_cpu_ratio']:.2f}×, "
           f"wall {result['pipeline_wall_ratio']:.2f}×")
     line = json.dumps(result)
     if args.out is not None:

@@ -6,12 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import stage_main
+
 from elastic_context.config import load_params
 from elastic_context.data.real import json_ready, load_directory, summarize
 from elastic_context.data.real_dataset import write_dataset
 from elastic_context.io import remove_stale_temporaries, write_json_atomic
 from elastic_context.plots.real import plot_curves
-from elastic_context.stages.entry import stage_main
 
 
 def run(params_path: Path, out_dir: Path) -> dict:

@@ -19,6 +19,9 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import add_path_options, stage_main
+
 from tqdm import tqdm
 
 from elastic_context.tracking import mlflow_runs
@@ -26,7 +29,6 @@ from elastic_context.errors import TrackingError
 from elastic_context.io import write_text_atomic
 from elastic_context.registry import forecasts, summaries
 from elastic_context.registry.logged_models import FAMILIES, Family, current_model, log_run_model, md5_of
-from elastic_context.stages.entry import add_path_options, stage_main
 
 
 def records_of(family: Family) -> list[Path]:

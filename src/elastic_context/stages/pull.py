@@ -18,6 +18,9 @@ import argparse
 import sys
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import add_path_options, stage_main
+
 from elastic_context.tracking import mlflow_runs
 from elastic_context.stats import verdicts
 from elastic_context.config import load_params
@@ -28,7 +31,6 @@ from elastic_context.plots.pulling import plot_violation_efficiency
 from elastic_context.evaluation import pulling, rollouts
 from elastic_context.reports import pulling as pull_report
 from elastic_context.training.records import read_run_detail
-from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training.real import load_model as load_real_model
 
 REAL_SPLIT = "stitch"  # the split family of the n_EC table

@@ -14,13 +14,15 @@ import shutil
 import sys
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import add_path_options, stage_main
+
 from elastic_context.tracking import machine
 from elastic_context.tracking import mlflow_runs
 from elastic_context.config import load_params
 from elastic_context.errors import DataError, ElasticContextError
 from elastic_context.io import atomic_path, remove_stale_temporaries
 from elastic_context.reports import glance, html, real, sim
-from elastic_context.stages.entry import add_path_options, stage_main
 
 COPIED_FIGURES = (  # (source written by a data stage, name under reports/figures, caption)
     ("data/sim/stress_strain.png", "fig3_sim_stress_strain.png",

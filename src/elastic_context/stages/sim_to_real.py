@@ -12,6 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import add_path_options, stage_main
+
 import torch
 
 from elastic_context.config import load_params
@@ -21,7 +24,6 @@ from elastic_context.data.sim_stretch import load_stretch_textiles
 from elastic_context.io import remove_stale_temporaries, write_json_atomic
 from elastic_context.reports import real as real_report
 from elastic_context.reports import sim_to_real as report
-from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training import sim_to_real as transfer
 
 

@@ -9,12 +9,14 @@ import argparse
 import sys
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import add_path_options, stage_main
+
 from elastic_context.config import load_params
 from elastic_context.errors import SimulationError
 from elastic_context.io import write_json_atomic
 from elastic_context.plots.sim import plot_stress_strain
 from elastic_context.sim.dataset import episode_config, simulate_all, summarize, textile_specs, timings
-from elastic_context.stages.entry import add_path_options, stage_main
 
 
 def run(params_path: Path, out_dir: Path) -> tuple[dict, dict]:

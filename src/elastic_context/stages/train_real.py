@@ -16,6 +16,9 @@ import sys
 from functools import partial
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import add_path_options, stage_main
+
 from tqdm import tqdm
 
 from elastic_context.tracking import mlflow_runs
@@ -23,7 +26,6 @@ from elastic_context.config import load_params
 from elastic_context.data.real_dataset import read_dataset
 from elastic_context.plots.forecast import plot_real_forecasts
 from elastic_context.training.records import real_detail, real_per_textile_csv, real_scalars, write_run
-from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.real import RealRunResult, save_model, train_and_evaluate
 

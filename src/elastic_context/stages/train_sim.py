@@ -16,6 +16,9 @@ import sys
 from functools import partial
 from pathlib import Path
 
+# first: in a stage's own process it holds the cyclic collector until the imports below are done (stages/entry.py)
+from elastic_context.stages.entry import add_path_options, stage_main
+
 from tqdm import tqdm
 
 from elastic_context.tracking import mlflow_runs
@@ -24,7 +27,6 @@ from elastic_context.data.sim_graphs import load_textiles
 from elastic_context.io import write_text_atomic
 from elastic_context.plots.forecast import plot_sim_forecasts
 from elastic_context.training.records import sim_detail, sim_forecast_csv, sim_per_textile_csv, sim_scalars, write_run
-from elastic_context.stages.entry import add_path_options, stage_main
 from elastic_context.training import stage_runs
 from elastic_context.training.sim import SimRunResult, save_model, train_and_evaluate
 
