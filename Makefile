@@ -105,10 +105,11 @@ queue-start: $(STAMP)
 
 # The whole suite in two pytest processes side by side, of about equal length (each file's time:
 # docs/development.md): DVC runs the end-to-end pipeline tests' stages one at a time, mostly on one
-# core, beside them the registry's, the mlflow server's and the live runs' tests; the rest of the suite runs on the
-# other core. Each has its own temporary root (kept when a test fails); the first half's output follows
+# core, beside them the registry's, the mlflow server's, the live runs' and the MLflow UI's tests; the rest of the
+# suite runs on the other core. Each has its own temporary root (kept when a test fails); the first half's output follows
 # the rest's. The rest runs at nice 5, so the pipeline's stages keep their core when both want more.
-BESIDE := tests/test_pipeline.py tests/test_model_registry.py tests/test_mlflow_server.py tests/test_live_runs.py
+BESIDE := tests/test_pipeline.py tests/test_model_registry.py tests/test_mlflow_server.py tests/test_live_runs.py \
+	tests/test_mlflow_ui.py
 test: $(TEST_STAMP)
 	@root=$$(mktemp -d /tmp/elastic-context-tests.XXXX); \
 	$(BIN)/python -m pytest $(BESIDE) --basetemp=$$root/pipeline > $$root/pipeline.log 2>&1 & pipeline=$$!; \

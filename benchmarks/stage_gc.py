@@ -30,6 +30,7 @@ from pathlib import Path
 import yaml
 
 from elastic_context.config import profile_params
+from elastic_context.io import write_json_atomic
 from elastic_context.tracking import machine
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -120,10 +121,9 @@ def main(argv: list[str] | None = None) -> int:
               "pipeline_wall_ratio": total["collector left alone"][0] / total["as committed"][0]}
     print(f"the pipeline's stages, left alone / as committed: CPU {result['pipeline_cpu_ratio']:.2f}×, "
           f"wall {result['pipeline_wall_ratio']:.2f}×")
-    line = json.dumps(result)
     if args.out is not None:
-        args.out.write_text(line + "\n")
-    print(line)
+        write_json_atomic(args.out, result)
+    print(json.dumps(result))
     return 0
 
 
