@@ -6,10 +6,9 @@ import functools
 import json
 import time
 
-from studies.sim_design.lever_module import LeverModule
-
-# What the tasks import as they run: a pool's server imports it once for all its workers (studies/tasks.py)
-PRELOAD = ("elastic_context.data.sim_graphs", "elastic_context.training.sim")
+# What the tasks import as they run: a pool's server imports it once for all its workers (studies/tasks.py),
+# and the study's own process, which only hands out tasks, never does
+PRELOAD = ("elastic_context.data.sim_graphs", "elastic_context.training.sim", "studies.sim_design.lever_module")
 LEVER_DEFAULTS = {"noise_gamma": 1.0, "pushforward": 1, "unroll": 1}
 
 
@@ -23,6 +22,7 @@ def run(task: dict) -> dict:
     from elastic_context.config import load_params
     from elastic_context.data.sim_graphs import load_textiles
     from elastic_context.training import sim as training_sim
+    from studies.sim_design.lever_module import LeverModule
 
     torch.set_num_threads(1)
     cfg = load_params(params).train_sim.model_copy(update=overrides)

@@ -14,13 +14,13 @@ a table and, as its last line, the JSON.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import os
 import platform
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from elastic_context.io import atomic_path, write_json_atomic
 from studies.sim_schedule import work
@@ -63,14 +63,16 @@ def main() -> int:
 
     tasks = [{"variant": variant, "seed": args.seed, "epochs": args.epochs, "params": args.params,
               "episodes": args.episodes} for variant in args.variants]
-    runs = run_tasks(tasks, work.measure, None, args.workers, work.key)  # side by side in one run: no resume
+    runs = run_tasks(tasks, work.measure, None, args.workers, work.key,  # side by side in one run: no resume
+                     preload=work.PRELOAD)
 
     print(f"{'variant':<10}{'flattens at':>12}" + "".join(f"{'F MSE @' + m:>13}" for m in runs[0]["by_schedule"]))
     for run in runs:
         print(f"{run['variant']:<10}{run['plateau_epoch']:>12}"
               + "".join(f"{row['force_mse_mean']:>13.3f}" for row in run["by_schedule"].values()))
     summary = {"epochs": args.epochs, "seed": args.seed, "plateau_tolerance": PLATEAU_TOLERANCE,
-               "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, 1 thread per run",
+               "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {importlib.metadata.version('torch')}, "
+                          "1 thread per run",
                "runs": [{k: v for k, v in run.items() if k not in ("val_loss", "train_loss")} for run in runs]}
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out / "sim_schedule.json", {**summary, "curves": {

@@ -6,13 +6,13 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from elastic_context.config import load_params
-from elastic_context.data.sim_graphs import load_textiles
-from elastic_context.training.sim import evaluate, fit
 
 PLATEAU_TOLERANCE = 0.05
+# What the tasks import as they run: a pool's server imports it once for all its workers (studies/tasks.py),
+# and the study's own process, which only hands out tasks, never does
+PRELOAD = ("torch", "elastic_context.data.sim_graphs", "elastic_context.training.sim")
 
 
 def plateau_epoch(val_loss: list[float], tolerance: float = PLATEAU_TOLERANCE) -> int:
@@ -30,6 +30,11 @@ def milestones_up_to(epochs: int) -> tuple[int, ...]:
 
 
 def measure(task: dict) -> dict:
+    import torch
+
+    from elastic_context.data.sim_graphs import load_textiles
+    from elastic_context.training.sim import evaluate, fit
+
     variant, seed, epochs, params_path, episodes = (task[k] for k in ("variant", "seed", "epochs", "params", "episodes"))
     torch.set_num_threads(1)
     cfg = load_params(Path(params_path)).train_sim.model_copy(update={"epochs": epochs})
