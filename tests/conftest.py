@@ -21,12 +21,6 @@ sys.dont_write_bytecode = False
 # Each DVC command otherwise starts a daemon that imports DVC again to send a usage report (about a
 # hundred in a run, 30 s of CPU): the tests' commands are no one's usage.
 os.environ["DVC_NO_ANALYTICS"] = "1"
-# The suite runs two pytest processes side by side on the machine's cores (`make test`), and their
-# torch processes ask for as many threads as there are cores. OpenMP's idle threads spin for a
-# while after each parallel region, and the spinning takes the core from the other lane's
-# processes: idle, they sleep at once. Where work is split between threads does not change, so
-# neither does any number.
-os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
 
 
 def pytest_collection_finish(session):
