@@ -7,7 +7,6 @@ each), not the tiny profile's (about a minute each), to keep CI's budget.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import subprocess
@@ -76,35 +75,13 @@ class LocalCluster:
             stop(process)
 
 
-@contextlib.contextmanager
-def started_cluster(directory: Path):
-    running = LocalCluster(directory).start(workers=2)
-    try:
-        yield running
-    finally:
-        running.stop()
-    assert all(process.poll() is not None for process in running.processes.values())
-
-
-@pytest.fixture(scope="module")
-def shared_cluster_started(tmp_path_factory):
-    with started_cluster(tmp_path_factory.mktemp("shared-cluster")) as running:
-        yield running
-
-
-@pytest.fixture()
-def shared_cluster(shared_cluster_started, monkeypatch):
-    """One cluster for this module's tests that only submit to it (or are refused before they do)."""
-    monkeypatch.setenv(compute.SCHEDULER_ENV, shared_cluster_started.address)
-    return shared_cluster_started
-
-
 @pytest.fixture()
 def cluster(tmp_path, monkeypatch):
-    """A cluster of the test's own, for a test that kills one of its workers."""
-    with started_cluster(tmp_path) as running:
-        monkeypatch.setenv(compute.SCHEDULER_ENV, running.address)
-        yield running
+    running = LocalCluster(tmp_path).start(workers=2)
+    monkeypatch.setenv(compute.SCHEDULER_ENV, running.address)
+    yield running
+    running.stop()
+    assert all(process.poll() is not None for process in running.processes.values())
 
 
 def assert_same_episodes(directory: Path, expected: Path) -> None:
@@ -130,10 +107,10 @@ def local_episodes(tmp_path_factory):
     return directory
 
 
-def test_textiles_run_on_the_cluster_and_give_bit_identical_episodes(shared_cluster, local_episodes, tmp_path, capsys):
+def test_textiles_run_on_the_cluster_and_give_bit_identical_episodes(cluster, local_episodes, tmp_path, capsys):
     run = simulate_all(KS, TINY, tmp_path / "episodes", workers=2)
     assert not run.failures and sorted(run.episodes) == KS
-    assert f"on Dask scheduler {shared_cluster.address} (2 workers)" in capsys.readouterr().out
+    assert f"on Dask scheduler {cluster.address} (2 workers)" in capsys.readouterr().out
     assert_same_episodes(tmp_path / "episodes", local_episodes)
     again = simulate_all(KS, TINY, tmp_path / "episodes", workers=2)  # reuse works as locally
     assert sorted(again.reused) == KS
@@ -165,7 +142,7 @@ def test_a_worker_killed_mid_textile_loses_only_that_textile(cluster, local_epis
     assert not list((tmp_path / "episodes").glob("*.tmp*"))
 
 
-def test_workers_running_other_code_are_refused(shared_cluster, tmp_path, monkeypatch):
+def test_workers_running_other_code_are_refused(cluster, tmp_path, monkeypatch):
     monkeypatch.setattr(compute, "code_digest", lambda package_dir=None: "not-the-workers")
     with pytest.raises(ComputeError, match="run other elastic_context code"):
         simulate_all(KS[:1], TINY, tmp_path / "episodes", workers=1)
