@@ -1,16 +1,19 @@
 # Two commands for a new user: `make repro` and `make test`. Both create .venv on first use and
 # reinstall only when pyproject.toml or requirements.lock changed (the stamp is keyed on their hash).
 # Installs are constrained by requirements.lock, the exact versions behind the committed results;
-# `make lock` resolves pyproject.toml's ranges afresh and rewrites it. pip's byte-compiling of every
-# installed module runs on one core; compileall does the same on all of them (a new venv's test
-# install 117 -> 68 s on 2 cores: benchmarks/records/install_no_compile.txt), but for the packages' own
-# test suites, which nothing here imports (a fifth of the code: 38 -> 25 s). Like pip, it leaves
-# uncompiled what a package ships for a newer Python.
+# `make lock` resolves pyproject.toml's ranges afresh and rewrites it. They go through uv, from the
+# package sources pip is configured with (tools/uv_install.py): a new venv's test install took pip 75 s,
+# uv 15 s (benchmarks/records/install_uv.json). uv does not byte-compile: compileall does it on
+# every core, but for the packages' own test suites, which nothing here imports (a fifth of the code:
+# 38 -> 25 s; benchmarks/records/install_no_compile.txt). Like pip, it leaves uncompiled what a package
+# ships for a newer Python.
 COMPILE = $(BIN)/python -c 'import compileall, re, sys; compileall.compile_dir(sys.argv[1], quiet=2, workers=0, rx=re.compile(r"/tests/"))' $(VENV)/lib
 SHELL := /bin/bash
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
+UV := uv==0.13.15
+UV_INSTALL := $(BIN)/python tools/uv_install.py --quiet
 LOCK := requirements.lock
 PYPROJECT_HASH := $(shell cat pyproject.toml $(LOCK) | sha256sum | cut -c1-16)
 STAMP := $(VENV)/.installed-$(PYPROJECT_HASH)
@@ -26,17 +29,19 @@ DVC := PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
 
-$(STAMP): | $(BIN)/python
+$(BIN)/uv: | $(BIN)/python
+	$(BIN)/pip install --quiet $(UV)
+
+$(STAMP): | $(BIN)/uv
 	rm -f $(VENV)/.installed-*
-	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e .
+	$(UV_INSTALL) -c $(LOCK) -e .
 	$(COMPILE)
 	touch $@
 
-$(TEST_STAMP): | $(BIN)/python
+$(TEST_STAMP): | $(BIN)/uv
 	rm -f $(VENV)/.installed-*
-	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e '.[test]'
+	$(UV_INSTALL) -c $(LOCK) -e '.[test]'
 	$(COMPILE)
 	touch $@ $(STAMP)
 
@@ -52,8 +57,8 @@ lock:
 	rm -rf .venv-lock
 
 # The team server's extra (the basic-auth app, the PostgreSQL driver) on top of the base install.
-$(TEAM_STAMP): $(STAMP)
-	$(BIN)/pip install --quiet --no-compile -c $(LOCK) -e '.[team]'
+$(TEAM_STAMP): $(STAMP) | $(BIN)/uv
+	$(UV_INSTALL) -c $(LOCK) -e '.[team]'
 	$(COMPILE)
 	touch $@
 

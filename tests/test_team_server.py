@@ -146,12 +146,12 @@ def test_the_sqlite_store_keeps_a_write_ahead_log_and_mlflow_starts_no_job_runne
 def test_make_team_server_installs_the_team_extra_and_keeps_its_one_line_errors(tmp_path):
     plan = subprocess.run(["make", "-n", "-B", "team-server", "TEAM_DB=postgresql://u:pw@db/x"], cwd=ROOT,
                           capture_output=True, text=True, env={**os.environ, "MLFLOW_FLASK_SERVER_SECRET_KEY": "x"})
-    assert "pip install --quiet --no-compile -c requirements.lock -e '.[team]'" in plan.stdout  # what it runs, it installs
+    assert "tools/uv_install.py --quiet -c requirements.lock -e '.[team]'" in plan.stdout  # what it runs, it installs
     assert '--database "postgresql://u:pw@db/x"' in plan.stdout
     env = {k: v for k, v in os.environ.items() if k not in ("MLFLOW_FLASK_SERVER_SECRET_KEY", "MLFLOW_AUTH_ADMIN_PASSWORD")}
     done = subprocess.run(["make", "-s", "team-server", f"TEAM_DIR={tmp_path}"], cwd=ROOT, capture_output=True, text=True,
                           env=env, timeout=600)
-    # its own line, beside make's and whatever pip said while it installed the extra; no traceback
+    # its own line, beside make's and whatever uv said while it installed the extra; no traceback
     own = [line for line in done.stderr.splitlines() if line.startswith("team-server:")]
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert len(own) == 1 and own[0].startswith("team-server: MLFLOW_FLASK_SERVER_SECRET_KEY is not set")
