@@ -39,11 +39,12 @@ $(STAMP): | $(BIN)/uv
 	$(COMPILE)
 	touch $@
 
+# The test extra holds the team extra's packages (tests/test_lock.py), so its install stands for both.
 $(TEST_STAMP): | $(BIN)/uv
 	rm -f $(VENV)/.installed-*
 	$(UV_INSTALL) -c $(LOCK) -e '.[test]'
 	$(COMPILE)
-	touch $@ $(STAMP)
+	touch $@ $(STAMP) $(TEAM_STAMP)
 
 # A fresh resolve of pyproject.toml (test extras included) in a scratch venv, frozen atomically.
 lock:

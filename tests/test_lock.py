@@ -1,6 +1,9 @@
-"""requirements.lock: every dependency pinned, and the environment the tests run in is the locked one."""
+"""requirements.lock: every dependency pinned, the environment the tests run in is the locked one, and its install stands
+for the team extra's."""
 
 import re
+import subprocess
+import tomllib
 from importlib import metadata
 from pathlib import Path
 
@@ -26,3 +29,12 @@ def test_every_dependency_of_the_package_is_pinned_at_its_installed_version():
     requirements = metadata.requires("elastic-context") or []
     names = {canonical(re.split(r"[\s<>=!~;\[]", r, maxsplit=1)[0]) for r in requirements}
     assert names and names <= set(pins), names - set(pins)
+
+
+def test_the_test_extra_holds_the_team_extra_so_its_install_stands_for_both():
+    """The Makefile marks the team extra installed with the test extra (its TEST_STAMP recipe)."""
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert extras["team"] and set(extras["team"]) <= set(extras["test"]), set(extras["team"]) - set(extras["test"])
+    plan = subprocess.run(["make", "-n", "-B", "install-test"], cwd=ROOT, capture_output=True, text=True, check=True)
+    touched = [line for line in plan.stdout.splitlines() if line.startswith("touch ")]
+    assert len(touched) == 1 and ".venv/.installed-team-" in touched[0], touched
