@@ -8,6 +8,12 @@
 # 38 -> 25 s; benchmarks/records/install_no_compile.txt). Like pip, it leaves uncompiled what a package
 # ships for a newer Python.
 COMPILE = $(BIN)/python -c 'import compileall, re, sys; compileall.compile_dir(sys.argv[1], quiet=2, workers=0, rx=re.compile(r"/tests/"))' $(VENV)/lib
+# The fused kernels (models/fused.py) are compiled for this machine's CPU on first use, about 40 s of one
+# core: the install builds them beside the bytecode compile, so the first stage that trains the EC-GNN
+# does not wait for them (in `make test`, the pipeline's lane). Without a compiler it warns once and the
+# eager path runs.
+KERNELS = $(BIN)/python -c 'from elastic_context.models.fused import fused_available; fused_available()'
+COMPILE_AND_KERNELS = $(KERNELS) & kernels=$$!; $(COMPILE); wait $$kernels
 SHELL := /bin/bash
 PYTHON ?= python3.11
 VENV := .venv
@@ -36,14 +42,14 @@ $(BIN)/uv: | $(BIN)/python
 $(STAMP): | $(BIN)/uv
 	rm -f $(VENV)/.installed-*
 	$(UV_INSTALL) -c $(LOCK) -e .
-	$(COMPILE)
+	$(COMPILE_AND_KERNELS)
 	touch $@
 
 # The test extra holds the team extra's packages (tests/test_lock.py), so its install stands for both.
 $(TEST_STAMP): | $(BIN)/uv
 	rm -f $(VENV)/.installed-*
 	$(UV_INSTALL) -c $(LOCK) -e '.[test]'
-	$(COMPILE)
+	$(COMPILE_AND_KERNELS)
 	touch $@ $(STAMP) $(TEAM_STAMP)
 
 # A fresh resolve of pyproject.toml (test extras included) in a scratch venv, frozen atomically.

@@ -147,6 +147,7 @@ stages:
       - src/elastic_context/models/csrc/fused.cpp
       - src/elastic_context/models/fused.py
       - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/graph_inputs.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/sim_module.py
       - src/elastic_context/plots/figure.py
@@ -225,6 +226,7 @@ stages:
       - src/elastic_context/models/csrc/fused.cpp
       - src/elastic_context/models/fused.py
       - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/graph_inputs.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/real_module.py
       - src/elastic_context/models/sim_module.py
@@ -278,6 +280,7 @@ stages:
       - src/elastic_context/models/csrc/fused.cpp
       - src/elastic_context/models/fused.py
       - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/graph_inputs.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/real_module.py
       - src/elastic_context/models/sim_module.py
@@ -350,7 +353,7 @@ stages:
       - src/elastic_context/tracking/machine.py
       - src/elastic_context/models/csrc/fused.cpp
       - src/elastic_context/models/fused.py
-      - src/elastic_context/models/gnn.py
+      - src/elastic_context/models/graph_inputs.py
       - src/elastic_context/models/mlp.py
       - src/elastic_context/models/real_module.py
       - src/elastic_context/plots/figure.py

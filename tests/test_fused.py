@@ -1,6 +1,11 @@
 """The fused C++ kernels of the shared-topology path: built here, exact, deterministic, safe to build."""
 
 import os
+import subprocess
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import pytest
 import torch
@@ -10,6 +15,7 @@ from elastic_context.models.gnn import ECGraphNet
 from elastic_context.sim.mesh import grid_edges
 
 EDGES = torch.as_tensor(grid_edges(4))
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def batch(graphs: int, dtype=torch.float64):
@@ -131,3 +137,32 @@ def test_a_width_other_than_16_runs_through_the_path_that_serves_it(hidden, recw
     expected = [displacement.detach().reshape(20, 16, 3), force.detach()] + [p.grad.clone() for p in model.parameters()]
     for a, b in zip(served, expected):
         torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-10)
+
+
+def test_processes_that_need_the_library_at_once_build_it_once(tmp_path, monkeypatch):
+    builds = []
+
+    def slow_build(path):
+        builds.append(path)
+        time.sleep(0.5)  # long enough that the other thread asks while this one builds
+        path.write_bytes(b"a library")
+
+    monkeypatch.setattr(fused, "build_library", slow_build)
+    library = tmp_path / "kernels" / "lib.so"
+    start = threading.Barrier(2)
+
+    def ask():
+        start.wait()
+        return fused.built_library(library)
+
+    with ThreadPoolExecutor(2) as pool:
+        answers = list(pool.map(lambda _: ask(), range(2)))
+    assert answers == [library, library] and builds == [library]
+    assert library.read_bytes() == b"a library"
+
+
+def test_the_install_builds_the_library_beside_the_bytecode_compile():
+    plan = subprocess.run(["make", "-n", "-B", "install-test"], cwd=ROOT, capture_output=True, text=True, check=True)
+    [line] = [line for line in plan.stdout.splitlines() if "compileall" in line]
+    assert line.startswith(".venv/bin/python -c 'from elastic_context.models.fused import fused_available; "
+                           "fused_available()' & ") and line.endswith("wait $kernels"), line

@@ -6,7 +6,8 @@ import pytest
 import torch
 from torch_geometric.data import Batch, Data
 
-from elastic_context.models.gnn import NODE_INPUT, ECGraphNet
+from elastic_context.models.gnn import ECGraphNet
+from elastic_context.models.graph_inputs import NODE_INPUT
 from elastic_context.sim.mesh import grid_edges
 
 EDGES = torch.as_tensor(grid_edges(4))  # 16 nodes, 48 directed edges

@@ -27,7 +27,7 @@ EXCEPTIONS = {
     "sim/records.TextileSpec.crimp": "0 is what a flat cloth is; a textile's crimp comes from simulate.crimp_max",
     "sim/records.Episode.crimp": "0 is what a flat cloth is; a textile's crimp comes from simulate.crimp_max",
     "models/fused.MAX_HIDDEN": "the compiled kernels' tile limit; wider models run the same algebra eagerly",
-    "models/gnn.NODE_INPUT": "the width of the node features the episode format defines",
+    "models/graph_inputs.NODE_INPUT": "the width of the node features the episode format defines",
     "data/real_dataset.SCHEMA_VERSION": "a file-format version",
     "training/records.MM2_PER_M2": "a unit conversion",
     "stats/comparisons.BOOTSTRAP_RESAMPLES": "the stated convention of every interval (stats/comparisons.py), not an experiment setting",

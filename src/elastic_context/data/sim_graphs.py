@@ -17,7 +17,7 @@ import numpy as np
 
 from elastic_context.config import variant_n_ec
 from elastic_context.errors import DataError
-from elastic_context.models.gnn import NODE_INPUT
+from elastic_context.models.graph_inputs import NODE_INPUT
 from elastic_context.sim import storage
 
 

@@ -17,13 +17,16 @@ and a linear layer over all nodes is one (H_out × H_in) @ (H_in × V·B) produc
 Each is one autograd node; the backward returns the gradient of every parameter. Without the
 kernels (see below) each function runs the same algebra in eager PyTorch.
 
-Build: `torch.utils.cpp_extension` with the machine's g++ (~25 s, once per machine and source
-version). The shared library is cached under $ELASTIC_CONTEXT_KERNEL_DIR (default
-~/.cache/elastic-context/kernels), named by a hash of the source, the flags, the torch version
-and the CPU (it is compiled for this CPU's vector instructions).
+Build: `torch.utils.cpp_extension` with the machine's g++ (about 40 s of one core, once per machine
+and source version; `make install` builds it beside its bytecode compile). The shared library is
+cached under $ELASTIC_CONTEXT_KERNEL_DIR (default ~/.cache/elastic-context/kernels), named by a hash
+of the source, the flags, the torch version and the CPU (it is compiled for this CPU's vector
+instructions).
 Each build runs in its own temporary folder and the finished library is moved into place with one
-rename, so a build killed half-way, or two processes building at once, never leave a library that
-a later run would trust (torch's own build cache waits forever on the lock of a killed build).
+rename, so a build killed half-way never leaves a library that a later run would trust. One process
+builds at a time: the others wait on a file lock (which the OS releases when its holder dies, where
+torch's own build cache waits forever on the lock of a killed build) and then load its library, so
+two stages that start together on a new machine compile once.
 
 Which path runs is decided once per call, in `ECGraphNet.forward` (models/gnn.py), by
 `uses_kernel`. Set ELASTIC_CONTEXT_FUSED=0 to use the eager path instead; if the kernel cannot be
@@ -33,6 +36,7 @@ built (no compiler), the eager path is used with one warning. Both give the same
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
 import importlib.util
@@ -110,16 +114,24 @@ def build_library(path: Path) -> None:
         shutil.rmtree(build, ignore_errors=True)
 
 
+def built_library(path: Path) -> Path:
+    """`path`, built first unless it is there; a process that finds another building waits for it."""
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path.parent / ".build.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not path.is_file():  # not built while this process waited
+                build_library(path)
+    return path
+
+
 @functools.cache
 def compiled_kernel():
     """The compiled module, or None when disabled or unbuildable (then the eager path runs)."""
     if os.environ.get("ELASTIC_CONTEXT_FUSED", "1") == "0":
         return None
-    path = library_path()
     try:
-        if not path.is_file():
-            build_library(path)
-        return _import_library(path)
+        return _import_library(built_library(library_path()))
     except Exception as error:  # no compiler, no headers, read-only cache: run eager, say so once
         warnings.warn(f"fused kernels unavailable ({type(error).__name__}: {str(error)[:200]}); "
                       "using the eager path", RuntimeWarning, stacklevel=2)

@@ -31,9 +31,9 @@ from torch import nn
 from torch_geometric.nn import MessagePassing, global_mean_pool
 
 from elastic_context.models.fused import feature_major_mlp, message_block, update_block, uses_kernel
+from elastic_context.models.graph_inputs import NODE_INPUT
 from elastic_context.models.mlp import ONE_HIDDEN_LAYER_NORMED, check_layer_order, mlp
 
-NODE_INPUT = 7  # position (3) + action (3) + grasped flag (1)
 MESSAGE_REST = (nn.ReLU, nn.LayerNorm, nn.Linear)  # Ψ after its split first layer
 
 

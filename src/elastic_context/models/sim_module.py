@@ -19,7 +19,8 @@ from typing import Callable
 import pytorch_lightning as pl
 import torch
 
-from elastic_context.models.gnn import NODE_INPUT, ECGraphNet
+from elastic_context.models.gnn import ECGraphNet
+from elastic_context.models.graph_inputs import NODE_INPUT
 from elastic_context.models.mlp import Standardizer
 
 

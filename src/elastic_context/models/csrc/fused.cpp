@@ -20,7 +20,12 @@
 // fixed order; weight gradients are reduced over per-tile (or per node-chunk) partial sums in a
 // fixed order. So results do not depend on the number of threads, and no two threads write one
 // element.
-#include <torch/extension.h>
+//
+// Headers: torch::Tensor and its factories (torch/types.h) and the Python bindings (torch/python.h),
+// not torch/extension.h, which adds the whole C++ frontend (nn, optim, data) that nothing here uses
+// and a third of the build's time.
+#include <torch/types.h>
+#include <torch/python.h>
 
 #include <ATen/Parallel.h>
 
