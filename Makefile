@@ -8,7 +8,7 @@
 # 38 -> 25 s; benchmarks/records/install_no_compile.txt). Like pip, it leaves uncompiled what a package
 # ships for a newer Python.
 COMPILE = $(BIN)/python -c 'import compileall, re, sys; compileall.compile_dir(sys.argv[1], quiet=2, workers=0, rx=re.compile(r"/tests/"))' $(VENV)/lib
-# The fused kernels (models/fused.py) are compiled for this machine's CPU on first use, about 40 s of one
+# The fused kernels (models/fused.py) are compiled for this machine's CPU on first use, 45-50 s of one
 # core: the install builds them beside the bytecode compile, so the first stage that trains the EC-GNN
 # does not wait for them (in `make test`, the pipeline's lane). Without a compiler it warns once and the
 # eager path runs.

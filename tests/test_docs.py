@@ -53,7 +53,7 @@ def test_the_moved_guides_exist_and_readme_links_each():
 def test_docs_holds_only_guides_and_benchmarks_only_timing_scripts():
     assert sorted(p.suffix for p in (ROOT / "docs").iterdir()) == [".md"] * len(list((ROOT / "docs").iterdir()))
     scripts = {p.name for p in (ROOT / "benchmarks").glob("*.py")}
-    assert scripts == {"cluster_scaling.py", "cluster_training.py", "epoch_loop.py", "gnn_throughput.py", "install.py",
+    assert scripts == {"cluster_scaling.py", "cluster_training.py", "epoch_loop.py", "gnn_throughput.py", "install.py", "kernel_build.py",
                        "live_logging.py",
                        "pipeline_breakdown.py", "pool_start.py", "real_calibration_cost.py", "sim_throughput.py", "stage_gc.py",
                        "team_server_load.py"}

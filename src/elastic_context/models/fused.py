@@ -17,7 +17,7 @@ and a linear layer over all nodes is one (H_out × H_in) @ (H_in × V·B) produc
 Each is one autograd node; the backward returns the gradient of every parameter. Without the
 kernels (see below) each function runs the same algebra in eager PyTorch.
 
-Build: `torch.utils.cpp_extension` with the machine's g++ (about 40 s of one core, once per machine
+Build: `torch.utils.cpp_extension` with the machine's g++ (45-50 s of one core, once per machine
 and source version; `make install` builds it beside its bytecode compile). The shared library is
 cached under $ELASTIC_CONTEXT_KERNEL_DIR (default ~/.cache/elastic-context/kernels), named by a hash
 of the source, the flags, the torch version and the CPU (it is compiled for this CPU's vector
