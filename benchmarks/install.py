@@ -26,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from elastic_context.io import write_json_atomic
 from elastic_context.tracking import machine
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,9 +92,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"median wall: pip {medians['pip']['wall_s']:.1f} s, uv {medians['uv']['wall_s']:.1f} s: "
           f"{result['pip_over_uv_wall']:.2f}x; the same {len(contents['uv'])} distributions at the same versions")
     if args.out:
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        tmp.replace(args.out)
+        write_json_atomic(args.out, result)
     print(json.dumps(result))
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import torch
 from torch.utils.cpp_extension import load
 
+from elastic_context.io import write_json_atomic
 from elastic_context.models import fused
 from elastic_context.models.gnn import ECGraphNet
 from elastic_context.models.graph_inputs import NODE_INPUT
@@ -109,9 +110,7 @@ def main(argv: list[str] | None = None) -> None:
           f"{result['extension_h_over_committed_cpu']:.2f}x; {len(answers['committed'])} outputs and gradients "
           "equal bit for bit")
     if args.out:
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        tmp.replace(args.out)
+        write_json_atomic(args.out, result)
     print(json.dumps(result))
 
 
