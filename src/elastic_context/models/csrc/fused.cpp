@@ -23,7 +23,7 @@
 //
 // Headers: torch::Tensor and its factories (torch/types.h) and the Python bindings (torch/python.h),
 // not torch/extension.h, which adds the whole C++ frontend (nn, optim, data) that nothing here uses
-// and a third of the build's time.
+// and a fifth of the build's CPU (benchmarks/kernel_build.py).
 #include <torch/types.h>
 #include <torch/python.h>
 
